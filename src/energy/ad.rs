@@ -1,0 +1,581 @@
+//! Automatic differentiation of any [`Stencil`] by forward-mode dual numbers.
+//!
+//! [`Dual2<M>`] carries a value, a gradient and a Hessian with respect to `M` variables;
+//! only the upper triangle of the Hessian is computed (it is symmetric), which halves the
+//! work of every product. [`Dual1<M>`] carries value and gradient only.
+//!
+//! Translation-invariant stencils are differentiated with respect to the `R = N - 3`
+//! relative coordinates `x_a - x_0` (a = 1..K-1) and mapped back to all N coordinates:
+//! `g_0 = -sum_a g_a`, `H = P^T H_rel P`. Other stencils use all N coordinates.
+//!
+//! Nothing in this module knows any particular energy.
+
+use super::{Derivs, Stencil};
+use crate::real::Real;
+use nalgebra::{SMatrix, SVector};
+use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+
+/// A second-order forward dual number over `M` variables: value, gradient, Hessian
+/// (upper triangle `h[i][j]`, `j >= i`, is maintained; the lower part is unspecified).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dual2<const M: usize> {
+    /// Value.
+    pub re: f64,
+    /// Gradient.
+    pub g: [f64; M],
+    /// Hessian, upper triangle.
+    pub h: [[f64; M]; M],
+}
+
+impl<const M: usize> Dual2<M> {
+    /// A constant.
+    #[inline(always)]
+    pub fn constant(re: f64) -> Self {
+        Self { re, g: [0.0; M], h: [[0.0; M]; M] }
+    }
+    /// The independent variable number `i` at value `re`.
+    #[inline(always)]
+    pub fn variable(re: f64, i: usize) -> Self {
+        let mut d = Self::constant(re);
+        d.g[i] = 1.0;
+        d
+    }
+    /// `f(self)` given `f0 = f(a)`, `f1 = f'(a)`, `f2 = f''(a)`.
+    #[inline(always)]
+    fn chain(&self, f0: f64, f1: f64, f2: f64) -> Self {
+        let mut r = Self::constant(f0);
+        for i in 0..M {
+            r.g[i] = f1 * self.g[i];
+            for j in i..M {
+                r.h[i][j] = f1 * self.h[i][j] + f2 * self.g[i] * self.g[j];
+            }
+        }
+        r
+    }
+    /// Full symmetric Hessian.
+    pub fn hessian(&self) -> SMatrix<f64, M, M> {
+        SMatrix::from_fn(|i, j| if j >= i { self.h[i][j] } else { self.h[j][i] })
+    }
+}
+
+impl<const M: usize> num_traits::Zero for Dual2<M> {
+    fn zero() -> Self {
+        Self::constant(0.0)
+    }
+    fn is_zero(&self) -> bool {
+        *self == Self::zero()
+    }
+}
+impl<const M: usize> num_traits::One for Dual2<M> {
+    fn one() -> Self {
+        Self::constant(1.0)
+    }
+}
+
+impl<const M: usize> Add for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn add(mut self, o: Self) -> Self {
+        self += o;
+        self
+    }
+}
+impl<const M: usize> AddAssign for Dual2<M> {
+    #[inline(always)]
+    fn add_assign(&mut self, o: Self) {
+        self.re += o.re;
+        for i in 0..M {
+            self.g[i] += o.g[i];
+            for j in i..M {
+                self.h[i][j] += o.h[i][j];
+            }
+        }
+    }
+}
+impl<const M: usize> Sub for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(mut self, o: Self) -> Self {
+        self -= o;
+        self
+    }
+}
+impl<const M: usize> SubAssign for Dual2<M> {
+    #[inline(always)]
+    fn sub_assign(&mut self, o: Self) {
+        self.re -= o.re;
+        for i in 0..M {
+            self.g[i] -= o.g[i];
+            for j in i..M {
+                self.h[i][j] -= o.h[i][j];
+            }
+        }
+    }
+}
+impl<const M: usize> Neg for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        self.chain(-self.re, -1.0, 0.0)
+    }
+}
+impl<const M: usize> Mul for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        let mut r = Self::constant(self.re * o.re);
+        for i in 0..M {
+            r.g[i] = self.re * o.g[i] + o.re * self.g[i];
+            for j in i..M {
+                r.h[i][j] = self.re * o.h[i][j] + o.re * self.h[i][j] + self.g[i] * o.g[j] + self.g[j] * o.g[i];
+            }
+        }
+        r
+    }
+}
+impl<const M: usize> MulAssign for Dual2<M> {
+    #[inline(always)]
+    fn mul_assign(&mut self, o: Self) {
+        *self = *self * o;
+    }
+}
+impl<const M: usize> Div for Dual2<M> {
+    type Output = Self;
+    /// `c = a / b` from `a = c b`: `c' = (a' - c b') / b`, `c'' = (a'' - c b'' - c' b'^T - b' c'^T) / b`.
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        let inv = 1.0 / o.re;
+        let mut r = Self::constant(self.re * inv);
+        for i in 0..M {
+            r.g[i] = (self.g[i] - r.re * o.g[i]) * inv;
+        }
+        for i in 0..M {
+            for j in i..M {
+                r.h[i][j] = (self.h[i][j] - r.re * o.h[i][j] - r.g[i] * o.g[j] - r.g[j] * o.g[i]) * inv;
+            }
+        }
+        r
+    }
+}
+impl<const M: usize> DivAssign for Dual2<M> {
+    #[inline(always)]
+    fn div_assign(&mut self, o: Self) {
+        *self = *self / o;
+    }
+}
+impl<const M: usize> Add<f64> for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn add(mut self, o: f64) -> Self {
+        self.re += o;
+        self
+    }
+}
+impl<const M: usize> Sub<f64> for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(mut self, o: f64) -> Self {
+        self.re -= o;
+        self
+    }
+}
+impl<const M: usize> Mul<f64> for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: f64) -> Self {
+        self.chain(self.re * o, o, 0.0)
+    }
+}
+impl<const M: usize> Div<f64> for Dual2<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: f64) -> Self {
+        self * (1.0 / o)
+    }
+}
+
+impl<const M: usize> Real for Dual2<M> {
+    #[inline(always)]
+    fn from_f64(v: f64) -> Self {
+        Self::constant(v)
+    }
+    #[inline(always)]
+    fn re(self) -> f64 {
+        self.re
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let s = self.re.sqrt();
+        let d1 = 0.5 / s;
+        self.chain(s, d1, -0.5 * d1 / self.re)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        let (s, c) = self.re.sin_cos();
+        self.chain(s, c, -s)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        let (s, c) = self.re.sin_cos();
+        self.chain(c, -s, -c)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        let e = self.re.exp();
+        self.chain(e, e, e)
+    }
+    #[inline(always)]
+    fn ln(self) -> Self {
+        let inv = 1.0 / self.re;
+        self.chain(self.re.ln(), inv, -inv * inv)
+    }
+    #[inline(always)]
+    fn atan(self) -> Self {
+        let d1 = 1.0 / (1.0 + self.re * self.re);
+        self.chain(self.re.atan(), d1, -2.0 * self.re * d1 * d1)
+    }
+    #[inline(always)]
+    fn powi(self, n: i32) -> Self {
+        match n {
+            0 => Self::constant(1.0),
+            1 => self,
+            2 => self * self,
+            _ => {
+                let nf = n as f64;
+                let p2 = self.re.powi(n - 2);
+                self.chain(p2 * self.re * self.re, nf * p2 * self.re, nf * (nf - 1.0) * p2)
+            }
+        }
+    }
+    #[inline(always)]
+    fn recip(self) -> Self {
+        let inv = 1.0 / self.re;
+        self.chain(inv, -inv * inv, 2.0 * inv * inv * inv)
+    }
+    #[inline(always)]
+    fn squared(self) -> Self {
+        self.chain(self.re * self.re, 2.0 * self.re, 2.0)
+    }
+}
+
+/// A first-order forward dual number over `M` variables: value and gradient.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dual1<const M: usize> {
+    /// Value.
+    pub re: f64,
+    /// Gradient.
+    pub g: [f64; M],
+}
+
+impl<const M: usize> Dual1<M> {
+    /// A constant.
+    #[inline(always)]
+    pub fn constant(re: f64) -> Self {
+        Self { re, g: [0.0; M] }
+    }
+    /// The independent variable number `i` at value `re`.
+    #[inline(always)]
+    pub fn variable(re: f64, i: usize) -> Self {
+        let mut d = Self::constant(re);
+        d.g[i] = 1.0;
+        d
+    }
+    #[inline(always)]
+    fn chain(&self, f0: f64, f1: f64) -> Self {
+        let mut r = Self::constant(f0);
+        for i in 0..M {
+            r.g[i] = f1 * self.g[i];
+        }
+        r
+    }
+}
+
+impl<const M: usize> num_traits::Zero for Dual1<M> {
+    fn zero() -> Self {
+        Self::constant(0.0)
+    }
+    fn is_zero(&self) -> bool {
+        *self == Self::zero()
+    }
+}
+impl<const M: usize> num_traits::One for Dual1<M> {
+    fn one() -> Self {
+        Self::constant(1.0)
+    }
+}
+impl<const M: usize> Add for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn add(mut self, o: Self) -> Self {
+        self += o;
+        self
+    }
+}
+impl<const M: usize> AddAssign for Dual1<M> {
+    #[inline(always)]
+    fn add_assign(&mut self, o: Self) {
+        self.re += o.re;
+        for i in 0..M {
+            self.g[i] += o.g[i];
+        }
+    }
+}
+impl<const M: usize> Sub for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(mut self, o: Self) -> Self {
+        self -= o;
+        self
+    }
+}
+impl<const M: usize> SubAssign for Dual1<M> {
+    #[inline(always)]
+    fn sub_assign(&mut self, o: Self) {
+        self.re -= o.re;
+        for i in 0..M {
+            self.g[i] -= o.g[i];
+        }
+    }
+}
+impl<const M: usize> Neg for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        self.chain(-self.re, -1.0)
+    }
+}
+impl<const M: usize> Mul for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: Self) -> Self {
+        let mut r = Self::constant(self.re * o.re);
+        for i in 0..M {
+            r.g[i] = self.re * o.g[i] + o.re * self.g[i];
+        }
+        r
+    }
+}
+impl<const M: usize> MulAssign for Dual1<M> {
+    #[inline(always)]
+    fn mul_assign(&mut self, o: Self) {
+        *self = *self * o;
+    }
+}
+impl<const M: usize> Div for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: Self) -> Self {
+        let inv = 1.0 / o.re;
+        let mut r = Self::constant(self.re * inv);
+        for i in 0..M {
+            r.g[i] = (self.g[i] - r.re * o.g[i]) * inv;
+        }
+        r
+    }
+}
+impl<const M: usize> DivAssign for Dual1<M> {
+    #[inline(always)]
+    fn div_assign(&mut self, o: Self) {
+        *self = *self / o;
+    }
+}
+impl<const M: usize> Add<f64> for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn add(mut self, o: f64) -> Self {
+        self.re += o;
+        self
+    }
+}
+impl<const M: usize> Sub<f64> for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn sub(mut self, o: f64) -> Self {
+        self.re -= o;
+        self
+    }
+}
+impl<const M: usize> Mul<f64> for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn mul(self, o: f64) -> Self {
+        self.chain(self.re * o, o)
+    }
+}
+impl<const M: usize> Div<f64> for Dual1<M> {
+    type Output = Self;
+    #[inline(always)]
+    fn div(self, o: f64) -> Self {
+        self * (1.0 / o)
+    }
+}
+impl<const M: usize> Real for Dual1<M> {
+    #[inline(always)]
+    fn from_f64(v: f64) -> Self {
+        Self::constant(v)
+    }
+    #[inline(always)]
+    fn re(self) -> f64 {
+        self.re
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        let s = self.re.sqrt();
+        self.chain(s, 0.5 / s)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        let (s, c) = self.re.sin_cos();
+        self.chain(s, c)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        let (s, c) = self.re.sin_cos();
+        self.chain(c, -s)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        let e = self.re.exp();
+        self.chain(e, e)
+    }
+    #[inline(always)]
+    fn ln(self) -> Self {
+        self.chain(self.re.ln(), 1.0 / self.re)
+    }
+    #[inline(always)]
+    fn atan(self) -> Self {
+        self.chain(self.re.atan(), 1.0 / (1.0 + self.re * self.re))
+    }
+    #[inline(always)]
+    fn powi(self, n: i32) -> Self {
+        match n {
+            0 => Self::constant(1.0),
+            1 => self,
+            _ => self.chain(self.re.powi(n), n as f64 * self.re.powi(n - 1)),
+        }
+    }
+}
+
+/// Value, gradient and Hessian of `stencil` at `x` by second-order dual numbers.
+///
+/// `R` must be `N - 3`; it is the number of relative coordinates used for
+/// translation-invariant stencils (the full `N` are used otherwise).
+#[inline]
+pub fn derivs<S: Stencil<N>, const N: usize, const R: usize>(
+    stencil: &S,
+    x: &SVector<f64, N>,
+    rest: &S::Rest,
+) -> Derivs<N> {
+    const { assert!(R + 3 == N, "R must equal N - 3") };
+    if S::TRANSLATION_INVARIANT {
+        // Node 0 at the origin (a constant), the others relative to it (the variables).
+        let xd: SVector<Dual2<R>, N> =
+            SVector::from_fn(|i, _| if i < 3 { Dual2::constant(0.0) } else { Dual2::variable(x[i] - x[i % 3], i - 3) });
+        let e = stencil.energy(&xd, rest);
+        expand_relative(e.re, &e.g, &e.hessian())
+    } else {
+        let xd: SVector<Dual2<N>, N> = SVector::from_fn(|i, _| Dual2::variable(x[i], i));
+        let e = stencil.energy(&xd, rest);
+        Derivs { value: e.re, grad: SVector::from(e.g), hess: e.hessian() }
+    }
+}
+
+/// Value and gradient of `stencil` at `x` by first-order dual numbers.
+#[inline]
+pub fn gradient<S: Stencil<N>, const N: usize, const R: usize>(
+    stencil: &S,
+    x: &SVector<f64, N>,
+    rest: &S::Rest,
+) -> (f64, SVector<f64, N>) {
+    const { assert!(R + 3 == N, "R must equal N - 3") };
+    if S::TRANSLATION_INVARIANT {
+        let xd: SVector<Dual1<R>, N> =
+            SVector::from_fn(|i, _| if i < 3 { Dual1::constant(0.0) } else { Dual1::variable(x[i] - x[i % 3], i - 3) });
+        let e = stencil.energy(&xd, rest);
+        let mut g = SVector::<f64, N>::zeros();
+        for i in 0..R {
+            g[i + 3] = e.g[i];
+            g[i % 3] -= e.g[i];
+        }
+        (e.re, g)
+    } else {
+        let xd: SVector<Dual1<N>, N> = SVector::from_fn(|i, _| Dual1::variable(x[i], i));
+        let e = stencil.energy(&xd, rest);
+        (e.re, SVector::from(e.g))
+    }
+}
+
+/// Map derivatives with respect to the relative coordinates `y_a = x_a - x_0` back to all
+/// coordinates: `g_0 = -sum_a g_a`, `H_ab` unchanged, `H_0b = -sum_a H_ab`, `H_00 = sum H_ab`.
+#[inline(always)]
+fn expand_relative<const N: usize, const R: usize>(value: f64, g: &[f64; R], h: &SMatrix<f64, R, R>) -> Derivs<N> {
+    let mut out = Derivs::<N>::zeros();
+    out.value = value;
+    for i in 0..R {
+        out.grad[i + 3] = g[i];
+        out.grad[i % 3] -= g[i];
+    }
+    // Column sums per coordinate: s[c][j] = sum over nodes a of H[(3a + c), j].
+    let mut colsum = [[0.0; R]; 3];
+    for i in 0..R {
+        for j in 0..R {
+            colsum[i % 3][j] += h[(i, j)];
+        }
+    }
+    for i in 0..R {
+        for j in 0..R {
+            out.hess[(i + 3, j + 3)] = h[(i, j)];
+        }
+    }
+    for c in 0..3 {
+        for j in 0..R {
+            out.hess[(c, j + 3)] = -colsum[c][j];
+            out.hess[(j + 3, c)] = -colsum[c][j];
+        }
+        for d in 0..3 {
+            let mut s = 0.0;
+            for j in (d..R).step_by(3) {
+                s += colsum[c][j];
+            }
+            out.hess[(c, d)] = s;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dual2_product_quotient_and_sqrt_match_closed_forms() {
+        // f(a, b) = sqrt(a) * b / (a + b) at (2, 3).
+        let a = Dual2::<2>::variable(2.0, 0);
+        let b = Dual2::<2>::variable(3.0, 1);
+        let f = a.sqrt() * b / (a + b);
+        let (av, bv) = (2.0f64, 3.0f64);
+        let fv = av.sqrt() * bv / (av + bv);
+        assert!((f.re - fv).abs() < 1e-15);
+        // Central differences for the reference.
+        let ff = |a: f64, b: f64| a.sqrt() * b / (a + b);
+        let h = 1e-5;
+        let fa = (ff(av + h, bv) - ff(av - h, bv)) / (2.0 * h);
+        let faa = (ff(av + h, bv) - 2.0 * fv + ff(av - h, bv)) / (h * h);
+        let fab = (ff(av + h, bv + h) - ff(av + h, bv - h) - ff(av - h, bv + h) + ff(av - h, bv - h)) / (4.0 * h * h);
+        assert!((f.g[0] - fa).abs() < 1e-9);
+        assert!((f.h[0][0] - faa).abs() < 1e-5);
+        assert!((f.h[0][1] - fab).abs() < 1e-5);
+    }
+
+    #[test]
+    fn robust_atan2_has_finite_derivatives_at_zero_x() {
+        let y = Dual2::<2>::variable(1.0, 0);
+        let x = Dual2::<2>::variable(0.0, 1);
+        let t = y.atan2(x);
+        assert!((t.re - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        // d/dy atan2 = x / r^2 = 0, d/dx = -y / r^2 = -1.
+        assert!(t.g[0].abs() < 1e-15 && (t.g[1] + 1.0).abs() < 1e-15);
+        // d2/dx dy = (y^2 - x^2) / r^4 = 1, d2/dx2 = 2xy / r^4 = 0.
+        assert!((t.h[0][1] - 1.0).abs() < 1e-15 && t.h[1][1].abs() < 1e-15);
+    }
+}

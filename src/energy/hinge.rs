@@ -1,0 +1,135 @@
+//! Hinge bending: `E_b = 1/2 k_b (theta - theta_bar)^2`, `k_b = 2/sqrt(3) Y h^3 / 12`.
+//!
+//! Stencil (N = 12): `x0, x1` the shared edge, `x2` the opposite node of the first triangle,
+//! `x3` that of the second. `e0 = x1 - x0`, `e1 = x2 - x0`, `e2 = x3 - x0`,
+//! `n0 = e0 x e1`, `n1 = e2 x e0`; `theta` is the signed angle from `n0` to `n1` about `e0`,
+//! `theta = atan2((n0 x n1) . e0 / |e0|, n0 . n1)` in (-pi, pi] rad, 0 for a flat,
+//! consistently oriented pair. `theta_bar` (rad) is the rest angle: 0 for a plate, the rest
+//! mesh's angle for a shell.
+//!
+//! The energy uses `delta = theta - theta_bar` wrapped into (-pi, pi], so it is continuous
+//! when a hinge folds through `theta = pi` (its gradient flips there: a fold that far has
+//! the two triangles on top of each other, and no physical scene should reach it).
+
+use super::{Derivs, Stencil};
+use crate::real::{Real, node, norm};
+use nalgebra::SVector;
+use std::f64::consts::PI;
+
+/// The bending energy of one hinge.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Hinge;
+
+/// Rest data of one hinge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HingeRest {
+    /// Rest dihedral angle `theta_bar` (rad), in (-pi, pi].
+    pub angle: f64,
+    /// Stiffness `k_b` (J = N m).
+    pub stiffness: f64,
+}
+
+impl HingeRest {
+    /// The course's stiffness `k_b = 2/sqrt(3) Y h^3 / 12` for Young's modulus `Y` (Pa) and
+    /// thickness `h` (m), with rest angle `angle` (rad).
+    pub fn course(angle: f64, youngs_modulus: f64, thickness: f64) -> Self {
+        Self { angle, stiffness: 2.0 / 3f64.sqrt() * youngs_modulus * thickness.powi(3) / 12.0 }
+    }
+}
+
+/// The signed dihedral angle (rad) of a hinge stencil, generic over the scalar.
+#[inline(always)]
+pub fn dihedral_angle<T: Real>(x: &SVector<T, 12>) -> T {
+    let x0 = node(x, 0);
+    let e0 = node(x, 1) - x0;
+    let e1 = node(x, 2) - x0;
+    let e2 = node(x, 3) - x0;
+    let n0 = e0.cross(&e1);
+    let n1 = e2.cross(&e0);
+    let sin_part = n0.cross(&n1).dot(&e0);
+    let cos_part = n0.dot(&n1) * norm(&e0);
+    sin_part.atan2(cos_part)
+}
+
+/// `a` wrapped into (-pi, pi] by adding a multiple of 2 pi (derivatives unchanged).
+#[inline(always)]
+pub fn wrap_angle<T: Real>(a: T) -> T {
+    let v = a.re();
+    if v > PI {
+        a - 2.0 * PI
+    } else if v <= -PI {
+        a + 2.0 * PI
+    } else {
+        a
+    }
+}
+
+impl Stencil<12> for Hinge {
+    type Rest = HingeRest;
+    const TRANSLATION_INVARIANT: bool = true;
+
+    fn name(&self) -> &'static str {
+        "bend"
+    }
+
+    #[inline(always)]
+    fn energy<T: Real>(&self, x: &SVector<T, 12>, rest: &HingeRest) -> T {
+        let delta = wrap_angle(dihedral_angle(x) - rest.angle);
+        delta * delta * (0.5 * rest.stiffness)
+    }
+
+    fn analytic(&self, x: &SVector<f64, 12>, rest: &HingeRest) -> Option<Derivs<12>> {
+        Some(super::hinge_analytic::derivs(x, rest))
+    }
+
+    fn has_analytic(&self) -> bool {
+        true
+    }
+}
+
+/// The bending term of a mesh: one stencil per hinge, rest angles `theta_bar` measured on
+/// the mesh's current positions (0 for a flat mesh: a plate; the rest curvature of a
+/// shell), `k_b` from Young's modulus `youngs_modulus` (Pa) and `thickness` (m).
+pub fn term(
+    mesh: &crate::mesh::TriMesh,
+    topology: &crate::mesh::Topology,
+    youngs_modulus: f64,
+    thickness: f64,
+) -> Result<super::HingeTerm<Hinge>, super::EnergyError> {
+    super::check_material(youngs_modulus, thickness)?;
+    let q = mesh.dofs();
+    let stencils: Vec<[usize; 4]> = topology.hinges.iter().map(|h| h.nodes).collect();
+    let rest = stencils
+        .iter()
+        .map(|s| {
+            let x = SVector::<f64, 12>::from_fn(|i, _| q[3 * s[i / 3] + i % 3]);
+            HingeRest::course(dihedral_angle(&x), youngs_modulus, thickness)
+        })
+        .collect();
+    super::HingeTerm::new(Hinge, &stencils, rest, mesh.n_nodes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stencil(z3: f64) -> SVector<f64, 12> {
+        SVector::from([0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.005, 0.01, 0.0, 0.005, -0.01, z3])
+    }
+
+    #[test]
+    fn sign_convention_of_the_course_example() {
+        // Raising x3 by 1 mm: theta = -atan(0.1) = -0.0996687 rad; lowering it: +0.0996687.
+        assert!((dihedral_angle(&stencil(0.001)) + 0.1f64.atan()).abs() < 1e-15);
+        assert!((dihedral_angle(&stencil(-0.001)) - 0.1f64.atan()).abs() < 1e-15);
+        assert!((0.1f64.atan() - 0.099_668_652_491_162).abs() < 1e-12);
+        assert_eq!(dihedral_angle(&stencil(0.0)), 0.0);
+    }
+
+    #[test]
+    fn course_bending_stiffness() {
+        // Y = 1e7 Pa, h = 1e-3 m: k_b = 2/sqrt(3) * 1e7 * 1e-9 / 12 = 9.6225045e-4 J.
+        let r = HingeRest::course(0.0, 1e7, 1e-3);
+        assert!((r.stiffness - 9.622_504_486_493_763e-4).abs() < 1e-16);
+    }
+}

@@ -1,0 +1,185 @@
+//! Energies: the extension point of lamina.
+//!
+//! An energy term is a [`Stencil`]: one generic `energy` function over the coordinates of a
+//! small group of nodes (an edge: 2 nodes, N = 6; a triangle: N = 9; a hinge: N = 12) and
+//! its rest data. Its gradient and Hessian come from dual numbers ([`ad`]), or from a
+//! hand-derived kernel ([`Stencil::analytic`]) where one exists, or from finite differences
+//! ([`fd`], a slow reference). [`StencilTerm`] binds a stencil to its node lists and rest data
+//! and is what the assembler and the stepper see, through the object-safe [`ElasticTerm`].
+//!
+//! Local index order: DOF `3a + c` of a stencil is coordinate `c` (x, y, z) of its node `a`,
+//! in the order of the node list (for a hinge: x0, x1 on the shared edge, x2 on the first
+//! triangle, x3 on the second).
+
+pub mod ad;
+pub mod fd;
+pub mod hinge;
+mod hinge_analytic;
+pub mod numdual;
+pub mod stretch;
+mod term;
+
+pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, SKIP, StencilTerm, TriangleTerm};
+
+use crate::real::Real;
+use nalgebra::{SMatrix, SVector};
+use std::fmt;
+
+/// Value, gradient and Hessian of one stencil's energy (J, J/m, J/m^2), local DOF order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Derivs<const N: usize> {
+    /// Energy (J).
+    pub value: f64,
+    /// Gradient dE/dx (N = J/m).
+    pub grad: SVector<f64, N>,
+    /// Hessian d2E/dx2 (N/m), symmetric.
+    pub hess: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize> Derivs<N> {
+    /// All zero.
+    pub fn zeros() -> Self {
+        Self { value: 0.0, grad: SVector::zeros(), hess: SMatrix::zeros() }
+    }
+}
+
+/// One stencil of an energy over N = 3 x (nodes) coordinates.
+///
+/// Write [`Stencil::energy`] once, generic over [`Real`]; lamina differentiates it. Set
+/// [`Stencil::TRANSLATION_INVARIANT`] when the energy depends only on differences of node
+/// positions (every internal elastic energy does): the AD backend then differentiates with
+/// respect to N - 3 relative coordinates only, which is markedly cheaper.
+pub trait Stencil<const N: usize>: Send + Sync + 'static {
+    /// Per-stencil rest data: rest length, rest angle, stiffness, ...
+    type Rest: Copy + Send + Sync + fmt::Debug + 'static;
+
+    /// True if `energy(x + t) == energy(x)` for every translation `t` of all nodes.
+    const TRANSLATION_INVARIANT: bool = false;
+
+    /// Short name of the term ("stretch", "bend", ...), used in outputs.
+    fn name(&self) -> &'static str;
+
+    /// The energy (J) of one stencil at coordinates `x` (m), local DOF order.
+    fn energy<T: Real>(&self, x: &SVector<T, N>, rest: &Self::Rest) -> T;
+
+    /// Hand-derived value, gradient and Hessian, where one exists (the `analytic` backend).
+    fn analytic(&self, _x: &SVector<f64, N>, _rest: &Self::Rest) -> Option<Derivs<N>> {
+        None
+    }
+
+    /// Whether [`Stencil::analytic`] is implemented (so that the backend can be checked
+    /// when it is chosen rather than at the first evaluation).
+    fn has_analytic(&self) -> bool {
+        false
+    }
+}
+
+/// How a term's gradient and Hessian are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    /// Second-order dual numbers on the generic energy (lamina's own dual type, [`ad`]).
+    #[default]
+    Ad,
+    /// The stencil's hand-derived kernel ([`Stencil::analytic`]).
+    Analytic,
+    /// Hyper-dual numbers from num-dual, one Hessian entry per evaluation (slow reference).
+    NumDual,
+    /// Central finite differences of the energy (slow, inaccurate reference).
+    Fd,
+}
+
+impl fmt::Display for Backend {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Backend::Ad => "ad",
+            Backend::Analytic => "analytic",
+            Backend::NumDual => "num_dual",
+            Backend::Fd => "fd",
+        })
+    }
+}
+
+/// Which Hessian a term delivers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HessianMode {
+    /// The exact Hessian.
+    #[default]
+    Exact,
+    /// The Hessian projected onto its positive semi-definite part per stencil (eigenvalues
+    /// clamped at 0): robust far from equilibrium, no longer quadratic convergence.
+    ProjectPsd,
+}
+
+/// Errors of energy set-up.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum EnergyError {
+    /// The analytic backend was asked for a term that has no hand-derived kernel.
+    #[error("term '{term}' has no analytic kernel; use backend = \"ad\"")]
+    NoAnalytic {
+        /// The term's name.
+        term: String,
+    },
+    /// A stencil refers to a node that does not exist.
+    #[error("term '{term}': stencil {stencil} refers to node {node}, but there are only {n_nodes} nodes")]
+    NodeOutOfRange {
+        /// The term's name.
+        term: String,
+        /// Stencil index (0-based).
+        stencil: usize,
+        /// The offending node index (0-based).
+        node: usize,
+        /// Number of nodes.
+        n_nodes: usize,
+    },
+    /// Rest data and stencil lists differ in length.
+    #[error("term '{term}': {stencils} stencils but {rest} rest entries")]
+    RestLength {
+        /// The term's name.
+        term: String,
+        /// Number of stencils.
+        stencils: usize,
+        /// Number of rest entries.
+        rest: usize,
+    },
+    /// A material or rest value is not physical.
+    #[error("{what} = {value} is invalid: expected {expected}")]
+    InvalidParameter {
+        /// Which parameter.
+        what: String,
+        /// Its value.
+        value: f64,
+        /// What was expected.
+        expected: String,
+    },
+}
+
+/// Gradient and Hessian of a stencil by the chosen backend.
+pub fn derivs<S: Stencil<N>, const N: usize, const R: usize>(
+    stencil: &S,
+    x: &SVector<f64, N>,
+    rest: &S::Rest,
+    backend: Backend,
+) -> Derivs<N> {
+    match backend {
+        Backend::Ad => ad::derivs::<S, N, R>(stencil, x, rest),
+        Backend::Analytic => stencil.analytic(x, rest).unwrap_or_else(|| ad::derivs::<S, N, R>(stencil, x, rest)),
+        Backend::NumDual => numdual::derivs(stencil, x, rest),
+        Backend::Fd => fd::derivs(stencil, x, rest, fd::default_step(x)),
+    }
+}
+
+/// Check Young's modulus (Pa) and thickness (m): both finite and positive.
+pub fn check_material(youngs_modulus: f64, thickness: f64) -> Result<(), EnergyError> {
+    for (what, v) in [("youngs_modulus (Pa)", youngs_modulus), ("thickness (m)", thickness)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(EnergyError::InvalidParameter {
+                what: what.into(),
+                value: v,
+                expected: "a finite value > 0".into(),
+            });
+        }
+    }
+    Ok(())
+}

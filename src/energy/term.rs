@@ -1,0 +1,224 @@
+//! A stencil bound to its node lists and rest data: the object the assembler sees.
+
+use super::{Backend, Derivs, EnergyError, Stencil, derivs};
+use nalgebra::SVector;
+
+/// Marker for "this local entry is not stored" in a scatter map.
+pub const SKIP: u32 = u32::MAX;
+
+/// A term of the total energy, object-safe so the stepper never names a concrete energy.
+///
+/// Index conventions: `q` is the global DOF vector (3 per node, DOF `3i + c` is coordinate
+/// `c` of node `i`, m). A scatter map holds, for stencil `k`, `N * N` entries in row-major
+/// local order `(a, b) -> k * N * N + a * N + b`, each the index into the sparse Hessian's
+/// value array that local entry adds to, or [`SKIP`].
+pub trait ElasticTerm: Send + Sync {
+    /// Short name ("stretch", "bend", ...).
+    fn name(&self) -> &str;
+    /// The derivative backend in use.
+    fn backend(&self) -> Backend;
+    /// Choose the derivative backend; `Analytic` fails for terms without a kernel.
+    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError>;
+    /// Number of stencils.
+    fn len(&self) -> usize;
+    /// True if the term has no stencil.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Nodes per stencil (2 for an edge, 4 for a hinge, ...).
+    fn nodes_per_stencil(&self) -> usize;
+    /// The node indices (0-based) of stencil `k`.
+    fn stencil_nodes(&self, k: usize) -> &[usize];
+    /// Energy (J) of stencil `k` at `q`.
+    fn stencil_energy(&self, q: &[f64], k: usize) -> f64;
+    /// Total energy (J) of the term at `q`.
+    fn energy(&self, q: &[f64]) -> f64 {
+        (0..self.len()).map(|k| self.stencil_energy(q, k)).sum()
+    }
+    /// Add the gradient (N) into `grad` (length 3 x nodes); return the energy (J), or the
+    /// first stencil whose gradient is not finite.
+    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize>;
+    /// Add gradient into `grad` and Hessian into `hess_values` through `scatter` (see the
+    /// trait docs); return the energy (J), or the first stencil whose derivatives are not
+    /// finite.
+    fn add_derivatives(
+        &self,
+        q: &[f64],
+        grad: &mut [f64],
+        hess_values: &mut [f64],
+        scatter: &[u32],
+    ) -> Result<f64, usize>;
+}
+
+/// A [`Stencil`] with `N` coordinates (`R = N - 3`, see [`super::ad::derivs`]) applied to a
+/// list of node tuples with per-stencil rest data.
+pub struct StencilTerm<S: Stencil<N>, const N: usize, const R: usize> {
+    stencil: S,
+    nodes: Vec<usize>,
+    rest: Vec<S::Rest>,
+    backend: Backend,
+    name: String,
+}
+
+/// A two-node term (edges).
+pub type EdgeTerm<S> = StencilTerm<S, 6, 3>;
+/// A three-node term (triangles).
+pub type TriangleTerm<S> = StencilTerm<S, 9, 6>;
+/// A four-node term (hinges).
+pub type HingeTerm<S> = StencilTerm<S, 12, 9>;
+/// A one-node term (anchors, per-node potentials; not translation invariant).
+pub type NodeTerm<S> = StencilTerm<S, 3, 0>;
+
+impl<S: Stencil<N>, const N: usize, const R: usize> StencilTerm<S, N, R> {
+    /// A term over `stencils` (each the `N / 3` node indices, 0-based) with `rest[k]` the rest
+    /// data of stencil `k`. `n_nodes` is the mesh's node count, for validation.
+    pub fn new<A: AsRef<[usize]>>(
+        stencil: S,
+        stencils: &[A],
+        rest: Vec<S::Rest>,
+        n_nodes: usize,
+    ) -> Result<Self, EnergyError> {
+        let k = N / 3;
+        let mut flat = Vec::with_capacity(stencils.len() * k);
+        for (i, s) in stencils.iter().enumerate() {
+            let s = s.as_ref();
+            if s.len() != k {
+                return Err(EnergyError::InvalidParameter {
+                    what: format!("term '{}': stencil {i} node count", stencil.name()),
+                    value: s.len() as f64,
+                    expected: format!("{k} nodes"),
+                });
+            }
+            flat.extend_from_slice(s);
+        }
+        Self::from_flat(stencil, flat, rest, n_nodes)
+    }
+
+    /// As [`StencilTerm::new`] with the node lists concatenated (`N / 3` per stencil).
+    pub fn from_flat(stencil: S, nodes: Vec<usize>, rest: Vec<S::Rest>, n_nodes: usize) -> Result<Self, EnergyError> {
+        let k = N / 3;
+        let name = stencil.name().to_string();
+        if nodes.len() != rest.len() * k {
+            return Err(EnergyError::RestLength { term: name, stencils: nodes.len() / k.max(1), rest: rest.len() });
+        }
+        if let Some(pos) = nodes.iter().position(|&n| n >= n_nodes) {
+            return Err(EnergyError::NodeOutOfRange { term: name, stencil: pos / k, node: nodes[pos], n_nodes });
+        }
+        Ok(Self { stencil, nodes, rest, backend: Backend::Ad, name })
+    }
+
+    /// Rename the term (outputs use the name).
+    pub fn with_name(mut self, name: impl Into<String>) -> Self {
+        self.name = name.into();
+        self
+    }
+
+    /// The stencil.
+    pub fn stencil(&self) -> &S {
+        &self.stencil
+    }
+
+    /// Rest data of every stencil.
+    pub fn rest(&self) -> &[S::Rest] {
+        &self.rest
+    }
+
+    /// Local coordinates of stencil `k`.
+    #[inline(always)]
+    pub fn gather(&self, q: &[f64], k: usize) -> SVector<f64, N> {
+        let nodes = &self.nodes[k * (N / 3)..(k + 1) * (N / 3)];
+        SVector::from_fn(|i, _| q[3 * nodes[i / 3] + i % 3])
+    }
+
+    /// Derivatives of stencil `k` at `q` with the term's backend.
+    #[inline(always)]
+    pub fn local(&self, q: &[f64], k: usize) -> Derivs<N> {
+        derivs::<S, N, R>(&self.stencil, &self.gather(q, k), &self.rest[k], self.backend)
+    }
+
+    #[inline(always)]
+    fn scatter_gradient(&self, k: usize, g: &SVector<f64, N>, grad: &mut [f64]) {
+        let nodes = &self.nodes[k * (N / 3)..(k + 1) * (N / 3)];
+        for i in 0..N {
+            grad[3 * nodes[i / 3] + i % 3] += g[i];
+        }
+    }
+}
+
+impl<S: Stencil<N>, const N: usize, const R: usize> ElasticTerm for StencilTerm<S, N, R> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn backend(&self) -> Backend {
+        self.backend
+    }
+    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError> {
+        if backend == Backend::Analytic && !self.stencil.has_analytic() {
+            return Err(EnergyError::NoAnalytic { term: self.name.clone() });
+        }
+        self.backend = backend;
+        Ok(())
+    }
+    fn len(&self) -> usize {
+        self.rest.len()
+    }
+    fn nodes_per_stencil(&self) -> usize {
+        N / 3
+    }
+    fn stencil_nodes(&self, k: usize) -> &[usize] {
+        &self.nodes[k * (N / 3)..(k + 1) * (N / 3)]
+    }
+    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
+        self.stencil.energy(&self.gather(q, k), &self.rest[k])
+    }
+    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
+        let mut total = 0.0;
+        for k in 0..self.len() {
+            let x = self.gather(q, k);
+            let (e, g) = match self.backend {
+                Backend::Analytic => match self.stencil.analytic(&x, &self.rest[k]) {
+                    Some(d) => (d.value, d.grad),
+                    None => super::ad::gradient::<S, N, R>(&self.stencil, &x, &self.rest[k]),
+                },
+                Backend::Fd => {
+                    let h = super::fd::default_step(&x);
+                    (self.stencil.energy(&x, &self.rest[k]), super::fd::gradient(&self.stencil, &x, &self.rest[k], h))
+                }
+                _ => super::ad::gradient::<S, N, R>(&self.stencil, &x, &self.rest[k]),
+            };
+            if !(e.is_finite() && g.sum().is_finite()) {
+                return Err(k);
+            }
+            total += e;
+            self.scatter_gradient(k, &g, grad);
+        }
+        Ok(total)
+    }
+    fn add_derivatives(
+        &self,
+        q: &[f64],
+        grad: &mut [f64],
+        hess_values: &mut [f64],
+        scatter: &[u32],
+    ) -> Result<f64, usize> {
+        let mut total = 0.0;
+        for k in 0..self.len() {
+            let d = self.local(q, k);
+            if !(d.value.is_finite() && d.grad.sum().is_finite() && d.hess.sum().is_finite()) {
+                return Err(k);
+            }
+            total += d.value;
+            self.scatter_gradient(k, &d.grad, grad);
+            let map = &scatter[k * N * N..(k + 1) * N * N];
+            for a in 0..N {
+                for b in 0..N {
+                    let slot = map[a * N + b];
+                    if slot != SKIP {
+                        hess_values[slot as usize] += d.hess[(a, b)];
+                    }
+                }
+            }
+        }
+        Ok(total)
+    }
+}
