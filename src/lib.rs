@@ -52,6 +52,7 @@
 
 pub mod assembly;
 pub mod energy;
+pub mod io;
 pub mod mesh;
 pub mod real;
 
