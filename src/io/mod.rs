@@ -9,6 +9,11 @@
 //! the 1-based line number, the offending text and what was expected.
 
 pub mod mesh_files;
+pub mod plot;
+pub mod raster;
+pub mod render;
+pub mod table;
+pub mod vtu;
 
 pub use mesh_files::{MeshFormat, parse_dismech, parse_obj, read_mesh};
 

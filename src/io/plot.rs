@@ -1,0 +1,191 @@
+//! `plot.png`: line plots (tracked displacement vs time) drawn with [`super::raster`].
+
+use super::raster::{Canvas, Rgb};
+
+/// One line of a plot.
+#[derive(Clone, Debug)]
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// Points `(x, y)` in plot units; non-finite points are skipped.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Colours for successive series (Tableau 10).
+pub const PALETTE: [Rgb; 10] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [127, 127, 127],
+    [188, 189, 34],
+    [23, 190, 207],
+];
+
+/// A length scale for axis labels: values of magnitude up to `max_abs` (m) are shown as
+/// `value * factor` in `unit` (m, mm or um).
+pub fn length_unit(max_abs: f64) -> (f64, &'static str) {
+    if !(max_abs.is_finite()) || max_abs >= 1.0 {
+        (1.0, "m")
+    } else if max_abs >= 1e-3 {
+        (1e3, "mm")
+    } else {
+        (1e6, "um")
+    }
+}
+
+/// Tick positions between `lo` and `hi`: multiples of 1, 2 or 5 x 10^k, about `target` of them.
+pub fn nice_ticks(lo: f64, hi: f64, target: usize) -> (Vec<f64>, f64) {
+    let span = hi - lo;
+    let raw = span / target.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    let f = raw / mag;
+    let step = mag
+        * if f < 1.5 {
+            1.0
+        } else if f < 3.0 {
+            2.0
+        } else if f < 7.0 {
+            5.0
+        } else {
+            10.0
+        };
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    let ticks = (first..=last).map(|k| k as f64 * step).collect();
+    (ticks, step)
+}
+
+fn tick_label(v: f64, step: f64) -> String {
+    let big = v.abs().max(step);
+    if big >= 1e5 || step < 1e-4 {
+        return format!("{v:.1e}");
+    }
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') { "0".into() } else { s }
+}
+
+/// Draw a line plot of `series` with axis labels and a title, on a 1200 x 720 canvas.
+pub fn line_plot(series: &[Series], title: &str, x_label: &str, y_label: &str) -> Canvas {
+    let (w, h) = (1200usize, 720usize);
+    let white = [255; 3];
+    let black = [0; 3];
+    let grey = [225; 3];
+    let mut c = Canvas::new(w, h, white);
+    let (left, right, top, bottom) = (180.0, 30.0, 60.0, 90.0);
+    let (pw, ph) = (w as f64 - left - right, h as f64 - top - bottom);
+    let finite = || series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in finite() {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if x1 - x0 <= 1e-300 * x0.abs().max(1.0) {
+        x0 -= 0.5;
+        x1 += 0.5;
+    }
+    let pad = (y1 - y0) * 0.05;
+    if pad <= 1e-300 * y0.abs().max(1e-300) {
+        let d = if y0 == 0.0 { 1.0 } else { 0.1 * y0.abs() };
+        y0 -= d;
+        y1 += d;
+    } else {
+        y0 -= pad;
+        y1 += pad;
+    }
+    let sx = |x: f64| left + (x - x0) / (x1 - x0) * pw;
+    let sy = |y: f64| top + (y1 - y) / (y1 - y0) * ph;
+    let (xt, xs) = nice_ticks(x0, x1, 8);
+    let (yt, ys) = nice_ticks(y0, y1, 7);
+    for &t in &xt {
+        let px = sx(t);
+        c.line(px, top, px, top + ph, 1.0, grey);
+        let lab = tick_label(t, xs);
+        let lw = Canvas::text_width(&lab, 2) as f64;
+        c.line(px, top + ph, px, top + ph + 8.0, 1.5, black);
+        c.text((px - lw / 2.0) as i64, (top + ph + 14.0) as i64, &lab, 2, black);
+    }
+    for &t in &yt {
+        let py = sy(t);
+        c.line(left, py, left + pw, py, 1.0, grey);
+        let lab = tick_label(t, ys);
+        let lw = Canvas::text_width(&lab, 2) as f64;
+        c.line(left - 8.0, py, left, py, 1.5, black);
+        c.text((left - 14.0 - lw) as i64, (py - 8.0) as i64, &lab, 2, black);
+    }
+    if y0 < 0.0 && y1 > 0.0 {
+        c.line(left, sy(0.0), left + pw, sy(0.0), 1.0, [160; 3]);
+    }
+    for (k, s) in series.iter().enumerate() {
+        let col = PALETTE[k % PALETTE.len()];
+        let pts: Vec<(f64, f64)> = s.points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()).copied().collect();
+        for p in pts.windows(2) {
+            c.line(sx(p[0].0), sy(p[0].1), sx(p[1].0), sy(p[1].1), 2.5, col);
+        }
+        if pts.len() == 1 {
+            let (px, py) = (sx(pts[0].0), sy(pts[0].1));
+            c.rect(px as i64 - 3, py as i64 - 3, px as i64 + 4, py as i64 + 4, col);
+        }
+    }
+    // Frame.
+    c.line(left, top, left + pw, top, 1.5, black);
+    c.line(left, top + ph, left + pw, top + ph, 1.5, black);
+    c.line(left, top, left, top + ph, 1.5, black);
+    c.line(left + pw, top, left + pw, top + ph, 1.5, black);
+    // Legend (top right, inside the frame).
+    let shown: Vec<_> = series.iter().enumerate().take(12).collect();
+    if !shown.is_empty() {
+        let lw = shown.iter().map(|(_, s)| Canvas::text_width(&s.label, 2)).max().unwrap_or(0) as i64 + 60;
+        let lx = (left + pw) as i64 - lw - 12;
+        let ly = top as i64 + 12;
+        let lh = 24 * shown.len() as i64 + 8;
+        c.rect(lx, ly, lx + lw, ly + lh, white);
+        for (row, (k, s)) in shown.iter().enumerate() {
+            let y = ly + 8 + 24 * row as i64;
+            let col = PALETTE[k % PALETTE.len()];
+            c.line((lx + 8) as f64, (y + 8) as f64, (lx + 40) as f64, (y + 8) as f64, 3.0, col);
+            c.text(lx + 48, y, &s.label, 2, black);
+        }
+    }
+    let tw = Canvas::text_width(title, 2) as f64;
+    c.text(((w as f64 - tw) / 2.0) as i64, 20, title, 2, black);
+    let xw = Canvas::text_width(x_label, 2) as f64;
+    c.text((left + (pw - xw) / 2.0) as i64, (h as f64 - 40.0) as i64, x_label, 2, black);
+    let yw = Canvas::text_width(y_label, 2) as f64;
+    c.text_vertical(16, (top + (ph + yw) / 2.0) as i64, y_label, 2, black);
+    c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_numbers_inside_the_range() {
+        let (t, s) = nice_ticks(-0.013, 0.002, 7);
+        assert_eq!(s, 0.002);
+        assert_eq!(t.len(), 8);
+        assert!((t[0] + 0.012).abs() < 1e-15 && (t[7] - 0.002).abs() < 1e-15);
+        assert_eq!(tick_label(-0.0120000001, 0.002), "-0.012");
+        assert_eq!(tick_label(1e-18, 0.002), "0");
+        assert_eq!(length_unit(0.004), (1e3, "mm"));
+    }
+
+    #[test]
+    fn a_line_is_drawn_in_the_series_colour() {
+        let s = Series { label: "a".into(), points: vec![(0.0, 0.0), (1.0, 1.0)] };
+        let c = line_plot(&[s], "t", "x", "y");
+        let coloured =
+            (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).filter(|&(x, y)| c.get(x, y) == PALETTE[0]);
+        assert!(coloured.count() > 500);
+    }
+}

@@ -1,0 +1,152 @@
+//! `final.png`: a shaded software render of a triangle mesh.
+//!
+//! Orthographic projection from a fixed oblique view (azimuth -60 degrees about +z from the
+//! +x axis, elevation 25 degrees, z up on screen), flat two-sided Lambert shading, a depth
+//! buffer for hidden surfaces, triangle edges on small meshes, and the faces coloured by a
+//! per-node value (e.g. displacement magnitude) with a colour bar.
+
+use super::plot::length_unit;
+use super::raster::{Canvas, colormap, rgb};
+use nalgebra::Vector3;
+
+/// What to draw besides the shaded surface.
+#[derive(Clone, Debug, Default)]
+pub struct RenderOptions<'a> {
+    /// Title line at the top.
+    pub title: &'a str,
+    /// Per-node values (m) colouring the faces, and their legend (e.g. "|u|"); `None` for a
+    /// uniform colour.
+    pub node_values: Option<(&'a [f64], &'a str)>,
+    /// Nodes marked with a red square (e.g. the tracked nodes).
+    pub markers: &'a [usize],
+}
+
+/// Render the mesh `triangles` (0-based) at positions `q` (m, 3 per node) on a 1200 x 900
+/// canvas.
+pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>) -> Canvas {
+    let (w, h) = (1200usize, 900usize);
+    let mut c = Canvas::new(w, h, [250, 250, 250]);
+    let n = q.len() / 3;
+    let (az, el) = (-60f64.to_radians(), 25f64.to_radians());
+    let eye = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+    let right = Vector3::new(-az.sin(), az.cos(), 0.0);
+    let up = eye.cross(&right);
+    let light = (eye + up * 0.6 - right * 0.4).normalize();
+    let pos = |i: usize| Vector3::new(q[3 * i], q[3 * i + 1], q[3 * i + 2]);
+    let proj: Vec<[f64; 3]> = (0..n)
+        .map(|i| {
+            let p = pos(i);
+            [p.dot(&right), p.dot(&up), -p.dot(&eye)]
+        })
+        .collect();
+    let ok = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1, mut z0, mut z1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in proj.iter().filter(|p| ok(p)) {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+        z0 = z0.min(p[2]);
+        z1 = z1.max(p[2]);
+    }
+    if x0 > x1 {
+        return c;
+    }
+    let bar = opts.node_values.is_some();
+    let (left, right_m, top, bottom) = (40.0, if bar { 220.0 } else { 40.0 }, 70.0, 40.0);
+    let (aw, ah) = (w as f64 - left - right_m, h as f64 - top - bottom);
+    let extent = (x1 - x0).max(y1 - y0).max(1e-300);
+    let scale = (aw / (x1 - x0).max(1e-9 * extent)).min(ah / (y1 - y0).max(1e-9 * extent));
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let screen: Vec<[f64; 3]> = proj
+        .iter()
+        .map(|p| [left + aw / 2.0 + (p[0] - cx) * scale, top + ah / 2.0 - (p[1] - cy) * scale, p[2] * scale])
+        .collect();
+    let (vmin, vmax) = match opts.node_values {
+        Some((v, _)) => {
+            let f = v.iter().copied().filter(|x| x.is_finite());
+            (f.clone().fold(f64::INFINITY, f64::min), f.fold(f64::NEG_INFINITY, f64::max))
+        }
+        None => (0.0, 0.0),
+    };
+    let base = [0.55, 0.70, 0.90];
+    for t in triangles {
+        let [a, b, d] = *t;
+        if a >= n || b >= n || d >= n || !(ok(&screen[a]) && ok(&screen[b]) && ok(&screen[d])) {
+            continue;
+        }
+        let normal = (pos(b) - pos(a)).cross(&(pos(d) - pos(a)));
+        let len = normal.norm();
+        let lambert = if len > 0.0 { (normal.dot(&light) / len).abs() } else { 0.0 };
+        let shade = 0.25 + 0.75 * lambert;
+        let vals = match opts.node_values {
+            Some((v, _)) if v.len() >= n && vmax > vmin => Some([a, b, d].map(|i| (v[i] - vmin) / (vmax - vmin))),
+            _ => None,
+        };
+        c.triangle_with([screen[a], screen[b], screen[d]], |w| match vals {
+            Some(t) => rgb(colormap(w[0] * t[0] + w[1] * t[1] + w[2] * t[2]).map(|x| x * shade)),
+            None => rgb(base.map(|x| x * shade)),
+        });
+    }
+    if triangles.len() <= 4000 {
+        let eps = 1e-3 * ((z1 - z0) * scale).abs().max(1.0);
+        for t in triangles {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                if a < n && b < n {
+                    c.line_depth(screen[a], screen[b], 1.0, eps, [70, 70, 70]);
+                }
+            }
+        }
+    }
+    for &m in opts.markers {
+        if m < n && ok(&screen[m]) {
+            let (px, py) = (screen[m][0] as i64, screen[m][1] as i64);
+            c.rect(px - 5, py - 5, px + 6, py + 6, [0, 0, 0]);
+            c.rect(px - 4, py - 4, px + 5, py + 5, [220, 30, 30]);
+        }
+    }
+    let tw = Canvas::text_width(opts.title, 2) as f64;
+    c.text(((w as f64 - tw) / 2.0).max(4.0) as i64, 24, opts.title, 2, [0; 3]);
+    if let Some((_, label)) = opts.node_values {
+        let (bx, by, bw, bh) = (w as i64 - 190, 140i64, 30i64, 500i64);
+        for y in 0..bh {
+            let col = rgb(colormap(1.0 - y as f64 / (bh - 1) as f64));
+            c.rect(bx, by + y, bx + bw, by + y + 1, col);
+        }
+        let (f, unit) = length_unit(vmin.abs().max(vmax.abs()));
+        let fmt = |v: f64| if v.is_finite() { format!("{:.3}", v * f) } else { "-".into() };
+        let legend = format!("{label} ({unit})");
+        let lx = (bx - 10).min(w as i64 - 8 - Canvas::text_width(&legend, 2) as i64);
+        c.text(lx, by - 40, &legend, 2, [0; 3]);
+        c.text(bx + bw + 8, by - 8, &fmt(vmax), 2, [0; 3]);
+        c.text(bx + bw + 8, by + bh - 8, &fmt(vmin), 2, [0; 3]);
+    }
+    // Axis triad, bottom left: x red, y green, z blue.
+    let (ox, oy) = (70.0, h as f64 - 70.0);
+    for (axis, col, name) in
+        [(Vector3::x(), [200, 40, 40], "x"), (Vector3::y(), [40, 150, 40], "y"), (Vector3::z(), [40, 40, 200], "z")]
+    {
+        let (dx, dy) = (axis.dot(&right) * 40.0, -axis.dot(&up) * 40.0);
+        c.line(ox, oy, ox + dx, oy + dy, 2.5, col);
+        c.text((ox + 1.25 * dx - 4.0) as i64, (oy + 1.25 * dy - 4.0) as i64, name, 1, col);
+    }
+    c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_square_covers_the_middle_of_the_picture() {
+        let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0];
+        let v = [0.0, 1.0, 2.0, 3.0];
+        let opts = RenderOptions { title: "square", node_values: Some((&v, "|u|")), markers: &[2] };
+        let c = render_mesh(&[[0, 1, 2], [0, 2, 3]], &q, &opts);
+        let bg = [250, 250, 250];
+        let covered = (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).filter(|&(x, y)| c.get(x, y) != bg);
+        let frac = covered.count() as f64 / (c.width * c.height) as f64;
+        assert!(frac > 0.2 && frac < 0.9, "covered fraction {frac}");
+    }
+}

@@ -1,0 +1,109 @@
+//! CSV tables (`trajectory.csv`, `energy.csv`) kept in memory and rewritten atomically on
+//! [`CsvTable::flush`], so the file on disk always holds whole rows.
+
+use super::{IoError, write_atomic};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// A CSV file with a fixed header.
+#[derive(Clone, Debug)]
+pub struct CsvTable {
+    path: PathBuf,
+    columns: usize,
+    text: String,
+    rows: usize,
+    dirty: bool,
+}
+
+/// One CSV cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Cell {
+    /// An integer (step, node id, iteration count).
+    Int(u64),
+    /// A real number, written in shortest round-trip form.
+    Real(f64),
+}
+
+impl From<usize> for Cell {
+    fn from(v: usize) -> Self {
+        Cell::Int(v as u64)
+    }
+}
+
+impl From<f64> for Cell {
+    fn from(v: f64) -> Self {
+        Cell::Real(v)
+    }
+}
+
+impl CsvTable {
+    /// A table for `path` with the given column names (written on the first flush).
+    pub fn new(path: impl Into<PathBuf>, header: &[&str]) -> Self {
+        let mut text = header.join(",");
+        text.push('\n');
+        Self { path: path.into(), columns: header.len(), text, rows: 0, dirty: true }
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Number of data rows.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Append a row (its length should match the header; extra cells are dropped, missing
+    /// ones left empty).
+    pub fn push(&mut self, cells: &[Cell]) {
+        for i in 0..self.columns {
+            if i > 0 {
+                self.text.push(',');
+            }
+            match cells.get(i) {
+                Some(Cell::Int(v)) => {
+                    let _ = write!(self.text, "{v}");
+                }
+                Some(Cell::Real(v)) => {
+                    let _ = write!(self.text, "{v:e}");
+                }
+                None => {}
+            }
+        }
+        self.text.push('\n');
+        self.rows += 1;
+        self.dirty = true;
+    }
+
+    /// The CSV text.
+    pub fn as_str(&self) -> &str {
+        &self.text
+    }
+
+    /// Write the table to its file (atomically) if rows were added since the last flush.
+    pub fn flush(&mut self) -> Result<(), IoError> {
+        if self.dirty {
+            write_atomic(&self.path, self.text.as_bytes())?;
+            self.dirty = false;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_round_trip_through_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = CsvTable::new(dir.path().join("trajectory.csv"), &["step", "t", "node", "x", "y", "z"]);
+        t.push(&[1usize.into(), 0.01.into(), 3usize.into(), 0.005.into(), (-1e-20).into(), (-0.25).into()]);
+        t.flush().unwrap();
+        let s = std::fs::read_to_string(dir.path().join("trajectory.csv")).unwrap();
+        assert_eq!(s, "step,t,node,x,y,z\n1,1e-2,3,5e-3,-1e-20,-2.5e-1\n");
+        let back: Vec<f64> = s.lines().nth(1).unwrap().split(',').map(|x| x.parse().unwrap()).collect();
+        assert_eq!(back, vec![1.0, 0.01, 3.0, 0.005, -1e-20, -0.25]);
+    }
+}

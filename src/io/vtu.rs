@@ -1,0 +1,291 @@
+//! ParaView output: one VTU file (VTK XML UnstructuredGrid, ASCII) per frame and a PVD
+//! collection listing the frames with their times.
+//!
+//! A frame holds the current node positions (m) as points, the triangles as cells (VTK type
+//! 5), point data `displacement` (m, from the rest positions) and `velocity` (m/s), and cell
+//! data `<term>_energy_density` (J/m^2) for every elastic term: each stencil's energy is
+//! shared equally among the triangles it touches (an edge's among its one or two triangles,
+//! a hinge's between its two, a triangle term's to itself) and divided by the triangle's
+//! rest area. Summing density x rest area over the cells gives back the term's energy.
+
+use super::{IoError, write_atomic};
+use crate::energy::ElasticTerm;
+use crate::mesh::TriMesh;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// How each stencil of each term maps onto triangles, computed once per model.
+#[derive(Clone, Debug)]
+pub struct EnergyDensityMap {
+    names: Vec<String>,
+    /// Per term: for stencil k, `shares[offsets[k]..offsets[k + 1]]` are (triangle, weight).
+    offsets: Vec<Vec<u32>>,
+    shares: Vec<Vec<(u32, f64)>>,
+    inv_area: Vec<f64>,
+}
+
+impl EnergyDensityMap {
+    /// The map for `terms` on `mesh` (rest areas from `mesh.positions`). A stencil of `m`
+    /// nodes goes to the triangles holding `min(m, 3)` of its nodes; one that touches no
+    /// triangle that way (an unusual custom term) goes to the triangles around its nodes.
+    pub fn new(mesh: &TriMesh, terms: &[Box<dyn ElasticTerm>]) -> Self {
+        let mut node_tris: Vec<Vec<u32>> = vec![Vec::new(); mesh.n_nodes()];
+        for (t, tri) in mesh.triangles.iter().enumerate() {
+            for &v in tri {
+                node_tris[v].push(t as u32);
+            }
+        }
+        let mut names = Vec::new();
+        let mut offsets = Vec::new();
+        let mut shares = Vec::new();
+        for term in terms {
+            names.push(term.name().to_string());
+            let mut off = Vec::with_capacity(term.len() + 1);
+            let mut sh = Vec::new();
+            off.push(0u32);
+            let mut cand: Vec<u32> = Vec::new();
+            for k in 0..term.len() {
+                let nodes = term.stencil_nodes(k);
+                cand.clear();
+                for &v in nodes {
+                    if let Some(ts) = node_tris.get(v) {
+                        cand.extend_from_slice(ts);
+                    }
+                }
+                cand.sort_unstable();
+                cand.dedup();
+                let need = nodes.len().min(3);
+                let hit: Vec<u32> = cand
+                    .iter()
+                    .copied()
+                    .filter(|&t| mesh.triangles[t as usize].iter().filter(|v| nodes.contains(v)).count() >= need)
+                    .collect();
+                let chosen = if hit.is_empty() { cand.clone() } else { hit };
+                let w = 1.0 / chosen.len().max(1) as f64;
+                sh.extend(chosen.into_iter().map(|t| (t, w)));
+                off.push(sh.len() as u32);
+            }
+            offsets.push(off);
+            shares.push(sh);
+        }
+        let inv_area = (0..mesh.triangles.len()).map(|t| 1.0 / mesh.triangle_area(t).max(f64::MIN_POSITIVE)).collect();
+        Self { names, offsets, shares, inv_area }
+    }
+
+    /// Cell field names, `<term>_energy_density`.
+    pub fn field_names(&self) -> Vec<String> {
+        self.names.iter().map(|n| format!("{n}_energy_density")).collect()
+    }
+
+    /// Per term, the energy density (J/m^2) of every triangle at positions `q` (m).
+    pub fn densities(&self, terms: &[Box<dyn ElasticTerm>], q: &[f64]) -> Vec<Vec<f64>> {
+        terms
+            .iter()
+            .zip(self.offsets.iter().zip(&self.shares))
+            .map(|(term, (off, sh))| {
+                let mut d = vec![0.0; self.inv_area.len()];
+                for k in 0..term.len().min(off.len().saturating_sub(1)) {
+                    let e = term.stencil_energy(q, k);
+                    for &(t, w) in &sh[off[k] as usize..off[k + 1] as usize] {
+                        d[t as usize] += e * w;
+                    }
+                }
+                for (x, ia) in d.iter_mut().zip(&self.inv_area) {
+                    *x *= ia;
+                }
+                d
+            })
+            .collect()
+    }
+}
+
+/// Append `values` as an ASCII data array, several values per line.
+fn push_array(s: &mut String, ty: &str, name: Option<&str>, comps: usize, values: impl Iterator<Item = String>) {
+    let _ = write!(s, "        <DataArray type=\"{ty}\"");
+    if let Some(n) = name {
+        let _ = write!(s, " Name=\"{n}\"");
+    }
+    if comps > 1 {
+        let _ = write!(s, " NumberOfComponents=\"{comps}\"");
+    }
+    s.push_str(" format=\"ascii\">\n");
+    for (i, v) in values.enumerate() {
+        if i % (3 * comps.max(1)) == 0 {
+            s.push_str("          ");
+        } else {
+            s.push(' ');
+        }
+        s.push_str(&v);
+        if (i + 1) % (3 * comps.max(1)) == 0 {
+            s.push('\n');
+        }
+    }
+    if !s.ends_with('\n') {
+        s.push('\n');
+    }
+    s.push_str("        </DataArray>\n");
+}
+
+/// A number as VTK reads it: shortest round-trip, exponent form.
+fn num(v: f64) -> String {
+    if v == 0.0 { "0".into() } else { format!("{v:e}") }
+}
+
+/// The VTU text of one frame: points `q` (m), displacement `q - q_rest` (m), velocity `v`
+/// (m/s), and the cell fields `(name, one value per triangle)`.
+pub fn vtu_string(
+    triangles: &[[usize; 3]],
+    q_rest: &[f64],
+    q: &[f64],
+    v: &[f64],
+    cells: &[(String, Vec<f64>)],
+) -> String {
+    let n = q.len() / 3;
+    let mut s = String::with_capacity(64 * (n + triangles.len()) + 1024);
+    s.push_str("<?xml version=\"1.0\"?>\n");
+    s.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
+    s.push_str("  <UnstructuredGrid>\n");
+    let _ = writeln!(s, "    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{}\">", triangles.len());
+    s.push_str("      <PointData Vectors=\"displacement\">\n");
+    push_array(
+        &mut s,
+        "Float64",
+        Some("displacement"),
+        3,
+        (0..3 * n).map(|i| num(q[i] - q_rest.get(i).copied().unwrap_or(q[i]))),
+    );
+    push_array(&mut s, "Float64", Some("velocity"), 3, (0..3 * n).map(|i| num(v.get(i).copied().unwrap_or(0.0))));
+    s.push_str("      </PointData>\n");
+    match cells.first() {
+        Some((first, _)) => {
+            let _ = writeln!(s, "      <CellData Scalars=\"{first}\">");
+        }
+        None => s.push_str("      <CellData>\n"),
+    }
+    for (name, vals) in cells {
+        push_array(&mut s, "Float64", Some(name), 1, vals.iter().map(|x| num(*x)));
+    }
+    s.push_str("      </CellData>\n");
+    s.push_str("      <Points>\n");
+    push_array(&mut s, "Float64", Some("position"), 3, q.iter().map(|x| num(*x)));
+    s.push_str("      </Points>\n");
+    s.push_str("      <Cells>\n");
+    push_array(&mut s, "Int64", Some("connectivity"), 3, triangles.iter().flatten().map(|i| i.to_string()));
+    push_array(&mut s, "Int64", Some("offsets"), 1, (1..=triangles.len()).map(|k| (3 * k).to_string()));
+    push_array(&mut s, "UInt8", Some("types"), 1, triangles.iter().map(|_| "5".to_string()));
+    s.push_str("      </Cells>\n");
+    s.push_str("    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
+    s
+}
+
+/// A PVD collection: frames (time in s, path relative to the PVD's folder) written so far.
+#[derive(Clone, Debug)]
+pub struct PvdSeries {
+    path: PathBuf,
+    frames: Vec<(f64, String)>,
+}
+
+impl PvdSeries {
+    /// A series written to `path` (e.g. `out/series.pvd`); frames go under `frames/` next to it.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self { path: path.into(), frames: Vec::new() }
+    }
+
+    /// Number of frames written.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// True before the first frame.
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Write frame number `self.len()` at time `t` (s) as `frames/frame_NNNNN.vtu` with
+    /// the given VTU text, then rewrite the PVD so that it lists it. Both atomically.
+    pub fn add_frame(&mut self, t: f64, vtu: &str) -> Result<PathBuf, IoError> {
+        let rel = format!("frames/frame_{:05}.vtu", self.frames.len());
+        let dir = self.path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let file = dir.join(&rel);
+        write_atomic(&file, vtu.as_bytes())?;
+        self.frames.push((t, rel));
+        write_atomic(&self.path, self.pvd_string().as_bytes())?;
+        Ok(file)
+    }
+
+    /// The PVD text.
+    pub fn pvd_string(&self) -> String {
+        let mut s = String::from("<?xml version=\"1.0\"?>\n");
+        s.push_str("<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n");
+        for (t, f) in &self.frames {
+            let _ = writeln!(s, "    <DataSet timestep=\"{}\" group=\"\" part=\"0\" file=\"{f}\"/>", num(*t));
+        }
+        s.push_str("  </Collection>\n</VTKFile>\n");
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::hinge::{Hinge, HingeRest};
+    use crate::energy::stretch::{Stretch, StretchRest};
+    use crate::energy::{EdgeTerm, HingeTerm};
+    use crate::mesh::Topology;
+
+    fn plate() -> (TriMesh, Vec<Box<dyn ElasticTerm>>) {
+        let m = crate::mesh::generate::rectangle(3, 3, 0.02, 0.01, Default::default()).unwrap();
+        let topo = Topology::new(&m).unwrap();
+        let rest: Vec<_> = topo
+            .edges
+            .iter()
+            .map(|[a, b]| StretchRest::course((m.positions[*a] - m.positions[*b]).norm(), 1e7, 1e-3))
+            .collect();
+        let s = EdgeTerm::new(Stretch, &topo.edges, rest, m.n_nodes()).unwrap();
+        let hn: Vec<[usize; 4]> = topo.hinges.iter().map(|h| h.nodes).collect();
+        let hr = vec![HingeRest::course(0.0, 1e7, 1e-3); hn.len()];
+        let b = HingeTerm::new(Hinge, &hn, hr, m.n_nodes()).unwrap();
+        (m, vec![Box::new(s), Box::new(b)])
+    }
+
+    #[test]
+    fn energy_densities_integrate_to_the_term_energies() {
+        let (m, terms) = plate();
+        let mut q = m.dofs();
+        for (i, x) in q.iter_mut().enumerate() {
+            *x += 1e-4 * ((i * 7 % 5) as f64 - 2.0);
+        }
+        let map = EnergyDensityMap::new(&m, &terms);
+        assert_eq!(map.field_names(), vec!["stretch_energy_density", "bend_energy_density"]);
+        let d = map.densities(&terms, &q);
+        for (term, dens) in terms.iter().zip(&d) {
+            let integral: f64 = dens.iter().enumerate().map(|(t, x)| x * m.triangle_area(t)).sum();
+            let e = term.energy(&q);
+            assert!(e > 0.0);
+            assert!((integral - e).abs() < 1e-12 * e, "{} {integral} vs {e}", term.name());
+        }
+    }
+
+    #[test]
+    fn vtu_and_pvd_list_what_was_written() {
+        let (m, terms) = plate();
+        let q0 = m.dofs();
+        let mut q = q0.clone();
+        q[2] = 0.5e-3;
+        let v = vec![1.0; q.len()];
+        let map = EnergyDensityMap::new(&m, &terms);
+        let cells: Vec<(String, Vec<f64>)> = map.field_names().into_iter().zip(map.densities(&terms, &q)).collect();
+        let s = vtu_string(&m.triangles, &q0, &q, &v, &cells);
+        assert!(s.contains("NumberOfPoints=\"9\" NumberOfCells=\"8\""));
+        assert!(s.contains("Name=\"bend_energy_density\""));
+        assert!(s.contains("\n          0 0 5e-4 0 0 0 0 0 0\n"), "displacement of node 0:\n{s}");
+        assert_eq!(s.matches("<DataArray").count(), s.matches("</DataArray>").count());
+        let dir = tempfile::tempdir().unwrap();
+        let mut pvd = PvdSeries::new(dir.path().join("series.pvd"));
+        pvd.add_frame(0.0, &s).unwrap();
+        pvd.add_frame(0.01, &s).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("series.pvd")).unwrap();
+        assert!(text.contains("timestep=\"1e-2\" group=\"\" part=\"0\" file=\"frames/frame_00001.vtu\""), "{text}");
+        assert!(dir.path().join("frames/frame_00001.vtu").exists());
+    }
+}
