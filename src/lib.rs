@@ -51,8 +51,13 @@
 #![allow(clippy::needless_range_loop)] // index loops are the clearest form of stencil algebra
 
 pub mod assembly;
+pub mod bc;
 pub mod energy;
+pub mod loads;
 pub mod mesh;
+pub mod model;
 pub mod real;
+pub mod solve;
+pub mod time;
 
 pub use real::{Real, node, norm};

@@ -1,0 +1,120 @@
+//! Nonlinear and linear solvers, independent of FEM: Newton's method on an [`Objective`]
+//! (a scalar merit with gradient and sparse Hessian over `n` unknowns) with a backtracking
+//! line search, and the sparse Cholesky solve with its fallback.
+//!
+//! The time integrators ([`crate::time`]) build the objectives; this module never sees
+//! masses, meshes or energies.
+
+pub mod linear;
+pub mod newton;
+
+pub use linear::{LinearError, LinearSolver};
+pub use newton::{ConvergedBy, EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Objective};
+
+use serde::{Deserialize, Serialize};
+
+/// Which convergence test Newton uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Criterion {
+    /// The seed's Algorithm 1 exactly: stop when `sum_i |f_i| < tol` (N, 1-norm of the
+    /// free residual) at the current iterate; as in the seed, the Newton update computed from
+    /// that residual is still applied before returning. Absolute, so `tol` must suit the
+    /// problem's force scale.
+    Seed,
+    /// The robust default: converged when `max_i |f_i| <= max(tol, rtol x F)` with the force
+    /// scale `F` = the largest magnitude among the forces balanced in the residual (external
+    /// loads, inertia, elastic forces; see [`Objective::force_scale`]), or when a full
+    /// (uncut) Newton update is below `step_tol x L` (L = [`Objective::length_scale`], the
+    /// model size): the iterate is then exact to that relative precision, which catches the
+    /// residual floor of thin sheets (it grows like (L/h)^2 in units of the force scale).
+    #[default]
+    Relative,
+}
+
+/// Newton settings. Serde: every field optional (`#[serde(default)]`), unknown fields
+/// rejected; defaults in the field docs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NewtonSettings {
+    /// Convergence test (default `relative`).
+    pub criterion: Criterion,
+    /// Absolute tolerance (N). `seed`: the threshold on `sum |f|` (must be > 0); `relative`:
+    /// a floor on `max |f|` (default 0: purely relative).
+    pub tol: f64,
+    /// Relative residual tolerance of the `relative` criterion (default 1e-8).
+    pub rtol: f64,
+    /// Step tolerance of the `relative` criterion, relative to the model size (default 1e-10).
+    pub step_tol: f64,
+    /// Maximum Newton updates per solve (default 50).
+    pub max_iterations: usize,
+    /// Backtracking line search on the merit (incremental potential for dynamics, potential
+    /// energy for statics) when the full step does not decrease it (default true). Off: every
+    /// full step is taken, as in the seed.
+    pub line_search: bool,
+    /// Maximum step halvings in one line search before failing (default 30).
+    pub max_line_search_cuts: usize,
+    /// Sufficient-decrease (Armijo) constant (default 1e-4).
+    pub armijo: f64,
+    /// Relative diagonal shift first tried when the Hessian is not positive definite:
+    /// `H + mu I`, `mu = shift x max_i |H_ii|` (default 1e-8); 0 disables the fallback.
+    pub shift: f64,
+    /// Factor by which the shift grows on each retry (default 10).
+    pub shift_growth: f64,
+    /// Maximum shifted retries before reporting a singular system (default 8).
+    pub max_shifts: usize,
+    /// A Newton update longer than `max_step x L` means a (nearly) singular system, e.g. a
+    /// missing support under a static load, and is reported as such (default 1e3).
+    pub max_step: f64,
+}
+
+impl Default for NewtonSettings {
+    fn default() -> Self {
+        Self {
+            criterion: Criterion::Relative,
+            tol: 0.0,
+            rtol: 1e-8,
+            step_tol: 1e-10,
+            max_iterations: 50,
+            line_search: true,
+            max_line_search_cuts: 30,
+            armijo: 1e-4,
+            shift: 1e-8,
+            shift_growth: 10.0,
+            max_shifts: 8,
+            max_step: 1e3,
+        }
+    }
+}
+
+impl NewtonSettings {
+    /// The seed's criterion `sum |f| < tol` (N), without line search, as in Algorithm 1.
+    pub fn seed(tol: f64) -> Self {
+        Self { criterion: Criterion::Seed, tol, line_search: false, ..Self::default() }
+    }
+
+    /// Check the values; the message names the offending field.
+    pub fn validate(&self) -> Result<(), String> {
+        let check = |name: &str, v: f64, ok: bool, expected: &str| -> Result<(), String> {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(format!("newton.{name} = {v} is invalid: expected {expected}"))
+            }
+        };
+        match self.criterion {
+            Criterion::Seed => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"seed\"")?,
+            Criterion::Relative => check("tol", self.tol, self.tol >= 0.0, ">= 0 (N)")?,
+        }
+        check("rtol", self.rtol, self.rtol >= 0.0, ">= 0")?;
+        check("step_tol", self.step_tol, self.step_tol >= 0.0, ">= 0")?;
+        if self.criterion == Criterion::Relative && self.rtol == 0.0 && self.tol == 0.0 && self.step_tol == 0.0 {
+            return Err("newton: rtol, tol and step_tol are all 0, Newton could never converge".into());
+        }
+        check("armijo", self.armijo, self.armijo >= 0.0 && self.armijo < 0.5, "in [0, 0.5)")?;
+        check("shift", self.shift, self.shift >= 0.0, ">= 0")?;
+        check("shift_growth", self.shift_growth, self.shift_growth > 1.0, "> 1")?;
+        check("max_step", self.max_step, self.max_step > 0.0, "> 0")?;
+        Ok(())
+    }
+}

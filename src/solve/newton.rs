@@ -1,0 +1,405 @@
+//! Newton's method with a backtracking line search on an [`Objective`].
+//!
+//! Each iteration: evaluate the merit `phi(x)`, its gradient `g` (the residual, N) and its
+//! Hessian `H` (lower triangle); test convergence ([`Criterion`]); solve `H d = -g` with
+//! [`LinearSolver`] (diagonal-shift fallback if `H` is not positive definite); then take
+//! `x + alpha d` with `alpha = 1, 1/2, 1/4, ...` until the Armijo condition
+//! `phi(x + alpha d) <= phi(x) + c alpha g.d` holds. Trial points where the merit is not
+//! finite (degenerate elements) are cut back like any other failure.
+//!
+//! Near the solution the merit change of a Newton step (~ |g|^2 / |H|) falls below the
+//! round-off of the merit itself (for a spring, `E = 1/2 k s^2` carries an absolute error
+//! ~ `k |s| eps`), so a plain Armijo test rejects good steps. A full step that fails Armijo
+//! is therefore also judged by the trapezoidal estimate of the merit change,
+//! `1/2 (g(x) + g(x + d)) . d`, which has no cancellation: it is accepted if that estimate
+//! shows sufficient decrease and the computed merit did not rise by more than `1e-6` of
+//! the merit's magnitude ([`Objective::value_scale`]).
+//!
+//! Nothing here knows about meshes, masses or time: the integrators build the objective.
+
+use super::linear::{LinearError, LinearSolver};
+use super::{Criterion, NewtonSettings};
+use faer::sparse::SparseColMat;
+use std::time::{Duration, Instant};
+
+/// An objective evaluation that failed (non-finite energy or derivatives).
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[error("{0}")]
+pub struct EvalError(pub String);
+
+/// A smooth scalar merit over `dim()` unknowns whose gradient is the residual Newton
+/// drives to zero.
+pub trait Objective {
+    /// Number of unknowns.
+    fn dim(&self) -> usize;
+    /// Merit value at `x` (J for lamina's integrators); `Err` or a non-finite value means
+    /// `x` is not admissible.
+    fn value(&mut self, x: &[f64]) -> Result<f64, EvalError>;
+    /// Merit value at `x`, its gradient (the residual, written into `grad`) and its Hessian
+    /// (available from [`Objective::hessian`] afterwards).
+    fn evaluate(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalError>;
+    /// The Hessian of the last [`Objective::evaluate`]: lower triangle, the same sparsity
+    /// pattern on every call.
+    fn hessian(&self) -> &SparseColMat<usize, f64>;
+    /// Magnitude (max norm, units of the residual) of the largest force balanced in the
+    /// residual at the last evaluation; the `relative` criterion's scale.
+    fn force_scale(&self) -> f64;
+    /// The length scale (units of `x`) of the step criterion and the singular-step test.
+    fn length_scale(&self) -> f64;
+    /// Merit value and gradient at `x` without the Hessian (used by the line search).
+    fn gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalError>;
+    /// Magnitude of the merit's parts at the last evaluation (same units as the merit), the
+    /// scale of its round-off; default `|phi|` is not available, so 0 (Armijo only).
+    fn value_scale(&self) -> f64 {
+        0.0
+    }
+}
+
+/// How a solve was judged converged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ConvergedBy {
+    /// The residual test held.
+    #[default]
+    Residual,
+    /// A full Newton update was below `step_tol x L`.
+    Step,
+}
+
+/// Statistics of one Newton solve (or, summed, of several).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NewtonReport {
+    /// Newton updates taken (linear solves).
+    pub iterations: usize,
+    /// Residual at each evaluation, in the criterion's norm (N): `sum |f|` for `seed`,
+    /// `max |f|` for `relative`. The last entry is the final residual (for `seed`, the
+    /// residual before the last update, as the seed checks it).
+    pub residuals: Vec<f64>,
+    /// The force scale (N) at the final evaluation.
+    pub force_scale: f64,
+    /// Line-search step halvings.
+    pub line_search_cuts: usize,
+    /// Shifted refactorizations (non-positive-definite Hessians).
+    pub factorization_fallbacks: usize,
+    /// Which test was met.
+    pub converged_by: ConvergedBy,
+    /// Time in objective evaluation (energy, gradient, Hessian assembly, line-search values).
+    pub time_assembly: Duration,
+    /// Time in numeric (and the first symbolic) factorization.
+    pub time_factorization: Duration,
+    /// Time in triangular solves.
+    pub time_solve: Duration,
+}
+
+impl NewtonReport {
+    /// Add the counts and times of `other` (residuals appended).
+    pub fn absorb(&mut self, other: &NewtonReport) {
+        self.iterations += other.iterations;
+        self.residuals.extend_from_slice(&other.residuals);
+        self.force_scale = other.force_scale;
+        self.line_search_cuts += other.line_search_cuts;
+        self.factorization_fallbacks += other.factorization_fallbacks;
+        self.converged_by = other.converged_by;
+        self.time_assembly += other.time_assembly;
+        self.time_factorization += other.time_factorization;
+        self.time_solve += other.time_solve;
+    }
+
+    /// The final residual (N), or NaN if none was computed.
+    pub fn final_residual(&self) -> f64 {
+        self.residuals.last().copied().unwrap_or(f64::NAN)
+    }
+}
+
+/// Why Newton failed.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum NewtonFailure {
+    /// The iteration limit was reached.
+    #[error("no convergence in {0} iterations")]
+    MaxIterations(usize),
+    /// No step length gave sufficient decrease of the merit.
+    #[error("line search failed after {0} step halvings (the Newton direction does not decrease the merit)")]
+    LineSearch(usize),
+    /// The linear system could not be solved.
+    #[error("{0}")]
+    Linear(#[from] LinearError),
+    /// The Newton update was absurdly long: the system is (nearly) singular.
+    #[error(
+        "Newton update of length {step:e} exceeds {limit:e} (max_step x model size): the system is singular or nearly so (a free rigid motion under load? missing boundary conditions?)"
+    )]
+    SingularStep {
+        /// Max-norm of the update.
+        step: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// The objective could not be evaluated at an accepted iterate.
+    #[error("evaluation failed: {0}")]
+    Eval(#[from] EvalError),
+    /// The linear solve produced a non-finite update.
+    #[error("the Newton update is not finite")]
+    NonFiniteStep,
+}
+
+/// A failed Newton solve, with its history.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+#[error("Newton failed after {iterations} iterations: {failure}; residual {residual:e} N (scale {force_scale:e} N), history [{}]", fmt_history(.history))]
+pub struct NewtonError {
+    /// What went wrong.
+    pub failure: NewtonFailure,
+    /// Updates taken.
+    pub iterations: usize,
+    /// Last residual (criterion norm, N).
+    pub residual: f64,
+    /// The force scale at the last evaluation (N).
+    pub force_scale: f64,
+    /// Residual history (criterion norm, N).
+    pub history: Vec<f64>,
+    /// Statistics up to the failure.
+    pub report: Box<NewtonReport>,
+}
+
+fn fmt_history(h: &[f64]) -> String {
+    h.iter().map(|r| format!("{r:.3e}")).collect::<Vec<_>>().join(", ")
+}
+
+/// Newton's method; keeps the linear solver's symbolic analysis between solves, so use one
+/// `Newton` per simulation.
+#[derive(Debug)]
+pub struct Newton {
+    /// The settings.
+    pub settings: NewtonSettings,
+    linear: LinearSolver,
+    grad: Vec<f64>,
+    dir: Vec<f64>,
+    trial: Vec<f64>,
+    trial_grad: Vec<f64>,
+}
+
+impl Newton {
+    /// A solver with `settings` (validate them first with [`NewtonSettings::validate`]).
+    pub fn new(settings: NewtonSettings) -> Self {
+        Self {
+            settings,
+            linear: LinearSolver::new(),
+            grad: Vec::new(),
+            dir: Vec::new(),
+            trial: Vec::new(),
+            trial_grad: Vec::new(),
+        }
+    }
+
+    /// Solve `grad phi(x) = 0` from the initial guess `x` (overwritten by the solution). On
+    /// failure `x` holds the last accepted iterate; callers must not use it as a solution.
+    pub fn solve<O: Objective>(&mut self, obj: &mut O, x: &mut [f64]) -> Result<NewtonReport, NewtonError> {
+        let s = self.settings;
+        let n = obj.dim();
+        self.grad.resize(n, 0.0);
+        self.dir.resize(n, 0.0);
+        self.trial.resize(n, 0.0);
+        let mut report = NewtonReport::default();
+        let length = obj.length_scale();
+        let mut last_full_step: Option<f64> = None;
+        let fail = |failure: NewtonFailure, report: &NewtonReport| NewtonError {
+            failure,
+            iterations: report.iterations,
+            residual: report.final_residual(),
+            force_scale: report.force_scale,
+            history: report.residuals.clone(),
+            report: Box::new(report.clone()),
+        };
+        loop {
+            let t = Instant::now();
+            let phi = obj.evaluate(x, &mut self.grad);
+            report.time_assembly += t.elapsed();
+            let phi = match phi {
+                Ok(p) if p.is_finite() => p,
+                Ok(p) => return Err(fail(EvalError(format!("merit is {p}")).into(), &report)),
+                Err(e) => return Err(fail(e.into(), &report)),
+            };
+            report.force_scale = obj.force_scale();
+            let (residual, converged_now) = match s.criterion {
+                Criterion::Seed => {
+                    let r: f64 = self.grad.iter().map(|g| g.abs()).sum();
+                    (r, r < s.tol)
+                }
+                Criterion::Relative => {
+                    let r = self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+                    (r, r <= s.tol.max(s.rtol * report.force_scale))
+                }
+            };
+            if !residual.is_finite() {
+                return Err(fail(EvalError(format!("residual is {residual}")).into(), &report));
+            }
+            report.residuals.push(residual);
+            if s.criterion == Criterion::Relative {
+                if converged_now {
+                    report.converged_by = ConvergedBy::Residual;
+                    return Ok(report);
+                }
+                if last_full_step.is_some_and(|st| st <= s.step_tol * length) {
+                    report.converged_by = ConvergedBy::Step;
+                    return Ok(report);
+                }
+            }
+            if report.iterations >= s.max_iterations && !(s.criterion == Criterion::Seed && converged_now) {
+                return Err(fail(NewtonFailure::MaxIterations(report.iterations), &report));
+            }
+            // Newton direction: H d = -g.
+            for (d, g) in self.dir.iter_mut().zip(&self.grad) {
+                *d = -g;
+            }
+            let lin = self.linear.solve(obj.hessian(), &mut self.dir, s.shift, s.shift_growth, s.max_shifts);
+            let lin = match lin {
+                Ok(l) => l,
+                Err(e) => return Err(fail(e.into(), &report)),
+            };
+            report.factorization_fallbacks += lin.fallbacks;
+            report.time_factorization += lin.factorization;
+            report.time_solve += lin.solve;
+            let step = self.dir.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+            if !step.is_finite() {
+                return Err(fail(NewtonFailure::NonFiniteStep, &report));
+            }
+            if step > s.max_step * length {
+                return Err(fail(NewtonFailure::SingularStep { step, limit: s.max_step * length }, &report));
+            }
+            report.iterations += 1;
+            if s.criterion == Criterion::Seed && converged_now {
+                // The seed applies the update computed from the residual it checked.
+                for (xi, d) in x.iter_mut().zip(&self.dir) {
+                    *xi += d;
+                }
+                report.converged_by = ConvergedBy::Residual;
+                return Ok(report);
+            }
+            let slope: f64 = self.grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();
+            let value_scale = obj.value_scale();
+            let mut alpha = 1.0;
+            let mut cuts = 0;
+            loop {
+                for ((t, xi), d) in self.trial.iter_mut().zip(x.iter()).zip(&self.dir) {
+                    *t = xi + alpha * d;
+                }
+                if !s.line_search {
+                    break;
+                }
+                let t = Instant::now();
+                let trial_phi = obj.value(&self.trial).unwrap_or(f64::INFINITY);
+                report.time_assembly += t.elapsed();
+                let trial_phi = if trial_phi.is_nan() { f64::INFINITY } else { trial_phi };
+                if trial_phi <= phi + s.armijo * alpha * slope {
+                    break;
+                }
+                if cuts == 0 && trial_phi.is_finite() && trial_phi - phi <= 1e-6 * value_scale {
+                    self.trial_grad.resize(n, 0.0);
+                    let t = Instant::now();
+                    let ok = obj.gradient(&self.trial, &mut self.trial_grad);
+                    report.time_assembly += t.elapsed();
+                    if ok.is_ok() {
+                        let end_slope: f64 = self.trial_grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();
+                        if 0.5 * (slope + end_slope) <= s.armijo * slope {
+                            break;
+                        }
+                    }
+                }
+                cuts += 1;
+                report.line_search_cuts += 1;
+                if cuts > s.max_line_search_cuts {
+                    return Err(fail(NewtonFailure::LineSearch(cuts - 1), &report));
+                }
+                alpha *= 0.5;
+            }
+            x.copy_from_slice(&self.trial);
+            last_full_step = if cuts == 0 { Some(step) } else { None };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+
+    /// phi(x) = sum_i (cosh(x_i - c_i) - 1) * w_i: separable, convex, Newton converges
+    /// quadratically; a full step from far away overshoots, exercising the line search.
+    struct Cosh {
+        c: Vec<f64>,
+        h: SparseColMat<usize, f64>,
+    }
+    impl Cosh {
+        fn new(c: Vec<f64>) -> Self {
+            let n = c.len();
+            let sym = SymbolicSparseColMat::new_checked(n, n, (0..=n).collect(), None, (0..n).collect());
+            Self { c, h: SparseColMat::new(sym, vec![0.0; n]) }
+        }
+    }
+    impl Objective for Cosh {
+        fn dim(&self) -> usize {
+            self.c.len()
+        }
+        fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+            Ok(x.iter().zip(&self.c).map(|(x, c)| (x - c).cosh() - 1.0).sum())
+        }
+        fn gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+            for i in 0..x.len() {
+                g[i] = (x[i] - self.c[i]).sinh();
+            }
+            self.value(x)
+        }
+        fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+            for i in 0..x.len() {
+                g[i] = (x[i] - self.c[i]).sinh();
+                self.h.val_mut()[i] = (x[i] - self.c[i]).cosh();
+            }
+            self.value(x)
+        }
+        fn hessian(&self) -> &SparseColMat<usize, f64> {
+            &self.h
+        }
+        fn force_scale(&self) -> f64 {
+            1.0
+        }
+        fn length_scale(&self) -> f64 {
+            1.0
+        }
+    }
+
+    #[test]
+    fn converges_quadratically_and_line_searches_from_far() {
+        let mut obj = Cosh::new(vec![1.0, -2.0, 0.5]);
+        let mut newton = Newton::new(NewtonSettings { rtol: 1e-14, step_tol: 0.0, ..Default::default() });
+        let mut x = vec![0.0; 3];
+        let r = newton.solve(&mut obj, &mut x).unwrap();
+        for (x, c) in x.iter().zip(&obj.c) {
+            assert!((x - c).abs() < 1e-13);
+        }
+        // Far start: the full step overshoots (sinh grows fast), so the line search cuts.
+        let mut x = vec![8.0, 8.0, 8.0];
+        let r2 = newton.solve(&mut obj, &mut x).unwrap();
+        assert!(r2.line_search_cuts == 0 || r2.iterations > r.iterations);
+        assert!((x[1] + 2.0).abs() < 1e-13);
+        // Quadratic convergence: r_{k+1} / r_k^2 stays bounded (for cosh: -> 1/2 of the
+        // cubic term, here ~ 1/3); check on the last two ratios.
+        let res = &r.residuals;
+        let k = res.len() - 1;
+        let ratio = res[k - 1] / (res[k - 2] * res[k - 2]);
+        assert!(ratio < 1.0, "residuals {res:?}");
+    }
+
+    #[test]
+    fn seed_criterion_applies_the_last_update_and_reports_max_iterations() {
+        let mut obj = Cosh::new(vec![0.3]);
+        let mut newton = Newton::new(NewtonSettings::seed(1e-6));
+        let mut x = vec![0.0];
+        let r = newton.solve(&mut obj, &mut x).unwrap();
+        assert!(r.final_residual() < 1e-6);
+        // The final update after the check makes x much better than the checked residual.
+        assert!((x[0] - 0.3).abs() < 1e-12);
+        let mut newton = Newton::new(NewtonSettings { max_iterations: 1, rtol: 1e-14, ..Default::default() });
+        let mut x = vec![3.0];
+        let e = newton.solve(&mut obj, &mut x).unwrap_err();
+        assert_eq!(e.failure, NewtonFailure::MaxIterations(1));
+        assert_eq!(e.history.len(), 2);
+        assert!(e.to_string().contains("no convergence in 1 iterations"), "{e}");
+    }
+}

@@ -1,0 +1,254 @@
+//! Implicit (backward) Euler by Newton, the seed's Algorithm 1 on the free DOFs.
+//!
+//! One step from `(q, v)` at `t` to `(q_new, v_new)` at `t + dt` solves, on the free DOFs,
+//!
+//! `f(q_new) = m/dt ((q_new - q)/dt - v) + dE/dq(q_new) - f_ext = 0`,
+//! `J = m/dt^2 + d2E/dq2` (the loads are dead, `df_ext/dq = 0`),
+//!
+//! then sets `v_new = (q_new - q)/dt`. `f` is the gradient of the incremental potential
+//! `phi(q_new) = E(q_new) + sum m/(2 dt^2) |q_new - q - dt v|^2 - f_ext . (q_new - q)`,
+//! the line-search merit. Fixed DOFs keep their value and zero velocity.
+//!
+//! On the linear oscillator `x'' = -omega^2 x` this damps the amplitude by
+//! `(1 + omega^2 dt^2)^(-1/2)` per step and oscillates at `atan(omega dt)/dt`.
+//!
+//! A step either converges or fails with [`SolveError::Step`] (optionally after halving
+//! `dt`); the state is never advanced with an unconverged solution.
+
+use super::objective::{FemObjective, Inertia};
+use super::{Predictor, SolveError, StepSettings};
+use crate::assembly::Assembler;
+use crate::model::{Model, State};
+use crate::solve::{Newton, NewtonError, NewtonReport};
+use std::time::{Duration, Instant};
+
+/// Statistics of one (outer) time step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepStats {
+    /// Index of the step just completed (1-based: the state's new `step`).
+    pub step: usize,
+    /// Time at the end of the step (s).
+    pub time: f64,
+    /// The step size (s).
+    pub dt: f64,
+    /// Implicit sub-steps actually taken (1 without dt halving).
+    pub substeps: usize,
+    /// dt halvings that were needed (0 if the first attempt converged).
+    pub dt_halvings: u32,
+    /// Newton statistics summed over all attempts, failed ones included (residual histories
+    /// concatenated).
+    pub newton: NewtonReport,
+    /// Wall time of the step.
+    pub wall: Duration,
+}
+
+/// Totals of [`ImplicitEuler::run`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunReport {
+    /// Steps taken.
+    pub steps: usize,
+    /// Newton iterations over all steps.
+    pub iterations: usize,
+    /// Largest iteration count of a step.
+    pub max_iterations: usize,
+    /// Line-search cuts over all steps.
+    pub line_search_cuts: usize,
+    /// Factorization fallbacks over all steps.
+    pub factorization_fallbacks: usize,
+    /// dt halvings over all steps.
+    pub dt_halvings: u32,
+    /// Time in assembly, factorization and solves.
+    pub time_assembly: Duration,
+    /// Time in factorization.
+    pub time_factorization: Duration,
+    /// Time in triangular solves.
+    pub time_solve: Duration,
+    /// Wall time of the run.
+    pub wall: Duration,
+}
+
+/// The implicit Euler stepper of one model: owns the sparsity pattern, the symbolic
+/// factorization (through [`Newton`]) and the work buffers, all set up once.
+pub struct ImplicitEuler {
+    settings: StepSettings,
+    asm: Assembler,
+    newton: Newton,
+    n_dofs: usize,
+    n_terms: usize,
+    q: Vec<f64>,
+    grad: Vec<f64>,
+    x: Vec<f64>,
+}
+
+impl ImplicitEuler {
+    /// Set up the stepper for `model` (pattern and buffers); checks the settings.
+    pub fn new(model: &Model, settings: StepSettings) -> Result<Self, SolveError> {
+        settings.validate()?;
+        let asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+        let n = model.n_dofs();
+        Ok(Self {
+            settings,
+            newton: Newton::new(settings.newton),
+            n_dofs: n,
+            n_terms: model.terms().len(),
+            q: vec![0.0; n],
+            grad: vec![0.0; n],
+            x: vec![0.0; asm.n_free()],
+            asm,
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &StepSettings {
+        &self.settings
+    }
+
+    /// The assembler (pattern size, free DOFs).
+    pub fn assembler(&self) -> &Assembler {
+        &self.asm
+    }
+
+    /// Advance `state` by one step of `settings.dt`. On error `state` is unchanged.
+    pub fn step(&mut self, model: &Model, state: &mut State) -> Result<StepStats, SolveError> {
+        self.check(model, state)?;
+        let t0 = Instant::now();
+        let dt = self.settings.dt;
+        let mut stats = StepStats { dt, ..Default::default() };
+        let mut q = state.q.clone();
+        let mut v = state.v.clone();
+        match self.advance(model, &mut q, &mut v, dt, 0, &mut stats) {
+            Ok(()) => {
+                state.q = q;
+                state.v = v;
+                state.step += 1;
+                state.time = (state.step as f64) * dt;
+                stats.step = state.step;
+                stats.time = state.time;
+                stats.wall = t0.elapsed();
+                Ok(stats)
+            }
+            Err((source, failed_dt)) => Err(SolveError::Step {
+                step: state.step,
+                time: state.time,
+                dt: failed_dt,
+                halvings: stats.dt_halvings,
+                source: Box::new(source),
+            }),
+        }
+    }
+
+    /// Take `steps` steps, calling `observer` after each; stops at the first failure.
+    pub fn run(
+        &mut self,
+        model: &Model,
+        state: &mut State,
+        steps: usize,
+        mut observer: impl FnMut(&State, &StepStats),
+    ) -> Result<RunReport, SolveError> {
+        let t0 = Instant::now();
+        let mut r = RunReport::default();
+        for _ in 0..steps {
+            let s = self.step(model, state)?;
+            r.steps += 1;
+            r.iterations += s.newton.iterations;
+            r.max_iterations = r.max_iterations.max(s.newton.iterations);
+            r.line_search_cuts += s.newton.line_search_cuts;
+            r.factorization_fallbacks += s.newton.factorization_fallbacks;
+            r.dt_halvings += s.dt_halvings;
+            r.time_assembly += s.newton.time_assembly;
+            r.time_factorization += s.newton.time_factorization;
+            r.time_solve += s.newton.time_solve;
+            observer(state, &s);
+        }
+        r.wall = t0.elapsed();
+        Ok(r)
+    }
+
+    fn check(&self, model: &Model, state: &State) -> Result<(), SolveError> {
+        if model.n_dofs() != self.n_dofs || model.terms().len() != self.n_terms || model.n_free() != self.asm.n_free() {
+            return Err(SolveError::Mismatch(format!(
+                "stepper built for {} DOFs / {} terms / {} free DOFs, model has {} / {} / {}",
+                self.n_dofs,
+                self.n_terms,
+                self.asm.n_free(),
+                model.n_dofs(),
+                model.terms().len(),
+                model.n_free()
+            )));
+        }
+        if state.q.len() != self.n_dofs || state.v.len() != self.n_dofs {
+            return Err(SolveError::Mismatch(format!(
+                "state has {} positions and {} velocities, the model {} DOFs",
+                state.q.len(),
+                state.v.len(),
+                self.n_dofs
+            )));
+        }
+        Ok(())
+    }
+
+    /// Advance `(q, v)` by `dt`, halving on failure up to the allowed depth.
+    fn advance(
+        &mut self,
+        model: &Model,
+        q: &mut Vec<f64>,
+        v: &mut Vec<f64>,
+        dt: f64,
+        depth: u32,
+        stats: &mut StepStats,
+    ) -> Result<(), (NewtonError, f64)> {
+        match self.solve_one(model, q, v, dt) {
+            Ok(report) => {
+                stats.newton.absorb(&report);
+                stats.substeps += 1;
+                Ok(())
+            }
+            Err(e) => {
+                stats.newton.absorb(&e.report);
+                if depth >= self.settings.max_dt_halvings {
+                    return Err((e, dt));
+                }
+                stats.dt_halvings += 1;
+                let (q0, v0) = (q.clone(), v.clone());
+                let r = self
+                    .advance(model, q, v, 0.5 * dt, depth + 1, stats)
+                    .and_then(|()| self.advance(model, q, v, 0.5 * dt, depth + 1, stats));
+                if r.is_err() {
+                    q.copy_from_slice(&q0);
+                    v.copy_from_slice(&v0);
+                }
+                r
+            }
+        }
+    }
+
+    /// One implicit Euler solve of size `dt` from `(q, v)`, written back on success.
+    fn solve_one(&mut self, model: &Model, q: &mut [f64], v: &mut [f64], dt: f64) -> Result<NewtonReport, NewtonError> {
+        self.q.copy_from_slice(q);
+        for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+            self.x[i] = match self.settings.predictor {
+                Predictor::Previous => q[d],
+                Predictor::Velocity => q[d] + dt * v[d],
+            };
+        }
+        let mut obj = FemObjective {
+            model,
+            asm: &mut self.asm,
+            q: &mut self.q,
+            grad: &mut self.grad,
+            q_ref: q,
+            lambda: 1.0,
+            inertia: Some(Inertia { q_old: q, v_old: v, dt }),
+            scale: 0.0,
+            value_scale: 0.0,
+        };
+        let report = self.newton.solve(&mut obj, &mut self.x)?;
+        let free = self.asm.free_dofs();
+        for (i, &d) in free.iter().enumerate() {
+            let qn = self.x[i];
+            v[d] = (qn - q[d]) / dt;
+            q[d] = qn;
+        }
+        Ok(report)
+    }
+}

@@ -1,0 +1,141 @@
+//! Time integration and static equilibrium: the only code that knows masses and `dt`.
+//!
+//! - [`implicit_euler::ImplicitEuler`]: backward Euler, one Newton solve per step on the
+//!   incremental potential.
+//! - [`static_eq::StaticSolver`]: static equilibrium by Newton on the potential energy,
+//!   optionally in load steps.
+//!
+//! Errors carry the step index, the time and Newton's residual history ([`SolveError`]).
+
+pub mod implicit_euler;
+mod objective;
+pub mod static_eq;
+
+pub use implicit_euler::{ImplicitEuler, RunReport, StepStats};
+pub use static_eq::{StaticReport, StaticSolver};
+
+use crate::solve::{NewtonError, NewtonSettings};
+use serde::{Deserialize, Serialize};
+
+/// Initial guess of each implicit step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Predictor {
+    /// `q_new = q` (the seed's guess).
+    #[default]
+    Previous,
+    /// `q_new = q + dt v` (fewer iterations in smooth motion).
+    Velocity,
+}
+
+/// Settings of a dynamic run. Serde: every field optional, unknown fields rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StepSettings {
+    /// Time step (s), > 0 (default 0.01, the seed's).
+    pub dt: f64,
+    /// End time of a run (s), >= 0 (default 1.0); a run takes `round(end_time / dt)` steps.
+    pub end_time: f64,
+    /// How often a failed step may be retried as two steps of half the size, recursively
+    /// (default 0: a failed step is an error). Output times stay on the `dt` grid.
+    pub max_dt_halvings: u32,
+    /// Initial guess of Newton (default `previous`, as in the seed).
+    pub predictor: Predictor,
+    /// Newton settings.
+    pub newton: NewtonSettings,
+}
+
+impl Default for StepSettings {
+    fn default() -> Self {
+        Self {
+            dt: 0.01,
+            end_time: 1.0,
+            max_dt_halvings: 0,
+            predictor: Predictor::Previous,
+            newton: NewtonSettings::default(),
+        }
+    }
+}
+
+impl StepSettings {
+    /// Number of steps of a run: `round(end_time / dt)`.
+    pub fn steps(&self) -> usize {
+        (self.end_time / self.dt).round().max(0.0) as usize
+    }
+
+    /// Check the values; the message names the offending field.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(SolveError::Settings(format!("dt = {} s is invalid: expected a finite value > 0", self.dt)));
+        }
+        if !(self.end_time.is_finite() && self.end_time >= 0.0) {
+            return Err(SolveError::Settings(format!(
+                "end_time = {} s is invalid: expected a finite value >= 0",
+                self.end_time
+            )));
+        }
+        self.newton.validate().map_err(SolveError::Settings)
+    }
+}
+
+/// Settings of a static solve. Serde: every field optional, unknown fields rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StaticSettings {
+    /// Number of load steps (>= 1, default 1): the loads are ramped `k / load_steps`,
+    /// `k = 1..=load_steps`, each solved to convergence from the previous solution.
+    pub load_steps: usize,
+    /// Newton settings.
+    pub newton: NewtonSettings,
+}
+
+impl Default for StaticSettings {
+    fn default() -> Self {
+        Self { load_steps: 1, newton: NewtonSettings::default() }
+    }
+}
+
+impl StaticSettings {
+    /// Check the values; the message names the offending field.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        if self.load_steps == 0 {
+            return Err(SolveError::Settings("load_steps = 0 is invalid: expected >= 1".into()));
+        }
+        self.newton.validate().map_err(SolveError::Settings)
+    }
+}
+
+/// A failed solve, with where it happened and Newton's history.
+#[derive(Debug, thiserror::Error)]
+pub enum SolveError {
+    /// A time step did not converge (after any dt halvings allowed).
+    #[error("time step {step} (t = {time} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}", time + dt)]
+    Step {
+        /// Index of the failed step (0-based: the step from `time` to `time + dt`).
+        step: usize,
+        /// Time at the start of the step (s).
+        time: f64,
+        /// The step size that failed last (s).
+        dt: f64,
+        /// dt halvings tried.
+        halvings: u32,
+        /// Newton's failure.
+        source: Box<NewtonError>,
+    },
+    /// A static load step did not converge.
+    #[error("static solve, load step {load_step} of {load_steps}: {source}")]
+    Static {
+        /// Load step (1-based).
+        load_step: usize,
+        /// Number of load steps.
+        load_steps: usize,
+        /// Newton's failure.
+        source: Box<NewtonError>,
+    },
+    /// Invalid settings.
+    #[error("invalid settings: {0}")]
+    Settings(String),
+    /// The solver was built for another model or the state has the wrong size.
+    #[error("model mismatch: {0}")]
+    Mismatch(String),
+}

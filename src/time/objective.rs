@@ -1,0 +1,139 @@
+//! The objectives of the integrators over the free DOFs: the incremental potential of
+//! implicit Euler and the potential energy of statics.
+
+use crate::assembly::Assembler;
+use crate::model::Model;
+use crate::solve::{EvalError, Objective};
+use faer::sparse::SparseColMat;
+
+/// Inertia data of one implicit Euler step.
+pub(crate) struct Inertia<'a> {
+    /// Positions at the start of the step (m).
+    pub q_old: &'a [f64],
+    /// Velocities at the start of the step (m/s).
+    pub v_old: &'a [f64],
+    /// Step (s).
+    pub dt: f64,
+}
+
+/// `phi(q) = E(q) + sum_free m/(2 dt^2) |q - q_old - dt v_old|^2 - lambda f_ext . (q - q_ref)`
+/// (dynamic), or without the inertia sum (static), over the free DOFs `x`; fixed DOFs are
+/// held at `q_ref`'s values.
+pub(crate) struct FemObjective<'a> {
+    pub model: &'a Model,
+    pub asm: &'a mut Assembler,
+    /// Full positions buffer; fixed DOFs hold their prescribed values.
+    pub q: &'a mut [f64],
+    /// Full gradient buffer.
+    pub grad: &'a mut [f64],
+    /// Reference positions of the work term (m): `q_old` (dynamic) or the initial positions.
+    pub q_ref: &'a [f64],
+    /// Load factor.
+    pub lambda: f64,
+    pub inertia: Option<Inertia<'a>>,
+    pub scale: f64,
+    pub value_scale: f64,
+}
+
+impl FemObjective<'_> {
+    fn scatter(&mut self, x: &[f64]) {
+        for (&d, &xi) in self.asm.free_dofs().iter().zip(x) {
+            self.q[d] = xi;
+        }
+    }
+
+    /// (inertia potential, work, their magnitudes) at the current `q`.
+    fn extra(&self) -> (f64, f64) {
+        let f = self.model.external_force();
+        let m = self.model.masses();
+        let mut kin = 0.0;
+        let mut work = 0.0;
+        for &d in self.asm.free_dofs() {
+            work += self.lambda * f[d] * (self.q[d] - self.q_ref[d]);
+            if let Some(i) = &self.inertia {
+                let r = self.q[d] - i.q_old[d] - i.dt * i.v_old[d];
+                kin += 0.5 * m[d / 3] / (i.dt * i.dt) * r * r;
+            }
+        }
+        (kin, work)
+    }
+}
+
+impl FemObjective<'_> {
+    /// The free residual into `g` from the full elastic gradient in `self.grad`; returns the
+    /// force scale (largest |elastic|, |external| or |inertial| force component).
+    fn residual(&self, g: &mut [f64]) -> f64 {
+        let f = self.model.external_force();
+        let m = self.model.masses();
+        let mut scale = 0.0f64;
+        for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+            let fe = self.lambda * f[d];
+            let mut gi = self.grad[d] - fe;
+            let mut s = self.grad[d].abs().max(fe.abs());
+            if let Some(inr) = &self.inertia {
+                let a = m[d / 3] / (inr.dt * inr.dt) * (self.q[d] - inr.q_old[d] - inr.dt * inr.v_old[d]);
+                gi += a;
+                s = s.max(a.abs());
+            }
+            g[i] = gi;
+            scale = scale.max(s);
+        }
+        scale
+    }
+}
+
+impl Objective for FemObjective<'_> {
+    fn dim(&self) -> usize {
+        self.asm.n_free()
+    }
+
+    fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+        self.scatter(x);
+        let e = Assembler::energy(self.model.terms(), self.q);
+        let (kin, work) = self.extra();
+        Ok(e + kin - work)
+    }
+
+    fn gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+        self.scatter(x);
+        let e = Assembler::gradient(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
+        self.residual(g);
+        let (kin, work) = self.extra();
+        Ok(e + kin - work)
+    }
+
+    fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+        self.scatter(x);
+        let e = self.asm.assemble(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
+        self.scale = self.residual(g);
+        let m = self.model.masses();
+        if let Some(inr) = &self.inertia {
+            let inv = 1.0 / (inr.dt * inr.dt);
+            let n = self.asm.n_free();
+            for i in 0..n {
+                let d = self.asm.free_dofs()[i];
+                let slot = self.asm.diagonal_slots()[i];
+                self.asm.hessian_mut().val_mut()[slot] += m[d / 3] * inv;
+            }
+        }
+        let (kin, work) = self.extra();
+        self.value_scale = e.abs() + kin + work.abs();
+        Ok(e + kin - work)
+    }
+
+    fn hessian(&self) -> &SparseColMat<usize, f64> {
+        self.asm.hessian()
+    }
+
+    fn force_scale(&self) -> f64 {
+        self.scale
+    }
+
+    fn length_scale(&self) -> f64 {
+        self.model.length_scale()
+    }
+
+    fn value_scale(&self) -> f64 {
+        self.value_scale
+    }
+}
