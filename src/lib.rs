@@ -53,6 +53,7 @@
 pub mod assembly;
 pub mod bc;
 pub mod energy;
+pub mod io;
 pub mod loads;
 pub mod mesh;
 pub mod model;
