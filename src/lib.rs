@@ -58,6 +58,9 @@ pub mod loads;
 pub mod mesh;
 pub mod model;
 pub mod real;
+pub mod report;
+pub mod run;
+pub mod scene;
 pub mod solve;
 pub mod time;
 

@@ -127,8 +127,27 @@ impl IoError {
 }
 
 /// Write `bytes` to `path` atomically: into a temporary file in the same folder (created if
-/// missing), flushed to disk, then renamed over `path`.
+/// missing), then renamed over `path`. A reader, or a run that is interrupted or fails,
+/// sees the old file or the new one, never a part of one. (No fsync: a power loss may lose
+/// the latest outputs, which a rerun recreates.)
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    write_atomic_impl(path, bytes)
+}
+
+/// Format a real number for text outputs: plain decimals for 1e-5 <= |v| < 1e15 (and 0),
+/// exponent form otherwise; always the shortest form that reads back to the same `f64`.
+pub fn fmt_real(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if (1e-5..1e15).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+fn write_atomic_impl(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     use std::io::Write;
     let err = |e: std::io::Error| IoError::Write { path: path.to_path_buf(), message: e.to_string() };
     let dir = match path.parent() {
@@ -141,7 +160,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
         drop(f);
         std::fs::rename(&tmp, path)
     })();
@@ -152,8 +170,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     Ok(())
 }
 
-/// Read a whole text file, mapping "not found" and other failures to [`IoError`].
-pub(crate) fn read_text(path: &Path) -> Result<String, IoError> {
+/// Read a whole (UTF-8) text file, mapping "not found" and other failures to [`IoError`].
+pub fn read_text(path: &Path) -> Result<String, IoError> {
     match std::fs::read(path) {
         Ok(bytes) => String::from_utf8(bytes)
             .map_err(|e| IoError::Read { path: path.to_path_buf(), message: format!("not UTF-8 text ({e})") }),

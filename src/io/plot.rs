@@ -76,7 +76,7 @@ pub fn line_plot(series: &[Series], title: &str, x_label: &str, y_label: &str) -
     let black = [0; 3];
     let grey = [225; 3];
     let mut c = Canvas::new(w, h, white);
-    let (left, right, top, bottom) = (180.0, 30.0, 60.0, 90.0);
+    let (left, right, top, bottom) = (180.0, 50.0, 60.0, 90.0);
     let (pw, ph) = (w as f64 - left - right, h as f64 - top - bottom);
     let finite = || series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);

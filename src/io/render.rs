@@ -53,7 +53,7 @@ pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>
         return c;
     }
     let bar = opts.node_values.is_some();
-    let (left, right_m, top, bottom) = (40.0, if bar { 220.0 } else { 40.0 }, 70.0, 40.0);
+    let (left, right_m, top, bottom) = (40.0, if bar { 260.0 } else { 40.0 }, 70.0, 40.0);
     let (aw, ah) = (w as f64 - left - right_m, h as f64 - top - bottom);
     let extent = (x1 - x0).max(y1 - y0).max(1e-300);
     let scale = (aw / (x1 - x0).max(1e-9 * extent)).min(ah / (y1 - y0).max(1e-9 * extent));
@@ -116,14 +116,15 @@ pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>
         }
         let (f, unit) = length_unit(vmin.abs().max(vmax.abs()));
         let fmt = |v: f64| if v.is_finite() { format!("{:.3}", v * f) } else { "-".into() };
-        let legend = format!("{label} ({unit})");
-        let lx = (bx - 10).min(w as i64 - 8 - Canvas::text_width(&legend, 2) as i64);
-        c.text(lx, by - 40, &legend, 2, [0; 3]);
+        for (k, line) in [label.to_string(), format!("({unit})")].iter().enumerate() {
+            let lx = (bx - 10).min(w as i64 - 8 - Canvas::text_width(line, 2) as i64);
+            c.text(lx, by - 60 + 22 * k as i64, line, 2, [0; 3]);
+        }
         c.text(bx + bw + 8, by - 8, &fmt(vmax), 2, [0; 3]);
         c.text(bx + bw + 8, by + bh - 8, &fmt(vmin), 2, [0; 3]);
     }
     // Axis triad, bottom left: x red, y green, z blue.
-    let (ox, oy) = (70.0, h as f64 - 70.0);
+    let (ox, oy) = (w as f64 - 130.0, h as f64 - 90.0);
     for (axis, col, name) in
         [(Vector3::x(), [200, 40, 40], "x"), (Vector3::y(), [40, 150, 40], "y"), (Vector3::z(), [40, 40, 200], "z")]
     {
@@ -147,6 +148,6 @@ mod tests {
         let bg = [250, 250, 250];
         let covered = (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).filter(|&(x, y)| c.get(x, y) != bg);
         let frac = covered.count() as f64 / (c.width * c.height) as f64;
-        assert!(frac > 0.2 && frac < 0.9, "covered fraction {frac}");
+        assert!(frac > 0.1 && frac < 0.9, "covered fraction {frac}");
     }
 }

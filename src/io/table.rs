@@ -65,9 +65,7 @@ impl CsvTable {
                 Some(Cell::Int(v)) => {
                     let _ = write!(self.text, "{v}");
                 }
-                Some(Cell::Real(v)) => {
-                    let _ = write!(self.text, "{v:e}");
-                }
+                Some(Cell::Real(v)) => self.text.push_str(&super::fmt_real(*v)),
                 None => {}
             }
         }
@@ -102,7 +100,7 @@ mod tests {
         t.push(&[1usize.into(), 0.01.into(), 3usize.into(), 0.005.into(), (-1e-20).into(), (-0.25).into()]);
         t.flush().unwrap();
         let s = std::fs::read_to_string(dir.path().join("trajectory.csv")).unwrap();
-        assert_eq!(s, "step,t,node,x,y,z\n1,1e-2,3,5e-3,-1e-20,-2.5e-1\n");
+        assert_eq!(s, "step,t,node,x,y,z\n1,0.01,3,0.005,-1e-20,-0.25\n");
         let back: Vec<f64> = s.lines().nth(1).unwrap().split(',').map(|x| x.parse().unwrap()).collect();
         assert_eq!(back, vec![1.0, 0.01, 3.0, 0.005, -1e-20, -0.25]);
     }

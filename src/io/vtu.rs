@@ -128,7 +128,7 @@ fn push_array(s: &mut String, ty: &str, name: Option<&str>, comps: usize, values
 
 /// A number as VTK reads it: shortest round-trip, exponent form.
 fn num(v: f64) -> String {
-    if v == 0.0 { "0".into() } else { format!("{v:e}") }
+    super::fmt_real(v)
 }
 
 /// The VTU text of one frame: points `q` (m), displacement `q - q_rest` (m), velocity `v`
@@ -278,14 +278,14 @@ mod tests {
         let s = vtu_string(&m.triangles, &q0, &q, &v, &cells);
         assert!(s.contains("NumberOfPoints=\"9\" NumberOfCells=\"8\""));
         assert!(s.contains("Name=\"bend_energy_density\""));
-        assert!(s.contains("\n          0 0 5e-4 0 0 0 0 0 0\n"), "displacement of node 0:\n{s}");
+        assert!(s.contains("\n          0 0 0.0005 0 0 0 0 0 0\n"), "displacement of node 0:\n{s}");
         assert_eq!(s.matches("<DataArray").count(), s.matches("</DataArray>").count());
         let dir = tempfile::tempdir().unwrap();
         let mut pvd = PvdSeries::new(dir.path().join("series.pvd"));
         pvd.add_frame(0.0, &s).unwrap();
         pvd.add_frame(0.01, &s).unwrap();
         let text = std::fs::read_to_string(dir.path().join("series.pvd")).unwrap();
-        assert!(text.contains("timestep=\"1e-2\" group=\"\" part=\"0\" file=\"frames/frame_00001.vtu\""), "{text}");
+        assert!(text.contains("timestep=\"0.01\" group=\"\" part=\"0\" file=\"frames/frame_00001.vtu\""), "{text}");
         assert!(dir.path().join("frames/frame_00001.vtu").exists());
     }
 }

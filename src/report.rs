@@ -1,0 +1,221 @@
+//! Text reports of `lamina check` (a scene's model summary) and `lamina info` (a mesh file).
+
+use crate::io::{self, IoError, MeshFormat};
+use crate::mesh::{MeshError, Topology};
+use crate::run::{counts, term_infos};
+use crate::scene::{IntegratorKind, LoadedScene};
+use crate::solve::Criterion;
+use std::fmt::Write as _;
+use std::path::Path;
+
+mod erased {
+    /// Compact JSON of a value, for one-line reports.
+    pub trait Json {
+        fn json(&self) -> String;
+    }
+    impl<T: serde::Serialize> Json for T {
+        fn json(&self) -> String {
+            serde_json::to_string(self).unwrap_or_default()
+        }
+    }
+}
+
+fn kib(bytes: usize) -> String {
+    if bytes >= 1 << 20 {
+        format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
+    } else {
+        format!("{:.1} KiB", bytes as f64 / 1024.0)
+    }
+}
+
+/// The model summary of a loaded scene: counts, terms, boundary, loads, solver, outputs,
+/// Hessian size and an estimate of the memory a run needs.
+pub fn check_report(s: &LoadedScene) -> String {
+    let m = &s.model;
+    let asm = crate::assembly::Assembler::new(m.terms(), m.n_dofs(), m.free_mask());
+    let c = counts(m, asm.nnz());
+    let mut r = String::new();
+    let _ = writeln!(r, "scene {}: {}", s.path.display(), s.title());
+    for o in &s.overrides {
+        let _ = writeln!(r, "  --set {o}");
+    }
+    match &s.mesh_file {
+        Some(f) => {
+            let _ = writeln!(r, "mesh: file {}", f.display());
+        }
+        None => {
+            let spec = serde_json::to_string(&s.scene.mesh).unwrap_or_default();
+            let _ = writeln!(r, "mesh: generated {spec}");
+        }
+    }
+    if !s.flipped.is_empty() {
+        let _ = writeln!(r, "  {} triangles flipped to orient the mesh consistently", s.flipped.len());
+    }
+    let _ = writeln!(
+        r,
+        "  {} nodes, {} triangles, {} edges, {} hinges; {} DOFs, {} fixed, {} free",
+        c.nodes, c.triangles, c.edges, c.hinges, c.dofs, c.fixed_dofs, c.free_dofs
+    );
+    let mat = &s.scene.material;
+    let _ = writeln!(
+        r,
+        "material: Y = {:e} Pa, h = {:e} m (D = Y h^3/12 = {:.6e} N m, k_b = {:.6e} J)",
+        mat.youngs_modulus,
+        mat.thickness,
+        mat.bending_rigidity(),
+        mat.hinge_stiffness()
+    );
+    let json = |v: &dyn erased::Json| v.json();
+    let _ = writeln!(r, "mass: {}, total {:.6e} kg", json(&s.scene.mass), c.total_mass);
+    let _ = writeln!(r, "terms:");
+    for t in term_infos(m) {
+        let _ = writeln!(r, "  {:<10} {:>8} stencils, backend {}", t.name, t.stencils, t.backend);
+    }
+    let b = m.boundary();
+    let _ = writeln!(r, "boundary: {} fixed nodes, {} single fixed DOFs", b.fixed_nodes.len(), b.fixed_dofs.len());
+    for (k, sel) in s.selected.iter().enumerate() {
+        let _ = writeln!(r, "  boundary.fix.{k} selects {} nodes", sel.len());
+    }
+    let l = m.loads();
+    let _ = writeln!(
+        r,
+        "loads: gravity {} m/s^2, {} point forces, surface load {} Pa",
+        json(&l.gravity),
+        l.point_forces.len(),
+        json(&l.surface_load)
+    );
+    let newton = match s.scene.integrator.kind {
+        IntegratorKind::ImplicitEuler => {
+            let st = &s.stepper;
+            let _ = writeln!(
+                r,
+                "integrator: implicit_euler, dt = {} s, {} steps, end_time = {} s",
+                st.dt, s.steps, st.end_time
+            );
+            st.newton
+        }
+        IntegratorKind::Static => {
+            let _ = writeln!(r, "integrator: static, {} load steps", s.scene.statics.load_steps);
+            s.scene.statics.newton
+        }
+    };
+    let _ = match newton.criterion {
+        Criterion::Seed => {
+            writeln!(r, "newton: seed criterion sum|f| < {:e} N, max {} iterations", newton.tol, newton.max_iterations)
+        }
+        Criterion::Relative => writeln!(
+            r,
+            "newton: relative criterion max|f| <= max({:e} N, {:e} x force scale) or step < {:e} x size, max {} iterations",
+            newton.tol, newton.rtol, newton.step_tol, newton.max_iterations
+        ),
+    };
+    let o = &s.scene.output;
+    let _ = writeln!(
+        r,
+        "output: {} (rows every {} steps, frames every {}), tracked nodes {:?}",
+        s.out_dir.display(),
+        o.every,
+        o.frame_every,
+        o.track
+    );
+    let hess = c.hessian_nonzeros * (8 + 8) + (c.free_dofs + 1) * 8;
+    let stencil_mem: usize =
+        m.terms().iter().map(|t| t.len() * (t.nodes_per_stencil() * 8 + 16 + t.nodes_per_stencil().pow(2) * 36)).sum();
+    let _ = writeln!(
+        r,
+        "memory: Hessian {} non-zeros (lower triangle) = {}; terms and scatter maps ~{}; the Cholesky factor typically needs 2-10x the Hessian",
+        c.hessian_nonzeros,
+        kib(hess),
+        kib(stencil_mem)
+    );
+    r
+}
+
+/// Facts about a mesh file: counts, boundary loops, edge lengths, triangle quality,
+/// orientation.
+pub fn mesh_report(path: &Path) -> Result<String, IoError> {
+    let mut mesh = io::read_mesh(path)?;
+    let text = io::read_text(path)?;
+    let format = match MeshFormat::detect(path, &text) {
+        Some(MeshFormat::Obj) => "OBJ",
+        _ => "DisMech text",
+    };
+    let mut r = String::new();
+    let _ = writeln!(r, "{} ({format})", path.display());
+    let orientation = match mesh.orient_consistently() {
+        Ok(f) if f.is_empty() => "consistent".to_string(),
+        Ok(f) => format!(
+            "inconsistent: {} of {} triangles must be flipped (lamina does this on load)",
+            f.len(),
+            mesh.triangles.len()
+        ),
+        Err(e @ MeshError::NonOrientable { .. }) => format!("not orientable ({e})"),
+        Err(e) => return Err(IoError::Mesh { path: path.to_path_buf(), source: e }),
+    };
+    let topo = Topology::new(&mesh).map_err(|e| IoError::Mesh { path: path.to_path_buf(), source: e })?;
+    let n = mesh.n_nodes();
+    let nt = mesh.triangles.len();
+    let boundary = topo.boundary_edges().count();
+    let _ = writeln!(
+        r,
+        "{n} nodes, {nt} triangles, {} edges ({} interior = hinges, {boundary} boundary), {} boundary loops, Euler characteristic {}",
+        topo.edges.len(),
+        topo.hinges.len(),
+        topo.boundary_loops(n),
+        n as i64 - topo.edges.len() as i64 + nt as i64
+    );
+    let (mut lo, mut hi) = (mesh.positions[0], mesh.positions[0]);
+    for p in &mesh.positions {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let _ = writeln!(
+        r,
+        "bounding box: x [{:e}, {:e}], y [{:e}, {:e}], z [{:e}, {:e}] m",
+        lo.x, hi.x, lo.y, hi.y, lo.z, hi.z
+    );
+    let area: f64 = (0..nt).map(|t| mesh.triangle_area(t)).sum();
+    let _ = writeln!(r, "area {area:.6e} m^2");
+    let lens: Vec<f64> = topo.edges.iter().map(|[a, b]| (mesh.positions[*a] - mesh.positions[*b]).norm()).collect();
+    let (lmin, lmax) = lens.iter().fold((f64::MAX, 0.0f64), |(a, b), &l| (a.min(l), b.max(l)));
+    let mean = lens.iter().sum::<f64>() / lens.len() as f64;
+    let _ = writeln!(r, "edge length: min {lmin:.6e}, mean {mean:.6e}, max {lmax:.6e} m");
+    // Quality 4 sqrt(3) A / (l1^2 + l2^2 + l3^2): 1 for equilateral, -> 0 for slivers.
+    let mut worst = (f64::MAX, 0usize);
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        let p = &mesh.positions;
+        let s2 = (p[tri[1]] - p[tri[0]]).norm_squared()
+            + (p[tri[2]] - p[tri[1]]).norm_squared()
+            + (p[tri[0]] - p[tri[2]]).norm_squared();
+        let q = 4.0 * 3f64.sqrt() * mesh.triangle_area(t) / s2;
+        if q < worst.0 {
+            worst = (q, t);
+        }
+    }
+    let _ = writeln!(
+        r,
+        "worst triangle quality 4 sqrt(3) A / sum l^2 = {:.4} (1 = equilateral) at triangle {} (0-based) {:?}",
+        worst.0, worst.1, mesh.triangles[worst.1]
+    );
+    let _ = writeln!(r, "orientation: {orientation}");
+    Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mesh_report_counts_a_rectangle() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("r.obj");
+        let m = crate::mesh::generate::rectangle(3, 2, 0.2, 0.1, Default::default()).unwrap();
+        std::fs::write(&p, crate::io::mesh_files::to_obj_string(&m, None)).unwrap();
+        let r = mesh_report(&p).unwrap();
+        assert!(r.contains("6 nodes, 4 triangles, 9 edges (3 interior = hinges, 6 boundary), 1 boundary loops"), "{r}");
+        assert!(r.contains("area 2.000000e-2 m^2"), "{r}");
+        assert!(r.contains("orientation: consistent"), "{r}");
+        // Right isosceles triangle: 4 sqrt(3) (1/2) / (1 + 1 + 2) = 0.8660.
+        assert!(r.contains("quality 4 sqrt(3) A / sum l^2 = 0.8660"), "{r}");
+    }
+}

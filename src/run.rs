@@ -1,0 +1,670 @@
+//! Running a loaded scene and writing its outputs: the loop behind `lamina run`, kept in the
+//! library so that it is testable; the binary only adds the progress bar and Ctrl-C.
+//!
+//! Outputs in the output folder (every file written atomically, see [`crate::io`]):
+//!
+//! | file | content |
+//! |---|---|
+//! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) |
+//! | `trajectory.csv` | `step,t,node,x,y,z`: tracked nodes' positions (m), node ids 0-based |
+//! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N) |
+//! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions |
+//! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
+//!
+//! For a `static` run, step 0 is the initial state and step 1 the equilibrium, with
+//! `t` = the load factor (0 and 1).
+//!
+//! A failed step stops the run: everything written up to the last converged step stays valid,
+//! the summary records `"status": "failed"` and the error, and [`run_scene`] returns
+//! [`RunError::Solve`]. Setting the cancel flag stops after the current step with
+//! `"interrupted": true`.
+
+use crate::io::plot::{Series, length_unit, line_plot};
+use crate::io::render::{RenderOptions, render_mesh};
+use crate::io::table::{Cell, CsvTable};
+use crate::io::vtu::{EnergyDensityMap, PvdSeries, vtu_string};
+use crate::io::{IoError, write_atomic};
+use crate::model::{Model, State};
+use crate::scene::{IntegratorKind, LoadedScene};
+use crate::solve::NewtonReport;
+use crate::time::{ImplicitEuler, SolveError, StaticSolver};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// A run that did not complete.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The output folder cannot be created or written at the start (bad `--out`).
+    #[error("output folder {path}: {message}")]
+    OutputDir {
+        /// The folder.
+        path: PathBuf,
+        /// The operating system's explanation.
+        message: String,
+    },
+    /// Invalid solver settings (found when the solver is set up).
+    #[error("{0}")]
+    Settings(SolveError),
+    /// The solver failed (the message has the step, time and residual); outputs up to the
+    /// last converged step are valid.
+    #[error("solver failed after {step} completed steps (t = {time} s), residual {residual:e} N: {source}")]
+    Solve {
+        /// Steps completed before the failure (the failed step started at `time`).
+        step: usize,
+        /// Time at the start of the failed step (s).
+        time: f64,
+        /// Newton's last residual (N).
+        residual: f64,
+        /// The solver's error.
+        source: SolveError,
+    },
+    /// Writing an output failed mid-run.
+    #[error("{0}")]
+    Output(#[from] IoError),
+    /// The run was interrupted (cancel flag); outputs up to the last step are valid.
+    #[error("interrupted after step {step} (t = {time} s); outputs so far are valid")]
+    Interrupted {
+        /// Completed steps.
+        step: usize,
+        /// Time reached (s).
+        time: f64,
+    },
+}
+
+impl RunError {
+    /// Exit code of the CLI: 2 for bad input, 1 for solver or output failure, 130 for an
+    /// interrupt.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            RunError::OutputDir { .. } | RunError::Settings(_) => 2,
+            RunError::Solve { .. } | RunError::Output(_) => 1,
+            RunError::Interrupted { .. } => 130,
+        }
+    }
+}
+
+/// Progress of a run, reported after each step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    /// Completed steps.
+    pub step: usize,
+    /// Planned steps.
+    pub total: usize,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Newton iterations of the last step.
+    pub newton_iterations: usize,
+    /// Final residual of the last step (N).
+    pub residual: f64,
+}
+
+/// Position (m) of one node.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NodePosition {
+    /// Node id (0-based).
+    pub node: usize,
+    /// x (m).
+    pub x: f64,
+    /// y (m).
+    pub y: f64,
+    /// z (m).
+    pub z: f64,
+}
+
+/// The final state in the summary.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FinalState {
+    /// Completed steps.
+    pub step: usize,
+    /// Time (s) (load factor for static runs).
+    pub t: f64,
+    /// Tracked nodes' positions.
+    pub tracked: Vec<NodePosition>,
+    /// Largest displacement of any node (m).
+    pub max_displacement: f64,
+}
+
+/// Model size in the summary.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Counts {
+    /// Nodes.
+    pub nodes: usize,
+    /// Triangles.
+    pub triangles: usize,
+    /// Edges.
+    pub edges: usize,
+    /// Hinges (interior edges).
+    pub hinges: usize,
+    /// DOFs (3 per node).
+    pub dofs: usize,
+    /// Free DOFs (the size of the linear system).
+    pub free_dofs: usize,
+    /// Fixed DOFs.
+    pub fixed_dofs: usize,
+    /// Stored non-zeros of the free Hessian (lower triangle).
+    pub hessian_nonzeros: usize,
+    /// Total mass (kg).
+    pub total_mass: f64,
+}
+
+/// A term in the summary.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TermInfo {
+    /// Name.
+    pub name: String,
+    /// Stencils.
+    pub stencils: usize,
+    /// Derivative backend.
+    pub backend: String,
+}
+
+/// Wall times (s).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct WallTimes {
+    /// The whole run.
+    pub total: f64,
+    /// Objective evaluations (energy, gradient, Hessian assembly).
+    pub assembly: f64,
+    /// Numeric factorizations.
+    pub factorization: f64,
+    /// Triangular solves.
+    pub solve: f64,
+    /// Writing outputs.
+    pub output: f64,
+}
+
+/// Solver statistics.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Statistics {
+    /// Planned steps.
+    pub steps_planned: usize,
+    /// Completed steps.
+    pub steps: usize,
+    /// Newton iterations in all.
+    pub newton_iterations: usize,
+    /// Largest count in one step.
+    pub max_newton_iterations: usize,
+    /// Line-search step halvings.
+    pub line_search_cuts: usize,
+    /// Shifted refactorizations (indefinite Hessians).
+    pub factorization_fallbacks: usize,
+    /// dt halvings.
+    pub dt_halvings: u32,
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    /// lamina's version.
+    pub lamina_version: &'static str,
+    /// The scene file.
+    pub scene: PathBuf,
+    /// `--set` overrides.
+    pub overrides: Vec<String>,
+    /// `running`, `completed`, `interrupted` or `failed`.
+    pub status: &'static str,
+    /// True if stopped by Ctrl-C.
+    pub interrupted: bool,
+    /// The error of a failed run.
+    pub error: Option<String>,
+    /// The effective scene (after overrides).
+    pub settings: serde_json::Value,
+    /// The mesh file, if any.
+    pub mesh_file: Option<PathBuf>,
+    /// Triangles flipped for consistent orientation.
+    pub flipped_triangles: usize,
+    /// Model size.
+    pub counts: Counts,
+    /// Terms and backends.
+    pub terms: Vec<TermInfo>,
+    /// Solver statistics.
+    pub statistics: Statistics,
+    /// Wall times (s).
+    pub wall_time_s: WallTimes,
+    /// The last converged state.
+    #[serde(rename = "final")]
+    pub final_state: FinalState,
+    /// Files written (relative to the output folder).
+    pub outputs: Vec<String>,
+}
+
+/// Receives progress; the CLI draws a progress bar with it.
+pub trait RunObserver {
+    /// Called once before the first step.
+    fn started(&mut self, _total_steps: usize) {}
+    /// Called after every completed step.
+    fn step(&mut self, _p: &Progress) {}
+    /// Called once at the end (also on failure or interrupt).
+    fn finished(&mut self) {}
+}
+
+/// An observer that ignores everything.
+pub struct Silent;
+impl RunObserver for Silent {}
+
+/// Model counts.
+pub fn counts(model: &Model, hessian_nonzeros: usize) -> Counts {
+    Counts {
+        nodes: model.n_nodes(),
+        triangles: model.mesh().triangles.len(),
+        edges: model.topology().edges.len(),
+        hinges: model.topology().hinges.len(),
+        dofs: model.n_dofs(),
+        free_dofs: model.n_free(),
+        fixed_dofs: model.n_dofs() - model.n_free(),
+        hessian_nonzeros,
+        total_mass: model.masses().iter().sum(),
+    }
+}
+
+/// The model's terms for reports.
+pub fn term_infos(model: &Model) -> Vec<TermInfo> {
+    model
+        .terms()
+        .iter()
+        .map(|t| TermInfo { name: t.name().to_string(), stencils: t.len(), backend: t.backend().to_string() })
+        .collect()
+}
+
+/// Writes the outputs of one run.
+struct Outputs<'a> {
+    scene: &'a LoadedScene,
+    dir: PathBuf,
+    density: EnergyDensityMap,
+    pvd: Option<PvdSeries>,
+    trajectory: Option<CsvTable>,
+    energy: Option<CsvTable>,
+    /// (t, displacement of each tracked node) per output step, or (t, max |u|) if none tracked.
+    history: Vec<(f64, Vec<[f64; 3]>)>,
+    max_u_history: Vec<(f64, f64)>,
+    last_frame_step: Option<usize>,
+    last_row_step: Option<usize>,
+    time: Duration,
+}
+
+impl<'a> Outputs<'a> {
+    fn new(scene: &'a LoadedScene) -> Result<Self, RunError> {
+        let dir = scene.out_dir.clone();
+        let out = &scene.scene.output;
+        std::fs::create_dir_all(&dir).map_err(|e| RunError::OutputDir { path: dir.clone(), message: e.to_string() })?;
+        // Frames of an earlier run in the same folder would be mixed with ours: remove them.
+        if let Ok(entries) = std::fs::read_dir(dir.join("frames")) {
+            for e in entries.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with("frame_") && name.ends_with(".vtu") {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+        let model = &scene.model;
+        let mut names: Vec<String> = vec!["step".into(), "t".into()];
+        names.extend(model.terms().iter().map(|t| t.name().to_string()));
+        names.extend(
+            ["kinetic", "gravity_potential", "load_potential", "total", "newton_iterations", "residual"]
+                .map(String::from),
+        );
+        let header: Vec<&str> = names.iter().map(String::as_str).collect();
+        Ok(Self {
+            density: EnergyDensityMap::new(model.rest_mesh(), model.terms()),
+            pvd: out.frames.then(|| PvdSeries::new(dir.join("series.pvd"))),
+            trajectory: out
+                .trajectory
+                .then(|| CsvTable::new(dir.join("trajectory.csv"), &["step", "t", "node", "x", "y", "z"])),
+            energy: out.energy.then(|| CsvTable::new(dir.join("energy.csv"), &header)),
+            dir,
+            scene,
+            history: Vec::new(),
+            max_u_history: Vec::new(),
+            last_frame_step: None,
+            last_row_step: None,
+            time: Duration::ZERO,
+        })
+    }
+
+    /// Record an output step; `frame` forces a VTU frame.
+    fn record(&mut self, state: &State, newton: Option<&NewtonReport>, frame: bool) -> Result<(), IoError> {
+        let t0 = Instant::now();
+        let model = &self.scene.model;
+        let out = &self.scene.scene.output;
+        let q0 = model.initial_positions();
+        if (state.step.is_multiple_of(out.every) || frame) && self.last_row_step != Some(state.step) {
+            self.last_row_step = Some(state.step);
+            if let Some(tr) = &mut self.trajectory {
+                for &i in &out.track {
+                    let p = state.position(i);
+                    tr.push(&[state.step.into(), state.time.into(), i.into(), p.x.into(), p.y.into(), p.z.into()]);
+                }
+            }
+            if let Some(en) = &mut self.energy {
+                let mut row: Vec<Cell> = vec![state.step.into(), state.time.into()];
+                let mut elastic = 0.0;
+                for t in model.terms() {
+                    let e = t.energy(&state.q);
+                    elastic += e;
+                    row.push(e.into());
+                }
+                let kinetic = model.kinetic_energy(&state.v);
+                let g = model.loads().gravity.unwrap_or([0.0; 3]);
+                let gravity: f64 = -(0..model.n_nodes())
+                    .map(|i| {
+                        model.masses()[i] * (0..3).map(|c| g[c] * (state.q[3 * i + c] - q0[3 * i + c])).sum::<f64>()
+                    })
+                    .sum::<f64>();
+                let loads = -model.external_work(&state.q) - gravity;
+                row.extend([kinetic, gravity, loads, elastic + kinetic + gravity + loads].map(Cell::from));
+                row.push(newton.map_or(0, |n| n.iterations).into());
+                row.push(newton.map_or(0.0, |n| n.final_residual()).into());
+                en.push(&row);
+            }
+            let u: Vec<[f64; 3]> =
+                out.track.iter().map(|&i| [0, 1, 2].map(|c| state.q[3 * i + c] - q0[3 * i + c])).collect();
+            self.history.push((state.time, u));
+            let max_u = max_displacement(&state.q, q0);
+            self.max_u_history.push((state.time, max_u));
+        }
+        if let Some(pvd) = &mut self.pvd
+            && (state.step.is_multiple_of(out.frame_every) || frame)
+            && self.last_frame_step != Some(state.step)
+        {
+            let fields: Vec<(String, Vec<f64>)> =
+                self.density.field_names().into_iter().zip(self.density.densities(model.terms(), &state.q)).collect();
+            let text = vtu_string(&model.mesh().triangles, q0, &state.q, &state.v, &fields);
+            pvd.add_frame(state.time, &text)?;
+            self.last_frame_step = Some(state.step);
+        }
+        self.time += t0.elapsed();
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), IoError> {
+        let t0 = Instant::now();
+        if let Some(t) = &mut self.trajectory {
+            t.flush()?;
+        }
+        if let Some(e) = &mut self.energy {
+            e.flush()?;
+        }
+        self.time += t0.elapsed();
+        Ok(())
+    }
+
+    fn pictures(&mut self, state: &State, time_label: &str) -> Result<(), IoError> {
+        let t0 = Instant::now();
+        let scene = self.scene;
+        let model = &scene.model;
+        let track = &scene.scene.output.track;
+        let title = scene.title();
+        // plot.png: the component with the largest excursion, per tracked node.
+        let (series, ylabel) = if track.is_empty() {
+            let m = self.max_u_history.iter().map(|p| p.1).fold(0.0, f64::max);
+            let (f, unit) = length_unit(m);
+            let s = Series {
+                label: "max displacement".into(),
+                points: self.max_u_history.iter().map(|&(t, u)| (t, u * f)).collect(),
+            };
+            (vec![s], format!("max displacement ({unit})"))
+        } else {
+            let mut best = (0usize, 0.0f64);
+            for (_, u) in &self.history {
+                for d in u {
+                    for c in 0..3 {
+                        if d[c].abs() > best.1 {
+                            best = (c, d[c].abs());
+                        }
+                    }
+                }
+            }
+            let (c, m) = best;
+            let (f, unit) = length_unit(m);
+            let axis = ["x", "y", "z"][c];
+            let series = track
+                .iter()
+                .enumerate()
+                .map(|(k, node)| Series {
+                    label: format!("node {node}"),
+                    points: self.history.iter().map(|(t, u)| (*t, u[k][c] * f)).collect(),
+                })
+                .collect();
+            (series, format!("u_{axis} ({unit})"))
+        };
+        line_plot(&series, &format!("{title}: tracked displacement"), time_label, &ylabel)
+            .save(&self.dir.join("plot.png"))?;
+        let q0 = model.initial_positions();
+        let u: Vec<f64> = (0..model.n_nodes())
+            .map(|i| (0..3).map(|c| (state.q[3 * i + c] - q0[3 * i + c]).powi(2)).sum::<f64>().sqrt())
+            .collect();
+        let caption = format!(
+            "{title}: {} = {:.4} ({} steps)",
+            time_label.split(' ').next().unwrap_or("t"),
+            state.time,
+            state.step
+        );
+        let opts = RenderOptions { title: &caption, node_values: Some((&u, "displacement")), markers: track };
+        render_mesh(&model.mesh().triangles, &state.q, &opts).save(&self.dir.join("final.png"))?;
+        self.time += t0.elapsed();
+        Ok(())
+    }
+
+    fn files(&self) -> Vec<String> {
+        let out = &self.scene.scene.output;
+        let mut f = Vec::new();
+        if let Some(p) = &self.pvd {
+            f.push("series.pvd".into());
+            f.push(format!("frames/ ({} frames)", p.len()));
+        }
+        if out.trajectory {
+            f.push("trajectory.csv".into());
+        }
+        if out.energy {
+            f.push("energy.csv".into());
+        }
+        if out.plots {
+            f.push("plot.png".into());
+            f.push("final.png".into());
+        }
+        f.push("summary.json".into());
+        f
+    }
+}
+
+fn max_displacement(q: &[f64], q0: &[f64]) -> f64 {
+    q.chunks(3)
+        .zip(q0.chunks(3))
+        .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// Run `scene`, writing its outputs into `scene.out_dir`; `cancel` stops the run after the
+/// current step. Returns the summary (also written to `summary.json`).
+pub fn run_scene(
+    scene: &LoadedScene,
+    cancel: &AtomicBool,
+    observer: &mut dyn RunObserver,
+) -> Result<Summary, RunError> {
+    let t_start = Instant::now();
+    let model = &scene.model;
+    let mut out = Outputs::new(scene)?;
+    let mut stats = Statistics { steps_planned: scene.steps, ..Default::default() };
+    let mut wall = WallTimes::default();
+    let mut state = model.initial_state();
+    let mut failure: Option<RunError> = None;
+    let mut interrupted = false;
+    let absorb = |stats: &mut Statistics, wall: &mut WallTimes, n: &NewtonReport| {
+        stats.newton_iterations += n.iterations;
+        stats.max_newton_iterations = stats.max_newton_iterations.max(n.iterations);
+        stats.line_search_cuts += n.line_search_cuts;
+        stats.factorization_fallbacks += n.factorization_fallbacks;
+        wall.assembly += n.time_assembly.as_secs_f64();
+        wall.factorization += n.time_factorization.as_secs_f64();
+        wall.solve += n.time_solve.as_secs_f64();
+    };
+    let time_label;
+    let nnz;
+    let summary_path = out.dir.join("summary.json");
+    match scene.scene.integrator.kind {
+        IntegratorKind::ImplicitEuler => {
+            time_label = "t (s)";
+            let mut stepper = ImplicitEuler::new(model, scene.stepper).map_err(RunError::Settings)?;
+            nnz = stepper.assembler().nnz();
+            let summary = make_summary(scene, &out, &stats, &wall, &state, "running", None, nnz);
+            write_summary(&summary_path, &summary)?;
+            out.record(&state, None, true)?;
+            out.flush()?;
+            observer.started(scene.steps);
+            for k in 0..scene.steps {
+                if cancel.load(Ordering::SeqCst) {
+                    interrupted = true;
+                    break;
+                }
+                match stepper.step(model, &mut state) {
+                    Ok(s) => {
+                        stats.steps += 1;
+                        stats.dt_halvings += s.dt_halvings;
+                        absorb(&mut stats, &mut wall, &s.newton);
+                        let last = k + 1 == scene.steps;
+                        out.record(&state, Some(&s.newton), last)?;
+                        if state.step.is_multiple_of(scene.scene.output.frame_every) || last {
+                            out.flush()?;
+                        }
+                        observer.step(&Progress {
+                            step: state.step,
+                            total: scene.steps,
+                            time: state.time,
+                            newton_iterations: s.newton.iterations,
+                            residual: s.newton.final_residual(),
+                        });
+                    }
+                    Err(e) => {
+                        let residual = match &e {
+                            SolveError::Step { source, .. } | SolveError::Static { source, .. } => source.residual,
+                            _ => f64::NAN,
+                        };
+                        failure = Some(RunError::Solve { step: state.step, time: state.time, residual, source: e });
+                        break;
+                    }
+                }
+            }
+        }
+        IntegratorKind::Static => {
+            time_label = "load factor";
+            let mut solver = StaticSolver::new(model, scene.scene.statics).map_err(RunError::Settings)?;
+            nnz = crate::assembly::Assembler::new(model.terms(), model.n_dofs(), model.free_mask()).nnz();
+            let summary = make_summary(scene, &out, &stats, &wall, &state, "running", None, nnz);
+            write_summary(&summary_path, &summary)?;
+            out.record(&state, None, true)?;
+            observer.started(1);
+            let mut q = state.q.clone();
+            match solver.solve(model, &mut q) {
+                Ok(r) => {
+                    let mut all = NewtonReport::default();
+                    for l in &r.load_steps {
+                        all.absorb(l);
+                        stats.max_newton_iterations = stats.max_newton_iterations.max(l.iterations);
+                    }
+                    absorb(&mut stats, &mut wall, &all);
+                    stats.max_newton_iterations = r.load_steps.iter().map(|l| l.iterations).max().unwrap_or(0);
+                    state.q = q;
+                    state.step = 1;
+                    state.time = 1.0;
+                    stats.steps = 1;
+                    out.record(&state, Some(&all), true)?;
+                    observer.step(&Progress {
+                        step: 1,
+                        total: 1,
+                        time: 1.0,
+                        newton_iterations: all.iterations,
+                        residual: all.final_residual(),
+                    });
+                }
+                Err(e) => {
+                    let residual = match &e {
+                        SolveError::Static { source, .. } => source.residual,
+                        _ => f64::NAN,
+                    };
+                    failure = Some(RunError::Solve { step: 0, time: 0.0, residual, source: e });
+                }
+            }
+        }
+    }
+    observer.finished();
+    // The last converged state is always a frame (an interrupted or failed run too).
+    out.record(&state, None, true)?;
+    out.flush()?;
+    if scene.scene.output.plots {
+        out.pictures(&state, time_label)?;
+    }
+    wall.output = out.time.as_secs_f64();
+    wall.total = t_start.elapsed().as_secs_f64();
+    let (status, err) = match (&failure, interrupted) {
+        (Some(e), _) => ("failed", Some(e.to_string())),
+        (None, true) => ("interrupted", None),
+        (None, false) => ("completed", None),
+    };
+    let mut summary = make_summary(scene, &out, &stats, &wall, &state, status, err, nnz);
+    summary.interrupted = interrupted;
+    write_summary(&summary_path, &summary)?;
+    match failure {
+        Some(e) => Err(e),
+        None if interrupted => Err(RunError::Interrupted { step: state.step, time: state.time }),
+        None => Ok(summary),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn make_summary(
+    scene: &LoadedScene,
+    out: &Outputs<'_>,
+    stats: &Statistics,
+    wall: &WallTimes,
+    state: &State,
+    status: &'static str,
+    error: Option<String>,
+    nnz: usize,
+) -> Summary {
+    let model = &scene.model;
+    let mut settings = serde_json::to_value(&scene.scene).unwrap_or(serde_json::Value::Null);
+    if let Some(e) = settings.get_mut("stepper").and_then(|s| s.get_mut("end_time")) {
+        *e = serde_json::json!(scene.stepper.end_time);
+    }
+    let q0 = model.initial_positions();
+    Summary {
+        lamina_version: env!("CARGO_PKG_VERSION"),
+        scene: scene.path.clone(),
+        overrides: scene.overrides.clone(),
+        status,
+        interrupted: false,
+        error,
+        settings,
+        mesh_file: scene.mesh_file.clone(),
+        flipped_triangles: scene.flipped.len(),
+        counts: counts(model, nnz),
+        terms: term_infos(model),
+        statistics: stats.clone(),
+        wall_time_s: wall.clone(),
+        final_state: FinalState {
+            step: state.step,
+            t: state.time,
+            tracked: scene
+                .scene
+                .output
+                .track
+                .iter()
+                .map(|&i| {
+                    let p = state.position(i);
+                    NodePosition { node: i, x: p.x, y: p.y, z: p.z }
+                })
+                .collect(),
+            max_displacement: max_displacement(&state.q, q0),
+        },
+        outputs: out.files(),
+    }
+}
+
+fn write_summary(path: &Path, s: &Summary) -> Result<(), IoError> {
+    let mut text = serde_json::to_string_pretty(s)
+        .map_err(|e| IoError::Write { path: path.to_path_buf(), message: e.to_string() })?;
+    text.push('\n');
+    write_atomic(path, text.as_bytes())
+}
