@@ -22,12 +22,17 @@ pub enum Criterion {
     /// that residual is still applied before returning. Absolute, so `tol` must suit the
     /// problem's force scale.
     Seed,
-    /// The robust default: converged when `max_i |f_i| <= max(tol, rtol x F)` with the force
-    /// scale `F` = the largest magnitude among the forces balanced in the residual (external
-    /// loads, inertia, elastic forces; see [`Objective::force_scale`]), or when a full
-    /// (uncut) Newton update is below `step_tol x L` (L = [`Objective::length_scale`], the
-    /// model size): the iterate is then exact to that relative precision, which catches the
-    /// residual floor of thin sheets (it grows like (L/h)^2 in units of the force scale).
+    /// The robust default: converged when `max_i |f_i| <= max(tol, rtol x F, F_eps)` with
+    /// - the force scale `F` = the largest magnitude among the forces balanced in the
+    ///   residual (external loads, inertia, elastic forces; [`Objective::force_scale`]),
+    /// - the round-off floor `F_eps = eps x max_i |H_ii| x max(|x|_inf, L)`: the residual of
+    ///   a solution rounded to machine precision, below which no iteration can go (for thin
+    ///   sheets it is set by the membrane stiffness and grows like (L/h)^2 relative to the
+    ///   bending forces), L = [`Objective::length_scale`] (the model size);
+    ///
+    /// or when a full (uncut) Newton update is below `step_tol x L`: near the solution the
+    /// update estimates the error of the iterate, which is then exact to that relative
+    /// precision.
     #[default]
     Relative,
 }

@@ -49,7 +49,7 @@ pub trait Objective {
     /// Merit value and gradient at `x` without the Hessian (used by the line search).
     fn gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalError>;
     /// Magnitude of the merit's parts at the last evaluation (same units as the merit), the
-    /// scale of its round-off; default `|phi|` is not available, so 0 (Armijo only).
+    /// scale of its round-off (default 0: the trapezoidal acceptance is then off).
     fn value_scale(&self) -> f64 {
         0.0
     }
@@ -76,6 +76,10 @@ pub struct NewtonReport {
     pub residuals: Vec<f64>,
     /// The force scale (N) at the final evaluation.
     pub force_scale: f64,
+    /// The round-off floor of the residual (N, max norm) at the final evaluation:
+    /// `eps x max_i |H_ii| x max(|x|_inf, L)`, the residual of a solution rounded to machine
+    /// precision. The `relative` criterion accepts any residual below it.
+    pub force_floor: f64,
     /// Line-search step halvings.
     pub line_search_cuts: usize,
     /// Shifted refactorizations (non-positive-definite Hessians).
@@ -96,6 +100,7 @@ impl NewtonReport {
         self.iterations += other.iterations;
         self.residuals.extend_from_slice(&other.residuals);
         self.force_scale = other.force_scale;
+        self.force_floor = other.force_floor;
         self.line_search_cuts += other.line_search_cuts;
         self.factorization_fallbacks += other.factorization_fallbacks;
         self.converged_by = other.converged_by;
@@ -142,7 +147,7 @@ pub enum NewtonFailure {
 
 /// A failed Newton solve, with its history.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
-#[error("Newton failed after {iterations} iterations: {failure}; residual {residual:e} N (scale {force_scale:e} N), history [{}]", fmt_history(.history))]
+#[error("Newton failed after {iterations} iterations: {failure}; residual {residual:e} N (force scale {force_scale:e} N, round-off floor {:e} N), history [{}]", .report.force_floor, fmt_history(.history))]
 pub struct NewtonError {
     /// What went wrong.
     pub failure: NewtonFailure,
@@ -156,6 +161,17 @@ pub struct NewtonError {
     pub history: Vec<f64>,
     /// Statistics up to the failure.
     pub report: Box<NewtonReport>,
+}
+
+/// Within this factor of the round-off floor the merit carries no information and the
+/// Newton update is itself of round-off size: the line search is skipped there.
+const NOISE_REGIME: f64 = 1e3;
+
+/// Largest absolute diagonal entry of a lower-triangular CSC matrix with sorted rows.
+fn max_diagonal(h: &SparseColMat<usize, f64>) -> f64 {
+    let sym = h.symbolic();
+    let (ptr, rows, vals) = (sym.col_ptr(), sym.row_idx(), h.val());
+    (0..h.ncols()).filter(|&c| ptr[c] < ptr[c + 1] && rows[ptr[c]] == c).fold(0.0f64, |m, c| m.max(vals[ptr[c]].abs()))
 }
 
 fn fmt_history(h: &[f64]) -> String {
@@ -217,14 +233,17 @@ impl Newton {
                 Err(e) => return Err(fail(e.into(), &report)),
             };
             report.force_scale = obj.force_scale();
+            let x_size = x.iter().fold(length, |m, v| m.max(v.abs()));
+            report.force_floor = f64::EPSILON * max_diagonal(obj.hessian()) * x_size;
+            let max_residual = self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
             let (residual, converged_now) = match s.criterion {
                 Criterion::Seed => {
                     let r: f64 = self.grad.iter().map(|g| g.abs()).sum();
                     (r, r < s.tol)
                 }
                 Criterion::Relative => {
-                    let r = self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
-                    (r, r <= s.tol.max(s.rtol * report.force_scale))
+                    let r = max_residual;
+                    (r, r <= s.tol.max(s.rtol * report.force_scale).max(report.force_floor))
                 }
             };
             if !residual.is_finite() {
@@ -280,7 +299,7 @@ impl Newton {
                 for ((t, xi), d) in self.trial.iter_mut().zip(x.iter()).zip(&self.dir) {
                     *t = xi + alpha * d;
                 }
-                if !s.line_search {
+                if !s.line_search || max_residual <= NOISE_REGIME * report.force_floor {
                     break;
                 }
                 let t = Instant::now();
