@@ -10,6 +10,12 @@
 //! The energy uses `delta = theta - theta_bar` wrapped into (-pi, pi], so it is continuous
 //! when a hinge folds through `theta = pi` (its gradient flips there: a fold that far has
 //! the two triangles on top of each other, and no physical scene should reach it).
+//!
+//! A degenerate stencil in the current configuration (a triangle of zero area, which
+//! includes a zero-length shared edge) has no dihedral angle: [`dihedral_angle`] returns
+//! NaN there (value and every derivative), in all backends, so that
+//! [`crate::assembly::Assembler::assemble`] reports the stencil as a
+//! [`crate::assembly::NonFiniteError`] instead of using a made-up angle.
 
 use super::{Derivs, Stencil};
 use crate::real::{Real, node, norm};
@@ -37,7 +43,10 @@ impl HingeRest {
     }
 }
 
-/// The signed dihedral angle (rad) of a hinge stencil, generic over the scalar.
+/// The signed dihedral angle (rad) of a hinge stencil, generic over the scalar, in (-pi, pi].
+///
+/// NaN (value and derivatives) if either triangle has exactly zero area (`n0 = 0` or
+/// `n1 = 0`), where the angle is undefined.
 #[inline(always)]
 pub fn dihedral_angle<T: Real>(x: &SVector<T, 12>) -> T {
     let x0 = node(x, 0);
@@ -46,6 +55,10 @@ pub fn dihedral_angle<T: Real>(x: &SVector<T, 12>) -> T {
     let e2 = node(x, 3) - x0;
     let n0 = e0.cross(&e1);
     let n1 = e2.cross(&e0);
+    if n0.dot(&n0).re() == 0.0 || n1.dot(&n1).re() == 0.0 {
+        // Every coordinate times NaN: a NaN value with NaN derivatives.
+        return (0..12).fold(T::zero(), |s, i| s + x[i]) * f64::NAN;
+    }
     let sin_part = n0.cross(&n1).dot(&e0);
     let cos_part = n0.dot(&n1) * norm(&e0);
     sin_part.atan2(cos_part)
