@@ -54,5 +54,7 @@ pub mod assembly;
 pub mod energy;
 pub mod mesh;
 pub mod real;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use real::{Real, node, norm};

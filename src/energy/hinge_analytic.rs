@@ -160,9 +160,7 @@ mod tests {
 
     #[test]
     fn matches_ad_on_a_skewed_folded_hinge() {
-        let x = SVector::<f64, 12>::from([
-            0.1, -0.2, 0.05, 1.1, 0.1, -0.1, 0.4, 0.9, 0.3, 0.7, -0.8, 0.6,
-        ]);
+        let x = SVector::<f64, 12>::from([0.1, -0.2, 0.05, 1.1, 0.1, -0.1, 0.4, 0.9, 0.3, 0.7, -0.8, 0.6]);
         let rest = HingeRest { angle: 0.3, stiffness: 2.5 };
         let a = derivs(&x, &rest);
         let d = ad::derivs::<Hinge, 12, 9>(&Hinge, &x, &rest);

@@ -1,0 +1,559 @@
+//! Derivatives of the built-in energies: the property suite of `lamina::testing` for each
+//! (one macro instance per energy), the hinge's sign convention and extreme configurations,
+//! degenerate stencils, rest states, and the assembled gradient and Hessian.
+//!
+//! Error measures are those of `lamina::testing` (max-norm relative errors); each test
+//! states its tolerance and why.
+
+use lamina::assembly::{Assembler, NonFiniteError};
+use lamina::energy::hinge::{self, Hinge, HingeRest, dihedral_angle};
+use lamina::energy::stretch::{self, Stretch, StretchRest};
+use lamina::energy::{Backend, Derivs, EdgeTerm, ElasticTerm, HingeTerm, Stencil, ad, numdual};
+use lamina::mesh::{Topology, TriMesh, generate};
+use lamina::testing::{self, proptest::prelude::*, rel_err, rel_err_matrix, rel_err_scalar};
+use nalgebra::{SVector, Vector3};
+use std::f64::consts::PI;
+
+// ---------------------------------------------------------------------------------------
+// The property suite, per energy
+// ---------------------------------------------------------------------------------------
+
+lamina::stencil_property_tests!(
+    stretch_props,
+    Stretch,
+    6,
+    3,
+    testing::stretch_cases(1e-2),
+    rest_from = Some(testing::stretch_rest_from)
+);
+
+lamina::stencil_property_tests!(
+    hinge_props,
+    Hinge,
+    12,
+    9,
+    testing::hinge_cases(1e-2),
+    rest_from = Some(testing::hinge_rest_from)
+);
+
+// Hinges from unconstrained random points (any fold, any shape passing the quality filter)
+// at the micrometre scale.
+lamina::stencil_property_tests!(
+    hinge_random_points_props,
+    Hinge,
+    12,
+    9,
+    (testing::well_shaped_coords::<12>(1e-6), -3.0..3.0f64)
+        .prop_map(|(x, angle)| (x, HingeRest::course(angle, 1e9, 1e-7)))
+        .prop_filter("delta near 0 or pi", |(x, r)| {
+            let d = hinge::wrap_angle(dihedral_angle(x) - r.angle).abs();
+            (0.01..=PI - 0.01).contains(&d)
+        }),
+    cases = 32,
+    rest_from = Some(testing::hinge_rest_from)
+);
+
+// ---------------------------------------------------------------------------------------
+// Helpers
+// ---------------------------------------------------------------------------------------
+
+fn pts<const N: usize>(p: &[[f64; 3]]) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| p[i / 3][i % 3])
+}
+
+/// A hinge along x of length `l` (m), tips at heights `h2`, `h3` (m) over the edge's midpoint,
+/// second wing folded by `phi` (rad) so that `theta = -phi`.
+fn hinge_x(l: f64, h2: f64, h3: f64, phi: f64) -> SVector<f64, 12> {
+    let (s, c) = phi.sin_cos();
+    pts(&[[0.0; 3], [l, 0.0, 0.0], [0.5 * l, h2, 0.0], [0.5 * l, -h3 * c, h3 * s]])
+}
+
+fn ad_h(x: &SVector<f64, 12>, r: &HingeRest) -> Derivs<12> {
+    ad::derivs::<Hinge, 12, 9>(&Hinge, x, r)
+}
+
+fn an_h(x: &SVector<f64, 12>, r: &HingeRest) -> Derivs<12> {
+    Hinge.analytic(x, r).expect("hinge has a kernel")
+}
+
+fn all_finite<const N: usize>(d: &Derivs<N>) -> bool {
+    d.value.is_finite() && d.grad.iter().all(|v| v.is_finite()) && d.hess.iter().all(|v| v.is_finite())
+}
+
+fn all_nan<const N: usize>(d: &Derivs<N>) -> bool {
+    d.value.is_nan() && d.grad.iter().all(|v| v.is_nan()) && d.hess.iter().all(|v| v.is_nan())
+}
+
+/// AD vs analytic vs num-dual for one hinge: all finite, AD within `tol` of both.
+fn agree_h(x: &SVector<f64, 12>, r: &HingeRest, tol: f64) -> Derivs<12> {
+    let (d, a, n) = (ad_h(x, r), an_h(x, r), numdual::derivs(&Hinge, x, r));
+    assert!(all_finite(&d) && all_finite(&a), "not finite: {d:?} {a:?}");
+    testing::compare_derivs("AD vs analytic", &d, &a, tol).unwrap();
+    testing::compare_derivs("AD vs num-dual", &d, &n, tol).unwrap();
+    d
+}
+
+/// A deterministic pseudo-random number in [-1, 1) (xorshift64*).
+fn rand(state: &mut u64) -> f64 {
+    *state ^= *state >> 12;
+    *state ^= *state << 25;
+    *state ^= *state >> 27;
+    let v = state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11;
+    v as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+// ---------------------------------------------------------------------------------------
+// Sign convention, special angles, extremes
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn sign_convention_of_the_course_example() {
+    // x3 raised by 1 mm above the plane of a 1 cm hinge: theta = -atan(0.1) = -0.0996687 rad.
+    let up = pts::<12>(&[[0.0; 3], [0.01, 0.0, 0.0], [0.005, 0.01, 0.0], [0.005, -0.01, 0.001]]);
+    let down = pts::<12>(&[[0.0; 3], [0.01, 0.0, 0.0], [0.005, 0.01, 0.0], [0.005, -0.01, -0.001]]);
+    assert!((dihedral_angle(&up) + 0.099_668_7).abs() < 1e-7);
+    assert!((dihedral_angle(&up) + 0.1f64.atan()).abs() < 1e-15);
+    assert!((dihedral_angle(&down) - 0.1f64.atan()).abs() < 1e-15);
+    // The same sign through the AD path: E = theta^2 / 2 with k = 1, so dE/dz3 = theta dtheta/dz3,
+    // dtheta/dz3 = -(1/0.01) / (1 + 0.1^2) = -99.00990 1/m (closed form, relative 1e-12).
+    let r = HingeRest { angle: 0.0, stiffness: 1.0 };
+    for (x, sign) in [(up, -1.0), (down, 1.0)] {
+        let d = agree_h(&x, &r, 1e-12);
+        let theta = sign * 0.1f64.atan();
+        assert!(rel_err_scalar(d.value, 0.5 * theta * theta) < 1e-14);
+        assert!(rel_err_scalar(d.grad[11], theta * -100.0 / 1.01) < 1e-12, "{}", d.grad[11]);
+    }
+}
+
+#[test]
+fn ninety_degree_fold_on_grid_coordinates_has_finite_exact_derivatives() {
+    // n0 = (0, 0, 1e-4), n1 = (0, +-1e-4, 0): n0 . n1 = 0 exactly, where num-dual's own atan2
+    // (atan(y/x)) would be NaN. theta = -+pi/2.
+    for (z3, theta) in [(0.01, -PI / 2.0), (-0.01, PI / 2.0)] {
+        let x = pts::<12>(&[[0.0; 3], [0.01, 0.0, 0.0], [0.005, 0.01, 0.0], [0.005, 0.0, z3]]);
+        assert_eq!(dihedral_angle(&x), theta);
+        let r = HingeRest { angle: 0.2, stiffness: 3.0 };
+        // Exact arithmetic on grid values: AD, analytic and num-dual to 1e-12.
+        let d = agree_h(&x, &r, 1e-12);
+        assert!(rel_err_scalar(d.value, 1.5 * (theta - 0.2) * (theta - 0.2)) < 1e-14);
+        // |dtheta/dx3| = 1 / h3 = 100 1/m along -+y... (the tip's normal direction).
+        let g3 = Vector3::new(d.grad[9], d.grad[10], d.grad[11]) / (3.0 * (theta - 0.2));
+        assert!((g3.norm() - 100.0).abs() < 1e-10, "{g3}");
+        testing::check_ad_vs_fd::<Hinge, 12, 9>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
+    }
+}
+
+#[test]
+fn theta_within_1e8_of_zero_is_smooth_and_accurate() {
+    // Tip raised by 1e-10 m on a 1 cm hinge: theta = -1e-8 rad. Both backends evaluate the
+    // same floating-point expression for theta, so they agree to 1e-12 here; theta itself
+    // is accurate to an absolute ~1e-16 rad (relative 1e-8 for rotated coordinates, where the
+    // cross products cancel), checked at 1e-14 rad (a few ulps of the O(1) normals).
+    let motion = testing::RigidMotion {
+        rotation: nalgebra::Rotation3::from_euler_angles(0.3, -1.1, 2.0),
+        translation: Vector3::new(0.01, -0.02, 0.03),
+    };
+    for z in [1e-10, -1e-10] {
+        let x = pts::<12>(&[[0.0; 3], [0.01, 0.0, 0.0], [0.005, 0.01, 0.0], [0.005, -0.01, z]]);
+        let exact = -(z / 0.01f64).atan();
+        assert!((dihedral_angle(&x) - exact).abs() < 1e-20);
+        assert!((dihedral_angle(&motion.apply(&x)) - exact).abs() < 1e-14);
+        for angle in [0.0, 0.5] {
+            let r = HingeRest { angle, stiffness: 2.0 };
+            agree_h(&x, &r, 1e-12);
+            agree_h(&motion.apply(&x), &r, 1e-9);
+        }
+    }
+    // Smooth through 0: with theta_bar = 0.5 the gradient is k (theta - 0.5) grad theta and
+    // changes only by O(1e-8) relative between theta = -1e-8 and +1e-8.
+    let r = HingeRest { angle: 0.5, stiffness: 2.0 };
+    let gp = ad_h(&hinge_x(0.01, 0.01, 0.01, 1e-8), &r).grad;
+    let gm = ad_h(&hinge_x(0.01, 0.01, 0.01, -1e-8), &r).grad;
+    assert!(rel_err_matrix(&gp, &gm) < 1e-7);
+}
+
+#[test]
+fn theta_within_1e3_of_pi_agrees_across_backends() {
+    // Folded to |theta| = pi - 5e-4: n0 and n1 almost antiparallel. The formulas have no
+    // singularity there: AD = analytic = num-dual to 1e-10, FD to 1e-6 (the FD step moves
+    // theta by ~1e-5 rad, far from the wrap at delta = pi).
+    for phi in [PI - 5e-4, -(PI - 5e-4)] {
+        let x = hinge_x(0.01, 0.008, 0.012, phi);
+        assert!((dihedral_angle(&x).abs() - (PI - 5e-4)).abs() < 1e-12);
+        for angle in [0.0, 0.4, -0.4] {
+            let r = HingeRest { angle, stiffness: 1.5 };
+            agree_h(&x, &r, 1e-10);
+            testing::check_ad_vs_fd::<Hinge, 12, 9>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
+        }
+    }
+}
+
+#[test]
+fn folding_through_pi_keeps_the_energy_continuous() {
+    // theta jumps from -pi to +pi when the second wing folds past the first (phi crosses pi).
+    // With theta_bar = 0 the wrapped delta jumps from -pi to +pi: the energy 1/2 k delta^2 is
+    // continuous (a maximum, with a kink) and the gradient k delta grad theta flips sign.
+    // With theta_bar = 0.4 the wrap of theta is compensated by the wrap of delta: energy and
+    // gradient are continuous at theta = pi (the kink is at theta = theta_bar + pi instead).
+    let (before, after) = (hinge_x(0.01, 0.01, 0.01, PI - 1e-6), hinge_x(0.01, 0.01, 0.01, PI + 1e-6));
+    assert!(dihedral_angle(&before) < -PI + 2e-6 && dihedral_angle(&after) > PI - 2e-6);
+
+    let r0 = HingeRest { angle: 0.0, stiffness: 1.0 };
+    let (a, b) = (agree_h(&before, &r0, 1e-10), agree_h(&after, &r0, 1e-10));
+    // |E(after) - E(before)| <= k pi |dtheta| = pi * 2e-6: checked as relative 1e-5.
+    assert!(rel_err_scalar(a.value, b.value) < 1e-5, "{} {}", a.value, b.value);
+    assert!(rel_err_matrix(&a.grad, &(-b.grad)) < 1e-5);
+
+    let r1 = HingeRest { angle: 0.4, stiffness: 1.0 };
+    let (a, b) = (agree_h(&before, &r1, 1e-10), agree_h(&after, &r1, 1e-10));
+    assert!(rel_err_scalar(a.value, b.value) < 1e-5);
+    assert!(rel_err_matrix(&a.grad, &b.grad) < 1e-5);
+    assert!(rel_err_matrix(&a.hess, &b.hess) < 1e-5);
+    // And along a sweep through pi the energy never jumps by more than k |delta| dtheta.
+    let mut last: Option<f64> = None;
+    for i in -50..=50 {
+        let phi = PI + 2e-4 * i as f64;
+        let e = Hinge.energy(&hinge_x(0.01, 0.01, 0.01, phi), &r1);
+        if let Some(prev) = last {
+            assert!((e - prev).abs() <= PI * 2e-4 * 1.01, "jump {prev} -> {e} at phi = {phi}");
+        }
+        last = Some(e);
+    }
+}
+
+#[test]
+fn sliver_triangles_with_aspect_ratio_1e4() {
+    // (a) a wing of height 1e-4 l over the 1 cm edge; (b) a needle: shared edge 1e-4 of the
+    // tips' heights. grad theta ~ 1/h and Hess theta ~ 1/h^2 grow by 1e4 and 1e8, and the
+    // cross products lose up to ~4 digits to cancellation once rotated: AD vs analytic vs
+    // num-dual within 1e-9 (observed <= 3e-12: all evaluate n0, n1 from the same differences).
+    let r = HingeRest { angle: 0.1, stiffness: 1.0 };
+    let motion = testing::RigidMotion {
+        rotation: nalgebra::Rotation3::from_euler_angles(0.3, 1.0, -2.0),
+        translation: Vector3::new(0.1, 0.2, 0.3),
+    };
+    let cases = [
+        hinge_x(0.01, 1e-6, 0.01, 0.3),
+        hinge_x(0.01, 0.01, 1e-6, -0.3),
+        hinge_x(0.01, 1e-6, 1e-6, 0.3),
+        hinge_x(1e-6, 0.01, 0.01, 0.3),
+    ];
+    for x in cases.iter().flat_map(|x| [*x, motion.apply(x)]) {
+        let d = agree_h(&x, &r, 1e-9);
+        // Stiffness scale: |H| ~ k / h_min^2 = 1e12 N/m here, and finite.
+        assert!(testing::max_abs(d.hess.as_slice()) > 1e9);
+    }
+    // The same for an edge of length 1e-4 of its rest length (strain -0.9999).
+    let rs = StretchRest { length: 0.01, stiffness: 1.0 };
+    let xs = pts::<6>(&[[0.0; 3], [1e-6, 0.0, 0.0]]);
+    let d = ad::derivs::<Stretch, 6, 3>(&Stretch, &xs, &rs);
+    testing::compare_derivs("stretch", &d, &Stretch.analytic(&xs, &rs).unwrap(), 1e-12).unwrap();
+}
+
+#[test]
+fn coordinates_scaled_by_1e_minus6_and_1e3() {
+    // theta is scale free: E(s x) = E(x), grad scales as 1/s, Hess as 1/s^2. No absolute
+    // epsilons are involved, so the scaled results match to round-off (relative 1e-12), and
+    // AD = analytic to 1e-10 at every scale.
+    let x = hinge_x(1.0, 0.8, 1.1, 0.7);
+    let motion = testing::RigidMotion {
+        rotation: nalgebra::Rotation3::from_euler_angles(1.0, 0.2, -0.5),
+        translation: Vector3::new(0.3, 0.1, -0.2),
+    };
+    let x = motion.apply(&x);
+    let r = HingeRest { angle: -0.2, stiffness: 1e-3 };
+    let base = agree_h(&x, &r, 1e-10);
+    for s in [1e-6, 1e3] {
+        let d = agree_h(&(x * s), &r, 1e-10);
+        assert!(rel_err_scalar(d.value, base.value) < 1e-12);
+        assert!(rel_err_matrix(&(d.grad * s), &base.grad) < 1e-12);
+        assert!(rel_err_matrix(&(d.hess * (s * s)), &base.hess) < 1e-12);
+        // Stretch, with the rest length scaled too.
+        let e = pts::<6>(&[[0.1, 0.2, 0.3], [1.0, -0.4, 0.5]]);
+        let rs = StretchRest { length: 0.9, stiffness: 1e-3 };
+        let rss = StretchRest { length: 0.9 * s, ..rs };
+        let b = ad::derivs::<Stretch, 6, 3>(&Stretch, &e, &rs);
+        let d = ad::derivs::<Stretch, 6, 3>(&Stretch, &(e * s), &rss);
+        testing::compare_derivs("stretch", &d, &Stretch.analytic(&(e * s), &rss).unwrap(), 1e-12).unwrap();
+        assert!(rel_err_scalar(d.value, b.value) < 1e-12);
+        assert!(rel_err_matrix(&(d.grad * s), &b.grad) < 1e-12);
+        assert!(rel_err_matrix(&(d.hess * (s * s)), &b.hess) < 1e-12);
+    }
+}
+
+#[test]
+fn youngs_modulus_1e3_to_1e12_and_thickness_1e6_to_1e1() {
+    // The energies are linear in the stiffness (k_b ~ Y h^3 spans 1e-15..1e9 J): every
+    // combination is finite, AD = analytic to 1e-10, and E / k is the same to 1e-14.
+    let x = hinge_x(0.01, 0.008, 0.012, 0.6);
+    let e = pts::<6>(&[[0.0; 3], [0.011, 0.001, -0.002]]);
+    let unit_h = Hinge.energy(&x, &HingeRest { angle: 0.1, stiffness: 1.0 });
+    let unit_s = Stretch.energy(&e, &StretchRest { length: 0.01, stiffness: 1.0 });
+    for y in [1e3, 1e6, 1e9, 1e12] {
+        for h in [1e-6, 1e-4, 1e-2, 1e-1] {
+            let r = HingeRest::course(0.1, y, h);
+            let d = agree_h(&x, &r, 1e-10);
+            assert!(rel_err_scalar(d.value / r.stiffness, unit_h) < 1e-14);
+            let rs = StretchRest::course(0.01, y, h);
+            let ds = ad::derivs::<Stretch, 6, 3>(&Stretch, &e, &rs);
+            assert!(ds.value.is_finite() && ds.hess.iter().all(|v| v.is_finite()));
+            testing::compare_derivs("stretch", &ds, &Stretch.analytic(&e, &rs).unwrap(), 1e-10).unwrap();
+            assert!(rel_err_scalar(ds.value / rs.stiffness, unit_s) < 1e-14);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Degenerate stencils
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn degenerate_stencils_give_nan_in_every_backend() {
+    // Documented result: a zero-length edge has no direction, a zero-area triangle no normal.
+    // The stretch energy stays finite (1/2 k_s at |e| = 0) but its gradient and Hessian are
+    // NaN; the hinge's theta is undefined, so value, gradient and Hessian are all NaN.
+    let rs = StretchRest { length: 0.01, stiffness: 1.0 };
+    let xs = pts::<6>(&[[0.1, 0.2, 0.3], [0.1, 0.2, 0.3]]);
+    assert_eq!(Stretch.energy(&xs, &rs), 0.5);
+    let d = ad::derivs::<Stretch, 6, 3>(&Stretch, &xs, &rs);
+    assert!(d.grad.iter().all(|v| v.is_nan()) && d.hess.iter().any(|v| v.is_nan()));
+    let a = Stretch.analytic(&xs, &rs).unwrap();
+    assert!(a.grad.iter().all(|v| v.is_nan()));
+    assert!(ad::gradient::<Stretch, 6, 3>(&Stretch, &xs, &rs).1.iter().all(|v| v.is_nan()));
+
+    let r = HingeRest { angle: 0.1, stiffness: 1.0 };
+    let zero_edge = pts::<12>(&[[0.0; 3], [0.0; 3], [0.005, 0.01, 0.0], [0.005, -0.01, 0.0]]);
+    let collinear = pts::<12>(&[[0.0; 3], [0.01, 0.0, 0.0], [0.02, 0.0, 0.0], [0.005, -0.01, 0.0]]);
+    let collinear2 = pts::<12>(&[[0.0; 3], [0.01, 0.0, 0.0], [0.005, 0.01, 0.0], [0.005, 0.0, 0.0]]);
+    for x in [zero_edge, collinear, collinear2] {
+        assert!(dihedral_angle(&x).is_nan());
+        assert!(Hinge.energy(&x, &r).is_nan());
+        assert!(all_nan(&ad_h(&x, &r)));
+        assert!(all_nan(&an_h(&x, &r)));
+        assert!(all_nan(&numdual::derivs(&Hinge, &x, &r)));
+        let (e, g) = ad::gradient::<Hinge, 12, 9>(&Hinge, &x, &r);
+        assert!(e.is_nan() && g.iter().all(|v| v.is_nan()));
+    }
+}
+
+/// The course's four-node plate: stretch and bend terms (Y = 1e7 Pa, h = 1e-3 m).
+fn course_plate() -> (TriMesh, Vec<Box<dyn ElasticTerm>>) {
+    let p = vec![
+        Vector3::new(0.0, 0.0, 0.0),
+        Vector3::new(0.01, 0.0, 0.0),
+        Vector3::new(0.005, 0.01, 0.0),
+        Vector3::new(0.005, -0.01, 0.0),
+    ];
+    let mesh = TriMesh::new(p, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
+    let topo = Topology::new(&mesh).unwrap();
+    let terms: Vec<Box<dyn ElasticTerm>> = vec![
+        Box::new(stretch::term(&mesh, &topo, 1e7, 1e-3).unwrap()),
+        Box::new(hinge::term(&mesh, &topo, 1e7, 1e-3).unwrap()),
+    ];
+    (mesh, terms)
+}
+
+#[test]
+fn assembler_reports_degenerate_stencils_by_term_stencil_and_nodes() {
+    for backend in [Backend::Ad, Backend::Analytic] {
+        let (mesh, mut terms) = course_plate();
+        for t in &mut terms {
+            t.set_backend(backend).unwrap();
+        }
+        let mut asm = Assembler::new(&terms, mesh.n_dofs(), &vec![true; mesh.n_dofs()]);
+        let mut grad = vec![0.0; mesh.n_dofs()];
+        // Intact: finite.
+        let q = mesh.dofs();
+        assert!(asm.assemble(&terms, &q, &mut grad).unwrap().abs() < 1e-20);
+
+        // Node 1 moved onto node 0: edge 0 = (0, 1) has zero length; the stretch term (first
+        // in the list) is reported.
+        let mut q1 = q.clone();
+        q1[3..6].copy_from_slice(&[0.0, 0.0, 0.0]);
+        let err = asm.assemble(&terms, &q1, &mut grad).unwrap_err();
+        assert_eq!(err, NonFiniteError { term: "stretch".into(), stencil: 0, nodes: vec![0, 1] });
+        assert_eq!(Assembler::gradient(&terms, &q1, &mut grad).unwrap_err(), err);
+
+        // Node 2 moved onto the line of the shared edge: every edge has a length, but the
+        // first triangle has zero area, so the hinge is reported.
+        let mut q2 = q.clone();
+        q2[6..9].copy_from_slice(&[0.02, 0.0, 0.0]);
+        let err = asm.assemble(&terms, &q2, &mut grad).unwrap_err();
+        assert_eq!(err, NonFiniteError { term: "bend".into(), stencil: 0, nodes: vec![0, 1, 2, 3] });
+        assert!(err.to_string().contains("term 'bend', stencil 0 (nodes [0, 1, 2, 3])"), "{err}");
+        assert_eq!(Assembler::gradient(&terms, &q2, &mut grad).unwrap_err(), err);
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Rest states and assembly
+// ---------------------------------------------------------------------------------------
+
+fn terms_for(mesh: &TriMesh, backend: Backend) -> (EdgeTerm<Stretch>, HingeTerm<Hinge>) {
+    let topo = Topology::new(mesh).unwrap();
+    let mut s = stretch::term(mesh, &topo, 1e7, 1e-3).unwrap();
+    let mut b = hinge::term(mesh, &topo, 1e7, 1e-3).unwrap();
+    s.set_backend(backend).unwrap();
+    b.set_backend(backend).unwrap();
+    (s, b)
+}
+
+fn boxed(t: (EdgeTerm<Stretch>, HingeTerm<Hinge>)) -> Vec<Box<dyn ElasticTerm>> {
+    vec![Box::new(t.0), Box::new(t.1)]
+}
+
+/// A 6 x 5 node plate (5 x 4 cm) and the same rolled onto a cylinder of radius 3 cm.
+fn plate_and_shell() -> [TriMesh; 2] {
+    let plate = generate::rectangle(6, 5, 0.05, 0.04, generate::Diagonal::Alternating).unwrap();
+    let shell = generate::bend_onto_cylinder(&plate, 0.03).unwrap();
+    [plate, shell]
+}
+
+#[test]
+fn rest_state_of_plate_and_cylindrical_shell_has_zero_energy_and_gradient() {
+    // Rest data from the configuration itself: E = 0 and g = 0 up to the round-off of the
+    // rest lengths (nalgebra's norm vs the energy's sqrt(dot)): |g| <= 1e-12 of the force
+    // scale max|H| * 1 cm, E <= 1e-24 of max|H| (1 cm)^2.
+    for (i, mesh) in plate_and_shell().iter().enumerate() {
+        let (s, b) = terms_for(mesh, Backend::Ad);
+        if i == 1 {
+            let max_angle = b.rest().iter().fold(0.0f64, |m, r| m.max(r.angle.abs()));
+            assert!(max_angle > 0.1, "the shell is curved: max theta_bar = {max_angle}");
+        }
+        for backend in [Backend::Ad, Backend::Analytic] {
+            let mut terms = boxed(terms_for(mesh, backend));
+            for t in &mut terms {
+                t.set_backend(backend).unwrap();
+            }
+            let mut asm = Assembler::new(&terms, mesh.n_dofs(), &vec![true; mesh.n_dofs()]);
+            let mut grad = vec![0.0; mesh.n_dofs()];
+            let e = asm.assemble(&terms, &mesh.dofs(), &mut grad).unwrap();
+            let hmax = testing::max_abs(asm.hessian().val());
+            assert!(hmax > 1.0, "{hmax}");
+            assert!(e.abs() <= 1e-24 * hmax * 1e-4, "mesh {i} {backend}: E = {e:e} J");
+            assert!(testing::max_abs(&grad) <= 1e-12 * hmax * 1e-2, "mesh {i} {backend}: |g| = {:e}", {
+                testing::max_abs(&grad)
+            });
+        }
+        // 30 nodes, 40 triangles: 69 edges, 51 of them interior (hinges).
+        assert_eq!((s.len(), b.len()), (69, 51));
+    }
+}
+
+/// The mesh's DOFs perturbed: in-plane by up to 0.5 mm, out of plane by up to 2 mm.
+fn perturbed(mesh: &TriMesh, seed: u64) -> Vec<f64> {
+    let mut state = seed;
+    let mut q = mesh.dofs();
+    for (i, v) in q.iter_mut().enumerate() {
+        *v += rand(&mut state) * if i % 3 == 2 { 2e-3 } else { 5e-4 };
+    }
+    q
+}
+
+/// Free mask: the nodes on x = 0 clamped.
+fn clamped_left(mesh: &TriMesh) -> Vec<bool> {
+    mesh.positions.iter().flat_map(|p| [p.x > 1e-12; 3]).collect()
+}
+
+/// Sparse lower-triangular free Hessian as (row, col, value) triples.
+fn entries(asm: &Assembler) -> Vec<(usize, usize, f64)> {
+    let h = asm.hessian();
+    let (cp, ri, v) = (h.symbolic().col_ptr(), h.symbolic().row_idx(), h.val());
+    let mut out = Vec::with_capacity(v.len());
+    for c in 0..asm.n_free() {
+        for p in cp[c]..cp[c + 1] {
+            out.push((ri[p], c, v[p]));
+        }
+    }
+    out
+}
+
+#[test]
+fn assembled_ad_equals_analytic_entry_for_entry_on_plate_and_shell() {
+    // Entry for entry: |H_ad - H_an| <= 1e-10 |H_an| for every stored entry whose magnitude is
+    // above 1e-8 of max|H| (smaller entries are sums that cancel to round-off level; they
+    // are compared against 1e-18 max|H| absolute). Gradient relative 1e-10 (max norm),
+    // energy relative 1e-12.
+    for (i, mesh) in plate_and_shell().iter().enumerate() {
+        let q = perturbed(mesh, 7 + i as u64);
+        let free = clamped_left(mesh);
+        let ad_terms = boxed(terms_for(mesh, Backend::Ad));
+        let an_terms = boxed(terms_for(mesh, Backend::Analytic));
+        let mut asm_ad = Assembler::new(&ad_terms, mesh.n_dofs(), &free);
+        let mut asm_an = Assembler::new(&an_terms, mesh.n_dofs(), &free);
+        assert_eq!(asm_ad.n_free(), 3 * 25);
+        let (mut g_ad, mut g_an) = (vec![0.0; mesh.n_dofs()], vec![0.0; mesh.n_dofs()]);
+        let e_ad = asm_ad.assemble(&ad_terms, &q, &mut g_ad).unwrap();
+        let e_an = asm_an.assemble(&an_terms, &q, &mut g_an).unwrap();
+        assert!(e_ad > 0.0);
+        assert!(rel_err_scalar(e_ad, e_an) < 1e-12, "{e_ad} {e_an}");
+        assert!(rel_err(&g_ad, &g_an) < 1e-10);
+        let (a, b) = (entries(&asm_ad), entries(&asm_an));
+        assert_eq!(a.len(), b.len());
+        let hmax = testing::max_abs(asm_an.hessian().val());
+        let mut worst: f64 = 0.0;
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!((x.0, x.1), (y.0, y.1));
+            if y.2.abs() > 1e-8 * hmax {
+                worst = worst.max((x.2 - y.2).abs() / y.2.abs());
+            } else {
+                assert!((x.2 - y.2).abs() <= 1e-18 * hmax, "entry {:?}: {} vs {}", (x.0, x.1), x.2, y.2);
+            }
+        }
+        assert!(worst < 1e-10, "mesh {i}: worst entry relative error {worst:e}");
+    }
+}
+
+#[test]
+fn assembled_hessian_equals_dense_sum_of_stencil_locals() {
+    // The scatter maps against a hand-written dense assembly of the per-stencil locals:
+    // both sum the same numbers in the same order, so they agree to 1e-14 relative.
+    for (i, mesh) in plate_and_shell().iter().enumerate() {
+        let q = perturbed(mesh, 11 + i as u64);
+        let free = clamped_left(mesh);
+        let (s, b) = terms_for(mesh, Backend::Ad);
+        let n = mesh.n_dofs();
+        let mut dense = vec![0.0; n * n];
+        let mut grad = vec![0.0; n];
+        let mut energy = 0.0;
+        let mut add = |nodes: &[usize], value: f64, g: &[f64], h: &dyn Fn(usize, usize) -> f64| {
+            energy += value;
+            let dof = |a: usize| 3 * nodes[a / 3] + a % 3;
+            for a in 0..3 * nodes.len() {
+                grad[dof(a)] += g[a];
+                for c in 0..3 * nodes.len() {
+                    dense[dof(a) * n + dof(c)] += h(a, c);
+                }
+            }
+        };
+        for k in 0..s.len() {
+            let d = s.local(&q, k);
+            add(s.stencil_nodes(k), d.value, d.grad.as_slice(), &|a, c| d.hess[(a, c)]);
+        }
+        for k in 0..b.len() {
+            let d = b.local(&q, k);
+            add(b.stencil_nodes(k), d.value, d.grad.as_slice(), &|a, c| d.hess[(a, c)]);
+        }
+        let terms = boxed((s, b));
+        let mut asm = Assembler::new(&terms, n, &free);
+        let mut g = vec![0.0; n];
+        let e = asm.assemble(&terms, &q, &mut g).unwrap();
+        assert!(rel_err_scalar(e, energy) < 1e-14);
+        assert!(rel_err(&g, &grad) < 1e-14);
+        // Sparse (lower, mirrored) to dense over the free DOFs.
+        let nf = asm.n_free();
+        let fd = asm.free_dofs().to_vec();
+        let mut from_sparse = vec![0.0; nf * nf];
+        for (r, c, v) in entries(&asm) {
+            assert!(r >= c, "lower triangle only");
+            from_sparse[r * nf + c] = v;
+            from_sparse[c * nf + r] = v;
+        }
+        let reference: Vec<f64> = (0..nf * nf).map(|p| dense[fd[p / nf] * n + fd[p % nf]]).collect();
+        assert!(rel_err(&from_sparse, &reference) < 1e-14, "mesh {i}");
+        // The dense matrix is symmetric and nothing outside the pattern is non-zero.
+        let nonzero_dense = reference.iter().filter(|v| **v != 0.0).count();
+        let nonzero_sparse = from_sparse.iter().filter(|v| **v != 0.0).count();
+        assert_eq!(nonzero_dense, nonzero_sparse);
+    }
+}
