@@ -34,6 +34,8 @@ pub struct Assembler {
     scatter: Vec<Vec<u32>>,
     diagonal: Vec<usize>,
     hessian: SparseColMat<usize, f64>,
+    parallel: bool,
+    scratch: Vec<f64>,
 }
 
 impl Assembler {
@@ -103,7 +105,17 @@ impl Assembler {
         let nnz = row_idx.len();
         let symbolic = SymbolicSparseColMat::new_checked(nf, nf, col_ptr, None, row_idx);
         let hessian = SparseColMat::new(symbolic, vec![0.0; nnz]);
-        Self { n_dofs, free_index, free_dofs, scatter, diagonal, hessian }
+        Self { n_dofs, free_index, free_dofs, scatter, diagonal, hessian, parallel: false, scratch: Vec::new() }
+    }
+
+    /// Compute per-stencil derivatives on rayon's thread pool (bit-identical results; see
+    /// [`ElasticTerm::add_derivatives_parallel`]). Off by default.
+    pub fn set_parallel(&mut self, parallel: bool) {
+        self.parallel = parallel;
+    }
+    /// Whether assembly runs in parallel.
+    pub fn parallel(&self) -> bool {
+        self.parallel
     }
 
     /// Number of DOFs (3 per node).
@@ -169,7 +181,12 @@ impl Assembler {
         values.fill(0.0);
         let mut e = 0.0;
         for (term, map) in terms.iter().zip(&self.scatter) {
-            e += term.add_derivatives(q, grad, values, map).map_err(|k| non_finite(term.as_ref(), k))?;
+            let result = if self.parallel {
+                term.add_derivatives_parallel(q, grad, values, map, &mut self.scratch)
+            } else {
+                term.add_derivatives(q, grad, values, map)
+            };
+            e += result.map_err(|k| non_finite(term.as_ref(), k))?;
         }
         Ok(e)
     }

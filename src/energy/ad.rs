@@ -12,26 +12,64 @@
 
 use super::{Derivs, Stencil};
 use crate::real::Real;
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{Const, SMatrix, SVector};
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
-/// A second-order forward dual number over `M` variables: value, gradient, Hessian
-/// (upper triangle `h[i][j]`, `j >= i`, is maintained; the lower part is unspecified).
+/// A second-order forward dual number over `M` variables: value, gradient, and the upper
+/// triangle of the (symmetric) Hessian packed row by row into `P = M (M + 1) / 2` entries
+/// (`(i, j)`, `j >= i`, at `i M - i (i - 1) / 2 + (j - i)`).
+///
+/// Name it through [`D2<M>`] (= `<Const<M> as SizedDual2<M>>::D2`): stable Rust cannot yet
+/// compute `P` from `M` in a generic context.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Dual2<const M: usize> {
+pub struct Dual2<const M: usize, const P: usize> {
     /// Value.
     pub re: f64,
     /// Gradient.
     pub g: [f64; M],
-    /// Hessian, upper triangle.
-    pub h: [[f64; M]; M],
+    /// Hessian, upper triangle packed by rows.
+    pub h: [f64; P],
 }
 
-impl<const M: usize> Dual2<M> {
+/// Maps a variable count `M` to its [`Dual2`] type (implemented for `M` = 0..=24).
+pub trait SizedDual2<const M: usize> {
+    /// The second-order dual type over `M` variables.
+    type D2: Real + Hess2<M>;
+}
+
+/// Access to the parts of a second-order dual number over `M` variables.
+pub trait Hess2<const M: usize>: Copy {
+    /// Variable number `i` at value `re`.
+    fn variable(re: f64, i: usize) -> Self;
+    /// A constant.
+    fn constant(re: f64) -> Self;
+    /// The value.
+    fn value(&self) -> f64;
+    /// The gradient.
+    fn gradient(&self) -> [f64; M];
+    /// The full symmetric Hessian.
+    fn full_hessian(&self) -> SMatrix<f64, M, M>;
+}
+
+macro_rules! sized_dual2 {
+    ($($m:literal => $p:literal),* $(,)?) => {
+        $(impl SizedDual2<$m> for nalgebra::Const<$m> {
+            type D2 = Dual2<$m, $p>;
+        })*
+    };
+}
+sized_dual2!(0 => 0, 1 => 1, 2 => 3, 3 => 6, 4 => 10, 5 => 15, 6 => 21, 7 => 28, 8 => 36, 9 => 45, 10 => 55,
+    11 => 66, 12 => 78, 13 => 91, 14 => 105, 15 => 120, 16 => 136, 17 => 153, 18 => 171, 19 => 190,
+    20 => 210, 21 => 231, 22 => 253, 23 => 276, 24 => 300);
+
+impl<const M: usize, const P: usize> Dual2<M, P> {
+    const CHECK: () = assert!(P == M * (M + 1) / 2, "P must be M (M + 1) / 2");
+
     /// A constant.
     #[inline(always)]
     pub fn constant(re: f64) -> Self {
-        Self { re, g: [0.0; M], h: [[0.0; M]; M] }
+        let () = Self::CHECK;
+        Self { re, g: [0.0; M], h: [0.0; P] }
     }
     /// The independent variable number `i` at value `re`.
     #[inline(always)]
@@ -44,21 +82,69 @@ impl<const M: usize> Dual2<M> {
     #[inline(always)]
     fn chain(&self, f0: f64, f1: f64, f2: f64) -> Self {
         let mut r = Self::constant(f0);
+        let mut k = 0;
         for i in 0..M {
             r.g[i] = f1 * self.g[i];
+            let gi = f2 * self.g[i];
             for j in i..M {
-                r.h[i][j] = f1 * self.h[i][j] + f2 * self.g[i] * self.g[j];
+                r.h[k] = f1 * self.h[k] + gi * self.g[j];
+                k += 1;
             }
         }
         r
     }
+    /// `c * self` for a constant `c`.
+    #[inline(always)]
+    fn scale(mut self, c: f64) -> Self {
+        self.re *= c;
+        for v in &mut self.g {
+            *v *= c;
+        }
+        for v in &mut self.h {
+            *v *= c;
+        }
+        self
+    }
     /// Full symmetric Hessian.
+    #[inline(always)]
     pub fn hessian(&self) -> SMatrix<f64, M, M> {
-        SMatrix::from_fn(|i, j| if j >= i { self.h[i][j] } else { self.h[j][i] })
+        let mut out = SMatrix::<f64, M, M>::zeros();
+        let mut k = 0;
+        for i in 0..M {
+            for j in i..M {
+                out[(i, j)] = self.h[k];
+                out[(j, i)] = self.h[k];
+                k += 1;
+            }
+        }
+        out
     }
 }
 
-impl<const M: usize> num_traits::Zero for Dual2<M> {
+impl<const M: usize, const P: usize> Hess2<M> for Dual2<M, P> {
+    #[inline(always)]
+    fn variable(re: f64, i: usize) -> Self {
+        Dual2::variable(re, i)
+    }
+    #[inline(always)]
+    fn constant(re: f64) -> Self {
+        Dual2::constant(re)
+    }
+    #[inline(always)]
+    fn value(&self) -> f64 {
+        self.re
+    }
+    #[inline(always)]
+    fn gradient(&self) -> [f64; M] {
+        self.g
+    }
+    #[inline(always)]
+    fn full_hessian(&self) -> SMatrix<f64, M, M> {
+        self.hessian()
+    }
+}
+
+impl<const M: usize, const P: usize> num_traits::Zero for Dual2<M, P> {
     fn zero() -> Self {
         Self::constant(0.0)
     }
@@ -66,13 +152,13 @@ impl<const M: usize> num_traits::Zero for Dual2<M> {
         *self == Self::zero()
     }
 }
-impl<const M: usize> num_traits::One for Dual2<M> {
+impl<const M: usize, const P: usize> num_traits::One for Dual2<M, P> {
     fn one() -> Self {
         Self::constant(1.0)
     }
 }
 
-impl<const M: usize> Add for Dual2<M> {
+impl<const M: usize, const P: usize> Add for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn add(mut self, o: Self) -> Self {
@@ -80,19 +166,19 @@ impl<const M: usize> Add for Dual2<M> {
         self
     }
 }
-impl<const M: usize> AddAssign for Dual2<M> {
+impl<const M: usize, const P: usize> AddAssign for Dual2<M, P> {
     #[inline(always)]
     fn add_assign(&mut self, o: Self) {
         self.re += o.re;
         for i in 0..M {
             self.g[i] += o.g[i];
-            for j in i..M {
-                self.h[i][j] += o.h[i][j];
-            }
+        }
+        for k in 0..P {
+            self.h[k] += o.h[k];
         }
     }
 }
-impl<const M: usize> Sub for Dual2<M> {
+impl<const M: usize, const P: usize> Sub for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn sub(mut self, o: Self) -> Self {
@@ -100,46 +186,51 @@ impl<const M: usize> Sub for Dual2<M> {
         self
     }
 }
-impl<const M: usize> SubAssign for Dual2<M> {
+impl<const M: usize, const P: usize> SubAssign for Dual2<M, P> {
     #[inline(always)]
     fn sub_assign(&mut self, o: Self) {
         self.re -= o.re;
         for i in 0..M {
             self.g[i] -= o.g[i];
-            for j in i..M {
-                self.h[i][j] -= o.h[i][j];
-            }
+        }
+        for k in 0..P {
+            self.h[k] -= o.h[k];
         }
     }
 }
-impl<const M: usize> Neg for Dual2<M> {
+impl<const M: usize, const P: usize> Neg for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn neg(self) -> Self {
-        self.chain(-self.re, -1.0, 0.0)
+        self.scale(-1.0)
     }
 }
-impl<const M: usize> Mul for Dual2<M> {
+impl<const M: usize, const P: usize> Mul for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, o: Self) -> Self {
         let mut r = Self::constant(self.re * o.re);
         for i in 0..M {
             r.g[i] = self.re * o.g[i] + o.re * self.g[i];
+        }
+        let mut k = 0;
+        for i in 0..M {
+            let (ai, bi) = (self.g[i], o.g[i]);
             for j in i..M {
-                r.h[i][j] = self.re * o.h[i][j] + o.re * self.h[i][j] + self.g[i] * o.g[j] + self.g[j] * o.g[i];
+                r.h[k] = self.re * o.h[k] + o.re * self.h[k] + ai * o.g[j] + bi * self.g[j];
+                k += 1;
             }
         }
         r
     }
 }
-impl<const M: usize> MulAssign for Dual2<M> {
+impl<const M: usize, const P: usize> MulAssign for Dual2<M, P> {
     #[inline(always)]
     fn mul_assign(&mut self, o: Self) {
         *self = *self * o;
     }
 }
-impl<const M: usize> Div for Dual2<M> {
+impl<const M: usize, const P: usize> Div for Dual2<M, P> {
     type Output = Self;
     /// `c = a / b` from `a = c b`: `c' = (a' - c b') / b`, `c'' = (a'' - c b'' - c' b'^T - b' c'^T) / b`.
     #[inline(always)]
@@ -149,21 +240,24 @@ impl<const M: usize> Div for Dual2<M> {
         for i in 0..M {
             r.g[i] = (self.g[i] - r.re * o.g[i]) * inv;
         }
+        let mut k = 0;
         for i in 0..M {
+            let (ci, bi) = (r.g[i], o.g[i]);
             for j in i..M {
-                r.h[i][j] = (self.h[i][j] - r.re * o.h[i][j] - r.g[i] * o.g[j] - r.g[j] * o.g[i]) * inv;
+                r.h[k] = (self.h[k] - r.re * o.h[k] - ci * o.g[j] - bi * r.g[j]) * inv;
+                k += 1;
             }
         }
         r
     }
 }
-impl<const M: usize> DivAssign for Dual2<M> {
+impl<const M: usize, const P: usize> DivAssign for Dual2<M, P> {
     #[inline(always)]
     fn div_assign(&mut self, o: Self) {
         *self = *self / o;
     }
 }
-impl<const M: usize> Add<f64> for Dual2<M> {
+impl<const M: usize, const P: usize> Add<f64> for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn add(mut self, o: f64) -> Self {
@@ -171,7 +265,7 @@ impl<const M: usize> Add<f64> for Dual2<M> {
         self
     }
 }
-impl<const M: usize> Sub<f64> for Dual2<M> {
+impl<const M: usize, const P: usize> Sub<f64> for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn sub(mut self, o: f64) -> Self {
@@ -179,22 +273,22 @@ impl<const M: usize> Sub<f64> for Dual2<M> {
         self
     }
 }
-impl<const M: usize> Mul<f64> for Dual2<M> {
+impl<const M: usize, const P: usize> Mul<f64> for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn mul(self, o: f64) -> Self {
-        self.chain(self.re * o, o, 0.0)
+        self.scale(o)
     }
 }
-impl<const M: usize> Div<f64> for Dual2<M> {
+impl<const M: usize, const P: usize> Div<f64> for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
     fn div(self, o: f64) -> Self {
-        self * (1.0 / o)
+        self.scale(1.0 / o)
     }
 }
 
-impl<const M: usize> Real for Dual2<M> {
+impl<const M: usize, const P: usize> Real for Dual2<M, P> {
     #[inline(always)]
     fn from_f64(v: f64) -> Self {
         Self::constant(v)
@@ -239,7 +333,7 @@ impl<const M: usize> Real for Dual2<M> {
         match n {
             0 => Self::constant(1.0),
             1 => self,
-            2 => self * self,
+            2 => self.squared(),
             _ => {
                 let nf = n as f64;
                 let p2 = self.re.powi(n - 2);
@@ -465,20 +559,31 @@ pub fn derivs<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
-) -> Derivs<N> {
+) -> Derivs<N>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     const { assert!(R + 3 == N, "R must equal N - 3") };
     if S::TRANSLATION_INVARIANT {
         // Node 0 at the origin (a constant), the others relative to it (the variables).
-        let xd: SVector<Dual2<R>, N> =
-            SVector::from_fn(|i, _| if i < 3 { Dual2::constant(0.0) } else { Dual2::variable(x[i] - x[i % 3], i - 3) });
+        let xd: SVector<D2<R>, N> =
+            SVector::from_fn(
+                |i, _| {
+                    if i < 3 { D2::<R>::constant(0.0) } else { D2::<R>::variable(x[i] - x[i % 3], i - 3) }
+                },
+            );
         let e = stencil.energy(&xd, rest);
-        expand_relative(e.re, &e.g, &e.hessian())
+        expand_relative(e.value(), &e.gradient(), &e.full_hessian())
     } else {
-        let xd: SVector<Dual2<N>, N> = SVector::from_fn(|i, _| Dual2::variable(x[i], i));
+        let xd: SVector<D2<N>, N> = SVector::from_fn(|i, _| D2::<N>::variable(x[i], i));
         let e = stencil.energy(&xd, rest);
-        Derivs { value: e.re, grad: SVector::from(e.g), hess: e.hessian() }
+        Derivs { value: e.value(), grad: SVector::from(e.gradient()), hess: e.full_hessian() }
     }
 }
+
+/// The second-order dual type over `M` variables.
+pub type D2<const M: usize> = <Const<M> as SizedDual2<M>>::D2;
 
 /// Value and gradient of `stencil` at `x` by first-order dual numbers.
 #[inline]
@@ -503,6 +608,34 @@ pub fn gradient<S: Stencil<N>, const N: usize, const R: usize>(
         let e = stencil.energy(&xd, rest);
         (e.re, SVector::from(e.g))
     }
+}
+
+/// The Gauss-Newton approximation `(E, k s grad(s), k grad(s) grad(s)^T)` for a stencil with a
+/// strain form ([`Stencil::strain`]), from one first-order AD pass; `None` without one.
+#[inline]
+pub fn gauss_newton<S: Stencil<N>, const N: usize, const R: usize>(
+    stencil: &S,
+    x: &SVector<f64, N>,
+    rest: &S::Rest,
+) -> Option<Derivs<N>> {
+    const { assert!(R + 3 == N, "R must equal N - 3") };
+    let mut gs = SVector::<f64, N>::zeros();
+    let (s, k) = if S::TRANSLATION_INVARIANT {
+        let xd: SVector<Dual1<R>, N> =
+            SVector::from_fn(|i, _| if i < 3 { Dual1::constant(0.0) } else { Dual1::variable(x[i] - x[i % 3], i - 3) });
+        let (s, k) = stencil.strain(&xd, rest)?;
+        for i in 0..R {
+            gs[i + 3] = s.g[i];
+            gs[i % 3] -= s.g[i];
+        }
+        (s.re, k)
+    } else {
+        let xd: SVector<Dual1<N>, N> = SVector::from_fn(|i, _| Dual1::variable(x[i], i));
+        let (s, k) = stencil.strain(&xd, rest)?;
+        gs = SVector::from(s.g);
+        (s.re, k)
+    };
+    Some(Derivs { value: 0.5 * k * s * s, grad: gs * (k * s), hess: gs * gs.transpose() * k })
 }
 
 /// Map derivatives with respect to the relative coordinates `y_a = x_a - x_0` back to all
@@ -550,8 +683,8 @@ mod tests {
     #[test]
     fn dual2_product_quotient_and_sqrt_match_closed_forms() {
         // f(a, b) = sqrt(a) * b / (a + b) at (2, 3).
-        let a = Dual2::<2>::variable(2.0, 0);
-        let b = Dual2::<2>::variable(3.0, 1);
+        let a = Dual2::<2, 3>::variable(2.0, 0);
+        let b = Dual2::<2, 3>::variable(3.0, 1);
         let f = a.sqrt() * b / (a + b);
         let (av, bv) = (2.0f64, 3.0f64);
         let fv = av.sqrt() * bv / (av + bv);
@@ -563,19 +696,19 @@ mod tests {
         let faa = (ff(av + h, bv) - 2.0 * fv + ff(av - h, bv)) / (h * h);
         let fab = (ff(av + h, bv + h) - ff(av + h, bv - h) - ff(av - h, bv + h) + ff(av - h, bv - h)) / (4.0 * h * h);
         assert!((f.g[0] - fa).abs() < 1e-9);
-        assert!((f.h[0][0] - faa).abs() < 1e-5);
-        assert!((f.h[0][1] - fab).abs() < 1e-5);
+        assert!((f.h[0] - faa).abs() < 1e-5);
+        assert!((f.h[1] - fab).abs() < 1e-5);
     }
 
     #[test]
     fn robust_atan2_has_finite_derivatives_at_zero_x() {
-        let y = Dual2::<2>::variable(1.0, 0);
-        let x = Dual2::<2>::variable(0.0, 1);
+        let y = Dual2::<2, 3>::variable(1.0, 0);
+        let x = Dual2::<2, 3>::variable(0.0, 1);
         let t = y.atan2(x);
         assert!((t.re - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
         // d/dy atan2 = x / r^2 = 0, d/dx = -y / r^2 = -1.
         assert!(t.g[0].abs() < 1e-15 && (t.g[1] + 1.0).abs() < 1e-15);
         // d2/dx dy = (y^2 - x^2) / r^4 = 1, d2/dx2 = 2xy / r^4 = 0.
-        assert!((t.h[0][1] - 1.0).abs() < 1e-15 && t.h[1][1].abs() < 1e-15);
+        assert!((t.h[1] - 1.0).abs() < 1e-15 && t.h[2].abs() < 1e-15);
     }
 }

@@ -78,6 +78,11 @@ impl Stencil<12> for Hinge {
         delta * delta * (0.5 * rest.stiffness)
     }
 
+    #[inline(always)]
+    fn strain<T: Real>(&self, x: &SVector<T, 12>, rest: &HingeRest) -> Option<(T, f64)> {
+        Some((wrap_angle(dihedral_angle(x) - rest.angle), rest.stiffness))
+    }
+
     fn analytic(&self, x: &SVector<f64, 12>, rest: &HingeRest) -> Option<Derivs<12>> {
         Some(super::hinge_analytic::derivs(x, rest))
     }

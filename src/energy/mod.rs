@@ -19,7 +19,7 @@ pub mod numdual;
 pub mod stretch;
 mod term;
 
-pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, SKIP, StencilTerm, TriangleTerm};
+pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, PARALLEL_CHUNK, SKIP, StencilTerm, TriangleTerm};
 
 use crate::real::Real;
 use nalgebra::{SMatrix, SVector};
@@ -67,6 +67,12 @@ pub trait Stencil<const N: usize>: Send + Sync + 'static {
         None
     }
 
+    /// For energies of the form `E = 1/2 k s(x)^2`: the strain `s` (dimensionless, or rad
+    /// for angles) and the stiffness `k` (J). Enables [`HessianMode::GaussNewton`].
+    fn strain<T: Real>(&self, _x: &SVector<T, N>, _rest: &Self::Rest) -> Option<(T, f64)> {
+        None
+    }
+
     /// Whether [`Stencil::analytic`] is implemented (so that the backend can be checked
     /// when it is chosen rather than at the first evaluation).
     fn has_analytic(&self) -> bool {
@@ -107,14 +113,22 @@ pub enum HessianMode {
     /// The exact Hessian.
     #[default]
     Exact,
-    /// The Hessian projected onto its positive semi-definite part per stencil (eigenvalues
-    /// clamped at 0): robust far from equilibrium, no longer quadratic convergence.
-    ProjectPsd,
+    /// Gauss-Newton: for an energy `1/2 k s(x)^2` ([`Stencil::strain`]), `H = k grad(s)
+    /// grad(s)^T`, from a first-order AD pass. Positive semi-definite and cheap; Newton then
+    /// converges linearly rather than quadratically (the dropped term `k s Hess(s)` vanishes
+    /// at zero strain).
+    GaussNewton,
 }
 
 /// Errors of energy set-up.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum EnergyError {
+    /// The Gauss-Newton Hessian was asked for a term without a strain form.
+    #[error("term '{term}' does not define a strain (E = 1/2 k s^2); use hessian = \"exact\"")]
+    NoStrainForm {
+        /// The term's name.
+        term: String,
+    },
     /// The analytic backend was asked for a term that has no hand-derived kernel.
     #[error("term '{term}' has no analytic kernel; use backend = \"ad\"")]
     NoAnalytic {
@@ -161,7 +175,11 @@ pub fn derivs<S: Stencil<N>, const N: usize, const R: usize>(
     x: &SVector<f64, N>,
     rest: &S::Rest,
     backend: Backend,
-) -> Derivs<N> {
+) -> Derivs<N>
+where
+    nalgebra::Const<N>: ad::SizedDual2<N>,
+    nalgebra::Const<R>: ad::SizedDual2<R>,
+{
     match backend {
         Backend::Ad => ad::derivs::<S, N, R>(stencil, x, rest),
         Backend::Analytic => stencil.analytic(x, rest).unwrap_or_else(|| ad::derivs::<S, N, R>(stencil, x, rest)),

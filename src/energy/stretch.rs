@@ -30,6 +30,12 @@ impl StretchRest {
     }
 }
 
+/// The edge strain `|x1 - x0| / l - 1` (dimensionless).
+#[inline(always)]
+pub fn edge_strain<T: Real>(x: &SVector<T, 6>, rest: &StretchRest) -> T {
+    norm(&(node(x, 1) - node(x, 0))) / rest.length - 1.0
+}
+
 impl Stencil<6> for Stretch {
     type Rest = StretchRest;
     const TRANSLATION_INVARIANT: bool = true;
@@ -40,9 +46,13 @@ impl Stencil<6> for Stretch {
 
     #[inline(always)]
     fn energy<T: Real>(&self, x: &SVector<T, 6>, rest: &StretchRest) -> T {
-        let e = node(x, 1) - node(x, 0);
-        let strain = norm(&e) / rest.length - 1.0;
-        strain * strain * (0.5 * rest.stiffness)
+        let s = edge_strain(x, rest);
+        s * s * (0.5 * rest.stiffness)
+    }
+
+    #[inline(always)]
+    fn strain<T: Real>(&self, x: &SVector<T, 6>, rest: &StretchRest) -> Option<(T, f64)> {
+        Some((edge_strain(x, rest), rest.stiffness))
     }
 
     /// `g_1 = k_s s / l e_hat = -g_0`; `H_11 = k_s / l (e_hat e_hat^T / l + s (I - e_hat e_hat^T) / |e|)`,

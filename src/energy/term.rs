@@ -1,7 +1,8 @@
 //! A stencil bound to its node lists and rest data: the object the assembler sees.
 
-use super::{Backend, Derivs, EnergyError, Stencil, derivs};
-use nalgebra::SVector;
+use super::ad::SizedDual2;
+use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, derivs};
+use nalgebra::{Const, SVector};
 
 /// Marker for "this local entry is not stored" in a scatter map.
 pub const SKIP: u32 = u32::MAX;
@@ -19,6 +20,10 @@ pub trait ElasticTerm: Send + Sync {
     fn backend(&self) -> Backend;
     /// Choose the derivative backend; `Analytic` fails for terms without a kernel.
     fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError>;
+    /// The Hessian mode in use.
+    fn hessian_mode(&self) -> HessianMode;
+    /// Choose the Hessian mode; `GaussNewton` fails for terms without a strain form.
+    fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError>;
     /// Number of stencils.
     fn len(&self) -> usize;
     /// True if the term has no stencil.
@@ -48,7 +53,22 @@ pub trait ElasticTerm: Send + Sync {
         hess_values: &mut [f64],
         scatter: &[u32],
     ) -> Result<f64, usize>;
+    /// As [`ElasticTerm::add_derivatives`], with the per-stencil derivatives computed on
+    /// rayon's thread pool, [`PARALLEL_CHUNK`] stencils at a time, into `scratch` (grown once,
+    /// then reused), and scattered serially in stencil order: the result is bit-identical
+    /// to the serial one.
+    fn add_derivatives_parallel(
+        &self,
+        q: &[f64],
+        grad: &mut [f64],
+        hess_values: &mut [f64],
+        scatter: &[u32],
+        scratch: &mut Vec<f64>,
+    ) -> Result<f64, usize>;
 }
+
+/// Stencils per parallel batch in [`ElasticTerm::add_derivatives_parallel`].
+pub const PARALLEL_CHUNK: usize = 512;
 
 /// A [`Stencil`] with `N` coordinates (`R = N - 3`, see [`super::ad::derivs`]) applied to a
 /// list of node tuples with per-stencil rest data.
@@ -57,6 +77,7 @@ pub struct StencilTerm<S: Stencil<N>, const N: usize, const R: usize> {
     nodes: Vec<usize>,
     rest: Vec<S::Rest>,
     backend: Backend,
+    hessian_mode: HessianMode,
     name: String,
 }
 
@@ -69,7 +90,11 @@ pub type HingeTerm<S> = StencilTerm<S, 12, 9>;
 /// A one-node term (anchors, per-node potentials; not translation invariant).
 pub type NodeTerm<S> = StencilTerm<S, 3, 0>;
 
-impl<S: Stencil<N>, const N: usize, const R: usize> StencilTerm<S, N, R> {
+impl<S: Stencil<N>, const N: usize, const R: usize> StencilTerm<S, N, R>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     /// A term over `stencils` (each the `N / 3` node indices, 0-based) with `rest[k]` the rest
     /// data of stencil `k`. `n_nodes` is the mesh's node count, for validation.
     pub fn new<A: AsRef<[usize]>>(
@@ -104,7 +129,7 @@ impl<S: Stencil<N>, const N: usize, const R: usize> StencilTerm<S, N, R> {
         if let Some(pos) = nodes.iter().position(|&n| n >= n_nodes) {
             return Err(EnergyError::NodeOutOfRange { term: name, stencil: pos / k, node: nodes[pos], n_nodes });
         }
-        Ok(Self { stencil, nodes, rest, backend: Backend::Ad, name })
+        Ok(Self { stencil, nodes, rest, backend: Backend::Ad, hessian_mode: HessianMode::Exact, name })
     }
 
     /// Rename the term (outputs use the name).
@@ -133,7 +158,44 @@ impl<S: Stencil<N>, const N: usize, const R: usize> StencilTerm<S, N, R> {
     /// Derivatives of stencil `k` at `q` with the term's backend.
     #[inline(always)]
     pub fn local(&self, q: &[f64], k: usize) -> Derivs<N> {
-        derivs::<S, N, R>(&self.stencil, &self.gather(q, k), &self.rest[k], self.backend)
+        let x = self.gather(q, k);
+        match self.hessian_mode {
+            HessianMode::Exact => derivs::<S, N, R>(&self.stencil, &x, &self.rest[k], self.backend),
+            HessianMode::GaussNewton => super::ad::gauss_newton::<S, N, R>(&self.stencil, &x, &self.rest[k])
+                .unwrap_or_else(|| derivs::<S, N, R>(&self.stencil, &x, &self.rest[k], self.backend)),
+        }
+    }
+
+    /// Coordinates of a unit reference stencil (node a at (a, a^2, a^3)), for probing the
+    /// stencil's optional methods.
+    fn gather_first(&self) -> SVector<f64, N> {
+        SVector::from_fn(|i, _| ((i / 3) as f64 + 1.0).powi(i as i32 % 3 + 1))
+    }
+
+    /// Check stencil `k`'s derivatives for finiteness and add them into the global arrays.
+    #[inline(always)]
+    fn scatter_local(
+        &self,
+        k: usize,
+        d: &Derivs<N>,
+        grad: &mut [f64],
+        hess_values: &mut [f64],
+        scatter: &[u32],
+    ) -> Result<f64, usize> {
+        if !(d.value.is_finite() && d.grad.sum().is_finite() && d.hess.sum().is_finite()) {
+            return Err(k);
+        }
+        self.scatter_gradient(k, &d.grad, grad);
+        let map = &scatter[k * N * N..(k + 1) * N * N];
+        for a in 0..N {
+            for b in 0..N {
+                let slot = map[a * N + b];
+                if slot != SKIP {
+                    hess_values[slot as usize] += d.hess[(a, b)];
+                }
+            }
+        }
+        Ok(d.value)
     }
 
     #[inline(always)]
@@ -145,7 +207,11 @@ impl<S: Stencil<N>, const N: usize, const R: usize> StencilTerm<S, N, R> {
     }
 }
 
-impl<S: Stencil<N>, const N: usize, const R: usize> ElasticTerm for StencilTerm<S, N, R> {
+impl<S: Stencil<N>, const N: usize, const R: usize> ElasticTerm for StencilTerm<S, N, R>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     fn name(&self) -> &str {
         &self.name
     }
@@ -157,6 +223,19 @@ impl<S: Stencil<N>, const N: usize, const R: usize> ElasticTerm for StencilTerm<
             return Err(EnergyError::NoAnalytic { term: self.name.clone() });
         }
         self.backend = backend;
+        Ok(())
+    }
+    fn hessian_mode(&self) -> HessianMode {
+        self.hessian_mode
+    }
+    fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
+        if mode == HessianMode::GaussNewton && !self.rest.is_empty() {
+            let x = self.gather_first();
+            if self.stencil.strain(&x, &self.rest[0]).is_none() {
+                return Err(EnergyError::NoStrainForm { term: self.name.clone() });
+            }
+        }
+        self.hessian_mode = mode;
         Ok(())
     }
     fn len(&self) -> usize {
@@ -204,20 +283,42 @@ impl<S: Stencil<N>, const N: usize, const R: usize> ElasticTerm for StencilTerm<
         let mut total = 0.0;
         for k in 0..self.len() {
             let d = self.local(q, k);
-            if !(d.value.is_finite() && d.grad.sum().is_finite() && d.hess.sum().is_finite()) {
-                return Err(k);
+            total += self.scatter_local(k, &d, grad, hess_values, scatter)?;
+        }
+        Ok(total)
+    }
+    fn add_derivatives_parallel(
+        &self,
+        q: &[f64],
+        grad: &mut [f64],
+        hess_values: &mut [f64],
+        scatter: &[u32],
+        scratch: &mut Vec<f64>,
+    ) -> Result<f64, usize> {
+        use rayon::prelude::*;
+        let stride = 1 + N + N * N;
+        if scratch.len() < PARALLEL_CHUNK * stride {
+            scratch.resize(PARALLEL_CHUNK * stride, 0.0);
+        }
+        let mut total = 0.0;
+        let mut start = 0;
+        while start < self.len() {
+            let count = PARALLEL_CHUNK.min(self.len() - start);
+            scratch[..count * stride].par_chunks_mut(stride).enumerate().for_each(|(i, buf)| {
+                let d = self.local(q, start + i);
+                buf[0] = d.value;
+                buf[1..1 + N].copy_from_slice(d.grad.as_slice());
+                buf[1 + N..].copy_from_slice(d.hess.as_slice());
+            });
+            for (i, buf) in scratch[..count * stride].chunks_exact(stride).enumerate() {
+                let d = Derivs {
+                    value: buf[0],
+                    grad: SVector::from_column_slice(&buf[1..1 + N]),
+                    hess: nalgebra::SMatrix::from_column_slice(&buf[1 + N..]),
+                };
+                total += self.scatter_local(start + i, &d, grad, hess_values, scatter)?;
             }
-            total += d.value;
-            self.scatter_gradient(k, &d.grad, grad);
-            let map = &scatter[k * N * N..(k + 1) * N * N];
-            for a in 0..N {
-                for b in 0..N {
-                    let slot = map[a * N + b];
-                    if slot != SKIP {
-                        hess_values[slot as usize] += d.hess[(a, b)];
-                    }
-                }
-            }
+            start += count;
         }
         Ok(total)
     }
