@@ -51,10 +51,16 @@
 #![allow(clippy::needless_range_loop)] // index loops are the clearest form of stencil algebra
 
 pub mod assembly;
+pub mod bc;
 pub mod energy;
+pub mod io;
+pub mod loads;
 pub mod mesh;
+pub mod model;
 pub mod real;
+pub mod solve;
 #[cfg(feature = "testing")]
 pub mod testing;
+pub mod time;
 
 pub use real::{Real, node, norm};

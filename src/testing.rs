@@ -33,10 +33,11 @@
 
 pub use proptest;
 
+use crate::energy::ad::SizedDual2;
 use crate::energy::hinge::{HingeRest, dihedral_angle, wrap_angle};
 use crate::energy::stretch::StretchRest;
 use crate::energy::{Derivs, Stencil, ad, numdual};
-use nalgebra::{Rotation3, SMatrix, SVector, Unit, Vector3};
+use nalgebra::{Const, Rotation3, SMatrix, SVector, Unit, Vector3};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestError, TestRng, TestRunner};
 use std::f64::consts::PI;
@@ -440,7 +441,11 @@ pub fn check_ad_vs_analytic<S: Stencil<N>, const N: usize, const R: usize>(
     x: &SVector<f64, N>,
     rest: &S::Rest,
     tol: f64,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     match (stencil.has_analytic(), stencil.analytic(x, rest)) {
         (true, Some(an)) => compare_derivs("AD vs analytic", &ad::derivs::<S, N, R>(stencil, x, rest), &an, tol),
         (false, None) => Ok(()),
@@ -456,7 +461,11 @@ pub fn check_ad_vs_numdual<S: Stencil<N>, const N: usize, const R: usize>(
     x: &SVector<f64, N>,
     rest: &S::Rest,
     tol: f64,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     compare_derivs("AD vs num-dual", &ad::derivs::<S, N, R>(stencil, x, rest), &numdual::derivs(stencil, x, rest), tol)
 }
 
@@ -468,7 +477,11 @@ pub fn check_ad_vs_fd<S: Stencil<N>, const N: usize, const R: usize>(
     rest: &S::Rest,
     tol: f64,
     fd_step: f64,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     let size = stencil_size(x);
     let d = ad::derivs::<S, N, R>(stencil, x, rest);
     let f = fd_derivs::<S, N, R>(stencil, x, rest, fd_step * size);
@@ -500,7 +513,11 @@ pub fn check_balance<S: Stencil<N>, const N: usize, const R: usize>(
     rest: &S::Rest,
     tol: f64,
     torque: bool,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     let d = ad::derivs::<S, N, R>(stencil, x, rest);
     let gmax = max_abs(d.grad.as_slice());
     if !gmax.is_finite() {
@@ -529,7 +546,11 @@ pub fn check_hessian_symmetry<S: Stencil<N>, const N: usize, const R: usize>(
     x: &SVector<f64, N>,
     rest: &S::Rest,
     tol: f64,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     within("AD Hessian asymmetry", asymmetry(&ad::derivs::<S, N, R>(stencil, x, rest).hess), tol)?;
     if let Some(an) = stencil.analytic(x, rest) {
         within("analytic Hessian asymmetry", asymmetry(&an.hess), tol)?;
@@ -546,7 +567,11 @@ pub fn check_rigid_modes<S: Stencil<N>, const N: usize, const R: usize>(
     rest: &S::Rest,
     tol: f64,
     rotations: bool,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     if !S::TRANSLATION_INVARIANT {
         return Ok(());
     }
@@ -591,7 +616,11 @@ pub fn check_rest_state<S: Stencil<N>, const N: usize, const R: usize>(
     rest: &S::Rest,
     tol: f64,
     rotations: bool,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     let size = stencil_size(x);
     let mut backends = vec![("AD", ad::derivs::<S, N, R>(stencil, x, rest))];
     if let Some(an) = stencil.analytic(x, rest) {
@@ -628,7 +657,11 @@ pub fn check_property<S: Stencil<N>, const N: usize, const R: usize>(
     rest: &S::Rest,
     motion: &RigidMotion,
     config: &PropertyConfig<S::Rest, N>,
-) -> Result<(), String> {
+) -> Result<(), String>
+where
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
+{
     let frame = S::TRANSLATION_INVARIANT && config.frame_invariant;
     match property {
         Property::AdVsAnalytic => check_ad_vs_analytic::<S, N, R>(stencil, x, rest, config.tol_analytic),
@@ -660,6 +693,8 @@ pub fn run_property<S, St, const N: usize, const R: usize>(
 ) where
     S: Stencil<N>,
     St: Strategy<Value = (SVector<f64, N>, S::Rest)>,
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
 {
     let runner_config = Config {
         cases: config.cases,
@@ -693,6 +728,8 @@ pub fn run_all_properties<S, St, const N: usize, const R: usize>(
 ) where
     S: Stencil<N>,
     St: Strategy<Value = (SVector<f64, N>, S::Rest)>,
+    Const<N>: SizedDual2<N>,
+    Const<R>: SizedDual2<R>,
 {
     for p in Property::ALL {
         run_property::<S, St, N, R>(p, stencil, strategy, config);
