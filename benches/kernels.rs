@@ -1,1 +1,94 @@
-fn main() {}
+//! Per-stencil kernel cost: value + gradient + Hessian of one edge (stretch) and one hinge
+//! (bend) with the `ad`, `analytic` and `num_dual` backends, and the gradient-only AD pass
+//! (`ad::gradient`).
+//!
+//! Run: `cargo bench --bench kernels` (short: 1 s warm-up, 2 s measurement per kernel).
+//! Each iteration evaluates a batch of 64 distinct stencils, so the reported time divided
+//! by 64 is the cost per stencil (the group's throughput is set to 64 elements, so
+//! criterion also prints stencils per second).
+
+use criterion::{BenchmarkId, Criterion, Throughput, black_box, criterion_group, criterion_main};
+use lamina::energy::hinge::{Hinge, HingeRest, dihedral_angle};
+use lamina::energy::stretch::{Stretch, StretchRest};
+use lamina::energy::{Backend, Stencil, ad, derivs};
+use nalgebra::SVector;
+use std::time::Duration;
+
+const BATCH: usize = 64;
+
+/// A deterministic pseudo-random number in [-1, 1).
+fn rand(state: &mut u64) -> f64 {
+    *state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+    (*state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// 64 edges of ~1 cm, strained by up to 10 %.
+fn edges() -> Vec<(SVector<f64, 6>, StretchRest)> {
+    let mut s = 1;
+    (0..BATCH)
+        .map(|_| {
+            let base = [0.0, 0.0, 0.0, 0.01, 0.0, 0.0];
+            let x = SVector::<f64, 6>::from_fn(|i, _| base[i] + 1e-3 * rand(&mut s));
+            let len = (x.fixed_rows::<3>(3) - x.fixed_rows::<3>(0)).norm();
+            (x, StretchRest::course(len * (1.0 + 0.1 * rand(&mut s)), 1e7, 1e-3))
+        })
+        .collect()
+}
+
+/// 64 hinges of ~1 cm, folded by up to ~0.3 rad, rest angle off by up to 0.1 rad.
+fn hinges() -> Vec<(SVector<f64, 12>, HingeRest)> {
+    let mut s = 2;
+    let base = [0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.005, 0.01, 0.0, 0.005, -0.01, 0.0];
+    (0..BATCH)
+        .map(|_| {
+            let x = SVector::<f64, 12>::from_fn(|i, _| base[i] + 2e-3 * rand(&mut s));
+            let theta = dihedral_angle(&x);
+            (x, HingeRest::course(theta + 0.1 * rand(&mut s), 1e7, 1e-3))
+        })
+        .collect()
+}
+
+fn bench_kernel<S: Stencil<N>, const N: usize, const R: usize>(
+    c: &mut Criterion,
+    group: &str,
+    stencil: &S,
+    cases: &[(SVector<f64, N>, S::Rest)],
+) where
+    nalgebra::Const<N>: ad::SizedDual2<N>,
+    nalgebra::Const<R>: ad::SizedDual2<R>,
+{
+    let mut g = c.benchmark_group(group);
+    g.throughput(Throughput::Elements(cases.len() as u64));
+    g.warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(2)).sample_size(50);
+    for backend in [Backend::Ad, Backend::Analytic, Backend::NumDual] {
+        g.bench_function(BenchmarkId::new("value_grad_hess", backend), |b| {
+            b.iter(|| {
+                let mut acc = 0.0;
+                for (x, r) in cases {
+                    let d = derivs::<S, N, R>(stencil, black_box(x), r, backend);
+                    acc += d.value + d.grad[N - 1] + d.hess[(N - 1, N - 2)];
+                }
+                acc
+            })
+        });
+    }
+    g.bench_function(BenchmarkId::new("value_grad", "ad"), |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (x, r) in cases {
+                let (e, gr) = ad::gradient::<S, N, R>(stencil, black_box(x), r);
+                acc += e + gr[N - 1];
+            }
+            acc
+        })
+    });
+    g.finish();
+}
+
+fn kernels(c: &mut Criterion) {
+    bench_kernel::<Stretch, 6, 3>(c, "edge", &Stretch, &edges());
+    bench_kernel::<Hinge, 12, 9>(c, "hinge", &Hinge, &hinges());
+}
+
+criterion_group!(benches, kernels);
+criterion_main!(benches);

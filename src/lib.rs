@@ -44,9 +44,46 @@
 //! ```
 //!
 //! Energies that depend only on node differences set `const TRANSLATION_INVARIANT: bool = true`,
-//! which lets the AD backend work on N - 3 relative coordinates. `examples/custom_energy.rs`
-//! shows a complete term and runs the same property checks on it as on the built-in ones
-//! (`lamina::testing`).
+//! which lets the AD backend work on N - 3 relative coordinates. A term is the stencil bound
+//! to node lists and rest data ([`energy::StencilTerm`]: `NodeTerm`, `EdgeTerm`,
+//! `TriangleTerm`, `HingeTerm`); as a `Box<dyn ElasticTerm>` it goes to the assembler or the
+//! model builder like the built-in terms. A hand-derived kernel is optional
+//! ([`energy::Stencil::analytic`] with `has_analytic`); AD is the default backend.
+//!
+//! Then check it with the same property suite as the built-in energies (feature `testing`,
+//! on by default): [`stencil_property_tests!`] instantiates one `#[test]` per
+//! [`testing::Property`] (AD vs analytic kernel, vs num-dual, vs finite differences,
+//! rigid-motion invariance, force and torque balance, Hessian symmetry, rigid modes, the
+//! rest state) from a proptest strategy of `(coordinates, rest data)`; `lamina::testing`
+//! re-exports proptest and has ready strategies (`triangle_coords`, `hinge_coords`,
+//! `rigid_motion`, ...):
+//!
+//! ```
+//! # use lamina::energy::Stencil; use lamina::{Real, node}; use nalgebra::SVector;
+//! # struct Anchor;
+//! # impl Stencil<3> for Anchor {
+//! #     type Rest = ([f64; 3], f64);
+//! #     fn name(&self) -> &'static str { "anchor" }
+//! #     fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
+//! #         let d = node(x, 0) - nalgebra::Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
+//! #         d.dot(&d) * (0.5 * r.1)
+//! #     }
+//! # }
+//! use lamina::testing::proptest::prelude::*;
+//! /// A node within 1 m of its anchor, k in [1, 100] N/m.
+//! fn cases() -> impl Strategy<Value = (SVector<f64, 3>, ([f64; 3], f64))> {
+//!     (prop::array::uniform3(-1.0..1.0f64), prop::array::uniform3(-1.0..1.0f64), 1.0..100.0f64)
+//!         .prop_map(|(x, a, k)| (SVector::from(x), (a, k)))
+//! }
+//! // In a test file (tests/my_energy.rs) or a #[cfg(test)] module:
+//! lamina::stencil_property_tests!(anchor_props, Anchor, 3, 0, cases(),
+//!     rest_from = Some(|x, r| ([x[0], x[1], x[2]], r.1)));
+//! # fn main() {}
+//! ```
+//!
+//! `examples/custom_energy.rs` walks through a complete term (area preservation per
+//! triangle): the energy function, binding it to a mesh, assembling it, and the property
+//! suite, both from `main` and as tests that `cargo test` runs.
 
 #![allow(clippy::needless_range_loop)] // index loops are the clearest form of stencil algebra
 
