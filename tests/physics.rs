@@ -419,9 +419,13 @@ fn simply_supported_square_plate_vs_navier() {
 #[test]
 #[ignore = "finer meshes: cargo test --release --test physics -- --ignored --nocapture ss_plate_refinement"]
 fn ss_plate_refinement() {
-    for cells in [60, 90] {
-        assert!(ss_plate(cells).abs() < 2.5e-3);
-    }
+    // Measured: -0.18 % (52), -0.28 % (60), -0.08 % (90), -0.10 % (97), +0.02 % (120): the
+    // error shrinks with refinement but carries a +/-0.2 % scatter from the mesh at the
+    // centre (rows are rounded to a whole number, so triangles are equilateral to within
+    // 0.1-0.4 % depending on the count).
+    let errors: Vec<f64> = [52, 60, 90, 97, 120].into_iter().map(ss_plate).collect();
+    assert!(errors.iter().all(|e| e.abs() < 3e-3), "{errors:?}");
+    assert!(errors[errors.len() - 1].abs() < 1e-3, "{errors:?}");
 }
 
 // ---------------------------------------------------------------------------------------

@@ -252,3 +252,57 @@ impl ImplicitEuler {
         Ok(report)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate;
+    use crate::model::{MassSpec, Material};
+
+    fn model() -> Model {
+        let mesh = generate::rectangle(4, 3, 0.03, 0.02, generate::Diagonal::UnionJack).unwrap();
+        Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+            .stretch()
+            .bend()
+            .mass(MassSpec::Total(0.01))
+            .gravity([0.0, 0.0, -9.81])
+            .fix_nodes([0, 4, 8])
+            .fix_dofs([4]) // y of node 1
+            .build()
+            .unwrap()
+    }
+
+    #[test]
+    fn predictors_reach_the_same_solution_and_fixed_dofs_stay() {
+        let m = model();
+        let mut finals = Vec::new();
+        for predictor in [Predictor::Previous, Predictor::Velocity] {
+            let newton = crate::solve::NewtonSettings { rtol: 1e-13, ..Default::default() };
+            let s = StepSettings { dt: 0.005, predictor, newton, ..Default::default() };
+            let mut stepper = ImplicitEuler::new(&m, s).unwrap();
+            let mut st = m.initial_state();
+            stepper.run(&m, &mut st, 20, |_, _| {}).unwrap();
+            assert_eq!(st.q[3 * 4..3 * 4 + 3], m.initial_positions()[3 * 4..3 * 4 + 3]);
+            assert_eq!((st.q[4], st.v[4]), (m.initial_positions()[4], 0.0));
+            assert!((st.time - 0.1).abs() < 1e-15);
+            finals.push(st.q);
+        }
+        let scale = finals[0].iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let diff = finals[0].iter().zip(&finals[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(scale > 1e-4 && diff < 1e-10 * scale, "diff {diff}, scale {scale}");
+    }
+
+    #[test]
+    fn mismatched_state_and_bad_settings_are_errors() {
+        let m = model();
+        let e = ImplicitEuler::new(&m, StepSettings { dt: 0.0, ..Default::default() }).err().unwrap();
+        assert!(e.to_string().contains("dt = 0 s is invalid"), "{e}");
+        let mut s = StepSettings::default();
+        s.newton.criterion = crate::solve::Criterion::Seed;
+        assert!(ImplicitEuler::new(&m, s).err().unwrap().to_string().contains("newton.tol = 0"));
+        let mut stepper = ImplicitEuler::new(&m, StepSettings::default()).unwrap();
+        let mut st = m.initial_state();
+        st.v.pop();
+        assert!(matches!(stepper.step(&m, &mut st), Err(SolveError::Mismatch(_))));
+    }
+}

@@ -6,6 +6,31 @@
 //!   optionally in load steps.
 //!
 //! Errors carry the step index, the time and Newton's residual history ([`SolveError`]).
+//!
+//! ```
+//! use lamina::mesh::generate;
+//! use lamina::model::{MassSpec, Material, Model};
+//! use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
+//! // A 2 cm x 1 cm plate clamped along x = 0 (two node columns), sagging under gravity.
+//! let mesh = generate::rectangle(5, 3, 0.02, 0.01, generate::Diagonal::Alternating).unwrap();
+//! let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+//!     .stretch()
+//!     .bend()
+//!     .mass(MassSpec::Density(1000.0))
+//!     .gravity([0.0, 0.0, -9.81])
+//!     .fix_nodes([0, 1, 5, 6, 10, 11])
+//!     .build()
+//!     .unwrap();
+//! let settings = StepSettings { dt: 0.01, end_time: 0.5, ..Default::default() };
+//! let mut stepper = ImplicitEuler::new(&model, settings).unwrap();
+//! let mut state = model.initial_state();
+//! let report = stepper.run(&model, &mut state, settings.steps(), |_state, _stats| {}).unwrap();
+//! assert_eq!((report.steps, state.step), (50, 50));
+//! // Implicit Euler damps the motion towards the static equilibrium.
+//! let mut q = model.initial_positions().to_vec();
+//! StaticSolver::new(&model, StaticSettings::default()).unwrap().solve(&model, &mut q).unwrap();
+//! assert!(state.q[3 * 4 + 2] < 0.0 && (state.q[3 * 4 + 2] / q[3 * 4 + 2] - 1.0).abs() < 0.05);
+//! ```
 
 pub mod implicit_euler;
 mod objective;

@@ -34,6 +34,7 @@ pub struct StaticSolver {
     settings: StaticSettings,
     asm: Assembler,
     newton: Newton,
+    n_terms: usize,
     q: Vec<f64>,
     grad: Vec<f64>,
     x: Vec<f64>,
@@ -48,6 +49,7 @@ impl StaticSolver {
         Ok(Self {
             settings,
             newton: Newton::new(settings.newton),
+            n_terms: model.terms().len(),
             q: vec![0.0; n],
             grad: vec![0.0; n],
             x: vec![0.0; asm.n_free()],
@@ -58,13 +60,19 @@ impl StaticSolver {
     /// Solve for equilibrium under the full loads starting from `q` (m, 3N; fixed DOFs keep
     /// their values), overwritten with the solution. On error `q` is unchanged.
     pub fn solve(&mut self, model: &Model, q: &mut [f64]) -> Result<StaticReport, SolveError> {
-        if q.len() != model.n_dofs() || model.n_free() != self.asm.n_free() || q.len() != self.q.len() {
+        if q.len() != model.n_dofs()
+            || model.n_free() != self.asm.n_free()
+            || q.len() != self.q.len()
+            || model.terms().len() != self.n_terms
+        {
             return Err(SolveError::Mismatch(format!(
-                "static solver built for {} DOFs ({} free), model has {} ({} free), q has {}",
+                "static solver built for {} DOFs ({} free, {} terms), model has {} ({} free, {} terms), q has {}",
                 self.q.len(),
                 self.asm.n_free(),
+                self.n_terms,
                 model.n_dofs(),
                 model.n_free(),
+                model.terms().len(),
                 q.len()
             )));
         }
