@@ -164,3 +164,37 @@ pub enum SolveError {
     #[error("model mismatch: {0}")]
     Mismatch(String),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::Criterion;
+
+    #[test]
+    fn settings_from_toml_with_defaults_and_unknown_fields_rejected() {
+        let s: StepSettings = toml::from_str(
+            r#"
+            dt = 0.005
+            end_time = 2.0
+            max_dt_halvings = 3
+            [newton]
+            criterion = "seed"
+            tol = 9.6e-5
+            line_search = false
+            "#,
+        )
+        .unwrap();
+        assert_eq!((s.dt, s.steps(), s.max_dt_halvings), (0.005, 400, 3));
+        assert_eq!((s.newton.criterion, s.newton.tol, s.newton.line_search), (Criterion::Seed, 9.6e-5, false));
+        assert_eq!(s.newton.max_iterations, NewtonSettings::default().max_iterations);
+        assert_eq!(s.predictor, Predictor::Previous);
+        let back: StepSettings = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
+        assert_eq!(back, s);
+        assert_eq!(toml::from_str::<StepSettings>("").unwrap(), StepSettings::default());
+        assert!(toml::from_str::<StepSettings>("dtt = 0.1").is_err());
+        assert!(toml::from_str::<StaticSettings>("[newton]\nrtl = 1e-9").is_err());
+        let st: StaticSettings = toml::from_str("load_steps = 5").unwrap();
+        assert_eq!(st.load_steps, 5);
+        assert!(StaticSettings { load_steps: 0, ..st }.validate().is_err());
+    }
+}
