@@ -7,7 +7,7 @@
 //! matching `check_*` function of this module. The same checks can be called directly
 //! (`check_*`, [`run_property`], [`run_all_properties`]), e.g. from an example's `main`.
 //!
-//! proptest is re-exported ([`proptest`]), so users need no dependency of their own.
+//! proptest is re-exported ([`proptest`](mod@proptest)), so users need no dependency of their own.
 //!
 //! # Error measures
 //!
@@ -212,7 +212,7 @@ pub fn log_uniform(lo: f64, hi: f64) -> impl Strategy<Value = f64> {
     (a..=b).prop_map(|e| 10f64.powf(e))
 }
 
-/// Random well-shaped stencils of `N / 3` nodes at length scale `scale` (m): nodes uniform
+/// Random well-shaped stencils of `N / 3` nodes at length scale `scale` (m, > 0): nodes uniform
 /// in the cube `[-scale, scale]^3`, kept only if every two nodes are at least `0.25 scale`
 /// apart and every three span an area of at least `0.05 scale^2`.
 pub fn well_shaped_coords<const N: usize>(scale: f64) -> impl Strategy<Value = SVector<f64, N>> {
@@ -609,7 +609,8 @@ where
 
 /// At rest (`rest` must make `x` the rest state): `E = 0` (relative to `max|H| s^2`),
 /// `g = 0` and `H v = 0` for the rigid modes (relative to the force scale), for the AD and
-/// (where it exists) the analytic backend.
+/// (where it exists) the analytic backend. If the Hessian is exactly zero at rest, `E` and
+/// `g` must be exactly zero.
 pub fn check_rest_state<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
@@ -632,7 +633,11 @@ where
             return Err(format!("{name}: derivatives not finite at rest"));
         }
         if hmax == 0.0 {
-            return Err(format!("{name}: Hessian is zero at rest (no stiffness?)"));
+            // No stiffness scale to compare against (e.g. a quartic energy): exact zeros.
+            if d.value == 0.0 && d.grad.iter().all(|g| *g == 0.0) {
+                continue;
+            }
+            return Err(format!("{name}: zero Hessian at rest but E = {:e} J, g = {:?}", d.value, d.grad.as_slice()));
         }
         within(&format!("{name}: rest energy / (max|H| s^2)"), d.value.abs() / (hmax * size * size), tol)?;
         within(&format!("{name}: rest gradient / (max|H| s)"), max_abs(d.grad.as_slice()) / (hmax * size), tol)?;
@@ -802,4 +807,100 @@ macro_rules! stencil_property_tests {
             }
         }
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::hinge::Hinge;
+    use proptest::strategy::ValueTree;
+
+    #[test]
+    fn relative_errors_of_slices_matrices_and_symmetry() {
+        assert_eq!(rel_err(&[1.0, -2.0], &[1.0, -2.0]), 0.0);
+        assert_eq!(rel_err(&[0.0, 0.0], &[0.0, 0.0]), 0.0);
+        assert!((rel_err(&[1.0, 4.0], &[1.0, 3.0]) - 0.25).abs() < 1e-16);
+        assert!(rel_err(&[1.0], &[f64::NAN]).is_nan());
+        assert_eq!(rel_err(&[1.0], &[1.0, 2.0]), f64::INFINITY);
+        assert!((rel_err_scalar(2.0, -2.0) - 2.0).abs() < 1e-16);
+        let h = SMatrix::<f64, 2, 2>::new(2.0, 1.0, 0.5, 4.0);
+        assert!((asymmetry(&h) - 0.125).abs() < 1e-16);
+        assert_eq!(max_abs(&[1.0, -3.0, 2.0]), 3.0);
+    }
+
+    #[test]
+    fn rigid_modes_are_translations_and_rotations_about_the_centroid() {
+        let x = SVector::<f64, 6>::from([0.0, 0.0, 0.0, 2.0, 0.0, 0.0]);
+        let m = rigid_modes(&x);
+        assert_eq!(m[0].as_slice(), &[1.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
+        // Rotation about z through the centroid (1, 0, 0): node 0 moves by -y, node 1 by +y.
+        assert_eq!(m[5].as_slice(), &[0.0, -1.0, 0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(stencil_size(&x), 2.0);
+        assert_eq!(centroid(&x), Vector3::new(1.0, 0.0, 0.0));
+    }
+
+    #[test]
+    fn strategies_produce_what_they_promise() {
+        let mut runner = TestRunner::deterministic();
+        for _ in 0..200 {
+            // hinge_coords: theta = -phi with |phi| <= 0.5; a rigid motion keeps theta.
+            let x = hinge_coords(1e-2, 0.5).new_tree(&mut runner).unwrap().current();
+            assert!(dihedral_angle(&x).abs() <= 0.5 + 1e-12);
+            let s = stencil_size(&x);
+            assert!((0.005..0.03).contains(&s), "size {s}");
+            let (x, r) = hinge_cases(1e-2).new_tree(&mut runner).unwrap().current();
+            let d = wrap_angle(dihedral_angle(&x) - r.angle).abs();
+            assert!((0.01..=PI - 0.01).contains(&d));
+            let (e, r) = stretch_cases(1e-2).new_tree(&mut runner).unwrap().current();
+            let strain = (crate::real::node(&e, 1) - crate::real::node(&e, 0)).norm() / r.length - 1.0;
+            assert!((0.01 - 1e-12..=0.5 + 1e-12).contains(&strain.abs()), "strain {strain}");
+            let m = rigid_motion(2.0).new_tree(&mut runner).unwrap().current();
+            assert!((m.rotation.matrix().determinant() - 1.0).abs() < 1e-12);
+            assert!(max_abs(m.translation.as_slice()) <= 2.0);
+            let y = log_uniform(1e3, 1e12).new_tree(&mut runner).unwrap().current();
+            assert!((1e3 * (1.0 - 1e-12)..=1e12 * (1.0 + 1e-12)).contains(&y));
+            let t = triangle_coords(1.0).new_tree(&mut runner).unwrap().current();
+            let area = 0.5
+                * (crate::real::node(&t, 1) - crate::real::node(&t, 0))
+                    .cross(&(crate::real::node(&t, 2) - crate::real::node(&t, 0)))
+                    .norm();
+            assert!(area >= 0.5 * 0.25 * 0.4 - 1e-12, "area {area}");
+        }
+    }
+
+    #[test]
+    fn a_wrong_kernel_is_reported_with_its_sample() {
+        // A hinge whose "analytic" kernel is off by 1e-6 must fail the AD-vs-analytic check.
+        struct Skewed;
+        impl Stencil<12> for Skewed {
+            type Rest = HingeRest;
+            const TRANSLATION_INVARIANT: bool = true;
+            fn name(&self) -> &'static str {
+                "skewed"
+            }
+            fn energy<T: crate::real::Real>(&self, x: &SVector<T, 12>, r: &HingeRest) -> T {
+                Hinge.energy(x, r)
+            }
+            fn analytic(&self, x: &SVector<f64, 12>, r: &HingeRest) -> Option<Derivs<12>> {
+                Hinge.analytic(x, r).map(|mut d| {
+                    d.hess *= 1.0 + 1e-6;
+                    d
+                })
+            }
+            fn has_analytic(&self) -> bool {
+                true
+            }
+        }
+        let x = SVector::<f64, 12>::from([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.5, 1.0, 0.0, 0.5, -1.0, 0.3]);
+        let r = HingeRest { angle: 0.1, stiffness: 1.0 };
+        let err = check_ad_vs_analytic::<Skewed, 12, 9>(&Skewed, &x, &r, 1e-9).unwrap_err();
+        assert!(err.contains("Hessian"), "{err}");
+        assert!(check_ad_vs_analytic::<Hinge, 12, 9>(&Hinge, &x, &r, 1e-9).is_ok());
+        let mut config = PropertyConfig::<_, 12>::new(&Skewed);
+        config.cases = 4;
+        let panic = std::panic::catch_unwind(|| {
+            run_property::<_, _, 12, 9>(Property::AdVsAnalytic, &Skewed, &hinge_cases(1.0), &config)
+        });
+        assert!(panic.is_err());
+    }
 }
