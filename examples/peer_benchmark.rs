@@ -1,0 +1,86 @@
+//! The peer benchmark: DisMech's shell cantilever (mesh `../shared/meshes/equilateral_mesh_40.txt`,
+//! 451 nodes, 1353 DOF), nodes with x <= 0.01 m clamped, Y = 2e8 Pa, h = 1 mm,
+//! rho = 1200 kg/m^3 (mass rho h A / 3 per triangle vertex), gravity -9.81 m/s^2 along z,
+//! implicit Euler with dt = 0.01 s for 80 steps, theta_bar = 0.
+//!
+//! For both derivative backends (ad, analytic) and two Newton tolerances (max |f| < 1e-4 N
+//! and < 1e-10 N), it reports the wall time per step against the Python DisMech figure of
+//! 44 ms per step on this machine type, Newton iterations, and the tip z (mean of the 5
+//! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `REPEATS`
+//! times (median quoted).
+//!
+//! Run: `cargo run --release --example peer_benchmark`
+
+use lamina::energy::Backend;
+use lamina::model::{MassSpec, Material, Model};
+use lamina::solve::{Criterion, NewtonSettings};
+use lamina::time::{ImplicitEuler, StepSettings};
+use std::path::Path;
+use std::time::Instant;
+
+const PYTHON_DISMECH_MS_PER_STEP: f64 = 44.0;
+const REPEATS: usize = 5;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes/equilateral_mesh_40.txt");
+    if !path.exists() {
+        println!("skipped: {} not found (the DisMech meshes live in ../shared/meshes)", path.display());
+        return Ok(());
+    }
+    let mesh = lamina::io::read_mesh(&path)?;
+    let mut tip: Vec<usize> = (0..mesh.n_nodes()).collect();
+    tip.sort_by(|&a, &b| mesh.positions[b].x.total_cmp(&mesh.positions[a].x));
+    tip.truncate(5);
+    tip.sort_unstable();
+    let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 0.01).collect();
+    println!("mesh {}: {} nodes, {} DOF; tip nodes {:?}", path.display(), mesh.n_nodes(), mesh.n_dofs(), tip);
+    println!(
+        "| backend | max abs f (N) | ms/step (median of {REPEATS}) | speed-up vs 44 ms | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for backend in [Backend::Analytic, Backend::Ad] {
+        for tol in [1e-4, 1e-10] {
+            let mut times = Vec::new();
+            let mut result = None;
+            for _ in 0..REPEATS {
+                let mut model = Model::builder(mesh.clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
+                    .stretch()
+                    .bend()
+                    .mass(MassSpec::Density(1200.0))
+                    .gravity([0.0, 0.0, -9.81])
+                    .fix_nodes(clamped.iter().copied())
+                    .build()?;
+                model.set_backend("stretch", backend)?;
+                model.set_backend("bend", backend)?;
+                let newton =
+                    NewtonSettings { criterion: Criterion::Relative, tol, rtol: 0.0, step_tol: 0.0, ..Default::default() };
+                let settings = StepSettings { dt: 0.01, end_time: 0.8, newton, ..Default::default() };
+                let mut stepper = ImplicitEuler::new(&model, settings)?;
+                let mut state = model.initial_state();
+                let mut tip_z = [0.0; 2];
+                let t0 = Instant::now();
+                let report = stepper.run(&model, &mut state, 80, |s, _| {
+                    let z = tip.iter().map(|&i| s.position(i).z).sum::<f64>() / tip.len() as f64;
+                    if s.step == 7 {
+                        tip_z[0] = z;
+                    }
+                    if s.step == 80 {
+                        tip_z[1] = z;
+                    }
+                })?;
+                times.push(t0.elapsed().as_secs_f64() * 1e3 / 80.0);
+                result = Some((report.iterations, tip_z));
+            }
+            times.sort_by(f64::total_cmp);
+            let ms = times[REPEATS / 2];
+            let (its, z) = result.expect("ran");
+            println!(
+                "| {backend} | {tol:.0e} | {ms:.2} | {:.1}x | {its} | {:.6e} | {:.6e} |",
+                PYTHON_DISMECH_MS_PER_STEP / ms,
+                z[0],
+                z[1]
+            );
+        }
+    }
+    Ok(())
+}
