@@ -59,6 +59,8 @@ pub mod mesh;
 pub mod model;
 pub mod real;
 pub mod solve;
+#[cfg(feature = "testing")]
+pub mod testing;
 pub mod time;
 
 pub use real::{Real, node, norm};
