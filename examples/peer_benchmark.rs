@@ -3,8 +3,9 @@
 //! rho = 1200 kg/m^3 (mass rho h A / 3 per triangle vertex), gravity -9.81 m/s^2 along z,
 //! implicit Euler with dt = 0.01 s for 80 steps, theta_bar = 0.
 //!
-//! For both derivative backends (ad, analytic) and two Newton tolerances (max |f| < 1e-4 N
-//! and < 1e-10 N), it reports the wall time per step against the Python DisMech figure of
+//! For both derivative backends (ad, analytic) and two Newton tolerances (loose: the seed's
+//! criterion sum |f_free| < 1e-4 N; tight: max |f_free| < 1e-10 N, since the 1-norm over
+//! 1203 free DOFs has a round-off floor near 6e-10 N), it reports the wall time per step against the Python DisMech figure of
 //! 44 ms per step on this machine type, Newton iterations, and the tip z (mean of the 5
 //! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `REPEATS`
 //! times (median quoted).
@@ -35,7 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 0.01).collect();
     println!("mesh {}: {} nodes, {} DOF; tip nodes {:?}", path.display(), mesh.n_nodes(), mesh.n_dofs(), tip);
     println!(
-        "| backend | max abs f (N) | ms/step (median of {REPEATS}) | speed-up vs 44 ms | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
+        "| backend | tolerance (N) | ms/step (median of {REPEATS}) | speed-up vs 44 ms | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
     );
     println!("|---|---|---|---|---|---|---|");
     for backend in [Backend::Analytic, Backend::Ad] {
@@ -52,8 +53,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .build()?;
                 model.set_backend("stretch", backend)?;
                 model.set_backend("bend", backend)?;
-                let newton =
-                    NewtonSettings { criterion: Criterion::Relative, tol, rtol: 0.0, step_tol: 0.0, ..Default::default() };
+                let newton = if tol >= 1e-6 {
+                    NewtonSettings { criterion: Criterion::Seed, tol, ..Default::default() }
+                } else {
+                    NewtonSettings {
+                        criterion: Criterion::Relative,
+                        tol,
+                        rtol: 0.0,
+                        step_tol: 0.0,
+                        ..Default::default()
+                    }
+                };
                 let settings = StepSettings { dt: 0.01, end_time: 0.8, newton, ..Default::default() };
                 let mut stepper = ImplicitEuler::new(&model, settings)?;
                 let mut state = model.initial_state();
@@ -70,6 +80,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 })?;
                 times.push(t0.elapsed().as_secs_f64() * 1e3 / 80.0);
                 result = Some((report.iterations, tip_z));
+                if std::env::var("LAMINA_VERBOSE").is_ok() {
+                    eprintln!("{report:?}");
+                }
             }
             times.sort_by(f64::total_cmp);
             let ms = times[REPEATS / 2];

@@ -11,11 +11,14 @@
 //! cost of quadratic convergence while the shift is active). Each retry is counted in the
 //! statistics; when all fail the system is reported singular.
 
-use faer::linalg::solvers::Solve;
-use faer::sparse::SparseColMat;
-use faer::sparse::linalg::LltError;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::{MatMut, Side};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltError;
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+};
+use faer::sparse::{SparseColMat, SparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
 use std::time::{Duration, Instant};
 
 /// A linear solve that failed.
@@ -56,13 +59,27 @@ pub struct LinearReport {
     pub solve: Duration,
 }
 
-/// Sparse LLT solver that keeps its symbolic analysis between solves.
-#[derive(Debug, Default)]
+/// Sparse LLT solver that keeps its symbolic analysis, the factor's storage and the work
+/// space between solves: after the first solve, a solve allocates nothing.
+///
+/// The factorization is faer's supernodal Cholesky after an AMD ordering, sequential.
+/// Measured on the DisMech strip (1203 free DOF): 0.63 ms per factorization + solve, against
+/// 2.1 ms for faer's default (`Llt::try_new_with_symbolic`, which picked the simplicial
+/// variant and allocates per call): `cargo run --release --example factor_experiment` (0.63 ms vs 2.1 ms; forced simplicial: 1.8 ms`.
+#[derive(Default)]
 pub struct LinearSolver {
-    symbolic: Option<SymbolicLlt<usize>>,
+    symbolic: Option<SymbolicCholesky<usize>>,
     pattern: (usize, usize),
+    l_values: Vec<f64>,
+    work: Option<MemBuffer>,
     shifted: Option<SparseColMat<usize, f64>>,
     diagonal: Vec<usize>,
+}
+
+impl std::fmt::Debug for LinearSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LinearSolver").field("pattern", &self.pattern).field("analyzed", &self.is_analyzed()).finish()
+    }
 }
 
 impl LinearSolver {
@@ -71,10 +88,62 @@ impl LinearSolver {
         Self::default()
     }
 
-    /// Number of symbolic analyses done so far is 1 after the first solve; this says
-    /// whether one exists.
+    /// Whether the symbolic analysis exists (it is made on the first solve).
     pub fn is_analyzed(&self) -> bool {
         self.symbolic.is_some()
+    }
+
+    fn analyze(&mut self, h: &SparseColMat<usize, f64>) -> Result<(), LinearError> {
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        let sym = factorize_symbolic_cholesky(h.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
+            .map_err(|e| LinearError::Faer(format!("{e:?}")))?;
+        let scratch = sym
+            .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+            .or(sym.solve_in_place_scratch::<f64>(1, Par::Seq));
+        self.work = Some(MemBuffer::try_new(scratch).map_err(|e| LinearError::Faer(format!("{e:?}")))?);
+        self.l_values = vec![0.0; sym.len_val()];
+        self.symbolic = Some(sym);
+        self.pattern = (h.nrows(), h.val().len());
+        self.shifted = None;
+        self.diagonal.clear();
+        Ok(())
+    }
+
+    /// Factorize `mat` and, if it is positive definite, solve in place for `rhs` (left
+    /// untouched otherwise).
+    fn factor_and_solve(
+        &mut self,
+        mat: SparseColMatRef<'_, usize, f64>,
+        rhs: &mut [f64],
+        report: &mut LinearReport,
+    ) -> Result<(), LltError> {
+        let n = mat.nrows();
+        let (Some(sym), Some(work)) = (self.symbolic.as_ref(), self.work.as_mut()) else {
+            unreachable!("analysed before factorizing")
+        };
+        let t0 = Instant::now();
+        let llt = sym.factorize_numeric_llt(
+            &mut self.l_values,
+            mat,
+            Side::Lower,
+            Default::default(),
+            Par::Seq,
+            MemStack::new(work),
+            Default::default(),
+        )?;
+        report.factorization += t0.elapsed();
+        let t1 = Instant::now();
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Par::Seq,
+            MemStack::new(work),
+        );
+        report.solve += t1.elapsed();
+        Ok(())
     }
 
     /// Solve `H x = rhs` in place (`rhs` becomes `x`), `H` given by its lower triangle.
@@ -88,72 +157,44 @@ impl LinearSolver {
         max_shifts: usize,
     ) -> Result<LinearReport, LinearError> {
         let mut report = LinearReport::default();
-        let t0 = Instant::now();
         let n = h.nrows();
-        let key = (n, h.val().len());
-        if self.symbolic.is_none() || self.pattern != key {
-            let sym =
-                SymbolicLlt::try_new(h.symbolic(), Side::Lower).map_err(|e| LinearError::Faer(format!("{e:?}")))?;
-            self.symbolic = Some(sym);
-            self.pattern = key;
-            self.shifted = None;
-            self.diagonal.clear();
+        let t0 = Instant::now();
+        if self.symbolic.is_none() || self.pattern != (n, h.val().len()) {
+            self.analyze(h)?;
         }
-        let symbolic = self.symbolic.as_ref().expect("analysed above").clone();
-        let first = Llt::try_new_with_symbolic(symbolic.clone(), h.as_ref(), Side::Lower);
-        let llt = match first {
-            Ok(llt) => llt,
-            Err(LltError::Generic(e)) => return Err(LinearError::Faer(format!("{e:?}"))),
-            Err(LltError::Numeric(first_err)) => {
-                let pivot0 = pivot_of(first_err);
-                if shift.is_nan() || shift <= 0.0 || max_shifts == 0 {
-                    return Err(LinearError::NotPositiveDefinite { n, pivot: pivot0, shift: 0.0, max_diag: 0.0 });
-                }
-                self.prepare_shift(h)?;
-                let max_diag = self.diagonal.iter().map(|&s| h.val()[s].abs()).fold(0.0, f64::max);
-                let base = if max_diag > 0.0 { max_diag } else { 1.0 };
-                let mut mu = shift * base;
-                let mut found = None;
-                let mut last_pivot = pivot0;
-                for _ in 0..max_shifts {
-                    report.fallbacks += 1;
-                    let shifted = self.shifted.as_mut().expect("prepared");
-                    let vals = shifted.val_mut();
-                    vals.copy_from_slice(h.val());
-                    for &s in &self.diagonal {
-                        vals[s] += mu;
-                    }
-                    match Llt::try_new_with_symbolic(symbolic.clone(), shifted.as_ref(), Side::Lower) {
-                        Ok(llt) => {
-                            found = Some(llt);
-                            break;
-                        }
-                        Err(LltError::Generic(e)) => return Err(LinearError::Faer(format!("{e:?}"))),
-                        Err(LltError::Numeric(e)) => last_pivot = pivot_of(e),
-                    }
-                    mu *= growth;
-                }
-                match found {
-                    Some(llt) => {
-                        report.shift = mu;
-                        llt
-                    }
-                    None => {
-                        return Err(LinearError::NotPositiveDefinite {
-                            n,
-                            pivot: last_pivot,
-                            shift: mu / growth,
-                            max_diag,
-                        });
-                    }
-                }
-            }
-        };
         report.factorization = t0.elapsed();
-        let t1 = Instant::now();
-        llt.solve_in_place(MatMut::from_column_major_slice_mut(rhs, n, 1));
-        report.solve = t1.elapsed();
-        Ok(report)
+        let pivot0 = match self.factor_and_solve(h.as_ref(), rhs, &mut report) {
+            Ok(()) => return Ok(report),
+            Err(e) => pivot_of(e),
+        };
+        if shift.is_nan() || shift <= 0.0 || max_shifts == 0 {
+            return Err(LinearError::NotPositiveDefinite { n, pivot: pivot0, shift: 0.0, max_diag: 0.0 });
+        }
+        self.prepare_shift(h)?;
+        let max_diag = self.diagonal.iter().map(|&s| h.val()[s].abs()).fold(0.0, f64::max);
+        let base = if max_diag > 0.0 { max_diag } else { 1.0 };
+        let mut mu = shift * base;
+        let mut last_pivot = pivot0;
+        let mut shifted = self.shifted.take().expect("prepared");
+        for _ in 0..max_shifts {
+            report.fallbacks += 1;
+            let vals = shifted.val_mut();
+            vals.copy_from_slice(h.val());
+            for &s in &self.diagonal {
+                vals[s] += mu;
+            }
+            match self.factor_and_solve(shifted.as_ref(), rhs, &mut report) {
+                Ok(()) => {
+                    report.shift = mu;
+                    self.shifted = Some(shifted);
+                    return Ok(report);
+                }
+                Err(e) => last_pivot = pivot_of(e),
+            }
+            mu *= growth;
+        }
+        self.shifted = Some(shifted);
+        Err(LinearError::NotPositiveDefinite { n, pivot: last_pivot, shift: mu / growth, max_diag })
     }
 
     fn prepare_shift(&mut self, h: &SparseColMat<usize, f64>) -> Result<(), LinearError> {
@@ -176,9 +217,9 @@ impl LinearSolver {
     }
 }
 
-fn pivot_of(e: faer::linalg::cholesky::llt::factor::LltError) -> usize {
+fn pivot_of(e: LltError) -> usize {
     match e {
-        faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => index,
+        LltError::NonPositivePivot { index } => index,
     }
 }
 
