@@ -6,6 +6,31 @@
 //!   optionally in load steps.
 //!
 //! Errors carry the step index, the time and Newton's residual history ([`SolveError`]).
+//!
+//! ```
+//! use lamina::mesh::generate;
+//! use lamina::model::{MassSpec, Material, Model};
+//! use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
+//! // A 2 cm x 1 cm plate clamped along x = 0 (two node columns), sagging under gravity.
+//! let mesh = generate::rectangle(5, 3, 0.02, 0.01, generate::Diagonal::Alternating).unwrap();
+//! let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+//!     .stretch()
+//!     .bend()
+//!     .mass(MassSpec::Density(1000.0))
+//!     .gravity([0.0, 0.0, -9.81])
+//!     .fix_nodes([0, 1, 5, 6, 10, 11])
+//!     .build()
+//!     .unwrap();
+//! let settings = StepSettings { dt: 0.01, end_time: 0.5, ..Default::default() };
+//! let mut stepper = ImplicitEuler::new(&model, settings).unwrap();
+//! let mut state = model.initial_state();
+//! let report = stepper.run(&model, &mut state, settings.steps(), |_state, _stats| {}).unwrap();
+//! assert_eq!((report.steps, state.step), (50, 50));
+//! // Implicit Euler damps the motion towards the static equilibrium.
+//! let mut q = model.initial_positions().to_vec();
+//! StaticSolver::new(&model, StaticSettings::default()).unwrap().solve(&model, &mut q).unwrap();
+//! assert!(state.q[3 * 4 + 2] < 0.0 && (state.q[3 * 4 + 2] / q[3 * 4 + 2] - 1.0).abs() < 0.05);
+//! ```
 
 pub mod implicit_euler;
 mod objective;
@@ -138,4 +163,38 @@ pub enum SolveError {
     /// The solver was built for another model or the state has the wrong size.
     #[error("model mismatch: {0}")]
     Mismatch(String),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::Criterion;
+
+    #[test]
+    fn settings_from_toml_with_defaults_and_unknown_fields_rejected() {
+        let s: StepSettings = toml::from_str(
+            r#"
+            dt = 0.005
+            end_time = 2.0
+            max_dt_halvings = 3
+            [newton]
+            criterion = "seed"
+            tol = 9.6e-5
+            line_search = false
+            "#,
+        )
+        .unwrap();
+        assert_eq!((s.dt, s.steps(), s.max_dt_halvings), (0.005, 400, 3));
+        assert_eq!((s.newton.criterion, s.newton.tol, s.newton.line_search), (Criterion::Seed, 9.6e-5, false));
+        assert_eq!(s.newton.max_iterations, NewtonSettings::default().max_iterations);
+        assert_eq!(s.predictor, Predictor::Previous);
+        let back: StepSettings = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
+        assert_eq!(back, s);
+        assert_eq!(toml::from_str::<StepSettings>("").unwrap(), StepSettings::default());
+        assert!(toml::from_str::<StepSettings>("dtt = 0.1").is_err());
+        assert!(toml::from_str::<StaticSettings>("[newton]\nrtl = 1e-9").is_err());
+        let st: StaticSettings = toml::from_str("load_steps = 5").unwrap();
+        assert_eq!(st.load_steps, 5);
+        assert!(StaticSettings { load_steps: 0, ..st }.validate().is_err());
+    }
 }
