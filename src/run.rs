@@ -436,10 +436,11 @@ impl<'a> Outputs<'a> {
             .map(|i| (0..3).map(|c| (state.q[3 * i + c] - q0[3 * i + c]).powi(2)).sum::<f64>().sqrt())
             .collect();
         let caption = format!(
-            "{title}: {} = {:.4} ({} steps)",
-            time_label.split(' ').next().unwrap_or("t"),
+            "{title}: {} = {:.4} ({} step{})",
+            if time_label.starts_with('t') { "t (s)" } else { "load factor" },
             state.time,
-            state.step
+            state.step,
+            if state.step == 1 { "" } else { "s" }
         );
         let opts = RenderOptions { title: &caption, node_values: Some((&u, "displacement")), markers: track };
         render_mesh(&model.mesh().triangles, &state.q, &opts).save(&self.dir.join("final.png"))?;
@@ -667,4 +668,93 @@ fn write_summary(path: &Path, s: &Summary) -> Result<(), IoError> {
         .map_err(|e| IoError::Write { path: path.to_path_buf(), message: e.to_string() })?;
     text.push('\n');
     write_atomic(path, text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::load_scene;
+
+    const SCENE: &str = r#"
+[mesh.four_node]
+[material]
+youngs_modulus = 1e7
+thickness = 1e-3
+[mass]
+total = 0.01
+[boundary]
+fixed_nodes = [0, 1, 2]
+[loads]
+gravity = [0.0, 0.0, -9.81]
+[stepper]
+end_time = 0.05
+[output]
+every = 2
+frame_every = 3
+track = [3]
+"#;
+
+    fn loaded(dir: &Path, overrides: &[&str]) -> LoadedScene {
+        let path = dir.join("s.toml");
+        std::fs::write(&path, SCENE).unwrap();
+        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        load_scene(&path, &o, Some(&dir.join("out"))).unwrap()
+    }
+
+    struct Count(Vec<usize>, usize);
+    impl RunObserver for Count {
+        fn started(&mut self, total: usize) {
+            self.1 = total;
+        }
+        fn step(&mut self, p: &Progress) {
+            self.0.push(p.step);
+        }
+    }
+
+    #[test]
+    fn rows_and_frames_follow_every_and_the_last_step_is_always_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = loaded(dir.path(), &[]);
+        let mut obs = Count(Vec::new(), 0);
+        let s = run_scene(&scene, &AtomicBool::new(false), &mut obs).unwrap();
+        assert_eq!((obs.0.clone(), obs.1), (vec![1, 2, 3, 4, 5], 5));
+        assert_eq!(s.status, "completed");
+        let traj = std::fs::read_to_string(dir.path().join("out/trajectory.csv")).unwrap();
+        let steps: Vec<&str> = traj.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+        assert_eq!(steps, vec!["0", "2", "4", "5"]);
+        let pvd = std::fs::read_to_string(dir.path().join("out/series.pvd")).unwrap();
+        let frames: Vec<&str> = pvd.lines().filter_map(|l| l.split("timestep=\"").nth(1)?.split('"').next()).collect();
+        assert_eq!(frames, vec!["0", "0.03", "0.05"]);
+        // Summary positions are those of the last trajectory row.
+        let last = traj.lines().last().unwrap();
+        let z: f64 = last.rsplit(',').next().unwrap().parse().unwrap();
+        assert_eq!(s.final_state.tracked[0].z, z);
+        assert_eq!(s.final_state.t, 0.05);
+    }
+
+    #[test]
+    fn a_cancelled_run_stops_and_says_so() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = loaded(dir.path(), &[]);
+        let e = run_scene(&scene, &AtomicBool::new(true), &mut Silent).unwrap_err();
+        assert!(matches!(e, RunError::Interrupted { step: 0, .. }), "{e}");
+        assert_eq!(e.exit_code(), 130);
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("out/summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["interrupted"], true);
+        assert_eq!(summary["status"], "interrupted");
+        assert_eq!(summary["final"]["step"], 0);
+        assert!(dir.path().join("out/frames/frame_00000.vtu").exists());
+        assert!(dir.path().join("out/final.png").exists());
+    }
+
+    #[test]
+    fn a_failed_step_is_a_solve_error_with_exit_code_1() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = loaded(dir.path(), &["stepper.newton.max_iterations=1"]);
+        let e = run_scene(&scene, &AtomicBool::new(false), &mut Silent).unwrap_err();
+        assert!(matches!(e, RunError::Solve { step: 0, .. }), "{e}");
+        assert_eq!(e.exit_code(), 1);
+        assert!(e.to_string().contains("no convergence in 1 iterations"), "{e}");
+    }
 }

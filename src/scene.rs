@@ -118,6 +118,10 @@ pub struct MeshSpec {
     /// Nodes and triangles given in the scene (0-based indices).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inline: Option<InlineMesh>,
+    /// A translation `[dx, dy, dz]` (m) applied to the mesh after it is read or generated
+    /// (default none), e.g. to put a clamp at x = 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translate: Option<[f64; 3]>,
 }
 
 /// The names of the mesh sources, in [`MeshSpec`] field order.
@@ -382,8 +386,13 @@ pub enum SceneError {
         message: String,
     },
     /// The mesh file is bad (missing, empty, malformed, invalid mesh).
-    #[error("mesh: {0}")]
-    Mesh(IoError),
+    #[error("{scene}: mesh.path: {source}")]
+    Mesh {
+        /// The scene file.
+        scene: PathBuf,
+        /// What is wrong with the mesh file.
+        source: IoError,
+    },
     /// The model could not be built from the scene.
     #[error("{location}: {key}: {source}")]
     Model {
@@ -454,6 +463,11 @@ fn parse_error(text: &str, path: &Path, e: &toml::de::Error) -> SceneError {
     }
 }
 
+fn missing_list(path: &[&str], index: &str) -> String {
+    let here = path.join(".");
+    format!("{here} is not in the scene, so {here}.{index} cannot be set: set the whole list ({here}=[...])")
+}
+
 /// Set `value` at the dotted `key` in `root`.
 fn set_path(root: &mut toml::Table, key: &str, value: toml::Value) -> Result<(), String> {
     let parts: Vec<&str> = key.split('.').collect();
@@ -477,6 +491,9 @@ fn set_path(root: &mut toml::Table, key: &str, value: toml::Value) -> Result<(),
             k == parts[1] || !MESH_SOURCES.contains(&k)
         });
     }
+    if parts.len() > 1 && !root.contains_key(parts[0]) && parts[1].parse::<usize>().is_ok() {
+        return Err(missing_list(&parts[..1], parts[1]));
+    }
     let mut cur: &mut toml::Value = root
         .entry(parts[0])
         .or_insert_with(|| if parts.len() == 1 { value.clone() } else { toml::Value::Table(Default::default()) });
@@ -492,6 +509,9 @@ fn set_path(root: &mut toml::Table, key: &str, value: toml::Value) -> Result<(),
                 if last {
                     t.insert(part.to_string(), value);
                     return Ok(());
+                }
+                if !t.contains_key(*part) && parts[i + 1].parse::<usize>().is_ok() {
+                    return Err(missing_list(&parts[..=i], parts[i + 1]));
                 }
                 t.entry(*part).or_insert_with(|| toml::Value::Table(Default::default()))
             }
@@ -725,10 +745,12 @@ fn build_mesh(spec: &MeshSpec, dir: &Path, loc: &KeyLocator<'_>) -> Result<(TriM
         ));
     }
     let gen_err = |key: &str, e: crate::mesh::MeshError| loc.invalid(key, e.to_string());
-    let mesh = if let Some(p) = &spec.path {
+    let mut file = None;
+    let mut mesh = if let Some(p) = &spec.path {
         let full = dir.join(p);
-        let m = io::read_mesh(&full).map_err(SceneError::Mesh)?;
-        return Ok((m, Some(full)));
+        let m = io::read_mesh(&full).map_err(|source| SceneError::Mesh { scene: loc.path.to_path_buf(), source })?;
+        file = Some(full);
+        m
     } else if let Some(r) = &spec.rectangle {
         generate::rectangle(r.nx, r.ny, r.lx, r.ly, r.diagonal).map_err(|e| gen_err("mesh.rectangle", e))?
     } else if let Some(s) = &spec.equilateral_strip {
@@ -747,9 +769,17 @@ fn build_mesh(spec: &MeshSpec, dir: &Path, loc: &KeyLocator<'_>) -> Result<(TriM
         let p = m.nodes.iter().map(|n| Vector3::new(n[0], n[1], n[2])).collect();
         TriMesh::new(p, m.triangles.clone()).map_err(|e| gen_err("mesh.inline", e))?
     } else {
-        unreachable!("one mesh source is given")
+        return Err(loc.invalid("mesh", "no mesh source given"));
     };
-    Ok((mesh, None))
+    if let Some(t) = spec.translate {
+        if let Some(bad) = t.iter().find(|v| !v.is_finite()) {
+            return Err(loc.invalid("mesh.translate", format!("{bad} m is invalid: expected finite numbers")));
+        }
+        for p in &mut mesh.positions {
+            *p += Vector3::new(t[0], t[1], t[2]);
+        }
+    }
+    Ok((mesh, file))
 }
 
 /// The seed's 4-node plate.
@@ -936,7 +966,7 @@ pub fn load_scene(path: &Path, overrides: &[String], out: Option<&Path>) -> Resu
         *p = f.clone();
     }
     let flipped = mesh.orient_consistently().map_err(|e| match &mesh_file {
-        Some(f) => SceneError::Mesh(IoError::Mesh { path: f.clone(), source: e }),
+        Some(f) => SceneError::Mesh { scene: path.to_path_buf(), source: IoError::Mesh { path: f.clone(), source: e } },
         None => loc.invalid("mesh", e.to_string()),
     })?;
     let n = mesh.n_nodes();
@@ -1057,6 +1087,8 @@ track = [3]
         assert!(s.contains("(--set stepper.dtt=1)") && s.contains("unknown field `dtt`"), "{s}");
         let s = parse_scene(PLATE, p(), &["stepper.dt".into()]).unwrap_err().to_string();
         assert!(s.contains("expected KEY=VALUE"), "{s}");
+        let s = parse_scene(PLATE, p(), &["terms.0.backend=fd".into()]).unwrap_err().to_string();
+        assert!(s.contains("terms is not in the scene, so terms.0 cannot be set"), "{s}");
         let s = parse_scene(PLATE, p(), &["stepper.dt.x=1".into()]).unwrap_err().to_string();
         assert!(s.contains("stepper.dt is a float, not a table"), "{s}");
     }

@@ -79,11 +79,9 @@ impl RunObserver for Bar {
             self.bar.set_draw_target(ProgressDrawTarget::stderr());
             self.shown = true;
         }
+        self.bar
+            .set_message(format!("t = {:.4} s, {} Newton it, |f| {:.1e} N", p.time, p.newton_iterations, p.residual));
         self.bar.set_position(p.step as u64);
-        self.bar.set_message(format!(
-            "t = {:.4} s, Newton {} it, residual {:.2e} N",
-            p.time, p.newton_iterations, p.residual
-        ));
     }
     fn finished(&mut self) {
         self.bar.finish_and_clear();
@@ -133,7 +131,7 @@ fn run(scene_path: PathBuf, out: Option<PathBuf>, set: Vec<String>, quiet: bool)
     });
     let bar = ProgressBar::with_draw_target(Some(scene.steps as u64), ProgressDrawTarget::hidden());
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} step {pos}/{len} {msg} [{elapsed_precise}, eta {eta}]")
+        ProgressStyle::with_template("{bar:24} {pos}/{len} {msg} [{elapsed}, eta {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut observer =

@@ -1,0 +1,368 @@
+//! The `lamina` binary end to end: every shipped scene runs (at full or reduced size) and
+//! gives the numbers its header states; every class of bad input exits with code 2, a
+//! message naming the problem, and no panic; a solver failure exits with 1 and leaves valid
+//! outputs.
+
+use assert_cmd::Command;
+use std::path::{Path, PathBuf};
+
+/// Exit code, stdout, stderr of `lamina args...` run in `dir`.
+fn lamina_in(dir: &Path, args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_lamina")).current_dir(dir).args(args).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "panic in lamina {args:?}:\n{stderr}");
+    (out.status.code().unwrap_or(-1), stdout, stderr)
+}
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn lamina(args: &[&str]) -> (i32, String, String) {
+    lamina_in(&repo(), args)
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// The tracked nodes' final (x, y, z) from a summary.
+fn tracked(summary: &serde_json::Value) -> Vec<(u64, [f64; 3])> {
+    summary["final"]["tracked"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p["node"].as_u64().unwrap(), ["x", "y", "z"].map(|k| p[k].as_f64().unwrap())))
+        .collect()
+}
+
+/// Run a scene into a fresh temporary folder; returns the folder and the summary.
+fn run_scene(scene: &str, set: &[&str]) -> (tempfile::TempDir, serde_json::Value, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap().to_string();
+    let mut args = vec!["run", scene, "--out", &out, "--quiet"];
+    for s in set {
+        args.push("--set");
+        args.push(s);
+    }
+    let (code, stdout, stderr) = lamina(&args);
+    assert_eq!(code, 0, "lamina {args:?} failed:\n{stderr}");
+    let summary = json(&dir.path().join("summary.json"));
+    (dir, summary, stdout)
+}
+
+#[test]
+fn plate_4node_reproduces_the_seed_and_writes_every_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, stdout, stderr) = lamina(&["run", "scenes/plate_4node.toml", "--out", out]);
+    assert_eq!(code, 0, "{stderr}");
+    // The report names the output folder and the free node's final position.
+    assert!(stdout.contains(&format!("outputs in {out}/")), "{stdout}");
+    assert!(
+        stdout.contains("node 3 at t = 5 s: x = 5.000000000e-3 m, y = -9.696584814e-3 m, z = -2.446406062e-3 m"),
+        "{stdout}"
+    );
+    let s = json(&dir.path().join("summary.json"));
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["interrupted"], false);
+    assert_eq!(s["statistics"]["steps"], 500);
+    assert_eq!(s["statistics"]["newton_iterations"], 561);
+    assert_eq!(s["counts"]["free_dofs"], 3);
+    assert_eq!(s["counts"]["edges"], 5);
+    assert_eq!(s["counts"]["hinges"], 1);
+    assert_eq!(s["terms"][1]["backend"], "ad");
+    assert_eq!(s["settings"]["stepper"]["newton"]["criterion"], "seed");
+    let t = tracked(&s);
+    assert_eq!(t[0].0, 3);
+    assert!((t[0].1[2] - -2.446406062e-3).abs() < 1e-12, "{:?}", t);
+    // trajectory.csv: header, one row per output step (501 states).
+    let traj = std::fs::read_to_string(dir.path().join("trajectory.csv")).unwrap();
+    let rows: Vec<&str> = traj.lines().collect();
+    assert_eq!(rows[0], "step,t,node,x,y,z");
+    assert_eq!(rows.len(), 1 + 501);
+    assert_eq!(rows[1], "0,0,3,0.005,-0.01,0");
+    assert!(rows[500].starts_with("499,4.99,3,"), "{}", rows[500]);
+    // energy.csv header and row count.
+    let en = std::fs::read_to_string(dir.path().join("energy.csv")).unwrap();
+    assert!(en.starts_with(
+        "step,t,stretch,bend,kinetic,gravity_potential,load_potential,total,newton_iterations,residual\n"
+    ));
+    assert_eq!(en.lines().count(), 502);
+    // The series lists 51 frames (every 10 steps from 0 to 500), all present.
+    let pvd = std::fs::read_to_string(dir.path().join("series.pvd")).unwrap();
+    assert_eq!(pvd.matches("<DataSet").count(), 51);
+    assert!(pvd.contains("timestep=\"5\" group=\"\" part=\"0\" file=\"frames/frame_00050.vtu\""), "{pvd}");
+    let vtu = std::fs::read_to_string(dir.path().join("frames/frame_00050.vtu")).unwrap();
+    assert!(vtu.contains("NumberOfPoints=\"4\" NumberOfCells=\"2\""));
+    assert!(vtu.contains("Name=\"stretch_energy_density\"") && vtu.contains("Name=\"velocity\""));
+    for png in ["plot.png", "final.png"] {
+        let bytes = std::fs::read(dir.path().join(png)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
+    }
+    // No temporary files left behind.
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn plate_4node_static_matches_the_dynamic_end_state() {
+    let (_d, s, _) = run_scene("scenes/plate_4node.toml", &["integrator.kind=static"]);
+    let z = tracked(&s)[0].1[2];
+    assert!((z - -2.446406062e-3).abs() < 1e-11, "{z}");
+    assert_eq!(s["statistics"]["steps"], 1);
+}
+
+#[test]
+fn cantilever_is_about_1_12_times_euler_bernoulli() {
+    let (_d, s, _) = run_scene("scenes/cantilever.toml", &[]);
+    let eb = 1000.0 * 1e-3 * 9.81 * 0.1f64.powi(4) / (8.0 * 1.5e9 * 1e-9 / 12.0);
+    for (node, p) in tracked(&s) {
+        let ratio = -p[2] / eb;
+        assert!((ratio - 1.1197).abs() < 5e-4, "node {node}: tip / EB = {ratio}");
+        assert!((p[0] - 0.1).abs() < 1e-5, "node {node} is a tip node: x = {}", p[0]);
+    }
+    assert_eq!(s["counts"]["nodes"], 2405);
+}
+
+#[test]
+fn shell_cap_runs_and_is_much_stiffer_than_flat() {
+    let (_d, dynamic, _) = run_scene("scenes/shell_cap.toml", &["integrator.steps=10"]);
+    assert_eq!(dynamic["statistics"]["steps"], 10);
+    let (_d, shell, _) = run_scene("scenes/shell_cap.toml", &["integrator.kind=static"]);
+    let (_d, flat, _) = run_scene("scenes/shell_cap.toml", &["integrator.kind=static", "mesh.cylinder_cap.radius=1e3"]);
+    // Tip drop of the arc-bottom node (y = 0, z = 0 at rest) of the shell and the flat strip.
+    let dz_shell = tracked(&shell)[0].1[2];
+    let dz_flat = tracked(&flat)[0].1[2];
+    assert!(dz_shell < 0.0 && dz_flat < 0.0);
+    let ratio = dz_flat / dz_shell;
+    assert!((ratio - STIFFENING).abs() < 0.01 * STIFFENING, "flat {dz_flat} / shell {dz_shell} = {ratio}");
+}
+/// Flat / shell tip drop of node 36, measured (scenes/shell_cap.toml header).
+const STIFFENING: f64 = 16.539;
+
+#[test]
+fn dismech_shell_cantilever_matches_the_stepper_reference() {
+    let mesh = repo().join("../shared/meshes/equilateral_mesh_40.txt");
+    if !mesh.exists() {
+        eprintln!("skipping: {} not found (the shared meshes are not in the repository)", mesh.display());
+        return;
+    }
+    let (dir, s, stdout) = run_scene("scenes/dismech_shell_cantilever.toml", &[]);
+    assert_eq!(s["statistics"]["steps"], 80);
+    assert_eq!(s["counts"]["nodes"], 451);
+    assert_eq!(s["counts"]["fixed_dofs"], 150);
+    let t = tracked(&s);
+    assert_eq!(t.iter().map(|p| p.0).collect::<Vec<_>>(), vec![441, 443, 445, 447, 449]);
+    let mean_z = t.iter().map(|p| p.1[2]).sum::<f64>() / 5.0;
+    assert!((mean_z - -6.825421e-3).abs() < 1e-7, "tip z(0.8 s) = {mean_z}");
+    // Tip z at t = 0.07 s from trajectory.csv (mean of the 5 nodes at step 7).
+    let traj = std::fs::read_to_string(dir.path().join("trajectory.csv")).unwrap();
+    let z7: Vec<f64> = traj
+        .lines()
+        .filter(|l| l.starts_with("7,0.07,"))
+        .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(z7.len(), 5);
+    let m7 = z7.iter().sum::<f64>() / 5.0;
+    assert!((m7 - -1.019743e-2).abs() < 1e-7, "tip z(0.07 s) = {m7}");
+    assert!(stdout.is_empty(), "--quiet prints nothing: {stdout}");
+}
+
+#[test]
+fn check_and_info_summarise_without_running() {
+    let (code, stdout, _) = lamina(&["check", "scenes/plate_4node.toml"]);
+    assert_eq!(code, 0);
+    assert!(stdout.contains("4 nodes, 2 triangles, 5 edges, 1 hinges; 12 DOFs, 9 fixed, 3 free"), "{stdout}");
+    assert!(stdout.contains("Hessian 6 non-zeros"), "{stdout}");
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("sq.obj");
+    std::fs::write(&obj, "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n").unwrap();
+    let (code, stdout, _) = lamina(&["info", obj.to_str().unwrap()]);
+    assert_eq!(code, 0);
+    assert!(
+        stdout.contains("4 nodes, 2 triangles, 5 edges (1 interior = hinges, 4 boundary), 1 boundary loops"),
+        "{stdout}"
+    );
+    assert!(!dir.path().join("out").exists());
+}
+
+// ---------------------------------------------------------------------------------------
+// Bad input: exit code 2, a message naming the problem, no panic.
+// ---------------------------------------------------------------------------------------
+
+/// A valid scene on a mesh file `m.txt` next to it.
+const SCENE: &str = r#"[mesh]
+path = "m.txt"
+
+[material]
+youngs_modulus = 1e7
+thickness = 1e-3
+
+[mass]
+density = 1000.0
+
+[boundary]
+fixed_nodes = [0, 1]
+
+[loads]
+gravity = [0.0, 0.0, -9.81]
+
+[stepper]
+dt = 0.01
+end_time = 0.02
+
+[output]
+track = [2]
+"#;
+
+const MESH: &str = "*Nodes\n0,0,0\n0.01,0,0\n0.005,0.01,0\n0.005,-0.01,0\n*Triangles\n1,2,3\n2,1,4\n";
+
+/// Write `scene` and `mesh` into a temporary folder, run `lamina run s.toml [--set ...]`
+/// there and return (code, stderr).
+fn bad(scene: &str, mesh: Option<&str>, set: &[&str]) -> (i32, String) {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("s.toml"), scene).unwrap();
+    if let Some(m) = mesh {
+        std::fs::write(dir.path().join("m.txt"), m).unwrap();
+    }
+    let mut args = vec!["run", "s.toml", "--quiet"];
+    for s in set {
+        args.push("--set");
+        args.push(s);
+    }
+    let (code, _, stderr) = lamina_in(dir.path(), &args);
+    (code, stderr)
+}
+
+fn expect_bad(scene: &str, mesh: Option<&str>, set: &[&str], needles: &[&str]) {
+    let (code, stderr) = bad(scene, mesh, set);
+    assert_eq!(code, 2, "expected exit 2 for {needles:?}, got {code}:\n{stderr}");
+    for n in needles {
+        assert!(stderr.contains(n), "stderr lacks {n:?}:\n{stderr}");
+    }
+}
+
+#[test]
+fn the_valid_base_scene_runs() {
+    let (code, stderr) = bad(SCENE, Some(MESH), &[]);
+    assert_eq!(code, 0, "{stderr}");
+}
+
+#[test]
+fn unknown_missing_and_mistyped_keys_give_file_line_and_column() {
+    expect_bad(&SCENE.replace("dt = 0.01", "dtt = 0.01"), Some(MESH), &[], &["s.toml:18:1", "unknown field `dtt`"]);
+    expect_bad(&SCENE.replace("thickness = 1e-3\n", ""), Some(MESH), &[], &["s.toml:4:1", "missing field `thickness`"]);
+    expect_bad(&SCENE.replace("youngs_modulus = 1e7", "material = 3"), Some(MESH), &[], &["unknown field `material`"]);
+    expect_bad(
+        &SCENE.replace("youngs_modulus = 1e7", "youngs_modulus = \"stiff\""),
+        Some(MESH),
+        &[],
+        &["s.toml:5:18", "invalid type: string \"stiff\", expected f64"],
+    );
+    expect_bad(SCENE, Some(MESH), &["stepper.dt=fast"], &["--set stepper.dt=fast", "invalid type"]);
+    expect_bad(SCENE, Some(MESH), &["stepper.dt"], &["--set stepper.dt", "expected KEY=VALUE"]);
+    expect_bad("[mesh\n", None, &[], &["s.toml:1:6"]);
+    let (code, _, stderr) = lamina(&["run", "no/such/scene.toml"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("no/such/scene.toml: file not found"), "{stderr}");
+}
+
+#[test]
+fn bad_mesh_files_name_the_file_and_line() {
+    expect_bad(SCENE, None, &[], &["m.txt: file not found"]);
+    expect_bad(SCENE, Some(""), &[], &["m.txt: file is empty"]);
+    expect_bad(SCENE, Some("*Nodes\n0,0,0\n0.01;0\n"), &[], &["m.txt:3: malformed line '0.01;0'", "x,y,z"]);
+    expect_bad(SCENE, Some(&MESH.replace("1,2,3", "0,1,2")), &[], &["m.txt:7:", "node index 0", "1-based"]);
+    expect_bad(
+        SCENE,
+        Some(&MESH.replace("2,1,4", "2,1,5")),
+        &[],
+        &["m.txt:8:", "node index 5", "out of range", "4 nodes"],
+    );
+    // A third triangle on edge (1, 2): non-manifold.
+    let nm = "*Nodes\n0,0,0\n0.01,0,0\n0.005,0.01,0\n0.005,-0.01,0\n0.005,0,0.01\n*Triangles\n1,2,3\n2,1,4\n1,2,5\n";
+    expect_bad(SCENE, Some(nm), &[], &["m.txt:10: invalid mesh", "edge (0, 1) is non-manifold"]);
+    // Node 4 on the segment 1-2: a zero-area triangle.
+    let deg = MESH.replace("0.005,-0.01,0", "0.005,0,0");
+    expect_bad(SCENE, Some(&deg), &[], &["m.txt:8: invalid mesh", "degenerate"]);
+    expect_bad(SCENE, Some(&MESH.replace("0.005,-0.01,0", "0.005,-0.01,inf")), &[], &["m.txt:5: malformed line"]);
+    // The same through OBJ.
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("s.toml"), SCENE.replace("m.txt", "m.obj")).unwrap();
+    std::fs::write(dir.path().join("m.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n").unwrap();
+    let (code, _, stderr) = lamina_in(dir.path(), &["run", "s.toml"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("m.obj:4: node index 0"), "{stderr}");
+}
+
+#[test]
+fn physically_invalid_values_are_rejected_by_key() {
+    let m = Some(MESH);
+    expect_bad(SCENE, m, &["material.youngs_modulus=0"], &["material.youngs_modulus: 0 Pa is invalid", "> 0"]);
+    expect_bad(
+        &SCENE.replace("youngs_modulus = 1e7", "youngs_modulus = -1e7"),
+        m,
+        &[],
+        &["s.toml:5:1: material.youngs_modulus: -10000000 Pa is invalid"],
+    );
+    expect_bad(
+        &SCENE.replace("thickness = 1e-3", "thickness = 0.0"),
+        m,
+        &[],
+        &["s.toml:6:1: material.thickness: 0 m is invalid"],
+    );
+    expect_bad(&SCENE.replace("dt = 0.01", "dt = -0.01"), m, &[], &["s.toml:18:1: stepper.dt: -0.01 s is invalid"]);
+    expect_bad(
+        &SCENE.replace("youngs_modulus = 1e7", "youngs_modulus = nan"),
+        m,
+        &[],
+        &["material.youngs_modulus: NaN Pa is invalid"],
+    );
+    expect_bad(SCENE, m, &["loads.gravity=[0.0, 0.0, inf]"], &["gravity (m/s^2) = inf is invalid", "finite"]);
+    expect_bad(
+        &SCENE.replace("density = 1000.0", "density = -1.0"),
+        m,
+        &[],
+        &["s.toml:9:1: mass.density: -1 kg/m^3 is invalid"],
+    );
+    expect_bad(SCENE, m, &["stepper.end_time=-1"], &["end_time = -1 s is invalid"]);
+}
+
+#[test]
+fn boundary_and_tracking_mistakes_are_rejected() {
+    let m = Some(MESH);
+    let sel = SCENE.replace("fixed_nodes = [0, 1]", "fixed_nodes = [0]\n[[boundary.fix]]\nx_min = 0.5");
+    expect_bad(&sel, m, &[], &["boundary.fix.0", "selects no node", "x >= 0.5"]);
+    expect_bad(SCENE, m, &["boundary.fixed_nodes=[0, 1, 2, 3]"], &["no free DOF"]);
+    expect_bad(SCENE, m, &["boundary.fixed_nodes=[0, 9]"], &["fixed node 9 does not exist"]);
+    expect_bad(SCENE, m, &["output.track=[7]"], &["output.track", "tracked node 7 does not exist", "4 nodes"]);
+    expect_bad(&SCENE.replace("track = [2]", "track = [-1]"), m, &[], &["s.toml:22:10", "invalid value: integer `-1`"]);
+}
+
+#[test]
+fn a_solver_failure_exits_1_and_keeps_the_outputs_so_far() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("s.toml"), SCENE).unwrap();
+    std::fs::write(dir.path().join("m.txt"), MESH).unwrap();
+    // One Newton iteration cannot converge the second step of a falling plate.
+    let (code, _, stderr) = lamina_in(
+        dir.path(),
+        &["run", "s.toml", "--out", "o", "--set", "stepper.newton.max_iterations=1", "--set", "stepper.end_time=0.05"],
+    );
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("solver failed after 0 completed steps (t = 0 s), residual"), "{stderr}");
+    assert!(stderr.contains("no convergence in 1 iterations"), "{stderr}");
+    let s = json(&dir.path().join("o/summary.json"));
+    assert_eq!(s["status"], "failed");
+    assert!(s["error"].as_str().unwrap().contains("no convergence"));
+    // The initial state was written and is valid.
+    let traj = std::fs::read_to_string(dir.path().join("o/trajectory.csv")).unwrap();
+    assert_eq!(traj, "step,t,node,x,y,z\n0,0,2,0.005,0.01,0\n");
+    assert!(dir.path().join("o/frames/frame_00000.vtu").exists());
+}
