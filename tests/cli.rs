@@ -366,3 +366,24 @@ fn a_solver_failure_exits_1_and_keeps_the_outputs_so_far() {
     assert_eq!(traj, "step,t,node,x,y,z\n0,0,2,0.005,0.01,0\n");
     assert!(dir.path().join("o/frames/frame_00000.vtu").exists());
 }
+
+#[test]
+fn the_readme_example_scene_is_valid_and_runs() {
+    let readme = std::fs::read_to_string(repo().join("README.md")).unwrap();
+    let from = readme.find("## Scene files").expect("README has a 'Scene files' section");
+    let start = readme[from..].find("```toml\n").unwrap() + from + "```toml\n".len();
+    let end = readme[start..].find("```").unwrap() + start;
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("example.toml"), &readme[start..end]).unwrap();
+    let (code, stdout, stderr) = lamina_in(dir.path(), &["check", "example.toml"]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("2405 nodes") && stdout.contains("bend           6588 stencils, backend analytic"),
+        "{stdout}"
+    );
+    let (code, _, stderr) =
+        lamina_in(dir.path(), &["run", "example.toml", "--quiet", "--out", "o", "--set", "integrator.steps=2"]);
+    assert_eq!(code, 0, "{stderr}");
+    let s = json(&dir.path().join("o/summary.json"));
+    assert_eq!(s["statistics"]["steps"], 2);
+}
