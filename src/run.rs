@@ -435,13 +435,12 @@ impl<'a> Outputs<'a> {
         let u: Vec<f64> = (0..model.n_nodes())
             .map(|i| (0..3).map(|c| (state.q[3 * i + c] - q0[3 * i + c]).powi(2)).sum::<f64>().sqrt())
             .collect();
-        let caption = format!(
-            "{title}: {} = {:.4} ({} step{})",
-            if time_label.starts_with('t') { "t (s)" } else { "load factor" },
-            state.time,
-            state.step,
-            if state.step == 1 { "" } else { "s" }
-        );
+        let when = if time_label.starts_with('t') {
+            format!("t = {:.4} s, {} step{}", state.time, state.step, if state.step == 1 { "" } else { "s" })
+        } else {
+            format!("static equilibrium, load factor {}", state.time)
+        };
+        let caption = format!("{title}: {when}");
         let opts = RenderOptions { title: &caption, node_values: Some((&u, "displacement")), markers: track };
         render_mesh(&model.mesh().triangles, &state.q, &opts).save(&self.dir.join("final.png"))?;
         self.time += t0.elapsed();

@@ -8,7 +8,7 @@
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use lamina::run::{Progress, RunObserver, run_scene};
-use lamina::scene::load_scene;
+use lamina::scene::{IntegratorKind, load_scene};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -149,11 +149,12 @@ fn run(scene_path: PathBuf, out: Option<PathBuf>, set: Vec<String>, quiet: bool)
                     summary.wall_time_s.total
                 );
                 println!("outputs in {dir}/: {}", summary.outputs.join(", "));
+                let when = match scene.scene.integrator.kind {
+                    IntegratorKind::ImplicitEuler => format!("at t = {} s", summary.final_state.t),
+                    IntegratorKind::Static => "at equilibrium".to_string(),
+                };
                 for p in &summary.final_state.tracked {
-                    println!(
-                        "node {} at t = {} s: x = {:.9e} m, y = {:.9e} m, z = {:.9e} m",
-                        p.node, summary.final_state.t, p.x, p.y, p.z
-                    );
+                    println!("node {} {when}: x = {:.9e} m, y = {:.9e} m, z = {:.9e} m", p.node, p.x, p.y, p.z);
                 }
             }
             ExitCode::SUCCESS

@@ -89,7 +89,8 @@ pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>
         });
     }
     if triangles.len() <= 4000 {
-        let eps = 1e-3 * ((z1 - z0) * scale).abs().max(1.0);
+        // Depth slack in screen units: a tilted face changes depth by ~1 per pixel.
+        let eps = (1e-3 * ((z1 - z0) * scale).abs()).max(2.0);
         for t in triangles {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);

@@ -101,6 +101,18 @@ impl EnergyDensityMap {
 
 /// Append `values` as an ASCII data array, several values per line.
 fn push_array(s: &mut String, ty: &str, name: Option<&str>, comps: usize, values: impl Iterator<Item = String>) {
+    push_array_lines(s, ty, name, comps, 3 * comps.max(1), values)
+}
+
+/// As [`push_array`] with `per_line` values per line.
+fn push_array_lines(
+    s: &mut String,
+    ty: &str,
+    name: Option<&str>,
+    comps: usize,
+    per_line: usize,
+    values: impl Iterator<Item = String>,
+) {
     let _ = write!(s, "        <DataArray type=\"{ty}\"");
     if let Some(n) = name {
         let _ = write!(s, " Name=\"{n}\"");
@@ -110,13 +122,13 @@ fn push_array(s: &mut String, ty: &str, name: Option<&str>, comps: usize, values
     }
     s.push_str(" format=\"ascii\">\n");
     for (i, v) in values.enumerate() {
-        if i % (3 * comps.max(1)) == 0 {
+        if i % per_line == 0 {
             s.push_str("          ");
         } else {
             s.push(' ');
         }
         s.push_str(&v);
-        if (i + 1) % (3 * comps.max(1)) == 0 {
+        if (i + 1) % per_line == 0 {
             s.push('\n');
         }
     }
@@ -170,7 +182,7 @@ pub fn vtu_string(
     push_array(&mut s, "Float64", Some("position"), 3, q.iter().map(|x| num(*x)));
     s.push_str("      </Points>\n");
     s.push_str("      <Cells>\n");
-    push_array(&mut s, "Int64", Some("connectivity"), 3, triangles.iter().flatten().map(|i| i.to_string()));
+    push_array_lines(&mut s, "Int64", Some("connectivity"), 1, 9, triangles.iter().flatten().map(|i| i.to_string()));
     push_array(&mut s, "Int64", Some("offsets"), 1, (1..=triangles.len()).map(|k| (3 * k).to_string()));
     push_array(&mut s, "UInt8", Some("types"), 1, triangles.iter().map(|_| "5".to_string()));
     s.push_str("      </Cells>\n");
@@ -280,6 +292,12 @@ mod tests {
         assert!(s.contains("Name=\"bend_energy_density\""));
         assert!(s.contains("\n          0 0 0.0005 0 0 0 0 0 0\n"), "displacement of node 0:\n{s}");
         assert_eq!(s.matches("<DataArray").count(), s.matches("</DataArray>").count());
+        assert!(
+            s.contains(
+                "<DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">\n          0 1 4 0 4 3 1 2 5\n"
+            ),
+            "{s}"
+        );
         let dir = tempfile::tempdir().unwrap();
         let mut pvd = PvdSeries::new(dir.path().join("series.pvd"));
         pvd.add_frame(0.0, &s).unwrap();
