@@ -443,7 +443,7 @@ fn stem(path: &Path) -> String {
 /// 1-based line and column of byte `offset` in `text`.
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(text.len());
-    let before = &text[..offset];
+    let before = text.get(..offset).unwrap_or(text);
     let line = before.matches('\n').count() + 1;
     let col = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
     (line, col)
@@ -752,6 +752,9 @@ fn build_mesh(spec: &MeshSpec, dir: &Path, loc: &KeyLocator<'_>) -> Result<(TriM
         file = Some(full);
         m
     } else if let Some(r) = &spec.rectangle {
+        if r.nx.saturating_mul(r.ny) > 50_000_000 {
+            return Err(loc.invalid("mesh.rectangle", format!("{} x {} nodes is too large", r.nx, r.ny)));
+        }
         generate::rectangle(r.nx, r.ny, r.lx, r.ly, r.diagonal).map_err(|e| gen_err("mesh.rectangle", e))?
     } else if let Some(s) = &spec.equilateral_strip {
         generate::equilateral_strip(s.length, s.width, s.edge).map_err(|e| gen_err("mesh.equilateral_strip", e))?
@@ -923,23 +926,29 @@ pub fn load_scene(path: &Path, overrides: &[String], out: Option<&Path>) -> Resu
         _ => {}
     }
     let mut stepper = scene.stepper;
+    // Both solvers' settings are checked, whichever runs, so that a bad value never waits
+    // for the day the integrator is switched.
+    finite_positive(&loc, "stepper.dt", stepper.dt, "s")?;
+    if let Some(n) = scene.integrator.steps {
+        stepper.end_time = n as f64 * stepper.dt;
+    }
+    stepper.validate().map_err(|e| {
+        let msg = e.to_string();
+        let key = if msg.contains("end_time") {
+            "stepper.end_time"
+        } else if msg.contains("newton") {
+            "stepper.newton"
+        } else {
+            "stepper"
+        };
+        loc.invalid(key, msg)
+    })?;
+    scene.statics.validate().map_err(|e| {
+        let msg = e.to_string();
+        loc.invalid(if msg.contains("newton") { "static.newton" } else { "static.load_steps" }, msg)
+    })?;
     let steps = match scene.integrator.kind {
         IntegratorKind::ImplicitEuler => {
-            finite_positive(&loc, "stepper.dt", stepper.dt, "s")?;
-            if let Some(n) = scene.integrator.steps {
-                stepper.end_time = n as f64 * stepper.dt;
-            }
-            stepper.validate().map_err(|e| {
-                let msg = e.to_string();
-                let key = if msg.contains("end_time") {
-                    "stepper.end_time"
-                } else if msg.contains("newton") {
-                    "stepper.newton"
-                } else {
-                    "stepper"
-                };
-                loc.invalid(key, msg)
-            })?;
             if scene.mass.is_none() {
                 return Err(loc.invalid(
                     "mass",
@@ -948,10 +957,7 @@ pub fn load_scene(path: &Path, overrides: &[String], out: Option<&Path>) -> Resu
             }
             stepper.steps()
         }
-        IntegratorKind::Static => {
-            scene.statics.validate().map_err(|e| loc.invalid("static", e.to_string()))?;
-            1
-        }
+        IntegratorKind::Static => 1,
     };
     if scene.output.every == 0 {
         return Err(loc.invalid("output.every", "0 is invalid: expected >= 1"));

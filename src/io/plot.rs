@@ -55,7 +55,7 @@ pub fn nice_ticks(lo: f64, hi: f64, target: usize) -> (Vec<f64>, f64) {
         };
     let first = (lo / step).ceil() as i64;
     let last = (hi / step).floor() as i64;
-    let ticks = (first..=last).map(|k| k as f64 * step).collect();
+    let ticks = (first..=last).take(100).map(|k| k as f64 * step).collect();
     (ticks, step)
 }
 
