@@ -1,3 +1,12 @@
+//! Sparse Cholesky variants on the DisMech shell cantilever's Newton matrix (1203 free DOF,
+//! stiffness plus the inertia diagonal of dt = 0.01 s): faer's default solver, forced
+//! simplicial / supernodal, and for the supernodal factorization the ordering (AMD on the
+//! DOFs, AMD on the 3x3 node-block graph expanded to the DOFs, the mesh's own numbering)
+//! and the supernode relaxation. Prints the time per numeric factorization + solve and the
+//! factor's stored entries.
+//!
+//! Run: `cargo run --release --example factor_experiment`
+
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::*;
@@ -71,5 +80,109 @@ fn main() {
             llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut mem));
         }
         println!("{name}: factor+solve {:?}, L nnz {}", t.elapsed() / reps, s.len_val());
+    }
+    // Orderings and supernode relaxation, supernodal, same matrix.
+    let node_perm = {
+        // AMD on the node graph (3x3 blocks), expanded to the DOFs.
+        let free = &free;
+        let mut node_of = vec![usize::MAX; model.n_dofs() / 3];
+        let mut nodes = Vec::new();
+        for &d in free {
+            if node_of[d / 3] == usize::MAX {
+                node_of[d / 3] = nodes.len();
+                nodes.push(d / 3);
+            }
+        }
+        let nn = nodes.len();
+        let sym = h.symbolic();
+        let mut cols: Vec<Vec<usize>> = vec![Vec::new(); nn];
+        for c in 0..n {
+            for &r in &sym.row_idx()[sym.col_ptr()[c]..sym.col_ptr()[c + 1]] {
+                let (a, b) = (node_of[free[r] / 3], node_of[free[c] / 3]);
+                cols[b.min(a)].push(a.max(b));
+            }
+        }
+        let mut ptr = vec![0usize];
+        let mut idx = Vec::new();
+        for col in &mut cols {
+            col.sort_unstable();
+            col.dedup();
+            idx.extend_from_slice(col);
+            ptr.push(idx.len());
+        }
+        let nnz = idx.len();
+        let g = faer::sparse::SymbolicSparseColMat::new_checked(nn, nn, ptr, None, idx);
+        let mut p = vec![0usize; nn];
+        let mut pi = vec![0usize; nn];
+        let mut mem = MemBuffer::new(faer::sparse::linalg::amd::order_scratch::<usize>(nn, nnz));
+        faer::sparse::linalg::amd::order(&mut p, &mut pi, g.as_ref(), Default::default(), MemStack::new(&mut mem))
+            .unwrap();
+        // DOFs of each node, in node order.
+        let mut dofs_of: Vec<Vec<usize>> = vec![Vec::new(); nn];
+        for (i, &d) in free.iter().enumerate() {
+            dofs_of[node_of[d / 3]].push(i);
+        }
+        let fwd: Vec<usize> = p.iter().flat_map(|&k| dofs_of[k].iter().copied()).collect();
+        let mut inv = vec![0usize; n];
+        for (i, &f) in fwd.iter().enumerate() {
+            inv[f] = i;
+        }
+        (fwd, inv)
+    };
+    let identity_fwd: Vec<usize> = (0..n).collect();
+    type Relax<'a> = Option<&'a [(usize, f64)]>;
+    let relax_variants: [(&str, Relax); 4] = [
+        ("default relax", None),
+        ("no relax", Some(&[])),
+        ("relax more", Some(&[(8, 1.0), (32, 0.8), (96, 0.2), (usize::MAX, 0.1)])),
+        ("relax much more", Some(&[(16, 1.0), (64, 0.8), (192, 0.4), (usize::MAX, 0.2)])),
+    ];
+    for order_name in ["amd", "node amd", "identity"] {
+        for (rname, relax) in relax_variants {
+            let ordering = match order_name {
+                "amd" => SymmetricOrdering::Amd,
+                "node amd" => {
+                    SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&node_perm.0, &node_perm.1, n))
+                }
+                _ => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&identity_fwd, &identity_fwd, n)),
+            };
+            let mut sp = faer::sparse::linalg::SymbolicSupernodalParams::default();
+            if let Some(r) = relax {
+                sp.relax = Some(r);
+            }
+            let params = CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                supernodal_params: sp,
+                ..Default::default()
+            };
+            let s = factorize_symbolic_cholesky(h.symbolic(), Side::Lower, ordering, params).unwrap();
+            let mut lv = vec![0.0f64; s.len_val()];
+            let mut mem = MemBuffer::new(
+                s.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                    .or(s.solve_in_place_scratch::<f64>(1, Par::Seq)),
+            );
+            let mut rhs = faer::Mat::<f64>::from_fn(n, 1, |i, _| i as f64);
+            let mut times = Vec::new();
+            for _ in 0..5 {
+                let t = Instant::now();
+                for _ in 0..reps / 5 {
+                    let llt = s
+                        .factorize_numeric_llt(
+                            &mut lv,
+                            h.as_ref(),
+                            Side::Lower,
+                            Default::default(),
+                            Par::Seq,
+                            MemStack::new(&mut mem),
+                            Default::default(),
+                        )
+                        .unwrap();
+                    llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut mem));
+                }
+                times.push(t.elapsed() / (reps / 5));
+            }
+            times.sort();
+            println!("{order_name}, {rname}: factor+solve median {:?}, L nnz {}", times[2], s.len_val());
+        }
     }
 }

@@ -7,20 +7,24 @@
 //! criterion sum |f_free| < 1e-4 N; tight: max |f_free| < 1e-10 N, since the 1-norm over
 //! 1203 free DOFs has a round-off floor near 6e-10 N), it reports the wall time per step against the Python DisMech figure of
 //! 44 ms per step on this machine type, Newton iterations, and the tip z (mean of the 5
-//! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `REPEATS`
-//! times (median quoted).
+//! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `LAMINA_REPEATS`
+//! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
+//! choose the configurations, `LAMINA_VERBOSE=1` prints each run's time split.
 //!
 //! Run: `cargo run --release --example peer_benchmark`
 
 use lamina::energy::Backend;
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::{Criterion, NewtonSettings};
-use lamina::time::{ImplicitEuler, StepSettings};
+use lamina::time::{ImplicitEuler, Predictor, StepSettings};
 use std::path::Path;
 use std::time::Instant;
 
 const PYTHON_DISMECH_MS_PER_STEP: f64 = 44.0;
-const REPEATS: usize = 5;
+
+fn env_list(name: &str) -> Option<Vec<String>> {
+    std::env::var(name).ok().map(|s| s.split(',').map(|v| v.trim().to_string()).collect())
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes/equilateral_mesh_40.txt");
@@ -35,15 +39,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tip.sort_unstable();
     let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 0.01).collect();
     println!("mesh {}: {} nodes, {} DOF; tip nodes {:?}", path.display(), mesh.n_nodes(), mesh.n_dofs(), tip);
+    let repeats: usize = std::env::var("LAMINA_REPEATS").ok().and_then(|v| v.parse().ok()).unwrap_or(5).max(1);
+    let backends = env_list("LAMINA_BACKENDS").unwrap_or_else(|| vec!["analytic".into(), "ad".into()]);
+    let tols: Vec<f64> = env_list("LAMINA_TOLS")
+        .map(|v| v.iter().filter_map(|t| t.parse().ok()).collect())
+        .unwrap_or_else(|| vec![1e-4, 1e-10]);
     println!(
-        "| backend | tolerance (N) | ms/step (median of {REPEATS}) | speed-up vs 44 ms | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
+        "| backend | tolerance (N) | ms/step (median of {repeats}) | speed-up vs 44 ms | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for backend in [Backend::Analytic, Backend::Ad] {
-        for tol in [1e-4, 1e-10] {
+    for backend in &backends {
+        let backend: Backend = match backend.as_str() {
+            "ad" => Backend::Ad,
+            "analytic" => Backend::Analytic,
+            other => return Err(format!("LAMINA_BACKENDS: unknown backend {other}").into()),
+        };
+        for &tol in &tols {
             let mut times = Vec::new();
             let mut result = None;
-            for _ in 0..REPEATS {
+            for _ in 0..repeats {
                 let mut model = Model::builder(mesh.clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
                     .stretch()
                     .bend()
@@ -64,12 +78,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         ..Default::default()
                     }
                 };
-                let settings = StepSettings { dt: 0.01, end_time: 0.8, newton, ..Default::default() };
+                let predictor = match std::env::var("LAMINA_PREDICTOR").as_deref() {
+                    Ok("velocity") => Predictor::Velocity,
+                    _ => Predictor::Previous,
+                };
+                let settings = StepSettings { dt: 0.01, end_time: 0.8, newton, predictor, ..Default::default() };
                 let mut stepper = ImplicitEuler::new(&model, settings)?;
                 let mut state = model.initial_state();
                 let mut tip_z = [0.0; 2];
                 let t0 = Instant::now();
-                let report = stepper.run(&model, &mut state, 80, |s, _| {
+                let mut per_step = Vec::new();
+                let report = stepper.run(&model, &mut state, 80, |s, st| {
+                    per_step.push(st.newton.iterations);
+                    if std::env::var("LAMINA_VERBOSE").as_deref() == Ok("2") && st.newton.iterations > 3 {
+                        eprintln!(
+                            "step {}: residuals {:?}, cuts {}",
+                            s.step, st.newton.residuals, st.newton.line_search_cuts
+                        );
+                    }
                     let z = tip.iter().map(|&i| s.position(i).z).sum::<f64>() / tip.len() as f64;
                     if s.step == 7 {
                         tip_z[0] = z;
@@ -82,10 +108,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 result = Some((report.iterations, tip_z));
                 if std::env::var("LAMINA_VERBOSE").is_ok() {
                     eprintln!("{report:?}");
+                    eprintln!("Newton iterations per step: {per_step:?}");
                 }
             }
             times.sort_by(f64::total_cmp);
-            let ms = times[REPEATS / 2];
+            let ms = times[repeats / 2];
             let (its, z) = result.expect("ran");
             println!(
                 "| {backend} | {tol:.0e} | {ms:.2} | {:.1}x | {its} | {:.6e} | {:.6e} |",

@@ -6,7 +6,7 @@
 //! only zeroes and refills values, with no allocation.
 
 use crate::energy::ElasticTerm;
-use crate::energy::SKIP;
+use crate::energy::ScatterMap;
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
 /// A stencil produced non-finite derivatives.
@@ -31,7 +31,7 @@ pub struct Assembler {
     n_dofs: usize,
     free_index: Vec<usize>,
     free_dofs: Vec<usize>,
-    scatter: Vec<Vec<u32>>,
+    scatter: Vec<ScatterMap>,
     diagonal: Vec<usize>,
     hessian: SparseColMat<usize, f64>,
     parallel: bool,
@@ -88,17 +88,20 @@ impl Assembler {
         for term in terms {
             let m = term.nodes_per_stencil();
             let n = 3 * m;
-            let mut map = vec![SKIP; term.len() * n * n];
+            let mut map = ScatterMap { offsets: Vec::with_capacity(term.len() + 1), ..Default::default() };
+            map.offsets.push(0);
             for k in 0..term.len() {
                 let nodes = term.stencil_nodes(k);
                 for a in 0..n {
                     for b in 0..n {
                         let (r, c) = (free_index[3 * nodes[a / 3] + a % 3], free_index[3 * nodes[b / 3] + b % 3]);
                         if r != FIXED && c != FIXED && r >= c {
-                            map[k * n * n + a * n + b] = slot(r, c) as u32;
+                            map.local.push((b * n + a) as u16);
+                            map.slot.push(slot(r, c) as u32);
                         }
                     }
                 }
+                map.offsets.push(map.slot.len() as u32);
             }
             scatter.push(map);
         }

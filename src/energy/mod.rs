@@ -19,7 +19,7 @@ pub mod numdual;
 pub mod stretch;
 mod term;
 
-pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, PARALLEL_CHUNK, SKIP, StencilTerm, TriangleTerm};
+pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, PARALLEL_CHUNK, ScatterMap, StencilTerm, TriangleTerm};
 
 use crate::real::Real;
 use nalgebra::{SMatrix, SVector};

@@ -4,15 +4,60 @@ use super::ad::SizedDual2;
 use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, derivs};
 use nalgebra::{Const, SVector};
 
-/// Marker for "this local entry is not stored" in a scatter map.
-pub const SKIP: u32 = u32::MAX;
+/// Where each stencil's local Hessian entries go in the global (sparse) value array: only
+/// the stored entries, so that scattering has no per-entry branch.
+///
+/// Stencil `k` owns the entries `offsets[k]..offsets[k + 1]` of `local` and `slot`: local
+/// entry `local[e]` (column-major index `b * N + a` of the local `N x N` Hessian's entry
+/// `(a, b)`) adds to `values[slot[e]]`. Entries not stored (fixed DOFs, upper triangle) are
+/// simply absent. Each slot occurs at most once per stencil.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ScatterMap {
+    /// Per-stencil start offsets into `local` and `slot` (length: stencils + 1).
+    pub offsets: Vec<u32>,
+    /// Column-major local entry indices.
+    pub local: Vec<u16>,
+    /// Global value-array indices.
+    pub slot: Vec<u32>,
+}
+
+impl ScatterMap {
+    /// The map of stencil `k`: (local entries, slots).
+    #[inline(always)]
+    pub fn stencil(&self, k: usize) -> (&[u16], &[u32]) {
+        let (a, b) = (self.offsets[k] as usize, self.offsets[k + 1] as usize);
+        (&self.local[a..b], &self.slot[a..b])
+    }
+
+    /// Heap bytes used.
+    pub fn bytes(&self) -> usize {
+        self.offsets.len() * 4 + self.local.len() * 2 + self.slot.len() * 4
+    }
+}
+
+/// True if every entry is finite; branch-free and vectorizable (`x * 0` is 0 for finite `x`,
+/// NaN otherwise, and NaN survives the sums).
+#[inline(always)]
+fn all_finite(v: &[f64]) -> bool {
+    let mut acc = [0.0f64; 8];
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..8 {
+            acc[i] += c[i] * 0.0;
+        }
+    }
+    for (i, &x) in rest.iter().enumerate() {
+        acc[i] += x * 0.0;
+    }
+    acc.iter().sum::<f64>() == 0.0
+}
 
 /// A term of the total energy, object-safe so the stepper never names a concrete energy.
 ///
 /// Index conventions: `q` is the global DOF vector (3 per node, DOF `3i + c` is coordinate
-/// `c` of node `i`, m). A scatter map holds, for stencil `k`, `N * N` entries in row-major
-/// local order `(a, b) -> k * N * N + a * N + b`, each the index into the sparse Hessian's
-/// value array that local entry adds to, or [`SKIP`].
+/// `c` of node `i`, m). A [`ScatterMap`] says where each stencil's stored local Hessian
+/// entries go in the sparse Hessian's value array.
 pub trait ElasticTerm: Send + Sync {
     /// Short name ("stretch", "bend", ...).
     fn name(&self) -> &str;
@@ -51,7 +96,7 @@ pub trait ElasticTerm: Send + Sync {
         q: &[f64],
         grad: &mut [f64],
         hess_values: &mut [f64],
-        scatter: &[u32],
+        scatter: &ScatterMap,
     ) -> Result<f64, usize>;
     /// As [`ElasticTerm::add_derivatives`], with the per-stencil derivatives computed on
     /// rayon's thread pool, [`PARALLEL_CHUNK`] stencils at a time, into `scratch` (grown once,
@@ -62,7 +107,7 @@ pub trait ElasticTerm: Send + Sync {
         q: &[f64],
         grad: &mut [f64],
         hess_values: &mut [f64],
-        scatter: &[u32],
+        scatter: &ScatterMap,
         scratch: &mut Vec<f64>,
     ) -> Result<f64, usize>;
 }
@@ -180,20 +225,16 @@ where
         d: &Derivs<N>,
         grad: &mut [f64],
         hess_values: &mut [f64],
-        scatter: &[u32],
+        scatter: &ScatterMap,
     ) -> Result<f64, usize> {
-        if !(d.value.is_finite() && d.grad.sum().is_finite() && d.hess.sum().is_finite()) {
+        if !(d.value.is_finite() && all_finite(d.grad.as_slice()) && all_finite(d.hess.as_slice())) {
             return Err(k);
         }
         self.scatter_gradient(k, &d.grad, grad);
-        let map = &scatter[k * N * N..(k + 1) * N * N];
-        for a in 0..N {
-            for b in 0..N {
-                let slot = map[a * N + b];
-                if slot != SKIP {
-                    hess_values[slot as usize] += d.hess[(a, b)];
-                }
-            }
+        let (local, slots) = scatter.stencil(k);
+        let h = d.hess.as_slice();
+        for (&l, &slot) in local.iter().zip(slots) {
+            hess_values[slot as usize] += h[l as usize];
         }
         Ok(d.value)
     }
@@ -265,7 +306,7 @@ where
                 }
                 _ => super::ad::gradient::<S, N, R>(&self.stencil, &x, &self.rest[k]),
             };
-            if !(e.is_finite() && g.sum().is_finite()) {
+            if !(e.is_finite() && all_finite(g.as_slice())) {
                 return Err(k);
             }
             total += e;
@@ -278,7 +319,7 @@ where
         q: &[f64],
         grad: &mut [f64],
         hess_values: &mut [f64],
-        scatter: &[u32],
+        scatter: &ScatterMap,
     ) -> Result<f64, usize> {
         let mut total = 0.0;
         for k in 0..self.len() {
@@ -292,7 +333,7 @@ where
         q: &[f64],
         grad: &mut [f64],
         hess_values: &mut [f64],
-        scatter: &[u32],
+        scatter: &ScatterMap,
         scratch: &mut Vec<f64>,
     ) -> Result<f64, usize> {
         use rayon::prelude::*;

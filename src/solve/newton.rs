@@ -15,6 +15,12 @@
 //! shows sufficient decrease and the computed merit did not rise by more than `1e-6` of
 //! the merit's magnitude ([`Objective::value_scale`]).
 //!
+//! The full-step trial is evaluated with derivatives ([`Objective::evaluate`]): it is
+//! accepted in almost every iteration, and then that evaluation is the next iteration's
+//! assembly and gives the trapezoidal test its end gradient, so an accepted full step costs
+//! one assembly and no separate merit or gradient pass. Shorter trials use
+//! [`Objective::value`].
+//!
 //! Nothing here knows about meshes, masses or time: the integrators build the objective.
 
 use super::linear::{LinearError, LinearSolver};
@@ -33,7 +39,7 @@ pub trait Objective {
     /// Number of unknowns.
     fn dim(&self) -> usize;
     /// Merit value at `x` (J for lamina's integrators); `Err` or a non-finite value means
-    /// `x` is not admissible.
+    /// `x` is not admissible. Used for the line search's shortened trials.
     fn value(&mut self, x: &[f64]) -> Result<f64, EvalError>;
     /// Merit value at `x`, its gradient (the residual, written into `grad`) and its Hessian
     /// (available from [`Objective::hessian`] afterwards).
@@ -46,8 +52,6 @@ pub trait Objective {
     fn force_scale(&self) -> f64;
     /// The length scale (units of `x`) of the step criterion and the singular-step test.
     fn length_scale(&self) -> f64;
-    /// Merit value and gradient at `x` without the Hessian (used by the line search).
-    fn gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalError>;
     /// Magnitude of the merit's parts at the last evaluation (same units as the merit), the
     /// scale of its round-off (default 0: the trapezoidal acceptance is then off).
     fn value_scale(&self) -> f64 {
@@ -223,10 +227,20 @@ impl Newton {
             history: report.residuals.clone(),
             report: Box::new(report.clone()),
         };
+        self.trial_grad.resize(n, 0.0);
+        // The merit at `x` when the line search's full-step trial was evaluated with
+        // derivatives and accepted: `self.grad` and the objective's Hessian are then at `x`.
+        let mut pending: Option<f64> = None;
         loop {
-            let t = Instant::now();
-            let phi = obj.evaluate(x, &mut self.grad);
-            report.time_assembly += t.elapsed();
+            let phi = match pending.take() {
+                Some(p) => Ok(p),
+                None => {
+                    let t = Instant::now();
+                    let phi = obj.evaluate(x, &mut self.grad);
+                    report.time_assembly += t.elapsed();
+                    phi
+                }
+            };
             let phi = match phi {
                 Ok(p) if p.is_finite() => p,
                 Ok(p) => return Err(fail(EvalError(format!("merit is {p}")).into(), &report)),
@@ -302,23 +316,31 @@ impl Newton {
                 if !s.line_search || max_residual <= NOISE_REGIME * report.force_floor {
                     break;
                 }
+                // The full step is usually accepted, so it is evaluated with derivatives
+                // (the next iteration's assembly, and the trapezoidal test's gradient);
+                // shorter trials need the merit only.
                 let t = Instant::now();
-                let trial_phi = obj.value(&self.trial).unwrap_or(f64::INFINITY);
+                let (trial_phi, trial_ok) = if cuts == 0 {
+                    match obj.evaluate(&self.trial, &mut self.trial_grad) {
+                        Ok(p) => (p, true),
+                        Err(_) => (f64::INFINITY, false),
+                    }
+                } else {
+                    (obj.value(&self.trial).unwrap_or(f64::INFINITY), false)
+                };
                 report.time_assembly += t.elapsed();
                 let trial_phi = if trial_phi.is_nan() { f64::INFINITY } else { trial_phi };
                 if trial_phi <= phi + s.armijo * alpha * slope {
+                    if trial_ok {
+                        pending = Some(trial_phi);
+                    }
                     break;
                 }
-                if cuts == 0 && trial_phi.is_finite() && trial_phi - phi <= 1e-6 * value_scale {
-                    self.trial_grad.resize(n, 0.0);
-                    let t = Instant::now();
-                    let ok = obj.gradient(&self.trial, &mut self.trial_grad);
-                    report.time_assembly += t.elapsed();
-                    if ok.is_ok() {
-                        let end_slope: f64 = self.trial_grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();
-                        if 0.5 * (slope + end_slope) <= s.armijo * slope {
-                            break;
-                        }
+                if trial_ok && trial_phi.is_finite() && trial_phi - phi <= 1e-6 * value_scale {
+                    let end_slope: f64 = self.trial_grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();
+                    if 0.5 * (slope + end_slope) <= s.armijo * slope {
+                        pending = Some(trial_phi);
+                        break;
                     }
                 }
                 cuts += 1;
@@ -329,6 +351,9 @@ impl Newton {
                 alpha *= 0.5;
             }
             x.copy_from_slice(&self.trial);
+            if pending.is_some() {
+                std::mem::swap(&mut self.grad, &mut self.trial_grad);
+            }
             last_full_step = if cuts == 0 { Some(step) } else { None };
         }
     }
@@ -358,12 +383,6 @@ mod tests {
         }
         fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
             Ok(x.iter().zip(&self.c).map(|(x, c)| (x - c).cosh() - 1.0).sum())
-        }
-        fn gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
-            for i in 0..x.len() {
-                g[i] = (x[i] - self.c[i]).sinh();
-            }
-            self.value(x)
         }
         fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
             for i in 0..x.len() {

@@ -78,6 +78,8 @@ pub struct ImplicitEuler {
     q: Vec<f64>,
     grad: Vec<f64>,
     x: Vec<f64>,
+    q_work: Vec<f64>,
+    v_work: Vec<f64>,
 }
 
 impl ImplicitEuler {
@@ -94,6 +96,8 @@ impl ImplicitEuler {
             q: vec![0.0; n],
             grad: vec![0.0; n],
             x: vec![0.0; asm.n_free()],
+            q_work: vec![0.0; n],
+            v_work: vec![0.0; n],
             asm,
         })
     }
@@ -114,12 +118,20 @@ impl ImplicitEuler {
         let t0 = Instant::now();
         let dt = self.settings.dt;
         let mut stats = StepStats { dt, ..Default::default() };
-        let mut q = state.q.clone();
-        let mut v = state.v.clone();
-        match self.advance(model, &mut q, &mut v, dt, 0, &mut stats) {
+        // Work copies (buffers reused between steps: no allocation per step).
+        let mut q = std::mem::take(&mut self.q_work);
+        let mut v = std::mem::take(&mut self.v_work);
+        q.clone_from(&state.q);
+        v.clone_from(&state.v);
+        let result = self.advance(model, &mut q, &mut v, dt, 0, &mut stats);
+        if result.is_ok() {
+            std::mem::swap(&mut state.q, &mut q);
+            std::mem::swap(&mut state.v, &mut v);
+        }
+        self.q_work = q;
+        self.v_work = v;
+        match result {
             Ok(()) => {
-                state.q = q;
-                state.v = v;
                 state.step += 1;
                 state.time = (state.step as f64) * dt;
                 stats.step = state.step;

@@ -94,14 +94,6 @@ impl Objective for FemObjective<'_> {
         Ok(e + kin - work)
     }
 
-    fn gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
-        self.scatter(x);
-        let e = Assembler::gradient(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
-        self.residual(g);
-        let (kin, work) = self.extra();
-        Ok(e + kin - work)
-    }
-
     fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
         self.scatter(x);
         let e = self.asm.assemble(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
