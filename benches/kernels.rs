@@ -72,6 +72,21 @@ fn bench_kernel<S: Stencil<N>, const N: usize, const R: usize>(
             })
         });
     }
+    type Driver<S, const N: usize> = fn(&S, &SVector<f64, N>, &<S as Stencil<N>>::Rest) -> lamina::energy::Derivs<N>;
+    let drivers: [(&str, Driver<S, N>); 2] =
+        [("forward", ad::derivs::<S, N, R>), ("tape", lamina::energy::tape::derivs::<S, N, R>)];
+    for (name, driver) in drivers {
+        g.bench_function(BenchmarkId::new("ad_driver", name), |b| {
+            b.iter(|| {
+                let mut acc = 0.0;
+                for (x, r) in cases {
+                    let d = driver(stencil, black_box(x), r);
+                    acc += d.value + d.grad[N - 1] + d.hess[(N - 1, N - 2)];
+                }
+                acc
+            })
+        });
+    }
     g.bench_function(BenchmarkId::new("value_grad", "ad"), |b| {
         b.iter(|| {
             let mut acc = 0.0;

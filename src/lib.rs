@@ -103,4 +103,4 @@ pub mod solve;
 pub mod testing;
 pub mod time;
 
-pub use real::{Real, node, norm};
+pub use real::{Real, dot, node, norm};

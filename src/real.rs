@@ -142,10 +142,22 @@ impl Real for f64 {
     }
 }
 
+/// Dot product `a . b`, always inlined.
+#[inline(always)]
+pub fn dot<T: Real>(a: &Vector3<T>, b: &Vector3<T>) -> T {
+    a.x * b.x + a.y * b.y + a.z * b.z
+}
+
+/// Squared length of the value parts of a 3-vector (for tests on the value, no derivatives).
+#[inline(always)]
+pub fn norm_squared_re<T: Real>(v: &Vector3<T>) -> f64 {
+    v.x.re() * v.x.re() + v.y.re() * v.y.re() + v.z.re() * v.z.re()
+}
+
 /// Euclidean length of a 3-vector (m for positions).
 #[inline(always)]
 pub fn norm<T: Real>(v: &Vector3<T>) -> T {
-    v.dot(v).sqrt()
+    dot(v, v).sqrt()
 }
 
 /// The three coordinates of node `k` of a stencil vector `x` (DOF `3k + c` is coordinate `c`).

@@ -447,7 +447,9 @@ where
     Const<R>: SizedDual2<R>,
 {
     match (stencil.has_analytic(), stencil.analytic(x, rest)) {
-        (true, Some(an)) => compare_derivs("AD vs analytic", &ad::derivs::<S, N, R>(stencil, x, rest), &an, tol),
+        (true, Some(an)) => {
+            compare_derivs("AD vs analytic", &crate::energy::ad_derivs::<S, N, R>(stencil, x, rest), &an, tol)
+        }
         (false, None) => Ok(()),
         (h, a) => {
             Err(format!("has_analytic() = {h} but analytic() returned {}", if a.is_some() { "Some" } else { "None" }))
@@ -455,7 +457,8 @@ where
     }
 }
 
-/// AD vs num-dual hyper-dual numbers (relative `tol`).
+/// Both AD drivers (forward second-order duals and the forward-over-reverse tape) vs
+/// num-dual hyper-dual numbers (relative `tol`).
 pub fn check_ad_vs_numdual<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
@@ -466,7 +469,9 @@ where
     Const<N>: SizedDual2<N>,
     Const<R>: SizedDual2<R>,
 {
-    compare_derivs("AD vs num-dual", &ad::derivs::<S, N, R>(stencil, x, rest), &numdual::derivs(stencil, x, rest), tol)
+    let reference = numdual::derivs(stencil, x, rest);
+    compare_derivs("forward AD vs num-dual", &ad::derivs::<S, N, R>(stencil, x, rest), &reference, tol)?;
+    compare_derivs("tape AD vs num-dual", &crate::energy::tape::derivs::<S, N, R>(stencil, x, rest), &reference, tol)
 }
 
 /// AD vs central finite differences ([`fd_derivs`], step `fd_step` times [`stencil_size`]):
@@ -483,7 +488,7 @@ where
     Const<R>: SizedDual2<R>,
 {
     let size = stencil_size(x);
-    let d = ad::derivs::<S, N, R>(stencil, x, rest);
+    let d = crate::energy::ad_derivs::<S, N, R>(stencil, x, rest);
     let f = fd_derivs::<S, N, R>(stencil, x, rest, fd_step * size);
     let fs = force_scale(&d, size);
     let eg = if fs > 0.0 { max_abs((d.grad - f.grad).as_slice()) / fs } else { max_abs(f.grad.as_slice()) };
@@ -518,7 +523,7 @@ where
     Const<N>: SizedDual2<N>,
     Const<R>: SizedDual2<R>,
 {
-    let d = ad::derivs::<S, N, R>(stencil, x, rest);
+    let d = crate::energy::ad_derivs::<S, N, R>(stencil, x, rest);
     let gmax = max_abs(d.grad.as_slice());
     if !gmax.is_finite() {
         return Err(format!("gradient not finite: {:?}", d.grad));
@@ -551,7 +556,7 @@ where
     Const<N>: SizedDual2<N>,
     Const<R>: SizedDual2<R>,
 {
-    within("AD Hessian asymmetry", asymmetry(&ad::derivs::<S, N, R>(stencil, x, rest).hess), tol)?;
+    within("AD Hessian asymmetry", asymmetry(&crate::energy::ad_derivs::<S, N, R>(stencil, x, rest).hess), tol)?;
     if let Some(an) = stencil.analytic(x, rest) {
         within("analytic Hessian asymmetry", asymmetry(&an.hess), tol)?;
     }
@@ -575,7 +580,7 @@ where
     if !S::TRANSLATION_INVARIANT {
         return Ok(());
     }
-    let d = ad::derivs::<S, N, R>(stencil, x, rest);
+    let d = crate::energy::ad_derivs::<S, N, R>(stencil, x, rest);
     let size = stencil_size(x);
     let fs = force_scale(&d, size);
     if !fs.is_finite() {
@@ -623,7 +628,7 @@ where
     Const<R>: SizedDual2<R>,
 {
     let size = stencil_size(x);
-    let mut backends = vec![("AD", ad::derivs::<S, N, R>(stencil, x, rest))];
+    let mut backends = vec![("AD", crate::energy::ad_derivs::<S, N, R>(stencil, x, rest))];
     if let Some(an) = stencil.analytic(x, rest) {
         backends.push(("analytic", an));
     }

@@ -641,7 +641,11 @@ pub fn gauss_newton<S: Stencil<N>, const N: usize, const R: usize>(
 /// Map derivatives with respect to the relative coordinates `y_a = x_a - x_0` back to all
 /// coordinates: `g_0 = -sum_a g_a`, `H_ab` unchanged, `H_0b = -sum_a H_ab`, `H_00 = sum H_ab`.
 #[inline(always)]
-fn expand_relative<const N: usize, const R: usize>(value: f64, g: &[f64; R], h: &SMatrix<f64, R, R>) -> Derivs<N> {
+pub(crate) fn expand_relative<const N: usize, const R: usize>(
+    value: f64,
+    g: &[f64; R],
+    h: &SMatrix<f64, R, R>,
+) -> Derivs<N> {
     let mut out = Derivs::<N>::zeros();
     out.value = value;
     for i in 0..R {

@@ -18,7 +18,7 @@
 //! [`crate::assembly::NonFiniteError`] instead of using a made-up angle.
 
 use super::{Derivs, Stencil};
-use crate::real::{Real, node, norm};
+use crate::real::{Real, node, norm, norm_squared_re};
 use nalgebra::SVector;
 use std::f64::consts::PI;
 
@@ -55,7 +55,7 @@ pub fn dihedral_angle<T: Real>(x: &SVector<T, 12>) -> T {
     let e2 = node(x, 3) - x0;
     let n0 = e0.cross(&e1);
     let n1 = e2.cross(&e0);
-    if n0.dot(&n0).re() == 0.0 || n1.dot(&n1).re() == 0.0 {
+    if norm_squared_re(&n0) == 0.0 || norm_squared_re(&n1) == 0.0 {
         // Every coordinate times NaN: a NaN value with NaN derivatives.
         return (0..12).fold(T::zero(), |s, i| s + x[i]) * f64::NAN;
     }

@@ -17,6 +17,7 @@ pub mod hinge;
 mod hinge_analytic;
 pub mod numdual;
 pub mod stretch;
+pub mod tape;
 mod term;
 
 pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, PARALLEL_CHUNK, SKIP, StencilTerm, TriangleTerm};
@@ -181,11 +182,30 @@ where
     nalgebra::Const<R>: ad::SizedDual2<R>,
 {
     match backend {
-        Backend::Ad => ad::derivs::<S, N, R>(stencil, x, rest),
-        Backend::Analytic => stencil.analytic(x, rest).unwrap_or_else(|| ad::derivs::<S, N, R>(stencil, x, rest)),
+        Backend::Ad => ad_derivs::<S, N, R>(stencil, x, rest),
+        Backend::Analytic => stencil.analytic(x, rest).unwrap_or_else(|| ad_derivs::<S, N, R>(stencil, x, rest)),
         Backend::NumDual => numdual::derivs(stencil, x, rest),
         Backend::Fd => fd::derivs(stencil, x, rest, fd::default_step(x)),
     }
+}
+
+/// The `ad` backend: forward-over-reverse on a tape ([`tape`]) for stencils with at least 9
+/// variables (hinges and larger: the Hessian costs O(M) energy evaluations instead of
+/// O(M^2)), forward second-order duals ([`ad`]) for smaller ones, where the tape's
+/// bookkeeping costs more than it saves (measured: edge 22 ns forward vs 130 ns tape; hinge
+/// 1.3 us forward vs 0.8 us tape, `cargo bench --bench kernels`).
+#[inline]
+pub fn ad_derivs<S: Stencil<N>, const N: usize, const R: usize>(
+    stencil: &S,
+    x: &SVector<f64, N>,
+    rest: &S::Rest,
+) -> Derivs<N>
+where
+    nalgebra::Const<N>: ad::SizedDual2<N>,
+    nalgebra::Const<R>: ad::SizedDual2<R>,
+{
+    let variables = if S::TRANSLATION_INVARIANT { R } else { N };
+    if variables >= 9 { tape::derivs::<S, N, R>(stencil, x, rest) } else { ad::derivs::<S, N, R>(stencil, x, rest) }
 }
 
 /// Check Young's modulus (Pa) and thickness (m): both finite and positive.
