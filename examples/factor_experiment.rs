@@ -3,7 +3,8 @@
 //! simplicial / supernodal, and for the supernodal factorization the ordering (AMD on the
 //! DOFs, AMD on the 3x3 node-block graph expanded to the DOFs, the mesh's own numbering)
 //! and the supernode relaxation. Prints the time per numeric factorization + solve and the
-//! factor's stored entries.
+//! factor's stored entries. Also times one assembly (energy, gradient, Hessian) serial and
+//! parallel (rayon, bit-identical) for both backends.
 //!
 //! Run: `cargo run --release --example factor_experiment`
 
@@ -80,6 +81,39 @@ fn main() {
             llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut mem));
         }
         println!("{name}: factor+solve {:?}, L nnz {}", t.elapsed() / reps, s.len_val());
+    }
+    // Assembly serial vs parallel, both backends (the parallel result must be bit-identical).
+    for backend in [lamina::energy::Backend::Analytic, lamina::energy::Backend::Ad] {
+        let mut m2 = Model::builder(model.mesh().clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
+            .stretch()
+            .bend()
+            .mass(MassSpec::Density(1200.0))
+            .fix_nodes((0..model.n_dofs() / 3).filter(|&i| !model.free_mask()[3 * i]))
+            .build()
+            .unwrap();
+        m2.set_backend("stretch", backend).unwrap();
+        m2.set_backend("bend", backend).unwrap();
+        let mut serial_vals = Vec::new();
+        for parallel in [false, true] {
+            let mut a = Assembler::new(m2.terms(), m2.n_dofs(), m2.free_mask());
+            a.set_parallel(parallel);
+            let mut g = vec![0.0; q.len()];
+            let mut times = Vec::new();
+            for _ in 0..5 {
+                let t = Instant::now();
+                for _ in 0..reps / 5 {
+                    a.assemble(m2.terms(), &q, &mut g).unwrap();
+                }
+                times.push(t.elapsed() / (reps / 5));
+            }
+            times.sort();
+            if parallel {
+                assert_eq!(serial_vals, a.hessian().val(), "parallel assembly differs from serial");
+            } else {
+                serial_vals = a.hessian().val().to_vec();
+            }
+            println!("assembly {backend} {}: median {:?}", if parallel { "parallel" } else { "serial" }, times[2]);
+        }
     }
     // Orderings and supernode relaxation, supernodal, same matrix.
     let node_perm = {

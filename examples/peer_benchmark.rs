@@ -9,7 +9,9 @@
 //! 44 ms per step on this machine type, Newton iterations, and the tip z (mean of the 5
 //! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `LAMINA_REPEATS`
 //! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
-//! choose the configurations, `LAMINA_VERBOSE=1` prints each run's time split.
+//! choose the configurations, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
+//! residual histories of slow steps). Wall time and this thread's CPU time are both reported:
+//! on a shared machine the CPU time is the steadier of the two.
 //!
 //! Run: `cargo run --release --example peer_benchmark`
 
@@ -21,6 +23,12 @@ use std::path::Path;
 use std::time::Instant;
 
 const PYTHON_DISMECH_MS_PER_STEP: f64 = 44.0;
+
+/// CPU time of this thread (ns) from `/proc/thread-self/schedstat` (Linux), if available: on
+/// a shared machine it excludes the time spent waiting for a core.
+fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat").ok()?.split_whitespace().next()?.parse().ok()
+}
 
 fn env_list(name: &str) -> Option<Vec<String>> {
     std::env::var(name).ok().map(|s| s.split(',').map(|v| v.trim().to_string()).collect())
@@ -45,9 +53,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|v| v.iter().filter_map(|t| t.parse().ok()).collect())
         .unwrap_or_else(|| vec![1e-4, 1e-10]);
     println!(
-        "| backend | tolerance (N) | ms/step (median of {repeats}) | speed-up vs 44 ms | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
+        "| backend | tolerance (N) | wall ms/step (median of {repeats}) | CPU ms/step | speed-up vs 44 ms (wall) | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for backend in &backends {
         let backend: Backend = match backend.as_str() {
             "ad" => Backend::Ad,
@@ -56,6 +64,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         for &tol in &tols {
             let mut times = Vec::new();
+            let mut cpu_times = Vec::new();
             let mut result = None;
             for _ in 0..repeats {
                 let mut model = Model::builder(mesh.clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
@@ -87,6 +96,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let mut state = model.initial_state();
                 let mut tip_z = [0.0; 2];
                 let t0 = Instant::now();
+                let c0 = thread_cpu_ns();
                 let mut per_step = Vec::new();
                 let report = stepper.run(&model, &mut state, 80, |s, st| {
                     per_step.push(st.newton.iterations);
@@ -105,6 +115,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     }
                 })?;
                 times.push(t0.elapsed().as_secs_f64() * 1e3 / 80.0);
+                if let (Some(a), Some(b)) = (c0, thread_cpu_ns()) {
+                    cpu_times.push((b - a) as f64 * 1e-6 / 80.0);
+                }
                 result = Some((report.iterations, tip_z));
                 if std::env::var("LAMINA_VERBOSE").is_ok() {
                     eprintln!("{report:?}");
@@ -112,10 +125,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             times.sort_by(f64::total_cmp);
+            cpu_times.sort_by(f64::total_cmp);
             let ms = times[repeats / 2];
+            let cpu = cpu_times.get(cpu_times.len() / 2).map_or("n/a".to_string(), |c| format!("{c:.2}"));
             let (its, z) = result.expect("ran");
             println!(
-                "| {backend} | {tol:.0e} | {ms:.2} | {:.1}x | {its} | {:.6e} | {:.6e} |",
+                "| {backend} | {tol:.0e} | {ms:.2} | {cpu} | {:.1}x | {its} | {:.6e} | {:.6e} |",
                 PYTHON_DISMECH_MS_PER_STEP / ms,
                 z[0],
                 z[1]
