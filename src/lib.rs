@@ -102,5 +102,6 @@ pub mod solve;
 #[cfg(feature = "testing")]
 pub mod testing;
 pub mod time;
+pub mod tradeoff;
 
 pub use real::{Real, node, norm};

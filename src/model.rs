@@ -29,7 +29,7 @@
 //! ```
 
 use crate::bc::Boundary;
-use crate::energy::{self, Backend, ElasticTerm, EnergyError};
+use crate::energy::{self, Backend, ElasticTerm, EnergyError, HessianMode};
 use crate::loads::{Loads, PointForce};
 use crate::mesh::{MeshError, Topology, TriMesh};
 use nalgebra::Vector3;
@@ -530,6 +530,16 @@ impl Model {
         let mut n = 0;
         for t in self.terms.iter_mut().filter(|t| t.name() == name) {
             t.set_backend(backend)?;
+            n += 1;
+        }
+        Ok(n)
+    }
+    /// Choose the Hessian mode of every term named `name`; returns how many changed
+    /// (`GaussNewton` fails for terms without a strain form).
+    pub fn set_hessian_mode(&mut self, name: &str, mode: HessianMode) -> Result<usize, ModelError> {
+        let mut n = 0;
+        for t in self.terms.iter_mut().filter(|t| t.name() == name) {
+            t.set_hessian_mode(mode)?;
             n += 1;
         }
         Ok(n)

@@ -390,3 +390,64 @@ fn the_readme_example_scene_is_valid_and_runs() {
     let s = json(&dir.path().join("o/summary.json"));
     assert_eq!(s["statistics"]["steps"], 2);
 }
+
+/// Cells of the markdown table rows of `md` whose first cell is `first`.
+fn table_rows<'a>(md: &'a str, first: &str) -> Vec<Vec<&'a str>> {
+    md.lines()
+        .filter(|l| l.starts_with('|'))
+        .map(|l| l.trim_matches('|').split('|').map(str::trim).collect::<Vec<_>>())
+        .filter(|c| c[0] == first)
+        .collect()
+}
+
+#[test]
+fn tradeoff_quick_writes_the_tables_and_the_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, stdout, stderr) = lamina(&["tradeoff", "--quick", "--out", out]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("tradeoff.md") && stdout.contains("tradeoff.png"), "{stdout}");
+    let png = std::fs::read(dir.path().join("tradeoff.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let md = std::fs::read_to_string(dir.path().join("tradeoff.md")).unwrap();
+    // Static table: 2 levels (4, 8 rows) x 10 configurations (3 exact backends + 2 Gauss-Newton,
+    // loose and tight), every one converged; the reference is 8 rows, analytic, exact, tight.
+    let (r4, r8) = (table_rows(&md, "4"), table_rows(&md, "8"));
+    assert_eq!((r4.len(), r8.len()), (10, 10), "{md}");
+    assert!(r4.iter().chain(&r8).all(|c| c.len() == 11 && c[5] != "failed"), "{md}");
+    let reference: Vec<_> = r8.iter().filter(|c| c[10] == "R P").collect();
+    assert_eq!(reference.len(), 1);
+    assert_eq!((reference[0][2], reference[0][3]), ("analytic / exact", "tight (rtol 1e-12)"));
+    assert!(r4.iter().chain(&r8).any(|c| c[10] == "P" || c[10] == "R P"));
+    let ratio = |rows: &[Vec<&str>], cfg: &str, tol: &str| -> f64 {
+        rows.iter().find(|c| c[2] == cfg && c[3].starts_with(tol)).unwrap()[7].parse().unwrap()
+    };
+    // 4 rows (cell ~ L/35): tip/EB = 1.1694 measured, 4 % above the narrow-strip limit 1.125
+    // (the clamp and the coarse width); +-0.002 covers the solver's tolerance many times over.
+    let coarse = ratio(&r4, "analytic / exact", "tight");
+    assert!((coarse - 1.1694).abs() < 2e-3, "4 rows: tip/EB {coarse}");
+    // 8 rows: inside the discrete model's band 1.10-1.125 (measured 1.1198), for every backend
+    // and mode: fd and Gauss-Newton change the tip by < 1e-5 relative.
+    for c in &r8 {
+        let r: f64 = c[7].parse().unwrap();
+        assert!((r - 1.1198).abs() < 1e-3 && c[8] == "0", "8 rows {c:?}");
+    }
+    // Dynamic table: omega dt = 0.1 and 1; frequency and damping as implicit Euler predicts.
+    for (wdt, tol_f, tol_d) in [("0.1", 2e-3, 0.01), ("1", 5e-3, 0.05)] {
+        let rows = table_rows(&md, wdt);
+        assert_eq!(rows.len(), 1, "{md}");
+        let c = &rows[0];
+        let (f, fp, d, dp): (f64, f64, f64, f64) =
+            (c[5].parse().unwrap(), c[6].parse().unwrap(), c[7].parse().unwrap(), c[8].parse().unwrap());
+        assert!((f / fp - 1.0).abs() < tol_f, "omega dt {wdt}: frequency {f} vs {fp}");
+        assert!((d / dp - 1.0).abs() < tol_d, "omega dt {wdt}: amplitude per period {d} vs {dp}");
+    }
+    // omega dt = 0.1 keeps 0.7315 of the amplitude per period (DESIGN.md).
+    let d: f64 = table_rows(&md, "0.1")[0][8].parse().unwrap();
+    assert!((d - 0.7315).abs() < 1e-3, "{d}");
+    // Robustness: three cases x (exact, Gauss-Newton), each reported (converged or not).
+    let robust = md.lines().filter(|l| l.starts_with("| (a)") || l.starts_with("| (b)") || l.starts_with("| (c)"));
+    let robust: Vec<_> = robust.collect();
+    assert_eq!(robust.len(), 6, "{md}");
+    assert!(robust.iter().all(|l| l.contains("| yes |") || l.contains("| no: ")), "{md}");
+}

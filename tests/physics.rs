@@ -17,6 +17,7 @@ use lamina::mesh::{TriMesh, generate};
 use lamina::model::{MassSpec, Material, Model, ModelError, TermKind, TermSpec};
 use lamina::solve::{Criterion, NewtonFailure, NewtonSettings};
 use lamina::time::{ImplicitEuler, SolveError, StaticSettings, StaticSolver, StepSettings};
+use lamina::tradeoff::CantileverStrip;
 use nalgebra::Vector3;
 use std::time::Instant;
 
@@ -54,30 +55,15 @@ fn seed_tol() -> f64 {
     seed_material().hinge_stiffness() / 0.01 * 1e-3
 }
 
-/// A cantilever strip of free length `l` and width `b` (m), `rows` rows of near-equilateral
-/// triangles across, extended by one cell behind x = 0; every node with x <= 0 is fixed
-/// (two node layers: a clamp at x ~ 0). `tip`: the nodes at x = l.
-struct Strip {
-    mesh: TriMesh,
-    clamped: Vec<usize>,
-    tip: Vec<usize>,
-    cell: f64,
-}
-
-fn strip(l: f64, b: f64, rows: usize) -> Strip {
-    let cell = b / (rows as f64 * 3f64.sqrt() / 2.0);
-    let cell = l / (l / cell).round();
-    let mut mesh = generate::equilateral_strip(l + cell, b, cell).unwrap();
-    for p in &mut mesh.positions {
-        p.x -= cell;
-    }
-    let clamped = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-9 * l).collect();
-    let tip = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x >= l * (1.0 - 1e-9)).collect();
-    Strip { mesh, clamped, tip, cell }
+/// The cantilever strip of [`CantileverStrip`] (the library's, shared with `lamina
+/// tradeoff`): free length `l`, width `b` (m), `rows` rows of near-equilateral triangles
+/// across, clamped at x <= 0 (two node layers); `tip`: the nodes at x = l.
+fn strip(l: f64, b: f64, rows: usize) -> CantileverStrip {
+    CantileverStrip::new(l, b, rows).unwrap()
 }
 
 /// Springs + hinges, density masses, gravity `-g` along z, clamped.
-fn strip_model(s: &Strip, mat: Material, rho: f64, g: f64, backend: Backend) -> Model {
+fn strip_model(s: &CantileverStrip, mat: Material, rho: f64, g: f64, backend: Backend) -> Model {
     Model::builder(s.mesh.clone(), mat)
         .with_term(TermSpec { kind: TermKind::Stretch, backend })
         .with_term(TermSpec { kind: TermKind::Bend, backend })

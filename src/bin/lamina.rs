@@ -1,4 +1,5 @@
-//! The `lamina` command: `run` a scene, `check` it without running, `info` on a mesh file.
+//! The `lamina` command: `run` a scene, `check` it without running, `info` on a mesh file,
+//! `tradeoff` (the speed-accuracy study, [`lamina::tradeoff`]).
 //!
 //! Exit codes: 0 success, 2 bad input (scene, mesh, settings, arguments), 1 solver or output
 //! failure, 130 interrupted (Ctrl-C). The work is done by the library ([`lamina::scene`],
@@ -50,6 +51,16 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Measure the speed-accuracy trade (mesh, tolerance, backend, Hessian mode, time step)
+    /// on the cantilever strip; writes tradeoff.md and tradeoff.png.
+    Tradeoff {
+        /// Output folder (default: docs).
+        #[arg(long, default_value = "docs")]
+        out: PathBuf,
+        /// A tiny subset that runs in seconds (coarse meshes, two time steps).
+        #[arg(long)]
+        quick: bool,
+    },
     /// Facts about a mesh file (.obj or DisMech text): counts, boundary, edge lengths,
     /// triangle quality, orientation.
     Info {
@@ -100,6 +111,7 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(2, &e.to_string()),
         },
+        Command::Tradeoff { out, quick } => tradeoff(&out, quick),
         Command::Info { mesh } => match lamina::report::mesh_report(&mesh) {
             Ok(r) => {
                 print!("{r}");
@@ -107,6 +119,21 @@ fn main() -> ExitCode {
             }
             Err(e) => fail(2, &e.to_string()),
         },
+    }
+}
+
+fn tradeoff(out: &std::path::Path, quick: bool) -> ExitCode {
+    let report = match lamina::tradeoff::run(&lamina::tradeoff::Options::new(quick)) {
+        Ok(r) => r,
+        Err(e) => return fail(1, &e.to_string()),
+    };
+    match lamina::tradeoff::write(&report, out) {
+        Ok(paths) => {
+            let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+            println!("trade study in {:.1} s: {}", report.wall, names.join(", "));
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(1, &e.to_string()),
     }
 }
 

@@ -1,11 +1,12 @@
-//! `plot.png`: line plots (tracked displacement vs time) drawn with [`super::raster`].
+//! `plot.png`: line plots (tracked displacement vs time) and scatter plots (the speed-accuracy
+//! trade, [`crate::tradeoff`]) drawn with [`super::raster`].
 
 use super::raster::{Canvas, Rgb};
 
 /// One line of a plot.
 #[derive(Clone, Debug)]
 pub struct Series {
-    /// Legend text.
+    /// Legend text (an empty label: not in the legend).
     pub label: String,
     /// Points `(x, y)` in plot units; non-finite points are skipped.
     pub points: Vec<(f64, f64)>,
@@ -69,8 +70,56 @@ fn tick_label(v: f64, step: f64) -> String {
     if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') { "0".into() } else { s }
 }
 
+/// How a series is drawn by [`xy_plot`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Style {
+    /// Join successive points by a line.
+    pub line: bool,
+    /// Half-width (pixels) of a square marker at every point; 0: no markers.
+    pub marker: i64,
+    /// Colour; `None`: the series' [`PALETTE`] colour.
+    pub colour: Option<Rgb>,
+}
+
+impl Style {
+    /// A line without markers (what [`line_plot`] draws).
+    pub const LINE: Style = Style { line: true, marker: 0, colour: None };
+    /// Markers of half-width 4 pixels, no line (a scatter plot).
+    pub const MARKERS: Style = Style { line: false, marker: 4, colour: None };
+}
+
 /// Draw a line plot of `series` with axis labels and a title, on a 1200 x 720 canvas.
 pub fn line_plot(series: &[Series], title: &str, x_label: &str, y_label: &str) -> Canvas {
+    xy_plot(series, &[], title, x_label, y_label)
+}
+
+/// Where [`xy_plot`] puts the legend (inside the frame).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Legend {
+    /// Top right corner.
+    TopRight,
+    /// Bottom left corner.
+    BottomLeft,
+}
+
+/// As [`line_plot`] (legend top right), with a [`Style`] per series (`styles[k]` for series
+/// `k`; missing entries: [`Style::LINE`]). Series are drawn in order, so later ones lie on top.
+pub fn xy_plot(series: &[Series], styles: &[Style], title: &str, x_label: &str, y_label: &str) -> Canvas {
+    xy_plot_with_legend(series, styles, Legend::TopRight, title, x_label, y_label)
+}
+
+/// As [`xy_plot`] with the legend at `legend`. With markers in any series, the x range is
+/// padded by 4 % on both sides so that no marker sits on the frame.
+pub fn xy_plot_with_legend(
+    series: &[Series],
+    styles: &[Style],
+    legend: Legend,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+) -> Canvas {
+    let style = |k: usize| styles.get(k).copied().unwrap_or(Style::LINE);
+    let colour = |k: usize| style(k).colour.unwrap_or(PALETTE[k % PALETTE.len()]);
     let (w, h) = (1200usize, 720usize);
     let white = [255; 3];
     let black = [0; 3];
@@ -92,6 +141,11 @@ pub fn line_plot(series: &[Series], title: &str, x_label: &str, y_label: &str) -
     if x1 - x0 <= 1e-300 * x0.abs().max(1.0) {
         x0 -= 0.5;
         x1 += 0.5;
+    }
+    if styles.iter().any(|st| st.marker > 0) {
+        let pad = (x1 - x0) * 0.04;
+        x0 -= pad;
+        x1 += pad;
     }
     let pad = (y1 - y0) * 0.05;
     if pad <= 1e-300 * y0.abs().max(1e-300) {
@@ -126,14 +180,25 @@ pub fn line_plot(series: &[Series], title: &str, x_label: &str, y_label: &str) -
         c.line(left, sy(0.0), left + pw, sy(0.0), 1.0, [160; 3]);
     }
     for (k, s) in series.iter().enumerate() {
-        let col = PALETTE[k % PALETTE.len()];
+        let (col, st) = (colour(k), style(k));
         let pts: Vec<(f64, f64)> = s.points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()).copied().collect();
-        for p in pts.windows(2) {
-            c.line(sx(p[0].0), sy(p[0].1), sx(p[1].0), sy(p[1].1), 2.5, col);
+        if st.line {
+            for p in pts.windows(2) {
+                c.line(sx(p[0].0), sy(p[0].1), sx(p[1].0), sy(p[1].1), 2.5, col);
+            }
         }
-        if pts.len() == 1 {
-            let (px, py) = (sx(pts[0].0), sy(pts[0].1));
-            c.rect(px as i64 - 3, py as i64 - 3, px as i64 + 4, py as i64 + 4, col);
+        let m = if st.marker > 0 {
+            st.marker
+        } else if pts.len() == 1 {
+            3
+        } else {
+            0
+        };
+        if m > 0 {
+            for p in &pts {
+                let (px, py) = (sx(p.0) as i64, sy(p.1) as i64);
+                c.rect(px - m, py - m, px + m + 1, py + m + 1, col);
+            }
         }
     }
     // Frame.
@@ -142,17 +207,25 @@ pub fn line_plot(series: &[Series], title: &str, x_label: &str, y_label: &str) -
     c.line(left, top, left, top + ph, 1.5, black);
     c.line(left + pw, top, left + pw, top + ph, 1.5, black);
     // Legend (top right, inside the frame).
-    let shown: Vec<_> = series.iter().enumerate().take(12).collect();
+    let shown: Vec<_> = series.iter().enumerate().filter(|(_, s)| !s.label.is_empty()).take(12).collect();
     if !shown.is_empty() {
         let lw = shown.iter().map(|(_, s)| Canvas::text_width(&s.label, 2)).max().unwrap_or(0) as i64 + 60;
-        let lx = (left + pw) as i64 - lw - 12;
-        let ly = top as i64 + 12;
         let lh = 24 * shown.len() as i64 + 8;
+        let (lx, ly) = match legend {
+            Legend::TopRight => ((left + pw) as i64 - lw - 12, top as i64 + 12),
+            Legend::BottomLeft => (left as i64 + 12, (top + ph) as i64 - lh - 12),
+        };
         c.rect(lx, ly, lx + lw, ly + lh, white);
         for (row, (k, s)) in shown.iter().enumerate() {
             let y = ly + 8 + 24 * row as i64;
-            let col = PALETTE[k % PALETTE.len()];
-            c.line((lx + 8) as f64, (y + 8) as f64, (lx + 40) as f64, (y + 8) as f64, 3.0, col);
+            let (col, st) = (colour(*k), style(*k));
+            if st.line || st.marker == 0 {
+                c.line((lx + 8) as f64, (y + 8) as f64, (lx + 40) as f64, (y + 8) as f64, 3.0, col);
+            }
+            if st.marker > 0 {
+                let m = st.marker;
+                c.rect(lx + 24 - m, y + 8 - m, lx + 24 + m + 1, y + 8 + m + 1, col);
+            }
             c.text(lx + 48, y, &s.label, 2, black);
         }
     }
