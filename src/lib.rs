@@ -104,4 +104,4 @@ pub mod testing;
 pub mod time;
 pub mod tradeoff;
 
-pub use real::{Real, node, norm};
+pub use real::{Real, dot, node, norm};
