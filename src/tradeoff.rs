@@ -790,7 +790,7 @@ pub fn markdown(r: &Report) -> String {
                     row.config.tol.name(),
                     sci(row.wall),
                     row.iterations,
-                    sci(row.tip),
+                    if row.tip.is_finite() { format!("{:.6e}", row.tip) } else { "-".into() },
                     cell(row.ratio_eb, 4),
                     if row.band_deviation() == 0.0 {
                         "0".into()
@@ -882,7 +882,7 @@ pub fn markdown(r: &Report) -> String {
             row.config.label(),
             row.iterations,
             sci(row.wall),
-            sci(row.tip_z)
+            if row.tip_z.is_finite() { format!("{:.6e}", row.tip_z) } else { "-".into() }
         );
     }
     s
