@@ -218,6 +218,13 @@ impl<const M: usize> Add for Rev<M> {
     type Output = Self;
     #[inline(always)]
     fn add(self, o: Self) -> Self {
+        // Adding a constant does not change any derivative: the result aliases the node.
+        if o.id == NONE {
+            return Self { val: self.val + o.val, ..self };
+        }
+        if self.id == NONE {
+            return Self { val: self.val + o.val, ..o };
+        }
         Self::record_with(self.val + o.val, &self, Dual1::constant(1.0), &o, Dual1::constant(1.0), true)
     }
 }
@@ -225,6 +232,9 @@ impl<const M: usize> Sub for Rev<M> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, o: Self) -> Self {
+        if o.id == NONE {
+            return Self { val: self.val - o.val, ..self };
+        }
         Self::record_with(self.val - o.val, &self, Dual1::constant(1.0), &o, Dual1::constant(-1.0), true)
     }
 }
@@ -279,14 +289,14 @@ impl<const M: usize> Add<f64> for Rev<M> {
     type Output = Self;
     #[inline(always)]
     fn add(self, o: f64) -> Self {
-        self.linear(self.val + o, 1.0)
+        Self { val: self.val + o, ..self }
     }
 }
 impl<const M: usize> Sub<f64> for Rev<M> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, o: f64) -> Self {
-        self.linear(self.val - o, 1.0)
+        Self { val: self.val - o, ..self }
     }
 }
 impl<const M: usize> Mul<f64> for Rev<M> {
