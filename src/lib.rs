@@ -10,7 +10,9 @@
 //! - bending per hinge, `E_b = 1/2 k_b (theta - theta_bar)^2`, `k_b = 2/sqrt(3) Y h^3/12`
 //!   ([`energy::hinge`]).
 //!
-//! Gradients and Hessians come from second-order dual numbers ([`energy::ad`]) or from
+//! Gradients and Hessians come from automatic differentiation of that one function (forward
+//! second-order dual numbers, [`energy::ad`], for small stencils; forward-over-reverse on a
+//! stack tape, [`energy::tape`], for hinges and larger; [`energy::ad_derivs`] picks) or from
 //! hand-derived kernels, chosen per term at run time ([`energy::Backend`]); the
 //! [`assembly::Assembler`] sums them into a gradient and a sparse Hessian whose pattern is
 //! computed once.

@@ -85,7 +85,7 @@ pub trait Stencil<const N: usize>: Send + Sync + 'static {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Backend {
-    /// Second-order dual numbers on the generic energy (lamina's own dual type, [`ad`]).
+    /// Automatic differentiation of the generic energy ([`ad_derivs`]: forward duals or the tape).
     #[default]
     Ad,
     /// The stencil's hand-derived kernel ([`Stencil::analytic`]).
