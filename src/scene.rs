@@ -106,7 +106,7 @@ pub struct MeshSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub equilateral_strip: Option<StripSpec>,
     /// The seed's 4-node, 2-triangle plate: nodes (0,0,0), (0.01,0,0), (0.005,0.01,0),
-    /// (0.005,-0.01,0) m; triangles [0,1,2], [1,0,3].
+    /// (0.005,-0.01,0) m; triangles `[0, 1, 2]`, `[1, 0, 3]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub four_node: Option<FourNodeSpec>,
     /// An equilateral strip rolled onto a cylinder (axis along x).
