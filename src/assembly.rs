@@ -198,3 +198,43 @@ impl Assembler {
 fn non_finite(term: &dyn ElasticTerm, k: usize) -> NonFiniteError {
     NonFiniteError { term: term.name().to_string(), stencil: k, nodes: term.stencil_nodes(k).to_vec() }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::{Backend, hinge, stretch};
+    use crate::mesh::generate::{Diagonal, rectangle};
+
+    /// Parallel assembly must equal the serial one to the last bit (it computes the same
+    /// locals and scatters them in the same order), for every backend, on a plate with more
+    /// stencils than one parallel batch.
+    #[test]
+    fn parallel_assembly_is_bit_identical_to_serial() {
+        let mesh = rectangle(30, 25, 0.3, 0.25, Diagonal::UnionJack).unwrap();
+        let topo = crate::mesh::Topology::new(&mesh).unwrap();
+        let mut q = mesh.dofs();
+        for (i, v) in q.iter_mut().enumerate() {
+            *v += 1e-3 * ((i as f64) * 0.7).sin();
+        }
+        let free: Vec<bool> = (0..mesh.n_dofs()).map(|d| d >= 6).collect();
+        for backend in [Backend::Ad, Backend::Analytic] {
+            let mut s = stretch::term(&mesh, &topo, 1e6, 1e-3).unwrap();
+            let mut b = hinge::term(&mesh, &topo, 1e6, 1e-3).unwrap();
+            s.set_backend(backend).unwrap();
+            b.set_backend(backend).unwrap();
+            let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(s), Box::new(b)];
+            assert!(terms[1].len() > 2 * crate::energy::PARALLEL_CHUNK, "{} hinges", terms[1].len());
+            let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
+            let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
+            parallel.set_parallel(true);
+            let (mut g1, mut g2) = (vec![0.0; q.len()], vec![0.0; q.len()]);
+            let e1 = serial.assemble(&terms, &q, &mut g1).unwrap();
+            let e2 = parallel.assemble(&terms, &q, &mut g2).unwrap();
+            assert_eq!(e1.to_bits(), e2.to_bits(), "{backend}: energy");
+            assert!(g1.iter().zip(&g2).all(|(a, b)| a.to_bits() == b.to_bits()), "{backend}: gradient");
+            let (h1, h2) = (serial.hessian().val(), parallel.hessian().val());
+            assert!(h1.iter().zip(h2).all(|(a, b)| a.to_bits() == b.to_bits()), "{backend}: Hessian");
+            assert!(e1 > 0.0 && h1.iter().any(|v| *v != 0.0));
+        }
+    }
+}

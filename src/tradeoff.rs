@@ -365,7 +365,7 @@ pub fn static_table(opts: &Options) -> Result<Vec<StaticRow>, TradeoffError> {
         let eb = strip.euler_bernoulli_tip(MATERIAL, DENSITY, GRAVITY);
         for cfg in static_configs() {
             let model = configured(&strip, strip.mesh.clone(), GRAVITY, MATERIAL, cfg)?;
-            let settings = StaticSettings { load_steps: 1, newton: cfg.tol.settings() };
+            let settings = StaticSettings { load_steps: 1, newton: cfg.tol.settings(), ..Default::default() };
             let (wall, repeats, out) = timed_static(&model, settings, opts.repeats);
             let (iterations, tip, error) = match out {
                 Ok((it, q)) => (it, -strip.tip_z(&q), None),
@@ -495,7 +495,8 @@ pub fn dynamic_table(opts: &Options) -> Result<(Vec<DynamicRow>, f64), TradeoffE
     let cfg = Config { backend: Backend::Analytic, mode: HessianMode::Exact, tol: Tolerance::Tight };
     let model = configured(&strip, strip.mesh.clone(), GRAVITY, MATERIAL, cfg)?;
     // Centre of the oscillation and the mesh's own EI from the static solution.
-    let (_, _, st) = timed_static(&model, StaticSettings { load_steps: 1, newton: cfg.tol.settings() }, 1);
+    let (_, _, st) =
+        timed_static(&model, StaticSettings { load_steps: 1, newton: cfg.tol.settings(), ..Default::default() }, 1);
     let z_static = match st {
         Ok((_, q)) => strip.tip_z(&q),
         Err(e) => {
@@ -628,7 +629,7 @@ pub fn robustness_table(opts: &Options) -> Result<Vec<RobustRow>, TradeoffError>
             let (iterations, result) = match dt {
                 None => {
                     let mut q = model.initial_positions().to_vec();
-                    match StaticSolver::new(&model, StaticSettings { load_steps: 1, newton })
+                    match StaticSolver::new(&model, StaticSettings { load_steps: 1, newton, ..Default::default() })
                         .and_then(|mut s| s.solve(&model, &mut q))
                     {
                         Ok(r) => (r.iterations(), Ok(strip.tip_z(&q))),

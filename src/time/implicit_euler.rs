@@ -86,7 +86,8 @@ impl ImplicitEuler {
     /// Set up the stepper for `model` (pattern and buffers); checks the settings.
     pub fn new(model: &Model, settings: StepSettings) -> Result<Self, SolveError> {
         settings.validate()?;
-        let asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+        let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+        asm.set_parallel(settings.parallel_assembly);
         let n = model.n_dofs();
         Ok(Self {
             settings,

@@ -66,6 +66,9 @@ pub struct StepSettings {
     pub max_dt_halvings: u32,
     /// Initial guess of Newton (default `previous`, as in the seed).
     pub predictor: Predictor,
+    /// Compute the per-stencil derivatives on all cores (default false). Results are
+    /// bit-identical to the serial assembly ([`crate::assembly::Assembler::set_parallel`]).
+    pub parallel_assembly: bool,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
@@ -77,6 +80,7 @@ impl Default for StepSettings {
             end_time: 1.0,
             max_dt_halvings: 0,
             predictor: Predictor::Previous,
+            parallel_assembly: false,
             newton: NewtonSettings::default(),
         }
     }
@@ -110,13 +114,15 @@ pub struct StaticSettings {
     /// Number of load steps (>= 1, default 1): the loads are ramped `k / load_steps`,
     /// `k = 1..=load_steps`, each solved to convergence from the previous solution.
     pub load_steps: usize,
+    /// Compute the per-stencil derivatives on all cores (default false; bit-identical results).
+    pub parallel_assembly: bool,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
 
 impl Default for StaticSettings {
     fn default() -> Self {
-        Self { load_steps: 1, newton: NewtonSettings::default() }
+        Self { load_steps: 1, parallel_assembly: false, newton: NewtonSettings::default() }
     }
 }
 

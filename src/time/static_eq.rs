@@ -44,7 +44,8 @@ impl StaticSolver {
     /// Set up for `model`; checks the settings.
     pub fn new(model: &Model, settings: StaticSettings) -> Result<Self, SolveError> {
         settings.validate()?;
-        let asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+        let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+        asm.set_parallel(settings.parallel_assembly);
         let n = model.n_dofs();
         Ok(Self {
             settings,
