@@ -9,7 +9,8 @@
 //! 44 ms per step on this machine type, Newton iterations, and the tip z (mean of the 5
 //! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `LAMINA_REPEATS`
 //! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
-//! choose the configurations, `LAMINA_PARALLEL=1` assembles on all cores, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
+//! choose the configurations, `LAMINA_PARALLEL=1` assembles on all cores, `LAMINA_REUSE=0.1` sets
+//! `newton.reuse_factorization` (modified Newton), `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
 //! residual histories of slow steps). Wall time and this thread's CPU time are both reported:
 //! on a shared machine the CPU time is the steadier of the two.
 //!
@@ -92,6 +93,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     _ => Predictor::Previous,
                 };
                 let parallel_assembly = std::env::var("LAMINA_PARALLEL").as_deref() == Ok("1");
+                let mut newton = newton;
+                if let Some(r) = std::env::var("LAMINA_REUSE").ok().and_then(|v| v.parse().ok()) {
+                    newton.reuse_factorization = r;
+                }
                 let settings = StepSettings {
                     dt: 0.01,
                     end_time: 0.8,

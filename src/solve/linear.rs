@@ -74,6 +74,8 @@ pub struct LinearSolver {
     work: Option<MemBuffer>,
     shifted: Option<SparseColMat<usize, f64>>,
     diagonal: Vec<usize>,
+    /// Whether `l_values` holds a complete factorization (of the last matrix solved).
+    factored: bool,
 }
 
 impl std::fmt::Debug for LinearSolver {
@@ -106,6 +108,7 @@ impl LinearSolver {
         self.work = Some(MemBuffer::try_new(scratch).map_err(|e| LinearError::Faer(format!("{e:?}")))?);
         self.l_values = vec![0.0; sym.len_val()];
         self.symbolic = Some(sym);
+        self.factored = false;
         self.pattern = (h.nrows(), h.val().len());
         self.shifted = None;
         self.diagonal.clear();
@@ -125,6 +128,7 @@ impl LinearSolver {
             unreachable!("analysed before factorizing")
         };
         let t0 = Instant::now();
+        self.factored = false;
         let llt = sym.factorize_numeric_llt(
             &mut self.l_values,
             mat,
@@ -135,6 +139,7 @@ impl LinearSolver {
             Default::default(),
         )?;
         report.factorization += t0.elapsed();
+        self.factored = true;
         let t1 = Instant::now();
         llt.solve_in_place_with_conj(
             Conj::No,
@@ -144,6 +149,27 @@ impl LinearSolver {
         );
         report.solve += t1.elapsed();
         Ok(())
+    }
+
+    /// Solve in place with the factorization of the last successful [`LinearSolver::solve`]
+    /// (no refactorization: the chord iterations of a modified Newton method). `None` if
+    /// there is none, or it was made for another system size.
+    pub fn resolve(&mut self, rhs: &mut [f64]) -> Option<LinearReport> {
+        let (Some(sym), Some(work)) = (self.symbolic.as_ref(), self.work.as_mut()) else {
+            return None;
+        };
+        if !self.factored || rhs.len() != self.pattern.0 {
+            return None;
+        }
+        let t1 = Instant::now();
+        let llt = faer::sparse::linalg::cholesky::LltRef::new(sym, &self.l_values);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, self.pattern.0, 1),
+            Par::Seq,
+            MemStack::new(work),
+        );
+        Some(LinearReport { solve: t1.elapsed(), ..Default::default() })
     }
 
     /// Solve `H x = rhs` in place (`rhs` becomes `x`), `H` given by its lower triangle.

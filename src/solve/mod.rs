@@ -71,6 +71,12 @@ pub struct NewtonSettings {
     /// A Newton update longer than `max_step x L` means a (nearly) singular system, e.g. a
     /// missing support under a static load, and is reported as such (default 1e3).
     pub max_step: f64,
+    /// Modified Newton (default 0: off, every iteration factorizes the current Hessian): when
+    /// the last update reduced the residual to at most `reuse_factorization` times the one
+    /// before, the next update reuses that factorization (a solve only, ~10x cheaper than a
+    /// factorization here). Convergence then becomes linear, but each iteration is cheap;
+    /// results differ from full Newton within the tolerance. 0 < value < 1.
+    pub reuse_factorization: f64,
 }
 
 impl Default for NewtonSettings {
@@ -88,6 +94,7 @@ impl Default for NewtonSettings {
             shift_growth: 10.0,
             max_shifts: 8,
             max_step: 1e3,
+            reuse_factorization: 0.0,
         }
     }
 }
@@ -120,6 +127,12 @@ impl NewtonSettings {
         check("shift", self.shift, self.shift >= 0.0, ">= 0")?;
         check("shift_growth", self.shift_growth, self.shift_growth > 1.0, "> 1")?;
         check("max_step", self.max_step, self.max_step > 0.0, "> 0")?;
+        check(
+            "reuse_factorization",
+            self.reuse_factorization,
+            self.reuse_factorization >= 0.0 && self.reuse_factorization < 1.0,
+            "in [0, 1) (0: off)",
+        )?;
         Ok(())
     }
 }

@@ -88,6 +88,8 @@ pub struct NewtonReport {
     pub line_search_cuts: usize,
     /// Shifted refactorizations (non-positive-definite Hessians).
     pub factorization_fallbacks: usize,
+    /// Updates that reused the previous factorization (`reuse_factorization`).
+    pub reused_factorizations: usize,
     /// Which test was met.
     pub converged_by: ConvergedBy,
     /// Time in objective evaluation (energy, gradient, Hessian assembly, line-search values).
@@ -107,6 +109,7 @@ impl NewtonReport {
         self.force_floor = other.force_floor;
         self.line_search_cuts += other.line_search_cuts;
         self.factorization_fallbacks += other.factorization_fallbacks;
+        self.reused_factorizations += other.reused_factorizations;
         self.converged_by = other.converged_by;
         self.time_assembly += other.time_assembly;
         self.time_factorization += other.time_factorization;
@@ -281,7 +284,19 @@ impl Newton {
             for (d, g) in self.dir.iter_mut().zip(&self.grad) {
                 *d = -g;
             }
-            let lin = self.linear.solve(obj.hessian(), &mut self.dir, s.shift, s.shift_growth, s.max_shifts);
+            let k = report.residuals.len();
+            let contracting = s.reuse_factorization > 0.0
+                && report.iterations > 0
+                && k >= 2
+                && report.residuals[k - 1] <= s.reuse_factorization * report.residuals[k - 2];
+            let reused = if contracting { self.linear.resolve(&mut self.dir) } else { None };
+            if reused.is_some() {
+                report.reused_factorizations += 1;
+            }
+            let lin = match reused {
+                Some(l) => Ok(l),
+                None => self.linear.solve(obj.hessian(), &mut self.dir, s.shift, s.shift_growth, s.max_shifts),
+            };
             let lin = match lin {
                 Ok(l) => l,
                 Err(e) => return Err(fail(e.into(), &report)),
@@ -439,5 +454,27 @@ mod tests {
         assert_eq!(e.failure, NewtonFailure::MaxIterations(1));
         assert_eq!(e.history.len(), 2);
         assert!(e.to_string().contains("no convergence in 1 iterations"), "{e}");
+    }
+
+    #[test]
+    fn reusing_the_factorization_converges_to_the_same_solution() {
+        let mut obj = Cosh::new(vec![0.4, -0.3, 0.2]);
+        let settings = NewtonSettings { rtol: 1e-13, step_tol: 0.0, ..Default::default() };
+        let mut exact = Newton::new(settings);
+        let mut x_exact = vec![0.0; 3];
+        let r_exact = exact.solve(&mut obj, &mut x_exact).unwrap();
+        assert_eq!(r_exact.reused_factorizations, 0);
+        let mut modified = Newton::new(NewtonSettings { reuse_factorization: 0.5, ..settings });
+        let mut x = vec![0.0; 3];
+        let r = modified.solve(&mut obj, &mut x).unwrap();
+        // Chord iterations: some updates reuse the factorization, convergence is linear, so
+        // more iterations, but the solution is the same to the tolerance (1e-13 in sinh).
+        assert!(r.reused_factorizations >= 1, "{r:?}");
+        assert!(r.iterations >= r_exact.iterations);
+        for (a, b) in x.iter().zip(&x_exact) {
+            assert!((a - b).abs() < 1e-12, "{x:?} vs {x_exact:?}");
+        }
+        // Out-of-range values are rejected by validation.
+        assert!(NewtonSettings { reuse_factorization: 1.0, ..settings }.validate().is_err());
     }
 }
