@@ -78,7 +78,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 model.set_backend("stretch", backend)?;
                 model.set_backend("bend", backend)?;
                 let newton = if tol >= 1e-6 {
-                    NewtonSettings { criterion: Criterion::Seed, tol, ..Default::default() }
+                    let criterion = if std::env::var("LAMINA_LOOSE").as_deref() == Ok("seed") {
+                        Criterion::Seed
+                    } else {
+                        Criterion::Sum
+                    };
+                    NewtonSettings { criterion, tol, ..Default::default() }
                 } else {
                     NewtonSettings {
                         criterion: Criterion::Relative,
@@ -97,7 +102,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if let Some(r) = std::env::var("LAMINA_REUSE").ok().and_then(|v| v.parse().ok()) {
                     newton.reuse_factorization = r;
                 }
+                let reuse_hessian = std::env::var("LAMINA_REUSE_HESSIAN").as_deref() != Ok("0");
                 let settings = StepSettings {
+                    reuse_hessian,
                     dt: 0.01,
                     end_time: 0.8,
                     newton,
@@ -113,7 +120,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let mut per_step = Vec::new();
                 let report = stepper.run(&model, &mut state, 80, |s, st| {
                     per_step.push(st.newton.iterations);
-                    if std::env::var("LAMINA_VERBOSE").as_deref() == Ok("2") && st.newton.iterations > 3 {
+                    if std::env::var("LAMINA_VERBOSE").as_deref() == Ok("2") {
                         eprintln!(
                             "step {}: residuals {:?}, cuts {}",
                             s.step, st.newton.residuals, st.newton.line_search_cuts

@@ -103,6 +103,11 @@ pub fn check_report(s: &LoadedScene) -> String {
         Criterion::Seed => {
             writeln!(r, "newton: seed criterion sum|f| < {:e} N, max {} iterations", newton.tol, newton.max_iterations)
         }
+        Criterion::Sum => writeln!(
+            r,
+            "newton: sum criterion sum|f| < {:e} N at the returned state, max {} iterations",
+            newton.tol, newton.max_iterations
+        ),
         Criterion::Relative => writeln!(
             r,
             "newton: relative criterion max|f| <= max({:e} N, {:e} x force scale) or step < {:e} x size, max {} iterations",

@@ -151,6 +151,11 @@ impl LinearSolver {
         Ok(())
     }
 
+    /// Whether [`LinearSolver::resolve`] has a factorization for systems of size `n`.
+    pub fn can_resolve(&self, n: usize) -> bool {
+        self.factored && self.symbolic.is_some() && self.work.is_some() && self.pattern.0 == n
+    }
+
     /// Solve in place with the factorization of the last successful [`LinearSolver::solve`]
     /// (no refactorization: the chord iterations of a modified Newton method). `None` if
     /// there is none, or it was made for another system size.

@@ -9,7 +9,7 @@ pub mod linear;
 pub mod newton;
 
 pub use linear::{LinearError, LinearSolver};
-pub use newton::{ConvergedBy, EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Objective};
+pub use newton::{ConvergedBy, EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Objective, Start};
 
 use serde::{Deserialize, Serialize};
 
@@ -22,6 +22,11 @@ pub enum Criterion {
     /// that residual is still applied before returning. Absolute, so `tol` must suit the
     /// problem's force scale.
     Seed,
+    /// The seed's norm, checked where it matters: converged when `sum_i |f_i| < tol` (N,
+    /// 1-norm of the free residual) at the iterate that is returned. Unlike `seed`, no update
+    /// is computed after the test holds (one factorization fewer per solve) and the returned
+    /// state is the one whose residual was measured. Absolute, like `seed`.
+    Sum,
     /// The robust default: converged when `max_i |f_i| <= max(tol, rtol x F, F_eps)` with
     /// - the force scale `F` = the largest magnitude among the forces balanced in the
     ///   residual (external loads, inertia, elastic forces; [`Objective::force_scale`]),
@@ -44,7 +49,7 @@ pub enum Criterion {
 pub struct NewtonSettings {
     /// Convergence test (default `relative`).
     pub criterion: Criterion,
-    /// Absolute tolerance (N). `seed`: the threshold on `sum |f|` (must be > 0); `relative`:
+    /// Absolute tolerance (N). `seed`, `sum`: the threshold on `sum |f|` (must be > 0); `relative`:
     /// a floor on `max |f|` (default 0: purely relative).
     pub tol: f64,
     /// Relative residual tolerance of the `relative` criterion (default 1e-8).
@@ -116,6 +121,7 @@ impl NewtonSettings {
         };
         match self.criterion {
             Criterion::Seed => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"seed\"")?,
+            Criterion::Sum => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"sum\"")?,
             Criterion::Relative => check("tol", self.tol, self.tol >= 0.0, ">= 0 (N)")?,
         }
         check("rtol", self.rtol, self.rtol >= 0.0, ">= 0")?;

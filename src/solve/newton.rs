@@ -44,6 +44,12 @@ pub trait Objective {
     /// Merit value at `x`, its gradient (the residual, written into `grad`) and its Hessian
     /// (available from [`Objective::hessian`] afterwards).
     fn evaluate(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalError>;
+    /// Merit value and gradient at `x` only, leaving [`Objective::hessian`] as it is (used
+    /// when the caller knows it already holds the Hessian at `x`, [`Start::HessianCurrent`]).
+    /// The default evaluates the Hessian too.
+    fn evaluate_gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalError> {
+        self.evaluate(x, grad)
+    }
     /// The Hessian of the last [`Objective::evaluate`]: lower triangle, the same sparsity
     /// pattern on every call.
     fn hessian(&self) -> &SparseColMat<usize, f64>;
@@ -57,6 +63,26 @@ pub trait Objective {
     fn value_scale(&self) -> f64 {
         0.0
     }
+}
+
+/// What a Newton solve may assume at its initial guess.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Start {
+    /// Nothing: evaluate merit, gradient and Hessian at the guess.
+    #[default]
+    Cold,
+    /// The objective's [`Objective::hessian`] already holds the Hessian at the guess (e.g.
+    /// the guess is the previous solve's solution, [`NewtonReport::hessian_at_solution`],
+    /// and the Hessian does not depend on what changed since): the first evaluation is
+    /// gradient-only. A stale Hessian would slow convergence, never change the solution:
+    /// the residual is always evaluated afresh.
+    HessianCurrent,
+    /// The linear solver's last factorization is of (nearly) the Hessian at the guess, e.g.
+    /// the guess is a `seed` solve's solution, one small update past the iterate whose Hessian
+    /// was factored ([`NewtonReport::factorization_at_solution`]): the first evaluation is
+    /// gradient-only and the first update reuses that factorization (one modified-Newton
+    /// update). Falls back to [`Start::Cold`] if there is no factorization of this size.
+    FactorizationCurrent,
 }
 
 /// How a solve was judged converged.
@@ -88,10 +114,22 @@ pub struct NewtonReport {
     pub line_search_cuts: usize,
     /// Shifted refactorizations (non-positive-definite Hessians).
     pub factorization_fallbacks: usize,
-    /// Updates that reused the previous factorization (`reuse_factorization`).
+    /// Updates that reused an earlier factorization (`reuse_factorization`, or a
+    /// [`Start::FactorizationCurrent`] start).
     pub reused_factorizations: usize,
     /// Which test was met.
     pub converged_by: ConvergedBy,
+    /// The objective's Hessian (after a successful solve) is the one at the returned
+    /// solution: true when the solve ended at an evaluated iterate (`relative`, `sum`), false
+    /// for `seed`, which applies one more update. A next solve from that solution with an
+    /// unchanged Hessian can then start with [`Start::HessianCurrent`].
+    pub hessian_at_solution: bool,
+    /// The linear solver's last factorization is of the Hessian at (`seed`: one update before)
+    /// the returned solution; a next solve from there can start with
+    /// [`Start::FactorizationCurrent`].
+    pub factorization_at_solution: bool,
+    /// Gradient-only evaluations ([`Start::HessianCurrent`], [`Start::FactorizationCurrent`]).
+    pub gradient_only_evaluations: usize,
     /// Time in objective evaluation (energy, gradient, Hessian assembly, line-search values).
     pub time_assembly: Duration,
     /// Time in numeric (and the first symbolic) factorization.
@@ -111,6 +149,9 @@ impl NewtonReport {
         self.factorization_fallbacks += other.factorization_fallbacks;
         self.reused_factorizations += other.reused_factorizations;
         self.converged_by = other.converged_by;
+        self.hessian_at_solution = other.hessian_at_solution;
+        self.factorization_at_solution = other.factorization_at_solution;
+        self.gradient_only_evaluations += other.gradient_only_evaluations;
         self.time_assembly += other.time_assembly;
         self.time_factorization += other.time_factorization;
         self.time_solve += other.time_solve;
@@ -214,6 +255,16 @@ impl Newton {
     /// Solve `grad phi(x) = 0` from the initial guess `x` (overwritten by the solution). On
     /// failure `x` holds the last accepted iterate; callers must not use it as a solution.
     pub fn solve<O: Objective>(&mut self, obj: &mut O, x: &mut [f64]) -> Result<NewtonReport, NewtonError> {
+        self.solve_from(obj, x, Start::Cold)
+    }
+
+    /// As [`Newton::solve`], with what may be assumed at the guess (see [`Start`]).
+    pub fn solve_from<O: Objective>(
+        &mut self,
+        obj: &mut O,
+        x: &mut [f64],
+        start: Start,
+    ) -> Result<NewtonReport, NewtonError> {
         let s = self.settings;
         let n = obj.dim();
         self.grad.resize(n, 0.0);
@@ -234,9 +285,21 @@ impl Newton {
         // The merit at `x` when the line search's full-step trial was evaluated with
         // derivatives and accepted: `self.grad` and the objective's Hessian are then at `x`.
         let mut pending: Option<f64> = None;
+        let start =
+            if start == Start::FactorizationCurrent && !self.linear.can_resolve(n) { Start::Cold } else { start };
+        let mut gradient_only = start != Start::Cold;
+        let mut carried_factorization = start == Start::FactorizationCurrent;
         loop {
             let phi = match pending.take() {
                 Some(p) => Ok(p),
+                None if gradient_only => {
+                    gradient_only = false;
+                    report.gradient_only_evaluations += 1;
+                    let t = Instant::now();
+                    let phi = obj.evaluate_gradient(x, &mut self.grad);
+                    report.time_assembly += t.elapsed();
+                    phi
+                }
                 None => {
                     let t = Instant::now();
                     let phi = obj.evaluate(x, &mut self.grad);
@@ -254,7 +317,7 @@ impl Newton {
             report.force_floor = f64::EPSILON * max_diagonal(obj.hessian()) * x_size;
             let max_residual = self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
             let (residual, converged_now) = match s.criterion {
-                Criterion::Seed => {
+                Criterion::Seed | Criterion::Sum => {
                     let r: f64 = self.grad.iter().map(|g| g.abs()).sum();
                     (r, r < s.tol)
                 }
@@ -267,15 +330,15 @@ impl Newton {
                 return Err(fail(EvalError(format!("residual is {residual}")).into(), &report));
             }
             report.residuals.push(residual);
-            if s.criterion == Criterion::Relative {
-                if converged_now {
-                    report.converged_by = ConvergedBy::Residual;
-                    return Ok(report);
-                }
-                if last_full_step.is_some_and(|st| st <= s.step_tol * length) {
-                    report.converged_by = ConvergedBy::Step;
-                    return Ok(report);
-                }
+            if s.criterion != Criterion::Seed && converged_now {
+                report.converged_by = ConvergedBy::Residual;
+                report.hessian_at_solution = true;
+                return Ok(report);
+            }
+            if s.criterion == Criterion::Relative && last_full_step.is_some_and(|st| st <= s.step_tol * length) {
+                report.converged_by = ConvergedBy::Step;
+                report.hessian_at_solution = true;
+                return Ok(report);
             }
             if report.iterations >= s.max_iterations && !(s.criterion == Criterion::Seed && converged_now) {
                 return Err(fail(NewtonFailure::MaxIterations(report.iterations), &report));
@@ -289,8 +352,10 @@ impl Newton {
                 && report.iterations > 0
                 && k >= 2
                 && report.residuals[k - 1] <= s.reuse_factorization * report.residuals[k - 2];
-            let reused = if contracting { self.linear.resolve(&mut self.dir) } else { None };
-            if reused.is_some() {
+            let carried = std::mem::take(&mut carried_factorization);
+            let reused = if contracting || carried { self.linear.resolve(&mut self.dir) } else { None };
+            let was_reused = reused.is_some();
+            if was_reused {
                 report.reused_factorizations += 1;
             }
             let lin = match reused {
@@ -318,6 +383,7 @@ impl Newton {
                     *xi += d;
                 }
                 report.converged_by = ConvergedBy::Residual;
+                report.factorization_at_solution = !was_reused;
                 return Ok(report);
             }
             let slope: f64 = self.grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();

@@ -19,7 +19,7 @@ use super::objective::{FemObjective, Inertia};
 use super::{Predictor, SolveError, StepSettings};
 use crate::assembly::Assembler;
 use crate::model::{Model, State};
-use crate::solve::{Newton, NewtonError, NewtonReport};
+use crate::solve::{Newton, NewtonError, NewtonReport, Start};
 use std::time::{Duration, Instant};
 
 /// Statistics of one (outer) time step.
@@ -55,6 +55,12 @@ pub struct RunReport {
     pub line_search_cuts: usize,
     /// Factorization fallbacks over all steps.
     pub factorization_fallbacks: usize,
+    /// Updates that reused an earlier factorization (so `iterations - reused_factorizations`
+    /// numeric factorizations were made).
+    pub reused_factorizations: usize,
+    /// Gradient-only evaluations (steps started with the previous step's Hessian or
+    /// factorization, [`StepSettings::reuse_hessian`]).
+    pub gradient_only_evaluations: usize,
     /// dt halvings over all steps.
     pub dt_halvings: u32,
     /// Time in assembly, factorization and solves.
@@ -80,6 +86,10 @@ pub struct ImplicitEuler {
     x: Vec<f64>,
     q_work: Vec<f64>,
     v_work: Vec<f64>,
+    /// `dt` of the last solve and what the next solve may assume if it starts from that
+    /// solve's solution, held in `q`: its Hessian (with the inertia diagonal) is in the
+    /// assembler, or (`seed`) its factorization in Newton's linear solver.
+    warm: Option<(f64, Start)>,
 }
 
 impl ImplicitEuler {
@@ -99,6 +109,7 @@ impl ImplicitEuler {
             x: vec![0.0; asm.n_free()],
             q_work: vec![0.0; n],
             v_work: vec![0.0; n],
+            warm: None,
             asm,
         })
     }
@@ -167,6 +178,8 @@ impl ImplicitEuler {
             r.max_iterations = r.max_iterations.max(s.newton.iterations);
             r.line_search_cuts += s.newton.line_search_cuts;
             r.factorization_fallbacks += s.newton.factorization_fallbacks;
+            r.reused_factorizations += s.newton.reused_factorizations;
+            r.gradient_only_evaluations += s.newton.gradient_only_evaluations;
             r.dt_halvings += s.dt_halvings;
             r.time_assembly += s.newton.time_assembly;
             r.time_factorization += s.newton.time_factorization;
@@ -237,6 +250,18 @@ impl ImplicitEuler {
 
     /// One implicit Euler solve of size `dt` from `(q, v)`, written back on success.
     fn solve_one(&mut self, model: &Model, q: &mut [f64], v: &mut [f64], dt: f64) -> Result<NewtonReport, NewtonError> {
+        // `self.q` still holds the fixed DOFs of the last solve and `self.x` its solution.
+        for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+            self.q[d] = self.x[i];
+        }
+        let warm = self.settings.reuse_hessian
+            && self.settings.predictor == Predictor::Previous
+            && self.warm.is_some_and(|(t, _)| t == dt)
+            && self.q.as_slice() == &*q;
+        let start = match self.warm.take() {
+            Some((_, start)) if warm => start,
+            _ => Start::Cold,
+        };
         self.q.copy_from_slice(q);
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.x[i] = match self.settings.predictor {
@@ -255,7 +280,12 @@ impl ImplicitEuler {
             scale: 0.0,
             value_scale: 0.0,
         };
-        let report = self.newton.solve(&mut obj, &mut self.x)?;
+        let report = self.newton.solve_from(&mut obj, &mut self.x, start)?;
+        if report.hessian_at_solution {
+            self.warm = Some((dt, Start::HessianCurrent));
+        } else if report.factorization_at_solution {
+            self.warm = Some((dt, Start::FactorizationCurrent));
+        }
         let free = self.asm.free_dofs();
         for (i, &d) in free.iter().enumerate() {
             let qn = self.x[i];
@@ -303,6 +333,52 @@ mod tests {
         let scale = finals[0].iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         let diff = finals[0].iter().zip(&finals[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         assert!(scale > 1e-4 && diff < 1e-10 * scale, "diff {diff}, scale {scale}");
+    }
+
+    /// Reusing the previous step's Hessian (`relative`, `sum`) or factorization (`seed`)
+    /// saves one assembly per step and keeps the trajectory: to round-off where the Hessian
+    /// is exact, within the tolerance for the seed's modified first update. Touching the
+    /// state between steps, or changing nothing, is detected.
+    #[test]
+    fn reusing_the_previous_hessian_keeps_the_trajectory() {
+        let m = model();
+        let criteria = [
+            crate::solve::NewtonSettings { rtol: 1e-12, ..Default::default() },
+            crate::solve::NewtonSettings { criterion: crate::solve::Criterion::Sum, tol: 1e-9, ..Default::default() },
+            crate::solve::NewtonSettings { criterion: crate::solve::Criterion::Seed, tol: 1e-9, ..Default::default() },
+        ];
+        for (c, newton) in criteria.into_iter().enumerate() {
+            let mut runs = Vec::new();
+            for reuse_hessian in [false, true] {
+                let s = StepSettings { dt: 0.005, newton, reuse_hessian, ..Default::default() };
+                let mut stepper = ImplicitEuler::new(&m, s).unwrap();
+                let mut st = m.initial_state();
+                let r = stepper.run(&m, &mut st, 20, |_, _| {}).unwrap();
+                runs.push((st.q, r));
+            }
+            let (cold, warm) = (&runs[0].1, &runs[1].1);
+            assert_eq!(cold.gradient_only_evaluations, 0);
+            assert_eq!(warm.gradient_only_evaluations, 19, "criterion {c}: {warm:?}");
+            if c == 2 {
+                assert_eq!(warm.reused_factorizations, 19, "{warm:?}");
+            } else {
+                assert_eq!(warm.reused_factorizations, 0);
+                assert_eq!(warm.iterations, cold.iterations);
+            }
+            let scale = runs[0].0.iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let diff = runs[0].0.iter().zip(&runs[1].0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let tol = if c == 0 { 1e-12 } else { 1e-8 };
+            assert!(scale > 1e-4 && diff < tol * scale, "criterion {c}: diff {diff}, scale {scale}");
+        }
+        // A state changed between steps (here: nudged) is not the previous solution: cold start.
+        let mut stepper = ImplicitEuler::new(&m, StepSettings { dt: 0.005, ..Default::default() }).unwrap();
+        let mut st = m.initial_state();
+        let a = stepper.step(&m, &mut st).unwrap();
+        st.q[5] += 1e-9;
+        let b = stepper.step(&m, &mut st).unwrap();
+        let c = stepper.step(&m, &mut st).unwrap();
+        let g = |s: &StepStats| s.newton.gradient_only_evaluations;
+        assert_eq!((g(&a), g(&b), g(&c)), (0, 0, 1));
     }
 
     #[test]

@@ -69,6 +69,15 @@ pub struct StepSettings {
     /// Compute the per-stencil derivatives on all cores (default false). Results are
     /// bit-identical to the serial assembly ([`crate::assembly::Assembler::set_parallel`]).
     pub parallel_assembly: bool,
+    /// Start a step's Newton solve with what the previous step left (default true), when the
+    /// guess is the previous solution (predictor `previous`, state unchanged since, bit for
+    /// bit) and `dt` is the same: the step begins with a gradient-only evaluation and
+    /// - criteria `relative`, `sum`: the Hessian assembled at that solution, which is exact
+    ///   (the iterates are those of a cold start up to the round-off of the gradient kernels);
+    /// - criterion `seed`: the factorization of the last update, made one small update before
+    ///   the solution, for the first update (one modified-Newton update: the path changes
+    ///   within the tolerance, one assembly and one factorization fewer per step).
+    pub reuse_hessian: bool,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
@@ -81,6 +90,7 @@ impl Default for StepSettings {
             max_dt_halvings: 0,
             predictor: Predictor::Previous,
             parallel_assembly: false,
+            reuse_hessian: true,
             newton: NewtonSettings::default(),
         }
     }

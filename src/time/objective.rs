@@ -113,6 +113,15 @@ impl Objective for FemObjective<'_> {
         Ok(e + kin - work)
     }
 
+    fn evaluate_gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+        self.scatter(x);
+        let e = Assembler::gradient(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
+        self.scale = self.residual(g);
+        let (kin, work) = self.extra();
+        self.value_scale = e.abs() + kin + work.abs();
+        Ok(e + kin - work)
+    }
+
     fn hessian(&self) -> &SparseColMat<usize, f64> {
         self.asm.hessian()
     }

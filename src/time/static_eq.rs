@@ -7,7 +7,7 @@ use super::objective::FemObjective;
 use super::{SolveError, StaticSettings};
 use crate::assembly::Assembler;
 use crate::model::Model;
-use crate::solve::{Newton, NewtonReport};
+use crate::solve::{Newton, NewtonReport, Start};
 use std::time::{Duration, Instant};
 
 /// Statistics of a static solve.
@@ -85,6 +85,9 @@ impl StaticSolver {
         }
         let n = self.settings.load_steps;
         let mut report = StaticReport::default();
+        // Loads do not depend on the positions, so the Hessian at one load step's solution
+        // is the next load step's at its guess (that solution).
+        let mut start = Start::Cold;
         for k in 1..=n {
             let mut obj = FemObjective {
                 model,
@@ -97,8 +100,11 @@ impl StaticSolver {
                 scale: 0.0,
                 value_scale: 0.0,
             };
-            match self.newton.solve(&mut obj, &mut self.x) {
-                Ok(r) => report.load_steps.push(r),
+            match self.newton.solve_from(&mut obj, &mut self.x, start) {
+                Ok(r) => {
+                    start = if r.hessian_at_solution { Start::HessianCurrent } else { Start::Cold };
+                    report.load_steps.push(r);
+                }
                 Err(source) => {
                     return Err(SolveError::Static { load_step: k, load_steps: n, source: Box::new(source) });
                 }
