@@ -1,4 +1,5 @@
-//! Sparse Cholesky variants on the DisMech shell cantilever's Newton matrix (1203 free DOF,
+//! Band vs supernodal Cholesky on generated plates (a table; `LAMINA_BAND_ONLY=1` prints only it),
+//! then sparse Cholesky variants on the DisMech shell cantilever's Newton matrix (1203 free DOF,
 //! stiffness plus the inertia diagonal of dt = 0.01 s): faer's default solver, forced
 //! simplicial / supernodal, and for the supernodal factorization the ordering (AMD on the
 //! DOFs, AMD on the 3x3 node-block graph expanded to the DOFs, the mesh's own numbering)
@@ -15,7 +16,86 @@ use faer::{Conj, Par, Side};
 use lamina::assembly::Assembler;
 use lamina::model::{MassSpec, Material, Model};
 use std::time::Instant;
+/// Band vs supernodal on generated plates (`nx x ny` nodes, clamped along x = 0, flat, the
+/// inertia diagonal of dt = 0.01 s): time per factorization + solve (median) and storage.
+fn band_vs_supernodal() {
+    use lamina::mesh::generate::{Diagonal, rectangle};
+    println!(
+        "| plate (nodes) | free DOF | band: half-bandwidth, entries, Mflop, ms | supernodal: entries, Mflop, ms | time ratio | flop ratio |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for (nx, ny) in [(41, 11), (100, 5), (200, 10), (400, 20), (20, 20), (30, 30), (40, 40), (80, 80)] {
+        let mesh = rectangle(nx, ny, 0.1, 0.1 * ny as f64 / nx as f64, Diagonal::Alternating).unwrap();
+        let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
+        let model = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
+            .stretch()
+            .bend()
+            .mass(MassSpec::Density(1200.0))
+            .fix_nodes(clamped)
+            .build()
+            .unwrap();
+        let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+        let q = model.initial_positions().to_vec();
+        let mut g = vec![0.0; q.len()];
+        asm.assemble(model.terms(), &q, &mut g).unwrap();
+        let (diag, free, m) = (asm.diagonal_slots().to_vec(), asm.free_dofs().to_vec(), model.masses().to_vec());
+        for (i, &s) in diag.iter().enumerate() {
+            asm.hessian_mut().val_mut()[s] += m[free[i] / 3] / 1e-4;
+        }
+        let h = asm.hessian().clone();
+        let n = h.nrows();
+        let time = |f: &mut dyn FnMut()| {
+            let mut t = Vec::new();
+            for _ in 0..7 {
+                let t0 = Instant::now();
+                for _ in 0..5 {
+                    f();
+                }
+                t.push(t0.elapsed().as_secs_f64() * 1e3 / 5.0);
+            }
+            t.sort_by(f64::total_cmp);
+            t[3]
+        };
+        let mut band = lamina::solve::band::BandCholesky::new(h.symbolic());
+        let mut rhs = vec![1.0; n];
+        let tb = time(&mut || {
+            band.factorize(h.val()).unwrap();
+            band.solve_in_place(&mut rhs);
+        });
+        let mut lin = lamina::solve::LinearSolver::new();
+        lin.set_kind(lamina::solve::FactorKind::Supernodal);
+        let ts = time(&mut || {
+            lin.solve(&h, &mut rhs, 0.0, 10.0, 0).unwrap();
+        });
+        let sym = faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
+            h.symbolic(),
+            Side::Lower,
+            faer::sparse::linalg::cholesky::SymmetricOrdering::Amd,
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let fs = lamina::solve::linear::supernodal_flops(&sym);
+        println!(
+            "| {nx} x {ny} | {n} | {}, {}, {:.2}, {tb:.3} | {}, {:.2}, {ts:.3} | {:.2} | {:.2} |",
+            band.bandwidth(),
+            band.len_val(),
+            band.flops() * 1e-6,
+            lin.factor_entries(),
+            fs * 1e-6,
+            ts / tb,
+            band.flops() / fs
+        );
+    }
+}
+
 fn main() {
+    if std::env::var("LAMINA_BAND_ONLY").is_ok() {
+        band_vs_supernodal();
+        return;
+    }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes/equilateral_mesh_40.txt");
     let mesh = lamina::io::read_mesh(&path).unwrap();
     let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 0.01).collect();
@@ -42,6 +122,7 @@ fn main() {
     }
     let h = asm.hessian().clone();
     let n = h.nrows();
+    band_vs_supernodal();
     println!("n = {n}, nnz(lower) = {}", h.val().len());
     let reps = 200;
     let sym = faer::sparse::linalg::solvers::SymbolicLlt::try_new(h.symbolic(), Side::Lower).unwrap();
@@ -52,6 +133,38 @@ fn main() {
         std::hint::black_box(&llt);
     }
     println!("default Llt::try_new_with_symbolic: {:?}", t.elapsed() / reps);
+    {
+        let mut band = lamina::solve::band::BandCholesky::new(h.symbolic());
+        let mut rhs: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        let mut times = Vec::new();
+        for _ in 0..5 {
+            let t = Instant::now();
+            for _ in 0..reps / 5 {
+                band.factorize(h.val()).unwrap();
+                band.solve_in_place(&mut rhs);
+            }
+            times.push(t.elapsed() / (reps / 5));
+        }
+        times.sort();
+        let sym = faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
+            h.symbolic(),
+            Side::Lower,
+            faer::sparse::linalg::cholesky::SymmetricOrdering::Amd,
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        println!(
+            "band (half-bandwidth {}): factor+solve median {:?}, L entries {}, {:.2} M multiply-adds (supernodal {:.2} M)",
+            band.bandwidth(),
+            times[2],
+            band.len_val(),
+            band.flops() * 1e-6,
+            lamina::solve::linear::supernodal_flops(&sym) * 1e-6
+        );
+    }
     for (name, thr) in [
         ("simplicial", SupernodalThreshold::FORCE_SIMPLICIAL),
         ("supernodal", SupernodalThreshold::FORCE_SUPERNODAL),

@@ -10,7 +10,9 @@
 //! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `LAMINA_REPEATS`
 //! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
 //! choose the configurations, `LAMINA_PARALLEL=1` assembles on all cores, `LAMINA_REUSE=0.1` sets
-//! `newton.reuse_factorization` (modified Newton), `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
+//! `newton.reuse_factorization` (modified Newton), `LAMINA_FACTOR=band|supernodal` forces the Cholesky variant (default auto),
+//! `LAMINA_LOOSE=seed` uses the seed's criterion for the loose tolerance (default `sum`), `LAMINA_REUSE_HESSIAN=0`
+//! disables starting a step from the previous step's Hessian/factorization, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
 //! residual histories of slow steps). Wall time and this thread's CPU time are both reported:
 //! on a shared machine the CPU time is the steadier of the two.
 //!
@@ -99,6 +101,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
                 let parallel_assembly = std::env::var("LAMINA_PARALLEL").as_deref() == Ok("1");
                 let mut newton = newton;
+                newton.linear_solver = match std::env::var("LAMINA_FACTOR").as_deref() {
+                    Ok("band") => lamina::solve::FactorKind::Band,
+                    Ok("supernodal") => lamina::solve::FactorKind::Supernodal,
+                    _ => lamina::solve::FactorKind::Auto,
+                };
                 if let Some(r) = std::env::var("LAMINA_REUSE").ok().and_then(|v| v.parse().ok()) {
                     newton.reuse_factorization = r;
                 }

@@ -1,8 +1,10 @@
-//! Sparse symmetric positive-definite solves with faer's Cholesky (LLT).
+//! Sparse symmetric positive-definite solves with a Cholesky (LLT) factorization: faer's
+//! supernodal one after an AMD ordering, or lamina's banded one ([`super::band`]) after a
+//! reverse Cuthill–McKee ordering, for narrow meshes ([`FactorKind`]).
 //!
-//! The symbolic analysis (fill-reducing ordering, elimination tree) is done once, on the
-//! first matrix seen, and reused for every later matrix with the same pattern; each solve
-//! does only the numeric factorization. The matrix is given as its lower triangle.
+//! The symbolic analysis (ordering, elimination tree or band) is done once, on the first
+//! matrix seen, and reused for every later matrix with the same pattern; each solve does
+//! only the numeric factorization. The matrix is given as its lower triangle.
 //!
 //! Fallback when the matrix is not positive definite (a non-positive pivot; e.g. a static
 //! solve past a buckling point, or a shell far from equilibrium): retry with the diagonal
@@ -19,7 +21,66 @@ use faer::sparse::linalg::cholesky::{
 };
 use faer::sparse::{SparseColMat, SparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
+use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
+
+use super::band::BandCholesky;
+
+/// Which Cholesky factorization the linear solver uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FactorKind {
+    /// The banded one when it needs at most [`AUTO_BAND_FLOP_RATIO`] times the supernodal
+    /// factorization's multiply-adds and at most [`AUTO_BAND_MAX_FLOPS`] (narrow meshes:
+    /// strips, ribbons, small plates), else the supernodal one (default).
+    #[default]
+    Auto,
+    /// faer's supernodal Cholesky after an AMD ordering (any mesh).
+    Supernodal,
+    /// lamina's banded Cholesky after a reverse Cuthill–McKee ordering ([`super::band`]).
+    Band,
+}
+
+/// [`FactorKind::Auto`]'s bound on the band's multiply-adds relative to the supernodal
+/// factorization's. Measured (`LAMINA_BAND_ONLY=1 cargo run --release --example
+/// factor_experiment`, plates from 41 x 5 to 80 x 80 nodes): the band kernel runs at 8-12
+/// G multiply-adds/s, faer's supernodal one at 3.5-5 below ~30 M multiply-adds and up to
+/// 10 above, so the band wins at up to ~2.3x the work on small systems and loses on large
+/// ones.
+pub const AUTO_BAND_FLOP_RATIO: f64 = 2.5;
+
+/// [`FactorKind::Auto`] takes the band only below this many multiply-adds (see
+/// [`AUTO_BAND_FLOP_RATIO`]).
+pub const AUTO_BAND_MAX_FLOPS: f64 = 3e7;
+
+/// Multiply-adds of one supernodal factorization with the symbolic structure `sym`: per
+/// supernode of `c` columns and `r` rows below its diagonal block, `c^3/6 + r c^2/2 + r^2 c/2`
+/// (dense Cholesky, triangular solve, Schur-complement update).
+pub fn supernodal_flops(sym: &SymbolicCholesky<usize>) -> f64 {
+    use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
+    match sym.raw() {
+        SymbolicCholeskyRaw::Supernodal(s) => {
+            let (begin, end, ptr) = (s.supernode_begin(), s.supernode_end(), s.col_ptr_for_row_idx());
+            (0..s.n_supernodes())
+                .map(|k| {
+                    let c = (end[k] - begin[k]) as f64;
+                    let r = (ptr[k + 1] - ptr[k]) as f64;
+                    c * c * c / 6.0 + r * c * c / 2.0 + r * r * c / 2.0
+                })
+                .sum()
+        }
+        SymbolicCholeskyRaw::Simplicial(s) => {
+            let ptr = s.col_ptr();
+            (0..s.ncols()).map(|j| (ptr[j + 1] - ptr[j]) as f64).map(|c| c * c / 2.0).sum()
+        }
+    }
+}
+
+/// The numeric factorization's data.
+enum Factor {
+    Supernodal { symbolic: Box<SymbolicCholesky<usize>>, l_values: Vec<f64>, work: MemBuffer },
+    Band(BandCholesky),
+}
 
 /// A linear solve that failed.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
@@ -62,16 +123,15 @@ pub struct LinearReport {
 /// Sparse LLT solver that keeps its symbolic analysis, the factor's storage and the work
 /// space between solves: after the first solve, a solve allocates nothing.
 ///
-/// The factorization is faer's supernodal Cholesky after an AMD ordering, sequential.
-/// Measured on the DisMech strip (1203 free DOF): 0.63 ms per factorization + solve, against
-/// 2.1 ms for faer's default (`Llt::try_new_with_symbolic`, which picked the simplicial
-/// variant and allocates per call): `cargo run --release --example factor_experiment` (0.63 ms vs 2.1 ms; forced simplicial: 1.8 ms`.
+/// The factorization ([`FactorKind`], default auto) is sequential. Measured on the DisMech
+/// strip (1203 free DOF, `cargo run --release --example factor_experiment`): band 0.30 ms
+/// per factorization + solve, faer supernodal 0.65 ms, faer's default
+/// (`Llt::try_new_with_symbolic`, simplicial here, allocating per call) 1.8 ms.
 #[derive(Default)]
 pub struct LinearSolver {
-    symbolic: Option<SymbolicCholesky<usize>>,
+    kind: FactorKind,
+    factor: Option<Factor>,
     pattern: (usize, usize),
-    l_values: Vec<f64>,
-    work: Option<MemBuffer>,
     shifted: Option<SparseColMat<usize, f64>>,
     diagonal: Vec<usize>,
     /// Whether `l_values` holds a complete factorization (of the last matrix solved).
@@ -80,7 +140,11 @@ pub struct LinearSolver {
 
 impl std::fmt::Debug for LinearSolver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LinearSolver").field("pattern", &self.pattern).field("analyzed", &self.is_analyzed()).finish()
+        f.debug_struct("LinearSolver")
+            .field("kind", &self.kind)
+            .field("in_use", &self.kind_in_use())
+            .field("pattern", &self.pattern)
+            .finish()
     }
 }
 
@@ -90,24 +154,72 @@ impl LinearSolver {
         Self::default()
     }
 
+    /// Choose the factorization (takes effect at the next analysis: call before the first
+    /// solve).
+    pub fn set_kind(&mut self, kind: FactorKind) {
+        if kind != self.kind {
+            self.kind = kind;
+            self.factor = None;
+            self.factored = false;
+        }
+    }
+
     /// Whether the symbolic analysis exists (it is made on the first solve).
     pub fn is_analyzed(&self) -> bool {
-        self.symbolic.is_some()
+        self.factor.is_some()
+    }
+
+    /// The factorization chosen at the analysis ([`FactorKind::Supernodal`] or
+    /// [`FactorKind::Band`]), `None` before the first solve.
+    pub fn kind_in_use(&self) -> Option<FactorKind> {
+        match self.factor {
+            Some(Factor::Supernodal { .. }) => Some(FactorKind::Supernodal),
+            Some(Factor::Band(_)) => Some(FactorKind::Band),
+            None => None,
+        }
+    }
+
+    /// Stored entries of the factor (0 before the first solve).
+    pub fn factor_entries(&self) -> usize {
+        match &self.factor {
+            Some(Factor::Supernodal { l_values, .. }) => l_values.len(),
+            Some(Factor::Band(b)) => b.len_val(),
+            None => 0,
+        }
     }
 
     fn analyze(&mut self, h: &SparseColMat<usize, f64>) -> Result<(), LinearError> {
-        let params = CholeskySymbolicParams {
-            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-            ..Default::default()
+        let band = match self.kind {
+            FactorKind::Supernodal => None,
+            FactorKind::Auto | FactorKind::Band => Some(BandCholesky::new(h.symbolic())),
         };
-        let sym = factorize_symbolic_cholesky(h.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
-            .map_err(|e| LinearError::Faer(format!("{e:?}")))?;
-        let scratch = sym
-            .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
-            .or(sym.solve_in_place_scratch::<f64>(1, Par::Seq));
-        self.work = Some(MemBuffer::try_new(scratch).map_err(|e| LinearError::Faer(format!("{e:?}")))?);
-        self.l_values = vec![0.0; sym.len_val()];
-        self.symbolic = Some(sym);
+        let factor = match band {
+            Some(b) if self.kind == FactorKind::Band => Factor::Band(b),
+            band => {
+                let params = CholeskySymbolicParams {
+                    supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                    ..Default::default()
+                };
+                let sym = factorize_symbolic_cholesky(h.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
+                    .map_err(|e| LinearError::Faer(format!("{e:?}")))?;
+                match band {
+                    Some(b)
+                        if b.flops() <= AUTO_BAND_MAX_FLOPS
+                            && b.flops() <= AUTO_BAND_FLOP_RATIO * supernodal_flops(&sym) =>
+                    {
+                        Factor::Band(b)
+                    }
+                    _ => {
+                        let scratch = sym
+                            .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                            .or(sym.solve_in_place_scratch::<f64>(1, Par::Seq));
+                        let work = MemBuffer::try_new(scratch).map_err(|e| LinearError::Faer(format!("{e:?}")))?;
+                        Factor::Supernodal { l_values: vec![0.0; sym.len_val()], symbolic: Box::new(sym), work }
+                    }
+                }
+            }
+        };
+        self.factor = Some(factor);
         self.factored = false;
         self.pattern = (h.nrows(), h.val().len());
         self.shifted = None;
@@ -122,58 +234,70 @@ impl LinearSolver {
         mat: SparseColMatRef<'_, usize, f64>,
         rhs: &mut [f64],
         report: &mut LinearReport,
-    ) -> Result<(), LltError> {
+    ) -> Result<(), usize> {
         let n = mat.nrows();
-        let (Some(sym), Some(work)) = (self.symbolic.as_ref(), self.work.as_mut()) else {
-            unreachable!("analysed before factorizing")
-        };
         let t0 = Instant::now();
         self.factored = false;
-        let llt = sym.factorize_numeric_llt(
-            &mut self.l_values,
-            mat,
-            Side::Lower,
-            Default::default(),
-            Par::Seq,
-            MemStack::new(work),
-            Default::default(),
-        )?;
-        report.factorization += t0.elapsed();
+        match self.factor.as_mut().expect("analysed before factorizing") {
+            Factor::Supernodal { symbolic, l_values, work } => {
+                let llt = symbolic
+                    .factorize_numeric_llt(
+                        l_values,
+                        mat,
+                        Side::Lower,
+                        Default::default(),
+                        Par::Seq,
+                        MemStack::new(work),
+                        Default::default(),
+                    )
+                    .map_err(pivot_of)?;
+                report.factorization += t0.elapsed();
+                let t1 = Instant::now();
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(rhs, n, 1),
+                    Par::Seq,
+                    MemStack::new(work),
+                );
+                report.solve += t1.elapsed();
+            }
+            Factor::Band(band) => {
+                band.factorize(mat.val())?;
+                report.factorization += t0.elapsed();
+                let t1 = Instant::now();
+                band.solve_in_place(rhs);
+                report.solve += t1.elapsed();
+            }
+        }
         self.factored = true;
-        let t1 = Instant::now();
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, n, 1),
-            Par::Seq,
-            MemStack::new(work),
-        );
-        report.solve += t1.elapsed();
         Ok(())
     }
 
     /// Whether [`LinearSolver::resolve`] has a factorization for systems of size `n`.
     pub fn can_resolve(&self, n: usize) -> bool {
-        self.factored && self.symbolic.is_some() && self.work.is_some() && self.pattern.0 == n
+        self.factored && self.factor.is_some() && self.pattern.0 == n
     }
 
     /// Solve in place with the factorization of the last successful [`LinearSolver::solve`]
     /// (no refactorization: the chord iterations of a modified Newton method). `None` if
     /// there is none, or it was made for another system size.
     pub fn resolve(&mut self, rhs: &mut [f64]) -> Option<LinearReport> {
-        let (Some(sym), Some(work)) = (self.symbolic.as_ref(), self.work.as_mut()) else {
-            return None;
-        };
-        if !self.factored || rhs.len() != self.pattern.0 {
+        if !self.can_resolve(rhs.len()) {
             return None;
         }
         let t1 = Instant::now();
-        let llt = faer::sparse::linalg::cholesky::LltRef::new(sym, &self.l_values);
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, self.pattern.0, 1),
-            Par::Seq,
-            MemStack::new(work),
-        );
+        match self.factor.as_mut()? {
+            Factor::Supernodal { symbolic, l_values, work } => {
+                let llt = faer::sparse::linalg::cholesky::LltRef::new(symbolic, l_values);
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(rhs, self.pattern.0, 1),
+                    Par::Seq,
+                    MemStack::new(work),
+                );
+            }
+            Factor::Band(band) => band.solve_in_place(rhs),
+        }
         Some(LinearReport { solve: t1.elapsed(), ..Default::default() })
     }
 
@@ -190,13 +314,13 @@ impl LinearSolver {
         let mut report = LinearReport::default();
         let n = h.nrows();
         let t0 = Instant::now();
-        if self.symbolic.is_none() || self.pattern != (n, h.val().len()) {
+        if self.factor.is_none() || self.pattern != (n, h.val().len()) {
             self.analyze(h)?;
         }
         report.factorization = t0.elapsed();
         let pivot0 = match self.factor_and_solve(h.as_ref(), rhs, &mut report) {
             Ok(()) => return Ok(report),
-            Err(e) => pivot_of(e),
+            Err(pivot) => pivot,
         };
         if shift.is_nan() || shift <= 0.0 || max_shifts == 0 {
             return Err(LinearError::NotPositiveDefinite { n, pivot: pivot0, shift: 0.0, max_diag: 0.0 });
@@ -220,7 +344,7 @@ impl LinearSolver {
                     self.shifted = Some(shifted);
                     return Ok(report);
                 }
-                Err(e) => last_pivot = pivot_of(e),
+                Err(pivot) => last_pivot = pivot,
             }
             mu *= growth;
         }
@@ -277,6 +401,61 @@ mod tests {
         let mut b = [2.0, 5.0];
         s.solve(&h2, &mut b, 1e-8, 10.0, 8).unwrap();
         assert!((b[0] - 1.0).abs() < 1e-15 && (b[1] - 1.0).abs() < 1e-15);
+    }
+
+    /// The 5-point Laplacian of a `w x len` grid plus `c` on the diagonal (lower triangle).
+    fn grid(w: usize, len: usize, c: f64) -> SparseColMat<usize, f64> {
+        let id = |x: usize, y: usize| y + w * x;
+        let mut e = Vec::new();
+        for x in 0..len {
+            for y in 0..w {
+                e.push((id(x, y), id(x, y), 4.0 + c));
+                if y + 1 < w {
+                    e.push((id(x, y + 1), id(x, y), -1.0));
+                }
+                if x + 1 < len {
+                    e.push((id(x + 1, y), id(x, y), -1.0));
+                }
+            }
+        }
+        lower(w * len, &e)
+    }
+
+    /// Auto takes the band for a strip and the supernodal factorization for a wide grid; both
+    /// kinds solve the same system to round-off, shift fallback included.
+    #[test]
+    fn auto_choice_and_both_kinds_agree() {
+        let strip = grid(5, 200, 0.01);
+        let mut s = LinearSolver::new();
+        s.solve(&strip, &mut vec![1.0; 1000], 1e-8, 10.0, 8).unwrap();
+        assert_eq!(s.kind_in_use(), Some(FactorKind::Band));
+        let mut wide = LinearSolver::new();
+        wide.solve(&grid(200, 200, 0.01), &mut vec![1.0; 40_000], 1e-8, 10.0, 8).unwrap();
+        assert_eq!(wide.kind_in_use(), Some(FactorKind::Supernodal));
+        let b: Vec<f64> = (0..1000).map(|i| (i as f64 * 0.1).cos()).collect();
+        // Smallest eigenvalue of the 5 x 200 Laplacian: 2 (1 - cos(pi/6)) + 2 (1 - cos(pi/201))
+        // = 0.268193; with -0.27 on the diagonal it is -1.8e-3, and the first shift
+        // (1e-3 x 3.73) makes the matrix positive definite.
+        let indefinite = grid(5, 200, -0.27);
+        let mut x = Vec::new();
+        for kind in [FactorKind::Band, FactorKind::Supernodal] {
+            for h in [&strip, &indefinite] {
+                let mut s = LinearSolver::new();
+                s.set_kind(kind);
+                let mut v = b.clone();
+                let r = s.solve(h, &mut v, 1e-3, 10.0, 8).unwrap();
+                assert_eq!(s.kind_in_use(), Some(kind));
+                x.push((v, r.fallbacks));
+            }
+        }
+        assert_eq!((x[0].1, x[1].1), (0, 1), "the shift is needed for the second matrix");
+        for k in 0..2 {
+            let (a, b) = (&x[k].0, &x[k + 2].0);
+            let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let diff = a.iter().zip(b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            assert!(diff < 1e-12 * scale, "matrix {k}: band vs supernodal differ by {diff} (scale {scale})");
+            assert_eq!(x[k].1, x[k + 2].1);
+        }
     }
 
     #[test]

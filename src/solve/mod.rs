@@ -5,10 +5,11 @@
 //! The time integrators ([`crate::time`]) build the objectives; this module never sees
 //! masses, meshes or energies.
 
+pub mod band;
 pub mod linear;
 pub mod newton;
 
-pub use linear::{LinearError, LinearSolver};
+pub use linear::{AUTO_BAND_FLOP_RATIO, AUTO_BAND_MAX_FLOPS, FactorKind, LinearError, LinearSolver};
 pub use newton::{ConvergedBy, EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Objective, Start};
 
 use serde::{Deserialize, Serialize};
@@ -82,6 +83,9 @@ pub struct NewtonSettings {
     /// factorization here). Convergence then becomes linear, but each iteration is cheap;
     /// results differ from full Newton within the tolerance. 0 < value < 1.
     pub reuse_factorization: f64,
+    /// The Cholesky factorization of the linear solves (default `auto`: banded for narrow
+    /// meshes, supernodal otherwise; [`FactorKind`]).
+    pub linear_solver: FactorKind,
 }
 
 impl Default for NewtonSettings {
@@ -100,6 +104,7 @@ impl Default for NewtonSettings {
             max_shifts: 8,
             max_step: 1e3,
             reuse_factorization: 0.0,
+            linear_solver: FactorKind::Auto,
         }
     }
 }

@@ -242,14 +242,9 @@ pub struct Newton {
 impl Newton {
     /// A solver with `settings` (validate them first with [`NewtonSettings::validate`]).
     pub fn new(settings: NewtonSettings) -> Self {
-        Self {
-            settings,
-            linear: LinearSolver::new(),
-            grad: Vec::new(),
-            dir: Vec::new(),
-            trial: Vec::new(),
-            trial_grad: Vec::new(),
-        }
+        let mut linear = LinearSolver::new();
+        linear.set_kind(settings.linear_solver);
+        Self { settings, linear, grad: Vec::new(), dir: Vec::new(), trial: Vec::new(), trial_grad: Vec::new() }
     }
 
     /// Solve `grad phi(x) = 0` from the initial guess `x` (overwritten by the solution). On
