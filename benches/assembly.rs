@@ -14,7 +14,7 @@ use lamina::assembly::Assembler;
 use lamina::energy::Backend;
 use lamina::mesh::generate::{Diagonal, rectangle};
 use lamina::model::{MassSpec, Material, Model};
-use lamina::solve::linear::LinearSolver;
+use lamina::solve::linear::{FactorKind, LinearSolver};
 use lamina::time::{ImplicitEuler, StepSettings};
 use std::hint::black_box;
 use std::time::Duration;
@@ -88,15 +88,24 @@ fn bench_linear(c: &mut Criterion) {
         }
         let h = asm.hessian().clone();
         let rhs: Vec<f64> = free.iter().map(|&d| grad[d]).collect();
-        let mut solver = LinearSolver::new();
-        let mut x = rhs.clone();
-        solver.solve(&h, &mut x, 0.0, 10.0, 0).expect("analysis");
-        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
-            b.iter(|| {
-                x.copy_from_slice(&rhs);
-                black_box(solver.solve(&h, &mut x, 0.0, 10.0, 0).expect("definite"))
-            })
-        });
+        for kind in [FactorKind::Supernodal, FactorKind::Band] {
+            // The band of an n x n plate is ~3n wide: past 100 x 100 it is far slower than
+            // the supernodal factorization, which `auto` then picks.
+            if kind == FactorKind::Band && n > 100 {
+                continue;
+            }
+            let mut solver = LinearSolver::new();
+            solver.set_kind(kind);
+            let mut x = rhs.clone();
+            solver.solve(&h, &mut x, 0.0, 10.0, 0).expect("analysis");
+            let id = if kind == FactorKind::Band { "band" } else { "supernodal" };
+            group.bench_with_input(BenchmarkId::new(id, n), &n, |b, _| {
+                b.iter(|| {
+                    x.copy_from_slice(&rhs);
+                    black_box(solver.solve(&h, &mut x, 0.0, 10.0, 0).expect("definite"))
+                })
+            });
+        }
     }
     group.finish();
 }
