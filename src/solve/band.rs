@@ -18,6 +18,16 @@ use faer::sparse::SymbolicSparseColMatRef;
 /// A banded Cholesky factorization of one sparsity pattern (lower triangle, CSC), reused
 /// for every matrix with that pattern: analysis once, then numeric factorizations and
 /// solves that allocate nothing.
+///
+/// Long bands (`n >= SPLIT_MIN x b`) are factorized from both ends at once, on two threads
+/// (`rayon::join`): with the permuted order split into a first part `0..s`, a separator
+/// `s..s+b` and a second part `s+b..n`, the two parts do not couple. The "left" band holds
+/// the first part and the separator, the "right" band the second part and the separator in
+/// reversed order (also a band of width `b`); each is factorized up to its separator, which
+/// leaves there the Schur-complement contributions of its part; their sum (the separator
+/// block of the matrix is stored on the left only) is the separator's Schur complement,
+/// factorized last. Solves run the same way. The arithmetic does not depend on the number
+/// of threads: one thread runs the two halves one after the other.
 #[derive(Clone, Debug)]
 pub struct BandCholesky {
     n: usize,
@@ -25,15 +35,26 @@ pub struct BandCholesky {
     bw: usize,
     /// `perm[new] = old` (old: the matrix's index).
     perm: Vec<usize>,
+    /// End of the first part (`n` if not split).
+    s: usize,
+    /// Columns of the left band: `s + bw` (split) or `n`.
+    n1: usize,
     /// For each stored entry of the input's value array, its index in `l`.
     map: Vec<usize>,
-    /// Column-major band: column `j` holds rows `j ..= j + bw + PAD` at
-    /// `l[j stride + (i - j)]`, `stride = bw + 1 + PAD`; rows past `j + bw` or `n - 1` are
-    /// padding, always 0 (they let the blocked update run over whole blocks).
+    /// The left band's columns, then the right band's. Column-major band: column `j` holds
+    /// rows `j ..= j + bw + PAD` at `l[j stride + (i - j)]`, `stride = bw + 1 + PAD`; rows
+    /// past `j + bw` or the band's end are padding, always 0 (they let the blocked update run
+    /// over whole blocks).
     l: Vec<f64>,
-    /// Permuted right-hand side.
-    work: Vec<f64>,
+    /// Permuted right-hand sides of the left and the right band.
+    work_left: Vec<f64>,
+    work_right: Vec<f64>,
+    /// Whether the AVX2 + FMA kernels run.
+    simd: bool,
 }
+
+/// Bands at least this many half-bandwidths long are factorized from both ends at once.
+pub const SPLIT_MIN: usize = 8;
 
 /// Zero rows stored below each column's band, so that a block of [`BLOCK`] source columns
 /// can be read over one common row range.
@@ -141,8 +162,8 @@ fn reverse_cuthill_mckee(pattern: SymbolicSparseColMatRef<'_, usize>) -> Vec<usi
 
 impl BandCholesky {
     /// Analyse the lower-triangle pattern of an `n x n` matrix (rows sorted or not): choose
-    /// the ordering (identity or reverse Cuthill–McKee, the narrower band) and size the
-    /// storage.
+    /// the ordering (identity or reverse Cuthill–McKee, the narrower band), the split, and
+    /// size the storage.
     pub fn new(pattern: SymbolicSparseColMatRef<'_, usize>) -> Self {
         let n = pattern.ncols();
         let identity: Vec<usize> = (0..n).collect();
@@ -153,16 +174,35 @@ impl BandCholesky {
         }
         let (bw_id, bw_rcm) = (bandwidth(pattern, &identity), bandwidth(pattern, &inv_rcm));
         let (perm, inv, bw) = if bw_rcm < bw_id { (rcm, inv_rcm, bw_rcm) } else { (identity.clone(), identity, bw_id) };
+        let split = bw > 0 && n >= SPLIT_MIN * bw;
+        let (s, n1) = if split { ((n - bw) / 2, (n - bw) / 2 + bw) } else { (n, n) };
+        let n2 = n - s; // right band columns (0 if not split)
         let ld = stride(bw);
         let (ptr, rows) = (pattern.col_ptr(), pattern.row_idx());
         let mut map = Vec::with_capacity(rows.len());
         for c in 0..n {
             for &r in &rows[ptr[c]..ptr[c + 1]] {
                 let (i, j) = (inv[r].max(inv[c]), inv[r].min(inv[c]));
-                map.push(j * ld + (i - j));
+                // Second-part rows (i >= n1) go to the right band, local column n - 1 - i.
+                map.push(if i < n1 { j * ld + (i - j) } else { n1 * ld + (n - 1 - i) * ld + (i - j) });
             }
         }
-        Self { n, bw, perm, map, l: vec![0.0; n * ld], work: vec![0.0; n] }
+        #[cfg(target_arch = "x86_64")]
+        let simd = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        #[cfg(not(target_arch = "x86_64"))]
+        let simd = false;
+        Self {
+            n,
+            bw,
+            perm,
+            s,
+            n1,
+            map,
+            l: vec![0.0; (n1 + if split { n2 } else { 0 }) * ld],
+            work_left: vec![0.0; n1],
+            work_right: vec![0.0; if split { n2 } else { 0 }],
+            simd,
+        }
     }
 
     /// Matrix size.
@@ -173,12 +213,17 @@ impl BandCholesky {
     pub fn bandwidth(&self) -> usize {
         self.bw
     }
+    /// Whether the band is factorized from both ends on two threads.
+    pub fn is_split(&self) -> bool {
+        self.s < self.n
+    }
     /// Multiply-adds of one factorization, `sum_j m_j (m_j - 1) / 2` with `m_j` the stored
-    /// rows of column `j`.
+    /// rows of column `j` (of the unsplit band; the split adds the separator's
+    /// `b^3 / 6`).
     pub fn flops(&self) -> f64 {
         (0..self.n).map(|j| (self.bw.min(self.n - 1 - j) + 1) as f64).map(|m| m * (m - 1.0) / 2.0).sum()
     }
-    /// Stored factor entries, `n (b + 1 + PAD)`.
+    /// Stored factor entries, `(n + b) (b + 1 + PAD)` split, `n (b + 1 + PAD)` otherwise.
     pub fn len_val(&self) -> usize {
         self.l.len()
     }
@@ -192,33 +237,96 @@ impl BandCholesky {
         for (&k, &v) in self.map.iter().zip(values) {
             self.l[k] += v;
         }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { factor_avx2(&mut self.l, self.n, self.bw) };
+        let (n, bw, s, n1, simd) = (self.n, self.bw, self.s, self.n1, self.simd);
+        if !self.is_split() {
+            return factor(simd, &mut self.l, n, bw, 0, n);
         }
-        factor_kernel::<false>(&mut self.l, self.n, self.bw)
+        let ld = stride(bw);
+        let n2 = n - s;
+        let (left, right) = self.l.split_at_mut(n1 * ld);
+        let (a, b) = rayon::join(|| factor(simd, left, n1, bw, 0, s), || factor(simd, right, n2, bw, 0, n2 - bw));
+        a?;
+        b.map_err(|k| n - 1 - k)?;
+        // Separator block: the left's Schur complement plus the right's (reversed order).
+        for j in s..n1 {
+            for i in j..n1 {
+                left[j * ld + (i - j)] += right[(n - 1 - i) * ld + (i - j)];
+            }
+        }
+        factor(simd, left, n1, bw, s, n1)
     }
 
     /// Solve `A x = rhs` in place with the last successful factorization.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         assert_eq!(rhs.len(), self.n, "right-hand side size");
-        for (w, &p) in self.work.iter_mut().zip(&self.perm) {
+        let (n, bw, s, n1, simd) = (self.n, self.bw, self.s, self.n1, self.simd);
+        let split = self.is_split();
+        let ld = stride(bw);
+        let (wl, wr) = (&mut self.work_left, &mut self.work_right);
+        for (w, &p) in wl.iter_mut().zip(&self.perm) {
             *w = rhs[p];
         }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: as in `factorize`.
-            unsafe { solve_avx2(&self.l, &mut self.work, self.n, self.bw) };
+        if !split {
+            forward(simd, &self.l, wl, n, bw, 0, n);
+            backward(simd, &self.l, wl, n, bw, 0, n);
         } else {
-            solve_kernel::<false>(&self.l, &mut self.work, self.n, self.bw);
+            let n2 = n - s;
+            let (left, right) = self.l.split_at(n1 * ld);
+            for k in 0..n2 - bw {
+                wr[k] = rhs[self.perm[n - 1 - k]];
+            }
+            wr[n2 - bw..].fill(0.0);
+            rayon::join(|| forward(simd, left, wl, n1, bw, 0, s), || forward(simd, right, wr, n2, bw, 0, n2 - bw));
+            for t in 0..bw {
+                wl[s + t] += wr[n2 - 1 - t];
+            }
+            forward(simd, left, wl, n1, bw, s, n1);
+            backward(simd, left, wl, n1, bw, s, n1);
+            for t in 0..bw {
+                wr[n2 - 1 - t] = wl[s + t];
+            }
+            rayon::join(|| backward(simd, left, wl, n1, bw, 0, s), || backward(simd, right, wr, n2, bw, 0, n2 - bw));
+            for k in 0..n2 - bw {
+                rhs[self.perm[n - 1 - k]] = wr[k];
+            }
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        solve_kernel::<false>(&self.l, &mut self.work, self.n, self.bw);
-        for (w, &p) in self.work.iter().zip(&self.perm) {
+        for (w, &p) in wl.iter().zip(&self.perm) {
             rhs[p] = *w;
         }
     }
+}
+
+/// [`factor_kernel`] with the fastest kernels the CPU runs.
+fn factor(simd: bool, l: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) -> Result<(), usize> {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: `simd` is set only when the CPU has AVX2 and FMA.
+        return unsafe { factor_avx2(l, n, bw, start, stop) };
+    }
+    let _ = simd;
+    factor_kernel::<false>(l, n, bw, start, stop)
+}
+
+/// [`forward_kernel`] with the fastest kernels the CPU runs.
+fn forward(simd: bool, l: &[f64], x: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: as in `factor`.
+        return unsafe { forward_avx2(l, x, n, bw, start, stop) };
+    }
+    let _ = simd;
+    forward_kernel::<false>(l, x, n, bw, start, stop)
+}
+
+/// [`backward_kernel`] with the fastest kernels the CPU runs.
+fn backward(simd: bool, l: &[f64], x: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: as in `factor`.
+        return unsafe { backward_avx2(l, x, n, bw, start, stop) };
+    }
+    let _ = simd;
+    backward_kernel::<false>(l, x, n, bw, start, stop)
 }
 
 /// `a - b c`, fused when `FMA` (only call with `FMA` inside an FMA-enabled function).
@@ -229,26 +337,34 @@ fn mul_sub<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn factor_avx2(l: &mut [f64], n: usize, bw: usize) -> Result<(), usize> {
-    factor_kernel::<true>(l, n, bw)
+unsafe fn factor_avx2(l: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) -> Result<(), usize> {
+    factor_kernel::<true>(l, n, bw, start, stop)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn solve_avx2(l: &[f64], x: &mut [f64], n: usize, bw: usize) {
-    solve_kernel::<true>(l, x, n, bw)
+unsafe fn forward_avx2(l: &[f64], x: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) {
+    forward_kernel::<true>(l, x, n, bw, start, stop)
 }
 
-/// Right-looking banded Cholesky in place (storage as in [`BandCholesky`]), blocked: the
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn backward_avx2(l: &[f64], x: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) {
+    backward_kernel::<true>(l, x, n, bw, start, stop)
+}
+
+/// Right-looking banded Cholesky in place (storage as in [`BandCholesky`]) of columns
+/// `start..stop` of an `n`-column band (earlier columns done; later ones receive their
+/// updates but are not factorized), blocked: the
 /// columns of a block of [`BLOCK`] are factorized among themselves, then the later columns
 /// they reach get one rank-`BLOCK` update (`BLOCK` multiply-adds per load and store of a
 /// target entry, where a rank-1 update does one).
 #[inline(always)]
-fn factor_kernel<const FMA: bool>(l: &mut [f64], n: usize, bw: usize) -> Result<(), usize> {
+fn factor_kernel<const FMA: bool>(l: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) -> Result<(), usize> {
     let ld = stride(bw);
-    let mut jb = 0;
-    while jb < n {
-        let nb = BLOCK.min(n - jb);
+    let mut jb = start;
+    while jb < stop {
+        let nb = BLOCK.min(stop - jb);
         for j in jb..jb + nb {
             let m = bw.min(n - 1 - j) + 1; // rows j .. j + m - 1
             let (head, tail) = l.split_at_mut((j + 1) * ld);
@@ -325,11 +441,12 @@ fn factor_kernel<const FMA: bool>(l: &mut [f64], n: usize, bw: usize) -> Result<
     Ok(())
 }
 
-/// Forward and backward substitution with the band factor.
+/// Forward substitution `L y = x` over columns `start..stop` in place (right-looking: later
+/// rows receive the updates).
 #[inline(always)]
-fn solve_kernel<const FMA: bool>(l: &[f64], x: &mut [f64], n: usize, bw: usize) {
+fn forward_kernel<const FMA: bool>(l: &[f64], x: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) {
     let ld = stride(bw);
-    for j in 0..n {
+    for j in start..stop {
         let m = bw.min(n - 1 - j) + 1;
         let col = &l[j * ld..j * ld + m];
         let xj = x[j] / col[0];
@@ -338,7 +455,14 @@ fn solve_kernel<const FMA: bool>(l: &[f64], x: &mut [f64], n: usize, bw: usize) 
             *y = mul_sub::<FMA>(*y, xj, c);
         }
     }
-    for j in (0..n).rev() {
+}
+
+/// Backward substitution `L^T x = y` over columns `stop - 1` down to `start` in place
+/// (later rows already solved).
+#[inline(always)]
+fn backward_kernel<const FMA: bool>(l: &[f64], x: &mut [f64], n: usize, bw: usize, start: usize, stop: usize) {
+    let ld = stride(bw);
+    for j in (start..stop).rev() {
         let m = bw.min(n - 1 - j) + 1;
         let col = &l[j * ld..j * ld + m];
         let mut acc = [0.0f64; 4];
@@ -404,30 +528,32 @@ mod tests {
         (SparseColMat::try_new_from_triplets(n, n, &trip).unwrap(), dense)
     }
 
+    /// Split (two-ended) and single bands, SIMD and portable kernels: all solve the system
+    /// to round-off; RCM recovers the band of a scrambled grid.
     #[test]
     fn band_solve_matches_the_matrix_and_rcm_finds_the_band() {
-        let (a, dense) = grid_matrix(4, 30, 7);
-        let n = a.nrows();
-        let mut band = BandCholesky::new(a.symbolic());
-        // RCM recovers a band of about the grid width (the scrambled numbering spans n).
-        assert!(band.bandwidth() <= 2 * 4 + 2, "bandwidth {}", band.bandwidth());
-        band.factorize(a.val()).unwrap();
-        let x_true: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
-        let mut b: Vec<f64> = (0..n).map(|i| (0..n).map(|j| dense[i][j] * x_true[j]).sum()).collect();
-        band.solve_in_place(&mut b);
-        let err = b.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(err < 1e-12, "max error {err}");
-        // The portable kernel gives the same solution to round-off.
-        let mut l = band.l.clone();
-        l.fill(0.0);
-        for (&k, &v) in band.map.iter().zip(a.val()) {
-            l[k] += v;
+        for (w, len, split) in [(4, 30, true), (4, 6, false), (6, 50, true), (3, 2, false)] {
+            let (a, dense) = grid_matrix(w, len, 7 + len as u64);
+            let n = a.nrows();
+            let x_true: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+            let b: Vec<f64> = (0..n).map(|i| (0..n).map(|j| dense[i][j] * x_true[j]).sum()).collect();
+            let mut solutions = Vec::new();
+            for simd in [true, false] {
+                let mut band = BandCholesky::new(a.symbolic());
+                band.simd &= simd;
+                // The scrambled numbering spans n; RCM finds a band of about the grid width.
+                assert!(band.bandwidth() <= 2 * w + 2, "{w} x {len}: bandwidth {}", band.bandwidth());
+                assert_eq!(band.is_split(), split, "{w} x {len}");
+                band.factorize(a.val()).unwrap();
+                let mut x = b.clone();
+                band.solve_in_place(&mut x);
+                let err = x.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(err < 1e-12, "{w} x {len}, simd {simd}: max error {err}");
+                solutions.push(x);
+            }
+            let diff = solutions[0].iter().zip(&solutions[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(diff < 1e-13, "{w} x {len}: SIMD vs portable {diff}");
         }
-        factor_kernel::<false>(&mut l, n, band.bw).unwrap();
-        let mut y: Vec<f64> = (0..n).map(|i| (0..n).map(|j| dense[band.perm[i]][j] * x_true[j]).sum()).collect();
-        solve_kernel::<false>(&l, &mut y, n, band.bw);
-        let err2 = (0..n).map(|i| (y[i] - x_true[band.perm[i]]).abs()).fold(0.0, f64::max);
-        assert!(err2 < 1e-12, "portable kernel: max error {err2}");
     }
 
     #[test]
