@@ -122,6 +122,16 @@ fn main() {
     }
     let h = asm.hessian().clone();
     let n = h.nrows();
+    if let Some(reps) = std::env::var("LAMINA_BAND_REPS").ok().and_then(|v| v.parse::<usize>().ok()) {
+        // Only the band factorization of this matrix, `reps` times (for `perf stat`).
+        let mut band = lamina::solve::band::BandCholesky::new(h.symbolic());
+        let t = Instant::now();
+        for _ in 0..reps {
+            band.factorize(h.val()).unwrap();
+        }
+        println!("band factorization: {:?} each (split: {})", t.elapsed() / reps as u32, band.is_split());
+        return;
+    }
     band_vs_supernodal();
     println!("n = {n}, nnz(lower) = {}", h.val().len());
     let reps = 200;

@@ -11,7 +11,7 @@
 //! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
 //! choose the configurations, `LAMINA_PARALLEL=1` assembles on all cores, `LAMINA_REUSE=0.1` sets
 //! `newton.reuse_factorization` (modified Newton), `LAMINA_FACTOR=band|supernodal` forces the Cholesky variant (default auto),
-//! `LAMINA_LOOSE=seed` uses the seed's criterion for the loose tolerance (default `sum`), `LAMINA_REUSE_HESSIAN=0`
+//! `LAMINA_LOOSE=sum` checks the loose tolerance at the returned state (criterion `sum`) instead of the seed's rule, `LAMINA_REUSE_HESSIAN=0`
 //! disables starting a step from the previous step's Hessian/factorization, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
 //! residual histories of slow steps). Wall time and this thread's CPU time are both reported:
 //! on a shared machine the CPU time is the steadier of the two.
@@ -80,10 +80,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 model.set_backend("stretch", backend)?;
                 model.set_backend("bend", backend)?;
                 let newton = if tol >= 1e-6 {
-                    let criterion = if std::env::var("LAMINA_LOOSE").as_deref() == Ok("seed") {
-                        Criterion::Seed
-                    } else {
+                    let criterion = if std::env::var("LAMINA_LOOSE").as_deref() == Ok("sum") {
                         Criterion::Sum
+                    } else {
+                        Criterion::Seed
                     };
                     NewtonSettings { criterion, tol, ..Default::default() }
                 } else {
