@@ -193,10 +193,12 @@ mod tests {
             dt = 0.005
             end_time = 2.0
             max_dt_halvings = 3
+            reuse_hessian = false
             [newton]
             criterion = "seed"
             tol = 9.6e-5
             line_search = false
+            linear_solver = "band"
             "#,
         )
         .unwrap();
@@ -204,6 +206,11 @@ mod tests {
         assert_eq!((s.newton.criterion, s.newton.tol, s.newton.line_search), (Criterion::Seed, 9.6e-5, false));
         assert_eq!(s.newton.max_iterations, NewtonSettings::default().max_iterations);
         assert_eq!(s.predictor, Predictor::Previous);
+        assert!(!s.reuse_hessian && StepSettings::default().reuse_hessian);
+        assert_eq!(s.newton.linear_solver, crate::solve::FactorKind::Band);
+        let sum: NewtonSettings = toml::from_str("criterion = \"sum\"\ntol = 1e-4").unwrap();
+        assert_eq!(sum.criterion, Criterion::Sum);
+        assert!(NewtonSettings { tol: 0.0, ..sum }.validate().unwrap_err().contains("criterion = \"sum\""));
         let back: StepSettings = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
         assert_eq!(back, s);
         assert_eq!(toml::from_str::<StepSettings>("").unwrap(), StepSettings::default());
