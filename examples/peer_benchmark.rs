@@ -9,7 +9,7 @@
 //! 44 ms per step on this machine type, Newton iterations, and the tip z (mean of the 5
 //! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `LAMINA_REPEATS`
 //! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
-//! choose the configurations, `LAMINA_PARALLEL=1` assembles on all cores, `LAMINA_REUSE=0.1` sets
+//! choose the configurations, `LAMINA_PARALLEL=1` assembles and factorizes on all cores (`=assembly`, `=factorization`: one of them), `LAMINA_REUSE=0.1` sets
 //! `newton.reuse_factorization` (modified Newton), `LAMINA_FACTOR=band|supernodal` forces the Cholesky variant (default auto),
 //! `LAMINA_LOOSE=sum` checks the loose tolerance at the returned state (criterion `sum`) instead of the seed's rule, `LAMINA_REUSE_HESSIAN=0`
 //! disables starting a step from the previous step's Hessian/factorization, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
@@ -99,7 +99,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     Ok("velocity") => Predictor::Velocity,
                     _ => Predictor::Previous,
                 };
-                let parallel_assembly = std::env::var("LAMINA_PARALLEL").as_deref() == Ok("1");
+                let parallel = std::env::var("LAMINA_PARALLEL").unwrap_or_default();
+                let parallel_assembly = parallel == "1" || parallel == "assembly";
+                let parallel_factorization = parallel == "1" || parallel == "factorization";
                 let mut newton = newton;
                 newton.linear_solver = match std::env::var("LAMINA_FACTOR").as_deref() {
                     Ok("band") => lamina::solve::FactorKind::Band,
@@ -117,6 +119,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     newton,
                     predictor,
                     parallel_assembly,
+                    parallel_factorization,
                     ..Default::default()
                 };
                 let mut stepper = ImplicitEuler::new(&model, settings)?;

@@ -96,6 +96,7 @@ pub mod io;
 pub mod loads;
 pub mod mesh;
 pub mod model;
+pub mod parallel;
 pub mod real;
 pub mod report;
 pub mod run;

@@ -20,7 +20,7 @@ use faer::sparse::SymbolicSparseColMatRef;
 /// solves that allocate nothing.
 ///
 /// Long bands (`n >= SPLIT_MIN x b`) are factorized from both ends at once, on two threads
-/// (`rayon::join`): with the permuted order split into a first part `0..s`, a separator
+/// if [`BandCholesky::set_parallel`] ([`crate::parallel::join`]): with the permuted order split into a first part `0..s`, a separator
 /// `s..s+b` and a second part `s+b..n`, the two parts do not couple. The "left" band holds
 /// the first part and the separator, the "right" band the second part and the separator in
 /// reversed order (also a band of width `b`); each is factorized up to its separator, which
@@ -51,6 +51,8 @@ pub struct BandCholesky {
     work_right: Vec<f64>,
     /// Whether the AVX2 + FMA kernels run.
     simd: bool,
+    /// Whether the two ends of a split band run on two threads ([`BandCholesky::set_parallel`]).
+    parallel: bool,
 }
 
 /// Bands at least this many half-bandwidths long are factorized from both ends at once.
@@ -202,6 +204,7 @@ impl BandCholesky {
             work_left: vec![0.0; n1],
             work_right: vec![0.0; if split { n2 } else { 0 }],
             simd,
+            parallel: false,
         }
     }
 
@@ -213,7 +216,12 @@ impl BandCholesky {
     pub fn bandwidth(&self) -> usize {
         self.bw
     }
-    /// Whether the band is factorized from both ends on two threads.
+    /// Run the two ends of a split band on two threads (default false: one after the other,
+    /// with the same arithmetic, so the results do not change).
+    pub fn set_parallel(&mut self, parallel: bool) {
+        self.parallel = parallel;
+    }
+    /// Whether the band is factorized from both ends ([`SPLIT_MIN`]).
     pub fn is_split(&self) -> bool {
         self.s < self.n
     }
@@ -244,7 +252,11 @@ impl BandCholesky {
         let ld = stride(bw);
         let n2 = n - s;
         let (left, right) = self.l.split_at_mut(n1 * ld);
-        let (a, b) = rayon::join(|| factor(simd, left, n1, bw, 0, s), || factor(simd, right, n2, bw, 0, n2 - bw));
+        let (a, b) = crate::parallel::join(
+            self.parallel,
+            || factor(simd, left, n1, bw, 0, s),
+            || factor(simd, right, n2, bw, 0, n2 - bw),
+        );
         a?;
         b.map_err(|k| n - 1 - k)?;
         // Separator block: the left's Schur complement plus the right's (reversed order).
@@ -259,7 +271,7 @@ impl BandCholesky {
     /// Solve `A x = rhs` in place with the last successful factorization.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         assert_eq!(rhs.len(), self.n, "right-hand side size");
-        let (n, bw, s, n1, simd) = (self.n, self.bw, self.s, self.n1, self.simd);
+        let (n, bw, s, n1, simd, parallel) = (self.n, self.bw, self.s, self.n1, self.simd, self.parallel);
         let split = self.is_split();
         let ld = stride(bw);
         let (wl, wr) = (&mut self.work_left, &mut self.work_right);
@@ -276,7 +288,11 @@ impl BandCholesky {
                 wr[k] = rhs[self.perm[n - 1 - k]];
             }
             wr[n2 - bw..].fill(0.0);
-            rayon::join(|| forward(simd, left, wl, n1, bw, 0, s), || forward(simd, right, wr, n2, bw, 0, n2 - bw));
+            crate::parallel::join(
+                parallel,
+                || forward(simd, left, wl, n1, bw, 0, s),
+                || forward(simd, right, wr, n2, bw, 0, n2 - bw),
+            );
             for t in 0..bw {
                 wl[s + t] += wr[n2 - 1 - t];
             }
@@ -285,7 +301,11 @@ impl BandCholesky {
             for t in 0..bw {
                 wr[n2 - 1 - t] = wl[s + t];
             }
-            rayon::join(|| backward(simd, left, wl, n1, bw, 0, s), || backward(simd, right, wr, n2, bw, 0, n2 - bw));
+            crate::parallel::join(
+                parallel,
+                || backward(simd, left, wl, n1, bw, 0, s),
+                || backward(simd, right, wr, n2, bw, 0, n2 - bw),
+            );
             for k in 0..n2 - bw {
                 rhs[self.perm[n - 1 - k]] = wr[k];
             }
@@ -553,6 +573,13 @@ mod tests {
             }
             let diff = solutions[0].iter().zip(&solutions[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(diff < 1e-13, "{w} x {len}: SIMD vs portable {diff}");
+            // Two threads: the same arithmetic, bit for bit.
+            let mut band = BandCholesky::new(a.symbolic());
+            band.set_parallel(true);
+            band.factorize(a.val()).unwrap();
+            let mut x = b.clone();
+            band.solve_in_place(&mut x);
+            assert!(x.iter().zip(&solutions[0]).all(|(p, q)| p.to_bits() == q.to_bits()), "{w} x {len}: parallel");
         }
     }
 

@@ -130,6 +130,7 @@ pub struct LinearReport {
 #[derive(Default)]
 pub struct LinearSolver {
     kind: FactorKind,
+    parallel: bool,
     factor: Option<Factor>,
     pattern: (usize, usize),
     shifted: Option<SparseColMat<usize, f64>>,
@@ -161,6 +162,15 @@ impl LinearSolver {
             self.kind = kind;
             self.factor = None;
             self.factored = false;
+        }
+    }
+
+    /// Factorize and solve on two threads where the factorization can (the two ends of a
+    /// split band, [`BandCholesky::set_parallel`]); default false. Results do not change.
+    pub fn set_parallel(&mut self, parallel: bool) {
+        self.parallel = parallel;
+        if let Some(Factor::Band(b)) = &mut self.factor {
+            b.set_parallel(parallel);
         }
     }
 
@@ -219,6 +229,10 @@ impl LinearSolver {
                 }
             }
         };
+        let mut factor = factor;
+        if let Factor::Band(b) = &mut factor {
+            b.set_parallel(self.parallel);
+        }
         self.factor = Some(factor);
         self.factored = false;
         self.pattern = (h.nrows(), h.val().len());

@@ -247,6 +247,11 @@ impl Newton {
         Self { settings, linear, grad: Vec::new(), dir: Vec::new(), trial: Vec::new(), trial_grad: Vec::new() }
     }
 
+    /// Factorize on two threads where possible ([`LinearSolver::set_parallel`]).
+    pub fn set_parallel_factorization(&mut self, parallel: bool) {
+        self.linear.set_parallel(parallel);
+    }
+
     /// Solve `grad phi(x) = 0` from the initial guess `x` (overwritten by the solution). On
     /// failure `x` holds the last accepted iterate; callers must not use it as a solution.
     pub fn solve<O: Objective>(&mut self, obj: &mut O, x: &mut [f64]) -> Result<NewtonReport, NewtonError> {

@@ -69,6 +69,9 @@ pub struct StepSettings {
     /// Compute the per-stencil derivatives on all cores (default false). Results are
     /// bit-identical to the serial assembly ([`crate::assembly::Assembler::set_parallel`]).
     pub parallel_assembly: bool,
+    /// Factorize and solve on two threads where the factorization allows it (default false):
+    /// the two ends of a split band ([`crate::solve::band`]). Results are unchanged.
+    pub parallel_factorization: bool,
     /// Start a step's Newton solve with what the previous step left (default true), when the
     /// guess is the previous solution (predictor `previous`, state unchanged since, bit for
     /// bit) and `dt` is the same: the step begins with a gradient-only evaluation and
@@ -90,6 +93,7 @@ impl Default for StepSettings {
             max_dt_halvings: 0,
             predictor: Predictor::Previous,
             parallel_assembly: false,
+            parallel_factorization: false,
             reuse_hessian: true,
             newton: NewtonSettings::default(),
         }
@@ -126,13 +130,21 @@ pub struct StaticSettings {
     pub load_steps: usize,
     /// Compute the per-stencil derivatives on all cores (default false; bit-identical results).
     pub parallel_assembly: bool,
+    /// Factorize on two threads where possible (default false; results unchanged, see
+    /// [`StepSettings::parallel_factorization`]).
+    pub parallel_factorization: bool,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
 
 impl Default for StaticSettings {
     fn default() -> Self {
-        Self { load_steps: 1, parallel_assembly: false, newton: NewtonSettings::default() }
+        Self {
+            load_steps: 1,
+            parallel_assembly: false,
+            parallel_factorization: false,
+            newton: NewtonSettings::default(),
+        }
     }
 }
 

@@ -46,10 +46,12 @@ impl StaticSolver {
         settings.validate()?;
         let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
         asm.set_parallel(settings.parallel_assembly);
+        let mut newton = Newton::new(settings.newton);
+        newton.set_parallel_factorization(settings.parallel_factorization);
         let n = model.n_dofs();
         Ok(Self {
             settings,
-            newton: Newton::new(settings.newton),
+            newton,
             n_terms: model.terms().len(),
             q: vec![0.0; n],
             grad: vec![0.0; n],
