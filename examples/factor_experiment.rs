@@ -4,7 +4,7 @@
 //! DOFs, AMD on the 3x3 node-block graph expanded to the DOFs, the mesh's own numbering)
 //! and the supernode relaxation. Prints the time per numeric factorization + solve and the
 //! factor's stored entries. Also times one assembly (energy, gradient, Hessian) serial and
-//! parallel (rayon, bit-identical) for both backends.
+//! parallel (bit-identical, `Assembler::set_parallel`) for both backends.
 //!
 //! Run: `cargo run --release --example factor_experiment`
 

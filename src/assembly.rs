@@ -4,10 +4,66 @@
 //! The sparsity pattern (lower triangle, compressed sparse columns over the free DOFs) and
 //! one scatter map per term are computed once in [`Assembler::new`]; [`Assembler::assemble`]
 //! only zeroes and refills values, with no allocation.
+//!
+//! # Parallel assembly
+//!
+//! With [`Assembler::set_parallel`], each term's stencil list is cut into `T` contiguous ranges
+//! of equal length (to within one stencil), `T` = [`Assembler::threads`] (default: one per
+//! core). Range `j` of every term, taken together and in term order, is one unit of work run
+//! by one thread. The calling thread and `cores - 1` helper threads (a dedicated rayon pool
+//! shared by all assemblers) do the work in one fork and one join per assembly, in two stages
+//! separated by a spinning barrier:
+//!
+//! 1. *Ranges*: the calling thread runs range 0, the helpers the others; whoever is done first
+//!    runs any range nobody has started (so that a busy machine costs at most about the serial
+//!    time). Each stencil's contributions are added in place or deferred (below).
+//! 2. *Deferred adds*: once every range is done, the deferred contributions are added, cut into
+//!    `T` tasks by intervals of Hessian slots (gradient DOFs) with equal entry counts, claimed
+//!    the same way.
+//!
+//! The result (energy, gradient, Hessian) is bit-identical to the serial assembly for every `T`:
+//!
+//! - The serial assembly adds term by term, stencil by stencil, into the same arrays. Call
+//!   (term `t`, range `j`) a *piece*; ordered by `(t, j)` lexicographically, the pieces list
+//!   the stencils in exactly that serial order, so each Hessian slot and gradient DOF receives
+//!   its contributions in a fixed serial sequence of pieces.
+//! - A piece adds a contribution to a slot *in place* iff every earlier contribution to that
+//!   slot comes from the same range. The in-place contributions to a slot are then a prefix of
+//!   its serial sequence, made by one range, whose pieces and stencils run in serial order;
+//!   no other range writes the slot during the range stage (the in-place write sets of the
+//!   ranges are disjoint: this is what makes the shared-array writes sound).
+//! - Every other contribution goes, in order, into the piece's preallocated *deferred* buffer.
+//!   The deferred stage adds, for each slot, its deferred contributions piece by piece in
+//!   `(t, j)` order, entry by entry: the rest of the slot's serial sequence, in serial order.
+//!   Different slots are independent, so the slot intervals can go to different threads.
+//! - Energy: range 0 sums its stencils' energies left to right from 0, as the serial loop does;
+//!   the other ranges store per-stencil energies, added to that partial sum in order after the
+//!   join (per term; then the terms' totals in term order, as serially).
+//! - Non-finite derivatives: a range stops at its first non-finite stencil; scanning the pieces
+//!   in `(t, j)` order after the join finds the serial path's error (term and smallest stencil
+//!   index): a piece a range skipped after its failure comes after that failure in this order.
+//!
+//! Which entries of each piece are in place, and the deferred tasks, are precomputed once, at
+//! the first parallel assembly (again only if the thread count or the term list changes),
+//! together with all buffers; a parallel assembly allocates nothing but rayon's boxes for the
+//! at most `2 (T - 1)` jobs it spawns (its range jobs and the keep-awake jobs below). The in-place
+//! share depends on the stencil order: for meshes numbered row by row most entries are in
+//! place (97 % with 2 ranges on the test plate); for a mesher's shuffled triangle list (the
+//! peer scene's mesh) about half are deferred.
+//!
+//! Waking a sleeping thread costs tens to hundreds of microseconds, comparable to the whole
+//! assembly, so the threads spin instead of sleeping: the calling thread while it waits for
+//! the helpers, and the helpers for up to 2 ms after each parallel assembly, waiting for the
+//! next one (that keeps them awake through a Newton loop, whose iterations take about 1 ms on
+//! the peer scene; they burn their cores meanwhile). `T = 1` is the serial path.
 
 use crate::energy::ElasticTerm;
 use crate::energy::ScatterMap;
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use std::marker::PhantomData;
+use std::ops::Range;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Mutex, PoisonError, RwLock, TryLockError};
 
 /// A stencil produced non-finite derivatives.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
@@ -23,6 +79,9 @@ pub struct NonFiniteError {
     pub nodes: Vec<usize>,
 }
 
+/// The most stencil ranges per term a parallel assembly uses ([`Assembler::set_threads`]).
+pub const MAX_THREADS: usize = 256;
+
 /// Sentinel of [`Assembler::free_index`] for a fixed DOF.
 pub const FIXED: usize = usize::MAX;
 
@@ -35,7 +94,8 @@ pub struct Assembler {
     diagonal: Vec<usize>,
     hessian: SparseColMat<usize, f64>,
     parallel: bool,
-    scratch: Vec<f64>,
+    threads: usize,
+    plan: Option<ParallelPlan>,
 }
 
 impl Assembler {
@@ -108,17 +168,30 @@ impl Assembler {
         let nnz = row_idx.len();
         let symbolic = SymbolicSparseColMat::new_checked(nf, nf, col_ptr, None, row_idx);
         let hessian = SparseColMat::new(symbolic, vec![0.0; nnz]);
-        Self { n_dofs, free_index, free_dofs, scatter, diagonal, hessian, parallel: false, scratch: Vec::new() }
+        Self { n_dofs, free_index, free_dofs, scatter, diagonal, hessian, parallel: false, threads: 0, plan: None }
     }
 
-    /// Compute per-stencil derivatives on rayon's thread pool (bit-identical results; see
-    /// [`ElasticTerm::add_derivatives_parallel`]). Off by default.
+    /// Assemble on several threads (the calling thread and the helper threads), with results
+    /// bit-identical to the serial assembly (see the module docs). Off by default. The split
+    /// is precomputed at the first parallel [`Assembler::assemble`].
     pub fn set_parallel(&mut self, parallel: bool) {
         self.parallel = parallel;
     }
     /// Whether assembly runs in parallel.
     pub fn parallel(&self) -> bool {
         self.parallel
+    }
+    /// Number of stencil ranges per term of the parallel assembly, each run by one thread: the
+    /// calling thread and the helper threads (one fewer than the machine's cores, shared by all
+    /// assemblers). 0 (the default) means one per core; 1 is the serial path; at most
+    /// [`MAX_THREADS`] are used. More ranges than threads is allowed (some thread then runs
+    /// several; the result is the same).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads;
+    }
+    /// The number of ranges per term the parallel assembly uses ([`Assembler::set_threads`]).
+    pub fn threads(&self) -> usize {
+        if self.threads == 0 { helpers::cores().min(MAX_THREADS) } else { self.threads.min(MAX_THREADS) }
     }
 
     /// Number of DOFs (3 per node).
@@ -180,18 +253,546 @@ impl Assembler {
     ) -> Result<f64, NonFiniteError> {
         assert_eq!(terms.len(), self.scatter.len(), "assembler built for another term list");
         grad.fill(0.0);
+        self.hessian.val_mut().fill(0.0);
+        if self.parallel && self.threads() > 1 {
+            self.assemble_parallel(terms, q, grad)
+        } else {
+            self.assemble_serial(terms, q, grad)
+        }
+    }
+
+    /// [`Assembler::assemble`] on the calling thread; the Hessian values and `grad` are
+    /// already zeroed.
+    fn assemble_serial(
+        &mut self,
+        terms: &[Box<dyn ElasticTerm>],
+        q: &[f64],
+        grad: &mut [f64],
+    ) -> Result<f64, NonFiniteError> {
         let values = self.hessian.val_mut();
-        values.fill(0.0);
         let mut e = 0.0;
         for (term, map) in terms.iter().zip(&self.scatter) {
-            let result = if self.parallel {
-                term.add_derivatives_parallel(q, grad, values, map, &mut self.scratch)
-            } else {
-                term.add_derivatives(q, grad, values, map)
-            };
-            e += result.map_err(|k| non_finite(term.as_ref(), k))?;
+            e += term.add_derivatives(q, grad, values, map).map_err(|k| non_finite(term.as_ref(), k))?;
         }
         Ok(e)
+    }
+
+    /// [`Assembler::assemble`] on [`Assembler::threads`] threads (module docs); the Hessian
+    /// values and `grad` are already zeroed.
+    fn assemble_parallel(
+        &mut self,
+        terms: &[Box<dyn ElasticTerm>],
+        q: &[f64],
+        grad: &mut [f64],
+    ) -> Result<f64, NonFiniteError> {
+        let threads = self.threads();
+        let Some(helpers) = helpers::pool() else { return self.assemble_serial(terms, q, grad) };
+        let nnz = self.hessian.val().len();
+        let plan = match &mut self.plan {
+            Some(plan) if plan.fits(terms, threads) => plan,
+            plan => plan.insert(ParallelPlan::new(terms, &self.scatter, threads, nnz, self.n_dofs)),
+        };
+        plan.reset();
+        {
+            let (values, grad) = (SharedArray::new(self.hessian.val_mut()), SharedArray::new(&mut *grad));
+            let plan = &*plan;
+            helpers.in_place_scope(|scope| {
+                for j in 1..threads {
+                    scope.spawn(move |_| plan.work(j, terms, q, values, grad));
+                }
+                // End the keep-awake jobs now that ours are queued: the helpers go straight
+                // from spinning to our jobs.
+                helpers::wake();
+                plan.work(0, terms, q, values, grad);
+                // Spin until the spawned jobs are done too, so that the scope's own wait (which
+                // sleeps, and waking up takes tens of microseconds) finds them finished; end
+                // any keep-awake job another assembler left queued ahead of our jobs.
+                spin_until_zero(&plan.applies_left);
+                helpers::wake();
+            });
+            helpers::keep_awake(threads - 1);
+        }
+        let mut e = 0.0;
+        for (t, term) in terms.iter().enumerate() {
+            let mut total = 0.0;
+            for (j, range) in plan.ranges.iter_mut().enumerate() {
+                let piece = &range.get_mut().unwrap_or_else(PoisonError::into_inner).pieces[t];
+                piece.result.map_err(|k| non_finite(term.as_ref(), k))?;
+                if j == 0 {
+                    total = piece.energy;
+                } else {
+                    for &x in &piece.energies {
+                        total += x;
+                    }
+                }
+            }
+            e += total;
+        }
+        Ok(e)
+    }
+}
+
+/// The precomputed split of a parallel assembly (module docs).
+struct ParallelPlan {
+    /// Stencils per term when the plan was built.
+    stencils: Vec<usize>,
+    /// Range `j` of every term. Whichever thread write-locks a range first runs it (the lock
+    /// is never contended otherwise); the deferred stage then reads every range's buffers.
+    ranges: Vec<RwLock<RangeWork>>,
+    /// The deferred stage, cut into one task per thread by slot intervals.
+    applies: Vec<Mutex<ApplyWork>>,
+    /// Ranges not finished yet in the current assembly.
+    ranges_left: AtomicUsize,
+    /// Deferred-stage tasks not finished yet in the current assembly.
+    applies_left: AtomicUsize,
+}
+
+/// Range `j` of every term: the pieces `(t, j)` for all terms `t`, run in term order by one
+/// thread.
+struct RangeWork {
+    /// Whether range 0 (which sums its energies itself).
+    first: bool,
+    /// Whether it has run (or is running) in the current assembly.
+    done: bool,
+    /// The piece of each term.
+    pieces: Vec<Piece>,
+}
+
+/// One contiguous stencil range of one term: its scatter entries split into in-place and
+/// deferred ones, and its preallocated buffers. The four maps are indexed by the stencil's
+/// position in the range; in the gradient maps `local` is the local DOF and `slot` the
+/// global DOF.
+struct Piece {
+    stencils: Range<usize>,
+    /// Hessian entries added in place (`slot`: index into the Hessian values).
+    hess_direct: ScatterMap,
+    /// Hessian entries stored into `hess_buffer[e]` (`e` the entry's position in this map),
+    /// to be added to the Hessian value `slot[e]` in the deferred stage.
+    hess_deferred: ScatterMap,
+    /// Gradient entries added in place.
+    grad_direct: ScatterMap,
+    /// Gradient entries stored into `grad_buffer`, added in the deferred stage.
+    grad_deferred: ScatterMap,
+    /// Deferred Hessian contributions (N/m).
+    hess_buffer: Vec<f64>,
+    /// Deferred gradient contributions (N).
+    grad_buffer: Vec<f64>,
+    /// Range 0: unused. Other ranges: the energy (J) of each stencil.
+    energies: Vec<f64>,
+    /// Range 0: the energies (J) summed left to right from 0. Other ranges: unused.
+    energy: f64,
+    /// `Err(k)`: stencil `k` was not finite (the range stopped there). Pieces after a failed
+    /// one in the same range keep a stale value, never read (module docs).
+    result: Result<(), usize>,
+}
+
+/// One task of the deferred stage: the deferred entries, Hessian and gradient, whose targets
+/// lie in one interval of slots (DOFs), in piece order.
+struct ApplyWork {
+    /// Whether it has run (or is running) in the current assembly.
+    done: bool,
+    /// Its Hessian entries (targets: Hessian value slots).
+    hess: Deferred,
+    /// Its gradient entries (targets: DOFs).
+    grad: Deferred,
+}
+
+/// Deferred entries of all pieces, in `(t, j)` piece order and entry order within a piece:
+/// piece `p = t * ranges + j` owns `pieces[p]..pieces[p + 1]`; entry `e` adds element
+/// `source[e]` of that piece's buffer to element `target[e]` of the global array.
+#[derive(Default)]
+struct Deferred {
+    pieces: Vec<u32>,
+    source: Vec<u32>,
+    target: Vec<u32>,
+}
+
+/// Owner state of a slot while a plan is built: no piece has touched it yet.
+const UNTOUCHED: u32 = u32::MAX;
+/// Owner state: pieces of two different ranges have touched it; all later contributions are
+/// deferred.
+const SHARED: u32 = u32::MAX - 1;
+
+impl ParallelPlan {
+    /// Cut each of `terms` (with their scatter maps into `nnz` Hessian values over `n_dofs`
+    /// DOFs) into `threads` ranges of equal length (to within one stencil), split their
+    /// entries (module docs) and cut the deferred stage into `threads` tasks.
+    fn new(terms: &[Box<dyn ElasticTerm>], scatter: &[ScatterMap], threads: usize, nnz: usize, n_dofs: usize) -> Self {
+        assert!(n_dofs <= u32::MAX as usize, "parallel assembly: too many DOFs");
+        let mut slot_owner = vec![UNTOUCHED; nnz];
+        let mut dof_owner = vec![UNTOUCHED; n_dofs];
+        let mut ranges: Vec<RangeWork> = (0..threads)
+            .map(|j| RangeWork { first: j == 0, done: false, pieces: Vec::with_capacity(terms.len()) })
+            .collect();
+        for (term, map) in terms.iter().zip(scatter) {
+            let (len, n) = (term.len(), 3 * term.nodes_per_stencil());
+            for (j, range) in ranges.iter_mut().enumerate() {
+                let stencils = j * len / threads..(j + 1) * len / threads;
+                let mut maps = [(); 4].map(|_| ScatterMap { offsets: vec![0], ..Default::default() });
+                for k in stencils.clone() {
+                    let [hess_direct, hess_deferred, grad_direct, grad_deferred] = &mut maps;
+                    let (local, slots) = map.stencil(k);
+                    for (&l, &slot) in local.iter().zip(slots) {
+                        split(&mut slot_owner[slot as usize], j as u32, l, slot, hess_direct, hess_deferred);
+                    }
+                    let nodes = term.stencil_nodes(k);
+                    for a in 0..n {
+                        let dof = 3 * nodes[a / 3] + a % 3;
+                        split(&mut dof_owner[dof], j as u32, a as u16, dof as u32, grad_direct, grad_deferred);
+                    }
+                    for m in &mut maps {
+                        m.offsets.push(m.slot.len() as u32);
+                    }
+                }
+                let [hess_direct, hess_deferred, grad_direct, grad_deferred] = maps;
+                range.pieces.push(Piece {
+                    hess_buffer: vec![0.0; hess_deferred.slot.len()],
+                    grad_buffer: vec![0.0; grad_deferred.slot.len()],
+                    energies: vec![0.0; if j == 0 { 0 } else { stencils.len() }],
+                    energy: 0.0,
+                    result: Ok(()),
+                    stencils,
+                    hess_direct,
+                    hess_deferred,
+                    grad_direct,
+                    grad_deferred,
+                });
+            }
+        }
+        // Pieces in (t, j) order, for the deferred stage.
+        let order: Vec<&Piece> = (0..terms.len()).flat_map(|t| ranges.iter().map(move |r| &r.pieces[t])).collect();
+        let hess = deferred_tasks(order.iter().map(|p| &p.hess_deferred.slot[..]), nnz, threads);
+        let grad = deferred_tasks(order.iter().map(|p| &p.grad_deferred.slot[..]), n_dofs, threads);
+        let applies =
+            hess.into_iter().zip(grad).map(|(hess, grad)| Mutex::new(ApplyWork { done: false, hess, grad })).collect();
+        Self {
+            stencils: terms.iter().map(|t| t.len()).collect(),
+            ranges: ranges.into_iter().map(RwLock::new).collect(),
+            applies,
+            ranges_left: AtomicUsize::new(0),
+            applies_left: AtomicUsize::new(0),
+        }
+    }
+
+    /// Whether the plan was built for this term list (by stencil counts) and thread count.
+    fn fits(&self, terms: &[Box<dyn ElasticTerm>], threads: usize) -> bool {
+        self.ranges.len() == threads
+            && self.stencils.len() == terms.len()
+            && self.stencils.iter().zip(terms).all(|(&n, t)| n == t.len())
+    }
+
+    /// Mark every range and task as not run, before an assembly (also after a panic in an
+    /// earlier one: the locks are then poisoned; a range's data is rewritten when it runs).
+    fn reset(&mut self) {
+        for range in &mut self.ranges {
+            range.clear_poison();
+            range.get_mut().unwrap_or_else(PoisonError::into_inner).done = false;
+        }
+        for task in &mut self.applies {
+            task.clear_poison();
+            task.get_mut().unwrap_or_else(PoisonError::into_inner).done = false;
+        }
+        *self.ranges_left.get_mut() = self.ranges.len();
+        *self.applies_left.get_mut() = self.applies.len();
+    }
+
+    /// What thread `j` of an assembly does: range `j`, then any range no thread has started
+    /// yet; once every range is done, deferred task `j`, then any task no thread has started.
+    /// Whoever runs what, each range and each task runs exactly once, by one thread; the
+    /// calling thread (`j = 0`) never waits for a job that has not started, so the assembly
+    /// finishes even if the pool never gets to its jobs.
+    fn work(
+        &self,
+        j: usize,
+        terms: &[Box<dyn ElasticTerm>],
+        q: &[f64],
+        values: SharedArray<'_>,
+        grad: SharedArray<'_>,
+    ) {
+        let n = self.ranges.len();
+        for i in (0..n).map(|i| (j + i) % n) {
+            run_range(&self.ranges[i], &self.ranges_left, terms, q, values, grad);
+        }
+        spin_until_zero(&self.ranges_left);
+        for i in (0..n).map(|i| (j + i) % n) {
+            self.run_apply(i, values, grad);
+        }
+    }
+
+    /// Run deferred task `a` unless another thread has already run or is running it. Every
+    /// range must be done.
+    fn run_apply(&self, a: usize, values: SharedArray<'_>, grad: SharedArray<'_>) {
+        let mut task = match self.applies[a].try_lock() {
+            Ok(task) => task,
+            Err(TryLockError::Poisoned(task)) => task.into_inner(),
+            Err(TryLockError::WouldBlock) => return,
+        };
+        if std::mem::replace(&mut task.done, true) {
+            return;
+        }
+        let _done = Finished(&self.applies_left);
+        let n = self.ranges.len();
+        for (p, (hess, grad_entries)) in task.hess.pieces.windows(2).zip(task.grad.pieces.windows(2)).enumerate() {
+            let range = self.ranges[p % n].read().unwrap_or_else(PoisonError::into_inner);
+            let piece = &range.pieces[p / n];
+            for e in hess[0] as usize..hess[1] as usize {
+                // SAFETY: task `a` adds only to the Hessian values in its own slot interval,
+                // which no other task covers (`deferred_tasks`); only the thread running task
+                // `a` runs this (its mutex), and every range (the only other writers) is done.
+                unsafe { values.add(task.hess.target[e] as usize, piece.hess_buffer[task.hess.source[e] as usize]) };
+            }
+            for e in grad_entries[0] as usize..grad_entries[1] as usize {
+                // SAFETY: as above, for the DOF interval of task `a`.
+                unsafe { grad.add(task.grad.target[e] as usize, piece.grad_buffer[task.grad.source[e] as usize]) };
+            }
+        }
+    }
+}
+
+/// Counts a claimed range or task as finished when dropped, also when its thread panics
+/// (the other threads then get past their barrier, and the scope re-raises the panic).
+struct Finished<'a>(&'a AtomicUsize);
+
+impl Drop for Finished<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::Release);
+    }
+}
+
+/// Cut the deferred entries of `pieces` (each a list of targets, in piece order), into
+/// `tasks` tasks by contiguous intervals of the `len` targets, balanced by entry count.
+fn deferred_tasks<'a>(pieces: impl Iterator<Item = &'a [u32]> + Clone, len: usize, tasks: usize) -> Vec<Deferred> {
+    let mut count = vec![0usize; len];
+    let mut total = 0;
+    for targets in pieces.clone() {
+        for &t in targets {
+            count[t as usize] += 1;
+            total += 1;
+        }
+    }
+    // task_of[target]: the task whose interval holds `target`.
+    let mut task_of = vec![0u32; len];
+    let mut seen = 0;
+    for (target, &c) in count.iter().enumerate() {
+        task_of[target] = ((seen * tasks) / total.max(1)).min(tasks.saturating_sub(1)) as u32;
+        seen += c;
+    }
+    let mut out: Vec<Deferred> = (0..tasks).map(|_| Deferred { pieces: vec![0], ..Default::default() }).collect();
+    for targets in pieces {
+        for (source, &t) in targets.iter().enumerate() {
+            let task = &mut out[task_of[t as usize] as usize];
+            task.source.push(source as u32);
+            task.target.push(t);
+        }
+        for task in &mut out {
+            task.pieces.push(task.source.len() as u32);
+        }
+    }
+    out
+}
+
+/// Spin (yielding the core now and then) until `counter` is zero.
+fn spin_until_zero(counter: &AtomicUsize) {
+    let mut spins = 0u32;
+    while counter.load(Ordering::Acquire) != 0 {
+        spins = spins.wrapping_add(1);
+        if spins.is_multiple_of(256) {
+            std::thread::yield_now();
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// Route one contribution of range `range` to slot (or DOF) `slot`, whose owner state is
+/// `owner`: in place if no other range has touched the slot before, deferred otherwise.
+fn split(owner: &mut u32, range: u32, local: u16, slot: u32, direct: &mut ScatterMap, deferred: &mut ScatterMap) {
+    let map = if *owner == UNTOUCHED || *owner == range {
+        *owner = range;
+        direct
+    } else {
+        *owner = SHARED;
+        deferred
+    };
+    map.local.push(local);
+    map.slot.push(slot);
+}
+
+/// Run `range` (its piece of every term, in term order) unless another thread has already
+/// run or is running it, then count it in `left` as finished. A piece stops at its first
+/// non-finite stencil, and the range then stops too.
+fn run_range(
+    range: &RwLock<RangeWork>,
+    left: &AtomicUsize,
+    terms: &[Box<dyn ElasticTerm>],
+    q: &[f64],
+    values: SharedArray<'_>,
+    grad: SharedArray<'_>,
+) {
+    let mut work = match range.try_write() {
+        Ok(work) => work,
+        Err(TryLockError::Poisoned(work)) => work.into_inner(),
+        Err(TryLockError::WouldBlock) => return,
+    };
+    if std::mem::replace(&mut work.done, true) {
+        return;
+    }
+    let done = Finished(left);
+    let first = work.first;
+    for (term, piece) in terms.iter().zip(&mut work.pieces) {
+        let start = piece.stencils.start;
+        let mut energy = 0.0;
+        let Piece {
+            hess_direct, hess_deferred, grad_direct, grad_deferred, hess_buffer, grad_buffer, energies, ..
+        } = piece;
+        let result = term.visit_derivatives(q, piece.stencils.clone(), &mut |k, e, g, h| {
+            let i = k - start;
+            if first {
+                energy += e;
+            } else {
+                energies[i] = e;
+            }
+            grad.add_in_place(grad_direct, i, g);
+            defer(grad_deferred, i, g, grad_buffer);
+            values.add_in_place(hess_direct, i, h);
+            defer(hess_deferred, i, h, hess_buffer);
+        });
+        piece.energy = energy;
+        piece.result = result;
+        if result.is_err() {
+            break;
+        }
+    }
+    // Unlock before counting the range as finished, so that the deferred stage's readers
+    // do not find it still locked.
+    drop(work);
+    drop(done);
+}
+
+/// Store the deferred entries of stencil `i` of `map` from `local` into `buffer`.
+#[inline(always)]
+fn defer(map: &ScatterMap, i: usize, local: &[f64], buffer: &mut [f64]) {
+    let (entries, _) = map.stencil(i);
+    let start = map.offsets[i] as usize;
+    for (b, &l) in buffer[start..start + entries.len()].iter_mut().zip(entries) {
+        *b = local[l as usize];
+    }
+}
+
+/// A mutably borrowed array (Hessian values or gradient) into which the threads of a parallel
+/// assembly add concurrently, each at its own indices, through [`SharedArray::add`].
+#[derive(Clone, Copy)]
+struct SharedArray<'a> {
+    ptr: *mut f64,
+    len: usize,
+    _borrow: PhantomData<&'a mut [f64]>,
+}
+
+// SAFETY: the pointer is only written through `add`, whose contract covers concurrent use
+// from several threads.
+unsafe impl Send for SharedArray<'_> {}
+unsafe impl Sync for SharedArray<'_> {}
+
+impl<'a> SharedArray<'a> {
+    fn new(values: &'a mut [f64]) -> Self {
+        Self { ptr: values.as_mut_ptr(), len: values.len(), _borrow: PhantomData }
+    }
+
+    /// Add `v` to element `index` (checked to be in bounds).
+    ///
+    /// # Safety
+    ///
+    /// No other thread may access element `index` while this runs. In a parallel assembly
+    /// the array is accessed only through this function, and the index sets of the threads
+    /// are disjoint by construction of the plan: during the range stage, a slot is in the
+    /// in-place map of at most one range (`split`: it enters a range's in-place map only while
+    /// every earlier contribution to it comes from that range, and once a second range touches
+    /// it, it is deferred for all), and each range runs on one thread (its lock); during the
+    /// deferred stage, which starts when every range is done, each task covers its own slot
+    /// interval (`deferred_tasks`) and runs on one thread (its lock).
+    #[inline(always)]
+    unsafe fn add(self, index: usize, v: f64) {
+        assert!(index < self.len, "parallel assembly: index out of range");
+        // SAFETY: `index` is in bounds of the array, which this `SharedArray` borrows
+        // exclusively for `'a`; no other thread accesses the element (the caller's contract).
+        unsafe { *self.ptr.add(index) += v };
+    }
+
+    /// Add `local[l]` to element `slot` for every entry `(l, slot)` of stencil `i` of `direct`,
+    /// the in-place map of a [`Piece`] of the range the calling thread runs.
+    #[inline(always)]
+    fn add_in_place(self, direct: &ScatterMap, i: usize, local: &[f64]) {
+        let (entries, slots) = direct.stencil(i);
+        for (&l, &slot) in entries.iter().zip(slots) {
+            // SAFETY: in-place slots of a range are touched by no other range, and the range
+            // runs on this thread only (see `add`).
+            unsafe { self.add(slot as usize, local[l as usize]) };
+        }
+    }
+}
+
+/// The helper threads of the parallel assembly: a dedicated rayon pool (so that its
+/// keep-awake jobs never hold up other rayon work), kept spinning between assemblies.
+mod helpers {
+    use std::sync::OnceLock;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::time::{Duration, Instant};
+
+    /// How long the helpers stay awake (spinning) after a parallel assembly, waiting for the
+    /// next. Waking a sleeping thread took 50 to 400 us on the 2-core VM this was measured on
+    /// (an analytic assembly of the peer scene is 0.4 ms); one Newton iteration there is about
+    /// 1 ms, so 2 ms keeps them awake through a simulation and lets them sleep soon after.
+    pub(super) const KEEP_AWAKE: Duration = Duration::from_millis(2);
+
+    /// Counts parallel assemblies started, so that keep-awake jobs end when the next starts.
+    static GENERATION: AtomicU64 = AtomicU64::new(0);
+
+    /// The pool: one thread fewer than the machine has cores (the calling thread is the other
+    /// one), at least one; `None` if it cannot be built.
+    pub(super) fn pool() -> Option<&'static rayon::ThreadPool> {
+        static POOL: OnceLock<Option<rayon::ThreadPool>> = OnceLock::new();
+        POOL.get_or_init(|| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(cores().saturating_sub(1).max(1))
+                .thread_name(|i| format!("lamina-assembly-{i}"))
+                .build()
+                .ok()
+        })
+        .as_ref()
+    }
+
+    /// The machine's cores (1 if unknown).
+    pub(super) fn cores() -> usize {
+        static CORES: OnceLock<usize> = OnceLock::new();
+        *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    }
+
+    /// End the keep-awake jobs: a parallel assembly starts.
+    pub(super) fn wake() {
+        GENERATION.fetch_add(1, Ordering::SeqCst);
+    }
+
+    /// Keep up to `jobs` helpers spinning until the next parallel assembly or [`KEEP_AWAKE`].
+    pub(super) fn keep_awake(jobs: usize) {
+        let Some(pool) = pool() else { return };
+        let generation = GENERATION.load(Ordering::SeqCst);
+        for _ in 0..jobs.min(pool.current_num_threads()) {
+            pool.spawn(move || {
+                let start = Instant::now();
+                let mut spins = 0u32;
+                while GENERATION.load(Ordering::Relaxed) == generation {
+                    spins = spins.wrapping_add(1);
+                    if spins.is_multiple_of(256) {
+                        if start.elapsed() > KEEP_AWAKE {
+                            break;
+                        }
+                        std::thread::yield_now();
+                    } else {
+                        std::hint::spin_loop();
+                    }
+                }
+            });
+        }
     }
 }
 
@@ -202,39 +803,178 @@ fn non_finite(term: &dyn ElasticTerm, k: usize) -> NonFiniteError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::energy::{Backend, hinge, stretch};
+    use crate::energy::{Backend, EdgeTerm, hinge, stretch};
+    use crate::mesh::TriMesh;
     use crate::mesh::generate::{Diagonal, rectangle};
 
-    /// Parallel assembly must equal the serial one to the last bit (it computes the same
-    /// locals and scatters them in the same order), for every backend, on a plate with more
-    /// stencils than one parallel batch.
-    #[test]
-    fn parallel_assembly_is_bit_identical_to_serial() {
-        let mesh = rectangle(30, 25, 0.3, 0.25, Diagonal::UnionJack).unwrap();
-        let topo = crate::mesh::Topology::new(&mesh).unwrap();
+    /// A plate with its triangles in their generated (row by row) order, or shuffled, as in
+    /// meshes from a mesher: then every contiguous range of edges or hinges is spread over the
+    /// whole plate and the ranges share most Hessian slots and gradient DOFs.
+    fn plate(shuffled: bool) -> TriMesh {
+        let mut mesh = rectangle(30, 25, 0.3, 0.25, Diagonal::UnionJack).unwrap();
+        if shuffled {
+            let mut seed = 7u64;
+            for i in (1..mesh.triangles.len()).rev() {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                mesh.triangles.swap(i, (seed >> 33) as usize % (i + 1));
+            }
+        }
+        mesh
+    }
+
+    /// Out-of-plane perturbed positions, so that every hinge is bent.
+    fn perturbed(mesh: &TriMesh) -> Vec<f64> {
         let mut q = mesh.dofs();
         for (i, v) in q.iter_mut().enumerate() {
             *v += 1e-3 * ((i as f64) * 0.7).sin();
         }
-        let free: Vec<bool> = (0..mesh.n_dofs()).map(|d| d >= 6).collect();
-        for backend in [Backend::Ad, Backend::Analytic] {
-            let mut s = stretch::term(&mesh, &topo, 1e6, 1e-3).unwrap();
-            let mut b = hinge::term(&mesh, &topo, 1e6, 1e-3).unwrap();
-            s.set_backend(backend).unwrap();
-            b.set_backend(backend).unwrap();
-            let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(s), Box::new(b)];
-            assert!(terms[1].len() > 2 * crate::energy::PARALLEL_CHUNK, "{} hinges", terms[1].len());
-            let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
-            let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
-            parallel.set_parallel(true);
-            let (mut g1, mut g2) = (vec![0.0; q.len()], vec![0.0; q.len()]);
-            let e1 = serial.assemble(&terms, &q, &mut g1).unwrap();
-            let e2 = parallel.assemble(&terms, &q, &mut g2).unwrap();
-            assert_eq!(e1.to_bits(), e2.to_bits(), "{backend}: energy");
-            assert!(g1.iter().zip(&g2).all(|(a, b)| a.to_bits() == b.to_bits()), "{backend}: gradient");
-            let (h1, h2) = (serial.hessian().val(), parallel.hessian().val());
-            assert!(h1.iter().zip(h2).all(|(a, b)| a.to_bits() == b.to_bits()), "{backend}: Hessian");
-            assert!(e1 > 0.0 && h1.iter().any(|v| *v != 0.0));
+        q
+    }
+
+    /// Stretch then bend, both with `backend`.
+    fn terms(mesh: &TriMesh, backend: Backend) -> Vec<Box<dyn ElasticTerm>> {
+        let topo = crate::mesh::Topology::new(mesh).unwrap();
+        let mut s = stretch::term(mesh, &topo, 1e6, 1e-3).unwrap();
+        let mut b = hinge::term(mesh, &topo, 1e6, 1e-3).unwrap();
+        s.set_backend(backend).unwrap();
+        b.set_backend(backend).unwrap();
+        vec![Box::new(s), Box::new(b)]
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Fraction of the scatter entries (Hessian and gradient) the plan defers.
+    fn deferred_fraction(asm: &Assembler) -> f64 {
+        let (mut deferred, mut total) = (0, 0);
+        for range in &asm.plan.as_ref().unwrap().ranges {
+            for p in &range.read().unwrap().pieces {
+                deferred += p.hess_deferred.slot.len() + p.grad_deferred.slot.len();
+                total += p.hess_direct.slot.len() + p.hess_deferred.slot.len();
+                total += p.grad_direct.slot.len() + p.grad_deferred.slot.len();
+            }
+        }
+        deferred as f64 / total as f64
+    }
+
+    /// Parallel assembly must equal the serial one to the last bit (energy, gradient and
+    /// Hessian), for every backend, every thread count (more ranges than rayon threads too),
+    /// on a plate whose ranges share few slots and on one whose ranges share most of them,
+    /// repeatedly (buffers reused).
+    #[test]
+    fn parallel_assembly_is_bit_identical_to_serial() {
+        for shuffled in [false, true] {
+            let mesh = plate(shuffled);
+            let q = perturbed(&mesh);
+            let free: Vec<bool> = (0..mesh.n_dofs()).map(|d| d >= 6).collect();
+            for backend in [Backend::Ad, Backend::Analytic] {
+                let terms = terms(&mesh, backend);
+                let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
+                let mut g1 = vec![0.0; q.len()];
+                let e1 = serial.assemble(&terms, &q, &mut g1).unwrap();
+                let h1 = serial.hessian().val().to_vec();
+                assert!(e1 > 0.0 && h1.iter().any(|v| *v != 0.0));
+                for threads in [1, 2, 3, 4, 7] {
+                    let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
+                    parallel.set_parallel(true);
+                    parallel.set_threads(threads);
+                    assert_eq!(parallel.threads(), threads);
+                    for _ in 0..2 {
+                        let mut g2 = vec![f64::NAN; q.len()];
+                        let e2 = parallel.assemble(&terms, &q, &mut g2).unwrap();
+                        let what = format!("{backend}, {threads} threads, shuffled {shuffled}");
+                        assert_eq!(e1.to_bits(), e2.to_bits(), "{what}: energy");
+                        assert_eq!(bits(&g1), bits(&g2), "{what}: gradient");
+                        assert_eq!(bits(&h1), bits(parallel.hessian().val()), "{what}: Hessian");
+                    }
+                    if threads > 1 {
+                        let f = deferred_fraction(&parallel);
+                        assert!(if shuffled { f > 0.4 } else { f < 0.3 }, "{threads} threads: {f} deferred");
+                    }
+                }
+            }
+        }
+    }
+
+    /// A non-finite stencil gives the serial path's error (term and smallest stencil index)
+    /// for every thread count, whichever range it falls in; the next assembly is again exact.
+    #[test]
+    fn parallel_assembly_reports_the_first_non_finite_stencil() {
+        let mesh = plate(true);
+        let q = perturbed(&mesh);
+        let free = vec![true; mesh.n_dofs()];
+        let topo = crate::mesh::Topology::new(&mesh).unwrap();
+        let bend = hinge::term(&mesh, &topo, 1e6, 1e-3).unwrap();
+        let n_edges = topo.edges.len();
+        let last = topo.edges[n_edges - 1][0];
+        let early = topo.edges[n_edges / 5][1];
+        // A stretch term that avoids `last`, so that a NaN there fails only in the bending term.
+        let edges: Vec<[usize; 2]> = topo.edges.iter().copied().filter(|e| !e.contains(&last)).collect();
+        let rest = vec![stretch::StretchRest::course(0.01, 1e6, 1e-3); edges.len()];
+        let s = EdgeTerm::new(stretch::Stretch, &edges, rest, mesh.n_nodes()).unwrap();
+        let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(s), Box::new(bend)];
+        let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
+        let mut g = vec![0.0; q.len()];
+        for nan_nodes in [vec![last], vec![early], vec![last, early]] {
+            let mut bad = q.clone();
+            for &n in &nan_nodes {
+                bad[3 * n + 2] = f64::NAN;
+            }
+            let expected = serial.assemble(&terms, &bad, &mut g).unwrap_err();
+            assert_eq!(expected.term, if nan_nodes == [last] { "bend" } else { "stretch" });
+            for threads in [2, 3, 4, 7] {
+                let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
+                parallel.set_parallel(true);
+                parallel.set_threads(threads);
+                assert_eq!(parallel.assemble(&terms, &bad, &mut g).unwrap_err(), expected, "{threads} threads");
+                let e1 = serial.assemble(&terms, &q, &mut g).unwrap();
+                let g1 = g.clone();
+                let e2 = parallel.assemble(&terms, &q, &mut g).unwrap();
+                assert_eq!((e1.to_bits(), bits(&g1)), (e2.to_bits(), bits(&g)));
+                assert_eq!(bits(serial.hessian().val()), bits(parallel.hessian().val()));
+            }
+        }
+    }
+
+    /// A spring that panics at a chosen coordinate value (a bug in a user's energy).
+    struct Panicky;
+
+    impl crate::energy::Stencil<6> for Panicky {
+        type Rest = ();
+        fn name(&self) -> &'static str {
+            "panicky"
+        }
+        fn energy<T: crate::real::Real>(&self, x: &nalgebra::SVector<T, 6>, _: &()) -> T {
+            assert!(x.iter().all(|v| v.re() != 1234.5), "energy bug");
+            let d = x[3] - x[0];
+            d * d
+        }
+    }
+
+    /// A panic in a term on any thread reaches the caller (no hang), for every thread count,
+    /// and the assembler still works afterwards.
+    #[test]
+    fn parallel_assembly_propagates_panics() {
+        let mesh = plate(true);
+        let topo = crate::mesh::Topology::new(&mesh).unwrap();
+        let edges = &topo.edges;
+        let term = EdgeTerm::new(Panicky, edges, vec![(); edges.len()], mesh.n_nodes()).unwrap();
+        let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(term)];
+        let q = mesh.dofs();
+        let free = vec![true; mesh.n_dofs()];
+        for threads in [2, 3, 7] {
+            for at in [0, edges.len() / 2, edges.len() - 1] {
+                let mut bad = q.clone();
+                bad[3 * edges[at][0]] = 1234.5;
+                let mut asm = Assembler::new(&terms, mesh.n_dofs(), &free);
+                asm.set_parallel(true);
+                asm.set_threads(threads);
+                let mut g = vec![0.0; q.len()];
+                let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| asm.assemble(&terms, &bad, &mut g)));
+                assert!(r.is_err(), "{threads} threads, edge {at}: no panic");
+                assert!(asm.assemble(&terms, &q, &mut g).is_ok());
+            }
         }
     }
 }

@@ -20,7 +20,7 @@ pub mod stretch;
 pub mod tape;
 mod term;
 
-pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, PARALLEL_CHUNK, ScatterMap, StencilTerm, TriangleTerm};
+pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, ScatterMap, StencilTerm, StencilVisitor, TriangleTerm};
 
 use crate::real::Real;
 use nalgebra::{SMatrix, SVector};

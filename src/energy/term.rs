@@ -3,6 +3,7 @@
 use super::ad::SizedDual2;
 use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, derivs};
 use nalgebra::{Const, SVector};
+use std::ops::Range;
 
 /// Where each stencil's local Hessian entries go in the global (sparse) value array: only
 /// the stored entries, so that scattering has no per-entry branch.
@@ -53,6 +54,16 @@ fn all_finite(v: &[f64]) -> bool {
     acc.iter().sum::<f64>() == 0.0
 }
 
+/// True if the energy, gradient and Hessian of `d` are all finite.
+#[inline(always)]
+fn derivs_finite<const N: usize>(d: &Derivs<N>) -> bool {
+    d.value.is_finite() && all_finite(d.grad.as_slice()) && all_finite(d.hess.as_slice())
+}
+
+/// The callback of [`ElasticTerm::visit_derivatives`]: `(k, energy, grad, hess)` of stencil
+/// `k` (J, N, N/m; local DOF order, `hess` column-major).
+pub type StencilVisitor<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
+
 /// A term of the total energy, object-safe so the stepper never names a concrete energy.
 ///
 /// Index conventions: `q` is the global DOF vector (3 per node, DOF `3i + c` is coordinate
@@ -98,22 +109,19 @@ pub trait ElasticTerm: Send + Sync {
         hess_values: &mut [f64],
         scatter: &ScatterMap,
     ) -> Result<f64, usize>;
-    /// As [`ElasticTerm::add_derivatives`], with the per-stencil derivatives computed on
-    /// rayon's thread pool, [`PARALLEL_CHUNK`] stencils at a time, into `scratch` (grown once,
-    /// then reused), and scattered serially in stencil order: the result is bit-identical
-    /// to the serial one.
-    fn add_derivatives_parallel(
-        &self,
-        q: &[f64],
-        grad: &mut [f64],
-        hess_values: &mut [f64],
-        scatter: &ScatterMap,
-        scratch: &mut Vec<f64>,
-    ) -> Result<f64, usize>;
+    /// Compute the local derivatives of the stencils `stencils`, in ascending order, exactly
+    /// as [`ElasticTerm::add_derivatives`] does, and hand each to `visit(k, energy, grad,
+    /// hess)` instead of adding it in: `energy` in J, `grad` (N, length `n = 3 x
+    /// nodes_per_stencil`) and `hess` (N/m, `n x n` column-major, the layout the
+    /// [`ScatterMap`] local indices refer to) in local DOF order. Stops at the first stencil
+    /// whose energy or derivatives are not finite, without visiting it, and returns its index.
+    /// `stencils` must lie within `0..len()`.
+    ///
+    /// This is what the parallel assembly ([`crate::assembly::Assembler::set_parallel`]) calls,
+    /// one contiguous range per thread; the caller does the scattering.
+    fn visit_derivatives(&self, q: &[f64], stencils: Range<usize>, visit: &mut StencilVisitor<'_>)
+    -> Result<(), usize>;
 }
-
-/// Stencils per parallel batch in [`ElasticTerm::add_derivatives_parallel`].
-pub const PARALLEL_CHUNK: usize = 512;
 
 /// A [`Stencil`] with `N` coordinates (`R = N - 3`, see [`super::ad::derivs`]) applied to a
 /// list of node tuples with per-stencil rest data.
@@ -227,7 +235,7 @@ where
         hess_values: &mut [f64],
         scatter: &ScatterMap,
     ) -> Result<f64, usize> {
-        if !(d.value.is_finite() && all_finite(d.grad.as_slice()) && all_finite(d.hess.as_slice())) {
+        if !derivs_finite(d) {
             return Err(k);
         }
         self.scatter_gradient(k, &d.grad, grad);
@@ -328,39 +336,19 @@ where
         }
         Ok(total)
     }
-    fn add_derivatives_parallel(
+    fn visit_derivatives(
         &self,
         q: &[f64],
-        grad: &mut [f64],
-        hess_values: &mut [f64],
-        scatter: &ScatterMap,
-        scratch: &mut Vec<f64>,
-    ) -> Result<f64, usize> {
-        use rayon::prelude::*;
-        let stride = 1 + N + N * N;
-        if scratch.len() < PARALLEL_CHUNK * stride {
-            scratch.resize(PARALLEL_CHUNK * stride, 0.0);
-        }
-        let mut total = 0.0;
-        let mut start = 0;
-        while start < self.len() {
-            let count = PARALLEL_CHUNK.min(self.len() - start);
-            scratch[..count * stride].par_chunks_mut(stride).enumerate().for_each(|(i, buf)| {
-                let d = self.local(q, start + i);
-                buf[0] = d.value;
-                buf[1..1 + N].copy_from_slice(d.grad.as_slice());
-                buf[1 + N..].copy_from_slice(d.hess.as_slice());
-            });
-            for (i, buf) in scratch[..count * stride].chunks_exact(stride).enumerate() {
-                let d = Derivs {
-                    value: buf[0],
-                    grad: SVector::from_column_slice(&buf[1..1 + N]),
-                    hess: nalgebra::SMatrix::from_column_slice(&buf[1 + N..]),
-                };
-                total += self.scatter_local(start + i, &d, grad, hess_values, scatter)?;
+        stencils: Range<usize>,
+        visit: &mut StencilVisitor<'_>,
+    ) -> Result<(), usize> {
+        for k in stencils {
+            let d = self.local(q, k);
+            if !derivs_finite(&d) {
+                return Err(k);
             }
-            start += count;
+            visit(k, d.value, d.grad.as_slice(), d.hess.as_slice());
         }
-        Ok(total)
+        Ok(())
     }
 }

@@ -66,8 +66,9 @@ pub struct StepSettings {
     pub max_dt_halvings: u32,
     /// Initial guess of Newton (default `previous`, as in the seed).
     pub predictor: Predictor,
-    /// Compute the per-stencil derivatives on all cores (default false). Results are
-    /// bit-identical to the serial assembly ([`crate::assembly::Assembler::set_parallel`]).
+    /// Assemble on all cores (default false). Results are bit-identical to the serial
+    /// assembly ([`crate::assembly::Assembler::set_parallel`]); the helper threads spin
+    /// between assemblies.
     pub parallel_assembly: bool,
     /// Newton settings.
     pub newton: NewtonSettings,
@@ -114,7 +115,8 @@ pub struct StaticSettings {
     /// Number of load steps (>= 1, default 1): the loads are ramped `k / load_steps`,
     /// `k = 1..=load_steps`, each solved to convergence from the previous solution.
     pub load_steps: usize,
-    /// Compute the per-stencil derivatives on all cores (default false; bit-identical results).
+    /// Assemble on all cores (default false; bit-identical results, see
+    /// [`StepSettings::parallel_assembly`]).
     pub parallel_assembly: bool,
     /// Newton settings.
     pub newton: NewtonSettings,
