@@ -191,7 +191,7 @@ impl Assembler {
     }
     /// The number of ranges per term the parallel assembly uses ([`Assembler::set_threads`]).
     pub fn threads(&self) -> usize {
-        if self.threads == 0 { helpers::cores().min(MAX_THREADS) } else { self.threads.min(MAX_THREADS) }
+        if self.threads == 0 { crate::parallel::cores().min(MAX_THREADS) } else { self.threads.min(MAX_THREADS) }
     }
 
     /// Number of DOFs (3 per node).
@@ -286,7 +286,7 @@ impl Assembler {
         grad: &mut [f64],
     ) -> Result<f64, NonFiniteError> {
         let threads = self.threads();
-        let Some(helpers) = helpers::pool() else { return self.assemble_serial(terms, q, grad) };
+        let Some(helpers) = crate::parallel::pool() else { return self.assemble_serial(terms, q, grad) };
         let nnz = self.hessian.val().len();
         let plan = match &mut self.plan {
             Some(plan) if plan.fits(terms, threads) => plan,
@@ -302,15 +302,15 @@ impl Assembler {
                 }
                 // End the keep-awake jobs now that ours are queued: the helpers go straight
                 // from spinning to our jobs.
-                helpers::wake();
+                crate::parallel::wake();
                 plan.work(0, terms, q, values, grad);
                 // Spin until the spawned jobs are done too, so that the scope's own wait (which
                 // sleeps, and waking up takes tens of microseconds) finds them finished; end
                 // any keep-awake job another assembler left queued ahead of our jobs.
                 spin_until_zero(&plan.applies_left);
-                helpers::wake();
+                crate::parallel::wake();
             });
-            helpers::keep_awake(threads - 1);
+            crate::parallel::keep_awake(threads - 1);
         }
         let mut e = 0.0;
         for (t, term) in terms.iter().enumerate() {
@@ -731,71 +731,6 @@ impl<'a> SharedArray<'a> {
     }
 }
 
-/// The helper threads of the parallel assembly: a dedicated rayon pool (so that its
-/// keep-awake jobs never hold up other rayon work), kept spinning between assemblies.
-mod helpers {
-    use std::sync::OnceLock;
-    use std::sync::atomic::{AtomicU64, Ordering};
-    use std::time::{Duration, Instant};
-
-    /// How long the helpers stay awake (spinning) after a parallel assembly, waiting for the
-    /// next. Waking a sleeping thread took 50 to 400 us on the 2-core VM this was measured on
-    /// (an analytic assembly of the peer scene is 0.4 ms); one Newton iteration there is about
-    /// 1 ms, so 2 ms keeps them awake through a simulation and lets them sleep soon after.
-    pub(super) const KEEP_AWAKE: Duration = Duration::from_millis(2);
-
-    /// Counts parallel assemblies started, so that keep-awake jobs end when the next starts.
-    static GENERATION: AtomicU64 = AtomicU64::new(0);
-
-    /// The pool: one thread fewer than the machine has cores (the calling thread is the other
-    /// one), at least one; `None` if it cannot be built.
-    pub(super) fn pool() -> Option<&'static rayon::ThreadPool> {
-        static POOL: OnceLock<Option<rayon::ThreadPool>> = OnceLock::new();
-        POOL.get_or_init(|| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(cores().saturating_sub(1).max(1))
-                .thread_name(|i| format!("lamina-assembly-{i}"))
-                .build()
-                .ok()
-        })
-        .as_ref()
-    }
-
-    /// The machine's cores (1 if unknown).
-    pub(super) fn cores() -> usize {
-        static CORES: OnceLock<usize> = OnceLock::new();
-        *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-    }
-
-    /// End the keep-awake jobs: a parallel assembly starts.
-    pub(super) fn wake() {
-        GENERATION.fetch_add(1, Ordering::SeqCst);
-    }
-
-    /// Keep up to `jobs` helpers spinning until the next parallel assembly or [`KEEP_AWAKE`].
-    pub(super) fn keep_awake(jobs: usize) {
-        let Some(pool) = pool() else { return };
-        let generation = GENERATION.load(Ordering::SeqCst);
-        for _ in 0..jobs.min(pool.current_num_threads()) {
-            pool.spawn(move || {
-                let start = Instant::now();
-                let mut spins = 0u32;
-                while GENERATION.load(Ordering::Relaxed) == generation {
-                    spins = spins.wrapping_add(1);
-                    if spins.is_multiple_of(256) {
-                        if start.elapsed() > KEEP_AWAKE {
-                            break;
-                        }
-                        std::thread::yield_now();
-                    } else {
-                        std::hint::spin_loop();
-                    }
-                }
-            });
-        }
-    }
-}
-
 fn non_finite(term: &dyn ElasticTerm, k: usize) -> NonFiniteError {
     NonFiniteError { term: term.name().to_string(), stencil: k, nodes: term.stencil_nodes(k).to_vec() }
 }
@@ -807,17 +742,26 @@ mod tests {
     use crate::mesh::TriMesh;
     use crate::mesh::generate::{Diagonal, rectangle};
 
-    /// A plate with its triangles in their generated (row by row) order, or shuffled, as in
-    /// meshes from a mesher: then every contiguous range of edges or hinges is spread over the
-    /// whole plate and the ranges share most Hessian slots and gradient DOFs.
+    /// A plate with its nodes in their generated (row by row) order, or with shuffled node
+    /// labels, as in meshes from some meshers: then the (node-sorted) edges and hinges are
+    /// not ordered in space, every contiguous range of them is spread over the whole plate,
+    /// and the ranges share most Hessian slots and gradient DOFs.
     fn plate(shuffled: bool) -> TriMesh {
         let mut mesh = rectangle(30, 25, 0.3, 0.25, Diagonal::UnionJack).unwrap();
         if shuffled {
+            let n = mesh.n_nodes();
+            let mut label: Vec<usize> = (0..n).collect();
             let mut seed = 7u64;
-            for i in (1..mesh.triangles.len()).rev() {
+            for i in (1..n).rev() {
                 seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                mesh.triangles.swap(i, (seed >> 33) as usize % (i + 1));
+                label.swap(i, (seed >> 33) as usize % (i + 1));
             }
+            let mut positions = mesh.positions.clone();
+            for (old, &new) in label.iter().enumerate() {
+                positions[new] = mesh.positions[old];
+            }
+            let triangles = mesh.triangles.iter().map(|t| t.map(|v| label[v])).collect();
+            mesh = TriMesh::new(positions, triangles).unwrap();
         }
         mesh
     }

@@ -18,7 +18,11 @@ pub struct Hinge {
     pub edge: usize,
 }
 
-/// Edges and hinges of a mesh, in a deterministic order (first appearance in the triangle list).
+/// Edges and hinges of a mesh, in a deterministic order: edges sorted by their nodes `(a, b)`,
+/// hinges in the order of their edges. With a spatially coherent node numbering (the usual
+/// one), consecutive stencils are then neighbours in space whatever the order of the triangle
+/// list, which keeps the assembly's memory accesses local and lets the parallel assembly's
+/// contiguous stencil ranges share few Hessian entries.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Topology {
     /// Unique edges `[a, b]` with `a < b` (0-based nodes).
@@ -56,20 +60,10 @@ impl Topology {
     /// Edges and hinges of a validated, consistently oriented mesh.
     pub fn new(mesh: &TriMesh) -> Result<Self, MeshError> {
         let map = Self::edge_map(mesh)?;
-        let mut edges = Vec::with_capacity(map.len());
-        let mut edge_triangles = Vec::with_capacity(map.len());
-        let mut index: HashMap<(usize, usize), usize> = HashMap::with_capacity(map.len());
-        for tri in &mesh.triangles {
-            for i in 0..3 {
-                let (a, b) = (tri[i], tri[(i + 1) % 3]);
-                let key = (a.min(b), a.max(b));
-                if let std::collections::hash_map::Entry::Vacant(slot) = index.entry(key) {
-                    slot.insert(edges.len());
-                    edges.push([key.0, key.1]);
-                    edge_triangles.push(map[&key].clone());
-                }
-            }
-        }
+        let mut keys: Vec<(usize, usize)> = map.keys().copied().collect();
+        keys.sort_unstable();
+        let edges: Vec<[usize; 2]> = keys.iter().map(|&(a, b)| [a, b]).collect();
+        let edge_triangles: Vec<Vec<usize>> = keys.iter().map(|k| map[k].clone()).collect();
         let mut hinges = Vec::new();
         for (e, tris) in edge_triangles.iter().enumerate() {
             if tris.len() != 2 {
@@ -142,7 +136,7 @@ mod tests {
         ];
         let m = TriMesh::new(p, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
         let t = Topology::new(&m).unwrap();
-        assert_eq!(t.edges, vec![[0, 1], [1, 2], [0, 2], [0, 3], [1, 3]]);
+        assert_eq!(t.edges, vec![[0, 1], [0, 2], [0, 3], [1, 2], [1, 3]]);
         assert_eq!(t.hinges.len(), 1);
         assert_eq!(t.hinges[0].nodes, [0, 1, 2, 3]);
         assert_eq!(t.boundary_loops(4), 1);
