@@ -39,8 +39,13 @@ pub struct BandCholesky {
     s: usize,
     /// Columns of the left band: `s + bw` (split) or `n`.
     n1: usize,
-    /// For each stored entry of the input's value array, its index in `l`.
-    map: Vec<usize>,
+    /// For each stored entry of the input's value array: (its index there, its index in the
+    /// left band), for the entries of the left band, in input order.
+    map_left: Vec<(usize, usize)>,
+    /// The same for the right band (index in the right band).
+    map_right: Vec<(usize, usize)>,
+    /// Stored entries of the input.
+    nnz: usize,
     /// The left band's columns, then the right band's. Column-major band: column `j` holds
     /// rows `j ..= j + bw + PAD` at `l[j stride + (i - j)]`, `stride = bw + 1 + PAD`; rows
     /// past `j + bw` or the band's end are padding, always 0 (they let the blocked update run
@@ -181,12 +186,18 @@ impl BandCholesky {
         let n2 = n - s; // right band columns (0 if not split)
         let ld = stride(bw);
         let (ptr, rows) = (pattern.col_ptr(), pattern.row_idx());
-        let mut map = Vec::with_capacity(rows.len());
+        let (mut map_left, mut map_right) = (Vec::with_capacity(rows.len()), Vec::new());
+        let mut k = 0;
         for c in 0..n {
             for &r in &rows[ptr[c]..ptr[c + 1]] {
                 let (i, j) = (inv[r].max(inv[c]), inv[r].min(inv[c]));
                 // Second-part rows (i >= n1) go to the right band, local column n - 1 - i.
-                map.push(if i < n1 { j * ld + (i - j) } else { n1 * ld + (n - 1 - i) * ld + (i - j) });
+                if i < n1 {
+                    map_left.push((k, j * ld + (i - j)));
+                } else {
+                    map_right.push((k, (n - 1 - i) * ld + (i - j)));
+                }
+                k += 1;
             }
         }
         #[cfg(target_arch = "x86_64")]
@@ -199,7 +210,9 @@ impl BandCholesky {
             perm,
             s,
             n1,
-            map,
+            map_left,
+            map_right,
+            nnz: rows.len(),
             l: vec![0.0; (n1 + if split { n2 } else { 0 }) * ld],
             work_left: vec![0.0; n1],
             work_right: vec![0.0; if split { n2 } else { 0 }],
@@ -240,22 +253,33 @@ impl BandCholesky {
     /// pivot `k` (permuted order) is not positive, the matrix is not positive definite;
     /// the factor is then unusable until the next successful call.
     pub fn factorize(&mut self, values: &[f64]) -> Result<(), usize> {
-        assert_eq!(values.len(), self.map.len(), "matrix pattern differs from the analysed one");
-        self.l.fill(0.0);
-        for (&k, &v) in self.map.iter().zip(values) {
-            self.l[k] += v;
-        }
+        assert_eq!(values.len(), self.nnz, "matrix pattern differs from the analysed one");
         let (n, bw, s, n1, simd) = (self.n, self.bw, self.s, self.n1, self.simd);
+        // Each band is zeroed and filled by the thread that factorizes it.
+        let load = |band: &mut [f64], map: &[(usize, usize)]| {
+            band.fill(0.0);
+            for &(v, k) in map {
+                band[k] += values[v];
+            }
+        };
         if !self.is_split() {
+            load(&mut self.l, &self.map_left);
             return factor(simd, &mut self.l, n, bw, 0, n);
         }
         let ld = stride(bw);
         let n2 = n - s;
         let (left, right) = self.l.split_at_mut(n1 * ld);
+        let (map_left, map_right) = (&self.map_left, &self.map_right);
         let (a, b) = crate::parallel::join(
             self.parallel,
-            || factor(simd, left, n1, bw, 0, s),
-            || factor(simd, right, n2, bw, 0, n2 - bw),
+            || {
+                load(left, map_left);
+                factor(simd, left, n1, bw, 0, s)
+            },
+            || {
+                load(right, map_right);
+                factor(simd, right, n2, bw, 0, n2 - bw)
+            },
         );
         a?;
         b.map_err(|k| n - 1 - k)?;
