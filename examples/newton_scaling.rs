@@ -9,6 +9,7 @@
 //! slope of log(time per iteration) against log(free DOFs) (the growth exponent).
 //!
 //! `LAMINA_SIZES=10,50,100,200` (default) and `LAMINA_BACKENDS=analytic,ad` choose the runs.
+//! `LAMINA_PARALLEL=1` assembles (and factorizes a split band) on all cores.
 //! `LAMINA_VERBOSE=1` also prints the Hessian's stored entries. Peak memory of one size:
 //! `/usr/bin/time -v` around `LAMINA_SIZES=200`.
 //!
@@ -64,7 +65,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut log_dof, mut log_t) = (Vec::new(), Vec::new());
         for &n in &sizes {
             let model = plate(n, backend)?;
-            let mut stepper = ImplicitEuler::new(&model, StepSettings { dt: 1e-3, ..Default::default() })?;
+            let parallel = std::env::var("LAMINA_PARALLEL").as_deref() == Ok("1");
+            let settings = StepSettings {
+                dt: 1e-3,
+                parallel_assembly: parallel,
+                parallel_factorization: parallel,
+                ..Default::default()
+            };
+            let mut stepper = ImplicitEuler::new(&model, settings)?;
             let mut state = model.initial_state();
             stepper.step(&model, &mut state)?;
             let r = stepper.run(&model, &mut state, steps, |_, _| {})?;
