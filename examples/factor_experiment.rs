@@ -16,6 +16,20 @@ use faer::{Conj, Par, Side};
 use lamina::assembly::Assembler;
 use lamina::model::{MassSpec, Material, Model};
 use std::time::Instant;
+/// faer's supernodal symbolic Cholesky of `h` after AMD (lamina's `supernodal` factorization).
+fn supernodal_amd(h: &faer::sparse::SparseColMat<usize, f64>) -> SymbolicCholesky<usize> {
+    factorize_symbolic_cholesky(
+        h.symbolic(),
+        Side::Lower,
+        SymmetricOrdering::Amd,
+        CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+}
+
 /// Band vs supernodal on generated plates (`nx x ny` nodes, clamped along x = 0, flat, the
 /// inertia diagonal of dt = 0.01 s): time per factorization + solve (median) and storage.
 fn band_vs_supernodal() {
@@ -67,16 +81,7 @@ fn band_vs_supernodal() {
         let ts = time(&mut || {
             lin.solve(&h, &mut rhs, 0.0, 10.0, 0).unwrap();
         });
-        let sym = faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
-            h.symbolic(),
-            Side::Lower,
-            faer::sparse::linalg::cholesky::SymmetricOrdering::Amd,
-            CholeskySymbolicParams {
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            },
-        )
-        .unwrap();
+        let sym = supernodal_amd(&h);
         let fs = lamina::solve::linear::supernodal_flops(&sym);
         println!(
             "| {nx} x {ny} | {n} | {}, {}, {:.2}, {tb:.3} | {}, {:.2}, {ts:.3} | {:.2} | {:.2} |",
@@ -156,16 +161,7 @@ fn main() {
             times.push(t.elapsed() / (reps / 5));
         }
         times.sort();
-        let sym = faer::sparse::linalg::cholesky::factorize_symbolic_cholesky(
-            h.symbolic(),
-            Side::Lower,
-            faer::sparse::linalg::cholesky::SymmetricOrdering::Amd,
-            CholeskySymbolicParams {
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            },
-        )
-        .unwrap();
+        let sym = supernodal_amd(&h);
         println!(
             "band (half-bandwidth {}): factor+solve median {:?}, L entries {}, {:.2} M multiply-adds (supernodal {:.2} M)",
             band.bandwidth(),
