@@ -189,6 +189,11 @@ impl LinearSolver {
         }
     }
 
+    /// Whether the band factorization in use is split in two halves ([`BandCholesky::is_split`]).
+    pub fn band_is_split(&self) -> bool {
+        matches!(&self.factor, Some(Factor::Band(b)) if b.is_split())
+    }
+
     /// Stored entries of the factor (0 before the first solve).
     pub fn factor_entries(&self) -> usize {
         match &self.factor {

@@ -247,6 +247,16 @@ impl Newton {
         Self { settings, linear, grad: Vec::new(), dir: Vec::new(), trial: Vec::new(), trial_grad: Vec::new() }
     }
 
+    /// The factorization in use ([`LinearSolver::kind_in_use`]), `None` before the first solve.
+    pub fn linear_kind(&self) -> Option<super::FactorKind> {
+        self.linear.kind_in_use()
+    }
+
+    /// Whether the band factorization in use is split in two halves ([`super::band`]).
+    pub fn band_is_split(&self) -> bool {
+        self.linear.band_is_split()
+    }
+
     /// Factorize on two threads where possible ([`LinearSolver::set_parallel`]).
     pub fn set_parallel_factorization(&mut self, parallel: bool) {
         self.linear.set_parallel(parallel);

@@ -383,6 +383,40 @@ mod tests {
         assert_eq!((g(&a), g(&b), g(&c)), (0, 0, 1));
     }
 
+    /// Two threads (parallel assembly, two-ended band factorization) give the serial
+    /// trajectory bit for bit, on a strip long enough for the band to be split.
+    #[test]
+    fn parallel_steps_are_bit_identical_to_serial() {
+        let mesh = generate::rectangle(40, 3, 0.2, 0.01, generate::Diagonal::Alternating).unwrap();
+        let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
+        let m = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+            .stretch()
+            .bend()
+            .mass(MassSpec::Total(0.01))
+            .gravity([0.0, 0.0, -9.81])
+            .fix_nodes(clamped)
+            .build()
+            .unwrap();
+        let mut finals = Vec::new();
+        for parallel in [false, true] {
+            let s = StepSettings {
+                dt: 0.005,
+                parallel_assembly: parallel,
+                parallel_factorization: parallel,
+                ..Default::default()
+            };
+            let mut stepper = ImplicitEuler::new(&m, s).unwrap();
+            let mut st = m.initial_state();
+            stepper.run(&m, &mut st, 10, |_, _| {}).unwrap();
+            assert_eq!(stepper.newton.linear_kind(), Some(crate::solve::FactorKind::Band));
+            assert!(stepper.newton.band_is_split(), "the strip's band should be split");
+            finals.push(st.q);
+        }
+        let moved = finals[0].iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(moved > 1e-4, "the strip sags: {moved} m");
+        assert!(finals[0].iter().zip(&finals[1]).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
     #[test]
     fn mismatched_state_and_bad_settings_are_errors() {
         let m = model();
