@@ -11,6 +11,7 @@
 //! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
 //! choose the configurations, `LAMINA_PARALLEL=1` assembles and factorizes on all cores (`=assembly`, `=factorization`: one of them), `LAMINA_REUSE=0.1` sets
 //! `newton.reuse_factorization` (modified Newton), `LAMINA_FACTOR=band|supernodal` forces the Cholesky variant (default auto),
+//! `LAMINA_WATCHDOG=2` sets `newton.watchdog`, `LAMINA_LINE_SEARCH=0` turns the line search off,
 //! `LAMINA_LOOSE=sum` checks the loose tolerance at the returned state (criterion `sum`) instead of the seed's rule, `LAMINA_REUSE_HESSIAN=0`
 //! disables starting a step from the previous step's Hessian/factorization, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
 //! residual histories of slow steps). Wall time and this thread's CPU time are both reported:
@@ -103,6 +104,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let parallel_assembly = parallel == "1" || parallel == "assembly";
                 let parallel_factorization = parallel == "1" || parallel == "factorization";
                 let mut newton = newton;
+                if std::env::var("LAMINA_LINE_SEARCH").as_deref() == Ok("0") {
+                    newton.line_search = false;
+                }
+                if let Some(k) = std::env::var("LAMINA_WATCHDOG").ok().and_then(|v| v.parse().ok()) {
+                    newton.watchdog = k;
+                }
                 newton.linear_solver = match std::env::var("LAMINA_FACTOR").as_deref() {
                     Ok("band") => lamina::solve::FactorKind::Band,
                     Ok("supernodal") => lamina::solve::FactorKind::Supernodal,

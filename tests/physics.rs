@@ -691,3 +691,31 @@ fn dt_halving_rescues_a_hard_step() {
     assert_eq!((st.step, st.time), (1, 0.5));
     assert!(st.q[11] < 0.0 && st.v.iter().all(|v| v.is_finite()));
 }
+
+/// The watchdog (`newton.watchdog`) takes full Newton steps that fail the line search and
+/// undoes them if they do not pay off. On the seed plate's large step (dt = 0.1 s from rest)
+/// the monotone line search cuts the first, overshooting update back and needs 10 updates;
+/// with the watchdog the same state is reached in fewer.
+#[test]
+fn watchdog_reaches_the_same_state_in_fewer_updates() {
+    let model = seed_model(Backend::Ad);
+    let mut runs = Vec::new();
+    for watchdog in [0, 2] {
+        let newton = NewtonSettings { rtol: 1e-12, watchdog, ..Default::default() };
+        let mut st = model.initial_state();
+        let stats = ImplicitEuler::new(&model, StepSettings { dt: 0.1, newton, ..Default::default() })
+            .unwrap()
+            .step(&model, &mut st)
+            .unwrap();
+        println!(
+            "[watchdog] seed plate, dt = 0.1 s, watchdog {watchdog}: {} updates, {} cuts, {} restarts",
+            stats.newton.iterations, stats.newton.line_search_cuts, stats.newton.watchdog_restarts
+        );
+        runs.push((st.q, stats.newton.iterations, stats.newton.line_search_cuts));
+    }
+    let moved = runs[0].0.iter().zip(model.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let diff = runs[0].0.iter().zip(&runs[1].0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved > 1e-3 && diff < 1e-12, "moved {moved} m, difference {diff} m");
+    assert!(runs[0].2 > 0, "the monotone line search should cut here");
+    assert!(runs[1].1 < runs[0].1, "watchdog {} vs monotone {} updates", runs[1].1, runs[0].1);
+}

@@ -21,6 +21,12 @@
 //! one assembly and no separate merit or gradient pass. Shorter trials use
 //! [`Objective::value`].
 //!
+//! Watchdog (`NewtonSettings::watchdog = K > 0`, Chamberlain et al. 1982): a full step that
+//! fails the line search is taken anyway, and so are the next `K` ones; if the merit is not
+//! then below the Armijo bound of the iterate where this began, Newton returns there and
+//! line-searches along the saved direction. On thin sheets the first update of a step often
+//! raises the merit through membrane strain yet lands in the quadratic basin.
+//!
 //! Nothing here knows about meshes, masses or time: the integrators build the objective.
 
 use super::linear::{LinearError, LinearSolver};
@@ -128,6 +134,8 @@ pub struct NewtonReport {
     /// the returned solution; a next solve from there can start with
     /// [`Start::FactorizationCurrent`].
     pub factorization_at_solution: bool,
+    /// Watchdog restarts: relaxed full steps that did not pay off and were undone.
+    pub watchdog_restarts: usize,
     /// Gradient-only evaluations ([`Start::HessianCurrent`], [`Start::FactorizationCurrent`]).
     pub gradient_only_evaluations: usize,
     /// Time in objective evaluation (energy, gradient, Hessian assembly, line-search values).
@@ -152,6 +160,7 @@ impl NewtonReport {
         self.hessian_at_solution = other.hessian_at_solution;
         self.factorization_at_solution = other.factorization_at_solution;
         self.gradient_only_evaluations += other.gradient_only_evaluations;
+        self.watchdog_restarts += other.watchdog_restarts;
         self.time_assembly += other.time_assembly;
         self.time_factorization += other.time_factorization;
         self.time_solve += other.time_solve;
@@ -237,6 +246,17 @@ pub struct Newton {
     dir: Vec<f64>,
     trial: Vec<f64>,
     trial_grad: Vec<f64>,
+    /// The watchdog's saved iterate and direction.
+    saved_x: Vec<f64>,
+    saved_dir: Vec<f64>,
+}
+
+/// An active watchdog: the merit and slope at the saved iterate, iterations left.
+#[derive(Clone, Copy, Debug)]
+struct Watch {
+    phi: f64,
+    slope: f64,
+    left: usize,
 }
 
 impl Newton {
@@ -244,7 +264,16 @@ impl Newton {
     pub fn new(settings: NewtonSettings) -> Self {
         let mut linear = LinearSolver::new();
         linear.set_kind(settings.linear_solver);
-        Self { settings, linear, grad: Vec::new(), dir: Vec::new(), trial: Vec::new(), trial_grad: Vec::new() }
+        Self {
+            settings,
+            linear,
+            grad: Vec::new(),
+            dir: Vec::new(),
+            trial: Vec::new(),
+            trial_grad: Vec::new(),
+            saved_x: Vec::new(),
+            saved_dir: Vec::new(),
+        }
     }
 
     /// The factorization in use ([`LinearSolver::kind_in_use`]), `None` before the first solve.
@@ -298,6 +327,7 @@ impl Newton {
         let start =
             if start == Start::FactorizationCurrent && !self.linear.can_resolve(n) { Start::Cold } else { start };
         let mut gradient_only = start != Start::Cold;
+        let mut watch: Option<Watch> = None;
         let mut carried_factorization = start == Start::FactorizationCurrent;
         loop {
             let phi = match pending.take() {
@@ -352,6 +382,37 @@ impl Newton {
             }
             if report.iterations >= s.max_iterations && !(s.criterion == Criterion::Seed && converged_now) {
                 return Err(fail(NewtonFailure::MaxIterations(report.iterations), &report));
+            }
+            if let Some(w) = watch.as_mut() {
+                if phi <= w.phi + s.armijo * w.slope {
+                    watch = None; // the relaxed steps paid off
+                } else if w.left == 0 {
+                    // They did not: back to the saved iterate, and the line search it skipped.
+                    let w = watch.take().expect("active");
+                    report.watchdog_restarts += 1;
+                    let mut alpha = 0.5;
+                    loop {
+                        report.line_search_cuts += 1;
+                        for ((t, xi), d) in self.trial.iter_mut().zip(&self.saved_x).zip(&self.saved_dir) {
+                            *t = xi + alpha * d;
+                        }
+                        let t = Instant::now();
+                        let v = obj.value(&self.trial).unwrap_or(f64::INFINITY);
+                        report.time_assembly += t.elapsed();
+                        if v <= w.phi + s.armijo * alpha * w.slope {
+                            break;
+                        }
+                        alpha *= 0.5;
+                        if alpha < 0.5f64.powi(s.max_line_search_cuts as i32) {
+                            return Err(fail(NewtonFailure::LineSearch(s.max_line_search_cuts), &report));
+                        }
+                    }
+                    x.copy_from_slice(&self.trial);
+                    last_full_step = None;
+                    continue;
+                } else {
+                    w.left -= 1;
+                }
             }
             // Newton direction: H d = -g.
             for (d, g) in self.dir.iter_mut().zip(&self.grad) {
@@ -434,6 +495,19 @@ impl Newton {
                         break;
                     }
                 }
+                // Watchdog: take the full step anyway, remembering where we were; the next
+                // `watchdog` iterations must bring the merit below this point's Armijo bound.
+                if trial_ok && trial_phi.is_finite() && (watch.is_some() || s.watchdog > 0) {
+                    if watch.is_none() {
+                        self.saved_x.clear();
+                        self.saved_x.extend_from_slice(x);
+                        self.saved_dir.clear();
+                        self.saved_dir.extend_from_slice(&self.dir);
+                        watch = Some(Watch { phi, slope, left: s.watchdog });
+                    }
+                    pending = Some(trial_phi);
+                    break;
+                }
                 cuts += 1;
                 report.line_search_cuts += 1;
                 if cuts > s.max_line_search_cuts {
@@ -491,6 +565,60 @@ mod tests {
         fn length_scale(&self) -> f64 {
             1.0
         }
+    }
+
+    /// phi(x) = sum_i sqrt(1 + x_i^2): convex, but a full Newton step from |x| > 1 overshoots
+    /// to a larger merit, and the next one further still.
+    struct Hyperbola {
+        h: SparseColMat<usize, f64>,
+    }
+    impl Objective for Hyperbola {
+        fn dim(&self) -> usize {
+            self.h.nrows()
+        }
+        fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+            Ok(x.iter().map(|x| (1.0 + x * x).sqrt()).sum())
+        }
+        fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+            for i in 0..x.len() {
+                let r = (1.0 + x[i] * x[i]).sqrt();
+                g[i] = x[i] / r;
+                self.h.val_mut()[i] = 1.0 / (r * r * r);
+            }
+            self.value(x)
+        }
+        fn hessian(&self) -> &SparseColMat<usize, f64> {
+            &self.h
+        }
+        fn force_scale(&self) -> f64 {
+            1.0
+        }
+        fn length_scale(&self) -> f64 {
+            1.0
+        }
+    }
+
+    /// From x = 2 the full step goes to -8 and the next to 520: the watchdog takes them, sees
+    /// the merit grow, goes back to x = 2 and line-searches (x = -0.5), then converges to 0.
+    #[test]
+    fn watchdog_undoes_relaxed_steps_that_do_not_pay_off() {
+        let sym = SymbolicSparseColMat::new_checked(1, 1, vec![0, 1], None, vec![0]);
+        let mut obj = Hyperbola { h: SparseColMat::new(sym, vec![0.0]) };
+        let mut results = Vec::new();
+        for watchdog in [0, 1] {
+            let mut newton = Newton::new(NewtonSettings { rtol: 1e-12, watchdog, ..Default::default() });
+            let mut x = [2.0];
+            let r = newton.solve(&mut obj, &mut x).unwrap();
+            assert!(x[0].abs() < 1e-10, "watchdog {watchdog}: x = {}", x[0]);
+            results.push(r);
+        }
+        assert_eq!((results[0].watchdog_restarts, results[1].watchdog_restarts), (0, 1));
+        // Monotone: x = 2 -> -0.5 (one update, two cuts) -> ...; watchdog: 2 -> -8 -> 520 (two
+        // relaxed updates), back to 2 and along the saved direction to -0.5 (two cuts, no new
+        // solve), then the same iterates as the monotone solve: one update more in all.
+        assert_eq!(results[1].iterations, results[0].iterations + 1, "{:?} vs {:?}", results[1], results[0]);
+        assert_eq!(results[1].residuals[3..], results[0].residuals[1..]);
+        assert_eq!(results[1].line_search_cuts, results[0].line_search_cuts);
     }
 
     #[test]
