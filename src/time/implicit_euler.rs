@@ -58,8 +58,9 @@ pub struct RunReport {
     /// Updates that reused an earlier factorization (so `iterations - reused_factorizations`
     /// numeric factorizations were made).
     pub reused_factorizations: usize,
-    /// Gradient-only evaluations (steps started with the previous step's Hessian or
-    /// factorization, [`StepSettings::reuse_hessian`]).
+    /// Steps started from the previous step's evaluation ([`StepSettings::reuse_hessian`]):
+    /// with `relative` / `sum` nothing is assembled (the previous Hessian, gradient and energy
+    /// are reused), with `seed` a gradient-only evaluation is made.
     pub gradient_only_evaluations: usize,
     /// dt halvings over all steps.
     pub dt_halvings: u32,
@@ -90,6 +91,8 @@ pub struct ImplicitEuler {
     /// solve's solution, held in `q`: its Hessian (with the inertia diagonal) is in the
     /// assembler, or (`seed`) its factorization in Newton's linear solver.
     warm: Option<(f64, Start)>,
+    /// Elastic energy (J) at the last evaluation of the last solve (its gradient is in `grad`).
+    elastic: f64,
 }
 
 impl ImplicitEuler {
@@ -112,6 +115,7 @@ impl ImplicitEuler {
             q_work: vec![0.0; n],
             v_work: vec![0.0; n],
             warm: None,
+            elastic: 0.0,
             asm,
         })
     }
@@ -281,8 +285,14 @@ impl ImplicitEuler {
             inertia: Some(Inertia { q_old: q, v_old: v, dt }),
             scale: 0.0,
             value_scale: 0.0,
+            elastic: self.elastic,
+            // After a solve that ended at an evaluated iterate, `grad` and `elastic` are that
+            // iterate's, and the guess is that iterate.
+            elastic_current: start == Start::HessianCurrent,
         };
-        let report = self.newton.solve_from(&mut obj, &mut self.x, start)?;
+        let result = self.newton.solve_from(&mut obj, &mut self.x, start);
+        self.elastic = obj.elastic;
+        let report = result?;
         if report.hessian_at_solution {
             self.warm = Some((dt, Start::HessianCurrent));
         } else if report.factorization_at_solution {
@@ -369,8 +379,9 @@ mod tests {
             }
             let scale = runs[0].0.iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             let diff = runs[0].0.iter().zip(&runs[1].0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            let tol = if c == 0 { 1e-12 } else { 1e-8 };
-            assert!(scale > 1e-4 && diff < tol * scale, "criterion {c}: diff {diff}, scale {scale}");
+            // Relative: the reused Hessian, gradient and energy are the cold start's, bit for bit.
+            let tol = if c == 0 { 0.0 } else { 1e-8 };
+            assert!(scale > 1e-4 && diff <= tol * scale, "criterion {c}: diff {diff}, scale {scale}");
         }
         // A state changed between steps (here: nudged) is not the previous solution: cold start.
         let mut stepper = ImplicitEuler::new(&m, StepSettings { dt: 0.005, ..Default::default() }).unwrap();

@@ -75,12 +75,14 @@ pub struct StepSettings {
     pub parallel_factorization: bool,
     /// Start a step's Newton solve with what the previous step left (default true), when the
     /// guess is the previous solution (predictor `previous`, state unchanged since, bit for
-    /// bit) and `dt` is the same: the step begins with a gradient-only evaluation and
-    /// - criteria `relative`, `sum`: the Hessian assembled at that solution, which is exact
-    ///   (the iterates are those of a cold start up to the round-off of the gradient kernels);
-    /// - criterion `seed`: the factorization of the last update, made one small update before
-    ///   the solution, for the first update (one modified-Newton update: the path changes
-    ///   within the tolerance, one assembly and one factorization fewer per step).
+    /// bit) and `dt` is the same: the step begins without an assembly and
+    /// - criteria `relative`, `sum`: the Hessian, elastic gradient and energy evaluated at that
+    ///   solution, which are exact: the iterates are a cold start's, bit for bit, with one
+    ///   assembly fewer;
+    /// - criterion `seed`: a gradient-only evaluation at the guess and the factorization of
+    ///   the last update, made one small update before the solution, for the first update
+    ///   (one modified-Newton update: the path changes within the tolerance, one Hessian
+    ///   assembly and one factorization fewer per step).
     pub reuse_hessian: bool,
     /// Newton settings.
     pub newton: NewtonSettings,

@@ -33,6 +33,11 @@ pub(crate) struct FemObjective<'a> {
     pub inertia: Option<Inertia<'a>>,
     pub scale: f64,
     pub value_scale: f64,
+    /// Elastic energy (J) at the last evaluation; `grad` holds its gradient.
+    pub elastic: f64,
+    /// The next [`Objective::evaluate_gradient`] is at the positions of the last evaluation
+    /// (`q` unchanged since, as is `grad`): reuse `elastic` and `grad` (cleared when used).
+    pub elastic_current: bool,
 }
 
 impl FemObjective<'_> {
@@ -88,6 +93,7 @@ impl Objective for FemObjective<'_> {
     }
 
     fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+        self.elastic_current = false;
         self.scatter(x);
         let e = Assembler::energy(self.model.terms(), self.q);
         let (kin, work) = self.extra();
@@ -97,6 +103,8 @@ impl Objective for FemObjective<'_> {
     fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
         self.scatter(x);
         let e = self.asm.assemble(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
+        self.elastic = e;
+        self.elastic_current = false;
         self.scale = self.residual(g);
         let m = self.model.masses();
         if let Some(inr) = &self.inertia {
@@ -114,8 +122,15 @@ impl Objective for FemObjective<'_> {
     }
 
     fn evaluate_gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
-        self.scatter(x);
-        let e = Assembler::gradient(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
+        let e = if std::mem::take(&mut self.elastic_current) {
+            // Same positions as the last evaluation: its elastic energy and gradient hold.
+            debug_assert!(self.asm.free_dofs().iter().zip(x).all(|(&d, &xi)| self.q[d] == xi));
+            self.elastic
+        } else {
+            self.scatter(x);
+            Assembler::gradient(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?
+        };
+        self.elastic = e;
         self.scale = self.residual(g);
         let (kin, work) = self.extra();
         self.value_scale = e.abs() + kin + work.abs();

@@ -90,6 +90,7 @@ impl StaticSolver {
         // Loads do not depend on the positions, so the Hessian at one load step's solution
         // is the next load step's at its guess (that solution).
         let mut start = Start::Cold;
+        let mut elastic = 0.0;
         for k in 1..=n {
             let mut obj = FemObjective {
                 model,
@@ -101,8 +102,12 @@ impl StaticSolver {
                 inertia: None,
                 scale: 0.0,
                 value_scale: 0.0,
+                elastic,
+                elastic_current: start == Start::HessianCurrent,
             };
-            match self.newton.solve_from(&mut obj, &mut self.x, start) {
+            let result = self.newton.solve_from(&mut obj, &mut self.x, start);
+            elastic = obj.elastic;
+            match result {
                 Ok(r) => {
                     start = if r.hessian_at_solution { Start::HessianCurrent } else { Start::Cold };
                     report.load_steps.push(r);
