@@ -540,7 +540,9 @@ fn dismech_shell_cantilever() {
 
 #[test]
 fn newton_converges_quadratically() {
-    let tight = NewtonSettings { rtol: 1e-15, step_tol: 0.0, ..Default::default() };
+    // Newton's local rate with the plain monotone line search: the watchdog's relaxed steps
+    // (on by default) reach the basin sooner but through a few slower-than-quadratic updates.
+    let tight = NewtonSettings { rtol: 1e-15, step_tol: 0.0, watchdog: 0, ..Default::default() };
     let mut orders = Vec::new();
     // Static solve of the seed plate from flat.
     let model = seed_model(Backend::Ad);

@@ -67,12 +67,15 @@ pub struct NewtonSettings {
     pub max_line_search_cuts: usize,
     /// Sufficient-decrease (Armijo) constant (default 1e-4).
     pub armijo: f64,
-    /// Watchdog (Chamberlain et al.) iterations `K` (default 0: off): a full Newton step that
+    /// Watchdog (Chamberlain et al.) iterations `K` (default 2; 0: off, the plain monotone
+    /// line search): a full Newton step that
     /// fails the line search is taken anyway, and so are the next ones, for up to `K` more
     /// iterations; if the merit is not then below the Armijo bound of the iterate where this
     /// started, Newton goes back there and does the line search it skipped. On thin sheets
     /// the first update of a step often raises the merit (membrane strain) yet lands in the
-    /// quadratic basin, where cutting it back costs several updates.
+    /// quadratic basin, where cutting it back costs several updates. Measured (`lamina
+    /// tradeoff`, robustness table): the thin strip converges in 9 instead of 77 updates, the
+    /// 160-degree fold in 47 instead of failing after 100; the peer scene in 196 instead of 208.
     pub watchdog: usize,
     /// Relative diagonal shift first tried when the Hessian is not positive definite:
     /// `H + mu I`, `mu = shift x max_i |H_ii|` (default 1e-8); 0 disables the fallback.
@@ -106,7 +109,7 @@ impl Default for NewtonSettings {
             line_search: true,
             max_line_search_cuts: 30,
             armijo: 1e-4,
-            watchdog: 0,
+            watchdog: 2,
             shift: 1e-8,
             shift_growth: 10.0,
             max_shifts: 8,
