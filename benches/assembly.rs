@@ -4,7 +4,8 @@
 //! right triangles, 0.1 m side, h = 1 mm, Y = 1 MPa, clamped along x = 0, randomly perturbed
 //! out of plane so that every hinge is bent. Measured:
 //! - `assembly/{ad,analytic}/{serial,parallel}/n`: energy + gradient + sparse Hessian;
-//! - `linear/n`: numeric Cholesky factorization + solve (symbolic analysis done once, outside);
+//! - `linear/{supernodal,band}/n`: numeric Cholesky factorization + solve (symbolic analysis
+//!   done once, outside; the band only up to n = 100, where it is already far slower);
 //! - `step/{ad,analytic}/n`: one implicit-Euler step (dt = 1 ms) under gravity.
 //!
 //! Run: `cargo bench --bench assembly` (smoke: `cargo test --release --benches`).
