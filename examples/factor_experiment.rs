@@ -16,6 +16,35 @@ use faer::{Conj, Par, Side};
 use lamina::assembly::Assembler;
 use lamina::model::{MassSpec, Material, Model};
 use std::time::Instant;
+/// The model (Y = 2e8 Pa, h = 1 mm, rho = 1200 kg/m^3, nodes with x <= `clamp_x` clamped,
+/// gravity if asked) and its Newton matrix at the initial positions: stiffness plus the inertia
+/// diagonal of dt = 0.01 s (lower triangle, free DOFs).
+fn newton_matrix(
+    mesh: lamina::mesh::TriMesh,
+    clamp_x: f64,
+    gravity: bool,
+) -> (Model, faer::sparse::SparseColMat<usize, f64>) {
+    let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= clamp_x).collect();
+    let mut builder = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
+        .stretch()
+        .bend()
+        .mass(MassSpec::Density(1200.0))
+        .fix_nodes(clamped);
+    if gravity {
+        builder = builder.gravity([0.0, 0.0, -9.81]);
+    }
+    let model = builder.build().unwrap();
+    let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+    let q = model.initial_positions().to_vec();
+    let mut g = vec![0.0; q.len()];
+    asm.assemble(model.terms(), &q, &mut g).unwrap();
+    let (diag, free, m) = (asm.diagonal_slots().to_vec(), asm.free_dofs().to_vec(), model.masses().to_vec());
+    for (i, &s) in diag.iter().enumerate() {
+        asm.hessian_mut().val_mut()[s] += m[free[i] / 3] / 1e-4;
+    }
+    (model, asm.hessian().clone())
+}
+
 /// faer's supernodal symbolic Cholesky of `h` after AMD (lamina's `supernodal` factorization).
 fn supernodal_amd(h: &faer::sparse::SparseColMat<usize, f64>) -> SymbolicCholesky<usize> {
     factorize_symbolic_cholesky(
@@ -40,23 +69,7 @@ fn band_vs_supernodal() {
     println!("|---|---|---|---|---|---|");
     for (nx, ny) in [(41, 11), (100, 5), (200, 10), (400, 20), (20, 20), (30, 30), (40, 40), (80, 80)] {
         let mesh = rectangle(nx, ny, 0.1, 0.1 * ny as f64 / nx as f64, Diagonal::Alternating).unwrap();
-        let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
-        let model = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
-            .stretch()
-            .bend()
-            .mass(MassSpec::Density(1200.0))
-            .fix_nodes(clamped)
-            .build()
-            .unwrap();
-        let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
-        let q = model.initial_positions().to_vec();
-        let mut g = vec![0.0; q.len()];
-        asm.assemble(model.terms(), &q, &mut g).unwrap();
-        let (diag, free, m) = (asm.diagonal_slots().to_vec(), asm.free_dofs().to_vec(), model.masses().to_vec());
-        for (i, &s) in diag.iter().enumerate() {
-            asm.hessian_mut().val_mut()[s] += m[free[i] / 3] / 1e-4;
-        }
-        let h = asm.hessian().clone();
+        let (_, h) = newton_matrix(mesh, 1e-12, false);
         let n = h.nrows();
         let time = |f: &mut dyn FnMut()| {
             let mut t = Vec::new();
@@ -103,29 +116,8 @@ fn main() {
     }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes/equilateral_mesh_40.txt");
     let mesh = lamina::io::read_mesh(&path).unwrap();
-    let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 0.01).collect();
-    let model = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
-        .stretch()
-        .bend()
-        .mass(MassSpec::Density(1200.0))
-        .gravity([0.0, 0.0, -9.81])
-        .fix_nodes(clamped)
-        .build()
-        .unwrap();
-    let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+    let (model, h) = newton_matrix(mesh, 0.01, true);
     let q = model.initial_positions().to_vec();
-    let mut g = vec![0.0; q.len()];
-    asm.assemble(model.terms(), &q, &mut g).unwrap();
-    let diag = asm.diagonal_slots().to_vec();
-    let free = asm.free_dofs().to_vec();
-    let m = model.masses().to_vec();
-    {
-        let v = asm.hessian_mut().val_mut();
-        for (i, &s) in diag.iter().enumerate() {
-            v[s] += m[free[i] / 3] / 1e-4;
-        }
-    }
-    let h = asm.hessian().clone();
     let n = h.nrows();
     if let Some(reps) = std::env::var("LAMINA_BAND_REPS").ok().and_then(|v| v.parse::<usize>().ok()) {
         // Only the band factorization of this matrix, `reps` times (for `perf stat`).
@@ -237,10 +229,10 @@ fn main() {
     // Orderings and supernode relaxation, supernodal, same matrix.
     let node_perm = {
         // AMD on the node graph (3x3 blocks), expanded to the DOFs.
-        let free = &free;
+        let free: Vec<usize> = (0..model.n_dofs()).filter(|&d| model.free_mask()[d]).collect();
         let mut node_of = vec![usize::MAX; model.n_dofs() / 3];
         let mut nodes = Vec::new();
-        for &d in free {
+        for &d in &free {
             if node_of[d / 3] == usize::MAX {
                 node_of[d / 3] = nodes.len();
                 nodes.push(d / 3);

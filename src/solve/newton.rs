@@ -529,30 +529,32 @@ mod tests {
     use super::*;
     use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
-    /// phi(x) = sum_i (cosh(x_i - c_i) - 1) * w_i: separable, convex, Newton converges
-    /// quadratically; a full step from far away overshoots, exercising the line search.
-    struct Cosh {
+    /// A separable objective `phi(x) = sum_i p(x_i - c_i)` with `p` giving (value, first,
+    /// second derivative) of one coordinate.
+    struct Separable {
         c: Vec<f64>,
+        p: fn(f64) -> (f64, f64, f64),
         h: SparseColMat<usize, f64>,
     }
-    impl Cosh {
-        fn new(c: Vec<f64>) -> Self {
+    impl Separable {
+        fn new(c: Vec<f64>, p: fn(f64) -> (f64, f64, f64)) -> Self {
             let n = c.len();
             let sym = SymbolicSparseColMat::new_checked(n, n, (0..=n).collect(), None, (0..n).collect());
-            Self { c, h: SparseColMat::new(sym, vec![0.0; n]) }
+            Self { c, p, h: SparseColMat::new(sym, vec![0.0; n]) }
         }
     }
-    impl Objective for Cosh {
+    impl Objective for Separable {
         fn dim(&self) -> usize {
             self.c.len()
         }
         fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
-            Ok(x.iter().zip(&self.c).map(|(x, c)| (x - c).cosh() - 1.0).sum())
+            Ok(x.iter().zip(&self.c).map(|(x, c)| (self.p)(x - c).0).sum())
         }
         fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
             for i in 0..x.len() {
-                g[i] = (x[i] - self.c[i]).sinh();
-                self.h.val_mut()[i] = (x[i] - self.c[i]).cosh();
+                let (_, d1, d2) = (self.p)(x[i] - self.c[i]);
+                g[i] = d1;
+                self.h.val_mut()[i] = d2;
             }
             self.value(x)
         }
@@ -567,43 +569,26 @@ mod tests {
         }
     }
 
+    /// phi(x) = sum_i (cosh(x_i - c_i) - 1): convex, Newton converges quadratically; a full
+    /// step from far away overshoots, exercising the line search.
+    fn cosh(c: Vec<f64>) -> Separable {
+        Separable::new(c, |y| (y.cosh() - 1.0, y.sinh(), y.cosh()))
+    }
+
     /// phi(x) = sum_i sqrt(1 + x_i^2): convex, but a full Newton step from |x| > 1 overshoots
     /// to a larger merit, and the next one further still.
-    struct Hyperbola {
-        h: SparseColMat<usize, f64>,
-    }
-    impl Objective for Hyperbola {
-        fn dim(&self) -> usize {
-            self.h.nrows()
-        }
-        fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
-            Ok(x.iter().map(|x| (1.0 + x * x).sqrt()).sum())
-        }
-        fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
-            for i in 0..x.len() {
-                let r = (1.0 + x[i] * x[i]).sqrt();
-                g[i] = x[i] / r;
-                self.h.val_mut()[i] = 1.0 / (r * r * r);
-            }
-            self.value(x)
-        }
-        fn hessian(&self) -> &SparseColMat<usize, f64> {
-            &self.h
-        }
-        fn force_scale(&self) -> f64 {
-            1.0
-        }
-        fn length_scale(&self) -> f64 {
-            1.0
-        }
+    fn hyperbola() -> Separable {
+        Separable::new(vec![0.0], |y| {
+            let r = (1.0 + y * y).sqrt();
+            (r, y / r, 1.0 / (r * r * r))
+        })
     }
 
     /// From x = 2 the full step goes to -8 and the next to 520: the watchdog takes them, sees
     /// the merit grow, goes back to x = 2 and line-searches (x = -0.5), then converges to 0.
     #[test]
     fn watchdog_undoes_relaxed_steps_that_do_not_pay_off() {
-        let sym = SymbolicSparseColMat::new_checked(1, 1, vec![0, 1], None, vec![0]);
-        let mut obj = Hyperbola { h: SparseColMat::new(sym, vec![0.0]) };
+        let mut obj = hyperbola();
         let mut results = Vec::new();
         for watchdog in [0, 1] {
             let mut newton = Newton::new(NewtonSettings { rtol: 1e-12, watchdog, ..Default::default() });
@@ -623,7 +608,7 @@ mod tests {
 
     #[test]
     fn converges_quadratically_and_line_searches_from_far() {
-        let mut obj = Cosh::new(vec![1.0, -2.0, 0.5]);
+        let mut obj = cosh(vec![1.0, -2.0, 0.5]);
         let mut newton = Newton::new(NewtonSettings { rtol: 1e-14, step_tol: 0.0, ..Default::default() });
         let mut x = vec![0.0; 3];
         let r = newton.solve(&mut obj, &mut x).unwrap();
@@ -645,7 +630,7 @@ mod tests {
 
     #[test]
     fn seed_criterion_applies_the_last_update_and_reports_max_iterations() {
-        let mut obj = Cosh::new(vec![0.3]);
+        let mut obj = cosh(vec![0.3]);
         let mut newton = Newton::new(NewtonSettings::seed(1e-6));
         let mut x = vec![0.0];
         let r = newton.solve(&mut obj, &mut x).unwrap();
@@ -662,7 +647,7 @@ mod tests {
 
     #[test]
     fn reusing_the_factorization_converges_to_the_same_solution() {
-        let mut obj = Cosh::new(vec![0.4, -0.3, 0.2]);
+        let mut obj = cosh(vec![0.4, -0.3, 0.2]);
         let settings = NewtonSettings { rtol: 1e-13, step_tol: 0.0, ..Default::default() };
         let mut exact = Newton::new(settings);
         let mut x_exact = vec![0.0; 3];
