@@ -383,84 +383,75 @@ impl Newton {
             if report.iterations >= s.max_iterations && !(s.criterion == Criterion::Seed && converged_now) {
                 return Err(fail(NewtonFailure::MaxIterations(report.iterations), &report));
             }
+            // A watchdog whose relaxed steps did not pay off: back to the saved iterate and the
+            // line search it skipped (from the half step; the full one was rejected there).
+            let mut restart = None;
             if let Some(w) = watch.as_mut() {
                 if phi <= w.phi + s.armijo * w.slope {
                     watch = None; // the relaxed steps paid off
                 } else if w.left == 0 {
-                    // They did not: back to the saved iterate, and the line search it skipped.
-                    let w = watch.take().expect("active");
+                    restart = watch.take();
                     report.watchdog_restarts += 1;
-                    let mut alpha = 0.5;
-                    loop {
-                        report.line_search_cuts += 1;
-                        for ((t, xi), d) in self.trial.iter_mut().zip(&self.saved_x).zip(&self.saved_dir) {
-                            *t = xi + alpha * d;
-                        }
-                        let t = Instant::now();
-                        let v = obj.value(&self.trial).unwrap_or(f64::INFINITY);
-                        report.time_assembly += t.elapsed();
-                        if v <= w.phi + s.armijo * alpha * w.slope {
-                            break;
-                        }
-                        alpha *= 0.5;
-                        if alpha < 0.5f64.powi(s.max_line_search_cuts as i32) {
-                            return Err(fail(NewtonFailure::LineSearch(s.max_line_search_cuts), &report));
-                        }
-                    }
-                    x.copy_from_slice(&self.trial);
-                    last_full_step = None;
-                    continue;
                 } else {
                     w.left -= 1;
                 }
             }
-            // Newton direction: H d = -g.
-            for (d, g) in self.dir.iter_mut().zip(&self.grad) {
-                *d = -g;
-            }
-            let k = report.residuals.len();
-            let contracting = s.reuse_factorization > 0.0
-                && report.iterations > 0
-                && k >= 2
-                && report.residuals[k - 1] <= s.reuse_factorization * report.residuals[k - 2];
-            let carried = std::mem::take(&mut carried_factorization);
-            let reused = if contracting || carried { self.linear.resolve(&mut self.dir) } else { None };
-            let was_reused = reused.is_some();
-            if was_reused {
-                report.reused_factorizations += 1;
-            }
-            let lin = match reused {
-                Some(l) => Ok(l),
-                None => self.linear.solve(obj.hessian(), &mut self.dir, s.shift, s.shift_growth, s.max_shifts),
-            };
-            let lin = match lin {
-                Ok(l) => l,
-                Err(e) => return Err(fail(e.into(), &report)),
-            };
-            report.factorization_fallbacks += lin.fallbacks;
-            report.time_factorization += lin.factorization;
-            report.time_solve += lin.solve;
-            let step = self.dir.iter().fold(0.0f64, |m, d| m.max(d.abs()));
-            if !step.is_finite() {
-                return Err(fail(NewtonFailure::NonFiniteStep, &report));
-            }
-            if step > s.max_step * length {
-                return Err(fail(NewtonFailure::SingularStep { step, limit: s.max_step * length }, &report));
-            }
-            report.iterations += 1;
-            if s.criterion == Criterion::Seed && converged_now {
-                // The seed applies the update computed from the residual it checked.
-                for (xi, d) in x.iter_mut().zip(&self.dir) {
-                    *xi += d;
+            let (phi, slope, step, mut alpha, mut cuts) = match restart {
+                Some(w) => {
+                    x.copy_from_slice(&self.saved_x);
+                    self.dir.copy_from_slice(&self.saved_dir);
+                    report.line_search_cuts += 1;
+                    (w.phi, w.slope, f64::NAN, 0.5, 1)
                 }
-                report.converged_by = ConvergedBy::Residual;
-                report.factorization_at_solution = !was_reused;
-                return Ok(report);
-            }
-            let slope: f64 = self.grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();
+                None => {
+                    // Newton direction: H d = -g.
+                    for (d, g) in self.dir.iter_mut().zip(&self.grad) {
+                        *d = -g;
+                    }
+                    let k = report.residuals.len();
+                    let contracting = s.reuse_factorization > 0.0
+                        && report.iterations > 0
+                        && k >= 2
+                        && report.residuals[k - 1] <= s.reuse_factorization * report.residuals[k - 2];
+                    let carried = std::mem::take(&mut carried_factorization);
+                    let reused = if contracting || carried { self.linear.resolve(&mut self.dir) } else { None };
+                    let was_reused = reused.is_some();
+                    if was_reused {
+                        report.reused_factorizations += 1;
+                    }
+                    let lin = match reused {
+                        Some(l) => Ok(l),
+                        None => self.linear.solve(obj.hessian(), &mut self.dir, s.shift, s.shift_growth, s.max_shifts),
+                    };
+                    let lin = match lin {
+                        Ok(l) => l,
+                        Err(e) => return Err(fail(e.into(), &report)),
+                    };
+                    report.factorization_fallbacks += lin.fallbacks;
+                    report.time_factorization += lin.factorization;
+                    report.time_solve += lin.solve;
+                    let step = self.dir.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+                    if !step.is_finite() {
+                        return Err(fail(NewtonFailure::NonFiniteStep, &report));
+                    }
+                    if step > s.max_step * length {
+                        return Err(fail(NewtonFailure::SingularStep { step, limit: s.max_step * length }, &report));
+                    }
+                    report.iterations += 1;
+                    if s.criterion == Criterion::Seed && converged_now {
+                        // The seed applies the update computed from the residual it checked.
+                        for (xi, d) in x.iter_mut().zip(&self.dir) {
+                            *xi += d;
+                        }
+                        report.converged_by = ConvergedBy::Residual;
+                        report.factorization_at_solution = !was_reused;
+                        return Ok(report);
+                    }
+                    let slope: f64 = self.grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();
+                    (phi, slope, step, 1.0, 0)
+                }
+            };
             let value_scale = obj.value_scale();
-            let mut alpha = 1.0;
-            let mut cuts = 0;
             loop {
                 for ((t, xi), d) in self.trial.iter_mut().zip(x.iter()).zip(&self.dir) {
                     *t = xi + alpha * d;
