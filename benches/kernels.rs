@@ -8,9 +8,9 @@
 //! criterion also prints stencils per second).
 
 use criterion::{BenchmarkId, Criterion, Throughput, black_box, criterion_group, criterion_main};
+use lamina::diff::{Backend, Stencil, derivs, forward as ad};
 use lamina::energy::hinge::{Hinge, HingeRest, dihedral_angle};
 use lamina::energy::stretch::{Stretch, StretchRest};
-use lamina::energy::{Backend, Stencil, ad, derivs};
 use nalgebra::SVector;
 use std::time::Duration;
 
@@ -48,14 +48,13 @@ fn hinges() -> Vec<(SVector<f64, 12>, HingeRest)> {
         .collect()
 }
 
-fn bench_kernel<S: Stencil<N>, const N: usize, const R: usize>(
+fn bench_kernel<S: Stencil<N>, const N: usize>(
     c: &mut Criterion,
     group: &str,
     stencil: &S,
     cases: &[(SVector<f64, N>, S::Rest)],
 ) where
-    nalgebra::Const<N>: ad::SizedDual2<N>,
-    nalgebra::Const<R>: ad::SizedDual2<R>,
+    nalgebra::Const<N>: lamina::diff::StencilDim<N>,
 {
     let mut g = c.benchmark_group(group);
     g.throughput(Throughput::Elements(cases.len() as u64));
@@ -65,7 +64,7 @@ fn bench_kernel<S: Stencil<N>, const N: usize, const R: usize>(
             b.iter(|| {
                 let mut acc = 0.0;
                 for (x, r) in cases {
-                    let d = derivs::<S, N, R>(stencil, black_box(x), r, backend);
+                    let d = derivs::<S, N>(stencil, black_box(x), r, backend);
                     acc += d.value + d.grad[N - 1] + d.hess[(N - 1, N - 2)];
                 }
                 acc
@@ -74,7 +73,7 @@ fn bench_kernel<S: Stencil<N>, const N: usize, const R: usize>(
     }
     type Driver<S, const N: usize> = fn(&S, &SVector<f64, N>, &<S as Stencil<N>>::Rest) -> lamina::energy::Derivs<N>;
     let drivers: [(&str, Driver<S, N>); 2] =
-        [("forward", ad::derivs::<S, N, R>), ("tape", lamina::energy::tape::derivs::<S, N, R>)];
+        [("forward", ad::derivs::<S, N>), ("tape", lamina::diff::tape::derivs::<S, N>)];
     for (name, driver) in drivers {
         g.bench_function(BenchmarkId::new("ad_driver", name), |b| {
             b.iter(|| {
@@ -91,7 +90,7 @@ fn bench_kernel<S: Stencil<N>, const N: usize, const R: usize>(
         b.iter(|| {
             let mut acc = 0.0;
             for (x, r) in cases {
-                let (e, gr) = ad::gradient::<S, N, R>(stencil, black_box(x), r);
+                let (e, gr) = ad::gradient::<S, N>(stencil, black_box(x), r);
                 acc += e + gr[N - 1];
             }
             acc
@@ -101,8 +100,8 @@ fn bench_kernel<S: Stencil<N>, const N: usize, const R: usize>(
 }
 
 fn kernels(c: &mut Criterion) {
-    bench_kernel::<Stretch, 6, 3>(c, "edge", &Stretch, &edges());
-    bench_kernel::<Hinge, 12, 9>(c, "hinge", &Hinge, &hinges());
+    bench_kernel::<Stretch, 6>(c, "edge", &Stretch, &edges());
+    bench_kernel::<Hinge, 12>(c, "hinge", &Hinge, &hinges());
 }
 
 criterion_group!(benches, kernels);

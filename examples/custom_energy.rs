@@ -91,7 +91,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut config = testing::PropertyConfig::<_, 9>::new(&AreaPreservation);
     config.cases = 16;
     config.rest_from = Some(area_rest_from);
-    testing::run_all_properties::<_, _, 9, 6>(&AreaPreservation, &area_cases(), &config);
+    testing::run_all_properties::<_, _, 9>(&AreaPreservation, &area_cases(), &config);
     println!("property checks passed: {:?}", testing::Property::ALL);
     Ok(())
 }
@@ -100,7 +100,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 mod tests {
     use super::*;
 
-    lamina::stencil_property_tests!(area_props, AreaPreservation, 9, 6, area_cases(), rest_from = Some(area_rest_from));
+    lamina::stencil_property_tests!(area_props, AreaPreservation, 9, area_cases(), rest_from = Some(area_rest_from));
 
     #[test]
     fn main_runs_and_its_assertions_hold() {

@@ -4,7 +4,8 @@
 //! `valgrind --tool=callgrind ./target/release/examples/kernel_instructions tape` (or `forward`,
 //! `analytic`). Measured: analytic 21.3e6, tape 113.4e6, forward duals 198e6 instructions in total.
 
-use lamina::energy::{hinge::*, *};
+use lamina::diff::{Stencil, forward as ad, tape};
+use lamina::energy::hinge::*;
 use nalgebra::SVector;
 use std::hint::black_box;
 fn main() {
@@ -16,8 +17,8 @@ fn main() {
         let mut y = x;
         y[5] += i as f64 * 1e-12;
         let d = match which.as_str() {
-            "tape" => tape::derivs::<Hinge, 12, 9>(&Hinge, black_box(&y), &r),
-            "forward" => ad::derivs::<Hinge, 12, 9>(&Hinge, black_box(&y), &r),
+            "tape" => tape::derivs::<Hinge, 12>(&Hinge, black_box(&y), &r),
+            "forward" => ad::derivs::<Hinge, 12>(&Hinge, black_box(&y), &r),
             _ => Hinge.analytic(black_box(&y), &r).unwrap(),
         };
         s += d.hess[(3, 4)];

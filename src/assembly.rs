@@ -889,7 +889,7 @@ mod tests {
         fn name(&self) -> &'static str {
             "panicky"
         }
-        fn energy<T: crate::real::Real>(&self, x: &nalgebra::SVector<T, 6>, _: &()) -> T {
+        fn energy<T: crate::diff::real::Real>(&self, x: &nalgebra::SVector<T, 6>, _: &()) -> T {
             assert!(x.iter().all(|v| v.re() != 1234.5), "energy bug");
             let d = x[3] - x[0];
             d * d

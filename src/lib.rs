@@ -11,8 +11,8 @@
 //!   ([`energy::hinge`]).
 //!
 //! Gradients and Hessians come from automatic differentiation of that one function (forward
-//! second-order dual numbers, [`energy::ad`], for small stencils; forward-over-reverse on a
-//! stack tape, [`energy::tape`], for hinges and larger; [`energy::ad_derivs`] picks) or from
+//! second-order dual numbers, [`diff::forward`], for small stencils; forward-over-reverse on a
+//! stack tape, [`diff::tape`], for hinges and larger; [`diff::ad`] picks) or from
 //! hand-derived kernels, chosen per term at run time ([`energy::Backend`]); the
 //! [`assembly::Assembler`] sums them into a gradient and a sparse Hessian whose pattern is
 //! computed once.
@@ -22,7 +22,8 @@
 //! One type, one generic function; no derivative code:
 //!
 //! ```
-//! use lamina::energy::{Stencil, NodeTerm, ElasticTerm, ad};
+//! use lamina::energy::{Stencil, NodeTerm, ElasticTerm};
+//! use lamina::diff::forward as ad;
 //! use lamina::{Real, node};
 //! use nalgebra::SVector;
 //!
@@ -37,7 +38,7 @@
 //!     }
 //! }
 //! let x = SVector::<f64, 3>::new(1.0, 2.0, 3.0);
-//! let d = ad::derivs::<Anchor, 3, 0>(&Anchor, &x, &([0.0; 3], 10.0));
+//! let d = ad::derivs::<Anchor, 3>(&Anchor, &x, &([0.0; 3], 10.0));
 //! assert!((d.value - 70.0).abs() < 1e-12);
 //! assert!((d.grad[2] - 30.0).abs() < 1e-12 && (d.hess[(1, 1)] - 10.0).abs() < 1e-12);
 //! // Bind it to nodes and hand it to the model like any built-in term:
@@ -78,7 +79,7 @@
 //!         .prop_map(|(x, a, k)| (SVector::from(x), (a, k)))
 //! }
 //! // In a test file (tests/my_energy.rs) or a #[cfg(test)] module:
-//! lamina::stencil_property_tests!(anchor_props, Anchor, 3, 0, cases(),
+//! lamina::stencil_property_tests!(anchor_props, Anchor, 3, cases(),
 //!     rest_from = Some(|x, r| ([x[0], x[1], x[2]], r.1)));
 //! # fn main() {}
 //! ```
@@ -91,13 +92,13 @@
 
 pub mod assembly;
 pub mod bc;
+pub mod diff;
 pub mod energy;
 pub mod io;
 pub mod loads;
 pub mod mesh;
 pub mod model;
 pub mod parallel;
-pub mod real;
 pub mod report;
 pub mod run;
 pub mod scene;
@@ -107,4 +108,4 @@ pub mod testing;
 pub mod time;
 pub mod tradeoff;
 
-pub use real::{Real, dot, node, norm};
+pub use diff::{Real, dot, node, norm};

@@ -28,15 +28,15 @@
 //! let mut config = testing::PropertyConfig::<_, 6>::new(&Stretch);
 //! config.cases = 8;
 //! config.rest_from = Some(testing::stretch_rest_from);
-//! testing::run_all_properties::<_, _, 6, 3>(&Stretch, &testing::stretch_cases(1e-2), &config);
+//! testing::run_all_properties::<_, _, 6>(&Stretch, &testing::stretch_cases(1e-2), &config);
 //! ```
 
 pub use proptest;
 
-use crate::energy::ad::SizedDual2;
+use crate::diff::{StencilDim, forward as ad, numdual};
 use crate::energy::hinge::{HingeRest, dihedral_angle, wrap_angle};
 use crate::energy::stretch::StretchRest;
-use crate::energy::{Derivs, Stencil, ad, numdual};
+use crate::energy::{Derivs, Stencil};
 use nalgebra::{Const, Rotation3, SMatrix, SVector, Unit, Vector3};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestError, TestRng, TestRunner};
@@ -94,7 +94,7 @@ pub fn stencil_size<const N: usize>(x: &SVector<f64, N>) -> f64 {
     let mut size: f64 = 0.0;
     for a in 0..k {
         for b in a + 1..k {
-            let d = crate::real::node(x, a) - crate::real::node(x, b);
+            let d = crate::diff::real::node(x, a) - crate::diff::real::node(x, b);
             size = size.max(d.norm());
         }
     }
@@ -109,7 +109,7 @@ pub fn stencil_size<const N: usize>(x: &SVector<f64, N>) -> f64 {
 /// Centroid (m) of a stencil's nodes.
 pub fn centroid<const N: usize>(x: &SVector<f64, N>) -> Vector3<f64> {
     let k = (N / 3).max(1);
-    (0..N / 3).fold(Vector3::zeros(), |s, a| s + crate::real::node(x, a)) / k as f64
+    (0..N / 3).fold(Vector3::zeros(), |s, a| s + crate::diff::real::node(x, a)) / k as f64
 }
 
 /// The six rigid modes of a stencil at `x`: three unit translations (per-node displacement
@@ -124,7 +124,7 @@ pub fn rigid_modes<const N: usize>(x: &SVector<f64, N>) -> [SVector<f64, N>; 6] 
                 if comp == m { 1.0 } else { 0.0 }
             } else {
                 let omega = Vector3::from_fn(|j, _| if j == m - 3 { 1.0 } else { 0.0 });
-                omega.cross(&(crate::real::node(x, a) - c))[comp]
+                omega.cross(&(crate::diff::real::node(x, a) - c))[comp]
             }
         })
     })
@@ -137,20 +137,18 @@ pub fn force_scale<const N: usize>(d: &Derivs<N>, size: f64) -> f64 {
 
 /// Central finite differences around `x` with step `h` (m): the gradient from energies and
 /// the Hessian from AD gradients ([`ad::gradient`]), symmetrized.
-pub fn fd_derivs<S: Stencil<N>, const N: usize, const R: usize>(
-    stencil: &S,
-    x: &SVector<f64, N>,
-    rest: &S::Rest,
-    h: f64,
-) -> Derivs<N> {
+pub fn fd_derivs<S: Stencil<N>, const N: usize>(stencil: &S, x: &SVector<f64, N>, rest: &S::Rest, h: f64) -> Derivs<N>
+where
+    Const<N>: StencilDim<N>,
+{
     let mut out = Derivs::<N>::zeros();
     out.value = stencil.energy(x, rest);
     let mut xp = *x;
     for j in 0..N {
         xp[j] = x[j] + h;
-        let (ep, gp) = ad::gradient::<S, N, R>(stencil, &xp, rest);
+        let (ep, gp) = ad::gradient::<S, N>(stencil, &xp, rest);
         xp[j] = x[j] - h;
-        let (em, gm) = ad::gradient::<S, N, R>(stencil, &xp, rest);
+        let (em, gm) = ad::gradient::<S, N>(stencil, &xp, rest);
         xp[j] = x[j];
         out.grad[j] = (ep - em) / (2.0 * h);
         out.hess.set_column(j, &((gp - gm) / (2.0 * h)));
@@ -181,7 +179,7 @@ impl RigidMotion {
     pub fn apply<const N: usize>(&self, x: &SVector<f64, N>) -> SVector<f64, N> {
         let mut y = *x;
         for a in 0..N / 3 {
-            let p = self.rotation * crate::real::node(x, a) + self.translation;
+            let p = self.rotation * crate::diff::real::node(x, a) + self.translation;
             y.fixed_rows_mut::<3>(3 * a).copy_from(&p);
         }
         y
@@ -219,7 +217,7 @@ pub fn well_shaped_coords<const N: usize>(scale: f64) -> impl Strategy<Value = S
     let s = scale.abs();
     proptest::array::uniform::<_, N>(-s..s).prop_map(SVector::from).prop_filter("badly shaped stencil", move |x| {
         let k = N / 3;
-        let p = |a| crate::real::node(x, a);
+        let p = |a| crate::diff::real::node(x, a);
         for a in 0..k {
             for b in a + 1..k {
                 if (p(a) - p(b)).norm() < 0.25 * s {
@@ -292,7 +290,7 @@ pub fn hinge_coords(scale: f64, max_fold: f64) -> impl Strategy<Value = SVector<
 pub fn stretch_cases(scale: f64) -> impl Strategy<Value = (SVector<f64, 6>, StretchRest)> {
     (edge_coords(scale), 0.01..0.5f64, any::<bool>(), log_uniform(1e5, 1e9), log_uniform(1e-4, 1e-2)).prop_map(
         |(x, strain, compress, y, h)| {
-            let len = (crate::real::node(&x, 1) - crate::real::node(&x, 0)).norm();
+            let len = (crate::diff::real::node(&x, 1) - crate::diff::real::node(&x, 0)).norm();
             let s = if compress { -strain } else { strain };
             (x, StretchRest::course(len / (1.0 + s), y, h))
         },
@@ -316,7 +314,7 @@ pub fn hinge_cases(scale: f64) -> impl Strategy<Value = (SVector<f64, 12>, Hinge
 /// Rest data of an edge at rest in configuration `x`: rest length `|x1 - x0|`, stiffness
 /// kept from `r` (for [`PropertyConfig::rest_from`]).
 pub fn stretch_rest_from(x: &SVector<f64, 6>, r: &StretchRest) -> StretchRest {
-    StretchRest { length: (crate::real::node(x, 1) - crate::real::node(x, 0)).norm(), ..*r }
+    StretchRest { length: (crate::diff::real::node(x, 1) - crate::diff::real::node(x, 0)).norm(), ..*r }
 }
 
 /// Rest data of a hinge at rest in configuration `x`: rest angle `theta(x)`, stiffness kept
@@ -436,20 +434,17 @@ pub fn compare_derivs<const N: usize>(what: &str, a: &Derivs<N>, b: &Derivs<N>, 
 
 /// AD vs the stencil's analytic kernel (relative `tol`); if the stencil has no kernel,
 /// checks that `analytic` returns `None`.
-pub fn check_ad_vs_analytic<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_ad_vs_analytic<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
     tol: f64,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     match (stencil.has_analytic(), stencil.analytic(x, rest)) {
-        (true, Some(an)) => {
-            compare_derivs("AD vs analytic", &crate::energy::ad_derivs::<S, N, R>(stencil, x, rest), &an, tol)
-        }
+        (true, Some(an)) => compare_derivs("AD vs analytic", &crate::diff::ad::<S, N>(stencil, x, rest), &an, tol),
         (false, None) => Ok(()),
         (h, a) => {
             Err(format!("has_analytic() = {h} but analytic() returned {}", if a.is_some() { "Some" } else { "None" }))
@@ -459,24 +454,23 @@ where
 
 /// Both AD drivers (forward second-order duals and the forward-over-reverse tape) vs
 /// num-dual hyper-dual numbers (relative `tol`).
-pub fn check_ad_vs_numdual<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_ad_vs_numdual<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
     tol: f64,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     let reference = numdual::derivs(stencil, x, rest);
-    compare_derivs("forward AD vs num-dual", &ad::derivs::<S, N, R>(stencil, x, rest), &reference, tol)?;
-    compare_derivs("tape AD vs num-dual", &crate::energy::tape::derivs::<S, N, R>(stencil, x, rest), &reference, tol)
+    compare_derivs("forward AD vs num-dual", &ad::derivs::<S, N>(stencil, x, rest), &reference, tol)?;
+    compare_derivs("tape AD vs num-dual", &crate::diff::tape::derivs::<S, N>(stencil, x, rest), &reference, tol)
 }
 
 /// AD vs central finite differences ([`fd_derivs`], step `fd_step` times [`stencil_size`]):
 /// gradient relative to the force scale, Hessian relative to `max|H|`, both within `tol`.
-pub fn check_ad_vs_fd<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_ad_vs_fd<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
@@ -484,12 +478,11 @@ pub fn check_ad_vs_fd<S: Stencil<N>, const N: usize, const R: usize>(
     fd_step: f64,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     let size = stencil_size(x);
-    let d = crate::energy::ad_derivs::<S, N, R>(stencil, x, rest);
-    let f = fd_derivs::<S, N, R>(stencil, x, rest, fd_step * size);
+    let d = crate::diff::ad::<S, N>(stencil, x, rest);
+    let f = fd_derivs::<S, N>(stencil, x, rest, fd_step * size);
     let fs = force_scale(&d, size);
     let eg = if fs > 0.0 { max_abs((d.grad - f.grad).as_slice()) / fs } else { max_abs(f.grad.as_slice()) };
     within("AD vs FD: gradient (relative to the force scale)", eg, tol)?;
@@ -512,7 +505,7 @@ pub fn check_rigid_invariance<S: Stencil<N>, const N: usize>(
 
 /// The AD gradient sums to zero, and (if `torque`) carries no net torque about the
 /// centroid, relative to `max|g|` (times the stencil size for the torque).
-pub fn check_balance<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_balance<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
@@ -520,10 +513,9 @@ pub fn check_balance<S: Stencil<N>, const N: usize, const R: usize>(
     torque: bool,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
-    let d = crate::energy::ad_derivs::<S, N, R>(stencil, x, rest);
+    let d = crate::diff::ad::<S, N>(stencil, x, rest);
     let gmax = max_abs(d.grad.as_slice());
     if !gmax.is_finite() {
         return Err(format!("gradient not finite: {:?}", d.grad));
@@ -534,9 +526,9 @@ where
     let c = centroid(x);
     let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
     for a in 0..N / 3 {
-        let g = crate::real::node(&d.grad, a);
+        let g = crate::diff::real::node(&d.grad, a);
         force += g;
-        moment += (crate::real::node(x, a) - c).cross(&g);
+        moment += (crate::diff::real::node(x, a) - c).cross(&g);
     }
     within("net force / max|g|", max_abs(force.as_slice()) / gmax, tol)?;
     if torque {
@@ -546,17 +538,16 @@ where
 }
 
 /// AD (and, where it exists, analytic) Hessians are symmetric: [`asymmetry`] `<= tol`.
-pub fn check_hessian_symmetry<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_hessian_symmetry<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
     tol: f64,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
-    within("AD Hessian asymmetry", asymmetry(&crate::energy::ad_derivs::<S, N, R>(stencil, x, rest).hess), tol)?;
+    within("AD Hessian asymmetry", asymmetry(&crate::diff::ad::<S, N>(stencil, x, rest).hess), tol)?;
     if let Some(an) = stencil.analytic(x, rest) {
         within("analytic Hessian asymmetry", asymmetry(&an.hess), tol)?;
     }
@@ -566,7 +557,7 @@ where
 /// Rigid modes of the AD Hessian at any configuration: `H t = 0` for translations `t`
 /// (translation-invariant stencils) and, if `rotations`, `H v = omega x g` for the
 /// rotation modes `v` of [`rigid_modes`]; residuals relative to the force scale.
-pub fn check_rigid_modes<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_rigid_modes<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
@@ -574,13 +565,12 @@ pub fn check_rigid_modes<S: Stencil<N>, const N: usize, const R: usize>(
     rotations: bool,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     if !S::TRANSLATION_INVARIANT {
         return Ok(());
     }
-    let d = crate::energy::ad_derivs::<S, N, R>(stencil, x, rest);
+    let d = crate::diff::ad::<S, N>(stencil, x, rest);
     let size = stencil_size(x);
     let fs = force_scale(&d, size);
     if !fs.is_finite() {
@@ -600,7 +590,7 @@ where
         } else {
             let omega = Vector3::from_fn(|j, _| if j == m - 3 { 1.0 } else { 0.0 });
             for a in 0..N / 3 {
-                let w = omega.cross(&crate::real::node(&d.grad, a));
+                let w = omega.cross(&crate::diff::real::node(&d.grad, a));
                 for c in 0..3 {
                     r[3 * a + c] -= w[c];
                 }
@@ -616,7 +606,7 @@ where
 /// `g = 0` and `H v = 0` for the rigid modes (relative to the force scale), for the AD and
 /// (where it exists) the analytic backend. If the Hessian is exactly zero at rest, `E` and
 /// `g` must be exactly zero.
-pub fn check_rest_state<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_rest_state<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
@@ -624,11 +614,10 @@ pub fn check_rest_state<S: Stencil<N>, const N: usize, const R: usize>(
     rotations: bool,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     let size = stencil_size(x);
-    let mut backends = vec![("AD", crate::energy::ad_derivs::<S, N, R>(stencil, x, rest))];
+    let mut backends = vec![("AD", crate::diff::ad::<S, N>(stencil, x, rest))];
     if let Some(an) = stencil.analytic(x, rest) {
         backends.push(("analytic", an));
     }
@@ -660,7 +649,7 @@ where
 }
 
 /// Check one property at one sample (`motion` is used by [`Property::RigidInvariance`]).
-pub fn check_property<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn check_property<S: Stencil<N>, const N: usize>(
     property: Property,
     stencil: &S,
     x: &SVector<f64, N>,
@@ -669,24 +658,23 @@ pub fn check_property<S: Stencil<N>, const N: usize, const R: usize>(
     config: &PropertyConfig<S::Rest, N>,
 ) -> Result<(), String>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     let frame = S::TRANSLATION_INVARIANT && config.frame_invariant;
     match property {
-        Property::AdVsAnalytic => check_ad_vs_analytic::<S, N, R>(stencil, x, rest, config.tol_analytic),
-        Property::AdVsNumDual => check_ad_vs_numdual::<S, N, R>(stencil, x, rest, config.tol_reference),
-        Property::AdVsFd => check_ad_vs_fd::<S, N, R>(stencil, x, rest, config.tol_fd, config.fd_step),
+        Property::AdVsAnalytic => check_ad_vs_analytic::<S, N>(stencil, x, rest, config.tol_analytic),
+        Property::AdVsNumDual => check_ad_vs_numdual::<S, N>(stencil, x, rest, config.tol_reference),
+        Property::AdVsFd => check_ad_vs_fd::<S, N>(stencil, x, rest, config.tol_fd, config.fd_step),
         Property::RigidInvariance if frame => check_rigid_invariance(stencil, x, rest, motion, config.tol_rigid),
         Property::RigidInvariance => Ok(()),
         Property::Balance if S::TRANSLATION_INVARIANT => {
-            check_balance::<S, N, R>(stencil, x, rest, config.tol_balance, frame)
+            check_balance::<S, N>(stencil, x, rest, config.tol_balance, frame)
         }
         Property::Balance => Ok(()),
-        Property::HessianSymmetry => check_hessian_symmetry::<S, N, R>(stencil, x, rest, 1e-12),
-        Property::RigidModes => check_rigid_modes::<S, N, R>(stencil, x, rest, config.tol_balance, frame),
+        Property::HessianSymmetry => check_hessian_symmetry::<S, N>(stencil, x, rest, 1e-12),
+        Property::RigidModes => check_rigid_modes::<S, N>(stencil, x, rest, config.tol_balance, frame),
         Property::RestState => match config.rest_from {
-            Some(f) => check_rest_state::<S, N, R>(stencil, x, &f(x, rest), config.tol_balance, frame),
+            Some(f) => check_rest_state::<S, N>(stencil, x, &f(x, rest), config.tol_balance, frame),
             None => Ok(()),
         },
     }
@@ -695,7 +683,7 @@ where
 /// Run `property` on `config.cases` samples of `strategy` (deterministic seed, no failure
 /// files) and panic with the failing (shrunk) sample and the reason if any fails: this is
 /// a test assertion, meant for `#[test]` functions and examples.
-pub fn run_property<S, St, const N: usize, const R: usize>(
+pub fn run_property<S, St, const N: usize>(
     property: Property,
     stencil: &S,
     strategy: &St,
@@ -703,8 +691,7 @@ pub fn run_property<S, St, const N: usize, const R: usize>(
 ) where
     S: Stencil<N>,
     St: Strategy<Value = (SVector<f64, N>, S::Rest)>,
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     let runner_config = Config {
         cases: config.cases,
@@ -715,7 +702,7 @@ pub fn run_property<S, St, const N: usize, const R: usize>(
     let mut runner = TestRunner::new_with_rng(runner_config, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
     let with_motion = (strategy, rigid_motion(1.0));
     let result = runner.run(&with_motion, |((x, rest), motion)| {
-        check_property::<S, N, R>(property, stencil, &x, &rest, &motion, config).map_err(TestCaseError::fail)
+        check_property::<S, N>(property, stencil, &x, &rest, &motion, config).map_err(TestCaseError::fail)
     });
     match result {
         Ok(()) => {}
@@ -731,18 +718,14 @@ pub fn run_property<S, St, const N: usize, const R: usize>(
 }
 
 /// [`run_property`] for every [`Property`].
-pub fn run_all_properties<S, St, const N: usize, const R: usize>(
-    stencil: &S,
-    strategy: &St,
-    config: &PropertyConfig<S::Rest, N>,
-) where
+pub fn run_all_properties<S, St, const N: usize>(stencil: &S, strategy: &St, config: &PropertyConfig<S::Rest, N>)
+where
     S: Stencil<N>,
     St: Strategy<Value = (SVector<f64, N>, S::Rest)>,
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     for p in Property::ALL {
-        run_property::<S, St, N, R>(p, stencil, strategy, config);
+        run_property::<S, St, N>(p, stencil, strategy, config);
     }
 }
 
@@ -758,13 +741,13 @@ pub fn run_all_properties<S, St, const N: usize, const R: usize>(
 /// ```
 /// use lamina::energy::hinge::Hinge;
 /// use lamina::testing;
-/// lamina::stencil_property_tests!(hinge_props, Hinge, 12, 9, testing::hinge_cases(1e-2),
+/// lamina::stencil_property_tests!(hinge_props, Hinge, 12, testing::hinge_cases(1e-2),
 ///     cases = 16, rest_from = Some(testing::hinge_rest_from));
 /// # fn main() {}
 /// ```
 #[macro_export]
 macro_rules! stencil_property_tests {
-    ($name:ident, $stencil:expr, $n:expr, $r:expr, $strategy:expr $(, $key:ident = $val:expr)* $(,)?) => {
+    ($name:ident, $stencil:expr, $n:expr, $strategy:expr $(, $key:ident = $val:expr)* $(,)?) => {
         #[allow(unused_imports)]
         mod $name {
             use super::*;
@@ -775,7 +758,7 @@ macro_rules! stencil_property_tests {
                 let mut config = $crate::testing::PropertyConfig::<_, { $n }>::new(&stencil);
                 $( config.$key = $val; )*
                 let strategy = $strategy;
-                $crate::testing::run_property::<_, _, { $n }, { $r }>(property, &stencil, &strategy, &config);
+                $crate::testing::run_property::<_, _, { $n }>(property, &stencil, &strategy, &config);
             }
 
             #[test]
@@ -857,7 +840,7 @@ mod tests {
             let d = wrap_angle(dihedral_angle(&x) - r.angle).abs();
             assert!((0.01..=PI - 0.01).contains(&d));
             let (e, r) = stretch_cases(1e-2).new_tree(&mut runner).unwrap().current();
-            let strain = (crate::real::node(&e, 1) - crate::real::node(&e, 0)).norm() / r.length - 1.0;
+            let strain = (crate::diff::real::node(&e, 1) - crate::diff::real::node(&e, 0)).norm() / r.length - 1.0;
             assert!((0.01 - 1e-12..=0.5 + 1e-12).contains(&strain.abs()), "strain {strain}");
             let m = rigid_motion(2.0).new_tree(&mut runner).unwrap().current();
             assert!((m.rotation.matrix().determinant() - 1.0).abs() < 1e-12);
@@ -866,8 +849,8 @@ mod tests {
             assert!((1e3 * (1.0 - 1e-12)..=1e12 * (1.0 + 1e-12)).contains(&y));
             let t = triangle_coords(1.0).new_tree(&mut runner).unwrap().current();
             let area = 0.5
-                * (crate::real::node(&t, 1) - crate::real::node(&t, 0))
-                    .cross(&(crate::real::node(&t, 2) - crate::real::node(&t, 0)))
+                * (crate::diff::real::node(&t, 1) - crate::diff::real::node(&t, 0))
+                    .cross(&(crate::diff::real::node(&t, 2) - crate::diff::real::node(&t, 0)))
                     .norm();
             assert!(area >= 0.5 * 0.25 * 0.4 - 1e-12, "area {area}");
         }
@@ -883,7 +866,7 @@ mod tests {
             fn name(&self) -> &'static str {
                 "skewed"
             }
-            fn energy<T: crate::real::Real>(&self, x: &SVector<T, 12>, r: &HingeRest) -> T {
+            fn energy<T: crate::diff::real::Real>(&self, x: &SVector<T, 12>, r: &HingeRest) -> T {
                 Hinge.energy(x, r)
             }
             fn analytic(&self, x: &SVector<f64, 12>, r: &HingeRest) -> Option<Derivs<12>> {
@@ -898,13 +881,13 @@ mod tests {
         }
         let x = SVector::<f64, 12>::from([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.5, 1.0, 0.0, 0.5, -1.0, 0.3]);
         let r = HingeRest { angle: 0.1, stiffness: 1.0 };
-        let err = check_ad_vs_analytic::<Skewed, 12, 9>(&Skewed, &x, &r, 1e-9).unwrap_err();
+        let err = check_ad_vs_analytic::<Skewed, 12>(&Skewed, &x, &r, 1e-9).unwrap_err();
         assert!(err.contains("Hessian"), "{err}");
-        assert!(check_ad_vs_analytic::<Hinge, 12, 9>(&Hinge, &x, &r, 1e-9).is_ok());
+        assert!(check_ad_vs_analytic::<Hinge, 12>(&Hinge, &x, &r, 1e-9).is_ok());
         let mut config = PropertyConfig::<_, 12>::new(&Skewed);
         config.cases = 4;
         let panic = std::panic::catch_unwind(|| {
-            run_property::<_, _, 12, 9>(Property::AdVsAnalytic, &Skewed, &hinge_cases(1.0), &config)
+            run_property::<_, _, 12>(Property::AdVsAnalytic, &Skewed, &hinge_cases(1.0), &config)
         });
         assert!(panic.is_err());
     }

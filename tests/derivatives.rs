@@ -6,9 +6,10 @@
 //! states its tolerance and why.
 
 use lamina::assembly::{Assembler, NonFiniteError};
+use lamina::diff::{forward as ad, numdual};
 use lamina::energy::hinge::{self, Hinge, HingeRest, dihedral_angle};
 use lamina::energy::stretch::{self, Stretch, StretchRest};
-use lamina::energy::{Backend, Derivs, EdgeTerm, ElasticTerm, HingeTerm, Stencil, ad, numdual};
+use lamina::energy::{Backend, Derivs, EdgeTerm, ElasticTerm, HingeTerm, Stencil};
 use lamina::mesh::{Topology, TriMesh, generate};
 use lamina::testing::{self, proptest::prelude::*, rel_err, rel_err_matrix, rel_err_scalar};
 use nalgebra::{SVector, Vector3};
@@ -22,7 +23,6 @@ lamina::stencil_property_tests!(
     stretch_props,
     Stretch,
     6,
-    3,
     testing::stretch_cases(1e-2),
     rest_from = Some(testing::stretch_rest_from)
 );
@@ -31,7 +31,6 @@ lamina::stencil_property_tests!(
     hinge_props,
     Hinge,
     12,
-    9,
     testing::hinge_cases(1e-2),
     rest_from = Some(testing::hinge_rest_from)
 );
@@ -42,7 +41,6 @@ lamina::stencil_property_tests!(
     hinge_random_points_props,
     Hinge,
     12,
-    9,
     (testing::well_shaped_coords::<12>(1e-6), -3.0..3.0f64)
         .prop_map(|(x, angle)| (x, HingeRest::course(angle, 1e9, 1e-7)))
         .prop_filter("delta near 0 or pi", |(x, r)| {
@@ -69,7 +67,7 @@ fn hinge_x(l: f64, h2: f64, h3: f64, phi: f64) -> SVector<f64, 12> {
 }
 
 fn ad_h(x: &SVector<f64, 12>, r: &HingeRest) -> Derivs<12> {
-    ad::derivs::<Hinge, 12, 9>(&Hinge, x, r)
+    ad::derivs::<Hinge, 12>(&Hinge, x, r)
 }
 
 fn an_h(x: &SVector<f64, 12>, r: &HingeRest) -> Derivs<12> {
@@ -139,7 +137,7 @@ fn ninety_degree_fold_on_grid_coordinates_has_finite_exact_derivatives() {
         // |dtheta/dx3| = 1 / h3 = 100 1/m along -+y... (the tip's normal direction).
         let g3 = Vector3::new(d.grad[9], d.grad[10], d.grad[11]) / (3.0 * (theta - 0.2));
         assert!((g3.norm() - 100.0).abs() < 1e-10, "{g3}");
-        testing::check_ad_vs_fd::<Hinge, 12, 9>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
+        testing::check_ad_vs_fd::<Hinge, 12>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
     }
 }
 
@@ -183,7 +181,7 @@ fn theta_within_1e3_of_pi_agrees_across_backends() {
         for angle in [0.0, 0.4, -0.4] {
             let r = HingeRest { angle, stiffness: 1.5 };
             agree_h(&x, &r, 1e-10);
-            testing::check_ad_vs_fd::<Hinge, 12, 9>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
+            testing::check_ad_vs_fd::<Hinge, 12>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
         }
     }
 }
@@ -246,7 +244,7 @@ fn sliver_triangles_with_aspect_ratio_1e4() {
     // The same for an edge of length 1e-4 of its rest length (strain -0.9999).
     let rs = StretchRest { length: 0.01, stiffness: 1.0 };
     let xs = pts::<6>(&[[0.0; 3], [1e-6, 0.0, 0.0]]);
-    let d = ad::derivs::<Stretch, 6, 3>(&Stretch, &xs, &rs);
+    let d = ad::derivs::<Stretch, 6>(&Stretch, &xs, &rs);
     testing::compare_derivs("stretch", &d, &Stretch.analytic(&xs, &rs).unwrap(), 1e-12).unwrap();
 }
 
@@ -272,8 +270,8 @@ fn coordinates_scaled_by_1e_minus6_and_1e3() {
         let e = pts::<6>(&[[0.1, 0.2, 0.3], [1.0, -0.4, 0.5]]);
         let rs = StretchRest { length: 0.9, stiffness: 1e-3 };
         let rss = StretchRest { length: 0.9 * s, ..rs };
-        let b = ad::derivs::<Stretch, 6, 3>(&Stretch, &e, &rs);
-        let d = ad::derivs::<Stretch, 6, 3>(&Stretch, &(e * s), &rss);
+        let b = ad::derivs::<Stretch, 6>(&Stretch, &e, &rs);
+        let d = ad::derivs::<Stretch, 6>(&Stretch, &(e * s), &rss);
         testing::compare_derivs("stretch", &d, &Stretch.analytic(&(e * s), &rss).unwrap(), 1e-12).unwrap();
         assert!(rel_err_scalar(d.value, b.value) < 1e-12);
         assert!(rel_err_matrix(&(d.grad * s), &b.grad) < 1e-12);
@@ -295,7 +293,7 @@ fn youngs_modulus_1e3_to_1e12_and_thickness_1e6_to_1e1() {
             let d = agree_h(&x, &r, 1e-10);
             assert!(rel_err_scalar(d.value / r.stiffness, unit_h) < 1e-14);
             let rs = StretchRest::course(0.01, y, h);
-            let ds = ad::derivs::<Stretch, 6, 3>(&Stretch, &e, &rs);
+            let ds = ad::derivs::<Stretch, 6>(&Stretch, &e, &rs);
             assert!(ds.value.is_finite() && ds.hess.iter().all(|v| v.is_finite()));
             testing::compare_derivs("stretch", &ds, &Stretch.analytic(&e, &rs).unwrap(), 1e-10).unwrap();
             assert!(rel_err_scalar(ds.value / rs.stiffness, unit_s) < 1e-14);
@@ -315,11 +313,11 @@ fn degenerate_stencils_give_nan_in_every_backend() {
     let rs = StretchRest { length: 0.01, stiffness: 1.0 };
     let xs = pts::<6>(&[[0.1, 0.2, 0.3], [0.1, 0.2, 0.3]]);
     assert_eq!(Stretch.energy(&xs, &rs), 0.5);
-    let d = ad::derivs::<Stretch, 6, 3>(&Stretch, &xs, &rs);
+    let d = ad::derivs::<Stretch, 6>(&Stretch, &xs, &rs);
     assert!(d.grad.iter().all(|v| v.is_nan()) && d.hess.iter().any(|v| v.is_nan()));
     let a = Stretch.analytic(&xs, &rs).unwrap();
     assert!(a.grad.iter().all(|v| v.is_nan()));
-    assert!(ad::gradient::<Stretch, 6, 3>(&Stretch, &xs, &rs).1.iter().all(|v| v.is_nan()));
+    assert!(ad::gradient::<Stretch, 6>(&Stretch, &xs, &rs).1.iter().all(|v| v.is_nan()));
 
     let r = HingeRest { angle: 0.1, stiffness: 1.0 };
     let zero_edge = pts::<12>(&[[0.0; 3], [0.0; 3], [0.005, 0.01, 0.0], [0.005, -0.01, 0.0]]);
@@ -331,7 +329,7 @@ fn degenerate_stencils_give_nan_in_every_backend() {
         assert!(all_nan(&ad_h(&x, &r)));
         assert!(all_nan(&an_h(&x, &r)));
         assert!(all_nan(&numdual::derivs(&Hinge, &x, &r)));
-        let (e, g) = ad::gradient::<Hinge, 12, 9>(&Hinge, &x, &r);
+        let (e, g) = ad::gradient::<Hinge, 12>(&Hinge, &x, &r);
         assert!(e.is_nan() && g.iter().all(|v| v.is_nan()));
     }
 }

@@ -18,7 +18,7 @@
 //! [`crate::assembly::NonFiniteError`] instead of using a made-up angle.
 
 use super::{Derivs, Stencil};
-use crate::real::{Real, node, norm, norm_squared_re};
+use crate::diff::real::{Real, node, norm, norm_squared_re};
 use nalgebra::SVector;
 use std::f64::consts::PI;
 

@@ -58,7 +58,7 @@
 
 use super::Derivs;
 use super::hinge::{HingeRest, wrap_angle};
-use crate::real::node;
+use crate::diff::real::node;
 use nalgebra::{Matrix3, SVector, Vector3};
 
 /// The cross-product matrix `[a]x` with `[a]x b = a x b`.
@@ -151,7 +151,8 @@ pub fn derivs(x: &SVector<f64, 12>, rest: &HingeRest) -> Derivs<12> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::energy::{ad, hinge::Hinge};
+    use crate::diff::forward as ad;
+    use crate::energy::hinge::Hinge;
 
     fn rel(a: &[f64], b: &[f64]) -> f64 {
         let scale = a.iter().chain(b).fold(0.0f64, |m, v| m.max(v.abs()));
@@ -163,7 +164,7 @@ mod tests {
         let x = SVector::<f64, 12>::from([0.1, -0.2, 0.05, 1.1, 0.1, -0.1, 0.4, 0.9, 0.3, 0.7, -0.8, 0.6]);
         let rest = HingeRest { angle: 0.3, stiffness: 2.5 };
         let a = derivs(&x, &rest);
-        let d = ad::derivs::<Hinge, 12, 9>(&Hinge, &x, &rest);
+        let d = ad::derivs::<Hinge, 12>(&Hinge, &x, &rest);
         assert!((a.value - d.value).abs() <= 1e-14 * d.value.abs());
         assert!(rel(a.grad.as_slice(), d.grad.as_slice()) < 1e-12);
         assert!(rel(a.hess.as_slice(), d.hess.as_slice()) < 1e-12);

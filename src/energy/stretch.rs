@@ -6,7 +6,7 @@
 //! ratio 1/3.
 
 use super::{Derivs, Stencil};
-use crate::real::{Real, node, norm};
+use crate::diff::real::{Real, node, norm};
 use nalgebra::{Matrix3, SVector, Vector3};
 
 /// The stretching energy of one edge.

@@ -1,7 +1,7 @@
 //! A stencil bound to its node lists and rest data: the object the assembler sees.
 
-use super::ad::SizedDual2;
-use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, derivs};
+use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, StencilDim};
+use crate::diff;
 use nalgebra::{Const, SVector};
 use std::ops::Range;
 
@@ -123,9 +123,9 @@ pub trait ElasticTerm: Send + Sync {
     -> Result<(), usize>;
 }
 
-/// A [`Stencil`] with `N` coordinates (`R = N - 3`, see [`super::ad::derivs`]) applied to a
-/// list of node tuples with per-stencil rest data.
-pub struct StencilTerm<S: Stencil<N>, const N: usize, const R: usize> {
+/// A [`Stencil`] with `N` coordinates applied to a list of node tuples with per-stencil rest
+/// data.
+pub struct StencilTerm<S: Stencil<N>, const N: usize> {
     stencil: S,
     nodes: Vec<usize>,
     rest: Vec<S::Rest>,
@@ -135,18 +135,17 @@ pub struct StencilTerm<S: Stencil<N>, const N: usize, const R: usize> {
 }
 
 /// A two-node term (edges).
-pub type EdgeTerm<S> = StencilTerm<S, 6, 3>;
+pub type EdgeTerm<S> = StencilTerm<S, 6>;
 /// A three-node term (triangles).
-pub type TriangleTerm<S> = StencilTerm<S, 9, 6>;
+pub type TriangleTerm<S> = StencilTerm<S, 9>;
 /// A four-node term (hinges).
-pub type HingeTerm<S> = StencilTerm<S, 12, 9>;
+pub type HingeTerm<S> = StencilTerm<S, 12>;
 /// A one-node term (anchors, per-node potentials; not translation invariant).
-pub type NodeTerm<S> = StencilTerm<S, 3, 0>;
+pub type NodeTerm<S> = StencilTerm<S, 3>;
 
-impl<S: Stencil<N>, const N: usize, const R: usize> StencilTerm<S, N, R>
+impl<S: Stencil<N>, const N: usize> StencilTerm<S, N>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     /// A term over `stencils` (each the `N / 3` node indices, 0-based) with `rest[k]` the rest
     /// data of stencil `k`. `n_nodes` is the mesh's node count, for validation.
@@ -212,11 +211,7 @@ where
     #[inline(always)]
     pub fn local(&self, q: &[f64], k: usize) -> Derivs<N> {
         let x = self.gather(q, k);
-        match self.hessian_mode {
-            HessianMode::Exact => derivs::<S, N, R>(&self.stencil, &x, &self.rest[k], self.backend),
-            HessianMode::GaussNewton => super::ad::gauss_newton::<S, N, R>(&self.stencil, &x, &self.rest[k])
-                .unwrap_or_else(|| derivs::<S, N, R>(&self.stencil, &x, &self.rest[k], self.backend)),
-        }
+        diff::evaluate(&self.stencil, &x, &self.rest[k], self.backend, self.hessian_mode)
     }
 
     /// Coordinates of a unit reference stencil (node a at (a, a^2, a^3)), for probing the
@@ -256,10 +251,9 @@ where
     }
 }
 
-impl<S: Stencil<N>, const N: usize, const R: usize> ElasticTerm for StencilTerm<S, N, R>
+impl<S: Stencil<N>, const N: usize> ElasticTerm for StencilTerm<S, N>
 where
-    Const<N>: SizedDual2<N>,
-    Const<R>: SizedDual2<R>,
+    Const<N>: StencilDim<N>,
 {
     fn name(&self) -> &str {
         &self.name
@@ -303,17 +297,7 @@ where
         let mut total = 0.0;
         for k in 0..self.len() {
             let x = self.gather(q, k);
-            let (e, g) = match self.backend {
-                Backend::Analytic => match self.stencil.analytic(&x, &self.rest[k]) {
-                    Some(d) => (d.value, d.grad),
-                    None => super::ad::gradient::<S, N, R>(&self.stencil, &x, &self.rest[k]),
-                },
-                Backend::Fd => {
-                    let h = super::fd::default_step(&x);
-                    (self.stencil.energy(&x, &self.rest[k]), super::fd::gradient(&self.stencil, &x, &self.rest[k], h))
-                }
-                _ => super::ad::gradient::<S, N, R>(&self.stencil, &x, &self.rest[k]),
-            };
+            let (e, g) = diff::gradient(&self.stencil, &x, &self.rest[k], self.backend);
             if !(e.is_finite() && all_finite(g.as_slice())) {
                 return Err(k);
             }

@@ -1,7 +1,7 @@
 //! The scalar type energies are written over.
 //!
 //! An energy is one generic function `fn energy<T: Real>(..) -> T`. It is evaluated with
-//! `T = f64` for values, and with the dual-number types of [`crate::energy::ad`] (and
+//! `T = f64` for values, and with the dual-number types of [`crate::diff::forward`] (and
 //! num-dual's hyper-dual numbers in the reference backend) for exact derivatives.
 //!
 //! `Real` is deliberately small: the arithmetic operators (also with a plain `f64` on the

@@ -10,8 +10,8 @@
 //!
 //! Nothing in this module knows any particular energy.
 
-use super::{Derivs, Stencil};
-use crate::real::Real;
+use super::{Derivs, Stencil, StencilDim};
+use crate::diff::real::Real;
 use nalgebra::{Const, SMatrix, SVector};
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -550,12 +550,33 @@ impl<const M: usize> Real for Dual1<M> {
     }
 }
 
-/// Value, gradient and Hessian of `stencil` at `x` by second-order dual numbers.
-///
-/// `R` must be `N - 3`; it is the number of relative coordinates used for
-/// translation-invariant stencils (the full `N` are used otherwise).
+/// Value, gradient and Hessian of `stencil` at `x` by second-order dual numbers (relative
+/// coordinates for translation-invariant stencils).
 #[inline]
-pub fn derivs<S: Stencil<N>, const N: usize, const R: usize>(
+pub fn derivs<S: Stencil<N>, const N: usize>(stencil: &S, x: &SVector<f64, N>, rest: &S::Rest) -> Derivs<N>
+where
+    Const<N>: StencilDim<N>,
+{
+    <Const<N> as StencilDim<N>>::forward(stencil, x, rest)
+}
+
+/// Value and gradient of `stencil` at `x` by first-order dual numbers.
+#[inline]
+pub fn gradient<S: Stencil<N>, const N: usize>(
+    stencil: &S,
+    x: &SVector<f64, N>,
+    rest: &S::Rest,
+) -> (f64, SVector<f64, N>)
+where
+    Const<N>: StencilDim<N>,
+{
+    <Const<N> as StencilDim<N>>::gradient(stencil, x, rest)
+}
+
+/// [`derivs`] with the relative-coordinate count `R = N - 3` explicit (what [`StencilDim`]
+/// instantiates).
+#[inline]
+pub(crate) fn derivs_in<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
@@ -585,9 +606,9 @@ where
 /// The second-order dual type over `M` variables.
 pub type D2<const M: usize> = <Const<M> as SizedDual2<M>>::D2;
 
-/// Value and gradient of `stencil` at `x` by first-order dual numbers.
+/// [`gradient`] with `R = N - 3` explicit.
 #[inline]
-pub fn gradient<S: Stencil<N>, const N: usize, const R: usize>(
+pub(crate) fn gradient_in<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,
@@ -612,8 +633,9 @@ pub fn gradient<S: Stencil<N>, const N: usize, const R: usize>(
 
 /// The Gauss-Newton approximation `(E, k s grad(s), k grad(s) grad(s)^T)` for a stencil with a
 /// strain form ([`Stencil::strain`]), from one first-order AD pass; `None` without one.
+/// `R = N - 3` explicit: call [`super::gauss_newton`].
 #[inline]
-pub fn gauss_newton<S: Stencil<N>, const N: usize, const R: usize>(
+pub(crate) fn gauss_newton_in<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
     rest: &S::Rest,

@@ -3,10 +3,10 @@
 //! Each Hessian entry (i, j) comes from one evaluation of the energy with
 //! [`num_dual::HyperDual64`], seeded `eps1 = e_i`, `eps2 = e_j`: N(N+1)/2 evaluations per
 //! stencil. It is slow, but it is an implementation of forward AD independent of
-//! [`super::ad`], used to cross-check it. This is the only module that names num-dual.
+//! [`super::forward`], used to cross-check it. This is the only module that names num-dual.
 
 use super::{Derivs, Stencil};
-use crate::real::Real;
+use crate::diff::real::Real;
 use nalgebra::SVector;
 use num_dual::{DualNum, HyperDual64};
 

@@ -9,11 +9,13 @@
 //!
 //! The tape lives on the stack of [`derivs`] (a fixed capacity of [`CAPACITY`] records),
 //! so nothing is allocated; an energy needing more records is differentiated by the
-//! forward second-order duals of [`super::ad`] instead. Nothing here knows any particular
+//! forward second-order duals of [`super::forward`] instead. Nothing here knows any particular
 //! energy.
 
-use super::ad::Dual1;
-use crate::real::Real;
+use super::forward::Dual1;
+use super::{Derivs, Stencil, StencilDim};
+use crate::diff::real::Real;
+use nalgebra::Const;
 use std::cell::{Cell, UnsafeCell};
 use std::mem::MaybeUninit;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
@@ -382,29 +384,37 @@ impl<const M: usize> Real for Rev<M> {
 
 /// Value, gradient and Hessian of `stencil` at `x` by forward-over-reverse AD (see the
 /// module docs); translation-invariant stencils use the `R = N - 3` relative coordinates.
-/// Falls back to [`super::ad::derivs`] when the energy records more than [`CAPACITY`]
+/// Falls back to [`super::forward::derivs`] when the energy records more than [`CAPACITY`]
 /// operations.
-pub fn derivs<S: super::Stencil<N>, const N: usize, const R: usize>(
+pub fn derivs<S: Stencil<N>, const N: usize>(stencil: &S, x: &nalgebra::SVector<f64, N>, rest: &S::Rest) -> Derivs<N>
+where
+    Const<N>: StencilDim<N>,
+{
+    <Const<N> as StencilDim<N>>::tape(stencil, x, rest)
+}
+
+/// [`derivs`] with `R = N - 3` explicit (what [`StencilDim`] instantiates).
+pub(crate) fn derivs_in<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &nalgebra::SVector<f64, N>,
     rest: &S::Rest,
-) -> super::Derivs<N>
+) -> Derivs<N>
 where
-    nalgebra::Const<N>: super::ad::SizedDual2<N>,
-    nalgebra::Const<R>: super::ad::SizedDual2<R>,
+    Const<N>: super::forward::SizedDual2<N>,
+    Const<R>: super::forward::SizedDual2<R>,
 {
     derivs_generic::<S, N, R>(stencil, x, rest)
 }
 
 #[inline(always)]
-fn derivs_generic<S: super::Stencil<N>, const N: usize, const R: usize>(
+fn derivs_generic<S: Stencil<N>, const N: usize, const R: usize>(
     stencil: &S,
     x: &nalgebra::SVector<f64, N>,
     rest: &S::Rest,
-) -> super::Derivs<N>
+) -> Derivs<N>
 where
-    nalgebra::Const<N>: super::ad::SizedDual2<N>,
-    nalgebra::Const<R>: super::ad::SizedDual2<R>,
+    Const<N>: super::forward::SizedDual2<N>,
+    Const<R>: super::forward::SizedDual2<R>,
 {
     const { assert!(R + 3 == N, "R must equal N - 3") };
     let result = if S::TRANSLATION_INVARIANT {
@@ -420,7 +430,7 @@ where
         let e = stencil.energy(&xd, rest);
         (!tape.overflow.get()).then(|| {
             let (v, g, h) = sweep(&tape, &e);
-            super::ad::expand_relative(v, &g, &nalgebra::SMatrix::<f64, R, R>::from_fn(|i, j| h[i][j]))
+            super::forward::expand_relative(v, &g, &nalgebra::SMatrix::<f64, R, R>::from_fn(|i, j| h[i][j]))
         })
     } else {
         let tape = Tape::<N>::new();
@@ -430,14 +440,14 @@ where
         let e = stencil.energy(&xd, rest);
         (!tape.overflow.get()).then(|| {
             let (v, g, h) = sweep(&tape, &e);
-            super::Derivs {
+            Derivs {
                 value: v,
                 grad: nalgebra::SVector::from(g),
                 hess: nalgebra::SMatrix::<f64, N, N>::from_fn(|i, j| h[i][j]),
             }
         })
     };
-    result.unwrap_or_else(|| super::ad::derivs::<S, N, R>(stencil, x, rest))
+    result.unwrap_or_else(|| super::forward::derivs_in::<S, N, R>(stencil, x, rest))
 }
 
 #[cfg(test)]
@@ -457,15 +467,15 @@ mod tests {
     fn tape_hessians_match_forward_duals_for_hinge_and_edge() {
         let x = SVector::<f64, 12>::from([0.0, 0.0, 0.0, 0.01, 0.001, 0.0, 0.005, 0.01, 0.002, 0.004, -0.01, 0.003]);
         let r = HingeRest { angle: 0.1, stiffness: 1e-3 };
-        let a = crate::energy::ad::derivs::<Hinge, 12, 9>(&Hinge, &x, &r);
-        let t = derivs::<Hinge, 12, 9>(&Hinge, &x, &r);
+        let a = crate::diff::forward::derivs::<Hinge, 12>(&Hinge, &x, &r);
+        let t = derivs::<Hinge, 12>(&Hinge, &x, &r);
         assert!((a.value - t.value).abs() <= 1e-15 * a.value.abs());
         assert!(rel(t.grad.as_slice(), a.grad.as_slice()) < 1e-13);
         assert!(rel(t.hess.as_slice(), a.hess.as_slice()) < 1e-13);
         let xs = SVector::<f64, 6>::from([0.0, 0.0, 0.0, 0.011, 0.001, -0.002]);
         let rs = StretchRest::course(0.01, 1e7, 1e-3);
-        let a = crate::energy::ad::derivs::<Stretch, 6, 3>(&Stretch, &xs, &rs);
-        let t = derivs::<Stretch, 6, 3>(&Stretch, &xs, &rs);
+        let a = crate::diff::forward::derivs::<Stretch, 6>(&Stretch, &xs, &rs);
+        let t = derivs::<Stretch, 6>(&Stretch, &xs, &rs);
         assert!(rel(t.hess.as_slice(), a.hess.as_slice()) < 1e-13);
     }
 }
