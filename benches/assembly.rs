@@ -13,6 +13,7 @@
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use lamina::assembly::Assembler;
 use lamina::energy::Backend;
+use lamina::energy::TermSpec;
 use lamina::mesh::generate::{Diagonal, rectangle};
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::linear::{FactorKind, LinearSolver};
@@ -31,8 +32,8 @@ fn plate(n: usize, backend: Backend) -> (Model, Vec<f64>) {
     let mesh = rectangle(n, n, 0.1, 0.1, Diagonal::UnionJack).expect("mesh");
     let fixed: Vec<usize> = (0..n).map(|j| j * n).collect();
     let mut model = Model::builder(mesh, Material { youngs_modulus: 1e6, thickness: 1e-3 })
-        .stretch()
-        .bend()
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
         .mass(MassSpec::Density(1000.0))
         .gravity([0.0, 0.0, -9.81])
         .fix_nodes(fixed)

@@ -14,6 +14,7 @@ use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::*;
 use faer::{Conj, Par, Side};
 use lamina::assembly::Assembler;
+use lamina::energy::TermSpec;
 use lamina::model::{MassSpec, Material, Model};
 use std::time::Instant;
 /// The model (Y = 2e8 Pa, h = 1 mm, rho = 1200 kg/m^3, nodes with x <= `clamp_x` clamped,
@@ -26,8 +27,8 @@ fn newton_matrix(
 ) -> (Model, faer::sparse::SparseColMat<usize, f64>) {
     let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= clamp_x).collect();
     let mut builder = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
-        .stretch()
-        .bend()
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
         .mass(MassSpec::Density(1200.0))
         .fix_nodes(clamped);
     if gravity {
@@ -196,8 +197,8 @@ fn main() {
     // Assembly serial vs parallel, both backends (the parallel result must be bit-identical).
     for backend in [lamina::energy::Backend::Analytic, lamina::energy::Backend::Ad] {
         let mut m2 = Model::builder(model.mesh().clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
-            .stretch()
-            .bend()
+            .term(TermSpec::new("stretch"))
+            .term(TermSpec::new("bend"))
             .mass(MassSpec::Density(1200.0))
             .fix_nodes((0..model.n_dofs() / 3).filter(|&i| !model.free_mask()[3 * i]))
             .build()

@@ -20,6 +20,7 @@
 //! Run: `cargo run --release --example peer_benchmark`
 
 use lamina::energy::Backend;
+use lamina::energy::TermSpec;
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::{Criterion, NewtonSettings};
 use lamina::time::{ImplicitEuler, Predictor, StepSettings};
@@ -72,8 +73,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut result = None;
             for _ in 0..repeats {
                 let mut model = Model::builder(mesh.clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
-                    .stretch()
-                    .bend()
+                    .term(TermSpec::new("stretch"))
+                    .term(TermSpec::new("bend"))
                     .mass(MassSpec::Density(1200.0))
                     .gravity([0.0, 0.0, -9.81])
                     .fix_nodes(clamped.iter().copied())

@@ -5,6 +5,7 @@
 //!
 //! Run: `cargo run --release --example plate_4node`
 
+use lamina::energy::TermSpec;
 use lamina::mesh::TriMesh;
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::NewtonSettings;
@@ -22,8 +23,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mesh = TriMesh::new(nodes, vec![[0, 1, 2], [1, 0, 3]])?;
     let material = Material { youngs_modulus: 1e7, thickness: 1e-3 };
     let model = Model::builder(mesh, material)
-        .stretch()
-        .bend()
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
         .mass(MassSpec::Total(0.01))
         .gravity([0.0, 0.0, -9.81])
         .fix_nodes([0, 1, 2])

@@ -738,7 +738,7 @@ fn non_finite(term: &dyn ElasticTerm, k: usize) -> NonFiniteError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::energy::{Backend, EdgeTerm, hinge, stretch};
+    use crate::energy::{Backend, EdgeTerm, Material, hinge, stretch};
     use crate::mesh::TriMesh;
     use crate::mesh::generate::{Diagonal, rectangle};
 
@@ -778,8 +778,8 @@ mod tests {
     /// Stretch then bend, both with `backend`.
     fn terms(mesh: &TriMesh, backend: Backend) -> Vec<Box<dyn ElasticTerm>> {
         let topo = crate::mesh::Topology::new(mesh).unwrap();
-        let mut s = stretch::term(mesh, &topo, 1e6, 1e-3).unwrap();
-        let mut b = hinge::term(mesh, &topo, 1e6, 1e-3).unwrap();
+        let mut s = stretch::term(mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
+        let mut b = hinge::term(mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
         s.set_backend(backend).unwrap();
         b.set_backend(backend).unwrap();
         vec![Box::new(s), Box::new(b)]
@@ -849,7 +849,7 @@ mod tests {
         let q = perturbed(&mesh);
         let free = vec![true; mesh.n_dofs()];
         let topo = crate::mesh::Topology::new(&mesh).unwrap();
-        let bend = hinge::term(&mesh, &topo, 1e6, 1e-3).unwrap();
+        let bend = hinge::term(&mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
         let n_edges = topo.edges.len();
         let last = topo.edges[n_edges - 1][0];
         let early = topo.edges[n_edges / 5][1];

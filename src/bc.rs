@@ -4,8 +4,47 @@
 //! never enter the linear system (no penalty springs). A DOF is free unless its node is in
 //! [`Boundary::fixed_nodes`] or the DOF itself is in [`Boundary::fixed_dofs`].
 
-use crate::model::ModelError;
 use serde::{Deserialize, Serialize};
+
+/// Fixed nodes or DOFs that do not fit the mesh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BoundaryError {
+    /// A fixed node that does not exist.
+    #[error("fixed node {node} does not exist: the mesh has {n_nodes} nodes (0..{n_nodes})")]
+    FixedNodeOutOfRange {
+        /// The node (0-based).
+        node: usize,
+        /// Node count.
+        n_nodes: usize,
+    },
+    /// A fixed DOF that does not exist.
+    #[error(
+        "fixed DOF {dof} does not exist: the model has {n_dofs} DOFs (0..{n_dofs}, DOF 3i+c = coordinate c of node i)"
+    )]
+    FixedDofOutOfRange {
+        /// The DOF (0-based).
+        dof: usize,
+        /// DOF count.
+        n_dofs: usize,
+    },
+    /// Every DOF is fixed: there is nothing to solve for.
+    #[error("no free DOF: all {n_dofs} DOFs are fixed, nothing to solve for")]
+    NoFreeDof {
+        /// DOF count.
+        n_dofs: usize,
+    },
+}
+
+impl BoundaryError {
+    /// The scene key the error is about.
+    pub fn key(&self) -> &'static str {
+        match self {
+            BoundaryError::FixedNodeOutOfRange { .. } => "boundary.fixed_nodes",
+            BoundaryError::FixedDofOutOfRange { .. } => "boundary.fixed_dofs",
+            BoundaryError::NoFreeDof { .. } => "boundary",
+        }
+    }
+}
 
 /// Which DOFs are held at their initial value.
 ///
@@ -55,23 +94,23 @@ impl Boundary {
 
     /// The free-DOF mask over `n_nodes` nodes (`3 n_nodes` entries, `true` = free), checking
     /// that every index is in range and that at least one DOF is free.
-    pub fn free_mask(&self, n_nodes: usize) -> Result<Vec<bool>, ModelError> {
+    pub fn free_mask(&self, n_nodes: usize) -> Result<Vec<bool>, BoundaryError> {
         let n_dofs = 3 * n_nodes;
         let mut free = vec![true; n_dofs];
         for &n in &self.fixed_nodes {
             if n >= n_nodes {
-                return Err(ModelError::FixedNodeOutOfRange { node: n, n_nodes });
+                return Err(BoundaryError::FixedNodeOutOfRange { node: n, n_nodes });
             }
             free[3 * n..3 * n + 3].fill(false);
         }
         for &d in &self.fixed_dofs {
             if d >= n_dofs {
-                return Err(ModelError::FixedDofOutOfRange { dof: d, n_dofs });
+                return Err(BoundaryError::FixedDofOutOfRange { dof: d, n_dofs });
             }
             free[d] = false;
         }
         if !free.iter().any(|&f| f) {
-            return Err(ModelError::NoFreeDof { n_dofs });
+            return Err(BoundaryError::NoFreeDof { n_dofs });
         }
         Ok(free)
     }

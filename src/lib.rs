@@ -19,56 +19,96 @@
 //!
 //! ## Adding an energy
 //!
-//! One type, one generic function; no derivative code:
+//! Five steps, no derivative code; `examples/custom_energy.rs` is all of them in one file.
+//!
+//! **1. The energy**: one type, one function generic over the scalar.
 //!
 //! ```
-//! use lamina::energy::{Stencil, NodeTerm, ElasticTerm};
-//! use lamina::diff::forward as ad;
+//! use lamina::energy::Stencil;
 //! use lamina::{Real, node};
-//! use nalgebra::SVector;
+//! use nalgebra::{SVector, Vector3};
 //!
-//! /// A spring tying a node to a fixed anchor point: E = 1/2 k |x - a|^2.
-//! struct Anchor;
-//! impl Stencil<3> for Anchor {
-//!     type Rest = ([f64; 3], f64); // anchor point (m), stiffness (N/m)
-//!     fn name(&self) -> &'static str { "anchor" }
+//! /// A spring tying a node to an anchor point: E = 1/2 k |x - a|^2.
+//! struct Tether;
+//! impl Stencil<3> for Tether {
+//!     type Rest = ([f64; 3], f64); // anchor point (m), stiffness k (N/m)
+//!     fn name(&self) -> &'static str { "tether" }
 //!     fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
-//!         let d = node(x, 0) - nalgebra::Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
+//!         let a = Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
+//!         let d = node(x, 0) - a;
 //!         d.dot(&d) * (0.5 * r.1)
 //!     }
 //! }
-//! let x = SVector::<f64, 3>::new(1.0, 2.0, 3.0);
-//! let d = ad::derivs::<Anchor, 3>(&Anchor, &x, &([0.0; 3], 10.0));
-//! assert!((d.value - 70.0).abs() < 1e-12);
-//! assert!((d.grad[2] - 30.0).abs() < 1e-12 && (d.hess[(1, 1)] - 10.0).abs() < 1e-12);
-//! // Bind it to nodes and hand it to the model like any built-in term:
-//! let term = NodeTerm::new(Anchor, &[[0usize]], vec![([0.0; 3], 10.0)], 1).unwrap();
-//! assert_eq!(term.len(), 1);
+//! // Value, gradient and Hessian by AD (`lamina::diff` has every backend):
+//! let d = lamina::diff::ad(&Tether, &SVector::<f64, 3>::new(1.0, 2.0, 3.0), &([0.0; 3], 10.0));
+//! assert!((d.value - 70.0).abs() < 1e-12 && (d.grad[2] - 30.0).abs() < 1e-12);
+//! assert!((d.hess[(1, 1)] - 10.0).abs() < 1e-12);
 //! ```
 //!
-//! Energies that depend only on node differences set `const TRANSLATION_INVARIANT: bool = true`,
-//! which lets the AD backend work on N - 3 relative coordinates. A term is the stencil bound
-//! to node lists and rest data ([`energy::StencilTerm`]: `NodeTerm`, `EdgeTerm`,
-//! `TriangleTerm`, `HingeTerm`); as a `Box<dyn ElasticTerm>` it goes to the assembler or the
-//! model builder like the built-in terms. A hand-derived kernel is optional
-//! ([`energy::Stencil::analytic`] with `has_analytic`); AD is the default backend.
-//!
-//! Then check it with the same property suite as the built-in energies (feature `testing`,
-//! on by default): [`stencil_property_tests!`] instantiates one `#[test]` per
-//! [`testing::Property`] (AD vs analytic kernel, vs num-dual, vs finite differences,
-//! rigid-motion invariance, force and torque balance, Hessian symmetry, rigid modes, the
-//! rest state) from a proptest strategy of `(coordinates, rest data)`; `lamina::testing`
-//! re-exports proptest and has ready strategies (`triangle_coords`, `hinge_coords`,
-//! `rigid_motion`, ...):
+//! **2. Its kind**: the name a scene uses, its parameters (serde, unknown keys rejected) and
+//! how it is built on the rest state ([`energy::TermKind`], [`energy::TermContext`]: rest
+//! mesh, topology, material). Bind the stencil to node lists with a
+//! [`energy::StencilTerm`] (`NodeTerm`, `EdgeTerm`, `TriangleTerm`, `HingeTerm`):
 //!
 //! ```
-//! # use lamina::energy::Stencil; use lamina::{Real, node}; use nalgebra::SVector;
-//! # struct Anchor;
-//! # impl Stencil<3> for Anchor {
+//! # use lamina::energy::Stencil; use lamina::{Real, node}; use nalgebra::{SVector, Vector3};
+//! # struct Tether;
+//! # impl Stencil<3> for Tether {
 //! #     type Rest = ([f64; 3], f64);
-//! #     fn name(&self) -> &'static str { "anchor" }
+//! #     fn name(&self) -> &'static str { "tether" }
 //! #     fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
-//! #         let d = node(x, 0) - nalgebra::Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
+//! #         let d = node(x, 0) - Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
+//! #         d.dot(&d) * (0.5 * r.1)
+//! #     }
+//! # }
+//! use lamina::energy::{ElasticTerm, EnergyError, NodeTerm, Registry, TermContext, TermKind};
+//!
+//! /// `{ kind = "tether", stiffness = 1.0 }`: every node tied to its rest position.
+//! #[derive(serde::Serialize, serde::Deserialize)]
+//! #[serde(deny_unknown_fields)]
+//! struct TetherParams {
+//!     /// k (N/m), required.
+//!     stiffness: f64,
+//! }
+//! impl TermKind for Tether {
+//!     const KIND: &'static str = "tether";
+//!     const SUMMARY: &'static str = "node tethers E = 1/2 k |x - x_rest|^2; stiffness = k (N/m)";
+//!     type Params = TetherParams;
+//!     fn build(p: &TetherParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+//!         let nodes: Vec<[usize; 1]> = (0..ctx.mesh.n_nodes()).map(|i| [i]).collect();
+//!         let rest = ctx.mesh.positions.iter().map(|x| ([x.x, x.y, x.z], p.stiffness)).collect();
+//!         Ok(Box::new(NodeTerm::new(Tether, &nodes, rest, ctx.mesh.n_nodes())?))
+//!     }
+//! }
+//! // 3. Register it beside lamina's own kinds; `main_with` is the whole `lamina` command
+//! //    line (run, check, info, kinds) with the kind added.
+//! let mut registry = Registry::builtin();
+//! registry.add::<Tether>();
+//! assert_eq!(registry.kinds(), vec!["bend", "stretch", "tether"]);
+//! // fn main() -> std::process::ExitCode { lamina::app::main_with(registry) }
+//! ```
+//!
+//! **4. A scene names it** (`terms = [{ kind = "stretch" }, { kind = "bend" }, { kind = "tether",
+//! stiffness = 1.0 }]`, each term with optional `backend`, `hessian` and `name`), and the
+//! program runs it: `my_program run my_scene.toml`. Its energy is a column of `energy.csv`, a
+//! cell field `tether_energy_density` of the VTU frames, and an entry of `summary.json` with
+//! its kind, parameters and backend.
+//!
+//! **5. The property suite** checks it like every built-in energy (feature `testing`, on by
+//! default): [`stencil_property_tests!`] instantiates one `#[test]` per [`testing::Property`]
+//! (AD vs analytic kernel, vs num-dual, vs finite differences, rigid-motion invariance, force
+//! and torque balance, Hessian symmetry, rigid modes, the rest state) from a proptest
+//! strategy of `(coordinates, rest data)`; `lamina::testing` re-exports proptest and has
+//! ready strategies (`triangle_coords`, `hinge_coords`, `rigid_motion`, ...):
+//!
+//! ```
+//! # use lamina::energy::Stencil; use lamina::{Real, node}; use nalgebra::{SVector, Vector3};
+//! # struct Tether;
+//! # impl Stencil<3> for Tether {
+//! #     type Rest = ([f64; 3], f64);
+//! #     fn name(&self) -> &'static str { "tether" }
+//! #     fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
+//! #         let d = node(x, 0) - Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
 //! #         d.dot(&d) * (0.5 * r.1)
 //! #     }
 //! # }
@@ -79,17 +119,17 @@
 //!         .prop_map(|(x, a, k)| (SVector::from(x), (a, k)))
 //! }
 //! // In a test file (tests/my_energy.rs) or a #[cfg(test)] module:
-//! lamina::stencil_property_tests!(anchor_props, Anchor, 3, cases(),
+//! lamina::stencil_property_tests!(tether_props, Tether, 3, cases(),
 //!     rest_from = Some(|x, r| ([x[0], x[1], x[2]], r.1)));
 //! # fn main() {}
 //! ```
 //!
-//! `examples/custom_energy.rs` walks through a complete term (area preservation per
-//! triangle): the energy function, binding it to a mesh, assembling it, and the property
-//! suite, both from `main` and as tests that `cargo test` runs.
+//! A built-in term is the same: one file in `src/energy/` and one line in
+//! [`energy::Registry::builtin`].
 
 #![allow(clippy::needless_range_loop)] // index loops are the clearest form of stencil algebra
 
+pub mod app;
 pub mod assembly;
 pub mod bc;
 pub mod diff;
@@ -99,13 +139,10 @@ pub mod loads;
 pub mod mesh;
 pub mod model;
 pub mod parallel;
-pub mod report;
-pub mod run;
 pub mod scene;
 pub mod solve;
 #[cfg(feature = "testing")]
 pub mod testing;
 pub mod time;
-pub mod tradeoff;
 
 pub use diff::{Real, dot, node, norm};

@@ -6,7 +6,6 @@
 //! of node `i`, positive along the axis.
 
 use crate::mesh::TriMesh;
-use crate::model::ModelError;
 use serde::{Deserialize, Serialize};
 
 /// A constant force on one node.
@@ -36,6 +35,39 @@ pub struct Loads {
     pub surface_load: Option<[f64; 3]>,
 }
 
+/// A load that is not acceptable.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum LoadError {
+    /// A component is not finite.
+    #[error("{what} = {value} is invalid: expected a finite number")]
+    NotFinite {
+        /// The scene key: `loads.gravity`, `loads.surface_load` or `loads.point_forces`.
+        key: &'static str,
+        /// Which value, with its unit.
+        what: String,
+        /// The value.
+        value: f64,
+    },
+    /// A point force on a node that does not exist.
+    #[error("point force on node {node}, but the mesh has {n_nodes} nodes (0..{n_nodes})")]
+    PointForceNodeOutOfRange {
+        /// The node (0-based).
+        node: usize,
+        /// Node count.
+        n_nodes: usize,
+    },
+}
+
+impl LoadError {
+    /// The scene key the error is about.
+    pub fn key(&self) -> &'static str {
+        match self {
+            LoadError::NotFinite { key, .. } => key,
+            LoadError::PointForceNodeOutOfRange { .. } => "loads.point_forces",
+        }
+    }
+}
+
 impl Loads {
     /// No load.
     pub fn none() -> Self {
@@ -43,24 +75,24 @@ impl Loads {
     }
 
     /// Check the values: every component finite, every point-force node in range.
-    pub fn validate(&self, n_nodes: usize) -> Result<(), ModelError> {
-        let finite3 = |what: &str, v: &[f64; 3]| -> Result<(), ModelError> {
+    pub fn validate(&self, n_nodes: usize) -> Result<(), LoadError> {
+        let finite3 = |key: &'static str, what: &str, v: &[f64; 3]| -> Result<(), LoadError> {
             match v.iter().find(|x| !x.is_finite()) {
-                Some(&x) => Err(ModelError::invalid(what, x, "a finite number")),
+                Some(&value) => Err(LoadError::NotFinite { key, what: what.to_string(), value }),
                 None => Ok(()),
             }
         };
         if let Some(g) = &self.gravity {
-            finite3("gravity (m/s^2)", g)?;
+            finite3("loads.gravity", "gravity (m/s^2)", g)?;
         }
         if let Some(p) = &self.surface_load {
-            finite3("surface_load (Pa)", p)?;
+            finite3("loads.surface_load", "surface_load (Pa)", p)?;
         }
         for pf in &self.point_forces {
             if pf.node >= n_nodes {
-                return Err(ModelError::PointForceNodeOutOfRange { node: pf.node, n_nodes });
+                return Err(LoadError::PointForceNodeOutOfRange { node: pf.node, n_nodes });
             }
-            finite3(&format!("point force on node {} (N)", pf.node), &pf.force)?;
+            finite3("loads.point_forces", &format!("point force on node {} (N)", pf.node), &pf.force)?;
         }
         Ok(())
     }

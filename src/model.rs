@@ -1,9 +1,10 @@
 //! The model: mesh, rest state, lumped masses, elastic terms, boundary conditions and loads.
 //!
-//! A [`Model`] is built once by a [`ModelBuilder`] (or from a serde [`ModelSpec`]) and is
+//! A [`Model`] is built once by a [`ModelBuilder`] and is
 //! read-only afterwards; the evolving unknowns live in a [`State`] (`q`, `v`). The model
 //! holds only the terms it was asked for: no bending term in a membrane-only model, no
-//! gravity without [`Loads::gravity`].
+//! gravity without [`Loads::gravity`]. Terms are named by kind ([`TermSpec`]) and built by a
+//! [`Registry`] (default: [`Registry::builtin`]); the builder names no concrete energy.
 //!
 //! Rest state: edge rest lengths and hinge rest angles `theta_bar` are measured on the rest
 //! positions, which are the initial mesh unless [`ModelBuilder::rest_positions`] gives
@@ -11,12 +12,13 @@
 //! rest shape is stress-free.
 //!
 //! ```
+//! use lamina::energy::TermSpec;
 //! use lamina::mesh::{TriMesh, generate};
 //! use lamina::model::{Material, MassSpec, Model};
 //! let mesh = generate::rectangle(5, 3, 0.04, 0.02, generate::Diagonal::Alternating).unwrap();
 //! let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
-//!     .stretch()
-//!     .bend()
+//!     .term(TermSpec::new("stretch"))
+//!     .term(TermSpec::new("bend"))
 //!     .mass(MassSpec::Density(1000.0))
 //!     .gravity([0.0, 0.0, -9.81])
 //!     .fix_nodes([0, 5, 10])
@@ -28,42 +30,14 @@
 //! assert!((model.masses().iter().sum::<f64>() - 8e-4).abs() < 1e-15);
 //! ```
 
-use crate::bc::Boundary;
-use crate::energy::{self, Backend, ElasticTerm, EnergyError, HessianMode};
-use crate::loads::{Loads, PointForce};
+use crate::bc::{Boundary, BoundaryError};
+use crate::energy::{Backend, ElasticTerm, EnergyError, HessianMode, MaterialError, Registry, TermContext, TermSpec};
+use crate::loads::{LoadError, Loads, PointForce};
 use crate::mesh::{MeshError, Topology, TriMesh};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-/// Material of the sheet. Both fields are required in a scene file (no silent default
-/// stiffness).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Material {
-    /// Young's modulus `Y` (Pa), finite and > 0.
-    pub youngs_modulus: f64,
-    /// Thickness `h` (m), finite and > 0.
-    pub thickness: f64,
-}
-
-impl Material {
-    /// Check that `Y` and `h` are finite and positive.
-    pub fn validate(&self) -> Result<(), ModelError> {
-        positive("youngs_modulus (Pa)", self.youngs_modulus)?;
-        positive("thickness (m)", self.thickness)
-    }
-
-    /// Cylindrical bending rigidity `D = Y h^3 / 12` (N m) of a continuum plate; the hinge
-    /// model on an equilateral mesh reproduces it for cylindrical bending.
-    pub fn bending_rigidity(&self) -> f64 {
-        self.youngs_modulus * self.thickness.powi(3) / 12.0
-    }
-
-    /// The hinge stiffness `k_b = 2/sqrt(3) Y h^3 / 12` (J).
-    pub fn hinge_stiffness(&self) -> f64 {
-        2.0 / 3f64.sqrt() * self.bending_rigidity()
-    }
-}
+pub use crate::energy::Material;
 
 /// How node masses are lumped. Serde (externally tagged): `mass = { total = 0.01 }`,
 /// `mass = { density = 1200.0 }` or `mass = { nodal = [0.1, 0.1, 0.1] }`.
@@ -79,73 +53,29 @@ pub enum MassSpec {
     Nodal(Vec<f64>),
 }
 
-/// A built-in elastic term.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TermKind {
-    /// Edge stretching springs, `k_s = sqrt(3)/2 Y h l^2` ([`energy::stretch`]).
-    Stretch,
-    /// Hinge bending, `k_b = 2/sqrt(3) Y h^3/12` ([`energy::hinge`]).
-    Bend,
+/// The default terms of a scene: the seed's model, `stretch` and `bend`, AD backend.
+pub fn default_terms() -> Vec<TermSpec> {
+    vec![TermSpec::new("stretch"), TermSpec::new("bend")]
 }
 
-/// A built-in term and its derivative backend. Serde: `{ kind = "bend", backend = "analytic" }`
-/// (`backend` optional, default `"ad"`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TermSpec {
-    /// Which energy.
-    pub kind: TermKind,
-    /// How its gradient and Hessian are computed.
-    #[serde(default)]
-    pub backend: Backend,
+/// What the model keeps about each term for reports: how it was asked for.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TermRecord {
+    /// The registered kind, `None` for a term handed over already built
+    /// ([`ModelBuilder::elastic_term`]).
+    pub kind: Option<String>,
+    /// The kind's parameters with defaults filled in (JSON; `null` for a prebuilt term).
+    pub params: serde_json::Value,
 }
 
-impl TermSpec {
-    /// `kind` with the default (AD) backend.
-    pub fn new(kind: TermKind) -> Self {
-        Self { kind, backend: Backend::Ad }
-    }
-}
-
-/// Everything but the mesh, as one serde struct (the model part of a scene file).
-///
-/// ```toml
-/// material = { youngs_modulus = 1e7, thickness = 1e-3 }
-/// mass = { total = 0.01 }
-/// terms = [{ kind = "stretch" }, { kind = "bend", backend = "analytic" }]
-/// boundary = { fixed_nodes = [0, 1, 2] }
-/// loads = { gravity = [0.0, 0.0, -9.81] }
-/// ```
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelSpec {
-    /// Material (required).
-    pub material: Material,
-    /// Mass lumping; `None`: massless (static solves only).
-    #[serde(default)]
-    pub mass: Option<MassSpec>,
-    /// The elastic terms; default: stretch and bend, both AD.
-    #[serde(default = "default_terms")]
-    pub terms: Vec<TermSpec>,
-    /// Fixed nodes and DOFs; default none.
-    #[serde(default)]
-    pub boundary: Boundary,
-    /// Loads; default none.
-    #[serde(default)]
-    pub loads: Loads,
-}
-
-fn default_terms() -> Vec<TermSpec> {
-    vec![TermSpec::new(TermKind::Stretch), TermSpec::new(TermKind::Bend)]
-}
-
-/// Invalid model input; every message names the offending value.
+/// Invalid model input; every message names the offending value, every variant the setting.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     /// A parameter out of its range (non-finite, non-positive, negative...).
     #[error("{what} = {value} is invalid: expected {expected}")]
     InvalidValue {
+        /// The setting, as its dotted scene key (`mass.density`, ...).
+        key: &'static str,
         /// Which parameter, with its unit.
         what: String,
         /// Its value.
@@ -153,38 +83,15 @@ pub enum ModelError {
         /// What was expected.
         expected: &'static str,
     },
-    /// A fixed node that does not exist.
-    #[error("fixed node {node} does not exist: the mesh has {n_nodes} nodes (0..{n_nodes})")]
-    FixedNodeOutOfRange {
-        /// The node (0-based).
-        node: usize,
-        /// Node count.
-        n_nodes: usize,
-    },
-    /// A fixed DOF that does not exist.
-    #[error(
-        "fixed DOF {dof} does not exist: the model has {n_dofs} DOFs (0..{n_dofs}, DOF 3i+c = coordinate c of node i)"
-    )]
-    FixedDofOutOfRange {
-        /// The DOF (0-based).
-        dof: usize,
-        /// DOF count.
-        n_dofs: usize,
-    },
-    /// Every DOF is fixed: there is nothing to solve for.
-    #[error("no free DOF: all {n_dofs} DOFs are fixed, nothing to solve for")]
-    NoFreeDof {
-        /// DOF count.
-        n_dofs: usize,
-    },
-    /// A point force on a node that does not exist.
-    #[error("point force on node {node}, but the mesh has {n_nodes} nodes (0..{n_nodes})")]
-    PointForceNodeOutOfRange {
-        /// The node (0-based).
-        node: usize,
-        /// Node count.
-        n_nodes: usize,
-    },
+    /// The material is invalid.
+    #[error(transparent)]
+    Material(#[from] MaterialError),
+    /// Fixed nodes or DOFs that do not fit the mesh.
+    #[error(transparent)]
+    Boundary(#[from] BoundaryError),
+    /// A load that is not acceptable.
+    #[error(transparent)]
+    Loads(#[from] LoadError),
     /// A per-node list of the wrong length.
     #[error("{what}: {got} entries given, the mesh has {expected} nodes")]
     WrongLength {
@@ -201,24 +108,53 @@ pub enum ModelError {
     /// The mesh is invalid.
     #[error("mesh: {0}")]
     Mesh(#[from] MeshError),
-    /// A term could not be built (e.g. analytic backend requested for a term without one).
+    /// Term number `index` (0-based, in the order given) could not be built.
+    #[error("term {index} ({kind}): {source}")]
+    Term {
+        /// Position in the term list (0-based): `terms.<index>` in a scene.
+        index: usize,
+        /// Its kind.
+        kind: String,
+        /// What went wrong.
+        source: EnergyError,
+    },
+    /// A term handed over already built is inconsistent with the mesh.
     #[error("term: {0}")]
     Energy(#[from] EnergyError),
 }
 
 impl ModelError {
-    /// An [`ModelError::InvalidValue`].
-    pub fn invalid(what: impl Into<String>, value: f64, expected: &'static str) -> Self {
-        Self::InvalidValue { what: what.into(), value, expected }
+    /// An [`ModelError::InvalidValue`] about the setting `key`.
+    pub fn invalid(key: &'static str, what: impl Into<String>, value: f64, expected: &'static str) -> Self {
+        Self::InvalidValue { key, what: what.into(), value, expected }
+    }
+
+    /// The dotted scene key the error is about (`material.thickness`, `terms.1.backend`, ...).
+    pub fn key(&self) -> String {
+        match self {
+            ModelError::InvalidValue { key, .. } => key.to_string(),
+            ModelError::Material(e) => e.field.key().to_string(),
+            ModelError::Boundary(e) => e.key().to_string(),
+            ModelError::Loads(e) => e.key().to_string(),
+            ModelError::WrongLength { .. } => "mass.nodal".into(),
+            ModelError::GravityWithoutMass => "loads.gravity".into(),
+            ModelError::Mesh(_) => "mesh".into(),
+            ModelError::Term { index, source, .. } => match source {
+                EnergyError::NoAnalytic { .. } => format!("terms.{index}.backend"),
+                EnergyError::NoStrainForm { .. } => format!("terms.{index}.hessian"),
+                EnergyError::UnknownKind { .. } => format!("terms.{index}.kind"),
+                EnergyError::Params { field: Some(f), .. } => format!("terms.{index}.{f}"),
+                EnergyError::Material(e) => e.field.key().to_string(),
+                EnergyError::NeedsMaterial { .. } => "material".into(),
+                _ => format!("terms.{index}"),
+            },
+            ModelError::Energy(_) => "terms".into(),
+        }
     }
 }
 
-fn positive(what: &str, v: f64) -> Result<(), ModelError> {
-    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(ModelError::invalid(what, v, "a finite value > 0")) }
-}
-
-fn non_negative(what: &str, v: f64) -> Result<(), ModelError> {
-    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(ModelError::invalid(what, v, "a finite value >= 0")) }
+fn non_negative(key: &'static str, what: &str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(ModelError::invalid(key, what, v, "a finite value >= 0")) }
 }
 
 /// The evolving state: positions and velocities of all DOFs.
@@ -250,6 +186,7 @@ pub struct ModelBuilder {
     mesh: TriMesh,
     rest: Option<Vec<Vector3<f64>>>,
     material: Option<Material>,
+    registry: Registry,
     terms: Vec<TermSpec>,
     user_terms: Vec<Box<dyn ElasticTerm>>,
     mass: Option<MassSpec>,
@@ -263,27 +200,25 @@ impl ModelBuilder {
         self.material = Some(material);
         self
     }
-    /// Add the stretching term with the AD backend.
-    pub fn stretch(self) -> Self {
-        self.with_term(TermSpec::new(TermKind::Stretch))
+    /// Build terms with `registry` instead of [`Registry::builtin`].
+    pub fn registry(mut self, registry: Registry) -> Self {
+        self.registry = registry;
+        self
     }
-    /// Add the bending term with the AD backend.
-    pub fn bend(self) -> Self {
-        self.with_term(TermSpec::new(TermKind::Bend))
-    }
-    /// Add a built-in term with a chosen backend.
-    pub fn with_term(mut self, spec: TermSpec) -> Self {
+    /// Add a term by kind ([`TermSpec`]: kind, backend, Hessian mode, parameters).
+    pub fn term(mut self, spec: TermSpec) -> Self {
         self.terms.push(spec);
         self
     }
-    /// Add built-in terms.
+    /// Add terms by kind.
     pub fn terms(mut self, specs: &[TermSpec]) -> Self {
         self.terms.extend_from_slice(specs);
         self
     }
-    /// Add a user term (any [`ElasticTerm`], e.g. a [`energy::StencilTerm`] of one's own
-    /// stencil). Its node indices must refer to this mesh.
-    pub fn term(mut self, term: Box<dyn ElasticTerm>) -> Self {
+    /// Add a term built already (any [`ElasticTerm`], e.g. a [`crate::energy::StencilTerm`]
+    /// of one's own stencil). Its node indices must refer to this mesh. It comes after the
+    /// terms added by kind.
+    pub fn elastic_term(mut self, term: Box<dyn ElasticTerm>) -> Self {
         self.user_terms.push(term);
         self
     }
@@ -352,25 +287,17 @@ impl ModelBuilder {
         if let Some(m) = &self.material {
             m.validate()?;
         }
-        let need_material = |what: &str| -> Result<Material, ModelError> {
-            self.material.ok_or_else(|| {
-                ModelError::invalid(format!("material for the {what} (Young's modulus, Pa)"), f64::NAN, "a material")
-            })
-        };
         let mut terms: Vec<Box<dyn ElasticTerm>> = Vec::new();
-        for spec in &self.terms {
-            let mut term: Box<dyn ElasticTerm> = match spec.kind {
-                TermKind::Stretch => {
-                    let m = need_material("stretch term")?;
-                    Box::new(energy::stretch::term(&rest_mesh, &topology, m.youngs_modulus, m.thickness)?)
-                }
-                TermKind::Bend => {
-                    let m = need_material("bend term")?;
-                    Box::new(energy::hinge::term(&rest_mesh, &topology, m.youngs_modulus, m.thickness)?)
-                }
-            };
-            term.set_backend(spec.backend)?;
-            terms.push(term);
+        let mut records = Vec::new();
+        let ctx = TermContext { mesh: &rest_mesh, topology: &topology, material: self.material.as_ref(), kind: "" };
+        for (index, spec) in self.terms.iter().enumerate() {
+            let built = self.registry.build(spec, &ctx).map_err(|source| ModelError::Term {
+                index,
+                kind: spec.kind.clone(),
+                source,
+            })?;
+            terms.push(built.term);
+            records.push(TermRecord { kind: Some(spec.kind.clone()), params: built.params });
         }
         for (k, t) in self.user_terms.into_iter().enumerate() {
             for s in 0..t.len() {
@@ -385,16 +312,22 @@ impl ModelBuilder {
                 }
             }
             terms.push(t);
+            records.push(TermRecord { kind: None, params: serde_json::Value::Null });
         }
         let masses = match &self.mass {
             None => vec![0.0; n],
             Some(MassSpec::Total(m)) => {
-                non_negative("total mass (kg)", *m)?;
+                non_negative("mass.total", "total mass (kg)", *m)?;
                 vec![m / n as f64; n]
             }
             Some(MassSpec::Density(rho)) => {
-                non_negative("density (kg/m^3)", *rho)?;
-                let h = need_material("density-based mass")?.thickness;
+                non_negative("mass.density", "density (kg/m^3)", *rho)?;
+                let h = self
+                    .material
+                    .ok_or_else(|| {
+                        ModelError::invalid("material", "material for the density-based mass", f64::NAN, "a material")
+                    })?
+                    .thickness;
                 let mut masses = vec![0.0; n];
                 for (t, tri) in rest_mesh.triangles.iter().enumerate() {
                     let m3 = rho * h * rest_mesh.triangle_area(t) / 3.0;
@@ -409,7 +342,7 @@ impl ModelBuilder {
                     return Err(ModelError::WrongLength { what: "nodal masses", got: m.len(), expected: n });
                 }
                 for (i, &mi) in m.iter().enumerate() {
-                    non_negative(&format!("mass of node {i} (kg)"), mi)?;
+                    non_negative("mass.nodal", &format!("mass of node {i} (kg)"), mi)?;
                 }
                 m.clone()
             }
@@ -421,11 +354,7 @@ impl ModelBuilder {
         }
         let f_ext = self.loads.force_vector(&rest_mesh, &masses);
         let q0 = mesh.dofs();
-        let (mut lo, mut hi) = (mesh.positions[0], mesh.positions[0]);
-        for p in &mesh.positions {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
+        let (lo, hi) = mesh.bounding_box();
         let length_scale = (hi - lo).norm();
         Ok(Model {
             mesh,
@@ -433,6 +362,7 @@ impl ModelBuilder {
             topology,
             material: self.material,
             terms,
+            records,
             masses,
             free,
             boundary: self.boundary,
@@ -451,6 +381,7 @@ pub struct Model {
     topology: Topology,
     material: Option<Material>,
     terms: Vec<Box<dyn ElasticTerm>>,
+    records: Vec<TermRecord>,
     masses: Vec<f64>,
     free: Vec<bool>,
     boundary: Boundary,
@@ -487,22 +418,13 @@ impl Model {
             mesh,
             rest: None,
             material: None,
+            registry: Registry::builtin(),
             terms: Vec::new(),
             user_terms: Vec::new(),
             mass: None,
             boundary: Boundary::default(),
             loads: Loads::default(),
         }
-    }
-
-    /// Build a model from its serde description.
-    pub fn from_spec(mesh: TriMesh, spec: &ModelSpec) -> Result<Model, ModelError> {
-        let mut b = Self::builder(mesh, spec.material).terms(&spec.terms).boundary(spec.boundary.clone());
-        b = b.loads(spec.loads.clone());
-        if let Some(m) = &spec.mass {
-            b = b.mass(m.clone());
-        }
-        b.build()
     }
 
     /// The initial mesh.
@@ -521,9 +443,14 @@ impl Model {
     pub fn material(&self) -> Option<&Material> {
         self.material.as_ref()
     }
-    /// The elastic terms, in assembly order (built-in terms first, then user terms).
+    /// The elastic terms, in assembly order (terms by kind in the order given, then terms
+    /// handed over built).
     pub fn terms(&self) -> &[Box<dyn ElasticTerm>] {
         &self.terms
+    }
+    /// How each term was asked for (same order as [`Model::terms`]).
+    pub fn term_records(&self) -> &[TermRecord] {
+        &self.records
     }
     /// Choose the derivative backend of every term named `name`; returns how many changed.
     pub fn set_backend(&mut self, name: &str, backend: Backend) -> Result<usize, ModelError> {
@@ -622,7 +549,9 @@ mod tests {
 
     #[test]
     fn invalid_inputs_name_the_value() {
-        let e = Model::builder(mesh(), Material { youngs_modulus: -1.0, thickness: 1e-3 }).stretch().build();
+        let e = Model::builder(mesh(), Material { youngs_modulus: -1.0, thickness: 1e-3 })
+            .term(TermSpec::new("stretch"))
+            .build();
         assert!(e.unwrap_err().to_string().contains("youngs_modulus (Pa) = -1"));
         let e = Model::builder(mesh(), Material { youngs_modulus: 1e7, thickness: 0.0 }).build();
         assert!(e.unwrap_err().to_string().contains("thickness (m) = 0"));
@@ -633,13 +562,13 @@ mod tests {
         let e = Model::builder(mesh(), mat()).mass(MassSpec::Total(-0.1)).build().unwrap_err();
         assert!(e.to_string().contains("total mass (kg) = -0.1"), "{e}");
         let e = Model::builder(mesh(), mat()).fix_nodes([9]).build().unwrap_err();
-        assert!(matches!(e, ModelError::FixedNodeOutOfRange { node: 9, n_nodes: 9 }), "{e}");
+        assert!(matches!(e, ModelError::Boundary(BoundaryError::FixedNodeOutOfRange { node: 9, n_nodes: 9 })), "{e}");
         let e = Model::builder(mesh(), mat()).fix_dofs([27]).build().unwrap_err();
-        assert!(matches!(e, ModelError::FixedDofOutOfRange { dof: 27, n_dofs: 27 }), "{e}");
+        assert!(matches!(e, ModelError::Boundary(BoundaryError::FixedDofOutOfRange { dof: 27, n_dofs: 27 })), "{e}");
         let e = Model::builder(mesh(), mat()).fix_nodes(0..9).build().unwrap_err();
         assert_eq!(e.to_string(), "no free DOF: all 27 DOFs are fixed, nothing to solve for");
         let e = Model::builder(mesh(), mat()).point_force(12, [0.0, 0.0, 1.0]).build().unwrap_err();
-        assert!(matches!(e, ModelError::PointForceNodeOutOfRange { node: 12, .. }), "{e}");
+        assert!(matches!(e, ModelError::Loads(LoadError::PointForceNodeOutOfRange { node: 12, .. })), "{e}");
         let e = Model::builder(mesh(), mat()).gravity([0.0, 0.0, -9.81]).build().unwrap_err();
         assert!(matches!(e, ModelError::GravityWithoutMass));
         let e = Model::builder(mesh(), mat()).point_force(0, [0.0, f64::INFINITY, 1.0]).build().unwrap_err();
@@ -649,7 +578,7 @@ mod tests {
     #[test]
     fn masses_loads_and_free_mask() {
         let m = Model::builder(mesh(), mat())
-            .stretch()
+            .term(TermSpec::new("stretch"))
             .mass(MassSpec::Total(0.009))
             .gravity([0.0, 0.0, -10.0])
             .point_force(4, [1.0, 0.0, 0.0])
@@ -673,21 +602,40 @@ mod tests {
     }
 
     #[test]
-    fn spec_round_trips_through_toml() {
+    fn term_specs_round_trip_through_toml_and_build() {
+        #[derive(Debug, PartialEq, Serialize, Deserialize)]
+        struct Part {
+            material: Material,
+            mass: MassSpec,
+            terms: Vec<TermSpec>,
+        }
         let text = r#"
             material = { youngs_modulus = 1e7, thickness = 1e-3 }
             mass = { total = 0.01 }
             terms = [{ kind = "stretch" }, { kind = "bend", backend = "analytic" }]
-            boundary = { fixed_nodes = [0, 1, 2] }
-            loads = { gravity = [0.0, 0.0, -9.81] }
         "#;
-        let spec: ModelSpec = toml::from_str(text).unwrap();
-        assert_eq!(spec.terms[1], TermSpec { kind: TermKind::Bend, backend: Backend::Analytic });
-        assert_eq!(spec.mass, Some(MassSpec::Total(0.01)));
-        let back: ModelSpec = toml::from_str(&toml::to_string(&spec).unwrap()).unwrap();
-        assert_eq!(back, spec);
-        let model = Model::from_spec(mesh(), &spec).unwrap();
+        let part: Part = toml::from_str(text).unwrap();
+        assert_eq!(part.terms[1], TermSpec::new("bend").backend(Backend::Analytic));
+        assert_eq!(part.mass, MassSpec::Total(0.01));
+        let back: Part = toml::from_str(&toml::to_string(&part).unwrap()).unwrap();
+        assert_eq!(back, part);
+        let model = Model::builder(mesh(), part.material).terms(&part.terms).mass(part.mass).build().unwrap();
         assert_eq!(model.terms()[1].backend(), Backend::Analytic);
-        assert!(toml::from_str::<ModelSpec>("material = { youngs_modulus = 1.0, thickness = 1.0, nu = 0.3 }").is_err());
+        assert_eq!(model.term_records()[1].kind.as_deref(), Some("bend"));
+        assert!(toml::from_str::<Material>("youngs_modulus = 1.0\nthickness = 1.0\nnu = 0.3").is_err());
+    }
+
+    #[test]
+    fn term_errors_carry_the_index_and_the_scene_key() {
+        let e = Model::builder(mesh(), mat()).term(TermSpec::new("tether")).build().unwrap_err();
+        assert_eq!(e.key(), "terms.0.kind");
+        assert_eq!(e.to_string(), "term 0 (tether): unknown term kind \"tether\"; registered kinds: bend, stretch");
+        let spec = TermSpec::new("bend").hessian(HessianMode::GaussNewton);
+        let e = Model::builder(mesh(), mat()).term(TermSpec::new("stretch")).term(spec.clone()).build();
+        assert!(e.is_ok(), "the hinge has a strain form");
+        let e = Model::builder_without_material(mesh()).term(TermSpec::new("stretch")).build().unwrap_err();
+        assert_eq!(e.key(), "material");
+        let e = Model::builder(mesh(), mat()).term(TermSpec::new("bend").param("k", 1.0)).build().unwrap_err();
+        assert_eq!(e.key(), "terms.0.k");
     }
 }

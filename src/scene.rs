@@ -38,10 +38,11 @@
 //! when given with `--set`.
 
 use crate::bc::Boundary;
+use crate::energy::{Registry, TermSpec};
 use crate::io::{self, IoError};
 use crate::loads::Loads;
 use crate::mesh::{TriMesh, generate};
-use crate::model::{MassSpec, Material, Model, ModelError, TermKind, TermSpec};
+use crate::model::{MassSpec, Material, Model, ModelError, default_terms};
 use crate::time::{StaticSettings, StepSettings};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -63,7 +64,8 @@ pub struct Scene {
     /// `implicit_euler`; default none (massless, static only).
     #[serde(default)]
     pub mass: Option<MassSpec>,
-    /// Elastic terms; only those listed are built (default: stretch and bend, AD backend).
+    /// Elastic terms by registered kind, each with its own parameters; only those listed are
+    /// built (default: `stretch` and `bend`, AD backend).
     #[serde(default = "default_terms")]
     pub terms: Vec<TermSpec>,
     /// Fixed nodes and DOFs (default: none).
@@ -85,10 +87,6 @@ pub struct Scene {
     /// What is written where.
     #[serde(default)]
     pub output: OutputSpec,
-}
-
-fn default_terms() -> Vec<TermSpec> {
-    vec![TermSpec::new(TermKind::Stretch), TermSpec::new(TermKind::Bend)]
 }
 
 /// Where the mesh comes from: exactly one of the fields.
@@ -401,7 +399,7 @@ pub enum SceneError {
         /// The dotted key the problem is about.
         key: String,
         /// The model's explanation.
-        source: ModelError,
+        source: Box<ModelError>,
     },
 }
 
@@ -673,42 +671,6 @@ impl<'a> KeyLocator<'a> {
     }
 }
 
-/// The dotted key a model error is about.
-fn model_error_key(e: &ModelError) -> &'static str {
-    match e {
-        ModelError::InvalidValue { what, .. } => {
-            let w = what.as_str();
-            if w.starts_with("youngs_modulus") {
-                "material.youngs_modulus"
-            } else if w.starts_with("thickness") {
-                "material.thickness"
-            } else if w.starts_with("density") {
-                "mass.density"
-            } else if w.starts_with("total mass") {
-                "mass.total"
-            } else if w.starts_with("mass of node") {
-                "mass.nodal"
-            } else if w.starts_with("gravity") {
-                "loads.gravity"
-            } else if w.starts_with("surface_load") {
-                "loads.surface_load"
-            } else if w.starts_with("point force") {
-                "loads.point_forces"
-            } else {
-                "material"
-            }
-        }
-        ModelError::FixedNodeOutOfRange { .. } => "boundary.fixed_nodes",
-        ModelError::FixedDofOutOfRange { .. } => "boundary.fixed_dofs",
-        ModelError::NoFreeDof { .. } => "boundary",
-        ModelError::PointForceNodeOutOfRange { .. } => "loads.point_forces",
-        ModelError::WrongLength { .. } => "mass.nodal",
-        ModelError::GravityWithoutMass => "loads.gravity",
-        ModelError::Mesh(_) => "mesh",
-        ModelError::Energy(_) => "terms",
-    }
-}
-
 fn finite_positive(loc: &KeyLocator<'_>, key: &str, v: f64, unit: &str) -> Result<(), SceneError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
@@ -805,11 +767,7 @@ fn resolve_boundary(
 ) -> Result<(Boundary, Vec<Vec<usize>>), SceneError> {
     let mut b = Boundary { fixed_nodes: spec.fixed_nodes.clone(), fixed_dofs: spec.fixed_dofs.clone() };
     let n = mesh.n_nodes();
-    let (mut lo, mut hi) = (mesh.positions[0], mesh.positions[0]);
-    for p in &mesh.positions {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
+    let (lo, hi) = mesh.bounding_box();
     let diag = (hi - lo).norm();
     let mut picked = Vec::new();
     for (k, sel) in spec.fix.iter().enumerate() {
@@ -904,18 +862,26 @@ fn resolve_boundary(
     Ok((b, picked))
 }
 
-/// Read, override, validate and resolve a scene file into a model. `out` (from the command
-/// line) overrides `output.dir`.
-pub fn load_scene(path: &Path, overrides: &[String], out: Option<&Path>) -> Result<LoadedScene, SceneError> {
+/// Read, override, validate and resolve a scene file into a model, building its terms with
+/// `registry`. `out` (from the command line) overrides `output.dir`.
+pub fn load_scene(
+    path: &Path,
+    overrides: &[String],
+    out: Option<&Path>,
+    registry: &Registry,
+) -> Result<LoadedScene, SceneError> {
     let text = io::read_text(path).map_err(SceneError::File)?;
     let mut scene = parse_scene(&text, path, overrides)?;
     let loc = KeyLocator::new(path, &text, overrides);
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
 
     // Settings that need no mesh.
-    let m = scene.material;
-    finite_positive(&loc, "material.youngs_modulus", m.youngs_modulus, "Pa")?;
-    finite_positive(&loc, "material.thickness", m.thickness, "m")?;
+    if let Err(e) = scene.material.validate() {
+        return Err(loc.invalid(
+            e.field.key(),
+            format!("{} {} is invalid: expected a finite value > 0", e.value, e.field.unit()),
+        ));
+    }
     match &scene.mass {
         Some(MassSpec::Density(rho)) if !(rho.is_finite() && *rho >= 0.0) => {
             return Err(loc.invalid("mass.density", format!("{rho} kg/m^3 is invalid: expected a finite value >= 0")));
@@ -985,13 +951,17 @@ pub fn load_scene(path: &Path, overrides: &[String], out: Option<&Path>) -> Resu
     let (boundary, selected) = resolve_boundary(&scene.boundary, &mesh, &loc)?;
 
     // The model.
-    let mut b = Model::builder(mesh, scene.material).terms(&scene.terms).boundary(boundary).loads(scene.loads.clone());
+    let mut b = Model::builder(mesh, scene.material)
+        .registry(registry.clone())
+        .terms(&scene.terms)
+        .boundary(boundary)
+        .loads(scene.loads.clone());
     if let Some(mass) = &scene.mass {
         b = b.mass(mass.clone());
     }
     let model = b.build().map_err(|source| {
-        let key = model_error_key(&source);
-        SceneError::Model { location: Box::new(loc.locate(key)), key: key.into(), source }
+        let key = source.key();
+        SceneError::Model { location: Box::new(loc.locate(&key)), key, source: Box::new(source) }
     })?;
     let out_dir = match (out, &scene.output.dir) {
         (Some(o), _) => o.to_path_buf(),
@@ -1104,7 +1074,7 @@ track = [3]
         let path = dir.path().join("s.toml");
         std::fs::write(&path, text).unwrap();
         let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-        load_scene(&path, &o, Some(dir.path()))
+        load_scene(&path, &o, Some(dir.path()), &Registry::builtin())
     }
 
     #[test]

@@ -451,3 +451,90 @@ fn tradeoff_quick_writes_the_tables_and_the_plot() {
     assert_eq!(robust.len(), 6, "{md}");
     assert!(robust.iter().all(|l| l.contains("| yes |") || l.contains("| no: ")), "{md}");
 }
+
+/// The example program with a term kind of its own (`examples/custom_energy.rs`); `cargo test`
+/// builds the examples beside the `lamina` binary.
+fn custom_energy_exe() -> PathBuf {
+    let lamina = PathBuf::from(env!("CARGO_BIN_EXE_lamina"));
+    lamina.parent().unwrap().join("examples").join(format!("custom_energy{}", std::env::consts::EXE_SUFFIX))
+}
+
+fn custom_energy(args: &[&str]) -> (i32, String, String) {
+    let exe = custom_energy_exe();
+    assert!(
+        exe.exists(),
+        "{} not built: `cargo test --release` builds the examples (or `cargo build --release --example custom_energy`)",
+        exe.display()
+    );
+    let out = Command::new(&exe).current_dir(repo()).args(args).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "panic in custom_energy {args:?}:\n{stderr}");
+    (out.status.code().unwrap_or(-1), stdout, stderr)
+}
+
+/// The values of the `Name="name"` data array of a VTU file.
+fn vtu_array(vtu: &str, name: &str) -> Vec<f64> {
+    let start = vtu.find(&format!("Name=\"{name}\"")).unwrap_or_else(|| panic!("no {name} in the VTU"));
+    let body = &vtu[start..];
+    let body = &body[body.find('>').unwrap() + 1..body.find("</DataArray>").unwrap()];
+    body.split_whitespace().map(|v| v.parse().unwrap()).collect()
+}
+
+#[test]
+fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
+    // The scene's closed form (its header): s = F h / k = 10 * 0.01 / 0.5 = 0.2, y = 0.012 m,
+    // energy k s^2 = 0.02 J, 0.01 J per triangle = 200 J/m^2 of rest area 5e-5 m^2.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, stdout, stderr) = custom_energy(&["run", "examples/area_square.toml", "--out", out]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("node 2 at equilibrium: x = 1.000000000e-2 m, y = 1.200000000e-2 m"), "{stdout}");
+    // energy.csv: a column named after the term, the closed-form value in the last row.
+    let csv = std::fs::read_to_string(dir.path().join("energy.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "area").expect("an area column");
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    let e: f64 = last[col].parse().unwrap();
+    assert!((e - 0.02).abs() < 1e-12, "area energy {e} J");
+    // The VTU cell data of the last frame.
+    let vtu = std::fs::read_to_string(dir.path().join("frames/frame_00001.vtu")).unwrap();
+    for d in vtu_array(&vtu, "area_energy_density") {
+        assert!((d - 200.0).abs() < 1e-9, "density {d} J/m^2");
+    }
+    // summary.json: kind, parameters, backend.
+    let s = json(&dir.path().join("summary.json"));
+    assert_eq!(s["status"], "completed");
+    let t = &s["terms"][0];
+    assert_eq!(
+        (t["name"].as_str(), t["kind"].as_str(), t["backend"].as_str()),
+        (Some("area"), Some("area"), Some("ad"))
+    );
+    assert_eq!(t["params"]["stiffness"], 0.5);
+    assert_eq!(t["hessian"], "exact");
+    let y = tracked(&s)[0].1[1];
+    assert!((y - 0.012).abs() < 1e-15, "y = {y} m");
+    // The program has every subcommand, and lamina's own kinds beside its own.
+    let (code, stdout, _) = custom_energy(&["kinds"]);
+    assert_eq!(code, 0);
+    let kinds: Vec<&str> = stdout.lines().map(|l| l.split_whitespace().next().unwrap()).collect();
+    assert_eq!(kinds, vec!["area", "bend", "stretch"]);
+    let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
+    assert_eq!(code, 0);
+    assert!(stdout.contains("area") && stdout.contains("ok: the scene is valid"), "{stdout}");
+    // Bad kinds and parameters are located errors.
+    let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.kind=areaa"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
+    assert!(stderr.contains("unknown term kind \"areaa\"; registered kinds: area, bend, stretch"), "{stderr}");
+    let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.stiffnes=1"]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("terms.0.stiffnes: term 0 (area): term kind \"area\": unknown field `stiffnes`"),
+        "{stderr}"
+    );
+    // The plain lamina binary does not know the kind, and says where it is named.
+    let (code, _, stderr) = lamina(&["check", "examples/area_square.toml"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("area_square.toml:8:") && stderr.contains("registered kinds: bend, stretch"), "{stderr}");
+}

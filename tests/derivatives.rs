@@ -9,7 +9,7 @@ use lamina::assembly::{Assembler, NonFiniteError};
 use lamina::diff::{forward as ad, numdual};
 use lamina::energy::hinge::{self, Hinge, HingeRest, dihedral_angle};
 use lamina::energy::stretch::{self, Stretch, StretchRest};
-use lamina::energy::{Backend, Derivs, EdgeTerm, ElasticTerm, HingeTerm, Stencil};
+use lamina::energy::{Backend, Derivs, EdgeTerm, ElasticTerm, HingeTerm, Material, Stencil};
 use lamina::mesh::{Topology, TriMesh, generate};
 use lamina::testing::{self, proptest::prelude::*, rel_err, rel_err_matrix, rel_err_scalar};
 use nalgebra::{SVector, Vector3};
@@ -345,8 +345,8 @@ fn course_plate() -> (TriMesh, Vec<Box<dyn ElasticTerm>>) {
     let mesh = TriMesh::new(p, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
     let topo = Topology::new(&mesh).unwrap();
     let terms: Vec<Box<dyn ElasticTerm>> = vec![
-        Box::new(stretch::term(&mesh, &topo, 1e7, 1e-3).unwrap()),
-        Box::new(hinge::term(&mesh, &topo, 1e7, 1e-3).unwrap()),
+        Box::new(stretch::term(&mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap()),
+        Box::new(hinge::term(&mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap()),
     ];
     (mesh, terms)
 }
@@ -389,8 +389,8 @@ fn assembler_reports_degenerate_stencils_by_term_stencil_and_nodes() {
 
 fn terms_for(mesh: &TriMesh, backend: Backend) -> (EdgeTerm<Stretch>, HingeTerm<Hinge>) {
     let topo = Topology::new(mesh).unwrap();
-    let mut s = stretch::term(mesh, &topo, 1e7, 1e-3).unwrap();
-    let mut b = hinge::term(mesh, &topo, 1e7, 1e-3).unwrap();
+    let mut s = stretch::term(mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap();
+    let mut b = hinge::term(mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap();
     s.set_backend(backend).unwrap();
     b.set_backend(backend).unwrap();
     (s, b)

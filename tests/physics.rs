@@ -12,12 +12,14 @@
 //! `D b`; implicit Euler on `x'' = -omega^2 x` oscillates at `atan(omega dt)/dt` and damps
 //! by `(1 + omega^2 dt^2)^(-1/2)` per step.
 
+use lamina::app::tradeoff::CantileverStrip;
+use lamina::bc::BoundaryError;
 use lamina::energy::Backend;
+use lamina::energy::TermSpec;
 use lamina::mesh::{TriMesh, generate};
-use lamina::model::{MassSpec, Material, Model, ModelError, TermKind, TermSpec};
+use lamina::model::{MassSpec, Material, Model, ModelError};
 use lamina::solve::{Criterion, NewtonFailure, NewtonSettings};
 use lamina::time::{ImplicitEuler, SolveError, StaticSettings, StaticSolver, StepSettings};
-use lamina::tradeoff::CantileverStrip;
 use nalgebra::Vector3;
 use std::time::Instant;
 
@@ -37,8 +39,8 @@ fn seed_model(backend: Backend) -> Model {
     ];
     let mesh = TriMesh::new(nodes, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
     Model::builder(mesh, seed_material())
-        .with_term(TermSpec { kind: TermKind::Stretch, backend })
-        .with_term(TermSpec { kind: TermKind::Bend, backend })
+        .term(TermSpec::new("stretch").backend(backend))
+        .term(TermSpec::new("bend").backend(backend))
         .mass(MassSpec::Total(0.01))
         .gravity([0.0, 0.0, -9.81])
         .fix_nodes([0, 1, 2])
@@ -65,8 +67,8 @@ fn strip(l: f64, b: f64, rows: usize) -> CantileverStrip {
 /// Springs + hinges, density masses, gravity `-g` along z, clamped.
 fn strip_model(s: &CantileverStrip, mat: Material, rho: f64, g: f64, backend: Backend) -> Model {
     Model::builder(s.mesh.clone(), mat)
-        .with_term(TermSpec { kind: TermKind::Stretch, backend })
-        .with_term(TermSpec { kind: TermKind::Bend, backend })
+        .term(TermSpec::new("stretch").backend(backend))
+        .term(TermSpec::new("bend").backend(backend))
         .mass(MassSpec::Density(rho))
         .gravity([0.0, 0.0, -g])
         .fix_nodes(s.clamped.clone())
@@ -362,8 +364,8 @@ fn ss_plate(cells: usize) -> f64 {
     // Load for w_c = 1e-5 m = h / 100: membrane stiffening ~ (w/h)^2 = 1e-4, negligible.
     let q = 1e-5 / (0.0040624 * a.powi(4) / d);
     let model = Model::builder(mesh.clone(), mat)
-        .stretch()
-        .bend()
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
         .surface_load([0.0, 0.0, -q])
         .fix_nodes(boundary)
         .build()
@@ -426,8 +428,11 @@ fn cylindrical_shell_rests_and_is_stiffer_than_flat() {
     let curved = generate::bend_onto_cylinder(&s.mesh, radius).unwrap();
     let mat = Material { youngs_modulus: y, thickness: h };
     let build = |mesh: TriMesh, gravity: bool| {
-        let mut bld =
-            Model::builder(mesh, mat).stretch().bend().mass(MassSpec::Density(rho)).fix_nodes(s.clamped.clone());
+        let mut bld = Model::builder(mesh, mat)
+            .term(TermSpec::new("stretch"))
+            .term(TermSpec::new("bend"))
+            .mass(MassSpec::Density(rho))
+            .fix_nodes(s.clamped.clone());
         if gravity {
             bld = bld.gravity([0.0, 0.0, -9.81]);
         }
@@ -481,8 +486,8 @@ fn dismech_shell_cantilever() {
     by_x.sort_by(|&i, &j| mesh.positions[j].x.total_cmp(&mesh.positions[i].x));
     let tip = by_x[..5].to_vec();
     let model = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
-        .stretch()
-        .bend()
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
         .mass(MassSpec::Density(1200.0))
         .gravity([0.0, 0.0, -9.81])
         .fix_nodes(fixed.clone())
@@ -643,11 +648,21 @@ fn energy_never_exceeds_the_work_of_the_loads() {
 fn no_free_dof_and_singular_systems_are_clear_errors() {
     let mesh = generate::rectangle(3, 3, 0.02, 0.02, generate::Diagonal::Alternating).unwrap();
     let mat = Material { youngs_modulus: 1e7, thickness: 1e-3 };
-    let e = Model::builder(mesh.clone(), mat).stretch().bend().fix_nodes(0..9).build().unwrap_err();
-    assert!(matches!(e, ModelError::NoFreeDof { n_dofs: 27 }));
+    let e = Model::builder(mesh.clone(), mat)
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
+        .fix_nodes(0..9)
+        .build()
+        .unwrap_err();
+    assert!(matches!(e, ModelError::Boundary(BoundaryError::NoFreeDof { n_dofs: 27 })));
     println!("[errors] {e}");
     // No support under a load: a rigid translation is free, static equilibrium impossible.
-    let model = Model::builder(mesh.clone(), mat).stretch().bend().point_force(4, [0.0, 0.0, -1e-3]).build().unwrap();
+    let model = Model::builder(mesh.clone(), mat)
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
+        .point_force(4, [0.0, 0.0, -1e-3])
+        .build()
+        .unwrap();
     let mut q = model.initial_positions().to_vec();
     let e = StaticSolver::new(&model, StaticSettings::default()).unwrap().solve(&model, &mut q).unwrap_err();
     println!("[errors] {e}");
@@ -655,7 +670,12 @@ fn no_free_dof_and_singular_systems_are_clear_errors() {
     assert!(matches!(&e, SolveError::Static { load_step: 1, .. }));
     assert_eq!(q, model.initial_positions(), "failed solve must leave q unchanged");
     // The same in dynamics: no mass, no support, a load: the linear system is singular.
-    let model = Model::builder(mesh, mat).stretch().bend().point_force(4, [0.0, 0.0, -1e-3]).build().unwrap();
+    let model = Model::builder(mesh, mat)
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
+        .point_force(4, [0.0, 0.0, -1e-3])
+        .build()
+        .unwrap();
     let mut stepper = ImplicitEuler::new(&model, StepSettings::default()).unwrap();
     let mut st = model.initial_state();
     let e = stepper.step(&model, &mut st).unwrap_err();

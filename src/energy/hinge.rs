@@ -17,8 +17,11 @@
 //! [`crate::assembly::Assembler::assemble`] reports the stencil as a
 //! [`crate::assembly::NonFiniteError`] instead of using a made-up angle.
 
-use super::{Derivs, Stencil};
+use super::material::Material;
+use super::registry::{NoParams, TermContext, TermKind};
+use super::{Derivs, ElasticTerm, EnergyError, HingeTerm, Stencil};
 use crate::diff::real::{Real, node, norm, norm_squared_re};
+use crate::mesh::{Topology, TriMesh};
 use nalgebra::SVector;
 use std::f64::consts::PI;
 
@@ -39,7 +42,13 @@ impl HingeRest {
     /// The course's stiffness `k_b = 2/sqrt(3) Y h^3 / 12` for Young's modulus `Y` (Pa) and
     /// thickness `h` (m), with rest angle `angle` (rad).
     pub fn course(angle: f64, youngs_modulus: f64, thickness: f64) -> Self {
-        Self { angle, stiffness: 2.0 / 3f64.sqrt() * youngs_modulus * thickness.powi(3) / 12.0 }
+        Self::for_material(angle, &Material { youngs_modulus, thickness })
+    }
+
+    /// Rest angle `angle` (rad) with the material's hinge stiffness
+    /// ([`Material::hinge_stiffness`]).
+    pub fn for_material(angle: f64, material: &Material) -> Self {
+        Self { angle, stiffness: material.hinge_stiffness() }
     }
 }
 
@@ -107,24 +116,29 @@ impl Stencil<12> for Hinge {
 
 /// The bending term of a mesh: one stencil per hinge, rest angles `theta_bar` measured on
 /// the mesh's current positions (0 for a flat mesh: a plate; the rest curvature of a
-/// shell), `k_b` from Young's modulus `youngs_modulus` (Pa) and `thickness` (m).
-pub fn term(
-    mesh: &crate::mesh::TriMesh,
-    topology: &crate::mesh::Topology,
-    youngs_modulus: f64,
-    thickness: f64,
-) -> Result<super::HingeTerm<Hinge>, super::EnergyError> {
-    super::check_material(youngs_modulus, thickness)?;
+/// shell), `k_b` from the material.
+pub fn term(mesh: &TriMesh, topology: &Topology, material: &Material) -> Result<HingeTerm<Hinge>, EnergyError> {
+    material.validate()?;
     let q = mesh.dofs();
     let stencils: Vec<[usize; 4]> = topology.hinges.iter().map(|h| h.nodes).collect();
     let rest = stencils
         .iter()
         .map(|s| {
             let x = SVector::<f64, 12>::from_fn(|i, _| q[3 * s[i / 3] + i % 3]);
-            HingeRest::course(dihedral_angle(&x), youngs_modulus, thickness)
+            HingeRest::for_material(dihedral_angle(&x), material)
         })
         .collect();
-    super::HingeTerm::new(Hinge, &stencils, rest, mesh.n_nodes())
+    HingeTerm::new(Hinge, &stencils, rest, mesh.n_nodes())
+}
+
+impl TermKind for Hinge {
+    const KIND: &'static str = "bend";
+    const SUMMARY: &'static str =
+        "hinge bending E = 1/2 k_b (theta - theta_bar)^2, k_b = 2/sqrt(3) Y h^3/12 (material); no parameters";
+    type Params = NoParams;
+    fn build(_: &NoParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+        Ok(Box::new(term(ctx.mesh, ctx.topology, ctx.material()?)?))
+    }
 }
 
 #[cfg(test)]

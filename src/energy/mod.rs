@@ -13,10 +13,14 @@
 
 pub mod hinge;
 mod hinge_analytic;
+pub mod material;
+pub mod registry;
 pub mod stretch;
 mod term;
 
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
+pub use material::{Material, MaterialError, MaterialField};
+pub use registry::{BuiltTerm, NoParams, Registry, TermContext, TermKind, TermSpec};
 pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, ScatterMap, StencilTerm, StencilVisitor, TriangleTerm};
 
 /// Errors of energy set-up.
@@ -56,7 +60,34 @@ pub enum EnergyError {
         /// Number of rest entries.
         rest: usize,
     },
-    /// A material or rest value is not physical.
+    /// A scene names a kind that is not registered.
+    #[error("unknown term kind \"{kind}\"; registered kinds: {known}")]
+    UnknownKind {
+        /// The kind asked for.
+        kind: String,
+        /// The registered kinds, comma-separated.
+        known: String,
+    },
+    /// A kind's parameters do not deserialize (unknown key, missing key, wrong type).
+    #[error("term kind \"{kind}\": {message}")]
+    Params {
+        /// The kind.
+        kind: String,
+        /// The offending key, when the problem is an unknown key.
+        field: Option<String>,
+        /// serde's explanation.
+        message: String,
+    },
+    /// A kind that needs the material was built without one.
+    #[error("term kind \"{kind}\" needs a material (youngs_modulus, thickness)")]
+    NeedsMaterial {
+        /// The kind.
+        kind: String,
+    },
+    /// The material is invalid.
+    #[error(transparent)]
+    Material(#[from] MaterialError),
+    /// A rest or stencil value is not acceptable.
     #[error("{what} = {value} is invalid: expected {expected}")]
     InvalidParameter {
         /// Which parameter.
@@ -66,18 +97,4 @@ pub enum EnergyError {
         /// What was expected.
         expected: String,
     },
-}
-
-/// Check Young's modulus (Pa) and thickness (m): both finite and positive.
-pub fn check_material(youngs_modulus: f64, thickness: f64) -> Result<(), EnergyError> {
-    for (what, v) in [("youngs_modulus (Pa)", youngs_modulus), ("thickness (m)", thickness)] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(EnergyError::InvalidParameter {
-                what: what.into(),
-                value: v,
-                expected: "a finite value > 0".into(),
-            });
-        }
-    }
-    Ok(())
 }

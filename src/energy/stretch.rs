@@ -5,8 +5,11 @@
 //! in J. On an equilateral mesh this spring network has in-plane modulus `Y h` and Poisson
 //! ratio 1/3.
 
-use super::{Derivs, Stencil};
+use super::material::Material;
+use super::registry::{NoParams, TermContext, TermKind};
+use super::{Derivs, EdgeTerm, ElasticTerm, EnergyError, Stencil};
 use crate::diff::real::{Real, node, norm};
+use crate::mesh::{Topology, TriMesh};
 use nalgebra::{Matrix3, SVector, Vector3};
 
 /// The stretching energy of one edge.
@@ -23,10 +26,15 @@ pub struct StretchRest {
 }
 
 impl StretchRest {
-    /// The course's stiffness `k_s = sqrt(3)/2 Y h l^2` for rest length `l` (m), Young's
-    /// modulus `Y` (Pa) and thickness `h` (m).
+    /// The seed's stiffness `k_s = sqrt(3)/2 Y h l^2` ([`Material::edge_stiffness`]) for rest
+    /// length `l` (m), Young's modulus `Y` (Pa) and thickness `h` (m).
     pub fn course(length: f64, youngs_modulus: f64, thickness: f64) -> Self {
-        Self { length, stiffness: 3f64.sqrt() / 2.0 * youngs_modulus * thickness * length * length }
+        Self::for_material(length, &Material { youngs_modulus, thickness })
+    }
+
+    /// Rest length `length` (m) with the material's spring stiffness.
+    pub fn for_material(length: f64, material: &Material) -> Self {
+        Self { length, stiffness: material.edge_stiffness(length) }
     }
 }
 
@@ -88,20 +96,25 @@ impl Stencil<6> for Stretch {
 }
 
 /// The stretching term of a mesh: one stencil per unique edge, rest lengths from the mesh's
-/// current positions, `k_s` from Young's modulus `youngs_modulus` (Pa) and `thickness` (m).
-pub fn term(
-    mesh: &crate::mesh::TriMesh,
-    topology: &crate::mesh::Topology,
-    youngs_modulus: f64,
-    thickness: f64,
-) -> Result<super::EdgeTerm<Stretch>, super::EnergyError> {
-    super::check_material(youngs_modulus, thickness)?;
+/// current positions, `k_s` from the material.
+pub fn term(mesh: &TriMesh, topology: &Topology, material: &Material) -> Result<EdgeTerm<Stretch>, EnergyError> {
+    material.validate()?;
     let rest = topology
         .edges
         .iter()
-        .map(|[a, b]| StretchRest::course((mesh.positions[*b] - mesh.positions[*a]).norm(), youngs_modulus, thickness))
+        .map(|[a, b]| StretchRest::for_material((mesh.positions[*b] - mesh.positions[*a]).norm(), material))
         .collect();
-    super::EdgeTerm::new(Stretch, &topology.edges, rest, mesh.n_nodes())
+    EdgeTerm::new(Stretch, &topology.edges, rest, mesh.n_nodes())
+}
+
+impl TermKind for Stretch {
+    const KIND: &'static str = "stretch";
+    const SUMMARY: &'static str =
+        "edge springs E = 1/2 k_s (|e|/l - 1)^2, k_s = sqrt(3)/2 Y h l^2 (material); no parameters";
+    type Params = NoParams;
+    fn build(_: &NoParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+        Ok(Box::new(term(ctx.mesh, ctx.topology, ctx.material()?)?))
+    }
 }
 
 #[cfg(test)]

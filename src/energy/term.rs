@@ -70,8 +70,10 @@ pub type StencilVisitor<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
 /// `c` of node `i`, m). A [`ScatterMap`] says where each stencil's stored local Hessian
 /// entries go in the sparse Hessian's value array.
 pub trait ElasticTerm: Send + Sync {
-    /// Short name ("stretch", "bend", ...).
+    /// Short name ("stretch", "bend", ...), used in outputs.
     fn name(&self) -> &str;
+    /// Rename the term (outputs use the name).
+    fn set_name(&mut self, name: &str);
     /// The derivative backend in use.
     fn backend(&self) -> Backend;
     /// Choose the derivative backend; `Analytic` fails for terms without a kernel.
@@ -257,6 +259,9 @@ where
 {
     fn name(&self) -> &str {
         &self.name
+    }
+    fn set_name(&mut self, name: &str) {
+        self.name = name.to_string();
     }
     fn backend(&self) -> Backend {
         self.backend

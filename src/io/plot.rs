@@ -1,5 +1,5 @@
 //! `plot.png`: line plots (tracked displacement vs time) and scatter plots (the speed-accuracy
-//! trade, [`crate::tradeoff`]) drawn with [`super::raster`].
+//! trade, [`crate::app::tradeoff`]) drawn with [`super::raster`].
 
 use super::raster::{Canvas, Rgb};
 

@@ -146,6 +146,13 @@ impl TriMesh {
         self.positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect()
     }
 
+    /// The axis-aligned bounding box `(min, max)` of the nodes (m); both zero for a mesh
+    /// without nodes.
+    pub fn bounding_box(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let first = self.positions.first().copied().unwrap_or_else(Vector3::zeros);
+        self.positions.iter().fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p)))
+    }
+
     /// Area (m^2) of triangle `t`.
     pub fn triangle_area(&self, t: usize) -> f64 {
         let [a, b, c] = self.triangles[t];

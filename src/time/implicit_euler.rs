@@ -311,14 +311,15 @@ impl ImplicitEuler {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::energy::TermSpec;
     use crate::mesh::generate;
     use crate::model::{MassSpec, Material};
 
     fn model() -> Model {
         let mesh = generate::rectangle(4, 3, 0.03, 0.02, generate::Diagonal::UnionJack).unwrap();
         Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
-            .stretch()
-            .bend()
+            .term(TermSpec::new("stretch"))
+            .term(TermSpec::new("bend"))
             .mass(MassSpec::Total(0.01))
             .gravity([0.0, 0.0, -9.81])
             .fix_nodes([0, 4, 8])
@@ -401,8 +402,8 @@ mod tests {
         let mesh = generate::rectangle(40, 3, 0.2, 0.01, generate::Diagonal::Alternating).unwrap();
         let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
         let m = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
-            .stretch()
-            .bend()
+            .term(TermSpec::new("stretch"))
+            .term(TermSpec::new("bend"))
             .mass(MassSpec::Total(0.01))
             .gravity([0.0, 0.0, -9.81])
             .fix_nodes(clamped)

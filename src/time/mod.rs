@@ -8,14 +8,15 @@
 //! Errors carry the step index, the time and Newton's residual history ([`SolveError`]).
 //!
 //! ```
+//! use lamina::energy::TermSpec;
 //! use lamina::mesh::generate;
 //! use lamina::model::{MassSpec, Material, Model};
 //! use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
 //! // A 2 cm x 1 cm plate clamped along x = 0 (two node columns), sagging under gravity.
 //! let mesh = generate::rectangle(5, 3, 0.02, 0.01, generate::Diagonal::Alternating).unwrap();
 //! let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
-//!     .stretch()
-//!     .bend()
+//!     .term(TermSpec::new("stretch"))
+//!     .term(TermSpec::new("bend"))
 //!     .mass(MassSpec::Density(1000.0))
 //!     .gravity([0.0, 0.0, -9.81])
 //!     .fix_nodes([0, 1, 5, 6, 10, 11])

@@ -152,12 +152,18 @@ pub struct Counts {
 /// A term in the summary.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TermInfo {
-    /// Name.
+    /// Name (the energy.csv column and the VTU field `<name>_energy_density`).
     pub name: String,
+    /// The registered kind (`null` for a term handed to the model already built).
+    pub kind: Option<String>,
     /// Stencils.
     pub stencils: usize,
     /// Derivative backend.
     pub backend: String,
+    /// Hessian mode (`exact`, `gauss_newton`).
+    pub hessian: String,
+    /// The kind's parameters with defaults filled in.
+    pub params: serde_json::Value,
 }
 
 /// Wall times (s).
@@ -264,7 +270,15 @@ pub fn term_infos(model: &Model) -> Vec<TermInfo> {
     model
         .terms()
         .iter()
-        .map(|t| TermInfo { name: t.name().to_string(), stencils: t.len(), backend: t.backend().to_string() })
+        .zip(model.term_records())
+        .map(|(t, r)| TermInfo {
+            name: t.name().to_string(),
+            kind: r.kind.clone(),
+            stencils: t.len(),
+            backend: t.backend().to_string(),
+            hessian: t.hessian_mode().to_string(),
+            params: r.params.clone(),
+        })
         .collect()
 }
 
@@ -697,7 +711,7 @@ track = [3]
         let path = dir.join("s.toml");
         std::fs::write(&path, SCENE).unwrap();
         let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-        load_scene(&path, &o, Some(&dir.join("out"))).unwrap()
+        load_scene(&path, &o, Some(&dir.join("out")), &crate::energy::Registry::builtin()).unwrap()
     }
 
     struct Count(Vec<usize>, usize);

@@ -23,11 +23,12 @@
 //! the model excluded, the solver's symbolic analysis included); they are measurements, not
 //! test assertions.
 
+use crate::energy::TermSpec;
 use crate::energy::{Backend, HessianMode};
 use crate::io::IoError;
 use crate::io::plot::{Legend, Series, Style, xy_plot_with_legend};
 use crate::mesh::{MeshError, TriMesh, generate};
-use crate::model::{MassSpec, Material, Model, ModelError, TermKind, TermSpec};
+use crate::model::{MassSpec, Material, Model, ModelError};
 use crate::solve::NewtonSettings;
 use crate::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
 use nalgebra::Vector3;
@@ -114,8 +115,8 @@ impl CantileverStrip {
     ) -> Result<Model, ModelError> {
         Model::builder(mesh, material)
             .rest_positions(self.mesh.positions.clone())
-            .with_term(TermSpec { kind: TermKind::Stretch, backend })
-            .with_term(TermSpec { kind: TermKind::Bend, backend })
+            .term(TermSpec::new("stretch").backend(backend))
+            .term(TermSpec::new("bend").backend(backend))
             .mass(MassSpec::Density(rho))
             .gravity([0.0, 0.0, -g])
             .fix_nodes(self.clamped.clone())

@@ -1,8 +1,8 @@
 //! Text reports of `lamina check` (a scene's model summary) and `lamina info` (a mesh file).
 
+use crate::app::run::{counts, term_infos};
 use crate::io::{self, IoError, MeshFormat};
 use crate::mesh::{MeshError, Topology};
-use crate::run::{counts, term_infos};
 use crate::scene::{IntegratorKind, LoadedScene};
 use crate::solve::Criterion;
 use std::fmt::Write as _;
@@ -169,11 +169,7 @@ pub fn mesh_report(path: &Path) -> Result<String, IoError> {
         topo.boundary_loops(n),
         n as i64 - topo.edges.len() as i64 + nt as i64
     );
-    let (mut lo, mut hi) = (mesh.positions[0], mesh.positions[0]);
-    for p in &mesh.positions {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
+    let (lo, hi) = mesh.bounding_box();
     let _ = writeln!(
         r,
         "bounding box: x [{:e}, {:e}], y [{:e}, {:e}], z [{:e}, {:e}] m",

@@ -1,0 +1,230 @@
+//! The command line: `run` a scene, `check` it without running, `info` on a mesh file,
+//! `kinds` (the registered term kinds), `tradeoff` (the speed-accuracy study,
+//! [`super::tradeoff`]).
+//!
+//! [`main_with`] is the whole `lamina` command for a given term [`Registry`]: the `lamina`
+//! binary calls it with [`Registry::builtin`], and a researcher's program calls it with its
+//! own kinds added, getting every subcommand exactly as `lamina` has them.
+//!
+//! Exit codes: 0 success, 2 bad input (scene, mesh, settings, arguments), 1 solver or output
+//! failure, 130 interrupted (Ctrl-C). The work is done by [`crate::scene`], [`super::run`]
+//! and [`super::report`]; this module parses arguments, draws the progress bar and handles
+//! Ctrl-C.
+
+use super::run::{Progress, RunObserver, run_scene};
+use crate::energy::Registry;
+use crate::scene::{IntegratorKind, load_scene};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::ffi::OsString;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(
+    name = "lamina",
+    version,
+    about = "Discrete Elastic Plates and Shells: run scenes, check them, inspect meshes"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene and write its outputs (ParaView series, CSV, JSON summary, PNG).
+    Run {
+        /// The scene file (TOML).
+        scene: PathBuf,
+        /// Output folder (default: the scene's output.dir, else out/<scene name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override a scene value by its dotted key, e.g. --set stepper.dt=0.001 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// No progress bar and no report on stdout (errors still go to stderr).
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Parse and validate a scene without running it; print the model summary.
+    Check {
+        /// The scene file (TOML).
+        scene: PathBuf,
+        /// Override a scene value by its dotted key (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// Measure the speed-accuracy trade (mesh, tolerance, backend, Hessian mode, time step)
+    /// on the cantilever strip; writes tradeoff.md and tradeoff.png.
+    Tradeoff {
+        /// Output folder (default: docs).
+        #[arg(long, default_value = "docs")]
+        out: PathBuf,
+        /// A tiny subset that runs in seconds (coarse meshes, two time steps).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// List the term kinds a scene can name (`terms = [{ kind = ... }]`).
+    Kinds,
+    /// Facts about a mesh file (.obj or DisMech text): counts, boundary, edge lengths,
+    /// triangle quality, orientation.
+    Info {
+        /// The mesh file.
+        mesh: PathBuf,
+    },
+}
+
+static CANCEL: AtomicBool = AtomicBool::new(false);
+static CTRL_C: AtomicUsize = AtomicUsize::new(0);
+
+/// Progress bar on stderr, shown once a run has taken more than a second.
+struct Bar {
+    bar: ProgressBar,
+    enabled: bool,
+    shown: bool,
+    start: Instant,
+}
+
+impl RunObserver for Bar {
+    fn started(&mut self, total: usize) {
+        self.bar.set_length(total as u64);
+        self.start = Instant::now();
+    }
+    fn step(&mut self, p: &Progress) {
+        if self.enabled && !self.shown && self.start.elapsed() > Duration::from_secs(1) {
+            self.bar.set_draw_target(ProgressDrawTarget::stderr());
+            self.shown = true;
+        }
+        self.bar
+            .set_message(format!("t = {:.4} s, {} Newton it, |f| {:.1e} N", p.time, p.newton_iterations, p.residual));
+        self.bar.set_position(p.step as u64);
+    }
+    fn finished(&mut self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// The `lamina` command line with the term kinds of `registry`, arguments from the process.
+pub fn main_with(registry: Registry) -> ExitCode {
+    main_with_args(registry, std::env::args_os())
+}
+
+/// [`main_with`] on explicit arguments (the first is the program name).
+pub fn main_with_args<I, T>(registry: Registry, args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match cli.command {
+        Command::Run { scene, out, set, quiet } => run(&registry, scene, out, set, quiet),
+        Command::Check { scene, set } => match load_scene(&scene, &set, None, &registry) {
+            Ok(s) => {
+                print!("{}", super::report::check_report(&s));
+                println!("ok: the scene is valid");
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(2, &e.to_string()),
+        },
+        Command::Tradeoff { out, quick } => tradeoff(&out, quick),
+        Command::Kinds => {
+            for (kind, summary) in registry.describe() {
+                println!("{kind:<16} {summary}");
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Info { mesh } => match super::report::mesh_report(&mesh) {
+            Ok(r) => {
+                print!("{r}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => fail(2, &e.to_string()),
+        },
+    }
+}
+
+fn tradeoff(out: &std::path::Path, quick: bool) -> ExitCode {
+    let report = match super::tradeoff::run(&super::tradeoff::Options::new(quick)) {
+        Ok(r) => r,
+        Err(e) => return fail(1, &e.to_string()),
+    };
+    match super::tradeoff::write(&report, out) {
+        Ok(paths) => {
+            let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+            println!("trade study in {:.1} s: {}", report.wall, names.join(", "));
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(1, &e.to_string()),
+    }
+}
+
+fn fail(code: u8, message: &str) -> ExitCode {
+    eprintln!("error: {message}");
+    ExitCode::from(code)
+}
+
+fn run(registry: &Registry, scene_path: PathBuf, out: Option<PathBuf>, set: Vec<String>, quiet: bool) -> ExitCode {
+    let scene = match load_scene(&scene_path, &set, out.as_deref(), registry) {
+        Ok(s) => s,
+        Err(e) => return fail(2, &e.to_string()),
+    };
+    // First Ctrl-C: stop after the current step; second: exit at once.
+    let _ = ctrlc::set_handler(|| {
+        if CTRL_C.fetch_add(1, Ordering::SeqCst) == 0 {
+            CANCEL.store(true, Ordering::SeqCst);
+            eprintln!("\ninterrupt: stopping after the current step (Ctrl-C again to quit at once)");
+        } else {
+            std::process::exit(130);
+        }
+    });
+    let bar = ProgressBar::with_draw_target(Some(scene.steps as u64), ProgressDrawTarget::hidden());
+    bar.set_style(
+        ProgressStyle::with_template("{bar:24} {pos}/{len} {msg} [{elapsed}, eta {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut observer =
+        Bar { bar, enabled: !quiet && std::io::stderr().is_terminal(), shown: false, start: Instant::now() };
+    let result = run_scene(&scene, &CANCEL, &mut observer);
+    let dir = scene.out_dir.display();
+    match result {
+        Ok(summary) => {
+            if !quiet {
+                println!(
+                    "{}: {} steps, {} Newton iterations, {:.3} s",
+                    scene.title(),
+                    summary.statistics.steps,
+                    summary.statistics.newton_iterations,
+                    summary.wall_time_s.total
+                );
+                println!("outputs in {dir}/: {}", summary.outputs.join(", "));
+                let when = match scene.scene.integrator.kind {
+                    IntegratorKind::ImplicitEuler => format!("at t = {} s", summary.final_state.t),
+                    IntegratorKind::Static => "at equilibrium".to_string(),
+                };
+                for p in &summary.final_state.tracked {
+                    println!("node {} {when}: x = {:.9e} m, y = {:.9e} m, z = {:.9e} m", p.node, p.x, p.y, p.z);
+                }
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            let code = e.exit_code();
+            eprintln!("error: {e}");
+            if code != 2 {
+                eprintln!("outputs up to the last completed step are in {dir}/ (summary.json has the status)");
+            }
+            ExitCode::from(code as u8)
+        }
+    }
+}
