@@ -5,37 +5,6 @@ use crate::diff;
 use nalgebra::{Const, SVector};
 use std::ops::Range;
 
-/// Where each stencil's local Hessian entries go in the global (sparse) value array: only
-/// the stored entries, so that scattering has no per-entry branch.
-///
-/// Stencil `k` owns the entries `offsets[k]..offsets[k + 1]` of `local` and `slot`: local
-/// entry `local[e]` (column-major index `b * N + a` of the local `N x N` Hessian's entry
-/// `(a, b)`) adds to `values[slot[e]]`. Entries not stored (fixed DOFs, upper triangle) are
-/// simply absent. Each slot occurs at most once per stencil.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct ScatterMap {
-    /// Per-stencil start offsets into `local` and `slot` (length: stencils + 1).
-    pub offsets: Vec<u32>,
-    /// Column-major local entry indices.
-    pub local: Vec<u16>,
-    /// Global value-array indices.
-    pub slot: Vec<u32>,
-}
-
-impl ScatterMap {
-    /// The map of stencil `k`: (local entries, slots).
-    #[inline(always)]
-    pub fn stencil(&self, k: usize) -> (&[u16], &[u32]) {
-        let (a, b) = (self.offsets[k] as usize, self.offsets[k + 1] as usize);
-        (&self.local[a..b], &self.slot[a..b])
-    }
-
-    /// Heap bytes used.
-    pub fn bytes(&self) -> usize {
-        self.offsets.len() * 4 + self.local.len() * 2 + self.slot.len() * 4
-    }
-}
-
 /// True if every entry is finite; branch-free and vectorizable (`x * 0` is 0 for finite `x`,
 /// NaN otherwise, and NaN survives the sums).
 #[inline(always)]
@@ -67,8 +36,8 @@ pub type StencilVisitor<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
 /// A term of the total energy, object-safe so the stepper never names a concrete energy.
 ///
 /// Index conventions: `q` is the global DOF vector (3 per node, DOF `3i + c` is coordinate
-/// `c` of node `i`, m). A [`ScatterMap`] says where each stencil's stored local Hessian
-/// entries go in the sparse Hessian's value array.
+/// `c` of node `i`, m). The assembler ([`crate::assembly`]) owns where each stencil's local
+/// entries go in the global arrays.
 pub trait ElasticTerm: Send + Sync {
     /// Short name ("stretch", "bend", ...), used in outputs.
     fn name(&self) -> &str;
@@ -101,26 +70,16 @@ pub trait ElasticTerm: Send + Sync {
     /// Add the gradient (N) into `grad` (length 3 x nodes); return the energy (J), or the
     /// first stencil whose gradient is not finite.
     fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize>;
-    /// Add gradient into `grad` and Hessian into `hess_values` through `scatter` (see the
-    /// trait docs); return the energy (J), or the first stencil whose derivatives are not
-    /// finite.
-    fn add_derivatives(
-        &self,
-        q: &[f64],
-        grad: &mut [f64],
-        hess_values: &mut [f64],
-        scatter: &ScatterMap,
-    ) -> Result<f64, usize>;
-    /// Compute the local derivatives of the stencils `stencils`, in ascending order, exactly
-    /// as [`ElasticTerm::add_derivatives`] does, and hand each to `visit(k, energy, grad,
-    /// hess)` instead of adding it in: `energy` in J, `grad` (N, length `n = 3 x
+    /// Compute the local derivatives of the stencils `stencils`, in ascending order, with the
+    /// term's backend and Hessian mode, and hand each to `visit(k, energy, grad, hess)`: `energy` in J, `grad` (N, length `n = 3 x
     /// nodes_per_stencil`) and `hess` (N/m, `n x n` column-major, the layout the
-    /// [`ScatterMap`] local indices refer to) in local DOF order. Stops at the first stencil
+    /// [`crate::assembly::ScatterMap`] local indices refer to) in local DOF order. Stops at the first stencil
     /// whose energy or derivatives are not finite, without visiting it, and returns its index.
     /// `stencils` must lie within `0..len()`.
     ///
-    /// This is what the parallel assembly ([`crate::assembly::Assembler::set_parallel`]) calls,
-    /// one contiguous range per thread; the caller does the scattering.
+    /// This is what the assembly calls: once over all stencils serially, one contiguous range
+    /// per thread in parallel ([`crate::assembly::Assembler::set_parallel`]); the caller does
+    /// the scattering.
     fn visit_derivatives(&self, q: &[f64], stencils: Range<usize>, visit: &mut StencilVisitor<'_>)
     -> Result<(), usize>;
 }
@@ -222,28 +181,6 @@ where
         SVector::from_fn(|i, _| ((i / 3) as f64 + 1.0).powi(i as i32 % 3 + 1))
     }
 
-    /// Check stencil `k`'s derivatives for finiteness and add them into the global arrays.
-    #[inline(always)]
-    fn scatter_local(
-        &self,
-        k: usize,
-        d: &Derivs<N>,
-        grad: &mut [f64],
-        hess_values: &mut [f64],
-        scatter: &ScatterMap,
-    ) -> Result<f64, usize> {
-        if !derivs_finite(d) {
-            return Err(k);
-        }
-        self.scatter_gradient(k, &d.grad, grad);
-        let (local, slots) = scatter.stencil(k);
-        let h = d.hess.as_slice();
-        for (&l, &slot) in local.iter().zip(slots) {
-            hess_values[slot as usize] += h[l as usize];
-        }
-        Ok(d.value)
-    }
-
     #[inline(always)]
     fn scatter_gradient(&self, k: usize, g: &SVector<f64, N>, grad: &mut [f64]) {
         let nodes = &self.nodes[k * (N / 3)..(k + 1) * (N / 3)];
@@ -308,20 +245,6 @@ where
             }
             total += e;
             self.scatter_gradient(k, &g, grad);
-        }
-        Ok(total)
-    }
-    fn add_derivatives(
-        &self,
-        q: &[f64],
-        grad: &mut [f64],
-        hess_values: &mut [f64],
-        scatter: &ScatterMap,
-    ) -> Result<f64, usize> {
-        let mut total = 0.0;
-        for k in 0..self.len() {
-            let d = self.local(q, k);
-            total += self.scatter_local(k, &d, grad, hess_values, scatter)?;
         }
         Ok(total)
     }

@@ -1,11 +1,4 @@
-//! Global assembly: total energy, gradient (3N) and the sparse Hessian restricted to the free
-//! DOFs, over a list of terms.
-//!
-//! The sparsity pattern (lower triangle, compressed sparse columns over the free DOFs) and
-//! one scatter map per term are computed once in [`Assembler::new`]; [`Assembler::assemble`]
-//! only zeroes and refills values, with no allocation.
-//!
-//! # Parallel assembly
+//! The parallel assembly engine.
 //!
 //! With [`Assembler::set_parallel`], each term's stencil list is cut into `T` contiguous ranges
 //! of equal length (to within one stencil), `T` = [`Assembler::threads`] (default: one per
@@ -57,229 +50,18 @@
 //! next one (that keeps them awake through a Newton loop, whose iterations take about 1 ms on
 //! the peer scene; they burn their cores meanwhile). `T = 1` is the serial path.
 
+use super::scatter::ScatterMap;
+use super::{Assembler, NonFiniteError, non_finite};
 use crate::energy::ElasticTerm;
-use crate::energy::ScatterMap;
-use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use std::marker::PhantomData;
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError, RwLock, TryLockError};
 
-/// A stencil produced non-finite derivatives.
-#[derive(Debug, thiserror::Error, Clone, PartialEq)]
-#[error(
-    "term '{term}', stencil {stencil} (nodes {nodes:?}): energy or derivatives are not finite (degenerate element: zero-length edge or collapsed triangle?)"
-)]
-pub struct NonFiniteError {
-    /// The term's name.
-    pub term: String,
-    /// Stencil index.
-    pub stencil: usize,
-    /// Its nodes (0-based).
-    pub nodes: Vec<usize>,
-}
-
-/// The most stencil ranges per term a parallel assembly uses ([`Assembler::set_threads`]).
-pub const MAX_THREADS: usize = 256;
-
-/// Sentinel of [`Assembler::free_index`] for a fixed DOF.
-pub const FIXED: usize = usize::MAX;
-
-/// Sparsity pattern, scatter maps and the value storage of the free-DOF Hessian.
-pub struct Assembler {
-    n_dofs: usize,
-    free_index: Vec<usize>,
-    free_dofs: Vec<usize>,
-    scatter: Vec<ScatterMap>,
-    diagonal: Vec<usize>,
-    hessian: SparseColMat<usize, f64>,
-    parallel: bool,
-    threads: usize,
-    plan: Option<ParallelPlan>,
-}
-
 impl Assembler {
-    /// Build the pattern for `terms` over `n_dofs` DOFs of which `free[i]` says which are free.
-    pub fn new(terms: &[Box<dyn ElasticTerm>], n_dofs: usize, free: &[bool]) -> Self {
-        assert_eq!(free.len(), n_dofs, "free mask length");
-        let mut free_index = vec![FIXED; n_dofs];
-        let mut free_dofs = Vec::new();
-        for (d, &f) in free.iter().enumerate() {
-            if f {
-                free_index[d] = free_dofs.len();
-                free_dofs.push(d);
-            }
-        }
-        let nf = free_dofs.len();
-        // Column lists of row indices (lower triangle: row >= col), including the diagonal.
-        let mut cols: Vec<Vec<usize>> = (0..nf).map(|c| vec![c]).collect();
-        for term in terms {
-            for k in 0..term.len() {
-                let nodes = term.stencil_nodes(k);
-                for &a in nodes {
-                    for &b in nodes {
-                        for ca in 0..3 {
-                            for cb in 0..3 {
-                                let (r, c) = (free_index[3 * a + ca], free_index[3 * b + cb]);
-                                if r != FIXED && c != FIXED && r >= c {
-                                    cols[c].push(r);
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        let mut col_ptr = Vec::with_capacity(nf + 1);
-        let mut row_idx = Vec::new();
-        col_ptr.push(0usize);
-        for col in &mut cols {
-            col.sort_unstable();
-            col.dedup();
-            row_idx.extend_from_slice(col);
-            col_ptr.push(row_idx.len());
-        }
-        let slot = |r: usize, c: usize| -> usize {
-            let start = col_ptr[c];
-            start + row_idx[start..col_ptr[c + 1]].binary_search(&r).expect("entry in pattern")
-        };
-        let diagonal: Vec<usize> = (0..nf).map(|c| slot(c, c)).collect();
-        let mut scatter = Vec::with_capacity(terms.len());
-        for term in terms {
-            let m = term.nodes_per_stencil();
-            let n = 3 * m;
-            let mut map = ScatterMap { offsets: Vec::with_capacity(term.len() + 1), ..Default::default() };
-            map.offsets.push(0);
-            for k in 0..term.len() {
-                let nodes = term.stencil_nodes(k);
-                for a in 0..n {
-                    for b in 0..n {
-                        let (r, c) = (free_index[3 * nodes[a / 3] + a % 3], free_index[3 * nodes[b / 3] + b % 3]);
-                        if r != FIXED && c != FIXED && r >= c {
-                            map.local.push((b * n + a) as u16);
-                            map.slot.push(slot(r, c) as u32);
-                        }
-                    }
-                }
-                map.offsets.push(map.slot.len() as u32);
-            }
-            scatter.push(map);
-        }
-        let nnz = row_idx.len();
-        let symbolic = SymbolicSparseColMat::new_checked(nf, nf, col_ptr, None, row_idx);
-        let hessian = SparseColMat::new(symbolic, vec![0.0; nnz]);
-        Self { n_dofs, free_index, free_dofs, scatter, diagonal, hessian, parallel: false, threads: 0, plan: None }
-    }
-
-    /// Assemble on several threads (the calling thread and the helper threads), with results
-    /// bit-identical to the serial assembly (see the module docs). Off by default. The split
-    /// is precomputed at the first parallel [`Assembler::assemble`].
-    pub fn set_parallel(&mut self, parallel: bool) {
-        self.parallel = parallel;
-    }
-    /// Whether assembly runs in parallel.
-    pub fn parallel(&self) -> bool {
-        self.parallel
-    }
-    /// Number of stencil ranges per term of the parallel assembly, each run by one thread: the
-    /// calling thread and the helper threads (one fewer than the machine's cores, shared by all
-    /// assemblers). 0 (the default) means one per core; 1 is the serial path; at most
-    /// [`MAX_THREADS`] are used. More ranges than threads is allowed (some thread then runs
-    /// several; the result is the same).
-    pub fn set_threads(&mut self, threads: usize) {
-        self.threads = threads;
-    }
-    /// The number of ranges per term the parallel assembly uses ([`Assembler::set_threads`]).
-    pub fn threads(&self) -> usize {
-        if self.threads == 0 { crate::parallel::cores().min(MAX_THREADS) } else { self.threads.min(MAX_THREADS) }
-    }
-
-    /// Number of DOFs (3 per node).
-    pub fn n_dofs(&self) -> usize {
-        self.n_dofs
-    }
-    /// Number of free DOFs (the size of the linear system).
-    pub fn n_free(&self) -> usize {
-        self.free_dofs.len()
-    }
-    /// Global DOF of each free DOF, ascending.
-    pub fn free_dofs(&self) -> &[usize] {
-        &self.free_dofs
-    }
-    /// For each global DOF, its free index, or [`FIXED`].
-    pub fn free_index(&self) -> &[usize] {
-        &self.free_index
-    }
-    /// Stored non-zeros of the lower-triangular free Hessian.
-    pub fn nnz(&self) -> usize {
-        self.hessian.val().len()
-    }
-    /// Value-array positions of the diagonal entries, by free index.
-    pub fn diagonal_slots(&self) -> &[usize] {
-        &self.diagonal
-    }
-    /// The free-DOF Hessian (lower triangle) as last assembled.
-    pub fn hessian(&self) -> &SparseColMat<usize, f64> {
-        &self.hessian
-    }
-    /// Mutable access to the Hessian values (e.g. to add the inertia diagonal).
-    pub fn hessian_mut(&mut self) -> &mut SparseColMat<usize, f64> {
-        &mut self.hessian
-    }
-
-    /// Total energy (J) of `terms` at `q`.
-    pub fn energy(terms: &[Box<dyn ElasticTerm>], q: &[f64]) -> f64 {
-        terms.iter().map(|t| t.energy(q)).sum()
-    }
-
-    /// Energy (J) and gradient (N, all `3N` DOFs, written into `grad`) without the Hessian.
-    pub fn gradient(terms: &[Box<dyn ElasticTerm>], q: &[f64], grad: &mut [f64]) -> Result<f64, NonFiniteError> {
-        grad.fill(0.0);
-        let mut e = 0.0;
-        for term in terms {
-            e += term.add_gradient(q, grad).map_err(|k| non_finite(term.as_ref(), k))?;
-        }
-        Ok(e)
-    }
-
-    /// Energy (J), gradient (N, written into `grad`, all DOFs) and the free-DOF Hessian
-    /// (N/m, lower triangle, in [`Assembler::hessian`]) of `terms` at `q`. `terms` must be
-    /// the list the assembler was built for.
-    pub fn assemble(
-        &mut self,
-        terms: &[Box<dyn ElasticTerm>],
-        q: &[f64],
-        grad: &mut [f64],
-    ) -> Result<f64, NonFiniteError> {
-        assert_eq!(terms.len(), self.scatter.len(), "assembler built for another term list");
-        grad.fill(0.0);
-        self.hessian.val_mut().fill(0.0);
-        if self.parallel && self.threads() > 1 {
-            self.assemble_parallel(terms, q, grad)
-        } else {
-            self.assemble_serial(terms, q, grad)
-        }
-    }
-
-    /// [`Assembler::assemble`] on the calling thread; the Hessian values and `grad` are
-    /// already zeroed.
-    fn assemble_serial(
-        &mut self,
-        terms: &[Box<dyn ElasticTerm>],
-        q: &[f64],
-        grad: &mut [f64],
-    ) -> Result<f64, NonFiniteError> {
-        let values = self.hessian.val_mut();
-        let mut e = 0.0;
-        for (term, map) in terms.iter().zip(&self.scatter) {
-            e += term.add_derivatives(q, grad, values, map).map_err(|k| non_finite(term.as_ref(), k))?;
-        }
-        Ok(e)
-    }
-
     /// [`Assembler::assemble`] on [`Assembler::threads`] threads (module docs); the Hessian
     /// values and `grad` are already zeroed.
-    fn assemble_parallel(
+    pub(super) fn assemble_parallel(
         &mut self,
         terms: &[Box<dyn ElasticTerm>],
         q: &[f64],
@@ -333,7 +115,7 @@ impl Assembler {
 }
 
 /// The precomputed split of a parallel assembly (module docs).
-struct ParallelPlan {
+pub(super) struct ParallelPlan {
     /// Stencils per term when the plan was built.
     stencils: Vec<usize>,
     /// Range `j` of every term. Whichever thread write-locks a range first runs it (the lock
@@ -472,6 +254,19 @@ impl ParallelPlan {
             ranges_left: AtomicUsize::new(0),
             applies_left: AtomicUsize::new(0),
         }
+    }
+
+    /// Fraction of the scatter entries (Hessian and gradient) the plan defers.
+    pub(super) fn deferred_fraction(&self) -> f64 {
+        let (mut deferred, mut total) = (0, 0);
+        for range in &self.ranges {
+            for p in &range.read().unwrap_or_else(PoisonError::into_inner).pieces {
+                deferred += p.hess_deferred.slot.len() + p.grad_deferred.slot.len();
+                total += p.hess_direct.slot.len() + p.hess_deferred.slot.len();
+                total += p.grad_direct.slot.len() + p.grad_deferred.slot.len();
+            }
+        }
+        deferred as f64 / total.max(1) as f64
     }
 
     /// Whether the plan was built for this term list (by stencil counts) and thread count.
@@ -727,198 +522,6 @@ impl<'a> SharedArray<'a> {
             // SAFETY: in-place slots of a range are touched by no other range, and the range
             // runs on this thread only (see `add`).
             unsafe { self.add(slot as usize, local[l as usize]) };
-        }
-    }
-}
-
-fn non_finite(term: &dyn ElasticTerm, k: usize) -> NonFiniteError {
-    NonFiniteError { term: term.name().to_string(), stencil: k, nodes: term.stencil_nodes(k).to_vec() }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::energy::{Backend, EdgeTerm, Material, hinge, stretch};
-    use crate::mesh::TriMesh;
-    use crate::mesh::generate::{Diagonal, rectangle};
-
-    /// A plate with its nodes in their generated (row by row) order, or with shuffled node
-    /// labels, as in meshes from some meshers: then the (node-sorted) edges and hinges are
-    /// not ordered in space, every contiguous range of them is spread over the whole plate,
-    /// and the ranges share most Hessian slots and gradient DOFs.
-    fn plate(shuffled: bool) -> TriMesh {
-        let mut mesh = rectangle(30, 25, 0.3, 0.25, Diagonal::UnionJack).unwrap();
-        if shuffled {
-            let n = mesh.n_nodes();
-            let mut label: Vec<usize> = (0..n).collect();
-            let mut seed = 7u64;
-            for i in (1..n).rev() {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                label.swap(i, (seed >> 33) as usize % (i + 1));
-            }
-            let mut positions = mesh.positions.clone();
-            for (old, &new) in label.iter().enumerate() {
-                positions[new] = mesh.positions[old];
-            }
-            let triangles = mesh.triangles.iter().map(|t| t.map(|v| label[v])).collect();
-            mesh = TriMesh::new(positions, triangles).unwrap();
-        }
-        mesh
-    }
-
-    /// Out-of-plane perturbed positions, so that every hinge is bent.
-    fn perturbed(mesh: &TriMesh) -> Vec<f64> {
-        let mut q = mesh.dofs();
-        for (i, v) in q.iter_mut().enumerate() {
-            *v += 1e-3 * ((i as f64) * 0.7).sin();
-        }
-        q
-    }
-
-    /// Stretch then bend, both with `backend`.
-    fn terms(mesh: &TriMesh, backend: Backend) -> Vec<Box<dyn ElasticTerm>> {
-        let topo = crate::mesh::Topology::new(mesh).unwrap();
-        let mut s = stretch::term(mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
-        let mut b = hinge::term(mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
-        s.set_backend(backend).unwrap();
-        b.set_backend(backend).unwrap();
-        vec![Box::new(s), Box::new(b)]
-    }
-
-    fn bits(v: &[f64]) -> Vec<u64> {
-        v.iter().map(|x| x.to_bits()).collect()
-    }
-
-    /// Fraction of the scatter entries (Hessian and gradient) the plan defers.
-    fn deferred_fraction(asm: &Assembler) -> f64 {
-        let (mut deferred, mut total) = (0, 0);
-        for range in &asm.plan.as_ref().unwrap().ranges {
-            for p in &range.read().unwrap().pieces {
-                deferred += p.hess_deferred.slot.len() + p.grad_deferred.slot.len();
-                total += p.hess_direct.slot.len() + p.hess_deferred.slot.len();
-                total += p.grad_direct.slot.len() + p.grad_deferred.slot.len();
-            }
-        }
-        deferred as f64 / total as f64
-    }
-
-    /// Parallel assembly must equal the serial one to the last bit (energy, gradient and
-    /// Hessian), for every backend, every thread count (more ranges than rayon threads too),
-    /// on a plate whose ranges share few slots and on one whose ranges share most of them,
-    /// repeatedly (buffers reused).
-    #[test]
-    fn parallel_assembly_is_bit_identical_to_serial() {
-        for shuffled in [false, true] {
-            let mesh = plate(shuffled);
-            let q = perturbed(&mesh);
-            let free: Vec<bool> = (0..mesh.n_dofs()).map(|d| d >= 6).collect();
-            for backend in [Backend::Ad, Backend::Analytic] {
-                let terms = terms(&mesh, backend);
-                let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
-                let mut g1 = vec![0.0; q.len()];
-                let e1 = serial.assemble(&terms, &q, &mut g1).unwrap();
-                let h1 = serial.hessian().val().to_vec();
-                assert!(e1 > 0.0 && h1.iter().any(|v| *v != 0.0));
-                for threads in [1, 2, 3, 4, 7] {
-                    let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
-                    parallel.set_parallel(true);
-                    parallel.set_threads(threads);
-                    assert_eq!(parallel.threads(), threads);
-                    for _ in 0..2 {
-                        let mut g2 = vec![f64::NAN; q.len()];
-                        let e2 = parallel.assemble(&terms, &q, &mut g2).unwrap();
-                        let what = format!("{backend}, {threads} threads, shuffled {shuffled}");
-                        assert_eq!(e1.to_bits(), e2.to_bits(), "{what}: energy");
-                        assert_eq!(bits(&g1), bits(&g2), "{what}: gradient");
-                        assert_eq!(bits(&h1), bits(parallel.hessian().val()), "{what}: Hessian");
-                    }
-                    if threads > 1 {
-                        let f = deferred_fraction(&parallel);
-                        assert!(if shuffled { f > 0.4 } else { f < 0.3 }, "{threads} threads: {f} deferred");
-                    }
-                }
-            }
-        }
-    }
-
-    /// A non-finite stencil gives the serial path's error (term and smallest stencil index)
-    /// for every thread count, whichever range it falls in; the next assembly is again exact.
-    #[test]
-    fn parallel_assembly_reports_the_first_non_finite_stencil() {
-        let mesh = plate(true);
-        let q = perturbed(&mesh);
-        let free = vec![true; mesh.n_dofs()];
-        let topo = crate::mesh::Topology::new(&mesh).unwrap();
-        let bend = hinge::term(&mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
-        let n_edges = topo.edges.len();
-        let last = topo.edges[n_edges - 1][0];
-        let early = topo.edges[n_edges / 5][1];
-        // A stretch term that avoids `last`, so that a NaN there fails only in the bending term.
-        let edges: Vec<[usize; 2]> = topo.edges.iter().copied().filter(|e| !e.contains(&last)).collect();
-        let rest = vec![stretch::StretchRest::course(0.01, 1e6, 1e-3); edges.len()];
-        let s = EdgeTerm::new(stretch::Stretch, &edges, rest, mesh.n_nodes()).unwrap();
-        let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(s), Box::new(bend)];
-        let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
-        let mut g = vec![0.0; q.len()];
-        for nan_nodes in [vec![last], vec![early], vec![last, early]] {
-            let mut bad = q.clone();
-            for &n in &nan_nodes {
-                bad[3 * n + 2] = f64::NAN;
-            }
-            let expected = serial.assemble(&terms, &bad, &mut g).unwrap_err();
-            assert_eq!(expected.term, if nan_nodes == [last] { "bend" } else { "stretch" });
-            for threads in [2, 3, 4, 7] {
-                let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
-                parallel.set_parallel(true);
-                parallel.set_threads(threads);
-                assert_eq!(parallel.assemble(&terms, &bad, &mut g).unwrap_err(), expected, "{threads} threads");
-                let e1 = serial.assemble(&terms, &q, &mut g).unwrap();
-                let g1 = g.clone();
-                let e2 = parallel.assemble(&terms, &q, &mut g).unwrap();
-                assert_eq!((e1.to_bits(), bits(&g1)), (e2.to_bits(), bits(&g)));
-                assert_eq!(bits(serial.hessian().val()), bits(parallel.hessian().val()));
-            }
-        }
-    }
-
-    /// A spring that panics at a chosen coordinate value (a bug in a user's energy).
-    struct Panicky;
-
-    impl crate::energy::Stencil<6> for Panicky {
-        type Rest = ();
-        fn name(&self) -> &'static str {
-            "panicky"
-        }
-        fn energy<T: crate::diff::real::Real>(&self, x: &nalgebra::SVector<T, 6>, _: &()) -> T {
-            assert!(x.iter().all(|v| v.re() != 1234.5), "energy bug");
-            let d = x[3] - x[0];
-            d * d
-        }
-    }
-
-    /// A panic in a term on any thread reaches the caller (no hang), for every thread count,
-    /// and the assembler still works afterwards.
-    #[test]
-    fn parallel_assembly_propagates_panics() {
-        let mesh = plate(true);
-        let topo = crate::mesh::Topology::new(&mesh).unwrap();
-        let edges = &topo.edges;
-        let term = EdgeTerm::new(Panicky, edges, vec![(); edges.len()], mesh.n_nodes()).unwrap();
-        let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(term)];
-        let q = mesh.dofs();
-        let free = vec![true; mesh.n_dofs()];
-        for threads in [2, 3, 7] {
-            for at in [0, edges.len() / 2, edges.len() - 1] {
-                let mut bad = q.clone();
-                bad[3 * edges[at][0]] = 1234.5;
-                let mut asm = Assembler::new(&terms, mesh.n_dofs(), &free);
-                asm.set_parallel(true);
-                asm.set_threads(threads);
-                let mut g = vec![0.0; q.len()];
-                let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| asm.assemble(&terms, &bad, &mut g)));
-                assert!(r.is_err(), "{threads} threads, edge {at}: no panic");
-                assert!(asm.assemble(&terms, &q, &mut g).is_ok());
-            }
         }
     }
 }

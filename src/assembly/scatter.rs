@@ -1,0 +1,131 @@
+//! Where each stencil's local derivatives go: the sparsity pattern of the free-DOF Hessian
+//! and one scatter map per term, computed once from the stencils' node lists.
+
+use super::FIXED;
+use crate::energy::ElasticTerm;
+
+/// Where each stencil's local entries go in a global array: the Hessian's value array, or
+/// the gradient's DOFs. Only the entries kept are listed, so adding has no per-entry branch.
+///
+/// Stencil `k` owns the entries `offsets[k]..offsets[k + 1]` of `local` and `slot`: local
+/// entry `local[e]` adds to element `slot[e]` of the global array. For a Hessian, `local[e]`
+/// is the column-major index `b * N + a` of the local `N x N` Hessian's entry `(a, b)` and
+/// entries not stored (fixed DOFs, upper triangle) are absent; for a gradient it is the local
+/// DOF and `slot` the global DOF. Each slot occurs at most once per stencil.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ScatterMap {
+    /// Per-stencil start offsets into `local` and `slot` (length: stencils + 1).
+    pub offsets: Vec<u32>,
+    /// Local entry indices.
+    pub local: Vec<u16>,
+    /// Global array indices.
+    pub slot: Vec<u32>,
+}
+
+impl ScatterMap {
+    /// The map of stencil `k`: (local entries, slots).
+    #[inline(always)]
+    pub fn stencil(&self, k: usize) -> (&[u16], &[u32]) {
+        let (a, b) = (self.offsets[k] as usize, self.offsets[k + 1] as usize);
+        (&self.local[a..b], &self.slot[a..b])
+    }
+
+    /// Heap bytes used.
+    pub fn bytes(&self) -> usize {
+        self.offsets.len() * 4 + self.local.len() * 2 + self.slot.len() * 4
+    }
+}
+
+/// Add `local[l]` to `array[slot]` for every entry `(l, slot)` of stencil `i` of `map`: how a
+/// contribution is added in place, serially and by a range of the parallel assembly.
+#[inline(always)]
+pub fn add_in_place(map: &ScatterMap, i: usize, local: &[f64], array: &mut [f64]) {
+    let (entries, slots) = map.stencil(i);
+    for (&l, &slot) in entries.iter().zip(slots) {
+        array[slot as usize] += local[l as usize];
+    }
+}
+
+/// The lower-triangular pattern of the free-DOF Hessian of `terms` (compressed sparse
+/// columns) with each term's Hessian and gradient scatter maps.
+pub(super) struct Pattern {
+    /// Column starts (length: free DOFs + 1).
+    pub col_ptr: Vec<usize>,
+    /// Row indices, ascending within each column.
+    pub row_idx: Vec<usize>,
+    /// Value-array position of each diagonal entry, by free index.
+    pub diagonal: Vec<usize>,
+    /// Per term: local Hessian entries to value-array slots.
+    pub hessian: Vec<ScatterMap>,
+    /// Per term: local DOFs to global DOFs (every DOF, fixed ones too).
+    pub gradient: Vec<ScatterMap>,
+}
+
+impl Pattern {
+    /// The pattern of `terms`; `free_index[d]` is DOF `d`'s free index or [`FIXED`], `nf` the
+    /// number of free DOFs.
+    pub fn new(terms: &[Box<dyn ElasticTerm>], free_index: &[usize], nf: usize) -> Self {
+        // Column lists of row indices (lower triangle: row >= col), including the diagonal.
+        let mut cols: Vec<Vec<usize>> = (0..nf).map(|c| vec![c]).collect();
+        for term in terms {
+            for k in 0..term.len() {
+                let nodes = term.stencil_nodes(k);
+                for &a in nodes {
+                    for &b in nodes {
+                        for ca in 0..3 {
+                            for cb in 0..3 {
+                                let (r, c) = (free_index[3 * a + ca], free_index[3 * b + cb]);
+                                if r != FIXED && c != FIXED && r >= c {
+                                    cols[c].push(r);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut col_ptr = Vec::with_capacity(nf + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0usize);
+        for col in &mut cols {
+            col.sort_unstable();
+            col.dedup();
+            row_idx.extend_from_slice(col);
+            col_ptr.push(row_idx.len());
+        }
+        let slot = |r: usize, c: usize| -> usize {
+            let start = col_ptr[c];
+            start + row_idx[start..col_ptr[c + 1]].binary_search(&r).expect("entry in pattern")
+        };
+        let diagonal: Vec<usize> = (0..nf).map(|c| slot(c, c)).collect();
+        let mut hessian = Vec::with_capacity(terms.len());
+        let mut gradient = Vec::with_capacity(terms.len());
+        for term in terms {
+            let n = 3 * term.nodes_per_stencil();
+            let new_map = || ScatterMap { offsets: Vec::with_capacity(term.len() + 1), ..Default::default() };
+            let (mut h, mut g) = (new_map(), new_map());
+            h.offsets.push(0);
+            g.offsets.push(0);
+            for k in 0..term.len() {
+                let nodes = term.stencil_nodes(k);
+                let dof = |a: usize| 3 * nodes[a / 3] + a % 3;
+                for a in 0..n {
+                    g.local.push(a as u16);
+                    g.slot.push(dof(a) as u32);
+                    for b in 0..n {
+                        let (r, c) = (free_index[dof(a)], free_index[dof(b)]);
+                        if r != FIXED && c != FIXED && r >= c {
+                            h.local.push((b * n + a) as u16);
+                            h.slot.push(slot(r, c) as u32);
+                        }
+                    }
+                }
+                h.offsets.push(h.slot.len() as u32);
+                g.offsets.push(g.slot.len() as u32);
+            }
+            hessian.push(h);
+            gradient.push(g);
+        }
+        Self { col_ptr, row_idx, diagonal, hessian, gradient }
+    }
+}
