@@ -6,21 +6,12 @@
 //! Run: `cargo run --release --example plate_4node`
 
 use lamina::energy::TermSpec;
-use lamina::mesh::TriMesh;
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::NewtonSettings;
 use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
-use nalgebra::Vector3;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let nodes = vec![
-        Vector3::new(0.0, 0.0, 0.0),
-        Vector3::new(0.01, 0.0, 0.0),
-        Vector3::new(0.005, 0.01, 0.0),
-        Vector3::new(0.005, -0.01, 0.0),
-    ];
-    // Triangles (1-3) and (2-1-4): hinge [1 2 3 4] of the seed, edges [1 2] [1 3] [3 2] [1 4] [4 2].
-    let mesh = TriMesh::new(nodes, vec![[0, 1, 2], [1, 0, 3]])?;
+    let mesh = lamina::mesh::generate::four_node();
     let material = Material { youngs_modulus: 1e7, thickness: 1e-3 };
     let model = Model::builder(mesh, material)
         .term(TermSpec::new("stretch"))

@@ -4,7 +4,201 @@
 //! never enter the linear system (no penalty springs). A DOF is free unless its node is in
 //! [`Boundary::fixed_nodes`] or the DOF itself is in [`Boundary::fixed_dofs`].
 
+use crate::mesh::TriMesh;
 use serde::{Deserialize, Serialize};
+
+/// A coordinate axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// x.
+    X,
+    /// y.
+    Y,
+    /// z.
+    Z,
+}
+
+impl Axis {
+    /// 0, 1 or 2.
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+}
+
+/// `[boundary]`: fixed nodes by index, fixed single DOFs, and selectors.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BoundarySpec {
+    /// Nodes (0-based) with all three coordinates fixed.
+    pub fixed_nodes: Vec<usize>,
+    /// Single DOFs fixed by global index `3 i + c` (c = 0, 1, 2 for x, y, z).
+    pub fixed_dofs: Vec<usize>,
+    /// Selectors (`[[boundary.fix]]`), each fixing `axes` of the nodes it selects.
+    pub fix: Vec<FixSelector>,
+}
+
+/// `[[boundary.fix]]`: the nodes in `nodes` (or all nodes) that satisfy every given
+/// coordinate bound (an axis-aligned box; one bound is a half space such as `x_max = 0.01`
+/// for x <= 0.01 m), each bound relaxed by `tol`. Selecting no node is an error.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FixSelector {
+    /// Candidate nodes (0-based); default all nodes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub nodes: Option<Vec<usize>>,
+    /// x >= x_min (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x_min: Option<f64>,
+    /// x <= x_max (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x_max: Option<f64>,
+    /// y >= y_min (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub y_min: Option<f64>,
+    /// y <= y_max (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub y_max: Option<f64>,
+    /// z >= z_min (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub z_min: Option<f64>,
+    /// z <= z_max (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub z_max: Option<f64>,
+    /// Which coordinates to fix (default all three).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub axes: Option<Vec<Axis>>,
+    /// Tolerance of the bounds (m, >= 0); default 1e-12 x the mesh's bounding-box diagonal.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tol: Option<f64>,
+}
+
+/// A boundary selector that cannot be resolved: the scene key and what is wrong.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{key}: {message}")]
+pub struct SelectorError {
+    /// The dotted scene key (`boundary.fix.0`, `boundary.fix.1.tol`, ...).
+    pub key: String,
+    /// What is wrong and what was expected.
+    pub message: String,
+}
+
+fn invalid(key: &str, message: impl Into<String>) -> SelectorError {
+    SelectorError { key: key.to_string(), message: message.into() }
+}
+
+impl BoundarySpec {
+    /// Resolve the selectors on `mesh` into fixed nodes and DOFs (sorted, without repeats);
+    /// returns the boundary and the nodes each selector picked. A selector that selects no
+    /// node is an error.
+    pub fn resolve(&self, mesh: &TriMesh) -> Result<(Boundary, Vec<Vec<usize>>), SelectorError> {
+        let spec = self;
+        let mut b = Boundary { fixed_nodes: spec.fixed_nodes.clone(), fixed_dofs: spec.fixed_dofs.clone() };
+        let n = mesh.n_nodes();
+        let (lo, hi) = mesh.bounding_box();
+        let diag = (hi - lo).norm();
+        let mut picked = Vec::new();
+        for (k, sel) in spec.fix.iter().enumerate() {
+            let key = format!("boundary.fix.{k}");
+            let bounds = [
+                (0, false, sel.x_min, "x_min"),
+                (0, true, sel.x_max, "x_max"),
+                (1, false, sel.y_min, "y_min"),
+                (1, true, sel.y_max, "y_max"),
+                (2, false, sel.z_min, "z_min"),
+                (2, true, sel.z_max, "z_max"),
+            ];
+            if sel.nodes.is_none() && bounds.iter().all(|b| b.2.is_none()) {
+                return Err(invalid(&key, "a selector needs `nodes` or a coordinate bound (x_min, x_max, y_min, ...)"));
+            }
+            for (_, _, v, name) in &bounds {
+                if let Some(v) = v
+                    && !v.is_finite()
+                {
+                    return Err(invalid(
+                        &format!("{key}.{name}"),
+                        format!("{v} m is invalid: expected a finite number"),
+                    ));
+                }
+            }
+            let tol = sel.tol.unwrap_or(1e-12 * diag);
+            if !(tol.is_finite() && tol >= 0.0) {
+                return Err(invalid(
+                    &format!("{key}.tol"),
+                    format!("{tol} m is invalid: expected a finite value >= 0"),
+                ));
+            }
+            let candidates: Vec<usize> = match &sel.nodes {
+                Some(list) => {
+                    if let Some(&bad) = list.iter().find(|&&i| i >= n) {
+                        return Err(invalid(
+                            &format!("{key}.nodes"),
+                            format!("node {bad} does not exist: the mesh has {n} nodes (0..{n})"),
+                        ));
+                    }
+                    list.clone()
+                }
+                None => (0..n).collect(),
+            };
+            let chosen: Vec<usize> = candidates
+                .into_iter()
+                .filter(|&i| {
+                    let p = mesh.positions[i];
+                    bounds.iter().all(|&(axis, upper, v, _)| match v {
+                        None => true,
+                        Some(v) if upper => p[axis] <= v + tol,
+                        Some(v) => p[axis] >= v - tol,
+                    })
+                })
+                .collect();
+            if chosen.is_empty() {
+                let desc: Vec<String> = bounds
+                    .iter()
+                    .filter_map(|&(axis, upper, v, _)| {
+                        v.map(|v| format!("{} {} {v}", ["x", "y", "z"][axis], if upper { "<=" } else { ">=" }))
+                    })
+                    .collect();
+                return Err(invalid(
+                    &key,
+                    format!(
+                        "selector ({}) selects no node; the mesh spans x [{:.6e}, {:.6e}], y [{:.6e}, {:.6e}], z [{:.6e}, {:.6e}] m",
+                        if desc.is_empty() { "nodes list".into() } else { desc.join(", ") },
+                        lo.x,
+                        hi.x,
+                        lo.y,
+                        hi.y,
+                        lo.z,
+                        hi.z
+                    ),
+                ));
+            }
+            match &sel.axes {
+                None => b.fixed_nodes.extend_from_slice(&chosen),
+                Some(axes) if axes.is_empty() => {
+                    return Err(invalid(
+                        &format!("{key}.axes"),
+                        "empty list: give some of \"x\", \"y\", \"z\" or omit it",
+                    ));
+                }
+                Some(axes) => {
+                    for &i in &chosen {
+                        b.fixed_dofs.extend(axes.iter().map(|a| 3 * i + a.index()));
+                    }
+                }
+            }
+            picked.push(chosen);
+        }
+        b.fixed_nodes.sort_unstable();
+        b.fixed_nodes.dedup();
+        b.fixed_dofs.sort_unstable();
+        b.fixed_dofs.dedup();
+        Ok((b, picked))
+    }
+}
 
 /// Fixed nodes or DOFs that do not fit the mesh.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]

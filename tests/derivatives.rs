@@ -336,13 +336,7 @@ fn degenerate_stencils_give_nan_in_every_backend() {
 
 /// The course's four-node plate: stretch and bend terms (Y = 1e7 Pa, h = 1e-3 m).
 fn course_plate() -> (TriMesh, Vec<Box<dyn ElasticTerm>>) {
-    let p = vec![
-        Vector3::new(0.0, 0.0, 0.0),
-        Vector3::new(0.01, 0.0, 0.0),
-        Vector3::new(0.005, 0.01, 0.0),
-        Vector3::new(0.005, -0.01, 0.0),
-    ];
-    let mesh = TriMesh::new(p, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
+    let mesh = lamina::mesh::generate::four_node();
     let topo = Topology::new(&mesh).unwrap();
     let terms: Vec<Box<dyn ElasticTerm>> = vec![
         Box::new(stretch::term(&mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap()),

@@ -31,13 +31,7 @@ use std::time::Instant;
 /// triangles (1,2,3) and (2,1,4) give the seed's five edges and its hinge [1 2 3 4];
 /// nodes 1-3 fixed; Y = 10 MPa, h = 1 mm, 10 g split equally, gravity -9.81 m/s^2 along z.
 fn seed_model(backend: Backend) -> Model {
-    let nodes = vec![
-        Vector3::new(0.0, 0.0, 0.0),
-        Vector3::new(0.01, 0.0, 0.0),
-        Vector3::new(0.005, 0.01, 0.0),
-        Vector3::new(0.005, -0.01, 0.0),
-    ];
-    let mesh = TriMesh::new(nodes, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
+    let mesh = lamina::mesh::generate::four_node();
     Model::builder(mesh, seed_material())
         .term(TermSpec::new("stretch").backend(backend))
         .term(TermSpec::new("bend").backend(backend))

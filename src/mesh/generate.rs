@@ -118,6 +118,18 @@ fn zip_rows(p: &[Vector3<f64>], lower: &[usize], upper: &[usize], out: &mut Vec<
     }
 }
 
+/// The seed's 4-node plate (two triangles sharing the edge 0-1): nodes (0, 0, 0),
+/// (0.01, 0, 0), (0.005, 0.01, 0), (0.005, -0.01, 0) m; triangles `[0, 1, 2]`, `[1, 0, 3]`.
+pub fn four_node() -> TriMesh {
+    let p = vec![
+        Vector3::new(0.0, 0.0, 0.0),
+        Vector3::new(0.01, 0.0, 0.0),
+        Vector3::new(0.005, 0.01, 0.0),
+        Vector3::new(0.005, -0.01, 0.0),
+    ];
+    TriMesh { positions: p, triangles: vec![[0, 1, 2], [1, 0, 3]] }
+}
+
 /// Roll a mesh in the z = 0 plane onto a cylinder of radius `radius` (m) with axis along x:
 /// `(x, y, 0) -> (x, R sin(y / R), R (1 - cos(y / R)))`; arc lengths in y are preserved.
 pub fn bend_onto_cylinder(mesh: &TriMesh, radius: f64) -> Result<TriMesh, MeshError> {

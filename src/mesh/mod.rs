@@ -5,6 +5,7 @@
 //! counter-clockwise about its normal `(x_b - x_a) x (x_c - x_a)`.
 
 pub mod generate;
+pub mod source;
 mod topology;
 
 pub use topology::{Hinge, Topology};

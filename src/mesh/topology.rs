@@ -124,17 +124,10 @@ impl Topology {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
 
     #[test]
     fn the_course_four_node_plate_has_five_edges_and_one_hinge() {
-        let p = vec![
-            Vector3::new(0.0, 0.0, 0.0),
-            Vector3::new(0.01, 0.0, 0.0),
-            Vector3::new(0.005, 0.01, 0.0),
-            Vector3::new(0.005, -0.01, 0.0),
-        ];
-        let m = TriMesh::new(p, vec![[0, 1, 2], [1, 0, 3]]).unwrap();
+        let m = crate::mesh::generate::four_node();
         let t = Topology::new(&m).unwrap();
         assert_eq!(t.edges, vec![[0, 1], [0, 2], [0, 3], [1, 2], [1, 3]]);
         assert_eq!(t.hinges.len(), 1);
