@@ -12,7 +12,7 @@
 //! choose the configurations, `LAMINA_PARALLEL=1` assembles and factorizes on all cores (`=assembly`, `=factorization`: one of them), `LAMINA_REUSE=0.1` sets
 //! `newton.reuse_factorization` (modified Newton), `LAMINA_FACTOR=band|supernodal` forces the Cholesky variant (default auto),
 //! `LAMINA_WATCHDOG=2` sets `newton.watchdog`, `LAMINA_LINE_SEARCH=0` turns the line search off,
-//! `LAMINA_LOOSE=sum` checks the loose tolerance at the returned state (criterion `sum`) instead of the seed's rule, `LAMINA_REUSE_HESSIAN=0`
+//! `LAMINA_LOOSE=sum` checks the loose tolerance at the returned state (criterion `sum`) instead of the seed's rule, `LAMINA_WARM_START=0`
 //! disables starting a step from the previous step's Hessian/factorization, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
 //! residual histories of slow steps). Wall time and this thread's CPU time are both reported:
 //! on a shared machine the CPU time is the steadier of the two.
@@ -85,7 +85,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let criterion = if std::env::var("LAMINA_LOOSE").as_deref() == Ok("sum") {
                         Criterion::Sum
                     } else {
-                        Criterion::Seed
+                        Criterion::SumThenUpdate
                     };
                     NewtonSettings { criterion, tol, ..Default::default() }
                 } else {
@@ -119,9 +119,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if let Some(r) = std::env::var("LAMINA_REUSE").ok().and_then(|v| v.parse().ok()) {
                     newton.reuse_factorization = r;
                 }
-                let reuse_hessian = std::env::var("LAMINA_REUSE_HESSIAN").as_deref() != Ok("0");
+                let warm_start = std::env::var("LAMINA_WARM_START").as_deref() != Ok("0");
                 let settings = StepSettings {
-                    reuse_hessian,
+                    warm_start,
                     dt: 0.01,
                     end_time: 0.8,
                     newton,

@@ -3,8 +3,8 @@
 //! The helper threads are a dedicated rayon pool of `cores - 1` threads (so that their
 //! keep-awake jobs never hold up other rayon work), shared by the parallel assembly
 //! ([`crate::assembly`]) and the two-ended band factorization ([`crate::solve::band`]).
-//! Waking a sleeping thread costs tens to hundreds of microseconds on the machines measured,
-//! comparable to a whole assembly or factorization of the peer scene, so after each parallel
+//! Waking a sleeping thread costs tens to hundreds of microseconds, comparable to a whole
+//! assembly or factorization of a thousand-DOF sheet, so after each parallel
 //! section the helpers spin for [`KEEP_AWAKE`], waiting for the next one, and the calling
 //! thread spins (rather than sleeps) while it waits for them.
 //!
@@ -19,9 +19,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// How long the helpers stay awake (spinning) after a parallel assembly, waiting for the
-/// next. Waking a sleeping thread took 50 to 400 us on the 2-core VM this was measured on
-/// (an analytic assembly of the peer scene is 0.4 ms); one Newton iteration there is about
-/// 1 ms, so 2 ms keeps them awake through a simulation and lets them sleep soon after.
+/// next: longer than a Newton iteration of a thousand-DOF sheet, so that they stay awake
+/// through a simulation and sleep soon after it.
 pub(crate) const KEEP_AWAKE: Duration = Duration::from_millis(2);
 
 /// Counts parallel sections started, so that keep-awake jobs end when the next starts.

@@ -100,7 +100,7 @@ pub fn check_report(s: &LoadedScene) -> String {
         }
     };
     let _ = match newton.criterion {
-        Criterion::Seed => {
+        Criterion::SumThenUpdate => {
             writeln!(r, "newton: seed criterion sum|f| < {:e} N, max {} iterations", newton.tol, newton.max_iterations)
         }
         Criterion::Sum => writeln!(

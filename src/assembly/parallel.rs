@@ -41,14 +41,14 @@
 //! together with all buffers; a parallel assembly allocates nothing but rayon's boxes for the
 //! at most `2 (T - 1)` jobs it spawns (its range jobs and the keep-awake jobs below). The in-place
 //! share depends on the stencil order: for meshes numbered row by row most entries are in
-//! place (97 % with 2 ranges on the test plate); for a mesher's shuffled triangle list (the
-//! peer scene's mesh) about half are deferred.
+//! place; for a shuffled node numbering most are deferred ([`Assembler::deferred_fraction`]
+//! tells; README has measured shares).
 //!
 //! Waking a sleeping thread costs tens to hundreds of microseconds, comparable to the whole
 //! assembly, so the threads spin instead of sleeping: the calling thread while it waits for
-//! the helpers, and the helpers for up to 2 ms after each parallel assembly, waiting for the
-//! next one (that keeps them awake through a Newton loop, whose iterations take about 1 ms on
-//! the peer scene; they burn their cores meanwhile). `T = 1` is the serial path.
+//! the helpers, and the helpers for [`crate::parallel::KEEP_AWAKE`] after each parallel
+//! assembly, waiting for the next one (that keeps them awake through a Newton loop; they burn
+//! their cores meanwhile). `T = 1` is the serial path.
 
 use super::scatter::ScatterMap;
 use super::{Assembler, NonFiniteError, non_finite};

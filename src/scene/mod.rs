@@ -371,7 +371,7 @@ track = [3]
         assert_eq!(s.terms.len(), 1);
         assert_eq!(s.output.dir, Some(PathBuf::from("results")));
         assert_eq!(s.integrator.steps, Some(7));
-        assert_eq!(s.stepper.newton.criterion, crate::solve::Criterion::Seed);
+        assert_eq!(s.stepper.newton.criterion, crate::solve::Criterion::SumThenUpdate);
         // Setting a mesh source replaces the other one.
         let s = parse_scene(PLATE, p(), &["mesh.path=m.obj".into()]).unwrap();
         assert_eq!(s.mesh.path, Some(PathBuf::from("m.obj")));

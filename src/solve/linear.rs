@@ -42,11 +42,9 @@ pub enum FactorKind {
 }
 
 /// [`FactorKind::Auto`]'s bound on the band's multiply-adds relative to the supernodal
-/// factorization's. Measured (`LAMINA_BAND_ONLY=1 cargo run --release --example
-/// factor_experiment`, plates from 41 x 5 to 80 x 80 nodes): the band kernel runs at 8-12
-/// G multiply-adds/s, faer's supernodal one at 3.5-5 below ~30 M multiply-adds and up to
-/// 10 above, so the band wins at up to ~2.3x the work on small systems and loses on large
-/// ones.
+/// factorization's: the band kernel does more arithmetic at a higher rate, so it wins on
+/// small systems and loses on large ones (the measurements that set the bound are in README,
+/// "Factorization choice").
 pub const AUTO_BAND_FLOP_RATIO: f64 = 2.5;
 
 /// [`FactorKind::Auto`] takes the band only below this many multiply-adds (see
@@ -123,10 +121,8 @@ pub struct LinearReport {
 /// Sparse LLT solver that keeps its symbolic analysis, the factor's storage and the work
 /// space between solves: after the first solve, a solve allocates nothing.
 ///
-/// The factorization ([`FactorKind`], default auto) is sequential. Measured on the DisMech
-/// strip (1203 free DOF, `cargo run --release --example factor_experiment`): band 0.30 ms
-/// per factorization + solve, faer supernodal 0.65 ms, faer's default
-/// (`Llt::try_new_with_symbolic`, simplicial here, allocating per call) 1.8 ms.
+/// The factorization ([`FactorKind`], default auto) is sequential, except the band's
+/// two-ended variant ([`LinearSolver::set_parallel`]); timings are in README.
 #[derive(Default)]
 pub struct LinearSolver {
     kind: FactorKind,

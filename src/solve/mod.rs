@@ -21,8 +21,9 @@ pub enum Criterion {
     /// The seed's Algorithm 1 exactly: stop when `sum_i |f_i| < tol` (N, 1-norm of the
     /// free residual) at the current iterate; as in the seed, the Newton update computed from
     /// that residual is still applied before returning. Absolute, so `tol` must suit the
-    /// problem's force scale.
-    Seed,
+    /// problem's force scale. Scene value `seed` (the seed notes' rule).
+    #[serde(rename = "seed")]
+    SumThenUpdate,
     /// The seed's norm, checked where it matters: converged when `sum_i |f_i| < tol` (N,
     /// 1-norm of the free residual) at the iterate that is returned. Unlike `seed`, no update
     /// is computed after the test holds (one factorization fewer per solve) and the returned
@@ -73,9 +74,8 @@ pub struct NewtonSettings {
     /// iterations; if the merit is not then below the Armijo bound of the iterate where this
     /// started, Newton goes back there and does the line search it skipped. On thin sheets
     /// the first update of a step often raises the merit (membrane strain) yet lands in the
-    /// quadratic basin, where cutting it back costs several updates. Measured (`lamina
-    /// tradeoff`, robustness table): the thin strip converges in 9 instead of 77 updates, the
-    /// 160-degree fold in 47 instead of failing after 100; the peer scene in 196 instead of 208.
+    /// quadratic basin, where cutting it back costs several updates (the trade study's
+    /// robustness table, docs/tradeoff.md, has the counts).
     pub watchdog: usize,
     /// Relative diagonal shift first tried when the Hessian is not positive definite:
     /// `H + mu I`, `mu = shift x max_i |H_ii|` (default 1e-8); 0 disables the fallback.
@@ -123,7 +123,7 @@ impl Default for NewtonSettings {
 impl NewtonSettings {
     /// The seed's criterion `sum |f| < tol` (N), without line search, as in Algorithm 1.
     pub fn seed(tol: f64) -> Self {
-        Self { criterion: Criterion::Seed, tol, line_search: false, ..Self::default() }
+        Self { criterion: Criterion::SumThenUpdate, tol, line_search: false, ..Self::default() }
     }
 
     /// Check the values; the message names the offending field.
@@ -136,7 +136,7 @@ impl NewtonSettings {
             }
         };
         match self.criterion {
-            Criterion::Seed => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"seed\"")?,
+            Criterion::SumThenUpdate => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"seed\"")?,
             Criterion::Sum => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"sum\"")?,
             Criterion::Relative => check("tol", self.tol, self.tol >= 0.0, ">= 0 (N)")?,
         }

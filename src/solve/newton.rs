@@ -357,7 +357,7 @@ impl Newton {
             report.force_floor = f64::EPSILON * max_diagonal(obj.hessian()) * x_size;
             let max_residual = self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
             let (residual, converged_now) = match s.criterion {
-                Criterion::Seed | Criterion::Sum => {
+                Criterion::SumThenUpdate | Criterion::Sum => {
                     let r: f64 = self.grad.iter().map(|g| g.abs()).sum();
                     (r, r < s.tol)
                 }
@@ -370,7 +370,7 @@ impl Newton {
                 return Err(fail(EvalError(format!("residual is {residual}")).into(), &report));
             }
             report.residuals.push(residual);
-            if s.criterion != Criterion::Seed && converged_now {
+            if s.criterion != Criterion::SumThenUpdate && converged_now {
                 report.converged_by = ConvergedBy::Residual;
                 report.hessian_at_solution = true;
                 return Ok(report);
@@ -380,7 +380,7 @@ impl Newton {
                 report.hessian_at_solution = true;
                 return Ok(report);
             }
-            if report.iterations >= s.max_iterations && !(s.criterion == Criterion::Seed && converged_now) {
+            if report.iterations >= s.max_iterations && !(s.criterion == Criterion::SumThenUpdate && converged_now) {
                 return Err(fail(NewtonFailure::MaxIterations(report.iterations), &report));
             }
             // A watchdog whose relaxed steps did not pay off: back to the saved iterate and the
@@ -438,7 +438,7 @@ impl Newton {
                         return Err(fail(NewtonFailure::SingularStep { step, limit: s.max_step * length }, &report));
                     }
                     report.iterations += 1;
-                    if s.criterion == Criterion::Seed && converged_now {
+                    if s.criterion == Criterion::SumThenUpdate && converged_now {
                         // The seed applies the update computed from the residual it checked.
                         for (xi, d) in x.iter_mut().zip(&self.dir) {
                             *xi += d;

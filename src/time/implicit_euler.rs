@@ -58,7 +58,7 @@ pub struct RunReport {
     /// Updates that reused an earlier factorization (so `iterations - reused_factorizations`
     /// numeric factorizations were made).
     pub reused_factorizations: usize,
-    /// Steps started from the previous step's evaluation ([`StepSettings::reuse_hessian`]):
+    /// Steps started from the previous step's evaluation ([`StepSettings::warm_start`]):
     /// with `relative` / `sum` nothing is assembled (the previous Hessian, gradient and energy
     /// are reused), with `seed` a gradient-only evaluation is made.
     pub gradient_only_evaluations: usize,
@@ -260,7 +260,7 @@ impl ImplicitEuler {
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.q[d] = self.x[i];
         }
-        let warm = self.settings.reuse_hessian
+        let warm = self.settings.warm_start
             && self.settings.predictor == Predictor::Previous
             && self.warm.is_some_and(|(t, _)| t == dt)
             && self.q.as_slice() == &*q;
@@ -358,12 +358,16 @@ mod tests {
         let criteria = [
             crate::solve::NewtonSettings { rtol: 1e-12, ..Default::default() },
             crate::solve::NewtonSettings { criterion: crate::solve::Criterion::Sum, tol: 1e-9, ..Default::default() },
-            crate::solve::NewtonSettings { criterion: crate::solve::Criterion::Seed, tol: 1e-9, ..Default::default() },
+            crate::solve::NewtonSettings {
+                criterion: crate::solve::Criterion::SumThenUpdate,
+                tol: 1e-9,
+                ..Default::default()
+            },
         ];
         for (c, newton) in criteria.into_iter().enumerate() {
             let mut runs = Vec::new();
-            for reuse_hessian in [false, true] {
-                let s = StepSettings { dt: 0.005, newton, reuse_hessian, ..Default::default() };
+            for warm_start in [false, true] {
+                let s = StepSettings { dt: 0.005, newton, warm_start, ..Default::default() };
                 let mut stepper = ImplicitEuler::new(&m, s).unwrap();
                 let mut st = m.initial_state();
                 let r = stepper.run(&m, &mut st, 20, |_, _| {}).unwrap();
@@ -435,7 +439,7 @@ mod tests {
         let e = ImplicitEuler::new(&m, StepSettings { dt: 0.0, ..Default::default() }).err().unwrap();
         assert!(e.to_string().contains("dt = 0 s is invalid"), "{e}");
         let mut s = StepSettings::default();
-        s.newton.criterion = crate::solve::Criterion::Seed;
+        s.newton.criterion = crate::solve::Criterion::SumThenUpdate;
         assert!(ImplicitEuler::new(&m, s).err().unwrap().to_string().contains("newton.tol = 0"));
         let mut stepper = ImplicitEuler::new(&m, StepSettings::default()).unwrap();
         let mut st = m.initial_state();

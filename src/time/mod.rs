@@ -84,7 +84,7 @@ pub struct StepSettings {
     ///   the last update, made one small update before the solution, for the first update
     ///   (one modified-Newton update: the path changes within the tolerance, one Hessian
     ///   assembly and one factorization fewer per step).
-    pub reuse_hessian: bool,
+    pub warm_start: bool,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
@@ -98,7 +98,7 @@ impl Default for StepSettings {
             predictor: Predictor::Previous,
             parallel_assembly: false,
             parallel_factorization: false,
-            reuse_hessian: true,
+            warm_start: true,
             newton: NewtonSettings::default(),
         }
     }
@@ -210,7 +210,7 @@ mod tests {
             dt = 0.005
             end_time = 2.0
             max_dt_halvings = 3
-            reuse_hessian = false
+            warm_start = false
             [newton]
             criterion = "seed"
             tol = 9.6e-5
@@ -220,10 +220,10 @@ mod tests {
         )
         .unwrap();
         assert_eq!((s.dt, s.steps(), s.max_dt_halvings), (0.005, 400, 3));
-        assert_eq!((s.newton.criterion, s.newton.tol, s.newton.line_search), (Criterion::Seed, 9.6e-5, false));
+        assert_eq!((s.newton.criterion, s.newton.tol, s.newton.line_search), (Criterion::SumThenUpdate, 9.6e-5, false));
         assert_eq!(s.newton.max_iterations, NewtonSettings::default().max_iterations);
         assert_eq!(s.predictor, Predictor::Previous);
-        assert!(!s.reuse_hessian && StepSettings::default().reuse_hessian);
+        assert!(!s.warm_start && StepSettings::default().warm_start);
         assert_eq!(s.newton.linear_solver, crate::solve::FactorKind::Band);
         let sum: NewtonSettings = toml::from_str("criterion = \"sum\"\ntol = 1e-4").unwrap();
         assert_eq!(sum.criterion, Criterion::Sum);
