@@ -87,12 +87,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     assert!(net < 1e-10 * grad_norm, "net force {net}");
 
     // The same property checks as for lamina's own energies (16 cases each here; the test
-    // suite below runs 64). `run_all_properties` panics with the failing sample if one fails.
+    // suite below runs 64). `run_all_properties` panics with the failing sample if one fails
+    // and returns every property's outcome: this term has no analytic kernel and no strain
+    // form, so those two properties are skipped, not passed.
     let mut config = testing::PropertyConfig::<_, 9>::new(&AreaPreservation);
     config.cases = 16;
     config.rest_from = Some(area_rest_from);
-    testing::run_all_properties::<_, _, 9>(&AreaPreservation, &area_cases(), &config);
-    println!("property checks passed: {:?}", testing::Property::ALL);
+    let outcomes = testing::run_all_properties::<_, _, 9>(&AreaPreservation, &area_cases(), &config);
+    for (property, outcome) in &outcomes {
+        println!("property {property}: {outcome}");
+        let skipped = matches!(property, testing::Property::AdVsAnalytic | testing::Property::StrainForm);
+        assert_eq!(outcome.is_skipped(), skipped, "{property}: {outcome}");
+    }
     Ok(())
 }
 

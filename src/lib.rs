@@ -57,9 +57,12 @@
 //! on by default): [`stencil_property_tests!`] instantiates one `#[test]` per
 //! [`testing::Property`] (AD vs analytic kernel, vs num-dual, vs finite differences,
 //! rigid-motion invariance, force and torque balance, Hessian symmetry, rigid modes, the
-//! rest state) from a proptest strategy of `(coordinates, rest data)`; `lamina::testing`
-//! re-exports proptest and has ready strategies (`triangle_coords`, `hinge_coords`,
-//! `rigid_motion`, ...):
+//! rest state, the strain form) from a proptest strategy of `(coordinates, rest data)`;
+//! `lamina::testing` re-exports proptest and has ready strategies (`triangle_coords`,
+//! `hinge_coords`, `rigid_motion`, ...). A property that does not apply is skipped, with the
+//! reason printed, not passed: the anchor below is not translation invariant, so its
+//! rigid-motion, balance and rigid-mode tests are skipped, as are the analytic-kernel and
+//! strain-form tests (it has neither):
 //!
 //! ```
 //! # use lamina::energy::Stencil; use lamina::{Real, node}; use nalgebra::SVector;

@@ -5,9 +5,35 @@
 //! a module of `#[test]` functions, one per [`Property`]; each samples stencils from a
 //! proptest strategy (deterministic seed, [`PropertyConfig::cases`] cases) and calls the
 //! matching `check_*` function of this module. The same checks can be called directly
-//! (`check_*`, [`run_property`], [`run_all_properties`]), e.g. from an example's `main`.
+//! (`check_*`, [`check_property`], [`evaluate_property`], [`run_property`],
+//! [`run_all_properties`]), e.g. from an example's `main`.
 //!
 //! proptest is re-exported ([`proptest`](mod@proptest)), so users need no dependency of their own.
+//!
+//! # Outcomes: passed, skipped, failed
+//!
+//! Not every property applies to every stencil. A property that does not apply is
+//! [`PropertyOutcome::Skipped`] with the reason, never reported as passed:
+//! [`check_property`] (one sample) and [`evaluate_property`] (a sampled run) return a
+//! [`PropertyOutcome`]; [`run_property`] and [`run_all_properties`] also return it, print
+//! `term '<name>': property <P> skipped: <reason>` to stderr for a skipped property (shown by
+//! `cargo test -- --nocapture`, or for a failing test) and panic for a failed one. What
+//! applies is decided from what the [`Stencil`] trait and the [`PropertyConfig`] tell:
+//!
+//! | property | checked when | otherwise |
+//! |---|---|---|
+//! | [`Property::AdVsAnalytic`] | `has_analytic()` | skipped (still failed if `analytic()` returns `Some` at a sample) |
+//! | [`Property::AdVsNumDual`], [`Property::AdVsFd`], [`Property::HessianSymmetry`] | always | |
+//! | [`Property::RigidInvariance`] | `TRANSLATION_INVARIANT`: rotation + translation if [`PropertyConfig::frame_invariant`], translation only if not | skipped |
+//! | [`Property::Balance`] | `TRANSLATION_INVARIANT`: net force; net torque too if `frame_invariant` | skipped |
+//! | [`Property::RigidModes`] | `TRANSLATION_INVARIANT`: translations; rotations too if `frame_invariant` | skipped |
+//! | [`Property::RestState`] | [`PropertyConfig::rest_from`] is set (rigid modes at rest as for `RigidModes`) | skipped |
+//! | [`Property::StrainForm`] | `strain()` returns `Some` at the sample | skipped if it returns `None` at every sample |
+//!
+//! An energy that is translation invariant but not rotation invariant (one depending on a
+//! fixed direction) sets `frame_invariant = false`; a stencil that is not translation
+//! invariant (a node tied to a fixed point) gets no rigid-motion checks at all, since the
+//! trait cannot tell whether it has any other symmetry.
 //!
 //! # Error measures
 //!
@@ -22,13 +48,16 @@
 //!
 //! ```
 //! use lamina::energy::stretch::Stretch;
-//! use lamina::testing;
+//! use lamina::testing::{self, Property, PropertyOutcome};
 //! // Checks every property of the edge energy on 8 random edges of size 1 cm (this is what
 //! // `stencil_property_tests!` does, one `#[test]` per property).
 //! let mut config = testing::PropertyConfig::<_, 6>::new(&Stretch);
 //! config.cases = 8;
 //! config.rest_from = Some(testing::stretch_rest_from);
-//! testing::run_all_properties::<_, _, 6>(&Stretch, &testing::stretch_cases(1e-2), &config);
+//! let outcomes = testing::run_all_properties::<_, _, 6>(&Stretch, &testing::stretch_cases(1e-2), &config);
+//! // The edge energy has a kernel, a strain form and rest data: every property applies.
+//! assert!(outcomes.iter().all(|(_, o)| *o == PropertyOutcome::Passed));
+//! assert_eq!(outcomes.len(), Property::ALL.len());
 //! ```
 
 pub use proptest;
@@ -40,6 +69,7 @@ use crate::energy::{Derivs, Stencil};
 use nalgebra::{Const, Rotation3, SMatrix, SVector, Unit, Vector3};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestError, TestRng, TestRunner};
+use std::cell::RefCell;
 use std::f64::consts::PI;
 use std::fmt;
 
@@ -331,33 +361,44 @@ pub fn hinge_rest_from(x: &SVector<f64, 12>, r: &HingeRest) -> HingeRest {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Property {
     /// AD value, gradient and Hessian equal the hand-derived kernel's
-    /// ([`PropertyConfig::tol_analytic`]); without a kernel, `analytic` returns `None`
-    /// consistently with `has_analytic() == false`.
+    /// ([`PropertyConfig::tol_analytic`]). Skipped without a kernel (`has_analytic()` false),
+    /// after checking that `analytic` then returns `None`.
     AdVsAnalytic,
     /// AD equals the independent num-dual hyper-dual reference ([`PropertyConfig::tol_reference`]).
     AdVsNumDual,
     /// AD equals central finite differences ([`PropertyConfig::tol_fd`]).
     AdVsFd,
     /// The energy is unchanged by a rigid rotation + translation ([`PropertyConfig::tol_rigid`]);
-    /// translation-invariant, frame-invariant stencils only.
+    /// by a translation only if not [`PropertyConfig::frame_invariant`]. Skipped for a stencil
+    /// that is not [`Stencil::TRANSLATION_INVARIANT`].
     RigidInvariance,
-    /// The gradient sums to zero (translation invariance) and carries no net torque about
-    /// the centroid (frame invariance) ([`PropertyConfig::tol_balance`]).
+    /// The gradient sums to zero (translation invariance) and, if
+    /// [`PropertyConfig::frame_invariant`], carries no net torque about the centroid
+    /// ([`PropertyConfig::tol_balance`]). Skipped for a stencil that is not
+    /// [`Stencil::TRANSLATION_INVARIANT`].
     Balance,
     /// AD and analytic Hessians are symmetric (`1e-12`).
     HessianSymmetry,
-    /// Translations are in the Hessian's null space, and `H (omega x (x - c)) = omega x g`
-    /// for rotations (exact for frame-invariant energies at any configuration)
-    /// ([`PropertyConfig::tol_balance`]).
+    /// Translations are in the Hessian's null space, and, if
+    /// [`PropertyConfig::frame_invariant`], `H (omega x (x - c)) = omega x g` for rotations
+    /// (exact for frame-invariant energies at any configuration)
+    /// ([`PropertyConfig::tol_balance`]). Skipped for a stencil that is not
+    /// [`Stencil::TRANSLATION_INVARIANT`].
     RigidModes,
     /// With rest data from the configuration ([`PropertyConfig::rest_from`]): `E = 0`,
-    /// `g = 0`, all six rigid modes in the Hessian's null space; skipped without `rest_from`.
+    /// `g = 0`, and for a translation-invariant stencil the rigid modes (as for
+    /// [`Property::RigidModes`]) in the Hessian's null space; skipped without `rest_from`.
     RestState,
+    /// The strain form `E = 1/2 k s^2` ([`Stencil::strain`]) that the Gauss-Newton Hessian
+    /// mode trusts agrees with [`Stencil::energy`], and the Gauss-Newton gradient `k s grad(s)`
+    /// equals the exact AD gradient ([`check_strain_form`], [`PropertyConfig::tol_strain`]).
+    /// Skipped if `strain` returns `None` at every sample.
+    StrainForm,
 }
 
 impl Property {
     /// Every property, in the order above.
-    pub const ALL: [Property; 8] = [
+    pub const ALL: [Property; 9] = [
         Property::AdVsAnalytic,
         Property::AdVsNumDual,
         Property::AdVsFd,
@@ -366,12 +407,62 @@ impl Property {
         Property::HessianSymmetry,
         Property::RigidModes,
         Property::RestState,
+        Property::StrainForm,
     ];
 }
 
 impl fmt::Display for Property {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         fmt::Debug::fmt(self, f)
+    }
+}
+
+/// The outcome of checking one [`Property`] (at one sample, [`check_property`], or on a
+/// sampled run, [`evaluate_property`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PropertyOutcome {
+    /// The property applies and holds (at every sample checked).
+    Passed,
+    /// The property does not apply to this stencil or configuration (the reason); nothing
+    /// was asserted.
+    Skipped(String),
+    /// The property applies and does not hold: the reason (and, from [`evaluate_property`],
+    /// the shrunk failing sample).
+    Failed(String),
+}
+
+impl PropertyOutcome {
+    /// True for [`PropertyOutcome::Passed`].
+    pub fn is_passed(&self) -> bool {
+        matches!(self, PropertyOutcome::Passed)
+    }
+    /// True for [`PropertyOutcome::Skipped`].
+    pub fn is_skipped(&self) -> bool {
+        matches!(self, PropertyOutcome::Skipped(_))
+    }
+    /// True for [`PropertyOutcome::Failed`].
+    pub fn is_failed(&self) -> bool {
+        matches!(self, PropertyOutcome::Failed(_))
+    }
+}
+
+impl From<Result<(), String>> for PropertyOutcome {
+    /// `Ok` is [`PropertyOutcome::Passed`], `Err` [`PropertyOutcome::Failed`].
+    fn from(r: Result<(), String>) -> Self {
+        match r {
+            Ok(()) => PropertyOutcome::Passed,
+            Err(e) => PropertyOutcome::Failed(e),
+        }
+    }
+}
+
+impl fmt::Display for PropertyOutcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PropertyOutcome::Passed => f.write_str("passed"),
+            PropertyOutcome::Skipped(r) => write!(f, "skipped: {r}"),
+            PropertyOutcome::Failed(r) => write!(f, "failed: {r}"),
+        }
     }
 }
 
@@ -382,7 +473,7 @@ pub struct PropertyConfig<Rest, const N: usize> {
     pub cases: u32,
     /// Whether the energy is invariant under rotations too (default true; honoured only for
     /// [`Stencil::TRANSLATION_INVARIANT`] stencils). Set false for e.g. an energy that
-    /// depends on a fixed direction.
+    /// depends on a fixed direction: the rigid-motion checks then cover translations only.
     pub frame_invariant: bool,
     /// AD vs analytic, relative (default `1e-9`).
     pub tol_analytic: f64,
@@ -398,6 +489,10 @@ pub struct PropertyConfig<Rest, const N: usize> {
     /// Force/torque balance, null-space and rest-state residuals relative to the force
     /// scale (default `1e-10`).
     pub tol_balance: f64,
+    /// Strain form vs energy, relative to `max(|E|, f64::MIN_POSITIVE)`, and Gauss-Newton vs
+    /// exact AD gradient, relative ([`rel_err`]) (default `1e-12`: both are the same
+    /// function up to round-off).
+    pub tol_strain: f64,
     /// Rest data for which the sampled configuration is the rest state, given the sampled
     /// rest data (to keep its stiffness); `None` skips [`Property::RestState`].
     pub rest_from: Option<fn(&SVector<f64, N>, &Rest) -> Rest>,
@@ -415,6 +510,7 @@ impl<Rest, const N: usize> PropertyConfig<Rest, N> {
             fd_step: 1e-5,
             tol_rigid: 1e-12,
             tol_balance: 1e-10,
+            tol_strain: 1e-12,
             rest_from: None,
         }
     }
@@ -554,9 +650,10 @@ where
     Ok(())
 }
 
-/// Rigid modes of the AD Hessian at any configuration: `H t = 0` for translations `t`
-/// (translation-invariant stencils) and, if `rotations`, `H v = omega x g` for the
-/// rotation modes `v` of [`rigid_modes`]; residuals relative to the force scale.
+/// Rigid modes of the AD Hessian at any configuration: `H t = 0` for translations `t` and,
+/// if `rotations`, `H v = omega x g` for the rotation modes `v` of [`rigid_modes`];
+/// residuals relative to the force scale. Meaningful for translation-invariant stencils only
+/// ([`check_property`] skips the others).
 pub fn check_rigid_modes<S: Stencil<N>, const N: usize>(
     stencil: &S,
     x: &SVector<f64, N>,
@@ -567,9 +664,6 @@ pub fn check_rigid_modes<S: Stencil<N>, const N: usize>(
 where
     Const<N>: StencilDim<N>,
 {
-    if !S::TRANSLATION_INVARIANT {
-        return Ok(());
-    }
     let d = crate::diff::ad::<S, N>(stencil, x, rest);
     let size = stencil_size(x);
     let fs = force_scale(&d, size);
@@ -648,7 +742,73 @@ where
     Ok(())
 }
 
-/// Check one property at one sample (`motion` is used by [`Property::RigidInvariance`]).
+/// The strain form against the energy, where the stencil has one ([`Stencil::strain`]
+/// returns `Some((s, k))`; an error if it returns `None`): `k` finite and non-negative (so
+/// that the Gauss-Newton Hessian `k grad(s) grad(s)^T` is positive semi-definite);
+/// `|E - 1/2 k s^2| <= tol max(|E|, f64::MIN_POSITIVE)`; and the Gauss-Newton gradient
+/// `k s grad(s)` ([`crate::diff::gauss_newton`]) equal to the exact AD gradient
+/// ([`crate::diff::ad`]) within [`rel_err`] `tol`, which holds exactly in exact arithmetic
+/// since `grad(1/2 k s^2) = k s grad(s)`.
+pub fn check_strain_form<S: Stencil<N>, const N: usize>(
+    stencil: &S,
+    x: &SVector<f64, N>,
+    rest: &S::Rest,
+    tol: f64,
+) -> Result<(), String>
+where
+    Const<N>: StencilDim<N>,
+{
+    let Some((s, k)) = stencil.strain(x, rest) else {
+        return Err("strain() returned None: no strain form to check".into());
+    };
+    if !(k.is_finite() && k >= 0.0) {
+        return Err(format!("strain form: stiffness k = {k:e} J is not finite and non-negative"));
+    }
+    let e = stencil.energy(x, rest);
+    let es = 0.5 * k * s * s;
+    within(
+        &format!("strain form: E = {e:e} J but 1/2 k s^2 = {es:e} J (s = {s:e}, k = {k:e} J)"),
+        (e - es).abs() / e.abs().max(f64::MIN_POSITIVE),
+        tol,
+    )?;
+    let Some(gn) = crate::diff::gauss_newton::<S, N>(stencil, x, rest) else {
+        return Err("strain() returned Some for f64 but None for dual numbers".into());
+    };
+    let exact = crate::diff::ad::<S, N>(stencil, x, rest);
+    within(
+        "strain form: Gauss-Newton gradient k s grad(s) vs exact AD gradient",
+        rel_err_matrix(&gn.grad, &exact.grad),
+        tol,
+    )
+}
+
+/// Why `property` does not apply to `stencil` with `config`, decided from the trait and the
+/// configuration alone (the table in the [module docs](self)); `None` if it applies.
+/// [`Property::StrainForm`] depends on the sample (`strain` may return `None`) and is
+/// decided by [`check_property`].
+pub fn skip_reason<S: Stencil<N>, const N: usize>(
+    property: Property,
+    stencil: &S,
+    config: &PropertyConfig<S::Rest, N>,
+) -> Option<String> {
+    match property {
+        Property::AdVsAnalytic if !stencil.has_analytic() => Some("no analytic kernel (has_analytic() = false)".into()),
+        Property::RigidInvariance | Property::Balance | Property::RigidModes if !S::TRANSLATION_INVARIANT => {
+            Some("not translation invariant (TRANSLATION_INVARIANT = false): no rigid motions to check".into())
+        }
+        Property::RestState if config.rest_from.is_none() => {
+            Some("no rest data from the configuration (PropertyConfig::rest_from = None)".into())
+        }
+        _ => None,
+    }
+}
+
+/// Check one property at one sample (`motion` is used by [`Property::RigidInvariance`]):
+/// [`PropertyOutcome::Skipped`] if it does not apply ([`skip_reason`]; for
+/// [`Property::StrainForm`], if `strain` returns `None` here), otherwise passed or failed.
+/// A skipped [`Property::AdVsAnalytic`] is still failed if `analytic` returns `Some`
+/// although `has_analytic()` is false.
+#[must_use]
 pub fn check_property<S: Stencil<N>, const N: usize>(
     property: Property,
     stencil: &S,
@@ -656,43 +816,68 @@ pub fn check_property<S: Stencil<N>, const N: usize>(
     rest: &S::Rest,
     motion: &RigidMotion,
     config: &PropertyConfig<S::Rest, N>,
-) -> Result<(), String>
+) -> PropertyOutcome
 where
     Const<N>: StencilDim<N>,
 {
+    if let Some(reason) = skip_reason(property, stencil, config) {
+        if property == Property::AdVsAnalytic
+            && let Err(e) = check_ad_vs_analytic::<S, N>(stencil, x, rest, config.tol_analytic)
+        {
+            return PropertyOutcome::Failed(e);
+        }
+        return PropertyOutcome::Skipped(reason);
+    }
     let frame = S::TRANSLATION_INVARIANT && config.frame_invariant;
     match property {
         Property::AdVsAnalytic => check_ad_vs_analytic::<S, N>(stencil, x, rest, config.tol_analytic),
         Property::AdVsNumDual => check_ad_vs_numdual::<S, N>(stencil, x, rest, config.tol_reference),
         Property::AdVsFd => check_ad_vs_fd::<S, N>(stencil, x, rest, config.tol_fd, config.fd_step),
         Property::RigidInvariance if frame => check_rigid_invariance(stencil, x, rest, motion, config.tol_rigid),
-        Property::RigidInvariance => Ok(()),
-        Property::Balance if S::TRANSLATION_INVARIANT => {
-            check_balance::<S, N>(stencil, x, rest, config.tol_balance, frame)
+        Property::RigidInvariance => {
+            let shift = RigidMotion { rotation: Rotation3::identity(), translation: motion.translation };
+            check_rigid_invariance(stencil, x, rest, &shift, config.tol_rigid)
         }
-        Property::Balance => Ok(()),
+        Property::Balance => check_balance::<S, N>(stencil, x, rest, config.tol_balance, frame),
         Property::HessianSymmetry => check_hessian_symmetry::<S, N>(stencil, x, rest, 1e-12),
         Property::RigidModes => check_rigid_modes::<S, N>(stencil, x, rest, config.tol_balance, frame),
         Property::RestState => match config.rest_from {
             Some(f) => check_rest_state::<S, N>(stencil, x, &f(x, rest), config.tol_balance, frame),
-            None => Ok(()),
+            None => unreachable!("skip_reason skips RestState without rest_from"),
         },
+        Property::StrainForm => {
+            if stencil.strain(x, rest).is_none() {
+                return PropertyOutcome::Skipped("no strain form (strain() returns None)".into());
+            }
+            check_strain_form::<S, N>(stencil, x, rest, config.tol_strain)
+        }
     }
+    .into()
 }
 
-/// Run `property` on `config.cases` samples of `strategy` (deterministic seed, no failure
-/// files) and panic with the failing (shrunk) sample and the reason if any fails: this is
-/// a test assertion, meant for `#[test]` functions and examples.
-pub fn run_property<S, St, const N: usize>(
+/// Check `property` on `config.cases` samples of `strategy` (deterministic seed, no failure
+/// files) without panicking: [`PropertyOutcome::Failed`] with the reason and the failing
+/// (shrunk) sample if any sample fails; [`PropertyOutcome::Skipped`] if the property does
+/// not apply (decided without sampling, from [`skip_reason`]; for [`Property::AdVsAnalytic`]
+/// after checking every sample's `analytic` is `None`; for [`Property::StrainForm`] if no
+/// sample has a strain form); [`PropertyOutcome::Passed`] otherwise.
+#[must_use]
+pub fn evaluate_property<S, St, const N: usize>(
     property: Property,
     stencil: &S,
     strategy: &St,
     config: &PropertyConfig<S::Rest, N>,
-) where
+) -> PropertyOutcome
+where
     S: Stencil<N>,
     St: Strategy<Value = (SVector<f64, N>, S::Rest)>,
     Const<N>: StencilDim<N>,
 {
+    if property != Property::AdVsAnalytic
+        && let Some(reason) = skip_reason(property, stencil, config)
+    {
+        return PropertyOutcome::Skipped(reason);
+    }
     let runner_config = Config {
         cases: config.cases,
         failure_persistence: None,
@@ -701,36 +886,83 @@ pub fn run_property<S, St, const N: usize>(
     };
     let mut runner = TestRunner::new_with_rng(runner_config, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
     let with_motion = (strategy, rigid_motion(1.0));
+    // What the samples that did not fail said: (any passed, the first skip reason).
+    let seen = RefCell::new((false, None::<String>));
     let result = runner.run(&with_motion, |((x, rest), motion)| {
-        check_property::<S, N>(property, stencil, &x, &rest, &motion, config).map_err(TestCaseError::fail)
+        match check_property::<S, N>(property, stencil, &x, &rest, &motion, config) {
+            PropertyOutcome::Passed => seen.borrow_mut().0 = true,
+            PropertyOutcome::Skipped(r) => {
+                seen.borrow_mut().1.get_or_insert(r);
+            }
+            PropertyOutcome::Failed(e) => return Err(TestCaseError::fail(e)),
+        }
+        Ok(())
     });
     match result {
-        Ok(()) => {}
-        Err(TestError::Fail(reason, ((x, rest), motion))) => panic!(
+        Ok(()) => match seen.into_inner() {
+            (false, Some(reason)) => PropertyOutcome::Skipped(reason),
+            (false, None) => PropertyOutcome::Skipped("no samples (cases = 0)".into()),
+            (true, _) => PropertyOutcome::Passed,
+        },
+        Err(TestError::Fail(reason, ((x, rest), motion))) => PropertyOutcome::Failed(format!(
             "term '{}': property {property} failed: {reason}\n  x = {:?}\n  rest = {rest:?}\n  motion = {motion:?}",
             stencil.name(),
             x.as_slice()
-        ),
-        Err(TestError::Abort(reason)) => {
-            panic!("term '{}': property {property}: sampling aborted: {reason}", stencil.name())
-        }
+        )),
+        Err(TestError::Abort(reason)) => PropertyOutcome::Failed(format!(
+            "term '{}': property {property}: sampling aborted: {reason}",
+            stencil.name()
+        )),
     }
 }
 
-/// [`run_property`] for every [`Property`].
-pub fn run_all_properties<S, St, const N: usize>(stencil: &S, strategy: &St, config: &PropertyConfig<S::Rest, N>)
+/// [`evaluate_property`] as a test assertion, meant for `#[test]` functions and examples:
+/// panics with the reason and the failing (shrunk) sample if the property fails, prints
+/// `term '<name>': property <P> skipped: <reason>` to stderr if it does not apply, and
+/// returns the outcome ([`PropertyOutcome::Passed`] or [`PropertyOutcome::Skipped`]).
+pub fn run_property<S, St, const N: usize>(
+    property: Property,
+    stencil: &S,
+    strategy: &St,
+    config: &PropertyConfig<S::Rest, N>,
+) -> PropertyOutcome
 where
     S: Stencil<N>,
     St: Strategy<Value = (SVector<f64, N>, S::Rest)>,
     Const<N>: StencilDim<N>,
 {
-    for p in Property::ALL {
-        run_property::<S, St, N>(p, stencil, strategy, config);
+    let outcome = evaluate_property::<S, St, N>(property, stencil, strategy, config);
+    match &outcome {
+        PropertyOutcome::Failed(message) => panic!("{message}"),
+        PropertyOutcome::Skipped(reason) => {
+            eprintln!("term '{}': property {property} skipped: {reason}", stencil.name())
+        }
+        PropertyOutcome::Passed => {}
     }
+    outcome
+}
+
+/// [`run_property`] for every [`Property`], in the order of [`Property::ALL`]: panics at the
+/// first failure, prints the skipped ones, and returns every property's outcome.
+pub fn run_all_properties<S, St, const N: usize>(
+    stencil: &S,
+    strategy: &St,
+    config: &PropertyConfig<S::Rest, N>,
+) -> Vec<(Property, PropertyOutcome)>
+where
+    S: Stencil<N>,
+    St: Strategy<Value = (SVector<f64, N>, S::Rest)>,
+    Const<N>: StencilDim<N>,
+{
+    Property::ALL.iter().map(|&p| (p, run_property::<S, St, N>(p, stencil, strategy, config))).collect()
 }
 
 /// Instantiate the property tests of one energy: a module `$name` with one `#[test]` per
-/// [`Property`](crate::testing::Property).
+/// [`Property`](crate::testing::Property), each a [`run_property`](crate::testing::run_property):
+/// it fails with the failing sample if the property fails; a property that does not apply to
+/// the stencil (see the table in [`crate::testing`]) is not asserted, and its test prints
+/// `term '<name>': property <P> skipped: <reason>` to stderr (`cargo test -- --nocapture`
+/// shows it) instead of silently passing.
 ///
 /// Arguments: the module name, the stencil value, `N` (3 x nodes), `R = N - 3`, a proptest
 /// strategy of `(coordinates, rest data)` (see [`crate::testing`] for ready ones), then
@@ -752,46 +984,51 @@ macro_rules! stencil_property_tests {
         mod $name {
             use super::*;
 
-            fn run(property: $crate::testing::Property) {
+            fn run(property: $crate::testing::Property) -> $crate::testing::PropertyOutcome {
                 let stencil = $stencil;
                 #[allow(unused_mut)]
                 let mut config = $crate::testing::PropertyConfig::<_, { $n }>::new(&stencil);
                 $( config.$key = $val; )*
                 let strategy = $strategy;
-                $crate::testing::run_property::<_, _, { $n }>(property, &stencil, &strategy, &config);
+                // Panics on failure; prints "skipped: <reason>" for a property that does not apply.
+                $crate::testing::run_property::<_, _, { $n }>(property, &stencil, &strategy, &config)
             }
 
             #[test]
             fn ad_vs_analytic() {
-                run($crate::testing::Property::AdVsAnalytic)
+                run($crate::testing::Property::AdVsAnalytic);
             }
             #[test]
             fn ad_vs_num_dual() {
-                run($crate::testing::Property::AdVsNumDual)
+                run($crate::testing::Property::AdVsNumDual);
             }
             #[test]
             fn ad_vs_finite_differences() {
-                run($crate::testing::Property::AdVsFd)
+                run($crate::testing::Property::AdVsFd);
             }
             #[test]
             fn rigid_motion_invariance() {
-                run($crate::testing::Property::RigidInvariance)
+                run($crate::testing::Property::RigidInvariance);
             }
             #[test]
             fn force_and_torque_balance() {
-                run($crate::testing::Property::Balance)
+                run($crate::testing::Property::Balance);
             }
             #[test]
             fn hessian_symmetry() {
-                run($crate::testing::Property::HessianSymmetry)
+                run($crate::testing::Property::HessianSymmetry);
             }
             #[test]
             fn rigid_modes() {
-                run($crate::testing::Property::RigidModes)
+                run($crate::testing::Property::RigidModes);
             }
             #[test]
             fn rest_state() {
-                run($crate::testing::Property::RestState)
+                run($crate::testing::Property::RestState);
+            }
+            #[test]
+            fn strain_form() {
+                run($crate::testing::Property::StrainForm);
             }
         }
     };
@@ -800,8 +1037,198 @@ macro_rules! stencil_property_tests {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diff::real::Real;
     use crate::energy::hinge::Hinge;
+    use crate::energy::stretch::{Stretch, edge_strain};
     use proptest::strategy::ValueTree;
+
+    /// A spring tying a node to a fixed anchor point, `E = 1/2 k |x - a|^2` (N = 3): not
+    /// translation invariant, no kernel, no strain form.
+    struct Anchor;
+    impl Stencil<3> for Anchor {
+        type Rest = ([f64; 3], f64); // anchor point (m), stiffness (N/m)
+        fn name(&self) -> &'static str {
+            "anchor"
+        }
+        fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
+            let d = crate::diff::real::node(x, 0)
+                - Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
+            crate::diff::real::dot(&d, &d) * (0.5 * r.1)
+        }
+    }
+
+    /// A node within 1 m of its anchor, k in [1, 100] N/m.
+    fn anchor_cases() -> impl Strategy<Value = (SVector<f64, 3>, ([f64; 3], f64))> {
+        (prop::array::uniform3(-1.0..1.0f64), prop::array::uniform3(-1.0..1.0f64), 1.0..100.0f64)
+            .prop_map(|(x, a, k)| (SVector::from(x), (a, k)))
+    }
+
+    fn anchor_rest_from(x: &SVector<f64, 3>, r: &([f64; 3], f64)) -> ([f64; 3], f64) {
+        ([x[0], x[1], x[2]], r.1)
+    }
+
+    #[test]
+    fn properties_that_do_not_apply_to_a_stencil_are_skipped_not_passed() {
+        let mut config = PropertyConfig::<_, 3>::new(&Anchor);
+        config.cases = 16;
+        config.rest_from = Some(anchor_rest_from);
+        let strategy = anchor_cases();
+        // Not translation invariant: no rigid-motion property applies, whatever the sample.
+        for p in [Property::Balance, Property::RigidInvariance, Property::RigidModes] {
+            let o = evaluate_property::<_, _, 3>(p, &Anchor, &strategy, &config);
+            match &o {
+                PropertyOutcome::Skipped(r) => assert!(r.contains("TRANSLATION_INVARIANT = false"), "{p}: {r}"),
+                _ => panic!("{p} of a non-translation-invariant stencil: {o}, expected skipped"),
+            }
+            // One sample, directly: skipped too (it used to be Ok).
+            let (x, r) = (SVector::<f64, 3>::new(1.0, 2.0, 3.0), ([0.0; 3], 10.0));
+            assert!(check_property::<_, 3>(p, &Anchor, &x, &r, &RigidMotion::identity(), &config).is_skipped());
+        }
+        // No kernel, no strain form: skipped; the rest are checked and hold.
+        let outcomes = run_all_properties::<_, _, 3>(&Anchor, &strategy, &config);
+        assert_eq!(outcomes.len(), 9);
+        for (p, o) in &outcomes {
+            let skipped = matches!(
+                p,
+                Property::AdVsAnalytic
+                    | Property::Balance
+                    | Property::RigidInvariance
+                    | Property::RigidModes
+                    | Property::StrainForm
+            );
+            assert_eq!(o.is_skipped(), skipped, "{p}: {o}");
+            assert_eq!(o.is_passed(), !skipped, "{p}: {o}");
+        }
+        // Without rest data from the configuration, the rest state is skipped as well.
+        config.rest_from = None;
+        let o = evaluate_property::<_, _, 3>(Property::RestState, &Anchor, &strategy, &config);
+        assert!(matches!(&o, PropertyOutcome::Skipped(r) if r.contains("rest_from")), "{o}");
+
+        // The hinge (translation and frame invariant, kernel, strain form, rest data):
+        // every property applies and passes.
+        let mut config = PropertyConfig::<_, 12>::new(&Hinge);
+        config.cases = 16;
+        config.rest_from = Some(hinge_rest_from);
+        for (p, o) in run_all_properties::<_, _, 12>(&Hinge, &hinge_cases(1e-2), &config) {
+            assert_eq!(o, PropertyOutcome::Passed, "hinge {p}");
+        }
+    }
+
+    #[test]
+    fn a_translation_but_not_rotation_invariant_energy_gets_the_translation_checks() {
+        // E = 1/2 k ((z1 - z0) - l)^2: a spring along the fixed direction z. Translation
+        // invariant, not frame invariant; l in [2, 3] m keeps |z1 - z0 - l| >= 0.5 m.
+        struct Vertical;
+        impl Stencil<6> for Vertical {
+            type Rest = (f64, f64); // rest height l (m), stiffness k (N/m)
+            const TRANSLATION_INVARIANT: bool = true;
+            fn name(&self) -> &'static str {
+                "vertical"
+            }
+            fn energy<T: Real>(&self, x: &SVector<T, 6>, r: &(f64, f64)) -> T {
+                let d = x[5] - x[2] - r.0;
+                d * d * (0.5 * r.1)
+            }
+        }
+        let strategy = (edge_coords(1.0), 2.0..3.0f64, 1.0..10.0f64).prop_map(|(x, l, k)| (x, (l, k)));
+        let mut config = PropertyConfig::<_, 6>::new(&Vertical);
+        config.cases = 16;
+        config.frame_invariant = false;
+        for p in [Property::RigidInvariance, Property::Balance, Property::RigidModes] {
+            let o = evaluate_property::<_, _, 6>(p, &Vertical, &strategy, &config);
+            assert_eq!(o, PropertyOutcome::Passed, "{p} (translations only)");
+        }
+        // Claimed frame invariant, the rotation checks are made, and they fail.
+        config.frame_invariant = true;
+        for p in [Property::RigidInvariance, Property::Balance, Property::RigidModes] {
+            let o = evaluate_property::<_, _, 6>(p, &Vertical, &strategy, &config);
+            assert!(o.is_failed(), "{p} with rotations: {o}");
+        }
+    }
+
+    #[test]
+    fn analytic_returning_some_without_has_analytic_fails_rather_than_skips() {
+        struct Undeclared;
+        impl Stencil<12> for Undeclared {
+            type Rest = HingeRest;
+            const TRANSLATION_INVARIANT: bool = true;
+            fn name(&self) -> &'static str {
+                "undeclared"
+            }
+            fn energy<T: Real>(&self, x: &SVector<T, 12>, r: &HingeRest) -> T {
+                Hinge.energy(x, r)
+            }
+            fn analytic(&self, x: &SVector<f64, 12>, r: &HingeRest) -> Option<Derivs<12>> {
+                Hinge.analytic(x, r)
+            }
+        }
+        let mut config = PropertyConfig::<_, 12>::new(&Undeclared);
+        config.cases = 4;
+        let o = evaluate_property::<_, _, 12>(Property::AdVsAnalytic, &Undeclared, &hinge_cases(1e-2), &config);
+        assert!(matches!(&o, PropertyOutcome::Failed(m) if m.contains("has_analytic() = false")), "{o}");
+    }
+
+    /// The edge energy `1/2 k s^2` with a strain form that is off: `wrong` gives `(2 s, k)`,
+    /// `!wrong` gives the right value with its derivatives dropped (a constant).
+    struct BadStrain {
+        wrong: bool,
+    }
+    impl Stencil<6> for BadStrain {
+        type Rest = StretchRest;
+        const TRANSLATION_INVARIANT: bool = true;
+        fn name(&self) -> &'static str {
+            "bad_strain"
+        }
+        fn energy<T: Real>(&self, x: &SVector<T, 6>, r: &StretchRest) -> T {
+            Stretch.energy(x, r)
+        }
+        fn strain<T: Real>(&self, x: &SVector<T, 6>, r: &StretchRest) -> Option<(T, f64)> {
+            let s = edge_strain(x, r);
+            Some((if self.wrong { s * 2.0 } else { T::from_f64(s.re()) }, r.stiffness))
+        }
+    }
+
+    #[test]
+    fn a_strain_form_that_disagrees_with_the_energy_is_reported_with_its_sample() {
+        // |e| = 2 m, l = 1 m, k = 2 J: s = 1, E = 1 J; the wrong form gives 1/2 k (2 s)^2 = 4 J,
+        // relative error |1 - 4| / 1 = 3 (exact in floating point).
+        let x = SVector::<f64, 6>::from([0.0, 0.0, 0.0, 2.0, 0.0, 0.0]);
+        let r = StretchRest { length: 1.0, stiffness: 2.0 };
+        let err = check_strain_form::<_, 6>(&BadStrain { wrong: true }, &x, &r, 1e-12).unwrap_err();
+        assert!(err.contains("E = 1e0 J but 1/2 k s^2 = 4e0 J") && err.contains("relative error 3e0"), "{err}");
+        // Right value, no derivatives: the Gauss-Newton gradient is 0 while grad E = k s grad s
+        // = (-1, 0, 0, 1, 0, 0) N, so the relative gradient error is exactly 1.
+        let err = check_strain_form::<_, 6>(&BadStrain { wrong: false }, &x, &r, 1e-12).unwrap_err();
+        assert!(err.contains("Gauss-Newton gradient") && err.contains("relative error 1e0"), "{err}");
+        // The real edge energy's form is exact here: E = 1/2 k s^2 and k s grad s agree.
+        check_strain_form::<_, 6>(&Stretch, &x, &r, 1e-12).unwrap();
+        assert!(check_strain_form::<_, 3>(&Anchor, &SVector::zeros(), &([1.0; 3], 1.0), 1e-12).is_err());
+
+        // Sampled: failed with the (shrunk) sample, not passed or skipped.
+        let mut config = PropertyConfig::<_, 6>::new(&Stretch);
+        config.cases = 16;
+        for wrong in [true, false] {
+            let o =
+                evaluate_property::<_, _, 6>(Property::StrainForm, &BadStrain { wrong }, &stretch_cases(1e-2), &config);
+            match &o {
+                PropertyOutcome::Failed(m) => {
+                    assert!(m.contains("property StrainForm failed: strain form") && m.contains("x = ["), "{m}")
+                }
+                _ => panic!("wrong = {wrong}: {o}, expected failed"),
+            }
+        }
+        let panic = std::panic::catch_unwind(|| {
+            run_property::<_, _, 6>(Property::StrainForm, &BadStrain { wrong: true }, &stretch_cases(1e-2), &config)
+        });
+        assert!(panic.is_err());
+        // The built-in forms pass; a stencil without one is skipped.
+        let o = evaluate_property::<_, _, 6>(Property::StrainForm, &Stretch, &stretch_cases(1e-2), &config);
+        assert_eq!(o, PropertyOutcome::Passed);
+        let mut config = PropertyConfig::<_, 3>::new(&Anchor);
+        config.cases = 4;
+        let o = evaluate_property::<_, _, 3>(Property::StrainForm, &Anchor, &anchor_cases(), &config);
+        assert!(matches!(&o, PropertyOutcome::Skipped(r) if r.contains("strain() returns None")), "{o}");
+    }
 
     #[test]
     fn relative_errors_of_slices_matrices_and_symmetry() {
