@@ -7,12 +7,17 @@
 //! |---|---|
 //! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) |
 //! | `trajectory.csv` | `step,t,node,x,y,z`: tracked nodes' positions (m), node ids 0-based |
-//! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N) |
+//! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N); the last two are the step's Newton iterations and final residual, an empty field for a row without a Newton solve (step 0, the initial state) |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
 //!
 //! For a `static` run, step 0 is the initial state and step 1 the equilibrium, with
-//! `t` = the load factor (0 and 1).
+//! `t` = the load factor (0 and 1); step 1's Newton columns sum the iterations of all load
+//! steps and give the last one's residual.
+//!
+//! Rows are written every `output.every` steps, and the last state is always written (the
+//! last converged step of a failed or interrupted run too, on the grid or not), with that
+//! step's own Newton counts.
 //!
 //! A failed step stops the run: everything written up to the last converged step stays valid,
 //! the summary records `"status": "failed"` and the error, and [`run_scene`] returns
@@ -281,6 +286,9 @@ struct Outputs<'a> {
     max_u_history: Vec<(f64, f64)>,
     last_frame_step: Option<usize>,
     last_row_step: Option<usize>,
+    /// (step, Newton iterations, final residual (N)) of the last step solved, so that a row
+    /// written later for that step (the final state, off the output grid) has its counts.
+    last_newton: Option<(usize, usize, f64)>,
     time: Duration,
 }
 
@@ -319,6 +327,7 @@ impl<'a> Outputs<'a> {
             max_u_history: Vec::new(),
             last_frame_step: None,
             last_row_step: None,
+            last_newton: None,
             time: Duration::ZERO,
         })
     }
@@ -329,6 +338,9 @@ impl<'a> Outputs<'a> {
         let model = &self.scene.model;
         let out = &self.scene.scene.output;
         let q0 = model.initial_positions();
+        if let Some(n) = newton {
+            self.last_newton = Some((state.step, n.iterations, n.final_residual()));
+        }
         if (state.step.is_multiple_of(out.every) || frame) && self.last_row_step != Some(state.step) {
             self.last_row_step = Some(state.step);
             if let Some(tr) = &mut self.trajectory {
@@ -354,8 +366,11 @@ impl<'a> Outputs<'a> {
                     .sum::<f64>();
                 let loads = -model.external_work(&state.q) - gravity;
                 row.extend([kinetic, gravity, loads, elastic + kinetic + gravity + loads].map(Cell::from));
-                row.push(newton.map_or(0, |n| n.iterations).into());
-                row.push(newton.map_or(0.0, |n| n.final_residual()).into());
+                // Empty fields, not 0, for a state reached without a Newton solve.
+                match self.last_newton.filter(|n| n.0 == state.step) {
+                    Some((_, iterations, residual)) => row.extend([Cell::from(iterations), Cell::from(residual)]),
+                    None => row.extend([Cell::Empty, Cell::Empty]),
+                }
                 en.push(&row);
             }
             let u: Vec<[f64; 3]> =
@@ -700,6 +715,19 @@ track = [3]
         load_scene(&path, &o, Some(&dir.join("out"))).unwrap()
     }
 
+    /// The last two fields (`newton_iterations`, `residual`) of each energy.csv row, by step.
+    fn newton_columns(dir: &Path) -> Vec<(String, String, String)> {
+        let text = std::fs::read_to_string(dir.join("out/energy.csv")).unwrap();
+        let mut lines = text.lines();
+        assert!(lines.next().unwrap().ends_with(",total,newton_iterations,residual"));
+        lines
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                (f[0].to_string(), f[f.len() - 2].to_string(), f[f.len() - 1].to_string())
+            })
+            .collect()
+    }
+
     struct Count(Vec<usize>, usize);
     impl RunObserver for Count {
         fn started(&mut self, total: usize) {
@@ -745,6 +773,45 @@ track = [3]
         assert_eq!(summary["final"]["step"], 0);
         assert!(dir.path().join("out/frames/frame_00000.vtu").exists());
         assert!(dir.path().join("out/final.png").exists());
+        // The only row is the initial state, reached without a Newton solve: empty fields.
+        let rows = newton_columns(dir.path());
+        assert_eq!(rows, vec![("0".to_string(), String::new(), String::new())]);
+    }
+
+    /// Sets the cancel flag after step `at` and keeps the progress reports.
+    struct CancelAt<'a>(usize, &'a AtomicBool, Vec<Progress>);
+    impl RunObserver for CancelAt<'_> {
+        fn step(&mut self, p: &Progress) {
+            self.2.push(*p);
+            if p.step == self.0 {
+                self.1.store(true, Ordering::SeqCst);
+            }
+        }
+    }
+
+    #[test]
+    fn a_run_interrupted_off_the_output_grid_writes_that_steps_newton_counts() {
+        // every = 2: rows for steps 0 and 2 on the grid, then step 3, the last state of the
+        // interrupted run, off the grid. Steps 2 and 3 were Newton solves: their rows carry
+        // exactly the counts the progress reports gave (residual in round-trip form); step 0
+        // had none: empty fields.
+        let dir = tempfile::tempdir().unwrap();
+        let scene = loaded(dir.path(), &[]);
+        let cancel = AtomicBool::new(false);
+        let mut obs = CancelAt(3, &cancel, Vec::new());
+        let e = run_scene(&scene, &cancel, &mut obs).unwrap_err();
+        assert!(matches!(e, RunError::Interrupted { step: 3, .. }), "{e}");
+        let rows = newton_columns(dir.path());
+        let steps: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
+        assert_eq!(steps, vec!["0", "2", "3"]);
+        assert_eq!((rows[0].1.as_str(), rows[0].2.as_str()), ("", ""));
+        for (row, p) in rows[1..].iter().zip([&obs.2[1], &obs.2[2]]) {
+            assert_eq!(row.0, p.step.to_string());
+            let iterations: usize = row.1.parse().unwrap();
+            let residual: f64 = row.2.parse().unwrap();
+            assert!(iterations > 0, "step {}: {iterations} iterations", p.step);
+            assert_eq!((iterations, residual), (p.newton_iterations, p.residual), "step {}", p.step);
+        }
     }
 
     #[test]
@@ -755,5 +822,9 @@ track = [3]
         assert!(matches!(e, RunError::Solve { step: 0, .. }), "{e}");
         assert_eq!(e.exit_code(), 1);
         assert!(e.to_string().contains("no convergence in 1 iterations"), "{e}");
+        // The first step failed: the last (only) row is the initial state, which had no
+        // Newton solve: empty fields, not 0 iterations and a residual of 0 N.
+        let rows = newton_columns(dir.path());
+        assert_eq!(rows, vec![("0".to_string(), String::new(), String::new())]);
     }
 }

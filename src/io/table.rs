@@ -22,6 +22,8 @@ pub enum Cell {
     Int(u64),
     /// A real number, written in shortest round-trip form.
     Real(f64),
+    /// No value (a quantity that does not exist for this row): an empty field.
+    Empty,
 }
 
 impl From<usize> for Cell {
@@ -66,7 +68,7 @@ impl CsvTable {
                     let _ = write!(self.text, "{v}");
                 }
                 Some(Cell::Real(v)) => self.text.push_str(&super::fmt_real(*v)),
-                None => {}
+                Some(Cell::Empty) | None => {}
             }
         }
         self.text.push('\n');
@@ -103,5 +105,13 @@ mod tests {
         assert_eq!(s, "step,t,node,x,y,z\n1,0.01,3,0.005,-1e-20,-0.25\n");
         let back: Vec<f64> = s.lines().nth(1).unwrap().split(',').map(|x| x.parse().unwrap()).collect();
         assert_eq!(back, vec![1.0, 0.01, 3.0, 0.005, -1e-20, -0.25]);
+    }
+
+    #[test]
+    fn empty_cells_are_empty_fields() {
+        let mut t = CsvTable::new("unused.csv", &["step", "newton_iterations", "residual"]);
+        t.push(&[0usize.into(), Cell::Empty, Cell::Empty]);
+        t.push(&[1usize.into(), 4usize.into(), 1e-9.into()]);
+        assert_eq!(t.as_str(), "step,newton_iterations,residual\n0,,\n1,4,1e-9\n");
     }
 }
