@@ -120,6 +120,21 @@ mod tests {
     lamina::stencil_property_tests!(area_props, AreaPreservation, 9, area_cases(), rest_from = Some(area_rest_from));
 
     #[test]
+    fn properties_without_a_kernel_or_a_strain_form_are_skipped_not_passed() {
+        let mut config = testing::PropertyConfig::<_, 9>::new(&AreaPreservation);
+        config.cases = 16;
+        config.rest_from = Some(area_rest_from);
+        for (property, outcome) in testing::run_all_properties::<_, _, 9>(&AreaPreservation, &area_cases(), &config) {
+            match property {
+                testing::Property::AdVsAnalytic | testing::Property::StrainForm => {
+                    assert!(matches!(outcome, testing::PropertyOutcome::Skipped(_)), "{property:?}: {outcome:?}")
+                }
+                _ => assert_eq!(outcome, testing::PropertyOutcome::Passed, "{property:?}"),
+            }
+        }
+    }
+
+    #[test]
     fn the_kind_builds_from_a_spec_and_assembles_the_closed_form_energy() {
         // A 4 x 3 node plate, 3 cm x 2 cm (12 triangles), k = 1 J, built by kind as a scene would.
         let mesh = generate::rectangle(4, 3, 0.03, 0.02, Diagonal::Alternating).unwrap();
