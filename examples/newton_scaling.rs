@@ -69,8 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let parallel = std::env::var("LAMINA_PARALLEL").as_deref() == Ok("1");
             let settings = StepSettings {
                 dt: 1e-3,
-                parallel_assembly: parallel,
-                parallel_factorization: parallel,
+                parallel: lamina::parallel::Parallelism { assembly: parallel, factorization: parallel },
                 ..Default::default()
             };
             let mut stepper = ImplicitEuler::new(&model, settings)?;

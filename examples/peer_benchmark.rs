@@ -102,8 +102,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     _ => Predictor::Previous,
                 };
                 let parallel = std::env::var("LAMINA_PARALLEL").unwrap_or_default();
-                let parallel_assembly = parallel == "1" || parallel == "assembly";
-                let parallel_factorization = parallel == "1" || parallel == "factorization";
+                let parallel = lamina::parallel::Parallelism {
+                    assembly: parallel == "1" || parallel == "assembly",
+                    factorization: parallel == "1" || parallel == "factorization",
+                };
                 let mut newton = newton;
                 if std::env::var("LAMINA_LINE_SEARCH").as_deref() == Ok("0") {
                     newton.line_search = false;
@@ -126,8 +128,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     end_time: 0.8,
                     newton,
                     predictor,
-                    parallel_assembly,
-                    parallel_factorization,
+                    parallel,
                     ..Default::default()
                 };
                 let mut stepper = ImplicitEuler::new(&model, settings)?;

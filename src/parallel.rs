@@ -12,11 +12,27 @@
 //! thread, one after the other, when parallelism is off or there is one core. The
 //! arithmetic of each closure is the same either way, so results never depend on it.
 
+use serde::{Deserialize, Serialize};
 use std::sync::atomic::AtomicBool;
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+/// What runs on several threads (scene table `[parallel]`, shared by the dynamic and the
+/// static solvers). Results never depend on it: both parallel paths are bit-identical to
+/// their serial ones. While a parallel section waits, the helper threads spin (they are
+/// meant for a machine whose cores are free).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Parallelism {
+    /// Assemble energy, gradient and Hessian on all cores (default false;
+    /// [`crate::assembly::Assembler::set_parallel`]).
+    pub assembly: bool,
+    /// Factorize and solve a split band from both ends on two threads (default false;
+    /// [`crate::solve::band`]).
+    pub factorization: bool,
+}
 
 /// How long the helpers stay awake (spinning) after a parallel assembly, waiting for the
 /// next: longer than a Newton iteration of a thousand-DOF sheet, so that they stay awake

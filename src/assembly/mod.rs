@@ -34,7 +34,7 @@ pub struct NonFiniteError {
     pub nodes: Vec<usize>,
 }
 
-/// The most stencil ranges per term a parallel assembly uses ([`Assembler::set_threads`]).
+/// The most stencil ranges per term a parallel assembly uses ([`Assembler::set_ranges`]).
 pub const MAX_THREADS: usize = 256;
 
 /// Sentinel of [`Assembler::free_index`] for a fixed DOF.
@@ -103,10 +103,10 @@ impl Assembler {
     /// assemblers). 0 (the default) means one per core; 1 is the serial path; at most
     /// [`MAX_THREADS`] are used. More ranges than threads is allowed (some thread then runs
     /// several; the result is the same).
-    pub fn set_threads(&mut self, threads: usize) {
+    pub fn set_ranges(&mut self, threads: usize) {
         self.threads = threads;
     }
-    /// The number of ranges per term the parallel assembly uses ([`Assembler::set_threads`]).
+    /// The number of ranges per term the parallel assembly uses ([`Assembler::set_ranges`]).
     pub fn threads(&self) -> usize {
         if self.threads == 0 { crate::parallel::cores().min(MAX_THREADS) } else { self.threads.min(MAX_THREADS) }
     }
@@ -291,7 +291,7 @@ mod tests {
                 for threads in [1, 2, 3, 4, 7] {
                     let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
                     parallel.set_parallel(true);
-                    parallel.set_threads(threads);
+                    parallel.set_ranges(threads);
                     assert_eq!(parallel.threads(), threads);
                     for _ in 0..2 {
                         let mut g2 = vec![f64::NAN; q.len()];
@@ -339,7 +339,7 @@ mod tests {
             for threads in [2, 3, 4, 7] {
                 let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
                 parallel.set_parallel(true);
-                parallel.set_threads(threads);
+                parallel.set_ranges(threads);
                 assert_eq!(parallel.assemble(&terms, &bad, &mut g).unwrap_err(), expected, "{threads} threads");
                 let e1 = serial.assemble(&terms, &q, &mut g).unwrap();
                 let g1 = g.clone();
@@ -382,7 +382,7 @@ mod tests {
                 bad[3 * edges[at][0]] = 1234.5;
                 let mut asm = Assembler::new(&terms, mesh.n_dofs(), &free);
                 asm.set_parallel(true);
-                asm.set_threads(threads);
+                asm.set_ranges(threads);
                 let mut g = vec![0.0; q.len()];
                 let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| asm.assemble(&terms, &bad, &mut g)));
                 assert!(r.is_err(), "{threads} threads, edge {at}: no panic");

@@ -228,6 +228,8 @@ pub fn load_scene(
         }
         _ => {}
     }
+    scene.stepper.parallel = scene.parallel;
+    scene.statics.parallel = scene.parallel;
     let mut stepper = scene.stepper;
     // Both solvers' settings are checked, whichever runs, so that a bad value never waits
     // for the day the integrator is switched.

@@ -6,6 +6,7 @@ use crate::energy::TermSpec;
 use crate::loads::Loads;
 use crate::mesh::source::MeshSpec;
 use crate::model::{MassSpec, Material, default_terms};
+use crate::parallel::Parallelism;
 use crate::time::{StaticSettings, StepSettings};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -45,6 +46,10 @@ pub struct Scene {
     /// Static solve settings: `load_steps`, `newton` (defaults in [`StaticSettings`]).
     #[serde(default, rename = "static")]
     pub statics: StaticSettings,
+    /// What runs on several threads, for whichever solver runs (`assembly`, `factorization`;
+    /// default none; results are bit-identical either way).
+    #[serde(default)]
+    pub parallel: Parallelism,
     /// What is written where.
     #[serde(default)]
     pub output: OutputSpec,

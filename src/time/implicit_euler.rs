@@ -100,9 +100,9 @@ impl ImplicitEuler {
     pub fn new(model: &Model, settings: StepSettings) -> Result<Self, SolveError> {
         settings.validate()?;
         let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
-        asm.set_parallel(settings.parallel_assembly);
+        asm.set_parallel(settings.parallel.assembly);
         let mut newton = Newton::new(settings.newton);
-        newton.set_parallel_factorization(settings.parallel_factorization);
+        newton.set_parallel_factorization(settings.parallel.factorization);
         let n = model.n_dofs();
         Ok(Self {
             settings,
@@ -417,8 +417,7 @@ mod tests {
         for parallel in [false, true] {
             let s = StepSettings {
                 dt: 0.005,
-                parallel_assembly: parallel,
-                parallel_factorization: parallel,
+                parallel: crate::parallel::Parallelism { assembly: parallel, factorization: parallel },
                 ..Default::default()
             };
             let mut stepper = ImplicitEuler::new(&m, s).unwrap();

@@ -40,6 +40,7 @@ pub mod static_eq;
 pub use implicit_euler::{ImplicitEuler, RunReport, StepStats};
 pub use static_eq::{StaticReport, StaticSolver};
 
+use crate::parallel::Parallelism;
 use crate::solve::{NewtonError, NewtonSettings};
 use serde::{Deserialize, Serialize};
 
@@ -67,13 +68,10 @@ pub struct StepSettings {
     pub max_dt_halvings: u32,
     /// Initial guess of Newton (default `previous`, as in the seed).
     pub predictor: Predictor,
-    /// Assemble on all cores (default false). Results are bit-identical to the serial
-    /// assembly ([`crate::assembly::Assembler::set_parallel`]); the helper threads spin
-    /// between assemblies.
-    pub parallel_assembly: bool,
-    /// Factorize and solve on two threads where the factorization allows it (default false):
-    /// the two ends of a split band ([`crate::solve::band`]). Results are unchanged.
-    pub parallel_factorization: bool,
+    /// What runs on several threads (default: nothing). Not a key of `[stepper]`: a scene sets
+    /// it once, in `[parallel]`, for whichever solver runs.
+    #[serde(skip)]
+    pub parallel: Parallelism,
     /// Start a step's Newton solve with what the previous step left (default true), when the
     /// guess is the previous solution (predictor `previous`, state unchanged since, bit for
     /// bit) and `dt` is the same: the step begins without an assembly and
@@ -96,8 +94,7 @@ impl Default for StepSettings {
             end_time: 1.0,
             max_dt_halvings: 0,
             predictor: Predictor::Previous,
-            parallel_assembly: false,
-            parallel_factorization: false,
+            parallel: Parallelism::default(),
             warm_start: true,
             newton: NewtonSettings::default(),
         }
@@ -132,24 +129,16 @@ pub struct StaticSettings {
     /// Number of load steps (>= 1, default 1): the loads are ramped `k / load_steps`,
     /// `k = 1..=load_steps`, each solved to convergence from the previous solution.
     pub load_steps: usize,
-    /// Assemble on all cores (default false; bit-identical results, see
-    /// [`StepSettings::parallel_assembly`]).
-    pub parallel_assembly: bool,
-    /// Factorize on two threads where possible (default false; results unchanged, see
-    /// [`StepSettings::parallel_factorization`]).
-    pub parallel_factorization: bool,
+    /// What runs on several threads (default: nothing); a scene sets it in `[parallel]`.
+    #[serde(skip)]
+    pub parallel: Parallelism,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
 
 impl Default for StaticSettings {
     fn default() -> Self {
-        Self {
-            load_steps: 1,
-            parallel_assembly: false,
-            parallel_factorization: false,
-            newton: NewtonSettings::default(),
-        }
+        Self { load_steps: 1, parallel: Parallelism::default(), newton: NewtonSettings::default() }
     }
 }
 

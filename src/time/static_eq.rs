@@ -45,9 +45,9 @@ impl StaticSolver {
     pub fn new(model: &Model, settings: StaticSettings) -> Result<Self, SolveError> {
         settings.validate()?;
         let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
-        asm.set_parallel(settings.parallel_assembly);
+        asm.set_parallel(settings.parallel.assembly);
         let mut newton = Newton::new(settings.newton);
-        newton.set_parallel_factorization(settings.parallel_factorization);
+        newton.set_parallel_factorization(settings.parallel.factorization);
         let n = model.n_dofs();
         Ok(Self {
             settings,
