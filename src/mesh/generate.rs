@@ -61,6 +61,10 @@ pub fn rectangle(nx: usize, ny: usize, lx: f64, ly: f64, diagonal: Diagonal) -> 
 /// least one) and `round(length / edge)` cells along; every other row is offset by half a cell and
 /// closed by a node at each end, so the short ends are straight (with half-cell right
 /// triangles there, as in DisMech's strip meshes). Node ids run row by row from y = 0.
+///
+/// The triangles depend on the cell counts only, never on rounded coordinates: the same
+/// strip in other units has the same triangle list, and the two short ends mirror each
+/// other (x -> `length - x` maps the triangle set onto itself), see [`zip_rows`].
 pub fn equilateral_strip(length: f64, width: f64, edge: f64) -> Result<TriMesh, MeshError> {
     if !(length > 0.0 && width > 0.0 && edge > 0.0 && length.is_finite() && width.is_finite()) {
         return Err(MeshError::Generator(format!(
@@ -75,44 +79,54 @@ pub fn equilateral_strip(length: f64, width: f64, edge: f64) -> Result<TriMesh, 
     let ax = length / nx as f64;
     let dy = width / ny as f64;
     let mut positions = Vec::new();
-    let mut rows: Vec<Vec<usize>> = Vec::with_capacity(ny + 1);
+    // Per row: node ids and their x in half cells (integers: even rows 0, 2, ..., 2 nx; odd
+    // rows 0, 1, 3, ..., 2 nx - 1, 2 nx).
+    let mut rows: Vec<(Vec<usize>, Vec<usize>)> = Vec::with_capacity(ny + 1);
     for j in 0..=ny {
         let y = dy * j as f64;
-        let mut row = Vec::new();
-        let xs: Vec<f64> = if j % 2 == 0 {
-            (0..=nx).map(|i| ax * i as f64).collect()
+        let half: Vec<usize> = if j % 2 == 0 {
+            (0..=nx).map(|i| 2 * i).collect()
         } else {
-            std::iter::once(0.0).chain((0..nx).map(|i| ax * (i as f64 + 0.5))).chain(std::iter::once(length)).collect()
+            std::iter::once(0).chain((0..nx).map(|i| 2 * i + 1)).chain(std::iter::once(2 * nx)).collect()
         };
-        for x in xs {
-            row.push(positions.len());
+        let mut ids = Vec::with_capacity(half.len());
+        for &k in &half {
+            ids.push(positions.len());
+            let x = if k == 2 * nx { length } else { ax * k as f64 / 2.0 };
             positions.push(Vector3::new(x, y, 0.0));
         }
-        rows.push(row);
+        rows.push((ids, half));
     }
     let mut triangles = Vec::new();
     for j in 0..ny {
-        zip_rows(&positions, &rows[j], &rows[j + 1], &mut triangles);
+        zip_rows(&rows[j], &rows[j + 1], &mut triangles);
     }
     TriMesh::new(positions, triangles)
 }
 
-/// Triangulate between a lower and an upper row of nodes (both sorted by x), counter-clockwise.
-fn zip_rows(p: &[Vector3<f64>], lower: &[usize], upper: &[usize], out: &mut Vec<[usize; 3]>) {
+/// Triangulate between a lower and an upper row of nodes, each given as (node ids, x in
+/// half cells), both sorted by x, counter-clockwise. Sweeping along x, the quad of the two
+/// current nodes and their successors is closed by its shorter diagonal (the rows are one
+/// row spacing apart, so that is the one with the smaller x offset), compared in integers:
+/// at the right end, where both rows' last nodes lie at x = `length`, this gives the mirror
+/// image of the left end.
+fn zip_rows(lower: &(Vec<usize>, Vec<usize>), upper: &(Vec<usize>, Vec<usize>), out: &mut Vec<[usize; 3]>) {
+    let ((lo, xl), (up, xu)) = (lower, upper);
     let (mut i, mut j) = (0, 0);
-    while i + 1 < lower.len() || j + 1 < upper.len() {
-        let advance_lower = if i + 1 >= lower.len() {
+    while i + 1 < lo.len() || j + 1 < up.len() {
+        let advance_lower = if i + 1 >= lo.len() {
             false
-        } else if j + 1 >= upper.len() {
+        } else if j + 1 >= up.len() {
             true
         } else {
-            p[lower[i + 1]].x <= p[upper[j + 1]].x
+            // Advancing the lower row adds the diagonal (i + 1, j), the upper row (i, j + 1).
+            xl[i + 1].abs_diff(xu[j]) <= xu[j + 1].abs_diff(xl[i])
         };
         if advance_lower {
-            out.push([lower[i], lower[i + 1], upper[j]]);
+            out.push([lo[i], lo[i + 1], up[j]]);
             i += 1;
         } else {
-            out.push([lower[i], upper[j + 1], upper[j]]);
+            out.push([lo[i], up[j + 1], up[j]]);
             j += 1;
         }
     }
@@ -174,6 +188,87 @@ mod tests {
             let area: f64 = (0..m.triangles.len()).map(|i| m.triangle_area(i)).sum();
             assert!((area - 0.06).abs() < 1e-14);
         }
+    }
+
+    /// Strip sizes of the regression tests: (length, width, edge) in m. The first three are
+    /// the meshes of `CantileverStrip::new(l, 0.01, rows)` for (l, rows) = (0.05, 4) (width
+    /// 4 x 2.5 mm x sqrt(3)/2), (0.05, 6) and (0.1, 32), whose triangles changed with the
+    /// unit before the fix (4 at scale 1e3 and 1e-6, 6 and 32 at 1e-3); then the strip of
+    /// 21 cells x 3 rows, the cantilever scene's (140 x 16) and the shell cap's (36 x 8).
+    const STRIPS: [(f64, f64, f64); 6] = [
+        (0.052500000000000005, 0.008660254037844387, 0.0025),
+        (0.051923076923076926, 0.01, 0.0019230769230769232),
+        (0.10036101083032492, 0.01, 0.0003610108303249098),
+        (0.0525, 0.0075, 0.0025),
+        (0.10071942446043167, 0.01, 0.0007194244604316547),
+        (0.10285714285714287, 0.02, 0.002857142857142857),
+    ];
+
+    /// The triangles of a strip as sets of integer node coordinates: x in half cells
+    /// (`2 nx x / length`), y in rows (`ny y / width`), checked to be whole numbers to 1e-9;
+    /// `mirror` maps x to `length - x`.
+    fn lattice_triangles(length: f64, width: f64, edge: f64, mirror: bool) -> Vec<[(i64, i64); 3]> {
+        let m = equilateral_strip(length, width, edge).unwrap();
+        let nx = (length / edge).round();
+        let ny = (width / (edge * 3f64.sqrt() / 2.0)).round();
+        let key = |i: usize| {
+            let (x, y) = (2.0 * nx * m.positions[i].x / length, ny * m.positions[i].y / width);
+            assert!((x - x.round()).abs() < 1e-9 && (y - y.round()).abs() < 1e-9, "node {i} at ({x}, {y})");
+            let x = x.round() as i64;
+            (if mirror { 2 * nx as i64 - x } else { x }, y.round() as i64)
+        };
+        let mut tris: Vec<[(i64, i64); 3]> = m
+            .triangles
+            .iter()
+            .map(|t| {
+                let mut k = t.map(key);
+                k.sort();
+                k
+            })
+            .collect();
+        tris.sort();
+        tris
+    }
+
+    /// The triangulation depends on the cell counts only: the same strip in mm-sized or
+    /// km-sized units has the same triangle list (regression: the right end was decided
+    /// by comparing two floating-point x that are equal in exact arithmetic).
+    #[test]
+    fn equilateral_strip_triangles_do_not_depend_on_the_unit() {
+        for (l, w, e) in STRIPS {
+            let m = equilateral_strip(l, w, e).unwrap();
+            for s in [1e3, 1e-3, 1e-6] {
+                let ms = equilateral_strip(l * s, w * s, e * s).unwrap();
+                assert_eq!(ms.n_nodes(), m.n_nodes());
+                let differ = m.triangles.iter().zip(&ms.triangles).filter(|(a, b)| a != b).count();
+                assert_eq!((ms.triangles.len(), differ), (m.triangles.len(), 0), "{l} x {w} m, edge {e} m, scale {s}");
+            }
+        }
+    }
+
+    /// The two short ends mirror each other: x -> length - x maps the triangle set onto itself.
+    #[test]
+    fn equilateral_strip_ends_are_mirror_images() {
+        for (l, w, e) in STRIPS {
+            for s in [1.0, 1e3, 1e-6] {
+                let (l, w, e) = (l * s, w * s, e * s);
+                let (mirrored, own) = (lattice_triangles(l, w, e, true), lattice_triangles(l, w, e, false));
+                let unmatched: Vec<_> = mirrored.iter().filter(|t| own.binary_search(t).is_err()).collect();
+                assert_eq!((mirrored.len(), unmatched.len()), (own.len(), 0), "{l} x {w} m, edge {e} m: {unmatched:?}");
+            }
+        }
+    }
+
+    /// Counts: `ny + 1` rows of `nx + 1` (even) and `nx + 2` (odd) nodes, `2 nx + 1` triangles
+    /// between two rows.
+    #[test]
+    fn equilateral_strip_counts() {
+        // 21 cells, 3 rows: 2 x 22 + 2 x 23 nodes, 3 x 43 triangles.
+        let m = equilateral_strip(0.0525, 0.0075, 0.0025).unwrap();
+        assert_eq!((m.n_nodes(), m.triangles.len()), (90, 129));
+        // The cantilever scene: 140 cells, 16 rows: 9 x 141 + 8 x 142 = 2405 nodes, 16 x 281.
+        let m = equilateral_strip(0.10071942446043167, 0.01, 0.0007194244604316547).unwrap();
+        assert_eq!((m.n_nodes(), m.triangles.len()), (2405, 4496));
     }
 
     #[test]
