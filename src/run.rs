@@ -190,6 +190,10 @@ pub struct Statistics {
     pub line_search_cuts: usize,
     /// Shifted refactorizations (indefinite Hessians).
     pub factorization_fallbacks: usize,
+    /// Steps (implicit Euler) or load steps (static) whose Newton solve was accepted only
+    /// through the round-off floor of some residual row, not by the requested tolerance
+    /// ([`NewtonReport::floor_decided`]).
+    pub floor_decided: usize,
     /// dt halvings.
     pub dt_halvings: u32,
 }
@@ -523,6 +527,7 @@ pub fn run_scene(
                         stats.steps += 1;
                         stats.dt_halvings += s.dt_halvings;
                         absorb(&mut stats, &mut wall, &s.newton);
+                        stats.floor_decided += usize::from(s.newton.floor_decided);
                         let last = k + 1 == scene.steps;
                         out.record(&state, Some(&s.newton), last)?;
                         if state.step.is_multiple_of(scene.scene.output.frame_every) || last {
@@ -565,6 +570,7 @@ pub fn run_scene(
                     }
                     absorb(&mut stats, &mut wall, &all);
                     stats.max_newton_iterations = r.load_steps.iter().map(|l| l.iterations).max().unwrap_or(0);
+                    stats.floor_decided = r.load_steps.iter().filter(|l| l.floor_decided).count();
                     state.q = q;
                     state.step = 1;
                     state.time = 1.0;

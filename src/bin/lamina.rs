@@ -168,11 +168,16 @@ fn run(scene_path: PathBuf, out: Option<PathBuf>, set: Vec<String>, quiet: bool)
     match result {
         Ok(summary) => {
             if !quiet {
+                let st = &summary.statistics;
+                let floor = match st.floor_decided {
+                    0 => String::new(),
+                    k => format!(" ({k} accepted at the round-off floor, not the tolerance)"),
+                };
                 println!(
-                    "{}: {} steps, {} Newton iterations, {:.3} s",
+                    "{}: {} steps, {} Newton iterations{floor}, {:.3} s",
                     scene.title(),
-                    summary.statistics.steps,
-                    summary.statistics.newton_iterations,
+                    st.steps,
+                    st.newton_iterations,
                     summary.wall_time_s.total
                 );
                 println!("outputs in {dir}/: {}", summary.outputs.join(", "));

@@ -28,13 +28,20 @@ pub enum Criterion {
     /// is computed after the test holds (one factorization fewer per solve) and the returned
     /// state is the one whose residual was measured. Absolute, like `seed`.
     Sum,
-    /// The robust default: converged when `max_i |f_i| <= max(tol, rtol x F, F_eps)` with
+    /// The robust default: converged when every free row satisfies
+    /// `|f_i| <= max(tol, rtol x F, F_eps,i)` with
     /// - the force scale `F` = the largest magnitude among the forces balanced in the
     ///   residual (external loads, inertia, elastic forces; [`Objective::force_scale`]),
-    /// - the round-off floor `F_eps = eps x max_i |H_ii| x max(|x|_inf, L)`: the residual of
-    ///   a solution rounded to machine precision, below which no iteration can go (for thin
-    ///   sheets it is set by the membrane stiffness and grows like (L/h)^2 relative to the
-    ///   bending forces), L = [`Objective::length_scale`] (the model size);
+    /// - row `i`'s round-off floor `F_eps,i = eps x max(|x|_inf, L) x sum_j |H_ij|` (N): the
+    ///   bound on row `i` of the residual of a solution rounded to machine precision (every
+    ///   unknown off by up to `eps x max(|x|_inf, L)`), below which no iteration can push
+    ///   that row; L = [`Objective::length_scale`] (the model size). Per row, because the
+    ///   floors differ by the stiffness ratio: on thin sheets the in-plane rows' floor is set
+    ///   by the membrane stiffness and is ~(L/h)^2 above what the bending rows can reach, and
+    ///   one stiff sliver must not loosen the test of every other DOF.
+    ///
+    /// A solve accepted only through some row's floor (that row above `max(tol, rtol x F)`)
+    /// is reported as such ([`NewtonReport::floor_decided`]).
     ///
     /// or when a full (uncut) Newton update is below `step_tol x L`: near the solution the
     /// update estimates the error of the iterate, which is then exact to that relative

@@ -112,10 +112,18 @@ pub struct NewtonReport {
     pub residuals: Vec<f64>,
     /// The force scale (N) at the final evaluation.
     pub force_scale: f64,
-    /// The round-off floor of the residual (N, max norm) at the final evaluation:
-    /// `eps x max_i |H_ii| x max(|x|_inf, L)`, the residual of a solution rounded to machine
-    /// precision. The `relative` criterion accepts any residual below it.
+    /// The largest per-row round-off floor of the residual (N) at the final evaluation:
+    /// `max_i F_eps,i`, `F_eps,i = eps x max(|x|_inf, L) x sum_j |H_ij|`, the bound on row
+    /// `i` of the residual of a solution rounded to machine precision (see
+    /// [`Criterion::Relative`]). The `relative` criterion accepts a residual `|f_i|` below
+    /// its own row's floor, not below this maximum.
     pub force_floor: f64,
+    /// The `relative` criterion held only through the round-off floor: some free row's
+    /// residual `|f_i|` was above `max(tol, rtol x F)` and accepted because it was within its
+    /// floor `F_eps,i`, so the solution is as exact as round-off allows but not to the
+    /// requested tolerance. False when the tolerance itself was met, for the step test and
+    /// for the `seed` / `sum` criteria (summed reports: true if it held for any of them).
+    pub floor_decided: bool,
     /// Line-search step halvings.
     pub line_search_cuts: usize,
     /// Shifted refactorizations (non-positive-definite Hessians).
@@ -153,6 +161,7 @@ impl NewtonReport {
         self.residuals.extend_from_slice(&other.residuals);
         self.force_scale = other.force_scale;
         self.force_floor = other.force_floor;
+        self.floor_decided |= other.floor_decided;
         self.line_search_cuts += other.line_search_cuts;
         self.factorization_fallbacks += other.factorization_fallbacks;
         self.reused_factorizations += other.reused_factorizations;
@@ -220,15 +229,50 @@ pub struct NewtonError {
     pub report: Box<NewtonReport>,
 }
 
-/// Within this factor of the round-off floor the merit carries no information and the
-/// Newton update is itself of round-off size: the line search is skipped there.
+/// Within this factor of its round-off floor a row's residual carries no information; when
+/// every row is there, the Newton update is itself of round-off size (`|d_i| ~ |f_i| /
+/// |H_ii|`) and so is the merit change: the line search is skipped.
 const NOISE_REGIME: f64 = 1e3;
 
-/// Largest absolute diagonal entry of a lower-triangular CSC matrix with sorted rows.
-fn max_diagonal(h: &SparseColMat<usize, f64>) -> f64 {
+/// The per-row round-off floors (N) of the residual: `floors[i] = eps x size x sum_j |H_ij|`
+/// for the lower-triangular `h` (an off-diagonal entry counts in its row and its column), the
+/// bound on `|sum_j H_ij dx_j|` when every unknown is rounded, `|dx_j| <= eps x size` (size:
+/// the coordinate magnitude, m). Entries outside `floors` are ignored.
+fn row_floors(h: &SparseColMat<usize, f64>, size: f64, floors: &mut [f64]) {
+    floors.fill(0.0);
     let sym = h.symbolic();
     let (ptr, rows, vals) = (sym.col_ptr(), sym.row_idx(), h.val());
-    (0..h.ncols()).filter(|&c| ptr[c] < ptr[c + 1] && rows[ptr[c]] == c).fold(0.0f64, |m, c| m.max(vals[ptr[c]].abs()))
+    for c in 0..h.ncols() {
+        for k in ptr[c]..ptr[c + 1] {
+            let (r, v) = (rows[k], vals[k].abs());
+            if let Some(f) = floors.get_mut(r) {
+                *f += v;
+            }
+            if r != c
+                && let Some(f) = floors.get_mut(c)
+            {
+                *f += v;
+            }
+        }
+    }
+    let unit = f64::EPSILON * size;
+    for f in floors.iter_mut() {
+        *f *= unit;
+    }
+}
+
+/// How the residual `g` compares with the tolerance `target` (N) and the per-row floors:
+/// (every row within `max(target, floor_i)`, some row above `target`, every row within
+/// `NOISE_REGIME x floor_i`). A NaN row is within nothing.
+fn judge_rows(g: &[f64], floors: &[f64], target: f64) -> (bool, bool, bool) {
+    let (mut converged, mut above_target, mut noise) = (true, false, true);
+    for (g, &f) in g.iter().zip(floors) {
+        let a = g.abs();
+        converged &= a <= target.max(f);
+        above_target |= a > target || a.is_nan();
+        noise &= a <= NOISE_REGIME * f;
+    }
+    (converged, above_target, noise)
 }
 
 fn fmt_history(h: &[f64]) -> String {
@@ -246,6 +290,8 @@ pub struct Newton {
     dir: Vec<f64>,
     trial: Vec<f64>,
     trial_grad: Vec<f64>,
+    /// The per-row round-off floors at the current iterate (N).
+    floors: Vec<f64>,
     /// The watchdog's saved iterate and direction.
     saved_x: Vec<f64>,
     saved_dir: Vec<f64>,
@@ -271,6 +317,7 @@ impl Newton {
             dir: Vec::new(),
             trial: Vec::new(),
             trial_grad: Vec::new(),
+            floors: Vec::new(),
             saved_x: Vec::new(),
             saved_dir: Vec::new(),
         }
@@ -309,6 +356,7 @@ impl Newton {
         self.grad.resize(n, 0.0);
         self.dir.resize(n, 0.0);
         self.trial.resize(n, 0.0);
+        self.floors.resize(n, 0.0);
         let mut report = NewtonReport::default();
         let length = obj.length_scale();
         let mut last_full_step: Option<f64> = None;
@@ -354,17 +402,16 @@ impl Newton {
             };
             report.force_scale = obj.force_scale();
             let x_size = x.iter().fold(length, |m, v| m.max(v.abs()));
-            report.force_floor = f64::EPSILON * max_diagonal(obj.hessian()) * x_size;
-            let max_residual = self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+            row_floors(obj.hessian(), x_size, &mut self.floors);
+            report.force_floor = self.floors.iter().fold(0.0f64, |m, &f| m.max(f));
+            let (rows_converged, above_target, noise) =
+                judge_rows(&self.grad, &self.floors, s.tol.max(s.rtol * report.force_scale));
             let (residual, converged_now) = match s.criterion {
                 Criterion::Seed | Criterion::Sum => {
                     let r: f64 = self.grad.iter().map(|g| g.abs()).sum();
                     (r, r < s.tol)
                 }
-                Criterion::Relative => {
-                    let r = max_residual;
-                    (r, r <= s.tol.max(s.rtol * report.force_scale).max(report.force_floor))
-                }
+                Criterion::Relative => (self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs())), rows_converged),
             };
             if !residual.is_finite() {
                 return Err(fail(EvalError(format!("residual is {residual}")).into(), &report));
@@ -372,6 +419,7 @@ impl Newton {
             report.residuals.push(residual);
             if s.criterion != Criterion::Seed && converged_now {
                 report.converged_by = ConvergedBy::Residual;
+                report.floor_decided = s.criterion == Criterion::Relative && above_target;
                 report.hessian_at_solution = true;
                 return Ok(report);
             }
@@ -456,7 +504,7 @@ impl Newton {
                 for ((t, xi), d) in self.trial.iter_mut().zip(x.iter()).zip(&self.dir) {
                     *t = xi + alpha * d;
                 }
-                if !s.line_search || max_residual <= NOISE_REGIME * report.force_floor {
+                if !s.line_search || noise {
                     break;
                 }
                 // The full step is usually accepted, so it is evaluated with derivatives
@@ -520,18 +568,23 @@ mod tests {
     use super::*;
     use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 
-    /// A separable objective `phi(x) = sum_i p(x_i - c_i)` with `p` giving (value, first,
-    /// second derivative) of one coordinate.
+    /// A separable objective `phi(x) = sum_i k_i p(x_i - c_i)` with `p` giving (value, first,
+    /// second derivative) of one coordinate and stiffness weights `k_i` (default 1).
     struct Separable {
         c: Vec<f64>,
+        k: Vec<f64>,
         p: fn(f64) -> (f64, f64, f64),
         h: SparseColMat<usize, f64>,
     }
     impl Separable {
         fn new(c: Vec<f64>, p: fn(f64) -> (f64, f64, f64)) -> Self {
+            let k = vec![1.0; c.len()];
+            Self::weighted(c, k, p)
+        }
+        fn weighted(c: Vec<f64>, k: Vec<f64>, p: fn(f64) -> (f64, f64, f64)) -> Self {
             let n = c.len();
             let sym = SymbolicSparseColMat::new_checked(n, n, (0..=n).collect(), None, (0..n).collect());
-            Self { c, p, h: SparseColMat::new(sym, vec![0.0; n]) }
+            Self { c, k, p, h: SparseColMat::new(sym, vec![0.0; n]) }
         }
     }
     impl Objective for Separable {
@@ -539,13 +592,13 @@ mod tests {
             self.c.len()
         }
         fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
-            Ok(x.iter().zip(&self.c).map(|(x, c)| (self.p)(x - c).0).sum())
+            Ok(x.iter().zip(&self.c).zip(&self.k).map(|((x, c), k)| k * (self.p)(x - c).0).sum())
         }
         fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
             for i in 0..x.len() {
                 let (_, d1, d2) = (self.p)(x[i] - self.c[i]);
-                g[i] = d1;
-                self.h.val_mut()[i] = d2;
+                g[i] = self.k[i] * d1;
+                self.h.val_mut()[i] = self.k[i] * d2;
             }
             self.value(x)
         }
@@ -563,7 +616,54 @@ mod tests {
     /// phi(x) = sum_i (cosh(x_i - c_i) - 1): convex, Newton converges quadratically; a full
     /// step from far away overshoots, exercising the line search.
     fn cosh(c: Vec<f64>) -> Separable {
-        Separable::new(c, |y| (y.cosh() - 1.0, y.sinh(), y.cosh()))
+        Separable::new(c, COSH)
+    }
+    const COSH: fn(f64) -> (f64, f64, f64) = |y| (y.cosh() - 1.0, y.sinh(), y.cosh());
+
+    /// One stiff row (k = 1e14 N/m, at its solution) beside a soft one (k = 1 N/m, 1 m off):
+    /// the stiff row's round-off floor, eps x 1 m x 1e14 N/m = 2.2e-2 N, must not accept the
+    /// soft row's residual. Newton on cosh from y = 1: y = 0.238, 4.43e-3, 2.9e-8, ~1e-23. The
+    /// old global floor (eps x max_i |H_ii| x size for every row) stopped at y = 4.43e-3 m
+    /// (residual 4.43e-3 N < 2.2e-2 N); per row, the soft row's floor is eps x 1 m x 1 N/m
+    /// = 2.2e-16 N, so Newton goes on until |f| <= rtol x F = 1e-12 N, i.e. |y| <= 1e-12 m.
+    #[test]
+    fn a_stiff_row_does_not_loosen_the_test_of_a_soft_one() {
+        let mut obj = Separable::weighted(vec![0.5, 0.25], vec![1e14, 1.0], COSH);
+        let mut newton = Newton::new(NewtonSettings { rtol: 1e-12, step_tol: 0.0, ..Default::default() });
+        let mut x = vec![0.5, 1.25];
+        let r = newton.solve(&mut obj, &mut x).unwrap();
+        assert_eq!(x[0], 0.5, "the stiff row starts and stays at its solution");
+        assert!((x[1] - 0.25).abs() <= 1e-12, "soft row off its solution by {:e} m: {r:?}", x[1] - 0.25);
+        // Converged by its own tolerance, not by a floor: y = 2.9e-8 m needed one more update.
+        assert_eq!((r.converged_by, r.floor_decided, r.iterations), (ConvergedBy::Residual, false, 4), "{r:?}");
+        // The reported floor is the stiff row's: eps x max(|x|_inf, L = 1 m) x 1e14 N/m.
+        assert!((r.force_floor / (f64::EPSILON * 1e14) - 1.0).abs() < 1e-15, "floor {:e} N", r.force_floor);
+    }
+
+    /// `floor_decided`: phi = cosh(x) - 1 (1 N/m, L = 1 m, floor eps x 1 N = 2.2e-16 N) from
+    /// x = 3.1e-6 m: one update lands at x = x0 - tanh(x0) ~ x0^3 / 3 = 9.9e-18 m, residual
+    /// 9.9e-18 N. With rtol = 1e-8 the tolerance (1e-8 N) accepts it; with rtol = 1e-20 only
+    /// the floor does (9.9e-18 N > 1e-20 N but <= 2.2e-16 N): the iterate is exact to within
+    /// the rounding of a 1 m model, not to the requested 1e-20 N.
+    #[test]
+    fn floor_decided_is_set_only_when_the_floor_accepts_a_row() {
+        let mut obj = cosh(vec![0.0]);
+        for (rtol, floor_decided) in [(1e-8, false), (1e-20, true)] {
+            let mut newton = Newton::new(NewtonSettings { rtol, step_tol: 0.0, ..Default::default() });
+            let mut x = vec![3.1e-6];
+            let r = newton.solve(&mut obj, &mut x).unwrap();
+            let expected = 3.1e-6f64.powi(3) / 3.0;
+            assert!((x[0] / expected - 1.0).abs() < 1e-3, "x = {:e} m, expected {expected:e} m", x[0]);
+            assert_eq!((r.iterations, r.converged_by, r.floor_decided), (1, ConvergedBy::Residual, floor_decided));
+            assert!((r.force_floor / f64::EPSILON - 1.0).abs() < 1e-15, "floor {:e} N", r.force_floor);
+            assert!(r.final_residual() > 1e-20 && r.final_residual() <= r.force_floor, "{r:?}");
+        }
+        // The absolute criteria never set it: `sum` with tol = 1e-20 N takes a second update,
+        // to x = 9.9e-18 - tanh(9.9e-18) = 0 exactly.
+        let mut newton = Newton::new(NewtonSettings { criterion: Criterion::Sum, tol: 1e-20, ..Default::default() });
+        let mut x = vec![3.1e-6];
+        let r = newton.solve(&mut obj, &mut x).unwrap();
+        assert_eq!((x[0], r.iterations, r.floor_decided), (0.0, 2, false), "{r:?}");
     }
 
     /// phi(x) = sum_i sqrt(1 + x_i^2): convex, but a full Newton step from |x| > 1 overshoots
