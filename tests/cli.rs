@@ -133,6 +133,27 @@ fn cantilever_is_about_1_12_times_euler_bernoulli() {
     assert_eq!(s["counts"]["nodes"], 2405);
 }
 
+/// The cantilever's tolerance, rtol x F = 1e-8 x 4.4e-6 N = 4.4e-14 N, lies below every
+/// row's round-off floor (eps x 0.1 m x row stiffness >= 6e-11 N), so its static solve is
+/// accepted at the floor (max|f| = 4.1e-11 N after 3 updates) and reported as such. The seed
+/// plate's static solve meets its tolerance itself (its last update takes the residual from
+/// ~1e-8 N to ~1e-14 N, below rtol x F) and is not.
+#[test]
+fn solves_accepted_at_the_round_off_floor_are_counted_and_printed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, stdout, stderr) = lamina(&["run", "scenes/cantilever.toml", "--out", out]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        stdout.contains("1 steps, 3 Newton iterations (1 accepted at the round-off floor, not the tolerance)"),
+        "{stdout}"
+    );
+    assert_eq!(json(&dir.path().join("summary.json"))["statistics"]["floor_decided"], 1);
+    let (_d, s, stdout) = run_scene("scenes/plate_4node.toml", &["integrator.kind=static"]);
+    assert_eq!(s["statistics"]["floor_decided"], 0);
+    assert!(!stdout.contains("round-off floor"), "{stdout}");
+}
+
 #[test]
 fn shell_cap_runs_and_is_much_stiffer_than_flat() {
     let (_d, dynamic, _) = run_scene("scenes/shell_cap.toml", &["integrator.steps=10"]);

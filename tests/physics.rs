@@ -393,9 +393,9 @@ fn ss_plate(cells: usize) -> f64 {
 fn simply_supported_square_plate_vs_navier() {
     // The series reproduces the tabulated 0.0040624 to its 5 digits (0.00406235...).
     assert!((navier(0.05, 0.05, 0.1, 1.0, 1.0) / (0.0040624 * 1e-4) - 1.0).abs() < 2e-5);
-    // DESIGN.md: within ~0.1 % at 45 cells. Measured -0.14 % (+0.12 % at 30 cells: the
-    // error oscillates in sign with the mesh pattern at the centre); 0.25 % band at 45 and
-    // 0.5 % at 30 cells; the coarse 15-cell mesh is reported only.
+    // DESIGN.md: within ~0.1 % at 45 cells. Measured +0.05 % (+0.43 % at 30 cells, -0.29 %
+    // at 15: the error oscillates in sign with the mesh pattern at the centre); 0.25 % band
+    // at 45 and 0.5 % at 30 cells; the coarse 15-cell mesh is reported only.
     let e15 = ss_plate(15);
     assert!(e15.abs() < 0.02);
     assert!(ss_plate(30).abs() < 5e-3);
@@ -405,7 +405,7 @@ fn simply_supported_square_plate_vs_navier() {
 #[test]
 #[ignore = "finer meshes: cargo test --release --test physics -- --ignored --nocapture ss_plate_refinement"]
 fn ss_plate_refinement() {
-    // Measured: -0.18 % (52), -0.28 % (60), -0.08 % (90), -0.10 % (97), +0.02 % (120): the
+    // Measured: -0.01 % (52), -0.13 % (60), +0.02 % (90), -0.01 % (97), +0.10 % (120): the
     // error shrinks with refinement but carries a +/-0.2 % scatter from the mesh at the
     // centre (rows are rounded to a whole number, so triangles are equilateral to within
     // 0.1-0.4 % depending on the count).

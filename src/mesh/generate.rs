@@ -62,9 +62,10 @@ pub fn rectangle(nx: usize, ny: usize, lx: f64, ly: f64, diagonal: Diagonal) -> 
 /// closed by a node at each end, so the short ends are straight (with half-cell right
 /// triangles there, as in DisMech's strip meshes). Node ids run row by row from y = 0.
 ///
-/// The triangles depend on the cell counts only, never on rounded coordinates: the same
-/// strip in other units has the same triangle list, and the two short ends mirror each
-/// other (x -> `length - x` maps the triangle set onto itself), see [`zip_rows`].
+/// The triangles depend on the cell counts only, never on rounded coordinates (between two
+/// rows, each quad is closed by its shorter diagonal, compared in integer half cells): the
+/// same strip in other units has the same triangle list, and the two short ends mirror each
+/// other (x -> `length - x` maps the triangle set onto itself).
 pub fn equilateral_strip(length: f64, width: f64, edge: f64) -> Result<TriMesh, MeshError> {
     if !(length > 0.0 && width > 0.0 && edge > 0.0 && length.is_finite() && width.is_finite()) {
         return Err(MeshError::Generator(format!(

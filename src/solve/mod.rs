@@ -81,8 +81,8 @@ pub struct NewtonSettings {
     /// started, Newton goes back there and does the line search it skipped. On thin sheets
     /// the first update of a step often raises the merit (membrane strain) yet lands in the
     /// quadratic basin, where cutting it back costs several updates. Measured (`lamina
-    /// tradeoff`, robustness table): the thin strip converges in 9 instead of 77 updates, the
-    /// 160-degree fold in 47 instead of failing after 100; the peer scene in 196 instead of 208.
+    /// tradeoff`, robustness table): the thin strip converges in 9 instead of 75 updates, the
+    /// 160-degree fold in 41 instead of failing after 100; the peer scene in 196 instead of 208.
     pub watchdog: usize,
     /// Relative diagonal shift first tried when the Hessian is not positive definite:
     /// `H + mu I`, `mu = shift x max_i |H_ii|` (default 1e-8); 0 disables the fallback.
