@@ -2,7 +2,7 @@
 //! (repeatable on a shared machine, unlike wall time):
 //!
 //! `valgrind --tool=callgrind ./target/release/examples/kernel_instructions tape` (or `forward`,
-//! `analytic`). Measured: analytic 21.3e6, tape 113.4e6, forward duals 198e6 instructions in total.
+//! `analytic`). Measured: analytic 21.3e6, tape 114.8e6, forward duals 198e6 instructions in total.
 
 use lamina::diff::{Stencil, forward as ad, tape};
 use lamina::energy::hinge::*;

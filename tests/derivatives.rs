@@ -6,13 +6,15 @@
 //! states its tolerance and why.
 
 use lamina::assembly::{Assembler, NonFiniteError};
-use lamina::diff::{forward as ad, numdual};
+use lamina::diff::{self, Real, forward as ad, numdual, tape};
 use lamina::energy::hinge::{self, Hinge, HingeRest, dihedral_angle};
 use lamina::energy::stretch::{self, Stretch, StretchRest};
 use lamina::energy::{Backend, Derivs, EdgeTerm, ElasticTerm, HingeTerm, Stencil};
 use lamina::mesh::{Topology, TriMesh, generate};
 use lamina::testing::{self, proptest::prelude::*, rel_err, rel_err_matrix, rel_err_scalar};
 use nalgebra::{SVector, Vector3};
+use std::any::Any;
+use std::cell::RefCell;
 use std::f64::consts::PI;
 
 // ---------------------------------------------------------------------------------------
@@ -554,4 +556,171 @@ fn assembled_hessian_equals_dense_sum_of_stencil_locals() {
         let nonzero_sparse = from_sparse.iter().filter(|v| **v != 0.0).count();
         assert_eq!(nonzero_dense, nonzero_sparse);
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Tape values stay inside their evaluation
+// ---------------------------------------------------------------------------------------
+//
+// An energy cannot send a tape value to another thread or put it in a `static` (compile-fail
+// doctests in `lamina::diff::tape`), but `Real: 'static` lets it park one in a
+// `thread_local!`. Using a parked value in a later or a nested evaluation must panic with
+// `tape::FOREIGN_VALUE`; before, the value's raw tape pointer dangled (or named the wrong
+// tape) and the tape silently recorded garbage or read out of bounds.
+
+thread_local! {
+    /// Where the misbehaving energies below park a scalar between evaluations.
+    static PARKED: RefCell<Option<Box<dyn Any>>> = const { RefCell::new(None) };
+}
+
+fn park<T: Real>(v: T) {
+    PARKED.with(|p| *p.borrow_mut() = Some(Box::new(v)));
+}
+
+fn unpark<T: Real>() -> Option<T> {
+    PARKED.with(|p| p.borrow_mut().take()).and_then(|b| b.downcast::<T>().ok()).map(|b| *b)
+}
+
+/// `E = 1/2 |x|^2` (gradient `x`, Hessian `I`), plus the scalar parked by the previous
+/// evaluation if there is one; parks `x_3`. 12 variables: `ad` uses the tape.
+struct Keeper;
+impl Stencil<12> for Keeper {
+    type Rest = ();
+    fn name(&self) -> &'static str {
+        "keeper"
+    }
+    fn energy<T: Real>(&self, x: &SVector<T, 12>, _: &()) -> T {
+        let e = (0..12).fold(T::zero(), |s, i| s + x[i] * x[i]) * 0.5;
+        let kept = unpark::<T>();
+        park(x[3]);
+        match kept {
+            Some(k) => e + k,
+            None => e,
+        }
+    }
+}
+
+/// Returns the scalar parked by the previous evaluation if there is one, else parks and
+/// returns its own `E = x_0^2`.
+struct Returner;
+impl Stencil<3> for Returner {
+    type Rest = ();
+    fn name(&self) -> &'static str {
+        "returner"
+    }
+    fn energy<T: Real>(&self, x: &SVector<T, 3>, _: &()) -> T {
+        unpark::<T>().unwrap_or_else(|| {
+            let e = x[0] * x[0];
+            park(e);
+            e
+        })
+    }
+}
+
+/// `E = x_0^2` times the parked scalar if there is one.
+struct Inner;
+impl Stencil<3> for Inner {
+    type Rest = ();
+    fn name(&self) -> &'static str {
+        "inner"
+    }
+    fn energy<T: Real>(&self, x: &SVector<T, 3>, _: &()) -> T {
+        let e = x[0] * x[0];
+        match unpark::<T>() {
+            Some(k) => e * k,
+            None => e,
+        }
+    }
+}
+
+/// `E = x_0^2 c`, `c = Inner` at (2, 0, 0) (= 4) by the tape inside this evaluation; parks
+/// `x_0` for `Inner` first if `Rest` is true.
+struct Outer;
+impl Stencil<3> for Outer {
+    type Rest = bool;
+    fn name(&self) -> &'static str {
+        "outer"
+    }
+    fn energy<T: Real>(&self, x: &SVector<T, 3>, leak: &bool) -> T {
+        if *leak {
+            park(x[0]);
+        }
+        let c = tape::derivs::<Inner, 3>(&Inner, &SVector::from([2.0, 0.0, 0.0]), &()).value;
+        x[0] * x[0] * c
+    }
+}
+
+/// Runs `f`, which must panic with `tape::FOREIGN_VALUE`.
+fn assert_foreign_value_panic(f: impl FnOnce() -> Derivs<12> + std::panic::UnwindSafe) {
+    let payload = std::panic::catch_unwind(f).expect_err("a foreign tape value must panic");
+    let msg = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or_default();
+    assert_eq!(msg, tape::FOREIGN_VALUE);
+    PARKED.with(|p| p.borrow_mut().take());
+}
+
+/// After a panic inside an evaluation the tape still works: a hinge by the tape and by `ad`
+/// within 1e-12 of num-dual (the tolerance of the agreement tests above).
+fn assert_tape_still_sound() {
+    let x = hinge_x(0.01, 0.008, 0.012, 0.6);
+    let r = HingeRest { angle: 0.1, stiffness: 1.0 };
+    let n = numdual::derivs(&Hinge, &x, &r);
+    testing::compare_derivs("tape after a panic", &tape::derivs::<Hinge, 12>(&Hinge, &x, &r), &n, 1e-12).unwrap();
+    testing::compare_derivs("ad after a panic", &diff::ad::<Hinge, 12>(&Hinge, &x, &r), &n, 1e-12).unwrap();
+}
+
+#[test]
+fn a_tape_value_kept_from_an_earlier_evaluation_panics_when_used() {
+    PARKED.with(|p| p.borrow_mut().take());
+    let x = SVector::<f64, 12>::from_fn(|i, _| 0.1 * i as f64 - 0.3);
+    // First evaluation, nothing parked: E = 1/2 |x|^2, g = x, H = I exactly (each product
+    // x_i x_i has partials x_i, x_i and adjoint 1/2), checked to 1e-15.
+    let d = diff::ad::<Keeper, 12>(&Keeper, &x, &());
+    assert!(rel_err_scalar(d.value, 0.5 * x.norm_squared()) < 1e-15);
+    assert!(rel_err_matrix(&d.grad, &x) < 1e-15);
+    assert!(rel_err_matrix(&d.hess, &nalgebra::SMatrix::<f64, 12, 12>::identity()) < 1e-15);
+    // Second: adds the x_3 of the first evaluation, whose tape is gone.
+    assert_foreign_value_panic(|| diff::ad::<Keeper, 12>(&Keeper, &x, &()));
+    assert_foreign_value_panic(|| {
+        park(diff::tape::Rev::<12>::constant(0.0)); // a constant is no tape value: fine
+        let d = tape::derivs::<Keeper, 12>(&Keeper, &x, &());
+        assert!(rel_err_scalar(d.value, 0.5 * x.norm_squared()) < 1e-15);
+        tape::derivs::<Keeper, 12>(&Keeper, &x, &())
+    });
+    assert_tape_still_sound();
+}
+
+#[test]
+fn an_energy_returning_a_kept_tape_value_panics() {
+    PARKED.with(|p| p.borrow_mut().take());
+    let x = SVector::<f64, 3>::from([3.0, 0.0, 0.0]);
+    // E = x_0^2: 9 J, dE/dx_0 = 6, d2E/dx_0^2 = 2, exact.
+    let d = tape::derivs::<Returner, 3>(&Returner, &x, &());
+    assert_eq!((d.value, d.grad[0], d.hess[(0, 0)]), (9.0, 6.0, 2.0));
+    // Returned as is, without any operation: caught by the sweep.
+    assert_foreign_value_panic(|| {
+        let d = tape::derivs::<Returner, 3>(&Returner, &x, &());
+        Derivs { value: d.value, grad: SVector::zeros(), hess: nalgebra::SMatrix::zeros() }
+    });
+    assert_tape_still_sound();
+}
+
+#[test]
+fn nested_evaluations_work_and_do_not_mix_their_tapes() {
+    PARKED.with(|p| p.borrow_mut().take());
+    let x = SVector::<f64, 3>::from([3.0, 0.0, 0.0]);
+    // A nested evaluation that keeps to itself: E = 4 x_0^2 = 36 J, dE/dx_0 = 24 N,
+    // d2E/dx_0^2 = 8 N/m, exact in floating point; the outer tape records on after it.
+    let d = tape::derivs::<Outer, 3>(&Outer, &x, &false);
+    assert_eq!((d.value, d.grad[0], d.hess[(0, 0)]), (36.0, 24.0, 8.0));
+    assert!(d.grad.iter().skip(1).chain(d.hess.iter().skip(1)).all(|v| *v == 0.0));
+    // The inner energy multiplies by the outer evaluation's x_0: values of two tapes meet.
+    assert_foreign_value_panic(|| {
+        let d = tape::derivs::<Outer, 3>(&Outer, &x, &true);
+        Derivs { value: d.value, grad: SVector::zeros(), hess: nalgebra::SMatrix::zeros() }
+    });
+    assert_tape_still_sound();
 }

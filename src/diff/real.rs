@@ -14,10 +14,12 @@ use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
 /// A scalar an energy can be evaluated with: `f64` or a dual number.
+///
+/// Not `Send` or `Sync`: the tape's scalars ([`crate::diff::tape::Rev`]) belong to one
+/// evaluation on one thread, and an energy cannot move its scalars to another thread or into
+/// a `static`. `'static` because nalgebra's vector arithmetic requires `nalgebra::Scalar`.
 pub trait Real:
     Copy
-    + Send
-    + Sync
     + Debug
     + PartialEq
     + 'static

@@ -1,4 +1,4 @@
-//! Hessians by forward-over-reverse AD on a per-thread tape.
+//! Hessians by forward-over-reverse AD on a stack tape.
 //!
 //! [`Rev<M>`] carries a first-order dual value (value + tangents with respect to the `M`
 //! variables) and the index of the tape record that produced it. Every operation records
@@ -11,22 +11,116 @@
 //! so nothing is allocated; an energy needing more records is differentiated by the
 //! forward second-order duals of [`super::forward`] instead. Nothing here knows any particular
 //! energy.
+//!
+//! # Tape values stay inside their evaluation
+//!
+//! A [`Rev`] names its tape by an id, never by a pointer: every tape claims a range of ids
+//! on its thread that no other tape of that thread ever uses, and the tape being recorded
+//! is found through a thread-local slot that [`derivs`] sets for exactly the duration of the
+//! energy call. What an energy can do with its scalars is limited at compile time: [`Real`]
+//! does not require `Send` or `Sync` and [`Rev`] is neither, so a tape value cannot be moved
+//! to another thread,
+//!
+//! ```compile_fail,E0277
+//! use lamina::diff::{Real, Stencil};
+//! use nalgebra::SVector;
+//!
+//! struct Threaded;
+//! impl Stencil<3> for Threaded {
+//!     type Rest = ();
+//!     fn name(&self) -> &'static str { "threaded" }
+//!     fn energy<T: Real>(&self, x: &SVector<T, 3>, _: &()) -> T {
+//!         let v = x[0];
+//!         std::thread::scope(|s| s.spawn(move || v * v).join().unwrap()) // T is not Send
+//!     }
+//! }
+//! ```
+//!
+//! nor kept in a `static` (shared between threads, so it holds only `Send` values),
+//!
+//! ```compile_fail,E0277
+//! use lamina::diff::{Real, Stencil};
+//! use nalgebra::SVector;
+//! use std::any::Any;
+//! use std::sync::Mutex;
+//!
+//! static KEPT: Mutex<Option<Box<dyn Any + Send>>> = Mutex::new(None);
+//!
+//! struct Keeper;
+//! impl Stencil<3> for Keeper {
+//!     type Rest = ();
+//!     fn name(&self) -> &'static str { "keeper" }
+//!     fn energy<T: Real>(&self, x: &SVector<T, 3>, _: &()) -> T {
+//!         *KEPT.lock().unwrap() = Some(Box::new(x[0])); // T is not Send
+//!         x[0] * x[0]
+//!     }
+//! }
+//! ```
+//!
+//! nor sent once downcast to the concrete type,
+//!
+//! ```compile_fail,E0277
+//! fn send<T: Send>(_: T) {}
+//! send(lamina::diff::tape::Rev::<3>::constant(1.0)); // Rev is not Send
+//! ```
+//!
+//! while the same energies without the escape compile and run:
+//!
+//! ```
+//! use lamina::diff::{Real, Stencil, tape};
+//! use nalgebra::SVector;
+//!
+//! struct Square;
+//! impl Stencil<3> for Square {
+//!     type Rest = ();
+//!     fn name(&self) -> &'static str { "square" }
+//!     fn energy<T: Real>(&self, x: &SVector<T, 3>, _: &()) -> T {
+//!         let v = x[0];
+//!         v * v // E = x0^2: dE/dx0 = 2 x0, d2E/dx0^2 = 2
+//!     }
+//! }
+//! let d = tape::derivs::<Square, 3>(&Square, &SVector::from([3.0, 0.0, 0.0]), &());
+//! assert_eq!((d.value, d.grad[0], d.hess[(0, 0)]), (9.0, 6.0, 2.0));
+//! ```
+//!
+//! `Real` must stay `'static` (nalgebra's vector arithmetic requires `nalgebra::Scalar`, which
+//! is `'static`), so an energy can still park a value in a `thread_local!` and use it in a
+//! later evaluation on the same thread, or hand it to a nested evaluation (an energy that
+//! calls [`derivs`] itself). That is checked at run time: every recording operation checks
+//! that its operands' ids lie in the recording tape's range, and the sweep checks the
+//! result's; a value of another evaluation makes [`derivs`] panic with the message
+//! [`FOREIGN_VALUE`]. It is a programming error in the energy, not a property of its input,
+//! hence a panic rather than an error value; it is never undefined behaviour.
 
 use super::forward::Dual1;
 use super::{Derivs, Stencil, StencilDim};
 use crate::diff::real::Real;
 use nalgebra::Const;
-use std::cell::{Cell, UnsafeCell};
+use std::cell::Cell;
+use std::marker::PhantomData;
 use std::mem::MaybeUninit;
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
-/// Marks a constant (no tape record).
+/// Marks a constant operand of a record.
 const NONE: u32 = u32::MAX;
+
+/// The id of a constant [`Rev`] (no tape).
+const NO_ID: u64 = u64::MAX;
 
 /// Records per evaluation (about 60 for a hinge, 12 for an edge).
 pub const CAPACITY: usize = 256;
 
-/// One tape record: up to two arguments with their local partials.
+/// Ids each tape claims on its thread (its span): at least `M + CAPACITY` for every `M`.
+const SPAN: u64 = 512;
+
+/// The panic message of [`derivs`] when an energy combines or returns a tape value that
+/// belongs to another evaluation (kept from an earlier one, or from an enclosing one).
+pub const FOREIGN_VALUE: &str = "lamina::diff::tape: an energy used a tape value of another evaluation \
+     (kept from an earlier evaluation, or taken from an enclosing one); tape values must not \
+     leave the energy call that created them";
+
+/// One tape record: up to two arguments (indices on the tape: variables `0..M`, then
+/// records from `M` on; `NONE` for a constant) with their local partials.
 #[derive(Clone, Copy)]
 struct Record<const M: usize> {
     a: u32,
@@ -41,21 +135,47 @@ struct Record<const M: usize> {
 
 /// The tape of one evaluation.
 struct Tape<const M: usize> {
+    /// The first id of its span `base..base + SPAN`: the value with index `k` on this tape
+    /// has id `base + k`. Spans of a thread's tapes are disjoint and above `0..SPAN`.
+    base: u64,
     len: Cell<usize>,
     overflow: Cell<bool>,
-    records: UnsafeCell<[MaybeUninit<Record<M>>; CAPACITY]>,
+    /// Slots `0..len` are written (by `push`), the rest uninitialized.
+    records: [Cell<MaybeUninit<Record<M>>>; CAPACITY],
+}
+
+/// The tape being recorded on this thread.
+#[derive(Clone, Copy)]
+struct Active {
+    /// Its base (0: no evaluation is recording).
+    base: u64,
+    /// Its address, a `*const Tape<M>` for the `M` of the [`Rev`]s with ids in its span.
+    tape: *const (),
+}
+
+thread_local! {
+    /// The innermost evaluation of this thread that is recording, set by [`Recording`].
+    static ACTIVE: Cell<Active> = const { Cell::new(Active { base: 0, tape: std::ptr::null() }) };
+    /// The base of the next tape made on this thread.
+    static NEXT_BASE: Cell<u64> = const { Cell::new(SPAN) };
 }
 
 impl<const M: usize> Tape<M> {
     fn new() -> Self {
+        const { assert!(M + CAPACITY <= SPAN as usize, "a tape's ids must fit its span") };
+        let base = NEXT_BASE.get();
+        // 2^55 tapes per thread before this panics: over a year at 1e9 per second (a hinge
+        // takes about 1 us).
+        NEXT_BASE.set(base.checked_add(SPAN).filter(|b| *b < NO_ID - SPAN).expect("tape ids exhausted"));
         Self {
+            base,
             len: Cell::new(0),
             overflow: Cell::new(false),
-            records: UnsafeCell::new([const { MaybeUninit::uninit() }; CAPACITY]),
+            records: [const { Cell::new(MaybeUninit::uninit()) }; CAPACITY],
         }
     }
 
-    /// Append a record; its node id is `M + position`.
+    /// Append a record; returns its index `M + position` (`NONE` if the tape is full).
     #[inline(always)]
     fn push(&self, rec: Record<M>) -> u32 {
         let n = self.len.get();
@@ -63,38 +183,94 @@ impl<const M: usize> Tape<M> {
             self.overflow.set(true);
             return NONE;
         }
-        // SAFETY: `n < CAPACITY`, and records are only written here, one slot per call, and
-        // read in `sweep` after the evaluation; no reference into the array is alive here.
-        unsafe { (*self.records.get())[n].write(rec) };
+        self.records[n].set(MaybeUninit::new(rec));
         self.len.set(n + 1);
         (M + n) as u32
     }
+
+    /// The written records, for the sweep (which needs no other access to the tape).
+    #[inline(always)]
+    fn records_mut(&mut self) -> &mut [Cell<MaybeUninit<Record<M>>>] {
+        &mut self.records[..self.len.get()]
+    }
 }
 
-/// Pointer to the evaluation's tape (null for constants made by `from_f64`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct TapeRef<const M: usize>(*const Tape<M>);
+/// Record `k` of `records`, the written records ([`Tape::records_mut`]); `k <
+/// records.len()`, else a panic.
+#[inline(always)]
+fn written<const M: usize>(records: &mut [Cell<MaybeUninit<Record<M>>>], k: usize) -> &mut Record<M> {
+    // SAFETY: `records` is `Tape::records_mut`, the first `len` slots, each written by
+    // `push` before `len` was raised past it; the index is bounds-checked.
+    unsafe { records[k].get_mut().assume_init_mut() }
+}
 
-// SAFETY: a `Rev` never leaves the thread and the evaluation of `derivs` that created its
-// tape; the bounds are needed only because `Real` requires them of every scalar.
-unsafe impl<const M: usize> Send for TapeRef<M> {}
-unsafe impl<const M: usize> Sync for TapeRef<M> {}
+/// The index of the value with id `id` on the tape of `Rev<M>`s with base `base`: `NONE`
+/// for a constant; a panic ([`FOREIGN_VALUE`]) for a value of any other tape.
+#[inline(always)]
+fn index_on<const M: usize>(id: u64, base: u64) -> u32 {
+    let k = id.wrapping_sub(base);
+    if k < (M + CAPACITY) as u64 {
+        k as u32
+    } else if id == NO_ID {
+        NONE
+    } else {
+        foreign_value()
+    }
+}
 
-/// A recorded scalar: its dual value, its tape index (`u32::MAX` for a constant) and the
-/// tape it was recorded on. Only [`derivs`] creates variables.
+/// Makes `tape` the one this thread records on, until dropped (also when unwinding); the
+/// borrow keeps the tape alive and in place meanwhile.
+struct Recording<'t, const M: usize> {
+    previous: Active,
+    _tape: PhantomData<&'t Tape<M>>,
+}
+
+impl<'t, const M: usize> Recording<'t, M> {
+    fn start(tape: &'t Tape<M>) -> Self {
+        let previous = ACTIVE.replace(Active { base: tape.base, tape: (tape as *const Tape<M>).cast() });
+        Self { previous, _tape: PhantomData }
+    }
+}
+
+impl<const M: usize> Drop for Recording<'_, M> {
+    fn drop(&mut self) {
+        ACTIVE.set(self.previous);
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn foreign_value() -> ! {
+    panic!("{FOREIGN_VALUE}")
+}
+
+/// A recorded scalar: its dual value and its id (its tape's base plus its index on the
+/// tape; `u64::MAX` for a constant). Only [`derivs`] creates variables. Neither `Send` nor
+/// `Sync`: it belongs to one evaluation on one thread.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rev<const M: usize> {
-    id: u32,
+    id: u64,
     /// Value and tangents with respect to the `M` variables.
     pub val: Dual1<M>,
-    tape: TapeRef<M>,
+    _not_send: PhantomData<*const ()>,
 }
 
 impl<const M: usize> Rev<M> {
     /// A constant.
     #[inline(always)]
     pub fn constant(re: f64) -> Self {
-        Self { id: NONE, val: Dual1::constant(re), tape: TapeRef(std::ptr::null()) }
+        Self::with_id(Dual1::constant(re), NO_ID)
+    }
+
+    #[inline(always)]
+    fn with_id(val: Dual1<M>, id: u64) -> Self {
+        Self { id, val, _not_send: PhantomData }
+    }
+
+    /// Variable `i` of the tape with base `base`, at value `re`.
+    #[inline(always)]
+    fn variable(re: f64, i: usize, base: u64) -> Self {
+        Self::with_id(Dual1::variable(re, i), base + i as u64)
     }
 
     #[inline(always)]
@@ -102,18 +278,29 @@ impl<const M: usize> Rev<M> {
         Self::record_with(val, x, da, y, db, false)
     }
 
-    /// As [`Rev::record`], stating whether both partials are constants.
+    /// As [`Rev::record`], stating whether both partials are constants. Panics
+    /// ([`FOREIGN_VALUE`]) if an operand is on a tape other than the one being recorded.
     #[inline(always)]
     fn record_with(val: Dual1<M>, x: &Self, da: Dual1<M>, y: &Self, db: Dual1<M>, constant_partials: bool) -> Self {
-        let tape = if x.tape.0.is_null() { y.tape } else { x.tape };
-        if x.id == NONE && y.id == NONE || tape.0.is_null() {
-            return Self { id: NONE, val, tape };
+        if x.id == NO_ID && y.id == NO_ID {
+            return Self::with_id(val, NO_ID);
         }
-        // SAFETY: a non-null tape pointer comes from `derivs`, whose tape outlives every
-        // `Rev` of the evaluation.
-        let id =
-            unsafe { &*tape.0 }.push(Record { a: x.id, b: y.id, constant_partials, da, db, adj: Dual1::constant(0.0) });
-        Self { id, val, tape }
+        let active = ACTIVE.get();
+        let (a, b) = (index_on::<M>(x.id, active.base), index_on::<M>(y.id, active.base));
+        // SAFETY: `a` or `b` is an index, so that operand's id lies in `active.base..
+        // active.base + M + CAPACITY`, within the span of the tape with base `active.base`.
+        // Ids are made only by `variable` and here, each within the span of the tape it
+        // records on; spans of a thread's tapes are disjoint (`NEXT_BASE` never wraps), and a
+        // `Rev` never changes threads (it is not `Send`). So the operand was recorded on that
+        // tape, which is a `Tape<M>` (a `Tape<M>` makes only `Rev<M>`s), and `ACTIVE` holds
+        // its base (not 0: no tape has base 0) only while its `Recording` lives, when
+        // `active.tape` is its address, the tape is alive and in place, and only shared
+        // references to it exist.
+        let tape = unsafe { &*active.tape.cast::<Tape<M>>() };
+        match tape.push(Record { a, b, constant_partials, da, db, adj: Dual1::constant(0.0) }) {
+            NONE => Self::with_id(val, NO_ID),
+            k => Self::with_id(val, active.base + k as u64),
+        }
     }
 
     #[inline(always)]
@@ -142,40 +329,34 @@ impl<const M: usize> Rev<M> {
     }
 }
 
-/// Reverse sweep from `out` over `tape`: `(value, gradient, Hessian)` with respect to the `M`
-/// variables, the Hessian symmetrized.
-fn sweep<const M: usize>(tape: &Tape<M>, out: &Rev<M>) -> (f64, [f64; M], [[f64; M]; M]) {
+/// Reverse sweep from `out` over `tape` (recording finished): `(value, gradient, Hessian)`
+/// with respect to the `M` variables, the Hessian symmetrized. Panics ([`FOREIGN_VALUE`]) if
+/// `out` was recorded on another tape.
+fn sweep<const M: usize>(tape: &mut Tape<M>, out: &Rev<M>) -> (f64, [f64; M], [[f64; M]; M]) {
     let mut g = [0.0; M];
     let mut h = [[0.0; M]; M];
-    if out.id == NONE {
+    let last = index_on::<M>(out.id, tape.base);
+    if last == NONE {
         return (out.val.re, g, h);
     }
-    let n_rec = tape.len.get();
-    // SAFETY: the first `n_rec` records were written by `push`; recording has finished and
-    // no other reference to the array exists.
-    let records = unsafe { &mut *tape.records.get() };
+    let records = tape.records_mut();
     let mut input = [Dual1::<M>::constant(0.0); M];
     let slot = |id: u32| id as usize;
-    if slot(out.id) < M {
-        input[slot(out.id)].re = 1.0;
+    if slot(last) < M {
+        input[slot(last)].re = 1.0;
     } else {
-        // SAFETY: node ids >= M name written records.
-        unsafe { records[slot(out.id) - M].assume_init_mut() }.adj.re = 1.0;
+        written(records, slot(last) - M).adj.re = 1.0;
     }
-    for k in (0..n_rec).rev() {
-        // SAFETY: k < n_rec, written by `push`.
-        let rec = unsafe { *records[k].assume_init_ref() };
+    for k in (0..records.len()).rev() {
+        // A copy: the loops below then know that `target` does not alias it.
+        let rec = *written(records, k);
         let w = rec.adj;
         for (a, d) in [(rec.a, &rec.da), (rec.b, &rec.db)] {
             if a == NONE {
                 continue;
             }
-            let target = if slot(a) < M {
-                &mut input[slot(a)]
-            } else {
-                // SAFETY: arguments are earlier records (ids below k + M), all written.
-                &mut unsafe { records[slot(a) - M].assume_init_mut() }.adj
-            };
+            // Arguments are variables or earlier records (indices below M + k).
+            let target = if slot(a) < M { &mut input[slot(a)] } else { &mut written(records, slot(a) - M).adj };
             target.re += w.re * d.re;
             if rec.constant_partials {
                 for j in 0..M {
@@ -207,7 +388,7 @@ impl<const M: usize> num_traits::Zero for Rev<M> {
         Self::constant(0.0)
     }
     fn is_zero(&self) -> bool {
-        self.id == NONE && self.val.re == 0.0 && self.val.g.iter().all(|v| *v == 0.0)
+        self.id == NO_ID && self.val.re == 0.0 && self.val.g.iter().all(|v| *v == 0.0)
     }
 }
 impl<const M: usize> num_traits::One for Rev<M> {
@@ -221,10 +402,10 @@ impl<const M: usize> Add for Rev<M> {
     #[inline(always)]
     fn add(self, o: Self) -> Self {
         // Adding a constant does not change any derivative: the result aliases the node.
-        if o.id == NONE {
+        if o.id == NO_ID {
             return Self { val: self.val + o.val, ..self };
         }
-        if self.id == NONE {
+        if self.id == NO_ID {
             return Self { val: self.val + o.val, ..o };
         }
         Self::record_with(self.val + o.val, &self, Dual1::constant(1.0), &o, Dual1::constant(1.0), true)
@@ -234,7 +415,7 @@ impl<const M: usize> Sub for Rev<M> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, o: Self) -> Self {
-        if o.id == NONE {
+        if o.id == NO_ID {
             return Self { val: self.val - o.val, ..self };
         }
         Self::record_with(self.val - o.val, &self, Dual1::constant(1.0), &o, Dual1::constant(-1.0), true)
@@ -386,6 +567,11 @@ impl<const M: usize> Real for Rev<M> {
 /// module docs); translation-invariant stencils use the `R = N - 3` relative coordinates.
 /// Falls back to [`super::forward::derivs`] when the energy records more than [`CAPACITY`]
 /// operations.
+///
+/// # Panics
+///
+/// With the message [`FOREIGN_VALUE`] if the energy combines or returns a tape value of
+/// another evaluation (see the module docs); never for any input `x` or `rest`.
 pub fn derivs<S: Stencil<N>, const N: usize>(stencil: &S, x: &nalgebra::SVector<f64, N>, rest: &S::Rest) -> Derivs<N>
 where
     Const<N>: StencilDim<N>,
@@ -418,28 +604,27 @@ where
 {
     const { assert!(R + 3 == N, "R must equal N - 3") };
     let result = if S::TRANSLATION_INVARIANT {
-        let tape = Tape::<R>::new();
-        let t = TapeRef(&tape as *const Tape<R>);
-        let xd: nalgebra::SVector<Rev<R>, N> = nalgebra::SVector::from_fn(|i, _| {
-            if i < 3 {
-                Rev::constant(0.0)
-            } else {
-                Rev { id: (i - 3) as u32, val: Dual1::variable(x[i] - x[i % 3], i - 3), tape: t }
-            }
-        });
-        let e = stencil.energy(&xd, rest);
+        let mut tape = Tape::<R>::new();
+        let e = {
+            let _recording = Recording::start(&tape);
+            let xd: nalgebra::SVector<Rev<R>, N> = nalgebra::SVector::from_fn(|i, _| {
+                if i < 3 { Rev::constant(0.0) } else { Rev::variable(x[i] - x[i % 3], i - 3, tape.base) }
+            });
+            stencil.energy(&xd, rest)
+        };
         (!tape.overflow.get()).then(|| {
-            let (v, g, h) = sweep(&tape, &e);
+            let (v, g, h) = sweep(&mut tape, &e);
             super::forward::expand_relative(v, &g, &nalgebra::SMatrix::<f64, R, R>::from_fn(|i, j| h[i][j]))
         })
     } else {
-        let tape = Tape::<N>::new();
-        let t = TapeRef(&tape as *const Tape<N>);
-        let xd: nalgebra::SVector<Rev<N>, N> =
-            nalgebra::SVector::from_fn(|i, _| Rev { id: i as u32, val: Dual1::variable(x[i], i), tape: t });
-        let e = stencil.energy(&xd, rest);
+        let mut tape = Tape::<N>::new();
+        let e = {
+            let _recording = Recording::start(&tape);
+            let xd: nalgebra::SVector<Rev<N>, N> = nalgebra::SVector::from_fn(|i, _| Rev::variable(x[i], i, tape.base));
+            stencil.energy(&xd, rest)
+        };
         (!tape.overflow.get()).then(|| {
-            let (v, g, h) = sweep(&tape, &e);
+            let (v, g, h) = sweep(&mut tape, &e);
             Derivs {
                 value: v,
                 grad: nalgebra::SVector::from(g),
