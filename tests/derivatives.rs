@@ -2,17 +2,21 @@
 //! (one macro instance per energy), the hinge's sign convention and extreme configurations,
 //! degenerate stencils, rest states, and the assembled gradient and Hessian.
 //!
+//! Every extreme configuration runs through every backend production uses ([`production`]:
+//! the tape, the `ad` dispatcher, forward duals, the analytic kernel), each compared with
+//! the same reference.
+//!
 //! Error measures are those of `lamina::testing` (max-norm relative errors); each test
 //! states its tolerance and why.
 
 use lamina::assembly::{Assembler, NonFiniteError};
-use lamina::diff::{self, Real, forward as ad, numdual, tape};
+use lamina::diff::{self, Real, StencilDim, forward as ad, numdual, tape};
 use lamina::energy::hinge::{self, Hinge, HingeRest, dihedral_angle};
 use lamina::energy::stretch::{self, Stretch, StretchRest};
 use lamina::energy::{Backend, Derivs, EdgeTerm, ElasticTerm, HingeTerm, Stencil};
 use lamina::mesh::{Topology, TriMesh, generate};
 use lamina::testing::{self, proptest::prelude::*, rel_err, rel_err_matrix, rel_err_scalar};
-use nalgebra::{SVector, Vector3};
+use nalgebra::{Const, SVector, Vector3};
 use std::any::Any;
 use std::cell::RefCell;
 use std::f64::consts::PI;
@@ -68,12 +72,30 @@ fn hinge_x(l: f64, h2: f64, h3: f64, phi: f64) -> SVector<f64, 12> {
     pts(&[[0.0; 3], [l, 0.0, 0.0], [0.5 * l, h2, 0.0], [0.5 * l, -h3 * c, h3 * s]])
 }
 
-fn ad_h(x: &SVector<f64, 12>, r: &HingeRest) -> Derivs<12> {
-    ad::derivs::<Hinge, 12>(&Hinge, x, r)
-}
-
 fn an_h(x: &SVector<f64, 12>, r: &HingeRest) -> Derivs<12> {
     Hinge.analytic(x, r).expect("hinge has a kernel")
+}
+
+/// Every backend production uses, by name: the tape (`lamina::diff::tape`), the `ad`
+/// dispatcher (`lamina::diff::ad`: the tape for hinges, forward duals for edges), forward
+/// second-order duals (`lamina::diff::forward`), and the analytic kernel as the assembly
+/// calls it (`lamina::diff::derivs` with `Backend::Analytic`).
+fn production<S: Stencil<N>, const N: usize>(s: &S, x: &SVector<f64, N>, r: &S::Rest) -> [(&'static str, Derivs<N>); 4]
+where
+    Const<N>: StencilDim<N>,
+{
+    assert!(s.has_analytic(), "{}: the analytic backend would fall back to AD", s.name());
+    [
+        ("tape", tape::derivs::<S, N>(s, x, r)),
+        ("ad", diff::ad::<S, N>(s, x, r)),
+        ("forward", ad::derivs::<S, N>(s, x, r)),
+        ("analytic", diff::derivs::<S, N>(s, x, r, Backend::Analytic)),
+    ]
+}
+
+/// [`production`] for a hinge.
+fn all_h(x: &SVector<f64, 12>, r: &HingeRest) -> [(&'static str, Derivs<12>); 4] {
+    production(&Hinge, x, r)
 }
 
 fn all_finite<const N: usize>(d: &Derivs<N>) -> bool {
@@ -84,13 +106,46 @@ fn all_nan<const N: usize>(d: &Derivs<N>) -> bool {
     d.value.is_nan() && d.grad.iter().all(|v| v.is_nan()) && d.hess.iter().all(|v| v.is_nan())
 }
 
-/// AD vs analytic vs num-dual for one hinge: all finite, AD within `tol` of both.
-fn agree_h(x: &SVector<f64, 12>, r: &HingeRest, tol: f64) -> Derivs<12> {
-    let (d, a, n) = (ad_h(x, r), an_h(x, r), numdual::derivs(&Hinge, x, r));
-    assert!(all_finite(&d) && all_finite(&a), "not finite: {d:?} {a:?}");
-    testing::compare_derivs("AD vs analytic", &d, &a, tol).unwrap();
-    testing::compare_derivs("AD vs num-dual", &d, &n, tol).unwrap();
-    d
+/// Every production backend vs num-dual and vs the analytic kernel for one stencil: all
+/// finite, each within `tol` of both; returns the backends' results.
+fn agree<S: Stencil<N>, const N: usize>(
+    s: &S,
+    x: &SVector<f64, N>,
+    r: &S::Rest,
+    tol: f64,
+) -> [(&'static str, Derivs<N>); 4]
+where
+    Const<N>: StencilDim<N>,
+{
+    let (a, n) = (s.analytic(x, r).expect("a kernel"), numdual::derivs(s, x, r));
+    let all = production(s, x, r);
+    for (name, d) in &all {
+        assert!(all_finite(d), "{name}: not finite: {d:?}");
+        testing::compare_derivs(&format!("{name} vs analytic"), d, &a, tol).unwrap();
+        testing::compare_derivs(&format!("{name} vs num-dual"), d, &n, tol).unwrap();
+    }
+    all
+}
+
+/// [`agree`] for a hinge.
+fn agree_h(x: &SVector<f64, 12>, r: &HingeRest, tol: f64) -> [(&'static str, Derivs<12>); 4] {
+    agree(&Hinge, x, r, tol)
+}
+
+/// Every production backend vs central finite differences, by the measure of
+/// `testing::check_ad_vs_fd` (gradient relative to the force scale, Hessian relative to
+/// `max|H|`, both within `tol`; step `fd_step` times the stencil size).
+fn agree_fd_h(x: &SVector<f64, 12>, r: &HingeRest, tol: f64, fd_step: f64) {
+    let size = testing::stencil_size(x);
+    let f = testing::fd_derivs::<Hinge, 12>(&Hinge, x, r, fd_step * size);
+    for (name, d) in all_h(x, r) {
+        let fs = testing::force_scale(&d, size);
+        assert!(fs > 0.0, "{name}: zero force scale");
+        let eg = testing::max_abs((d.grad - f.grad).as_slice()) / fs;
+        assert!(eg < tol, "{name} vs FD: gradient error {eg:e} of the force scale");
+        let eh = rel_err_matrix(&d.hess, &f.hess);
+        assert!(eh < tol, "{name} vs FD: Hessian error {eh:e}");
+    }
 }
 
 /// A deterministic pseudo-random number in [-1, 1) (xorshift64*).
@@ -118,10 +173,11 @@ fn sign_convention_of_the_course_example() {
     // dtheta/dz3 = -(1/0.01) / (1 + 0.1^2) = -99.00990 1/m (closed form, relative 1e-12).
     let r = HingeRest { angle: 0.0, stiffness: 1.0 };
     for (x, sign) in [(up, -1.0), (down, 1.0)] {
-        let d = agree_h(&x, &r, 1e-12);
-        let theta = sign * 0.1f64.atan();
-        assert!(rel_err_scalar(d.value, 0.5 * theta * theta) < 1e-14);
-        assert!(rel_err_scalar(d.grad[11], theta * -100.0 / 1.01) < 1e-12, "{}", d.grad[11]);
+        for (name, d) in agree_h(&x, &r, 1e-12) {
+            let theta = sign * 0.1f64.atan();
+            assert!(rel_err_scalar(d.value, 0.5 * theta * theta) < 1e-14, "{name}: {}", d.value);
+            assert!(rel_err_scalar(d.grad[11], theta * -100.0 / 1.01) < 1e-12, "{name}: {}", d.grad[11]);
+        }
     }
 }
 
@@ -133,13 +189,15 @@ fn ninety_degree_fold_on_grid_coordinates_has_finite_exact_derivatives() {
         let x = pts::<12>(&[[0.0; 3], [0.01, 0.0, 0.0], [0.005, 0.01, 0.0], [0.005, 0.0, z3]]);
         assert_eq!(dihedral_angle(&x), theta);
         let r = HingeRest { angle: 0.2, stiffness: 3.0 };
-        // Exact arithmetic on grid values: AD, analytic and num-dual to 1e-12.
-        let d = agree_h(&x, &r, 1e-12);
-        assert!(rel_err_scalar(d.value, 1.5 * (theta - 0.2) * (theta - 0.2)) < 1e-14);
-        // |dtheta/dx3| = 1 / h3 = 100 1/m along -+y... (the tip's normal direction).
-        let g3 = Vector3::new(d.grad[9], d.grad[10], d.grad[11]) / (3.0 * (theta - 0.2));
-        assert!((g3.norm() - 100.0).abs() < 1e-10, "{g3}");
+        // Exact arithmetic on grid values: every backend, analytic and num-dual to 1e-12.
+        for (name, d) in agree_h(&x, &r, 1e-12) {
+            assert!(rel_err_scalar(d.value, 1.5 * (theta - 0.2) * (theta - 0.2)) < 1e-14, "{name}");
+            // |dtheta/dx3| = 1 / h3 = 100 1/m along -+y... (the tip's normal direction).
+            let g3 = Vector3::new(d.grad[9], d.grad[10], d.grad[11]) / (3.0 * (theta - 0.2));
+            assert!((g3.norm() - 100.0).abs() < 1e-10, "{name}: {g3}");
+        }
         testing::check_ad_vs_fd::<Hinge, 12>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
+        agree_fd_h(&x, &r, 1e-6, 1e-5);
     }
 }
 
@@ -167,9 +225,11 @@ fn theta_within_1e8_of_zero_is_smooth_and_accurate() {
     // Smooth through 0: with theta_bar = 0.5 the gradient is k (theta - 0.5) grad theta and
     // changes only by O(1e-8) relative between theta = -1e-8 and +1e-8.
     let r = HingeRest { angle: 0.5, stiffness: 2.0 };
-    let gp = ad_h(&hinge_x(0.01, 0.01, 0.01, 1e-8), &r).grad;
-    let gm = ad_h(&hinge_x(0.01, 0.01, 0.01, -1e-8), &r).grad;
-    assert!(rel_err_matrix(&gp, &gm) < 1e-7);
+    let plus = all_h(&hinge_x(0.01, 0.01, 0.01, 1e-8), &r);
+    let minus = all_h(&hinge_x(0.01, 0.01, 0.01, -1e-8), &r);
+    for ((name, p), (_, m)) in plus.iter().zip(&minus) {
+        assert!(rel_err_matrix(&p.grad, &m.grad) < 1e-7, "{name}");
+    }
 }
 
 #[test]
@@ -184,6 +244,7 @@ fn theta_within_1e3_of_pi_agrees_across_backends() {
             let r = HingeRest { angle, stiffness: 1.5 };
             agree_h(&x, &r, 1e-10);
             testing::check_ad_vs_fd::<Hinge, 12>(&Hinge, &x, &r, 1e-6, 1e-5).unwrap();
+            agree_fd_h(&x, &r, 1e-6, 1e-5);
         }
     }
 }
@@ -199,16 +260,20 @@ fn folding_through_pi_keeps_the_energy_continuous() {
     assert!(dihedral_angle(&before) < -PI + 2e-6 && dihedral_angle(&after) > PI - 2e-6);
 
     let r0 = HingeRest { angle: 0.0, stiffness: 1.0 };
-    let (a, b) = (agree_h(&before, &r0, 1e-10), agree_h(&after, &r0, 1e-10));
-    // |E(after) - E(before)| <= k pi |dtheta| = pi * 2e-6: checked as relative 1e-5.
-    assert!(rel_err_scalar(a.value, b.value) < 1e-5, "{} {}", a.value, b.value);
-    assert!(rel_err_matrix(&a.grad, &(-b.grad)) < 1e-5);
+    let (all_a, all_b) = (agree_h(&before, &r0, 1e-10), agree_h(&after, &r0, 1e-10));
+    for ((name, a), (_, b)) in all_a.iter().zip(&all_b) {
+        // |E(after) - E(before)| <= k pi |dtheta| = pi * 2e-6: checked as relative 1e-5.
+        assert!(rel_err_scalar(a.value, b.value) < 1e-5, "{name}: {} {}", a.value, b.value);
+        assert!(rel_err_matrix(&a.grad, &(-b.grad)) < 1e-5, "{name}");
+    }
 
     let r1 = HingeRest { angle: 0.4, stiffness: 1.0 };
-    let (a, b) = (agree_h(&before, &r1, 1e-10), agree_h(&after, &r1, 1e-10));
-    assert!(rel_err_scalar(a.value, b.value) < 1e-5);
-    assert!(rel_err_matrix(&a.grad, &b.grad) < 1e-5);
-    assert!(rel_err_matrix(&a.hess, &b.hess) < 1e-5);
+    let (all_a, all_b) = (agree_h(&before, &r1, 1e-10), agree_h(&after, &r1, 1e-10));
+    for ((name, a), (_, b)) in all_a.iter().zip(&all_b) {
+        assert!(rel_err_scalar(a.value, b.value) < 1e-5, "{name}");
+        assert!(rel_err_matrix(&a.grad, &b.grad) < 1e-5, "{name}");
+        assert!(rel_err_matrix(&a.hess, &b.hess) < 1e-5, "{name}");
+    }
     // And along a sweep through pi the energy never jumps by more than k |delta| dtheta.
     let mut last: Option<f64> = None;
     for i in -50..=50 {
@@ -239,15 +304,16 @@ fn sliver_triangles_with_aspect_ratio_1e4() {
         hinge_x(1e-6, 0.01, 0.01, 0.3),
     ];
     for x in cases.iter().flat_map(|x| [*x, motion.apply(x)]) {
-        let d = agree_h(&x, &r, 1e-9);
-        // Stiffness scale: |H| ~ k / h_min^2 = 1e12 N/m here, and finite.
-        assert!(testing::max_abs(d.hess.as_slice()) > 1e9);
+        for (name, d) in agree_h(&x, &r, 1e-9) {
+            // Stiffness scale: |H| ~ k / h_min^2 = 1e12 N/m here, and finite.
+            assert!(testing::max_abs(d.hess.as_slice()) > 1e9, "{name}");
+        }
     }
-    // The same for an edge of length 1e-4 of its rest length (strain -0.9999).
+    // The same for an edge of length 1e-4 of its rest length (strain -0.9999): every
+    // backend vs the analytic kernel and num-dual to 1e-12.
     let rs = StretchRest { length: 0.01, stiffness: 1.0 };
     let xs = pts::<6>(&[[0.0; 3], [1e-6, 0.0, 0.0]]);
-    let d = ad::derivs::<Stretch, 6>(&Stretch, &xs, &rs);
-    testing::compare_derivs("stretch", &d, &Stretch.analytic(&xs, &rs).unwrap(), 1e-12).unwrap();
+    agree(&Stretch, &xs, &rs, 1e-12);
 }
 
 #[test]
@@ -264,20 +330,22 @@ fn coordinates_scaled_by_1e_minus6_and_1e3() {
     let r = HingeRest { angle: -0.2, stiffness: 1e-3 };
     let base = agree_h(&x, &r, 1e-10);
     for s in [1e-6, 1e3] {
-        let d = agree_h(&(x * s), &r, 1e-10);
-        assert!(rel_err_scalar(d.value, base.value) < 1e-12);
-        assert!(rel_err_matrix(&(d.grad * s), &base.grad) < 1e-12);
-        assert!(rel_err_matrix(&(d.hess * (s * s)), &base.hess) < 1e-12);
-        // Stretch, with the rest length scaled too.
+        for ((name, d), (_, base)) in agree_h(&(x * s), &r, 1e-10).iter().zip(&base) {
+            assert!(rel_err_scalar(d.value, base.value) < 1e-12, "{name}");
+            assert!(rel_err_matrix(&(d.grad * s), &base.grad) < 1e-12, "{name}");
+            assert!(rel_err_matrix(&(d.hess * (s * s)), &base.hess) < 1e-12, "{name}");
+        }
+        // Stretch, with the rest length scaled too: every backend vs the analytic kernel and
+        // num-dual to 1e-12, and scaled like the hinge.
         let e = pts::<6>(&[[0.1, 0.2, 0.3], [1.0, -0.4, 0.5]]);
         let rs = StretchRest { length: 0.9, stiffness: 1e-3 };
         let rss = StretchRest { length: 0.9 * s, ..rs };
-        let b = ad::derivs::<Stretch, 6>(&Stretch, &e, &rs);
-        let d = ad::derivs::<Stretch, 6>(&Stretch, &(e * s), &rss);
-        testing::compare_derivs("stretch", &d, &Stretch.analytic(&(e * s), &rss).unwrap(), 1e-12).unwrap();
-        assert!(rel_err_scalar(d.value, b.value) < 1e-12);
-        assert!(rel_err_matrix(&(d.grad * s), &b.grad) < 1e-12);
-        assert!(rel_err_matrix(&(d.hess * (s * s)), &b.hess) < 1e-12);
+        let all_b = production(&Stretch, &e, &rs);
+        for ((name, d), (_, b)) in agree(&Stretch, &(e * s), &rss, 1e-12).iter().zip(&all_b) {
+            assert!(rel_err_scalar(d.value, b.value) < 1e-12, "{name}");
+            assert!(rel_err_matrix(&(d.grad * s), &b.grad) < 1e-12, "{name}");
+            assert!(rel_err_matrix(&(d.hess * (s * s)), &b.hess) < 1e-12, "{name}");
+        }
     }
 }
 
@@ -292,13 +360,14 @@ fn youngs_modulus_1e3_to_1e12_and_thickness_1e6_to_1e1() {
     for y in [1e3, 1e6, 1e9, 1e12] {
         for h in [1e-6, 1e-4, 1e-2, 1e-1] {
             let r = HingeRest::course(0.1, y, h);
-            let d = agree_h(&x, &r, 1e-10);
-            assert!(rel_err_scalar(d.value / r.stiffness, unit_h) < 1e-14);
+            for (name, d) in agree_h(&x, &r, 1e-10) {
+                assert!(rel_err_scalar(d.value / r.stiffness, unit_h) < 1e-14, "{name}");
+            }
             let rs = StretchRest::course(0.01, y, h);
-            let ds = ad::derivs::<Stretch, 6>(&Stretch, &e, &rs);
-            assert!(ds.value.is_finite() && ds.hess.iter().all(|v| v.is_finite()));
-            testing::compare_derivs("stretch", &ds, &Stretch.analytic(&e, &rs).unwrap(), 1e-10).unwrap();
-            assert!(rel_err_scalar(ds.value / rs.stiffness, unit_s) < 1e-14);
+            // Every backend finite (checked by `agree`) and within 1e-10 of the kernel and num-dual.
+            for (name, ds) in agree(&Stretch, &e, &rs, 1e-10) {
+                assert!(rel_err_scalar(ds.value / rs.stiffness, unit_s) < 1e-14, "{name}");
+            }
         }
     }
 }
@@ -315,8 +384,9 @@ fn degenerate_stencils_give_nan_in_every_backend() {
     let rs = StretchRest { length: 0.01, stiffness: 1.0 };
     let xs = pts::<6>(&[[0.1, 0.2, 0.3], [0.1, 0.2, 0.3]]);
     assert_eq!(Stretch.energy(&xs, &rs), 0.5);
-    let d = ad::derivs::<Stretch, 6>(&Stretch, &xs, &rs);
-    assert!(d.grad.iter().all(|v| v.is_nan()) && d.hess.iter().any(|v| v.is_nan()));
+    for (name, d) in production(&Stretch, &xs, &rs) {
+        assert!(d.grad.iter().all(|v| v.is_nan()) && d.hess.iter().any(|v| v.is_nan()), "{name}: {d:?}");
+    }
     let a = Stretch.analytic(&xs, &rs).unwrap();
     assert!(a.grad.iter().all(|v| v.is_nan()));
     assert!(ad::gradient::<Stretch, 6>(&Stretch, &xs, &rs).1.iter().all(|v| v.is_nan()));
@@ -328,7 +398,9 @@ fn degenerate_stencils_give_nan_in_every_backend() {
     for x in [zero_edge, collinear, collinear2] {
         assert!(dihedral_angle(&x).is_nan());
         assert!(Hinge.energy(&x, &r).is_nan());
-        assert!(all_nan(&ad_h(&x, &r)));
+        for (name, d) in all_h(&x, &r) {
+            assert!(all_nan(&d), "{name}: {d:?}");
+        }
         assert!(all_nan(&an_h(&x, &r)));
         assert!(all_nan(&numdual::derivs(&Hinge, &x, &r)));
         let (e, g) = ad::gradient::<Hinge, 12>(&Hinge, &x, &r);
