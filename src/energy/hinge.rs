@@ -39,12 +39,6 @@ pub struct HingeRest {
 }
 
 impl HingeRest {
-    /// The course's stiffness `k_b = 2/sqrt(3) Y h^3 / 12` for Young's modulus `Y` (Pa) and
-    /// thickness `h` (m), with rest angle `angle` (rad).
-    pub fn course(angle: f64, youngs_modulus: f64, thickness: f64) -> Self {
-        Self::for_material(angle, &Material { youngs_modulus, thickness })
-    }
-
     /// Rest angle `angle` (rad) with the material's hinge stiffness
     /// ([`Material::hinge_stiffness`]).
     pub fn for_material(angle: f64, material: &Material) -> Self {
@@ -161,7 +155,7 @@ mod tests {
     #[test]
     fn course_bending_stiffness() {
         // Y = 1e7 Pa, h = 1e-3 m: k_b = 2/sqrt(3) * 1e7 * 1e-9 / 12 = 9.6225045e-4 J.
-        let r = HingeRest::course(0.0, 1e7, 1e-3);
+        let r = HingeRest::for_material(0.0, &Material { youngs_modulus: 1e7, thickness: 1e-3 });
         assert!((r.stiffness - 9.622_504_486_493_763e-4).abs() < 1e-16);
     }
 }

@@ -26,13 +26,8 @@ pub struct StretchRest {
 }
 
 impl StretchRest {
-    /// The seed's stiffness `k_s = sqrt(3)/2 Y h l^2` ([`Material::edge_stiffness`]) for rest
-    /// length `l` (m), Young's modulus `Y` (Pa) and thickness `h` (m).
-    pub fn course(length: f64, youngs_modulus: f64, thickness: f64) -> Self {
-        Self::for_material(length, &Material { youngs_modulus, thickness })
-    }
-
-    /// Rest length `length` (m) with the material's spring stiffness.
+    /// Rest length `length` (m) with the material's spring stiffness
+    /// `k_s = sqrt(3)/2 Y h l^2` ([`Material::edge_stiffness`]).
     pub fn for_material(length: f64, material: &Material) -> Self {
         Self { length, stiffness: material.edge_stiffness(length) }
     }
@@ -124,7 +119,7 @@ mod tests {
     #[test]
     fn course_stiffness_and_energy_of_a_stretched_edge() {
         // l = 0.01 m, Y = 1e7 Pa, h = 1e-3 m: k_s = sqrt(3)/2 * 1e7 * 1e-3 * 1e-4 = 0.8660254 J.
-        let rest = StretchRest::course(0.01, 1e7, 1e-3);
+        let rest = StretchRest::for_material(0.01, &Material { youngs_modulus: 1e7, thickness: 1e-3 });
         assert!((rest.stiffness - 0.866_025_403_784_438_6).abs() < 1e-12);
         // Stretched by 10 %: E = 1/2 * 0.8660254 * 0.01 = 4.330127e-3 J.
         let x = SVector::<f64, 6>::from([0.0, 0.0, 0.0, 0.011, 0.0, 0.0]);
