@@ -324,7 +324,10 @@ mod tests {
         let early = topo.edges[n_edges / 5][1];
         // A stretch term that avoids `last`, so that a NaN there fails only in the bending term.
         let edges: Vec<[usize; 2]> = topo.edges.iter().copied().filter(|e| !e.contains(&last)).collect();
-        let rest = vec![stretch::StretchRest::for_material(0.01, &Material { youngs_modulus: 1e6, thickness: 1e-3 }); edges.len()];
+        let rest = vec![
+            stretch::StretchRest::for_material(0.01, &Material { youngs_modulus: 1e6, thickness: 1e-3 });
+            edges.len()
+        ];
         let s = EdgeTerm::new(stretch::Stretch, &edges, rest, mesh.n_nodes()).unwrap();
         let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(s), Box::new(bend)];
         let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
