@@ -12,7 +12,6 @@
 //! triangle, x3 on the second).
 
 pub mod hinge;
-mod hinge_analytic;
 pub mod material;
 pub mod registry;
 pub mod stretch;

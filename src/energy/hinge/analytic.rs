@@ -1,6 +1,6 @@
 //! Hand-derived value, gradient and Hessian of the hinge bending energy
 //! `E = 1/2 k_b delta^2`, `delta = wrap(theta - theta_bar)` (the `analytic` backend of
-//! [`super::hinge::Hinge`]).
+//! [`super::Hinge`]).
 //!
 //! # Derivation
 //!
@@ -56,9 +56,8 @@
 //!
 //! Cost: a few hundred flops on static 3 x 3 blocks, no allocation.
 
-use super::Derivs;
-use super::hinge::{HingeRest, wrap_angle};
-use crate::diff::real::node;
+use super::geometry::{HingeFrame, HingeRest, wrap_angle};
+use crate::diff::Derivs;
 use nalgebra::{Matrix3, SVector, Vector3};
 
 /// The cross-product matrix `[a]x` with `[a]x b = a x b`.
@@ -77,12 +76,7 @@ fn sym(a: &Matrix3<f64>) -> Matrix3<f64> {
 /// x0, x1, x2, x3), by the formulas of the module docs.
 #[inline]
 pub fn derivs(x: &SVector<f64, 12>, rest: &HingeRest) -> Derivs<12> {
-    let x0 = node(x, 0);
-    let e0 = node(x, 1) - x0;
-    let e1 = node(x, 2) - x0;
-    let e2 = node(x, 3) - x0;
-    let n0 = e0.cross(&e1);
-    let n1 = e2.cross(&e0);
+    let HingeFrame { e0, e1, e2, n0, n1 } = HingeFrame::new(x);
     let nn0 = n0.norm_squared();
     let nn1 = n1.norm_squared();
     if !(nn0 > 0.0 && nn1 > 0.0) {

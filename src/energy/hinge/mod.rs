@@ -17,68 +17,21 @@
 //! [`crate::assembly::Assembler::assemble`] reports the stencil as a
 //! [`crate::assembly::NonFiniteError`] instead of using a made-up angle.
 
+mod analytic;
+pub mod geometry;
+
+pub use geometry::{HingeFrame, HingeRest, dihedral_angle, wrap_angle};
+
 use super::material::Material;
 use super::registry::{NoParams, TermContext, TermKind};
 use super::{Derivs, ElasticTerm, EnergyError, HingeTerm, Stencil};
-use crate::diff::real::{Real, node, norm, norm_squared_re};
+use crate::diff::real::Real;
 use crate::mesh::{Topology, TriMesh};
 use nalgebra::SVector;
-use std::f64::consts::PI;
 
 /// The bending energy of one hinge.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Hinge;
-
-/// Rest data of one hinge.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct HingeRest {
-    /// Rest dihedral angle `theta_bar` (rad), in (-pi, pi].
-    pub angle: f64,
-    /// Stiffness `k_b` (J = N m).
-    pub stiffness: f64,
-}
-
-impl HingeRest {
-    /// Rest angle `angle` (rad) with the material's hinge stiffness
-    /// ([`Material::hinge_stiffness`]).
-    pub fn for_material(angle: f64, material: &Material) -> Self {
-        Self { angle, stiffness: material.hinge_stiffness() }
-    }
-}
-
-/// The signed dihedral angle (rad) of a hinge stencil, generic over the scalar, in (-pi, pi].
-///
-/// NaN (value and derivatives) if either triangle has exactly zero area (`n0 = 0` or
-/// `n1 = 0`), where the angle is undefined.
-#[inline(always)]
-pub fn dihedral_angle<T: Real>(x: &SVector<T, 12>) -> T {
-    let x0 = node(x, 0);
-    let e0 = node(x, 1) - x0;
-    let e1 = node(x, 2) - x0;
-    let e2 = node(x, 3) - x0;
-    let n0 = e0.cross(&e1);
-    let n1 = e2.cross(&e0);
-    if norm_squared_re(&n0) == 0.0 || norm_squared_re(&n1) == 0.0 {
-        // Every coordinate times NaN: a NaN value with NaN derivatives.
-        return (0..12).fold(T::zero(), |s, i| s + x[i]) * f64::NAN;
-    }
-    let sin_part = n0.cross(&n1).dot(&e0);
-    let cos_part = n0.dot(&n1) * norm(&e0);
-    sin_part.atan2(cos_part)
-}
-
-/// `a` wrapped into (-pi, pi] by adding a multiple of 2 pi (derivatives unchanged).
-#[inline(always)]
-pub fn wrap_angle<T: Real>(a: T) -> T {
-    let v = a.re();
-    if v > PI {
-        a - 2.0 * PI
-    } else if v <= -PI {
-        a + 2.0 * PI
-    } else {
-        a
-    }
-}
 
 impl Stencil<12> for Hinge {
     type Rest = HingeRest;
@@ -100,7 +53,7 @@ impl Stencil<12> for Hinge {
     }
 
     fn analytic(&self, x: &SVector<f64, 12>, rest: &HingeRest) -> Option<Derivs<12>> {
-        Some(super::hinge_analytic::derivs(x, rest))
+        Some(analytic::derivs(x, rest))
     }
 
     fn has_analytic(&self) -> bool {
