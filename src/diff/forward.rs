@@ -15,6 +15,122 @@ use crate::diff::real::Real;
 use nalgebra::{Const, SMatrix, SVector};
 use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
 
+/// The operators and functions every forward dual type derives the same way from its own
+/// `constant`, `chain2(f0, f1, f2)` (the chain rule from `f(a)`, `f'(a)`, `f''(a)`), `+=`,
+/// `-=`, `*`, `/` and `* f64`: `Zero`, `One`, `+`, `-`, `*=`, `/=`, `+ f64`, `- f64`, `/ f64`,
+/// and [`Real`]'s elementary functions. `$extra` holds the type's own [`Real`] methods
+/// (`powi` and any specialized overrides).
+macro_rules! forward_dual_boilerplate {
+    ([$($g:tt)*] $t:ty, { $($extra:tt)* }) => {
+        impl<$($g)*> num_traits::Zero for $t {
+            fn zero() -> Self {
+                Self::constant(0.0)
+            }
+            fn is_zero(&self) -> bool {
+                *self == Self::zero()
+            }
+        }
+        impl<$($g)*> num_traits::One for $t {
+            fn one() -> Self {
+                Self::constant(1.0)
+            }
+        }
+        impl<$($g)*> Add for $t {
+            type Output = Self;
+            #[inline(always)]
+            fn add(mut self, o: Self) -> Self {
+                self += o;
+                self
+            }
+        }
+        impl<$($g)*> Sub for $t {
+            type Output = Self;
+            #[inline(always)]
+            fn sub(mut self, o: Self) -> Self {
+                self -= o;
+                self
+            }
+        }
+        impl<$($g)*> MulAssign for $t {
+            #[inline(always)]
+            fn mul_assign(&mut self, o: Self) {
+                *self = *self * o;
+            }
+        }
+        impl<$($g)*> DivAssign for $t {
+            #[inline(always)]
+            fn div_assign(&mut self, o: Self) {
+                *self = *self / o;
+            }
+        }
+        impl<$($g)*> Add<f64> for $t {
+            type Output = Self;
+            #[inline(always)]
+            fn add(mut self, o: f64) -> Self {
+                self.re += o;
+                self
+            }
+        }
+        impl<$($g)*> Sub<f64> for $t {
+            type Output = Self;
+            #[inline(always)]
+            fn sub(mut self, o: f64) -> Self {
+                self.re -= o;
+                self
+            }
+        }
+        impl<$($g)*> Div<f64> for $t {
+            type Output = Self;
+            #[inline(always)]
+            fn div(self, o: f64) -> Self {
+                self * (1.0 / o)
+            }
+        }
+        impl<$($g)*> Real for $t {
+            #[inline(always)]
+            fn from_f64(v: f64) -> Self {
+                Self::constant(v)
+            }
+            #[inline(always)]
+            fn re(self) -> f64 {
+                self.re
+            }
+            #[inline(always)]
+            fn sqrt(self) -> Self {
+                let s = self.re.sqrt();
+                let d1 = 0.5 / s;
+                self.chain2(s, d1, -0.5 * d1 / self.re)
+            }
+            #[inline(always)]
+            fn sin(self) -> Self {
+                let (s, c) = self.re.sin_cos();
+                self.chain2(s, c, -s)
+            }
+            #[inline(always)]
+            fn cos(self) -> Self {
+                let (s, c) = self.re.sin_cos();
+                self.chain2(c, -s, -c)
+            }
+            #[inline(always)]
+            fn exp(self) -> Self {
+                let e = self.re.exp();
+                self.chain2(e, e, e)
+            }
+            #[inline(always)]
+            fn ln(self) -> Self {
+                let inv = 1.0 / self.re;
+                self.chain2(self.re.ln(), inv, -inv * inv)
+            }
+            #[inline(always)]
+            fn atan(self) -> Self {
+                let d1 = 1.0 / (1.0 + self.re * self.re);
+                self.chain2(self.re.atan(), d1, -2.0 * self.re * d1 * d1)
+            }
+            $($extra)*
+        }
+    };
+}
+
 /// A second-order forward dual number over `M` variables: value, gradient, and the upper
 /// triangle of the (symmetric) Hessian packed row by row into `P = M (M + 1) / 2` entries
 /// (`(i, j)`, `j >= i`, at `i M - i (i - 1) / 2 + (j - i)`).
@@ -93,6 +209,10 @@ impl<const M: usize, const P: usize> Dual2<M, P> {
         }
         r
     }
+    #[inline(always)]
+    fn chain2(&self, f0: f64, f1: f64, f2: f64) -> Self {
+        self.chain(f0, f1, f2)
+    }
     /// `c * self` for a constant `c`.
     #[inline(always)]
     fn scale(mut self, c: f64) -> Self {
@@ -144,28 +264,6 @@ impl<const M: usize, const P: usize> Hess2<M> for Dual2<M, P> {
     }
 }
 
-impl<const M: usize, const P: usize> num_traits::Zero for Dual2<M, P> {
-    fn zero() -> Self {
-        Self::constant(0.0)
-    }
-    fn is_zero(&self) -> bool {
-        *self == Self::zero()
-    }
-}
-impl<const M: usize, const P: usize> num_traits::One for Dual2<M, P> {
-    fn one() -> Self {
-        Self::constant(1.0)
-    }
-}
-
-impl<const M: usize, const P: usize> Add for Dual2<M, P> {
-    type Output = Self;
-    #[inline(always)]
-    fn add(mut self, o: Self) -> Self {
-        self += o;
-        self
-    }
-}
 impl<const M: usize, const P: usize> AddAssign for Dual2<M, P> {
     #[inline(always)]
     fn add_assign(&mut self, o: Self) {
@@ -176,14 +274,6 @@ impl<const M: usize, const P: usize> AddAssign for Dual2<M, P> {
         for k in 0..P {
             self.h[k] += o.h[k];
         }
-    }
-}
-impl<const M: usize, const P: usize> Sub for Dual2<M, P> {
-    type Output = Self;
-    #[inline(always)]
-    fn sub(mut self, o: Self) -> Self {
-        self -= o;
-        self
     }
 }
 impl<const M: usize, const P: usize> SubAssign for Dual2<M, P> {
@@ -224,12 +314,6 @@ impl<const M: usize, const P: usize> Mul for Dual2<M, P> {
         r
     }
 }
-impl<const M: usize, const P: usize> MulAssign for Dual2<M, P> {
-    #[inline(always)]
-    fn mul_assign(&mut self, o: Self) {
-        *self = *self * o;
-    }
-}
 impl<const M: usize, const P: usize> Div for Dual2<M, P> {
     type Output = Self;
     /// `c = a / b` from `a = c b`: `c' = (a' - c b') / b`, `c'' = (a'' - c b'' - c' b'^T - b' c'^T) / b`.
@@ -251,28 +335,6 @@ impl<const M: usize, const P: usize> Div for Dual2<M, P> {
         r
     }
 }
-impl<const M: usize, const P: usize> DivAssign for Dual2<M, P> {
-    #[inline(always)]
-    fn div_assign(&mut self, o: Self) {
-        *self = *self / o;
-    }
-}
-impl<const M: usize, const P: usize> Add<f64> for Dual2<M, P> {
-    type Output = Self;
-    #[inline(always)]
-    fn add(mut self, o: f64) -> Self {
-        self.re += o;
-        self
-    }
-}
-impl<const M: usize, const P: usize> Sub<f64> for Dual2<M, P> {
-    type Output = Self;
-    #[inline(always)]
-    fn sub(mut self, o: f64) -> Self {
-        self.re -= o;
-        self
-    }
-}
 impl<const M: usize, const P: usize> Mul<f64> for Dual2<M, P> {
     type Output = Self;
     #[inline(always)]
@@ -280,54 +342,7 @@ impl<const M: usize, const P: usize> Mul<f64> for Dual2<M, P> {
         self.scale(o)
     }
 }
-impl<const M: usize, const P: usize> Div<f64> for Dual2<M, P> {
-    type Output = Self;
-    #[inline(always)]
-    fn div(self, o: f64) -> Self {
-        self.scale(1.0 / o)
-    }
-}
-
-impl<const M: usize, const P: usize> Real for Dual2<M, P> {
-    #[inline(always)]
-    fn from_f64(v: f64) -> Self {
-        Self::constant(v)
-    }
-    #[inline(always)]
-    fn re(self) -> f64 {
-        self.re
-    }
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        let s = self.re.sqrt();
-        let d1 = 0.5 / s;
-        self.chain(s, d1, -0.5 * d1 / self.re)
-    }
-    #[inline(always)]
-    fn sin(self) -> Self {
-        let (s, c) = self.re.sin_cos();
-        self.chain(s, c, -s)
-    }
-    #[inline(always)]
-    fn cos(self) -> Self {
-        let (s, c) = self.re.sin_cos();
-        self.chain(c, -s, -c)
-    }
-    #[inline(always)]
-    fn exp(self) -> Self {
-        let e = self.re.exp();
-        self.chain(e, e, e)
-    }
-    #[inline(always)]
-    fn ln(self) -> Self {
-        let inv = 1.0 / self.re;
-        self.chain(self.re.ln(), inv, -inv * inv)
-    }
-    #[inline(always)]
-    fn atan(self) -> Self {
-        let d1 = 1.0 / (1.0 + self.re * self.re);
-        self.chain(self.re.atan(), d1, -2.0 * self.re * d1 * d1)
-    }
+forward_dual_boilerplate!([const M: usize, const P: usize] Dual2<M, P>, {
     #[inline(always)]
     fn powi(self, n: i32) -> Self {
         match n {
@@ -350,7 +365,7 @@ impl<const M: usize, const P: usize> Real for Dual2<M, P> {
     fn squared(self) -> Self {
         self.chain(self.re * self.re, 2.0 * self.re, 2.0)
     }
-}
+});
 
 /// A first-order forward dual number over `M` variables: value and gradient.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -382,29 +397,13 @@ impl<const M: usize> Dual1<M> {
         }
         r
     }
+    /// `f(self)` from `f0 = f(a)`, `f1 = f'(a)`; `f2` is not needed at first order.
+    #[inline(always)]
+    fn chain2(&self, f0: f64, f1: f64, _f2: f64) -> Self {
+        self.chain(f0, f1)
+    }
 }
 
-impl<const M: usize> num_traits::Zero for Dual1<M> {
-    fn zero() -> Self {
-        Self::constant(0.0)
-    }
-    fn is_zero(&self) -> bool {
-        *self == Self::zero()
-    }
-}
-impl<const M: usize> num_traits::One for Dual1<M> {
-    fn one() -> Self {
-        Self::constant(1.0)
-    }
-}
-impl<const M: usize> Add for Dual1<M> {
-    type Output = Self;
-    #[inline(always)]
-    fn add(mut self, o: Self) -> Self {
-        self += o;
-        self
-    }
-}
 impl<const M: usize> AddAssign for Dual1<M> {
     #[inline(always)]
     fn add_assign(&mut self, o: Self) {
@@ -412,14 +411,6 @@ impl<const M: usize> AddAssign for Dual1<M> {
         for i in 0..M {
             self.g[i] += o.g[i];
         }
-    }
-}
-impl<const M: usize> Sub for Dual1<M> {
-    type Output = Self;
-    #[inline(always)]
-    fn sub(mut self, o: Self) -> Self {
-        self -= o;
-        self
     }
 }
 impl<const M: usize> SubAssign for Dual1<M> {
@@ -449,12 +440,6 @@ impl<const M: usize> Mul for Dual1<M> {
         r
     }
 }
-impl<const M: usize> MulAssign for Dual1<M> {
-    #[inline(always)]
-    fn mul_assign(&mut self, o: Self) {
-        *self = *self * o;
-    }
-}
 impl<const M: usize> Div for Dual1<M> {
     type Output = Self;
     #[inline(always)]
@@ -467,28 +452,6 @@ impl<const M: usize> Div for Dual1<M> {
         r
     }
 }
-impl<const M: usize> DivAssign for Dual1<M> {
-    #[inline(always)]
-    fn div_assign(&mut self, o: Self) {
-        *self = *self / o;
-    }
-}
-impl<const M: usize> Add<f64> for Dual1<M> {
-    type Output = Self;
-    #[inline(always)]
-    fn add(mut self, o: f64) -> Self {
-        self.re += o;
-        self
-    }
-}
-impl<const M: usize> Sub<f64> for Dual1<M> {
-    type Output = Self;
-    #[inline(always)]
-    fn sub(mut self, o: f64) -> Self {
-        self.re -= o;
-        self
-    }
-}
 impl<const M: usize> Mul<f64> for Dual1<M> {
     type Output = Self;
     #[inline(always)]
@@ -496,50 +459,7 @@ impl<const M: usize> Mul<f64> for Dual1<M> {
         self.chain(self.re * o, o)
     }
 }
-impl<const M: usize> Div<f64> for Dual1<M> {
-    type Output = Self;
-    #[inline(always)]
-    fn div(self, o: f64) -> Self {
-        self * (1.0 / o)
-    }
-}
-impl<const M: usize> Real for Dual1<M> {
-    #[inline(always)]
-    fn from_f64(v: f64) -> Self {
-        Self::constant(v)
-    }
-    #[inline(always)]
-    fn re(self) -> f64 {
-        self.re
-    }
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        let s = self.re.sqrt();
-        self.chain(s, 0.5 / s)
-    }
-    #[inline(always)]
-    fn sin(self) -> Self {
-        let (s, c) = self.re.sin_cos();
-        self.chain(s, c)
-    }
-    #[inline(always)]
-    fn cos(self) -> Self {
-        let (s, c) = self.re.sin_cos();
-        self.chain(c, -s)
-    }
-    #[inline(always)]
-    fn exp(self) -> Self {
-        let e = self.re.exp();
-        self.chain(e, e)
-    }
-    #[inline(always)]
-    fn ln(self) -> Self {
-        self.chain(self.re.ln(), 1.0 / self.re)
-    }
-    #[inline(always)]
-    fn atan(self) -> Self {
-        self.chain(self.re.atan(), 1.0 / (1.0 + self.re * self.re))
-    }
+forward_dual_boilerplate!([const M: usize] Dual1<M>, {
     #[inline(always)]
     fn powi(self, n: i32) -> Self {
         match n {
@@ -548,7 +468,7 @@ impl<const M: usize> Real for Dual1<M> {
             _ => self.chain(self.re.powi(n), n as f64 * self.re.powi(n - 1)),
         }
     }
-}
+});
 
 /// Value, gradient and Hessian of `stencil` at `x` by second-order dual numbers (relative
 /// coordinates for translation-invariant stencils).

@@ -99,10 +99,7 @@ impl ImplicitEuler {
     /// Set up the stepper for `model` (pattern and buffers); checks the settings.
     pub fn new(model: &Model, settings: StepSettings) -> Result<Self, SolveError> {
         settings.validate()?;
-        let mut asm = Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
-        asm.set_parallel(settings.parallel.assembly);
-        let mut newton = Newton::new(settings.newton);
-        newton.set_parallel_factorization(settings.parallel.factorization);
+        let (asm, newton) = super::solver_parts(model, settings.newton, settings.parallel);
         let n = model.n_dofs();
         Ok(Self {
             settings,

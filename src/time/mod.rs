@@ -44,6 +44,20 @@ use crate::parallel::Parallelism;
 use crate::solve::{NewtonError, NewtonSettings};
 use serde::{Deserialize, Serialize};
 
+/// The assembler (pattern computed once) and the Newton solver of `model`, with `parallel`
+/// applied: what every solver sets up first.
+fn solver_parts(
+    model: &crate::model::Model,
+    newton: NewtonSettings,
+    parallel: Parallelism,
+) -> (crate::assembly::Assembler, crate::solve::Newton) {
+    let mut asm = crate::assembly::Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+    asm.set_parallel(parallel.assembly);
+    let mut solver = crate::solve::Newton::new(newton);
+    solver.set_parallel_factorization(parallel.factorization);
+    (asm, solver)
+}
+
 /// Initial guess of each implicit step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
