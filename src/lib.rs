@@ -28,11 +28,11 @@
 //! use lamina::{Real, node};
 //! use nalgebra::{SVector, Vector3};
 //!
-//! /// A spring tying a node to an anchor point: E = 1/2 k |x - a|^2.
-//! struct Tether;
-//! impl Stencil<3> for Tether {
+//! /// A spring tying a node to a fixed point a: E = 1/2 k |x - a|^2.
+//! struct Anchor;
+//! impl Stencil<3> for Anchor {
 //!     type Rest = ([f64; 3], f64); // anchor point (m), stiffness k (N/m)
-//!     fn name(&self) -> &'static str { "tether" }
+//!     fn name(&self) -> &'static str { "anchor" }
 //!     fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
 //!         let a = Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
 //!         let d = node(x, 0) - a;
@@ -40,7 +40,7 @@
 //!     }
 //! }
 //! // Value, gradient and Hessian by AD (`lamina::diff` has every backend):
-//! let d = lamina::diff::ad(&Tether, &SVector::<f64, 3>::new(1.0, 2.0, 3.0), &([0.0; 3], 10.0));
+//! let d = lamina::diff::ad(&Anchor, &SVector::<f64, 3>::new(1.0, 2.0, 3.0), &([0.0; 3], 10.0));
 //! assert!((d.value - 70.0).abs() < 1e-12 && (d.grad[2] - 30.0).abs() < 1e-12);
 //! assert!((d.hess[(1, 1)] - 10.0).abs() < 1e-12);
 //! ```
@@ -52,10 +52,10 @@
 //!
 //! ```
 //! # use lamina::energy::Stencil; use lamina::{Real, node}; use nalgebra::{SVector, Vector3};
-//! # struct Tether;
-//! # impl Stencil<3> for Tether {
+//! # struct Anchor;
+//! # impl Stencil<3> for Anchor {
 //! #     type Rest = ([f64; 3], f64);
-//! #     fn name(&self) -> &'static str { "tether" }
+//! #     fn name(&self) -> &'static str { "anchor" }
 //! #     fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
 //! #         let d = node(x, 0) - Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
 //! #         d.dot(&d) * (0.5 * r.1)
@@ -63,35 +63,38 @@
 //! # }
 //! use lamina::energy::{ElasticTerm, EnergyError, NodeTerm, Registry, TermContext, TermKind};
 //!
-//! /// `{ kind = "tether", stiffness = 1.0 }`: every node tied to its rest position.
+//! /// `{ kind = "anchor", point = [0.0, 0.0, 0.1], stiffness = 1.0 }`: every node tied to
+//! /// one point.
 //! #[derive(serde::Serialize, serde::Deserialize)]
 //! #[serde(deny_unknown_fields)]
-//! struct TetherParams {
+//! struct AnchorParams {
+//!     /// The point a (m), required.
+//!     point: [f64; 3],
 //!     /// k (N/m), required.
 //!     stiffness: f64,
 //! }
-//! impl TermKind for Tether {
-//!     const KIND: &'static str = "tether";
-//!     const SUMMARY: &'static str = "node tethers E = 1/2 k |x - x_rest|^2; stiffness = k (N/m)";
-//!     type Params = TetherParams;
-//!     fn build(p: &TetherParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+//! impl TermKind for Anchor {
+//!     const KIND: &'static str = "anchor";
+//!     const SUMMARY: &'static str = "nodes tied to a point E = 1/2 k |x - a|^2; point = a (m), stiffness = k (N/m)";
+//!     type Params = AnchorParams;
+//!     fn build(p: &AnchorParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
 //!         let nodes: Vec<[usize; 1]> = (0..ctx.mesh.n_nodes()).map(|i| [i]).collect();
-//!         let rest = ctx.mesh.positions.iter().map(|x| ([x.x, x.y, x.z], p.stiffness)).collect();
-//!         Ok(Box::new(NodeTerm::new(Tether, &nodes, rest, ctx.mesh.n_nodes())?))
+//!         let rest = vec![(p.point, p.stiffness); nodes.len()];
+//!         Ok(Box::new(NodeTerm::new(Anchor, &nodes, rest, ctx.mesh.n_nodes())?))
 //!     }
 //! }
 //! // 3. Register it beside lamina's own kinds; `main_with` is the whole `lamina` command
 //! //    line (run, check, info, kinds) with the kind added.
 //! let mut registry = Registry::builtin();
-//! registry.add::<Tether>();
-//! assert_eq!(registry.kinds(), vec!["bend", "stretch", "tether"]);
+//! registry.add::<Anchor>();
+//! assert_eq!(registry.kinds(), vec!["anchor", "bend", "stretch", "tether"]);
 //! // fn main() -> std::process::ExitCode { lamina::app::main_with(registry) }
 //! ```
 //!
-//! **4. A scene names it** (`terms = [{ kind = "stretch" }, { kind = "bend" }, { kind = "tether",
-//! stiffness = 1.0 }]`, each term with optional `backend`, `hessian` and `name`), and the
+//! **4. A scene names it** (`terms = [{ kind = "stretch" }, { kind = "bend" }, { kind = "anchor",
+//! point = [0.0, 0.0, 0.1], stiffness = 1.0 }]`, each term with optional `backend`, `hessian` and `name`), and the
 //! program runs it: `my_program run my_scene.toml`. Its energy is a column of `energy.csv`, a
-//! cell field `tether_energy_density` of the VTU frames, and an entry of `summary.json` with
+//! cell field `anchor_energy_density` of the VTU frames, and an entry of `summary.json` with
 //! its kind, parameters and backend.
 //!
 //! **5. The property suite** checks it like every built-in energy (feature `testing`, on by
@@ -106,10 +109,10 @@
 //!
 //! ```
 //! # use lamina::energy::Stencil; use lamina::{Real, node}; use nalgebra::{SVector, Vector3};
-//! # struct Tether;
-//! # impl Stencil<3> for Tether {
+//! # struct Anchor;
+//! # impl Stencil<3> for Anchor {
 //! #     type Rest = ([f64; 3], f64);
-//! #     fn name(&self) -> &'static str { "tether" }
+//! #     fn name(&self) -> &'static str { "anchor" }
 //! #     fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &Self::Rest) -> T {
 //! #         let d = node(x, 0) - Vector3::new(T::from_f64(r.0[0]), T::from_f64(r.0[1]), T::from_f64(r.0[2]));
 //! #         d.dot(&d) * (0.5 * r.1)
@@ -122,13 +125,13 @@
 //!         .prop_map(|(x, a, k)| (SVector::from(x), (a, k)))
 //! }
 //! // In a test file (tests/my_energy.rs) or a #[cfg(test)] module:
-//! lamina::stencil_property_tests!(tether_props, Tether, 3, cases(),
+//! lamina::stencil_property_tests!(anchor_props, Anchor, 3, cases(),
 //!     rest_from = Some(|x, r| ([x[0], x[1], x[2]], r.1)));
 //! # fn main() {}
 //! ```
 //!
 //! A built-in term is the same: one file in `src/energy/` and one line in
-//! [`energy::Registry::builtin`].
+//! [`energy::Registry::builtin`] ([`energy::tether`] is such a term: node tethers).
 
 #![allow(clippy::needless_range_loop)] // index loops are the clearest form of stencil algebra
 

@@ -627,9 +627,12 @@ mod tests {
 
     #[test]
     fn term_errors_carry_the_index_and_the_scene_key() {
-        let e = Model::builder(mesh(), mat()).term(TermSpec::new("tether")).build().unwrap_err();
+        let e = Model::builder(mesh(), mat()).term(TermSpec::new("spring")).build().unwrap_err();
         assert_eq!(e.key(), "terms.0.kind");
-        assert_eq!(e.to_string(), "term 0 (tether): unknown term kind \"tether\"; registered kinds: bend, stretch");
+        assert_eq!(
+            e.to_string(),
+            "term 0 (spring): unknown term kind \"spring\"; registered kinds: bend, stretch, tether"
+        );
         let spec = TermSpec::new("bend").hessian(HessianMode::GaussNewton);
         let e = Model::builder(mesh(), mat()).term(TermSpec::new("stretch")).term(spec.clone()).build();
         assert!(e.is_ok(), "the hinge has a strain form");

@@ -539,7 +539,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, stdout, _) = custom_energy(&["kinds"]);
     assert_eq!(code, 0);
     let kinds: Vec<&str> = stdout.lines().map(|l| l.split_whitespace().next().unwrap()).collect();
-    assert_eq!(kinds, vec!["area", "bend", "stretch"]);
+    assert_eq!(kinds, vec!["area", "bend", "stretch", "tether"]);
     let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 0);
     assert!(stdout.contains("area") && stdout.contains("ok: the scene is valid"), "{stdout}");
@@ -547,7 +547,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.kind=areaa"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
-    assert!(stderr.contains("unknown term kind \"areaa\"; registered kinds: area, bend, stretch"), "{stderr}");
+    assert!(stderr.contains("unknown term kind \"areaa\"; registered kinds: area, bend, stretch, tether"), "{stderr}");
     let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.stiffnes=1"]);
     assert_eq!(code, 2);
     assert!(
@@ -557,5 +557,8 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     // The plain lamina binary does not know the kind, and says where it is named.
     let (code, _, stderr) = lamina(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 2);
-    assert!(stderr.contains("area_square.toml:8:") && stderr.contains("registered kinds: bend, stretch"), "{stderr}");
+    assert!(
+        stderr.contains("area_square.toml:8:") && stderr.contains("registered kinds: bend, stretch, tether"),
+        "{stderr}"
+    );
 }

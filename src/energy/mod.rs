@@ -16,6 +16,7 @@ pub mod material;
 pub mod registry;
 pub mod stretch;
 mod term;
+pub mod tether;
 
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
 pub use material::{Material, MaterialError, MaterialField};

@@ -153,6 +153,7 @@ impl Registry {
         let mut r = Self::empty();
         r.add::<super::stretch::Stretch>();
         r.add::<super::hinge::Hinge>();
+        r.add::<super::tether::Tether>();
         r
     }
 
@@ -223,7 +224,7 @@ mod tests {
         let (mesh, topology, m) = ctx_parts();
         let ctx = TermContext { mesh: &mesh, topology: &topology, material: Some(&m), kind: "" };
         let r = Registry::builtin();
-        assert_eq!(r.kinds(), vec!["bend", "stretch"]);
+        assert_eq!(r.kinds(), vec!["bend", "stretch", "tether"]);
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
         let b = r.build(&spec, &ctx).unwrap();
         assert_eq!(b.term.name(), "bend");
@@ -239,8 +240,8 @@ mod tests {
         let (mesh, topology, m) = ctx_parts();
         let ctx = TermContext { mesh: &mesh, topology: &topology, material: Some(&m), kind: "" };
         let r = Registry::builtin();
-        let e = r.build(&TermSpec::new("tether"), &ctx).err().unwrap();
-        assert_eq!(e.to_string(), "unknown term kind \"tether\"; registered kinds: bend, stretch");
+        let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
+        assert_eq!(e.to_string(), "unknown term kind \"spring\"; registered kinds: bend, stretch, tether");
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");
         assert!(e.to_string().contains("unknown field `stiffnes`"), "{e}");
