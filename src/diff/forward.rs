@@ -13,15 +13,13 @@
 use super::{Derivs, Stencil, StencilDim};
 use crate::diff::real::Real;
 use nalgebra::{Const, SMatrix, SVector};
-use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
-/// The operators and functions every forward dual type derives the same way from its own
-/// `constant`, `chain2(f0, f1, f2)` (the chain rule from `f(a)`, `f'(a)`, `f''(a)`), `+=`,
-/// `-=`, `*`, `/` and `* f64`: `Zero`, `One`, `+`, `-`, `*=`, `/=`, `+ f64`, `- f64`, `/ f64`,
-/// and [`Real`]'s elementary functions. `$extra` holds the type's own [`Real`] methods
-/// (`powi` and any specialized overrides).
-macro_rules! forward_dual_boilerplate {
-    ([$($g:tt)*] $t:ty, { $($extra:tt)* }) => {
+/// The operators every forward dual type derives the same way from its own `constant`,
+/// `+=`, `-=`, `*`, `/` and `* f64`: `Zero`, `One`, `+`, `-`, `*=`, `/=`, `+ f64`, `- f64`,
+/// `/ f64`; its [`Real`] impl comes from [`super::real_via_chain`].
+macro_rules! forward_dual_ops {
+    ([$($g:tt)*] $t:ty) => {
         impl<$($g)*> num_traits::Zero for $t {
             fn zero() -> Self {
                 Self::constant(0.0)
@@ -51,18 +49,7 @@ macro_rules! forward_dual_boilerplate {
                 self
             }
         }
-        impl<$($g)*> MulAssign for $t {
-            #[inline(always)]
-            fn mul_assign(&mut self, o: Self) {
-                *self = *self * o;
-            }
-        }
-        impl<$($g)*> DivAssign for $t {
-            #[inline(always)]
-            fn div_assign(&mut self, o: Self) {
-                *self = *self / o;
-            }
-        }
+        assign_via_binary!([$($g)*] $t: MulAssign mul_assign *, DivAssign div_assign /);
         impl<$($g)*> Add<f64> for $t {
             type Output = Self;
             #[inline(always)]
@@ -85,48 +72,6 @@ macro_rules! forward_dual_boilerplate {
             fn div(self, o: f64) -> Self {
                 self * (1.0 / o)
             }
-        }
-        impl<$($g)*> Real for $t {
-            #[inline(always)]
-            fn from_f64(v: f64) -> Self {
-                Self::constant(v)
-            }
-            #[inline(always)]
-            fn re(self) -> f64 {
-                self.re
-            }
-            #[inline(always)]
-            fn sqrt(self) -> Self {
-                let s = self.re.sqrt();
-                let d1 = 0.5 / s;
-                self.chain2(s, d1, -0.5 * d1 / self.re)
-            }
-            #[inline(always)]
-            fn sin(self) -> Self {
-                let (s, c) = self.re.sin_cos();
-                self.chain2(s, c, -s)
-            }
-            #[inline(always)]
-            fn cos(self) -> Self {
-                let (s, c) = self.re.sin_cos();
-                self.chain2(c, -s, -c)
-            }
-            #[inline(always)]
-            fn exp(self) -> Self {
-                let e = self.re.exp();
-                self.chain2(e, e, e)
-            }
-            #[inline(always)]
-            fn ln(self) -> Self {
-                let inv = 1.0 / self.re;
-                self.chain2(self.re.ln(), inv, -inv * inv)
-            }
-            #[inline(always)]
-            fn atan(self) -> Self {
-                let d1 = 1.0 / (1.0 + self.re * self.re);
-                self.chain2(self.re.atan(), d1, -2.0 * self.re * d1 * d1)
-            }
-            $($extra)*
         }
     };
 }
@@ -342,7 +287,8 @@ impl<const M: usize, const P: usize> Mul<f64> for Dual2<M, P> {
         self.scale(o)
     }
 }
-forward_dual_boilerplate!([const M: usize, const P: usize] Dual2<M, P>, {
+forward_dual_ops!([const M: usize, const P: usize] Dual2<M, P>);
+real_via_chain!([const M: usize, const P: usize] Dual2<M, P>, |d| d.re, chain2, {
     #[inline(always)]
     fn powi(self, n: i32) -> Self {
         match n {
@@ -459,7 +405,8 @@ impl<const M: usize> Mul<f64> for Dual1<M> {
         self.chain(self.re * o, o)
     }
 }
-forward_dual_boilerplate!([const M: usize] Dual1<M>, {
+forward_dual_ops!([const M: usize] Dual1<M>);
+real_via_chain!([const M: usize] Dual1<M>, |d| d.re, chain2, {
     #[inline(always)]
     fn powi(self, n: i32) -> Self {
         match n {

@@ -22,6 +22,8 @@
 //!
 //! Local index order: DOF `3a + c` of a stencil is coordinate `c` (x, y, z) of its node `a`.
 
+#[macro_use]
+mod ops;
 pub mod fd;
 pub mod forward;
 pub mod numdual;

@@ -94,12 +94,11 @@
 
 use super::forward::Dual1;
 use super::{Derivs, Stencil, StencilDim};
-use crate::diff::real::Real;
 use nalgebra::Const;
 use std::cell::Cell;
 use std::marker::PhantomData;
 use std::mem::MaybeUninit;
-use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssign};
+use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// Marks a constant operand of a record.
 const NONE: u32 = u32::MAX;
@@ -444,30 +443,7 @@ impl<const M: usize> Neg for Rev<M> {
         self.linear(-self.val, -1.0)
     }
 }
-impl<const M: usize> AddAssign for Rev<M> {
-    #[inline(always)]
-    fn add_assign(&mut self, o: Self) {
-        *self = *self + o;
-    }
-}
-impl<const M: usize> SubAssign for Rev<M> {
-    #[inline(always)]
-    fn sub_assign(&mut self, o: Self) {
-        *self = *self - o;
-    }
-}
-impl<const M: usize> MulAssign for Rev<M> {
-    #[inline(always)]
-    fn mul_assign(&mut self, o: Self) {
-        *self = *self * o;
-    }
-}
-impl<const M: usize> DivAssign for Rev<M> {
-    #[inline(always)]
-    fn div_assign(&mut self, o: Self) {
-        *self = *self / o;
-    }
-}
+assign_via_binary!([const M: usize] Rev<M>: AddAssign add_assign +, SubAssign sub_assign -, MulAssign mul_assign *, DivAssign div_assign /);
 impl<const M: usize> Add<f64> for Rev<M> {
     type Output = Self;
     #[inline(always)]
@@ -497,47 +473,7 @@ impl<const M: usize> Div<f64> for Rev<M> {
     }
 }
 
-impl<const M: usize> Real for Rev<M> {
-    #[inline(always)]
-    fn from_f64(v: f64) -> Self {
-        Self::constant(v)
-    }
-    #[inline(always)]
-    fn re(self) -> f64 {
-        self.val.re
-    }
-    #[inline(always)]
-    fn sqrt(self) -> Self {
-        let s = self.val.re.sqrt();
-        let d1 = 0.5 / s;
-        self.chain(s, d1, -0.5 * d1 / self.val.re)
-    }
-    #[inline(always)]
-    fn sin(self) -> Self {
-        let (s, c) = self.val.re.sin_cos();
-        self.chain(s, c, -s)
-    }
-    #[inline(always)]
-    fn cos(self) -> Self {
-        let (s, c) = self.val.re.sin_cos();
-        self.chain(c, -s, -c)
-    }
-    #[inline(always)]
-    fn exp(self) -> Self {
-        let e = self.val.re.exp();
-        self.chain(e, e, e)
-    }
-    #[inline(always)]
-    fn ln(self) -> Self {
-        let inv = 1.0 / self.val.re;
-        self.chain(self.val.re.ln(), inv, -inv * inv)
-    }
-    #[inline(always)]
-    fn atan(self) -> Self {
-        let x = self.val.re;
-        let d1 = 1.0 / (1.0 + x * x);
-        self.chain(x.atan(), d1, -2.0 * x * d1 * d1)
-    }
+real_via_chain!([const M: usize] Rev<M>, |r| r.val.re, chain, {
     #[inline(always)]
     fn powi(self, n: i32) -> Self {
         match n {
@@ -561,7 +497,7 @@ impl<const M: usize> Real for Rev<M> {
         let x = self.val.re;
         self.chain(x * x, 2.0 * x, 2.0)
     }
-}
+});
 
 /// Value, gradient and Hessian of `stencil` at `x` by forward-over-reverse AD (see the
 /// module docs); translation-invariant stencils use the `R = N - 3` relative coordinates.
