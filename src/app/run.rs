@@ -709,29 +709,13 @@ mod tests {
     use super::*;
     use crate::scene::load_scene;
 
-    const SCENE: &str = r#"
-[mesh.four_node]
-[material]
-youngs_modulus = 1e7
-thickness = 1e-3
-[mass]
-total = 0.01
-[boundary]
-fixed_nodes = [0, 1, 2]
-[loads]
-gravity = [0.0, 0.0, -9.81]
-[stepper]
-end_time = 0.05
-[output]
-every = 2
-frame_every = 3
-track = [3]
-"#;
+    /// The seed plate, shortened to 5 steps, rows every 2 steps, frames every 3.
+    const SHORTEN: [&str; 3] = ["stepper.end_time=0.05", "output.every=2", "output.frame_every=3"];
 
     fn loaded(dir: &Path, overrides: &[&str]) -> LoadedScene {
         let path = dir.join("s.toml");
-        std::fs::write(&path, SCENE).unwrap();
-        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        std::fs::write(&path, crate::scene::SEED_PLATE_SCENE).unwrap();
+        let o: Vec<String> = SHORTEN.iter().chain(overrides).map(|s| s.to_string()).collect();
         load_scene(&path, &o, Some(&dir.join("out")), &crate::energy::Registry::builtin()).unwrap()
     }
 

@@ -321,12 +321,10 @@ pub fn load_scene(
     })
 }
 
+/// The seed's 4-node plate as a scene (5 s of implicit Euler, node 3 tracked): the fixture
+/// of the scene and run tests.
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::model::default_terms;
-
-    const PLATE: &str = r#"
+pub(crate) const SEED_PLATE_SCENE: &str = r#"
 [mesh.four_node]
 
 [material]
@@ -349,6 +347,13 @@ end_time = 5.0
 [output]
 track = [3]
 "#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::default_terms;
+
+    const PLATE: &str = SEED_PLATE_SCENE;
 
     fn p() -> &'static Path {
         Path::new("s.toml")
