@@ -542,7 +542,8 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert_eq!(kinds, vec!["area", "bend", "stretch", "tether"]);
     let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 0);
-    assert!(stdout.contains("area") && stdout.contains("ok: the scene is valid"), "{stdout}");
+    assert!(stdout.contains("backend ad, hessian exact (kind area, {\"stiffness\":0.5})"), "{stdout}");
+    assert!(stdout.contains("ok: the scene is valid"), "{stdout}");
     // Bad kinds and parameters are located errors.
     let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.kind=areaa"]);
     assert_eq!(code, 2);

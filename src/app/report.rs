@@ -69,7 +69,16 @@ pub fn check_report(s: &LoadedScene) -> String {
     let _ = writeln!(r, "mass: {}, total {:.6e} kg", json(&s.scene.mass), c.total_mass);
     let _ = writeln!(r, "terms:");
     for t in term_infos(m) {
-        let _ = writeln!(r, "  {:<10} {:>8} stencils, backend {}", t.name, t.stencils, t.backend);
+        let kind = match (&t.kind, &t.params) {
+            (Some(k), serde_json::Value::Object(p)) if !p.is_empty() => format!("kind {k}, {}", t.params),
+            (Some(k), _) => format!("kind {k}"),
+            (None, _) => "built by the caller".to_string(),
+        };
+        let _ = writeln!(
+            r,
+            "  {:<10} {:>8} stencils, backend {}, hessian {} ({kind})",
+            t.name, t.stencils, t.backend, t.hessian
+        );
     }
     let b = m.boundary();
     let _ = writeln!(r, "boundary: {} fixed nodes, {} single fixed DOFs", b.fixed_nodes.len(), b.fixed_dofs.len());
