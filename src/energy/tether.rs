@@ -146,6 +146,14 @@ mod tests {
             "term 0 (tether): term 'tether': stencil 0 refers to node 7, but there are only 4 nodes"
         );
         assert_eq!(e.key(), "terms.0");
+        // The per-term keys are checked against what the kind has: no kernel, no strain form.
+        let spec = TermSpec::new("tether").param("stiffness", 1.0);
+        let e = build(spec.clone().backend(crate::energy::Backend::Analytic));
+        assert_eq!(e.key(), "terms.0.backend");
+        assert!(e.to_string().ends_with("term 'tether' has no analytic kernel; use backend = \"ad\""), "{e}");
+        let e = build(spec.hessian(crate::energy::HessianMode::GaussNewton));
+        assert_eq!(e.key(), "terms.0.hessian");
+        assert!(e.to_string().ends_with("does not define a strain (E = 1/2 k s^2); use hessian = \"exact\""), "{e}");
         // Only the listed nodes are tethered.
         let m = Model::builder_without_material(mesh.clone())
             .term(
