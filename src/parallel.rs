@@ -34,6 +34,80 @@ pub struct Parallelism {
     pub factorization: bool,
 }
 
+/// Chooses, call by call, between the parallel and the serial path of a repeated section (an
+/// assembly, a factorization) by their measured wall times, so that a machine whose cores
+/// are busy with other work runs the serial path, and an idle one the parallel path. Both
+/// paths give bit-identical results, so switching never changes a result.
+///
+/// Each path is timed twice before a choice (the first sample of each is replaced by the
+/// second: it includes one-time set-up and waking threads); then the path with the smaller
+/// moving average (weight [`Adaptive::WEIGHT`] on the newest sample) runs, and the other is
+/// re-timed once after `probe` calls (that sample replaces its stale average), `probe`
+/// doubling from [`Adaptive::FIRST_PROBE`] to [`Adaptive::LAST_PROBE`] while the choice
+/// stands and starting over when it flips.
+#[derive(Clone, Debug)]
+pub struct Adaptive {
+    /// Moving average (s) and samples of the serial path.
+    serial: (f64, u32),
+    /// Moving average (s) and samples of the parallel path.
+    parallel: (f64, u32),
+    /// Calls since the last probe of the path not chosen.
+    since_probe: u64,
+    /// Calls between probes.
+    probe: u64,
+}
+
+impl Default for Adaptive {
+    fn default() -> Self {
+        Self { serial: (0.0, 0), parallel: (0.0, 0), since_probe: 0, probe: Self::FIRST_PROBE }
+    }
+}
+
+impl Adaptive {
+    /// Weight of the newest sample in the moving averages.
+    pub const WEIGHT: f64 = 0.3;
+    /// Calls between the first probes of the path not chosen.
+    pub const FIRST_PROBE: u64 = 16;
+    /// The longest interval between probes.
+    pub const LAST_PROBE: u64 = 4096;
+
+    /// Whether the next call should take the parallel path.
+    pub fn parallel_next(&self) -> bool {
+        if self.parallel.1 < 2 {
+            return true;
+        }
+        if self.serial.1 < 2 {
+            return false;
+        }
+        let best = self.parallel.0 <= self.serial.0;
+        if self.since_probe >= self.probe { !best } else { best }
+    }
+
+    /// Record that a call took path `parallel` and `elapsed`.
+    pub fn record(&mut self, parallel: bool, elapsed: Duration) {
+        let before = self.parallel.1 >= 2 && self.serial.1 >= 2 && self.parallel.0 <= self.serial.0;
+        let probing = self.parallel.1 >= 2 && self.serial.1 >= 2 && self.since_probe >= self.probe;
+        let t = elapsed.as_secs_f64();
+        let slot = if parallel { &mut self.parallel } else { &mut self.serial };
+        // A probe's sample replaces the stale average of the path not chosen.
+        slot.0 = if slot.1 < 2 || probing { t } else { slot.0 + Self::WEIGHT * (t - slot.0) };
+        slot.1 = slot.1.saturating_add(1);
+        let timed = self.parallel.1 >= 3 || self.serial.1 >= 3;
+        if probing {
+            self.since_probe = 0;
+            let after = self.parallel.0 <= self.serial.0;
+            self.probe = if after == before { (self.probe * 2).min(Self::LAST_PROBE) } else { Self::FIRST_PROBE };
+        } else if timed {
+            self.since_probe += 1;
+        }
+    }
+
+    /// The path the measurements favour (`None` before both are timed).
+    pub fn prefers_parallel(&self) -> Option<bool> {
+        (self.parallel.1 >= 2 && self.serial.1 >= 2).then_some(self.parallel.0 <= self.serial.0)
+    }
+}
+
 /// How long the helpers stay awake (spinning) after a parallel assembly, waiting for the
 /// next: longer than a Newton iteration of a thousand-DOF sheet, so that they stay awake
 /// through a simulation and sleep soon after it.
@@ -115,29 +189,83 @@ where
         return (ra, b());
     };
     let done = AtomicBool::new(false);
-    let mut rb = None;
+    // `b` runs on whichever thread takes it first: a helper, or the caller once `a` is done
+    // (a helper that is not running, e.g. on a machine busy with other work, never holds
+    // the caller up).
+    let job = std::sync::Mutex::new(Some(b));
+    let rb = std::sync::Mutex::new(None);
+    let run_b = || {
+        let taken = job.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take();
+        if let Some(b) = taken {
+            let _set = SetOnDrop(&done);
+            let r = b();
+            *rb.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(r);
+        }
+    };
     let ra = pool.in_place_scope(|scope| {
-        let (done, slot) = (&done, &mut rb);
-        scope.spawn(move |_| {
-            let _set = SetOnDrop(done);
-            *slot = Some(b());
-        });
+        let run_b = &run_b;
+        scope.spawn(move |_| run_b());
         // End the keep-awake jobs now that ours is queued: a helper goes straight to it.
         wake();
         let ra = a();
+        run_b();
+        let mut spins = 0u32;
         while !done.load(Ordering::Acquire) {
-            std::hint::spin_loop();
+            spins = spins.wrapping_add(1);
+            if spins.is_multiple_of(64) {
+                std::thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
         }
         wake();
         ra
     });
     keep_awake(1);
+    let rb = rb.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner);
     (ra, rb.expect("the joined job ran"))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Drive `a` for `calls` calls with the given wall times of each path; return the paths
+    /// taken.
+    fn drive(a: &mut Adaptive, calls: usize, serial_ms: f64, parallel_ms: f64) -> Vec<bool> {
+        (0..calls)
+            .map(|_| {
+                let p = a.parallel_next();
+                a.record(p, Duration::from_secs_f64(1e-3 * if p { parallel_ms } else { serial_ms }));
+                p
+            })
+            .collect()
+    }
+
+    #[test]
+    fn adaptive_takes_the_faster_path_and_follows_a_change() {
+        let mut a = Adaptive::default();
+        // Two timings of each path first (parallel, parallel, serial, serial).
+        let first = drive(&mut a, 4, 1.0, 0.6);
+        assert_eq!(first, vec![true, true, false, false]);
+        assert_eq!(a.prefers_parallel(), Some(true));
+        // Idle machine: parallel (0.6 ms) beats serial (1 ms); serial is re-timed once after
+        // 16 calls, then after 32, 64, ... while the choice stands.
+        let idle = drive(&mut a, 16 + 1 + 32 + 1 + 64 + 1, 1.0, 0.6);
+        let serial_calls: Vec<usize> = idle.iter().enumerate().filter(|(_, p)| !**p).map(|(i, _)| i).collect();
+        assert_eq!(serial_calls, vec![16, 49, 114]);
+        // Busy machine: parallel now takes 10 ms. The next probe of serial is due after 128
+        // calls; parallel's average then rises past serial's within a few calls of its own,
+        // and from then on serial runs, with parallel probed rarely.
+        let busy = drive(&mut a, 1000, 1.0, 10.0);
+        let parallel_calls = busy.iter().filter(|p| **p).count();
+        assert!(parallel_calls <= 10, "{parallel_calls} parallel calls of 1000 on a busy machine");
+        assert_eq!(a.prefers_parallel(), Some(false));
+        // Idle again: the next probe of parallel finds it faster and switches back.
+        let again = drive(&mut a, 5000, 1.0, 0.6);
+        assert!(again.iter().rev().take(100).filter(|p| **p).count() >= 99);
+        assert_eq!(a.prefers_parallel(), Some(true));
+    }
 
     #[test]
     fn join_returns_both_results_and_reraises_panics() {

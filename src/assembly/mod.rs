@@ -54,6 +54,8 @@ pub struct Assembler {
     parallel: bool,
     threads: usize,
     plan: Option<ParallelPlan>,
+    /// Parallel or serial, by measured time ([`crate::parallel::Adaptive`]).
+    adaptive: crate::parallel::Adaptive,
 }
 
 impl Assembler {
@@ -85,12 +87,16 @@ impl Assembler {
             parallel: false,
             threads: 0,
             plan: None,
+            adaptive: crate::parallel::Adaptive::default(),
         }
     }
 
     /// Assemble on several threads (the calling thread and the helper threads), with results
     /// bit-identical to the serial assembly (see the module docs). Off by default. The split
-    /// is precomputed at the first parallel [`Assembler::assemble`].
+    /// is precomputed at the first parallel [`Assembler::assemble`]. Each assembly then takes
+    /// the parallel or the serial path, whichever is measured faster on the machine at the
+    /// time ([`crate::parallel::Adaptive`]; a machine busy with other work gets the serial
+    /// one).
     pub fn set_parallel(&mut self, parallel: bool) {
         self.parallel = parallel;
     }
@@ -178,7 +184,13 @@ impl Assembler {
         grad.fill(0.0);
         self.hessian.val_mut().fill(0.0);
         if self.parallel && self.threads() > 1 {
-            self.assemble_parallel(terms, q, grad)
+            // Both paths give the same bits; take the one that is faster on this machine now.
+            let parallel = self.adaptive.parallel_next();
+            let start = std::time::Instant::now();
+            let r =
+                if parallel { self.assemble_parallel(terms, q, grad) } else { self.assemble_serial(terms, q, grad) };
+            self.adaptive.record(parallel, start.elapsed());
+            r
         } else {
             self.assemble_serial(terms, q, grad)
         }

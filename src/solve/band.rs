@@ -56,8 +56,10 @@ pub struct BandCholesky {
     work_right: Vec<f64>,
     /// Whether the AVX2 + FMA kernels run.
     simd: bool,
-    /// Whether the two ends of a split band run on two threads ([`BandCholesky::set_parallel`]).
+    /// Whether the two ends of a split band may run on two threads ([`BandCholesky::set_parallel`]).
     parallel: bool,
+    /// Whether they do, by measured factorization time ([`crate::parallel::Adaptive`]).
+    adaptive: crate::parallel::Adaptive,
 }
 
 /// Bands at least this many half-bandwidths long are factorized from both ends at once.
@@ -218,6 +220,7 @@ impl BandCholesky {
             work_right: vec![0.0; if split { n2 } else { 0 }],
             simd,
             parallel: false,
+            adaptive: crate::parallel::Adaptive::default(),
         }
     }
 
@@ -270,8 +273,11 @@ impl BandCholesky {
         let n2 = n - s;
         let (left, right) = self.l.split_at_mut(n1 * ld);
         let (map_left, map_right) = (&self.map_left, &self.map_right);
+        // Two threads only while that is measured faster (same arithmetic either way).
+        let parallel = self.parallel && self.adaptive.parallel_next();
+        let start = std::time::Instant::now();
         let (a, b) = crate::parallel::join(
-            self.parallel,
+            parallel,
             || {
                 load(left, map_left);
                 factor(simd, left, n1, bw, 0, s)
@@ -281,6 +287,9 @@ impl BandCholesky {
                 factor(simd, right, n2, bw, 0, n2 - bw)
             },
         );
+        if self.parallel {
+            self.adaptive.record(parallel, start.elapsed());
+        }
         a?;
         b.map_err(|k| n - 1 - k)?;
         // Separator block: the left's Schur complement plus the right's (reversed order).
@@ -295,7 +304,8 @@ impl BandCholesky {
     /// Solve `A x = rhs` in place with the last successful factorization.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         assert_eq!(rhs.len(), self.n, "right-hand side size");
-        let (n, bw, s, n1, simd, parallel) = (self.n, self.bw, self.s, self.n1, self.simd, self.parallel);
+        let parallel = self.parallel && self.adaptive.prefers_parallel().unwrap_or(true);
+        let (n, bw, s, n1, simd) = (self.n, self.bw, self.s, self.n1, self.simd);
         let split = self.is_split();
         let ld = stride(bw);
         let (wl, wr) = (&mut self.work_left, &mut self.work_right);
