@@ -14,8 +14,10 @@
 //! `LAMINA_WATCHDOG=2` sets `newton.watchdog`, `LAMINA_LINE_SEARCH=0` turns the line search off,
 //! `LAMINA_LOOSE=sum` checks the loose tolerance at the returned state (criterion `sum`) instead of the seed's rule, `LAMINA_WARM_START=0`
 //! disables starting a step from the previous step's Hessian/factorization, `LAMINA_VERBOSE=1` prints each run's time split (and `=2` the
-//! residual histories of slow steps). Wall time and this thread's CPU time are both reported:
-//! on a shared machine the CPU time is the steadier of the two.
+//! residual histories of slow steps), `LAMINA_BUSY=1` runs a competing busy process (a child
+//! spinning on one core) for the whole benchmark, to measure the parallel mode beside other
+//! work. Wall time and this thread's CPU time are both reported: on a shared machine the CPU
+//! time is the steadier of the two.
 //!
 //! Run: `cargo run --release --example peer_benchmark`
 
@@ -39,7 +41,31 @@ fn env_list(name: &str) -> Option<Vec<String>> {
     std::env::var(name).ok().map(|s| s.split(',').map(|v| v.trim().to_string()).collect())
 }
 
+/// Kills the busy child process when dropped.
+struct Busy(std::process::Child);
+impl Drop for Busy {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    if std::env::var("LAMINA_BUSY_CHILD").is_ok() {
+        // The competing process: spin until killed.
+        let mut x = 0u64;
+        loop {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+    }
+    let _busy = match std::env::var("LAMINA_BUSY").as_deref() {
+        Ok("1") => {
+            let child = std::process::Command::new(std::env::current_exe()?).env("LAMINA_BUSY_CHILD", "1").spawn()?;
+            println!("a competing busy process (pid {}) spins on one core", child.id());
+            Some(Busy(child))
+        }
+        _ => None,
+    };
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes/equilateral_mesh_40.txt");
     if !path.exists() {
         println!("skipped: {} not found (the DisMech meshes live in ../shared/meshes)", path.display());
