@@ -735,3 +735,32 @@ fn watchdog_reaches_the_same_state_in_fewer_updates() {
     assert!(runs[0].2 > 0, "the monotone line search should cut here");
     assert!(runs[1].1 < runs[0].1, "watchdog {} vs monotone {} updates", runs[1].1, runs[0].1);
 }
+
+/// Regression (issue 10): a thin sheet that fails by default must say which setting helps,
+/// and that setting must help. 0.2 m x 0.1 m rectangle (21 x 11 nodes), h = 0.5 mm, Y = 5 MPa,
+/// rho = 1000 kg/m^3, clamped along x = 0, gravity, dt = 0.01 s: without dt halvings the step
+/// from t = 0.2 s fails with an indefinite system (measured); the message names
+/// `stepper.max_dt_halvings = 4`, and with it all 50 steps complete.
+#[test]
+fn a_failing_thin_sheet_step_names_the_setting_that_rescues_it() {
+    let mesh = generate::rectangle(21, 11, 0.2, 0.1, generate::Diagonal::Parallel).unwrap();
+    let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
+    let model = Model::builder(mesh, Material { youngs_modulus: 5e6, thickness: 5e-4 })
+        .terms(&lamina::model::default_terms())
+        .mass(MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_nodes(clamped)
+        .build()
+        .unwrap();
+    let run = |halvings: u32| {
+        let settings = StepSettings { dt: 0.01, max_dt_halvings: halvings, ..Default::default() };
+        let mut stepper = ImplicitEuler::new(&model, settings).unwrap();
+        let mut state = model.initial_state();
+        stepper.run(&model, &mut state, 50, |_, _| {}).map(|_| state)
+    };
+    let e = run(0).unwrap_err().to_string();
+    assert!(e.contains("to try: stepper.max_dt_halvings = 4 (retries a failed step as smaller steps)"), "{e}");
+    let state = run(4).unwrap();
+    assert_eq!(state.step, 50);
+    assert!((state.time - 0.5).abs() < 1e-12, "t = {} s", state.time);
+}

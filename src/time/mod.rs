@@ -170,7 +170,10 @@ impl StaticSettings {
 #[derive(Debug, thiserror::Error)]
 pub enum SolveError {
     /// A time step did not converge (after any dt halvings allowed).
-    #[error("time step {step} (t = {time} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}", time + dt)]
+    #[error(
+        "time step {step} (t = {time} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (retries a failed step as smaller steps) or a smaller stepper.dt",
+        time + dt, halvings + 4
+    )]
     Step {
         /// Index of the failed step (0-based: the step from `time` to `time + dt`).
         step: usize,
@@ -184,7 +187,10 @@ pub enum SolveError {
         source: Box<NewtonError>,
     },
     /// A static load step did not converge.
-    #[error("static solve, load step {load_step} of {load_steps}: {source}")]
+    #[error(
+        "static solve, load step {load_step} of {load_steps}: {source}; to try: more static.load_steps (e.g. {}) and a larger static.newton.max_shifts (diagonal-shift retries)",
+        4 * load_steps
+    )]
     Static {
         /// Load step (1-based).
         load_step: usize,
