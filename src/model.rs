@@ -30,6 +30,7 @@
 //! assert!((model.masses().iter().sum::<f64>() - 8e-4).abs() < 1e-15);
 //! ```
 
+use crate::assembly::{Assembler, NonFiniteError};
 use crate::bc::{Boundary, BoundaryError};
 use crate::energy::{Backend, ElasticTerm, EnergyError, HessianMode, MaterialError, Registry, TermContext, TermSpec};
 use crate::loads::{LoadError, Loads, PointForce};
@@ -155,6 +156,25 @@ impl ModelError {
 
 fn non_negative(key: &'static str, what: &str, v: f64) -> Result<(), ModelError> {
     if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(ModelError::invalid(key, what, v, "a finite value >= 0")) }
+}
+
+/// Reaction forces that cannot be computed ([`Model::reactions`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReactionError {
+    /// The positions do not have one entry per DOF.
+    #[error("positions: {got} entries given, the model has {expected} DOFs")]
+    WrongLength {
+        /// Entries given.
+        got: usize,
+        /// DOFs of the model (3 per node).
+        expected: usize,
+    },
+    /// A load factor that is not finite.
+    #[error("load factor {0} is invalid: expected a finite number")]
+    LoadFactor(f64),
+    /// The elastic gradient is not finite at these positions.
+    #[error(transparent)]
+    NonFinite(#[from] NonFiniteError),
 }
 
 /// The evolving state: positions and velocities of all DOFs.
@@ -529,6 +549,42 @@ impl Model {
     pub fn potential_energy(&self, q: &[f64]) -> f64 {
         self.elastic_energy(q) - self.external_work(q)
     }
+    /// Reaction forces (N) at positions `q` (m, 3N entries) under the full loads:
+    /// [`Model::reactions_at_load`] with load factor 1.
+    pub fn reactions(&self, q: &[f64]) -> Result<Vec<f64>, ReactionError> {
+        self.reactions_at_load(q, 1.0)
+    }
+
+    /// Reaction forces (N), 3N entries, at positions `q` (m, 3N entries) with the external
+    /// loads scaled by `load_factor` (1 for dynamics; the static solver's load factor).
+    ///
+    /// Entry `3 i + c` is, at a fixed DOF, the force component `c` that the support exerts
+    /// **on the sheet** (sign convention: positive along +x, +y, +z; it is equal and opposite to
+    /// the force the sheet puts on the support), and 0 at a free DOF. From the equation of
+    /// motion of a fixed DOF, `M a = f_ext - grad E + R`, with `a = 0` (fixed DOFs do not
+    /// move): `R = grad E(q) - load_factor f_ext`. Under gravity on a clamped sheet at rest the
+    /// vertical reactions sum to `+m g` (upward), the weight of the whole sheet, including the
+    /// fixed nodes' own weight, which goes straight into their supports.
+    ///
+    /// In equilibrium the sum of all reactions balances the total external load, up to the
+    /// residual of the free DOFs: `sum_fixed R = -sum_all f_ext - sum_free (grad E - f_ext)`
+    /// for translation-invariant terms (a `tether` is a support of its own and is not counted).
+    pub fn reactions_at_load(&self, q: &[f64], load_factor: f64) -> Result<Vec<f64>, ReactionError> {
+        let n = self.n_dofs();
+        if q.len() != n {
+            return Err(ReactionError::WrongLength { got: q.len(), expected: n });
+        }
+        if !load_factor.is_finite() {
+            return Err(ReactionError::LoadFactor(load_factor));
+        }
+        let mut r = vec![0.0; n];
+        Assembler::gradient(&self.terms, q, &mut r)?;
+        for ((r, &free), f) in r.iter_mut().zip(&self.free).zip(&self.f_ext) {
+            *r = if free { 0.0 } else { *r - load_factor * f };
+        }
+        Ok(r)
+    }
+
     /// Kinetic energy (J) `1/2 sum m_i |v_i|^2` at velocities `v` (m/s).
     pub fn kinetic_energy(&self, v: &[f64]) -> f64 {
         v.iter().enumerate().map(|(d, v)| 0.5 * self.masses[d / 3] * v * v).sum()
@@ -599,6 +655,29 @@ mod tests {
         assert!((m.masses().iter().sum::<f64>() - 1000.0 * 1e-3 * 4e-4).abs() < 1e-16);
         let fz: f64 = m.external_force().iter().skip(2).step_by(3).sum();
         assert!((fz + 2.0 * 4e-4).abs() < 1e-16);
+    }
+
+    #[test]
+    fn reactions_reject_bad_input_and_are_minus_the_load_at_rest() {
+        let m = Model::builder(mesh(), mat())
+            .term(TermSpec::new("stretch"))
+            .mass(MassSpec::Total(0.009))
+            .gravity([0.0, 0.0, -10.0])
+            .fix_nodes([0])
+            .build()
+            .unwrap();
+        assert_eq!(m.reactions(&[0.0; 5]), Err(ReactionError::WrongLength { got: 5, expected: 27 }));
+        let q0 = m.initial_positions().to_vec();
+        let e = m.reactions_at_load(&q0, f64::NAN).unwrap_err();
+        assert!(matches!(e, ReactionError::LoadFactor(x) if x.is_nan()), "{e}");
+        assert_eq!(e.to_string(), "load factor NaN is invalid: expected a finite number");
+        // At rest the springs are unstretched: R = -f_ext at node 0 (its weight 1 g x 10
+        // m/s^2 = 0.01 N, upward), 0 elsewhere.
+        let r = m.reactions(&q0).unwrap();
+        assert_eq!(&r[..3], &[0.0, 0.0, 0.01]);
+        assert!(r[3..].iter().all(|&x| x == 0.0));
+        let r = m.reactions_at_load(&q0, 0.5).unwrap();
+        assert_eq!(r[2], 0.005);
     }
 
     #[test]

@@ -563,3 +563,105 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
         "{stderr}"
     );
 }
+
+/// `reactions.csv` rows `(step, t, group, [fx, fy, fz])`, after checking the header.
+fn reactions(dir: &Path) -> Vec<(u64, f64, String, [f64; 3])> {
+    let text = std::fs::read_to_string(dir.join("reactions.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("step,t,group,fx,fy,fz"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 6, "{l}");
+            let v = |k: usize| f[k].parse::<f64>().unwrap();
+            (f[0].parse().unwrap(), v(1), f[2].to_string(), [v(3), v(4), v(5)])
+        })
+        .collect()
+}
+
+/// The static cantilever: the clamp (selector 0, x <= 0: two node layers of 17 nodes, 102
+/// DOFs) carries the strip's whole weight, total mass x 9.81 m/s^2, upward, to 1e-9 relative,
+/// in summary.json and in the last rows of reactions.csv (step 0, the unloaded initial
+/// state: zero); horizontal totals below 1e-9 of the weight.
+#[test]
+fn cantilever_reactions_balance_its_weight() {
+    let (dir, s, _) = run_scene("scenes/cantilever.toml", &[]);
+    let weight = s["counts"]["total_mass"].as_f64().unwrap() * 9.81;
+    let r = &s["final"]["reactions"];
+    let total = ["fx", "fy", "fz"].map(|k| r["total"][k].as_f64().unwrap());
+    assert!((total[2] - weight).abs() < 1e-9 * weight, "Rz = {} N vs m g = {weight} N", total[2]);
+    assert!(total[0].abs() < 1e-9 * weight && total[1].abs() < 1e-9 * weight, "{total:?}");
+    assert_eq!(r["total"]["dofs"], 102);
+    assert_eq!(r["groups"][0]["group"], "boundary.fix.0");
+    assert_eq!(r["groups"][0]["dofs"], 102);
+    assert_eq!(r["groups"].as_array().unwrap().len(), 1);
+    let rows = reactions(dir.path());
+    let keys: Vec<(u64, f64, &str)> = rows.iter().map(|r| (r.0, r.1, r.2.as_str())).collect();
+    assert_eq!(
+        keys,
+        vec![(0, 0.0, "boundary.fix.0"), (0, 0.0, "total"), (1, 1.0, "boundary.fix.0"), (1, 1.0, "total")]
+    );
+    assert_eq!(rows[0].3, [0.0; 3]);
+    // The csv's last total is the summary's (1e-15: serde_json's float parsing is not
+    // always correctly rounded).
+    for c in 0..3 {
+        assert!((rows[3].3[c] - total[c]).abs() <= 1e-15 * weight, "{:?} vs {total:?}", rows[3].3);
+    }
+    assert!(s["outputs"].as_array().unwrap().iter().any(|f| f == "reactions.csv"));
+}
+
+/// A dynamic run records the reactions at every output step (every 2 steps, and the last):
+/// steps 0, 2, 4, 6, 7 for the seed plate cut to 7 steps, two rows each (its
+/// `boundary.fixed_nodes` and the total, equal). At step 0 the sheet is unstressed and each
+/// support carries its own node's weight: 3 x 2.5 g x 9.81 m/s^2 = 0.073575 N (1e-15).
+#[test]
+fn dynamic_runs_record_reactions_at_every_output_step() {
+    let (dir, s, _) = run_scene("scenes/plate_4node.toml", &["integrator.steps=7", "output.every=2"]);
+    let rows = reactions(dir.path());
+    let keys: Vec<(u64, &str)> = rows.iter().map(|r| (r.0, r.2.as_str())).collect();
+    let mut want = Vec::new();
+    for step in [0, 2, 4, 6, 7] {
+        want.push((step, "boundary.fixed_nodes"));
+        want.push((step, "total"));
+    }
+    assert_eq!(keys, want);
+    for pair in rows.chunks(2) {
+        assert_eq!(pair[0].3, pair[1].3, "step {}", pair[0].0);
+        assert!((pair[0].1 - 0.01 * pair[0].0 as f64).abs() < 1e-15, "t = {}", pair[0].1);
+    }
+    assert!((rows[0].3[2] - 0.073575).abs() < 1e-15, "{:?}", rows[0].3);
+    // The node swings: the reaction at step 7 differs from the static 0.0981 N.
+    let last = rows.last().unwrap().3;
+    assert!((last[2] - 0.0981).abs() > 1e-3, "{last:?}");
+    let fz = s["final"]["reactions"]["total"]["fz"].as_f64().unwrap();
+    assert!((fz - last[2]).abs() < 1e-15 * last[2], "summary {fz} vs csv {}", last[2]);
+}
+
+/// Groups: a selector fixing only z of node 2, `fixed_nodes` [0, 1] and `fixed_dofs` x, y of
+/// node 2 (DOFs 6, 7), static, tightly solved. The selector's group has no x, y component,
+/// the `fixed_dofs` group no z (exactly 0); the groups do not overlap, so they sum to the
+/// total, which carries the 4 nodes' weight 0.0981 N (1e-9 relative).
+#[test]
+fn reactions_are_grouped_by_selector_fixed_nodes_and_fixed_dofs() {
+    let set = [
+        "integrator.kind=static",
+        "static.newton.rtol=1e-13",
+        "boundary.fixed_nodes=[0, 1]",
+        "boundary.fix=[{ nodes = [2], axes = [\"z\"] }]",
+        "boundary.fixed_dofs=[6, 7]",
+    ];
+    let (dir, s, _) = run_scene("scenes/plate_4node.toml", &set);
+    let rows: Vec<_> = reactions(dir.path()).into_iter().filter(|r| r.0 == 1).collect();
+    let names: Vec<&str> = rows.iter().map(|r| r.2.as_str()).collect();
+    assert_eq!(names, vec!["boundary.fix.0", "boundary.fixed_nodes", "boundary.fixed_dofs", "total"]);
+    let dofs: Vec<u64> = (0..3).map(|k| s["final"]["reactions"]["groups"][k]["dofs"].as_u64().unwrap()).collect();
+    assert_eq!(dofs, vec![1, 6, 2]);
+    assert_eq!(s["final"]["reactions"]["total"]["dofs"], 9);
+    assert_eq!((rows[0].3[0], rows[0].3[1], rows[2].3[2]), (0.0, 0.0, 0.0));
+    for c in 0..3 {
+        let sum = rows[0].3[c] + rows[1].3[c] + rows[2].3[c];
+        assert!((sum - rows[3].3[c]).abs() < 1e-15, "component {c}: {sum} vs {}", rows[3].3[c]);
+    }
+    assert!((rows[3].3[2] - 0.0981).abs() < 1e-9 * 0.0981, "{:?}", rows[3].3);
+    assert!(rows[0].3[2] > 0.0 && rows[1].3[2] > 0.0);
+}

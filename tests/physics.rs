@@ -735,3 +735,145 @@ fn watchdog_reaches_the_same_state_in_fewer_updates() {
     assert!(runs[0].2 > 0, "the monotone line search should cut here");
     assert!(runs[1].1 < runs[0].1, "watchdog {} vs monotone {} updates", runs[1].1, runs[0].1);
 }
+
+// ---------------------------------------------------------------------------------------
+// Reaction forces
+// ---------------------------------------------------------------------------------------
+
+/// Sums (N) over the fixed DOFs of `r` per component.
+fn fixed_sum(model: &Model, r: &[f64]) -> [f64; 3] {
+    let mut s = [0.0; 3];
+    for (d, (&ri, &free)) in r.iter().zip(model.free_mask()).enumerate() {
+        if !free {
+            s[d % 3] += ri;
+        }
+    }
+    s
+}
+
+/// Elastic gradient (N) of the model at `q`.
+fn elastic_gradient(model: &Model, q: &[f64]) -> Vec<f64> {
+    let mut g = vec![0.0; model.n_dofs()];
+    lamina::assembly::Assembler::gradient(model.terms(), q, &mut g).unwrap();
+    g
+}
+
+/// A clamped strip (8 rows, x <= 0 fixed) in static equilibrium under its own weight: the
+/// supports carry the whole weight m g = sum m_i x 9.81 N (their own nodes' weight included),
+/// upward (+z: the force on the sheet), to 1e-9 relative, and no horizontal force (1e-9 of
+/// the weight). Independently of the Newton tolerance, the identity `sum_fixed R = -sum_all
+/// f_ext - sum_free (grad E - f_ext)` (translation invariance of the terms) holds to
+/// round-off (1e-12 of the weight).
+#[test]
+fn reactions_of_a_clamped_strip_carry_its_weight() {
+    let s = strip(0.1, 0.01, 8);
+    let model = strip_model(&s, Material { youngs_modulus: 1.5e9, thickness: 1e-3 }, 1000.0, 9.81, Backend::Analytic);
+    let (q, _) = static_solve(&model, StaticSettings::default());
+    let r = model.reactions(&q).unwrap();
+    let free = model.free_mask();
+    assert!(r.iter().zip(free).all(|(&ri, &f)| !f || ri == 0.0), "reactions on free DOFs");
+    let weight = model.masses().iter().sum::<f64>() * 9.81;
+    let total = fixed_sum(&model, &r);
+    println!("[reactions] strip: total reaction {} N, weight {weight:.15e} N", sci(&total));
+    assert!((total[2] - weight).abs() < 1e-9 * weight, "Rz = {} vs m g = {weight}", total[2]);
+    assert!(total[0].abs() < 1e-9 * weight && total[1].abs() < 1e-9 * weight, "{total:?}");
+    // The identity, with the free residual.
+    let g = elastic_gradient(&model, &q);
+    let f = model.external_force();
+    for (c, t) in total.iter().enumerate() {
+        let all_f: f64 = f.iter().skip(c).step_by(3).sum();
+        let res: f64 = (c..model.n_dofs()).step_by(3).filter(|&d| free[d]).map(|d| g[d] - f[d]).sum();
+        let gap = t + all_f + res;
+        assert!(gap.abs() < 1e-12 * weight, "component {c}: identity off by {gap:e} N");
+    }
+    // Moment balance about the y axis on the deformed sheet (the terms are rotation
+    // invariant): sum over the fixed nodes of (z R_x - x R_z) equals minus that of the loads
+    // over all nodes, -sum (z f_x - x f_z) (= sum x m_i g, about m g L / 2), to 1e-9 of m g L. The clamp
+    // carries it as a couple: its front layer (x = 0) pushes up by more than the weight,
+    // its back layer (x = -cell) pulls down.
+    let moment = |v: &[f64], fixed_only: bool| -> f64 {
+        (0..model.n_nodes())
+            .filter(|&i| !fixed_only || !free[3 * i])
+            .map(|i| q[3 * i + 2] * v[3 * i] - q[3 * i] * v[3 * i + 2])
+            .sum()
+    };
+    let (m_support, m_loads) = (moment(&r, true), moment(f, false));
+    println!("[reactions] strip: support moment {m_support:.9e} N m, load moment {m_loads:.9e} N m");
+    assert!((m_support + m_loads).abs() < 1e-9 * weight * 0.1, "{m_support} vs {m_loads}");
+    let (mut front, mut back) = (0.0, 0.0);
+    for &i in &s.clamped {
+        if model.mesh().positions[i].x > -0.5 * s.cell {
+            front += r[3 * i + 2];
+        } else {
+            back += r[3 * i + 2];
+        }
+    }
+    println!("[reactions] strip: front layer {front:.6e} N, back layer {back:.6e} N");
+    assert!(front > weight && back < 0.0, "front {front}, back {back}");
+}
+
+/// The seed's 4-node plate in static equilibrium (nodes 0, 1, 2 fixed, 2.5 g per node,
+/// gravity -9.81 m/s^2 along z): the reactions sum to the weight of all four nodes, 0.01 kg x
+/// 9.81 m/s^2 = 0.0981 N, upward; their elastic part (grad E at the fixed nodes) carries
+/// node 3's weight 0.0025 x 9.81 N, the rest is the fixed nodes' own weight, each carried
+/// by its own support: both to 1e-9 relative (solved to rtol 1e-13).
+#[test]
+fn reactions_of_the_seed_plate_carry_all_four_weights() {
+    let model = seed_model(Backend::Ad);
+    // The reactions balance the loads up to the free residual: solve tightly (the default
+    // rtol 1e-8 leaves ~1e-10 N, 4e-9 of node 3's weight).
+    let tight = NewtonSettings { rtol: 1e-13, ..Default::default() };
+    let (q, _) = static_solve(&model, StaticSettings { newton: tight, ..Default::default() });
+    let r = model.reactions(&q).unwrap();
+    let total = fixed_sum(&model, &r);
+    let g = elastic_gradient(&model, &q);
+    let elastic = fixed_sum(&model, &g);
+    let res: Vec<f64> = (9..12).map(|d| g[d] - model.external_force()[d]).collect();
+    println!(
+        "[reactions] seed plate: total {} N, elastic part {} N, free residual {} N",
+        sci(&total),
+        sci(&elastic),
+        sci(&res)
+    );
+    let (w_all, w3) = (0.01 * 9.81, 0.0025 * 9.81);
+    assert!((total[2] - w_all).abs() < 1e-9 * w_all, "Rz = {}", total[2]);
+    assert!((elastic[2] - w3).abs() < 1e-9 * w3, "elastic part {}", elastic[2]);
+    assert!(total[0].abs() < 1e-9 * w_all && total[1].abs() < 1e-9 * w_all, "{total:?}");
+    for i in 0..3 {
+        let own = r[3 * i + 2] - g[3 * i + 2];
+        assert!((own - 0.0025 * 9.81).abs() < 1e-15, "node {i}: own weight {own}");
+    }
+}
+
+/// Implicit Euler on the seed plate (relative criterion, rtol 1e-13): at every step, the fixed DOFs'
+/// reactions balance the total weight plus the free node's inertia, `sum_fixed R_z = m g +
+/// m_3 a_3z` with `a = (v_{n+1} - v_n) / dt` (the stepper's own acceleration), to 1e-9 of the
+/// weight; before the node settles the reaction differs from the static one.
+#[test]
+fn dynamic_reactions_balance_weight_and_inertia() {
+    let model = seed_model(Backend::Ad);
+    let tight = NewtonSettings { rtol: 1e-13, ..Default::default() };
+    let settings = StepSettings { dt: 0.01, end_time: 0.3, newton: tight, ..Default::default() };
+    let mut stepper = ImplicitEuler::new(&model, settings).unwrap();
+    let mut state = model.initial_state();
+    let (w_all, m3) = (0.01 * 9.81, 0.0025);
+    let mut worst = 0.0f64;
+    let mut max_inertia = 0.0f64;
+    for _ in 0..settings.steps() {
+        let v0 = state.v.clone();
+        stepper.step(&model, &mut state).unwrap();
+        let r = model.reactions(&state.q).unwrap();
+        let total = fixed_sum(&model, &r);
+        let inertia = [0, 1, 2].map(|c| m3 * (state.v[9 + c] - v0[9 + c]) / settings.dt);
+        let want = [inertia[0], inertia[1], w_all + inertia[2]];
+        for c in 0..3 {
+            worst = worst.max((total[c] - want[c]).abs());
+        }
+        max_inertia = max_inertia.max(inertia[2].abs());
+    }
+    println!(
+        "[reactions] seed plate dynamic: worst |R - (m g + m_3 a)| = {worst:.3e} N, max |m_3 a_z| = {max_inertia:.3e} N"
+    );
+    assert!(worst < 1e-9 * w_all, "{worst}");
+    assert!(max_inertia > 1e-3 * w_all, "the node accelerates: {max_inertia}");
+}

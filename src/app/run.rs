@@ -8,12 +8,22 @@
 //! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) |
 //! | `trajectory.csv` | `step,t,node,x,y,z`: tracked nodes' positions (m), node ids 0-based |
 //! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N); the last two are the step's Newton iterations and final residual, an empty field for a row without a Newton solve (step 0, the initial state) |
-//! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions |
+//! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
+//! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
 //!
 //! For a `static` run, step 0 is the initial state and step 1 the equilibrium, with
 //! `t` = the load factor (0 and 1); step 1's Newton columns sum the iterations of all load
 //! steps and give the last one's residual.
+//!
+//! Reactions ([`Model::reactions_at_load`]): the force (N) each support exerts **on the sheet**
+//! (positive along +x, +y, +z; equal and opposite to the load on the support), `R = grad E(q) -
+//! f_ext` at the fixed DOFs (their acceleration is zero), summed per group: one group per
+//! `[[boundary.fix]]` selector (`boundary.fix.K`, the DOFs it fixes: its `axes` of the nodes it
+//! picked), `boundary.fixed_nodes` and `boundary.fixed_dofs` when given, and `total` (every
+//! fixed DOF once; a DOF named by several groups counts in each of them). A group's row has
+//! the sums over its DOFs of each component (a selector fixing only z has fx = fy = 0). For
+//! a `static` run the loads are scaled by the load factor (step 0: no load, zero reactions).
 //!
 //! Rows are written every `output.every` steps, and the last state is always written (the
 //! last converged step of a failed or interrupted run too, on the grid or not), with that
@@ -118,6 +128,97 @@ pub struct NodePosition {
     pub z: f64,
 }
 
+/// The reaction force (N) of one group of fixed DOFs: the force the supports exert on the sheet.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GroupReaction {
+    /// `boundary.fix.K` (selector K, 0-based), `boundary.fixed_nodes`, `boundary.fixed_dofs`
+    /// or `total`.
+    pub group: String,
+    /// Fixed DOFs in the group.
+    pub dofs: usize,
+    /// Sum of the x components (N).
+    pub fx: f64,
+    /// Sum of the y components (N).
+    pub fy: f64,
+    /// Sum of the z components (N).
+    pub fz: f64,
+}
+
+/// Reactions of the last converged state in the summary (`final.reactions`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Reactions {
+    /// One entry per group, in the order of `reactions.csv` (`total` excluded).
+    pub groups: Vec<GroupReaction>,
+    /// Every fixed DOF once.
+    pub total: GroupReaction,
+}
+
+/// The fixed DOFs of each reaction group of a scene (see the module docs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReactionGroups {
+    /// (group name, its fixed DOFs `3 i + c`, sorted), the total last.
+    pub groups: Vec<(String, Vec<usize>)>,
+}
+
+impl ReactionGroups {
+    /// The groups of `scene`: its selectors, `fixed_nodes`, `fixed_dofs` (when non-empty)
+    /// and `total`.
+    pub fn new(scene: &LoadedScene) -> Self {
+        let spec = &scene.scene.boundary;
+        let mut groups = Vec::new();
+        for (k, nodes) in scene.selected.iter().enumerate() {
+            let axes: Vec<usize> = match spec.fix.get(k).and_then(|f| f.axes.as_ref()) {
+                Some(a) => a.iter().map(|a| a.index()).collect(),
+                None => vec![0, 1, 2],
+            };
+            groups.push((
+                format!("boundary.fix.{k}"),
+                nodes.iter().flat_map(|&i| axes.iter().map(move |&c| 3 * i + c)).collect(),
+            ));
+        }
+        if !spec.fixed_nodes.is_empty() {
+            groups.push((
+                "boundary.fixed_nodes".to_string(),
+                spec.fixed_nodes.iter().flat_map(|&i| 3 * i..3 * i + 3).collect(),
+            ));
+        }
+        if !spec.fixed_dofs.is_empty() {
+            groups.push(("boundary.fixed_dofs".to_string(), spec.fixed_dofs.clone()));
+        }
+        let free = scene.model.free_mask();
+        groups.push(("total".to_string(), (0..free.len()).filter(|&d| !free[d]).collect()));
+        for (_, d) in &mut groups {
+            d.retain(|&d| d < free.len());
+            d.sort_unstable();
+            d.dedup();
+        }
+        Self { groups }
+    }
+
+    /// Sum the reaction vector `r` (N, 3N entries) over each group, the total last.
+    pub fn sums(&self, r: &[f64]) -> Vec<GroupReaction> {
+        self.groups
+            .iter()
+            .map(|(name, dofs)| {
+                let mut f = [0.0; 3];
+                for &d in dofs {
+                    f[d % 3] += r.get(d).copied().unwrap_or(0.0);
+                }
+                GroupReaction { group: name.clone(), dofs: dofs.len(), fx: f[0], fy: f[1], fz: f[2] }
+            })
+            .collect()
+    }
+
+    /// The reactions (N) of `scene`'s model at `q` (m) with the loads scaled by
+    /// `load_factor`, per group; `None` if they cannot be computed (non-finite gradient).
+    pub fn evaluate(&self, model: &Model, q: &[f64], load_factor: f64) -> Option<Reactions> {
+        let r = model.reactions_at_load(q, load_factor).ok()?;
+        let mut groups = self.sums(&r);
+        let total = groups.pop()?;
+        Some(Reactions { groups, total })
+    }
+}
+
 /// The final state in the summary.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FinalState {
@@ -129,6 +230,8 @@ pub struct FinalState {
     pub tracked: Vec<NodePosition>,
     /// Largest displacement of any node (m).
     pub max_displacement: f64,
+    /// Support reactions (N) per group and in total (`null` if the gradient is not finite).
+    pub reactions: Option<Reactions>,
 }
 
 /// Model size in the summary.
@@ -299,6 +402,10 @@ struct Outputs<'a> {
     pvd: Option<PvdSeries>,
     trajectory: Option<CsvTable>,
     energy: Option<CsvTable>,
+    reactions: CsvTable,
+    groups: ReactionGroups,
+    /// Whether `t` is the static load factor (which scales the loads in the reactions).
+    load_factor_is_t: bool,
     /// (t, displacement of each tracked node) per output step, or (t, max |u|) if none tracked.
     history: Vec<(f64, Vec<[f64; 3]>)>,
     max_u_history: Vec<(f64, f64)>,
@@ -339,6 +446,9 @@ impl<'a> Outputs<'a> {
                 .trajectory
                 .then(|| CsvTable::new(dir.join("trajectory.csv"), &["step", "t", "node", "x", "y", "z"])),
             energy: out.energy.then(|| CsvTable::new(dir.join("energy.csv"), &header)),
+            reactions: CsvTable::new(dir.join("reactions.csv"), &["step", "t", "group", "fx", "fy", "fz"]),
+            groups: ReactionGroups::new(scene),
+            load_factor_is_t: scene.scene.integrator.kind == IntegratorKind::Static,
             dir,
             scene,
             history: Vec::new(),
@@ -391,6 +501,26 @@ impl<'a> Outputs<'a> {
                 }
                 en.push(&row);
             }
+            let lf = if self.load_factor_is_t { state.time } else { 1.0 };
+            match self.groups.evaluate(model, &state.q, lf) {
+                Some(r) => {
+                    for g in r.groups.iter().chain([&r.total]) {
+                        self.reactions.push(&[
+                            state.step.into(),
+                            state.time.into(),
+                            Cell::Text(&g.group),
+                            g.fx.into(),
+                            g.fy.into(),
+                            g.fz.into(),
+                        ]);
+                    }
+                }
+                None => {
+                    for (name, _) in &self.groups.groups {
+                        self.reactions.push(&[state.step.into(), state.time.into(), Cell::Text(name)]);
+                    }
+                }
+            }
             let u: Vec<[f64; 3]> =
                 out.track.iter().map(|&i| [0, 1, 2].map(|c| state.q[3 * i + c] - q0[3 * i + c])).collect();
             self.history.push((state.time, u));
@@ -419,6 +549,7 @@ impl<'a> Outputs<'a> {
         if let Some(e) = &mut self.energy {
             e.flush()?;
         }
+        self.reactions.flush()?;
         self.time += t0.elapsed();
         Ok(())
     }
@@ -493,6 +624,7 @@ impl<'a> Outputs<'a> {
         if out.energy {
             f.push("energy.csv".into());
         }
+        f.push("reactions.csv".into());
         if out.plots {
             f.push("plot.png".into());
             f.push("final.png".into());
@@ -692,6 +824,7 @@ fn make_summary(
                 })
                 .collect(),
             max_displacement: max_displacement(&state.q, q0),
+            reactions: out.groups.evaluate(model, &state.q, if out.load_factor_is_t { state.time } else { 1.0 }),
         },
         outputs: out.files(),
     }
@@ -816,6 +949,28 @@ mod tests {
             assert!(iterations > 0, "step {}: {iterations} iterations", p.step);
             assert_eq!((iterations, residual), (p.newton_iterations, p.residual), "step {}", p.step);
         }
+    }
+
+    #[test]
+    fn overlapping_reaction_groups_count_a_dof_in_each_and_the_total_once() {
+        // fixed_nodes [0, 1, 2] (the seed's) and a selector picking nodes 0 and 1 again, all
+        // axes: the selector's group has 6 DOFs, fixed_nodes 9, the total 9 (DOFs 0..9).
+        let dir = tempfile::tempdir().unwrap();
+        let scene = loaded(dir.path(), &["boundary.fix=[{ nodes = [0, 1] }]"]);
+        let g = ReactionGroups::new(&scene);
+        let names: Vec<&str> = g.groups.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, vec!["boundary.fix.0", "boundary.fixed_nodes", "total"]);
+        assert_eq!(g.groups[0].1, (0..6).collect::<Vec<_>>());
+        assert_eq!(g.groups[2].1, (0..9).collect::<Vec<_>>());
+        // r_d = d + 1 on the fixed DOFs (integers: exact sums), nonsense on the free ones
+        // (never read).
+        let r: Vec<f64> = (0..12).map(|d| if d < 9 { d as f64 + 1.0 } else { f64::NAN }).collect();
+        let sums = g.sums(&r);
+        let f = |k: usize| [sums[k].fx, sums[k].fy, sums[k].fz];
+        assert_eq!(f(0), [1.0 + 4.0, 2.0 + 5.0, 3.0 + 6.0]);
+        assert_eq!(f(1), [12.0, 15.0, 18.0]);
+        assert_eq!(f(2), f(1));
+        assert_eq!((sums[0].dofs, sums[1].dofs, sums[2].dofs), (6, 9, 9));
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! CSV tables (`trajectory.csv`, `energy.csv`) kept in memory and rewritten atomically on
+//! CSV tables (`trajectory.csv`, `energy.csv`, `reactions.csv`) kept in memory and rewritten atomically on
 //! [`CsvTable::flush`], so the file on disk always holds whole rows.
 
 use super::{IoError, write_atomic};
@@ -17,22 +17,25 @@ pub struct CsvTable {
 
 /// One CSV cell.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Cell {
+pub enum Cell<'a> {
     /// An integer (step, node id, iteration count).
     Int(u64),
     /// A real number, written in shortest round-trip form.
     Real(f64),
+    /// A label (a group name), written as is: it must not contain commas, quotes or line
+    /// breaks (those are replaced by `_`).
+    Text(&'a str),
     /// No value (a quantity that does not exist for this row): an empty field.
     Empty,
 }
 
-impl From<usize> for Cell {
+impl From<usize> for Cell<'_> {
     fn from(v: usize) -> Self {
         Cell::Int(v as u64)
     }
 }
 
-impl From<f64> for Cell {
+impl From<f64> for Cell<'_> {
     fn from(v: f64) -> Self {
         Cell::Real(v)
     }
@@ -68,6 +71,9 @@ impl CsvTable {
                     let _ = write!(self.text, "{v}");
                 }
                 Some(Cell::Real(v)) => self.text.push_str(&super::fmt_real(*v)),
+                Some(Cell::Text(s)) => {
+                    self.text.extend(s.chars().map(|c| if matches!(c, ',' | '"' | '\n' | '\r') { '_' } else { c }))
+                }
                 Some(Cell::Empty) | None => {}
             }
         }
@@ -113,5 +119,13 @@ mod tests {
         t.push(&[0usize.into(), Cell::Empty, Cell::Empty]);
         t.push(&[1usize.into(), 4usize.into(), 1e-9.into()]);
         assert_eq!(t.as_str(), "step,newton_iterations,residual\n0,,\n1,4,1e-9\n");
+    }
+
+    #[test]
+    fn text_cells_are_written_as_is_without_separators() {
+        let mut t = CsvTable::new("unused.csv", &["step", "group", "fz"]);
+        t.push(&[3usize.into(), Cell::Text("boundary.fix.0"), 0.5.into()]);
+        t.push(&[4usize.into(), Cell::Text("a,b\"c\nd"), Cell::Empty]);
+        assert_eq!(t.as_str(), "step,group,fz\n3,boundary.fix.0,0.5\n4,a_b_c_d,\n");
     }
 }
