@@ -563,3 +563,40 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
         "{stderr}"
     );
 }
+
+/// Exit code and stderr of `lamina args...` whose stdout reader goes away at once (as
+/// `lamina ... | head -0` would).
+fn lamina_with_closed_stdout(args: &[&str]) -> (i32, String) {
+    use std::io::Read;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_lamina"))
+        .current_dir(repo())
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let mut stderr = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    let status = child.wait().unwrap();
+    (status.code().unwrap_or(-1), stderr)
+}
+
+#[test]
+fn a_closed_stdout_stops_the_printing_without_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, stderr) = lamina_with_closed_stdout(&["run", "scenes/plate_4node.toml", "--out", out]);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(stderr, "");
+    let s = json(&dir.path().join("summary.json"));
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["statistics"]["steps"], 500);
+    for args in [&["check", "scenes/plate_4node.toml"][..], &["kinds"][..]] {
+        let (code, stderr) = lamina_with_closed_stdout(args);
+        assert!(!stderr.contains("panicked"), "lamina {args:?}: {stderr}");
+        assert_eq!(code, 0, "lamina {args:?}: {stderr}");
+        assert_eq!(stderr, "", "lamina {args:?}");
+    }
+}

@@ -7,7 +7,11 @@
 //! own kinds added, getting every subcommand exactly as `lamina` has them.
 //!
 //! Exit codes: 0 success, 2 bad input (scene, mesh, settings, arguments), 1 solver or output
-//! failure, 130 interrupted (Ctrl-C). The work is done by [`crate::scene`], [`super::run`]
+//! failure, 130 interrupted (Ctrl-C).
+//!
+//! A closed stdout (`lamina run scene.toml | head -1`) stops the printing quietly: the
+//! command keeps its own exit code, and a run's outputs on disk are complete. Any other
+//! stdout write error is reported on stderr with exit code 1. The work is done by [`crate::scene`], [`super::run`]
 //! and [`super::report`]; this module parses arguments, draws the progress bar and handles
 //! Ctrl-C.
 
@@ -17,7 +21,7 @@ use crate::scene::{IntegratorKind, load_scene};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -131,24 +135,21 @@ where
         Command::Run { scene, out, set, quiet } => run(&registry, scene, out, set, quiet),
         Command::Check { scene, set } => match load_scene(&scene, &set, None, &registry) {
             Ok(s) => {
-                print!("{}", super::report::check_report(&s));
-                println!("ok: the scene is valid");
-                ExitCode::SUCCESS
+                let text = format!("{}ok: the scene is valid\n", super::report::check_report(&s));
+                finish(ExitCode::SUCCESS, say(&text))
             }
             Err(e) => fail(2, &e.to_string()),
         },
         Command::Tradeoff { out, quick } => tradeoff(&out, quick),
         Command::Kinds => {
+            let mut text = String::new();
             for (kind, summary) in registry.describe() {
-                println!("{kind:<16} {summary}");
+                text.push_str(&format!("{kind:<16} {summary}\n"));
             }
-            ExitCode::SUCCESS
+            finish(ExitCode::SUCCESS, say(&text))
         }
         Command::Info { mesh } => match super::report::mesh_report(&mesh) {
-            Ok(r) => {
-                print!("{r}");
-                ExitCode::SUCCESS
-            }
+            Ok(r) => finish(ExitCode::SUCCESS, say(&r)),
             Err(e) => fail(2, &e.to_string()),
         },
     }
@@ -162,10 +163,27 @@ fn tradeoff(out: &std::path::Path, quick: bool) -> ExitCode {
     match super::tradeoff::write(&report, out) {
         Ok(paths) => {
             let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
-            println!("trade study in {:.1} s: {}", report.wall, names.join(", "));
-            ExitCode::SUCCESS
+            let text = format!("trade study in {:.1} s: {}\n", report.wall, names.join(", "));
+            finish(ExitCode::SUCCESS, say(&text))
         }
         Err(e) => fail(1, &e.to_string()),
+    }
+}
+
+/// Write `text` to the locked stdout and flush it.
+fn say(text: &str) -> std::io::Result<()> {
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{}", text.strip_suffix('\n').unwrap_or(text))?;
+    out.flush()
+}
+
+/// The exit code after printing: `code` when the printing succeeded or stdout was closed by
+/// its reader (broken pipe: stop quietly), else 1 with the write error on stderr.
+fn finish(code: ExitCode, printed: std::io::Result<()>) -> ExitCode {
+    match printed {
+        Ok(()) => code,
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => code,
+        Err(e) => fail(1, &format!("writing to stdout: {e}")),
     }
 }
 
@@ -199,29 +217,33 @@ fn run(registry: &Registry, scene_path: PathBuf, out: Option<PathBuf>, set: Vec<
     let dir = scene.out_dir.display();
     match result {
         Ok(summary) => {
-            if !quiet {
-                let st = &summary.statistics;
-                let floor = match st.floor_decided {
-                    0 => String::new(),
-                    k => format!(" ({k} accepted at the round-off floor, not the tolerance)"),
-                };
-                println!(
-                    "{}: {} steps, {} Newton iterations{floor}, {:.3} s",
-                    scene.title(),
-                    st.steps,
-                    st.newton_iterations,
-                    summary.wall_time_s.total
-                );
-                println!("outputs in {dir}/: {}", summary.outputs.join(", "));
-                let when = match scene.scene.integrator.kind {
-                    IntegratorKind::ImplicitEuler => format!("at t = {} s", summary.final_state.t),
-                    IntegratorKind::Static => "at equilibrium".to_string(),
-                };
-                for p in &summary.final_state.tracked {
-                    println!("node {} {when}: x = {:.9e} m, y = {:.9e} m, z = {:.9e} m", p.node, p.x, p.y, p.z);
-                }
+            if quiet {
+                return ExitCode::SUCCESS;
             }
-            ExitCode::SUCCESS
+            let st = &summary.statistics;
+            let floor = match st.floor_decided {
+                0 => String::new(),
+                k => format!(" ({k} accepted at the round-off floor, not the tolerance)"),
+            };
+            let mut text = format!(
+                "{}: {} steps, {} Newton iterations{floor}, {:.3} s\n",
+                scene.title(),
+                st.steps,
+                st.newton_iterations,
+                summary.wall_time_s.total
+            );
+            text.push_str(&format!("outputs in {dir}/: {}\n", summary.outputs.join(", ")));
+            let when = match scene.scene.integrator.kind {
+                IntegratorKind::ImplicitEuler => format!("at t = {} s", summary.final_state.t),
+                IntegratorKind::Static => "at equilibrium".to_string(),
+            };
+            for p in &summary.final_state.tracked {
+                text.push_str(&format!(
+                    "node {} {when}: x = {:.9e} m, y = {:.9e} m, z = {:.9e} m\n",
+                    p.node, p.x, p.y, p.z
+                ));
+            }
+            finish(ExitCode::SUCCESS, say(&text))
         }
         Err(e) => {
             let code = e.exit_code();
