@@ -600,3 +600,93 @@ fn a_closed_stdout_stops_the_printing_without_a_panic() {
         assert_eq!(stderr, "", "lamina {args:?}");
     }
 }
+
+#[test]
+fn nodes_near_and_in_a_box_on_the_seed_plate() {
+    let (code, stdout, stderr) = lamina(&["nodes", "scenes/plate_4node.toml", "--near", "0.005,0,0", "--count", "4"]);
+    assert_eq!(code, 0, "{stderr}");
+    // Nodes 0 and 1 tie at 5 mm, nodes 2 and 3 at 10 mm: ties go by id.
+    assert_eq!(
+        stdout,
+        "node 0: x = 0.000000000e0 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 5.000000000e-3 m\n\
+         node 1: x = 1.000000000e-2 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 5.000000000e-3 m\n\
+         node 2: x = 5.000000000e-3 m, y = 1.000000000e-2 m, z = 0.000000000e0 m, distance = 1.000000000e-2 m\n\
+         node 3: x = 5.000000000e-3 m, y = -1.000000000e-2 m, z = 0.000000000e0 m, distance = 1.000000000e-2 m\n"
+    );
+    // --count defaults to 1; distance sqrt(2) mm.
+    let (code, stdout, _) = lamina(&["nodes", "scenes/plate_4node.toml", "--near", "0.011,0.001,0"]);
+    assert_eq!(code, 0);
+    assert_eq!(
+        stdout,
+        "node 1: x = 1.000000000e-2 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 1.414213562e-3 m\n"
+    );
+    // The box is inclusive (x = 0.005 m exactly on both bounds), sorted by id.
+    let (code, stdout, _) = lamina(&["nodes", "scenes/plate_4node.toml", "--box", "0.005,0.005,-1,1,-1,1"]);
+    assert_eq!(code, 0);
+    assert_eq!(
+        stdout,
+        "node 2: x = 5.000000000e-3 m, y = 1.000000000e-2 m, z = 0.000000000e0 m\n\
+         node 3: x = 5.000000000e-3 m, y = -1.000000000e-2 m, z = 0.000000000e0 m\n"
+    );
+}
+
+#[test]
+fn nodes_of_a_translated_rectangle_are_numbered_row_by_row() {
+    // 3 x 2 nodes on [0, 0.2] x [0, 0.1] m, moved by 0.5 m along x: node (i, j) = j nx + i.
+    let set =
+        ["--set", "mesh.rectangle={ nx = 3, ny = 2, lx = 0.2, ly = 0.1 }", "--set", "mesh.translate=[0.5, 0.0, 0.0]"];
+    let mut args = vec!["nodes", "scenes/plate_4node.toml"];
+    args.extend_from_slice(&set);
+    let mut near = args.clone();
+    near.extend_from_slice(&["--near", "0.6,0.09,0", "--count", "2"]);
+    let (code, stdout, stderr) = lamina(&near);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(
+        stdout,
+        "node 4: x = 6.000000000e-1 m, y = 1.000000000e-1 m, z = 0.000000000e0 m, distance = 1.000000000e-2 m\n\
+         node 1: x = 6.000000000e-1 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 9.000000000e-2 m\n"
+    );
+    let mut bx = args.clone();
+    bx.extend_from_slice(&["--box", "0.6,0.7,0,0.1,0,0"]);
+    let (code, stdout, stderr) = lamina(&bx);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(
+        stdout,
+        "node 1: x = 6.000000000e-1 m, y = 0.000000000e0 m, z = 0.000000000e0 m\n\
+         node 2: x = 7.000000000e-1 m, y = 0.000000000e0 m, z = 0.000000000e0 m\n\
+         node 4: x = 6.000000000e-1 m, y = 1.000000000e-1 m, z = 0.000000000e0 m\n\
+         node 5: x = 7.000000000e-1 m, y = 1.000000000e-1 m, z = 0.000000000e0 m\n"
+    );
+}
+
+#[test]
+fn bad_nodes_arguments_exit_2_with_one_line() {
+    let p = "scenes/plate_4node.toml";
+    for (args, message) in [
+        (vec!["nodes", p], "error: give --near x,y,z [--count k] or --box xmin,xmax,ymin,ymax,zmin,zmax\n"),
+        (
+            vec!["nodes", p, "--near", "1,2"],
+            "error: --near 1,2: expected x,y,z (3 comma-separated finite numbers, m)\n",
+        ),
+        (
+            vec!["nodes", p, "--near", "1,2,nan"],
+            "error: --near 1,2,nan: expected x,y,z (3 comma-separated finite numbers, m)\n",
+        ),
+        (vec!["nodes", p, "--near", "0,0,0", "--count", "0"], "error: --count 0: expected >= 1\n"),
+        (vec!["nodes", p, "--near", "0,0,0", "--box", "0,1,0,1,0,1"], "error: give either --near or --box, not both\n"),
+        (vec!["nodes", p, "--box", "0,1,0,1,0,1", "--count", "2"], "error: --count goes with --near, not --box\n"),
+        (
+            vec!["nodes", p, "--box", "0,1,0.5,-0.5,0,1"],
+            "error: --box 0,1,0.5,-0.5,0,1: ymin = 0.5 > ymax = -0.5: expected min <= max\n",
+        ),
+        (
+            vec!["nodes", p, "--box", "0,1,0,1"],
+            "error: --box 0,1,0,1: expected xmin,xmax,ymin,ymax,zmin,zmax (6 comma-separated finite numbers, m)\n",
+        ),
+    ] {
+        let (code, stdout, stderr) = lamina(&args);
+        assert_eq!(code, 2, "{args:?}");
+        assert_eq!(stdout, "", "{args:?}");
+        assert_eq!(stderr, message, "{args:?}");
+    }
+}

@@ -1,4 +1,5 @@
-//! The command line: `run` a scene, `check` it without running, `info` on a mesh file,
+//! The command line: `run` a scene, `check` it without running, `nodes` (find node ids by
+//! position), `info` on a mesh file,
 //! `kinds` (the registered term kinds), `tradeoff` (the speed-accuracy study,
 //! [`super::tradeoff`]).
 //!
@@ -15,6 +16,7 @@
 //! and [`super::report`]; this module parses arguments, draws the progress bar and handles
 //! Ctrl-C.
 
+use super::report::{NodeQuery, nodes_report};
 use super::run::{Progress, RunObserver, run_scene};
 use crate::energy::Registry;
 use crate::scene::{IntegratorKind, load_scene};
@@ -71,6 +73,24 @@ enum Command {
         /// A tiny subset that runs in seconds (coarse meshes, two time steps).
         #[arg(long)]
         quick: bool,
+    },
+    /// Find nodes of a scene's mesh (as `run` builds it): the nearest to a point, or those in
+    /// a box; prints their ids (0-based) and coordinates (m).
+    Nodes {
+        /// The scene file (TOML).
+        scene: PathBuf,
+        /// Override a scene value by its dotted key (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// The point (m) to find the nearest nodes to, sorted by distance (ties by id).
+        #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+        near: Option<String>,
+        /// How many of the nearest nodes to print (>= 1, default 1); with --near only.
+        #[arg(long)]
+        count: Option<usize>,
+        /// The nodes in the box (m, bounds inclusive), sorted by id.
+        #[arg(long = "box", value_name = "XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX", allow_hyphen_values = true)]
+        bbox: Option<String>,
     },
     /// List the term kinds a scene can name (`terms = [{ kind = ... }]`).
     Kinds,
@@ -140,6 +160,7 @@ where
             }
             Err(e) => fail(2, &e.to_string()),
         },
+        Command::Nodes { scene, set, near, count, bbox } => nodes(&registry, &scene, &set, near, count, bbox),
         Command::Tradeoff { out, quick } => tradeoff(&out, quick),
         Command::Kinds => {
             let mut text = String::new();
@@ -153,6 +174,75 @@ where
             Err(e) => fail(2, &e.to_string()),
         },
     }
+}
+
+/// `k` comma-separated finite numbers from the value of `--{flag}`.
+fn numbers(flag: &str, value: &str, k: usize, what: &str) -> Result<Vec<f64>, String> {
+    let bad = || format!("--{flag} {value}: expected {what} ({k} comma-separated finite numbers, m)");
+    let v: Vec<f64> = value.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+    if v.len() != k || v.iter().any(|x| !x.is_finite()) {
+        return Err(bad());
+    }
+    Ok(v)
+}
+
+/// The query of `lamina nodes` from its arguments.
+fn node_query(near: Option<String>, count: Option<usize>, bbox: Option<String>) -> Result<NodeQuery, String> {
+    match (near, bbox) {
+        (Some(_), Some(_)) => Err("give either --near or --box, not both".into()),
+        (None, None) => Err("give --near x,y,z [--count k] or --box xmin,xmax,ymin,ymax,zmin,zmax".into()),
+        (None, Some(_)) if count.is_some() => Err("--count goes with --near, not --box".into()),
+        (Some(p), None) => {
+            let v = numbers("near", &p, 3, "x,y,z")?;
+            let count = count.unwrap_or(1);
+            if count == 0 {
+                return Err("--count 0: expected >= 1".into());
+            }
+            Ok(NodeQuery::Near { point: [v[0], v[1], v[2]], count })
+        }
+        (None, Some(b)) => {
+            let v = numbers("box", &b, 6, "xmin,xmax,ymin,ymax,zmin,zmax")?;
+            for (axis, name) in ["x", "y", "z"].iter().enumerate() {
+                if v[2 * axis] > v[2 * axis + 1] {
+                    return Err(format!(
+                        "--box {b}: {name}min = {} > {name}max = {}: expected min <= max",
+                        v[2 * axis],
+                        v[2 * axis + 1]
+                    ));
+                }
+            }
+            Ok(NodeQuery::Box { lo: [v[0], v[2], v[4]], hi: [v[1], v[3], v[5]] })
+        }
+    }
+}
+
+fn nodes(
+    registry: &Registry,
+    scene: &std::path::Path,
+    set: &[String],
+    near: Option<String>,
+    count: Option<usize>,
+    bbox: Option<String>,
+) -> ExitCode {
+    let query = match node_query(near, count, bbox) {
+        Ok(q) => q,
+        Err(e) => return fail(2, &e),
+    };
+    let s = match load_scene(scene, set, None, registry) {
+        Ok(s) => s,
+        Err(e) => return fail(2, &e.to_string()),
+    };
+    let mesh = s.model.mesh();
+    let text = nodes_report(mesh, &query);
+    if text.is_empty() {
+        let (lo, hi) = mesh.bounding_box();
+        eprintln!(
+            "note: no node in the box; the mesh spans x [{:e}, {:e}], y [{:e}, {:e}], z [{:e}, {:e}] m",
+            lo.x, hi.x, lo.y, hi.y, lo.z, hi.z
+        );
+        return ExitCode::SUCCESS;
+    }
+    finish(ExitCode::SUCCESS, say(&text))
 }
 
 fn tradeoff(out: &std::path::Path, quick: bool) -> ExitCode {

@@ -1,4 +1,5 @@
-//! Text reports of `lamina check` (a scene's model summary) and `lamina info` (a mesh file).
+//! Text reports of `lamina check` (a scene's model summary), `lamina nodes` (node ids by
+//! position) and `lamina info` (a mesh file).
 
 use crate::app::run::{counts, term_infos};
 use crate::io::{self, IoError, MeshFormat};
@@ -142,6 +143,51 @@ pub fn check_report(s: &LoadedScene) -> String {
         kib(hess),
         kib(stencil_mem)
     );
+    r
+}
+
+/// What `lamina nodes` looks for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum NodeQuery {
+    /// The `count` nodes nearest to `point` (m).
+    Near {
+        /// The point (m).
+        point: [f64; 3],
+        /// How many nodes (>= 1; all nodes when the mesh has fewer).
+        count: usize,
+    },
+    /// The nodes with `lo <= p <= hi` on every axis (m, inclusive).
+    Box {
+        /// Lower corner (m).
+        lo: [f64; 3],
+        /// Upper corner (m).
+        hi: [f64; 3],
+    },
+}
+
+/// The nodes of `mesh` matching `query`, one line each:
+/// `node 17: x = ... m, y = ... m, z = ... m` (and `, distance = ... m` for
+/// [`NodeQuery::Near`], sorted by distance, ties by id; sorted by id for [`NodeQuery::Box`]).
+/// Empty when no node matches.
+pub fn nodes_report(mesh: &crate::mesh::TriMesh, query: &NodeQuery) -> String {
+    let p = &mesh.positions;
+    let line = |i: usize| format!("node {i}: x = {:.9e} m, y = {:.9e} m, z = {:.9e} m", p[i].x, p[i].y, p[i].z);
+    let mut r = String::new();
+    match *query {
+        NodeQuery::Near { point, count } => {
+            let c = nalgebra::Vector3::from(point);
+            let mut d: Vec<(f64, usize)> = (0..p.len()).map(|i| ((p[i] - c).norm(), i)).collect();
+            d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for &(dist, i) in d.iter().take(count) {
+                let _ = writeln!(r, "{}, distance = {dist:.9e} m", line(i));
+            }
+        }
+        NodeQuery::Box { lo, hi } => {
+            for i in (0..p.len()).filter(|&i| (0..3).all(|a| lo[a] <= p[i][a] && p[i][a] <= hi[a])) {
+                let _ = writeln!(r, "{}", line(i));
+            }
+        }
+    }
     r
 }
 
