@@ -44,7 +44,11 @@ pub struct BoundarySpec {
 
 /// `[[boundary.fix]]`: the nodes in `nodes` (or all nodes) that satisfy every given
 /// coordinate bound (an axis-aligned box; one bound is a half space such as `x_max = 0.01`
-/// for x <= 0.01 m), each bound relaxed by `tol`. Selecting no node is an error.
+/// for x <= 0.01 m), each bound relaxed by `tol`; with `near`, only the `count` (default 1)
+/// of those nearest to the point `near` (ties by id). Selecting no node is an error.
+///
+/// The same selector picks nodes for `output.track` and `loads.point_forces` (there
+/// without `axes`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FixSelector {
@@ -69,6 +73,12 @@ pub struct FixSelector {
     /// z <= z_max (m).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub z_max: Option<f64>,
+    /// Keep only the nodes nearest to this point (m), sorted by distance, ties by id.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub near: Option<[f64; 3]>,
+    /// How many nodes `near` keeps (>= 1, default 1; all candidates when there are fewer).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub count: Option<usize>,
     /// Which coordinates to fix (default all three).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub axes: Option<Vec<Axis>>,
@@ -91,6 +101,104 @@ fn invalid(key: &str, message: impl Into<String>) -> SelectorError {
     SelectorError { key: key.to_string(), message: message.into() }
 }
 
+impl FixSelector {
+    /// The nodes (0-based) this selector picks on `mesh`: sorted by id, or by distance to
+    /// `near` (ties by id) when it is given. `key` is the selector's dotted scene key, for
+    /// errors. Selecting no node is an error; `axes` is not looked at.
+    pub fn select(&self, mesh: &TriMesh, key: &str) -> Result<Vec<usize>, SelectorError> {
+        let n = mesh.n_nodes();
+        let (lo, hi) = mesh.bounding_box();
+        let diag = (hi - lo).norm();
+        let bounds = [
+            (0, false, self.x_min, "x_min"),
+            (0, true, self.x_max, "x_max"),
+            (1, false, self.y_min, "y_min"),
+            (1, true, self.y_max, "y_max"),
+            (2, false, self.z_min, "z_min"),
+            (2, true, self.z_max, "z_max"),
+        ];
+        if self.nodes.is_none() && self.near.is_none() && bounds.iter().all(|b| b.2.is_none()) {
+            return Err(invalid(
+                key,
+                "a selector needs `nodes`, `near` or a coordinate bound (x_min, x_max, y_min, ...)",
+            ));
+        }
+        if let Some(p) = self.near
+            && p.iter().any(|c| !c.is_finite())
+        {
+            return Err(invalid(&format!("{key}.near"), format!("{p:?} m is invalid: expected finite numbers")));
+        }
+        if self.count == Some(0) {
+            return Err(invalid(&format!("{key}.count"), "0 is invalid: expected >= 1"));
+        }
+        if self.count.is_some() && self.near.is_none() {
+            return Err(invalid(&format!("{key}.count"), "`count` goes with `near = [x, y, z]`"));
+        }
+        for (_, _, v, name) in &bounds {
+            if let Some(v) = v
+                && !v.is_finite()
+            {
+                return Err(invalid(&format!("{key}.{name}"), format!("{v} m is invalid: expected a finite number")));
+            }
+        }
+        let tol = self.tol.unwrap_or(1e-12 * diag);
+        if !(tol.is_finite() && tol >= 0.0) {
+            return Err(invalid(&format!("{key}.tol"), format!("{tol} m is invalid: expected a finite value >= 0")));
+        }
+        let candidates: Vec<usize> = match &self.nodes {
+            Some(list) => {
+                if let Some(&bad) = list.iter().find(|&&i| i >= n) {
+                    return Err(invalid(
+                        &format!("{key}.nodes"),
+                        format!("node {bad} does not exist: the mesh has {n} nodes (0..{n})"),
+                    ));
+                }
+                list.clone()
+            }
+            None => (0..n).collect(),
+        };
+        let mut chosen: Vec<usize> = candidates
+            .into_iter()
+            .filter(|&i| {
+                let p = mesh.positions[i];
+                bounds.iter().all(|&(axis, upper, v, _)| match v {
+                    None => true,
+                    Some(v) if upper => p[axis] <= v + tol,
+                    Some(v) => p[axis] >= v - tol,
+                })
+            })
+            .collect();
+        if let Some(c) = self.near {
+            let c = nalgebra::Vector3::from(c);
+            let d = |i: usize| (mesh.positions[i] - c).norm();
+            chosen.sort_by(|&a, &b| d(a).total_cmp(&d(b)).then(a.cmp(&b)));
+            chosen.truncate(self.count.unwrap_or(1));
+        }
+        if chosen.is_empty() {
+            let desc: Vec<String> = bounds
+                .iter()
+                .filter_map(|&(axis, upper, v, _)| {
+                    v.map(|v| format!("{} {} {v}", ["x", "y", "z"][axis], if upper { "<=" } else { ">=" }))
+                })
+                .collect();
+            return Err(invalid(
+                key,
+                format!(
+                    "selector ({}) selects no node; the mesh spans x [{:.6e}, {:.6e}], y [{:.6e}, {:.6e}], z [{:.6e}, {:.6e}] m",
+                    if desc.is_empty() { "nodes list".into() } else { desc.join(", ") },
+                    lo.x,
+                    hi.x,
+                    lo.y,
+                    hi.y,
+                    lo.z,
+                    hi.z
+                ),
+            ));
+        }
+        Ok(chosen)
+    }
+}
+
 impl BoundarySpec {
     /// Resolve the selectors on `mesh` into fixed nodes and DOFs (sorted, without repeats);
     /// returns the boundary and the nodes each selector picked. A selector that selects no
@@ -98,84 +206,10 @@ impl BoundarySpec {
     pub fn resolve(&self, mesh: &TriMesh) -> Result<(Boundary, Vec<Vec<usize>>), SelectorError> {
         let spec = self;
         let mut b = Boundary { fixed_nodes: spec.fixed_nodes.clone(), fixed_dofs: spec.fixed_dofs.clone() };
-        let n = mesh.n_nodes();
-        let (lo, hi) = mesh.bounding_box();
-        let diag = (hi - lo).norm();
         let mut picked = Vec::new();
         for (k, sel) in spec.fix.iter().enumerate() {
             let key = format!("boundary.fix.{k}");
-            let bounds = [
-                (0, false, sel.x_min, "x_min"),
-                (0, true, sel.x_max, "x_max"),
-                (1, false, sel.y_min, "y_min"),
-                (1, true, sel.y_max, "y_max"),
-                (2, false, sel.z_min, "z_min"),
-                (2, true, sel.z_max, "z_max"),
-            ];
-            if sel.nodes.is_none() && bounds.iter().all(|b| b.2.is_none()) {
-                return Err(invalid(&key, "a selector needs `nodes` or a coordinate bound (x_min, x_max, y_min, ...)"));
-            }
-            for (_, _, v, name) in &bounds {
-                if let Some(v) = v
-                    && !v.is_finite()
-                {
-                    return Err(invalid(
-                        &format!("{key}.{name}"),
-                        format!("{v} m is invalid: expected a finite number"),
-                    ));
-                }
-            }
-            let tol = sel.tol.unwrap_or(1e-12 * diag);
-            if !(tol.is_finite() && tol >= 0.0) {
-                return Err(invalid(
-                    &format!("{key}.tol"),
-                    format!("{tol} m is invalid: expected a finite value >= 0"),
-                ));
-            }
-            let candidates: Vec<usize> = match &sel.nodes {
-                Some(list) => {
-                    if let Some(&bad) = list.iter().find(|&&i| i >= n) {
-                        return Err(invalid(
-                            &format!("{key}.nodes"),
-                            format!("node {bad} does not exist: the mesh has {n} nodes (0..{n})"),
-                        ));
-                    }
-                    list.clone()
-                }
-                None => (0..n).collect(),
-            };
-            let chosen: Vec<usize> = candidates
-                .into_iter()
-                .filter(|&i| {
-                    let p = mesh.positions[i];
-                    bounds.iter().all(|&(axis, upper, v, _)| match v {
-                        None => true,
-                        Some(v) if upper => p[axis] <= v + tol,
-                        Some(v) => p[axis] >= v - tol,
-                    })
-                })
-                .collect();
-            if chosen.is_empty() {
-                let desc: Vec<String> = bounds
-                    .iter()
-                    .filter_map(|&(axis, upper, v, _)| {
-                        v.map(|v| format!("{} {} {v}", ["x", "y", "z"][axis], if upper { "<=" } else { ">=" }))
-                    })
-                    .collect();
-                return Err(invalid(
-                    &key,
-                    format!(
-                        "selector ({}) selects no node; the mesh spans x [{:.6e}, {:.6e}], y [{:.6e}, {:.6e}], z [{:.6e}, {:.6e}] m",
-                        if desc.is_empty() { "nodes list".into() } else { desc.join(", ") },
-                        lo.x,
-                        hi.x,
-                        lo.y,
-                        hi.y,
-                        lo.z,
-                        hi.z
-                    ),
-                ));
-            }
+            let chosen = sel.select(mesh, &key)?;
             match &sel.axes {
                 None => b.fixed_nodes.extend_from_slice(&chosen),
                 Some(axes) if axes.is_empty() => {

@@ -690,3 +690,24 @@ fn bad_nodes_arguments_exit_2_with_one_line() {
         assert_eq!(stderr, message, "{args:?}");
     }
 }
+
+#[test]
+fn a_point_force_and_tracking_by_selector_match_the_same_by_id_bit_for_bit() {
+    let scene = "scenes/plate_4node.toml";
+    let by_id = ["integrator.kind=static", "loads.point_forces=[{ node = 3, force = [0.0, 1e-4, -1e-3] }]"];
+    let by_selector = [
+        "integrator.kind=static",
+        "loads.point_forces=[{ select = { near = [0.005, -0.011, 0.0] }, force = [0.0, 1e-4, -1e-3] }]",
+        "output.track=[{ y_max = -0.005 }]",
+    ];
+    let (_d1, s1, _) = run_scene(scene, &by_id);
+    let (_d2, s2, _) = run_scene(scene, &by_selector);
+    let (_d0, s0, _) = run_scene(scene, &["integrator.kind=static"]);
+    let (t1, t2, t0) = (tracked(&s1), tracked(&s2), tracked(&s0));
+    assert_eq!(t1.len(), 1);
+    assert_eq!(t1[0].0, 3);
+    assert_eq!(t2[0].0, 3);
+    assert_eq!(t1[0].1.map(f64::to_bits), t2[0].1.map(f64::to_bits), "{t1:?} vs {t2:?}");
+    // The force was applied: node 3 sags more than under gravity alone (by 9.4e-5 m, measured).
+    assert!(t1[0].1[2] < t0[0].1[2] - 5e-5, "{t1:?} vs {t0:?}");
+}

@@ -131,7 +131,7 @@ pub fn check_report(s: &LoadedScene) -> String {
         s.out_dir.display(),
         o.every,
         o.frame_every,
-        o.track
+        s.track
     );
     let hess = c.hessian_nonzeros * (8 + 8) + (c.free_dofs + 1) * 8;
     let stencil_mem: usize =

@@ -362,7 +362,7 @@ impl<'a> Outputs<'a> {
         if (state.step.is_multiple_of(out.every) || frame) && self.last_row_step != Some(state.step) {
             self.last_row_step = Some(state.step);
             if let Some(tr) = &mut self.trajectory {
-                for &i in &out.track {
+                for &i in &self.scene.track {
                     let p = state.position(i);
                     tr.push(&[state.step.into(), state.time.into(), i.into(), p.x.into(), p.y.into(), p.z.into()]);
                 }
@@ -392,7 +392,7 @@ impl<'a> Outputs<'a> {
                 en.push(&row);
             }
             let u: Vec<[f64; 3]> =
-                out.track.iter().map(|&i| [0, 1, 2].map(|c| state.q[3 * i + c] - q0[3 * i + c])).collect();
+                self.scene.track.iter().map(|&i| [0, 1, 2].map(|c| state.q[3 * i + c] - q0[3 * i + c])).collect();
             self.history.push((state.time, u));
             let max_u = max_displacement(&state.q, q0);
             self.max_u_history.push((state.time, max_u));
@@ -427,7 +427,7 @@ impl<'a> Outputs<'a> {
         let t0 = Instant::now();
         let scene = self.scene;
         let model = &scene.model;
-        let track = &scene.scene.output.track;
+        let track = &scene.track;
         let title = scene.title();
         // plot.png: the component with the largest excursion, per tracked node.
         let (series, ylabel) = if track.is_empty() {
@@ -682,8 +682,6 @@ fn make_summary(
             step: state.step,
             t: state.time,
             tracked: scene
-                .scene
-                .output
                 .track
                 .iter()
                 .map(|&i| {

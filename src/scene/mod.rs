@@ -45,10 +45,11 @@ pub use crate::bc::{Axis, BoundarySpec, FixSelector};
 pub use crate::mesh::source::{CapSpec, FourNodeSpec, InlineMesh, MESH_SOURCES, MeshSpec, RectangleSpec, StripSpec};
 pub use locate::Location;
 pub use overrides::apply_overrides;
-pub use schema::{IntegratorKind, IntegratorSpec, OutputSpec, Scene};
+pub use schema::{IntegratorKind, IntegratorSpec, NodeRef, OutputSpec, Scene, SceneLoads, ScenePointForce};
 
 use crate::energy::Registry;
 use crate::io::{self, IoError};
+use crate::loads::{Loads, PointForce};
 use crate::mesh::TriMesh;
 use crate::mesh::source::MeshSourceError;
 use crate::model::{MassSpec, Model, ModelError};
@@ -125,6 +126,8 @@ pub struct LoadedScene {
     pub model: Model,
     /// Nodes fixed by each `[[boundary.fix]]` selector.
     pub selected: Vec<Vec<usize>>,
+    /// The tracked nodes (0-based): `output.track` resolved, in its order.
+    pub track: Vec<usize>,
     /// The effective step settings (`end_time` from `integrator.steps` when given).
     pub stepper: StepSettings,
     /// Number of time steps (1 load solve for `static`).
@@ -197,6 +200,56 @@ fn build_mesh(spec: &MeshSpec, dir: &Path, loc: &KeyLocator<'_>) -> Result<(TriM
     };
     spec.apply_translation(&mut mesh).map_err(located)?;
     Ok((mesh, file))
+}
+
+/// A selector used outside `boundary.fix` must not have `axes`.
+fn no_axes(sel: &FixSelector, key: &str, loc: &KeyLocator<'_>) -> Result<(), SceneError> {
+    match sel.axes {
+        Some(_) => Err(loc.invalid(&format!("{key}.axes"), "`axes` applies to boundary.fix only")),
+        None => Ok(()),
+    }
+}
+
+/// `output.track` as node ids, in order (a selector's nodes in its own order).
+fn resolve_track(track: &[NodeRef], mesh: &TriMesh, loc: &KeyLocator<'_>) -> Result<Vec<usize>, SceneError> {
+    let n = mesh.n_nodes();
+    let mut ids = Vec::new();
+    for (k, r) in track.iter().enumerate() {
+        match r {
+            NodeRef::Id(i) if *i >= n => {
+                return Err(loc.invalid(
+                    "output.track",
+                    format!("tracked node {i} does not exist: the mesh has {n} nodes (0-based ids 0..{n})"),
+                ));
+            }
+            NodeRef::Id(i) => ids.push(*i),
+            NodeRef::Select(sel) => {
+                let key = format!("output.track.{k}");
+                no_axes(sel, &key, loc)?;
+                ids.extend(sel.select(mesh, &key).map_err(|e| loc.invalid(&e.key, e.message))?);
+            }
+        }
+    }
+    Ok(ids)
+}
+
+/// The scene's loads with each point force's selector resolved into one force per node.
+fn resolve_loads(l: &SceneLoads, mesh: &TriMesh, loc: &KeyLocator<'_>) -> Result<Loads, SceneError> {
+    let mut point_forces = Vec::new();
+    for (k, pf) in l.point_forces.iter().enumerate() {
+        let key = format!("loads.point_forces.{k}");
+        let nodes = match (pf.node, &pf.select) {
+            (Some(i), None) => vec![i],
+            (None, Some(sel)) => {
+                let key = format!("{key}.select");
+                no_axes(sel, &key, loc)?;
+                sel.select(mesh, &key).map_err(|e| loc.invalid(&e.key, e.message))?
+            }
+            _ => return Err(loc.invalid(&key, "give exactly one of `node` (an id) and `select` (a selector)")),
+        };
+        point_forces.extend(nodes.into_iter().map(|node| PointForce { node, force: pf.force }));
+    }
+    Ok(Loads { gravity: l.gravity, point_forces, surface_load: l.surface_load })
 }
 
 /// Read, override, validate and resolve a scene file into a model, building its terms with
@@ -280,21 +333,16 @@ pub fn load_scene(
         Some(f) => SceneError::Mesh { scene: path.to_path_buf(), source: IoError::Mesh { path: f.clone(), source: e } },
         None => loc.invalid("mesh", e.to_string()),
     })?;
-    let n = mesh.n_nodes();
-    if let Some(&bad) = scene.output.track.iter().find(|&&i| i >= n) {
-        return Err(loc.invalid(
-            "output.track",
-            format!("tracked node {bad} does not exist: the mesh has {n} nodes (0-based ids 0..{n})"),
-        ));
-    }
+    let track = resolve_track(&scene.output.track, &mesh, &loc)?;
     let (boundary, selected) = scene.boundary.resolve(&mesh).map_err(|e| loc.invalid(&e.key, e.message))?;
+    let loads = resolve_loads(&scene.loads, &mesh, &loc)?;
 
     // The model.
     let mut b = Model::builder(mesh, scene.material)
         .registry(registry.clone())
         .terms(&scene.terms)
         .boundary(boundary)
-        .loads(scene.loads.clone());
+        .loads(loads);
     if let Some(mass) = &scene.mass {
         b = b.mass(mass.clone());
     }
@@ -315,6 +363,7 @@ pub fn load_scene(
         flipped,
         model,
         selected,
+        track,
         stepper,
         steps,
         out_dir,
@@ -365,7 +414,7 @@ mod tests {
         assert_eq!(s.material.youngs_modulus, 1e7);
         assert_eq!(s.terms, default_terms());
         assert_eq!(s.stepper.steps(), 500);
-        assert_eq!(s.output.track, vec![3]);
+        assert_eq!(s.output.track, vec![NodeRef::Id(3)]);
         let o = vec![
             "stepper.dt=0.001".to_string(),
             "terms=[{kind=\"bend\", backend=\"analytic\"}]".into(),
@@ -445,6 +494,66 @@ mod tests {
         let e = load(&text.replace("x_max = 0.0", "x_max = -0.001"), &[]).err().unwrap();
         assert!(e.to_string().contains("selects no node"), "{e}");
         assert!(e.to_string().contains("s.toml:") && e.to_string().contains("boundary.fix.0"), "{e}");
+    }
+
+    /// The seed plate on a 5 x 3 rectangle (0.04 x 0.02 m: node j 5 + i at (0.01 i, 0.01 j)),
+    /// with `track`, `point_forces` and an extra `[[boundary.fix]]` block.
+    fn rectangle_with(track: &str, point_forces: &str, fix: &str) -> String {
+        PLATE
+            .replace("[mesh.four_node]", "[mesh.rectangle]\nnx = 5\nny = 3\nlx = 0.04\nly = 0.02")
+            .replace("[boundary]\nfixed_nodes = [0, 1, 2]", &format!("[boundary]\nfixed_nodes = [0]\n{fix}"))
+            .replace(
+                "gravity = [0.0, 0.0, -9.81]",
+                &format!("gravity = [0.0, 0.0, -9.81]\npoint_forces = {point_forces}"),
+            )
+            .replace("track = [3]", &format!("track = {track}"))
+    }
+
+    #[test]
+    fn track_point_forces_and_fix_take_selectors() {
+        let text = rectangle_with(
+            "[3, { x_min = 0.04 }, { near = [0.022, 0.011, 0.0], count = 2 }]",
+            "[{ node = 2, force = [0.0, 0.0, -1e-3] }, { select = { x_min = 0.04 }, force = [0.0, 0.0, -2e-3] }]",
+            "[[boundary.fix]]\nnear = [0.0, 0.0, 0.0]\ncount = 3",
+        );
+        let s = load(&text, &[]).unwrap();
+        // Ids first, a box by id, `near` by distance: 7 at 2.2 mm, 8 at 8.1 mm.
+        assert_eq!(s.track, vec![3, 4, 9, 14, 7, 8]);
+        // Nodes 1 and 5 tie at 10 mm from the origin: ties by id.
+        assert_eq!(s.selected, vec![vec![0, 1, 5]]);
+        assert_eq!(s.model.boundary().fixed_nodes, vec![0, 1, 5]);
+        // The selected force is applied to each selected node, not split.
+        let pf: Vec<(usize, [f64; 3])> = s.model.loads().point_forces.iter().map(|p| (p.node, p.force)).collect();
+        assert_eq!(
+            pf,
+            vec![(2, [0.0, 0.0, -1e-3]), (4, [0.0, 0.0, -2e-3]), (9, [0.0, 0.0, -2e-3]), (14, [0.0, 0.0, -2e-3])]
+        );
+    }
+
+    #[test]
+    fn bad_selectors_in_track_and_point_forces_are_located() {
+        let none = "[{ node = 1, force = [0.0, 0.0, -1e-3] }]";
+        let e = load(&rectangle_with("[3, { x_min = 1.0 }]", none, ""), &[]).err().unwrap().to_string();
+        assert!(e.contains("s.toml:28:13: output.track.1: selector (x >= 1) selects no node"), "{e}");
+        let e = load(&rectangle_with("[{ x_mn = 0.1 }]", none, ""), &[]).err().unwrap().to_string();
+        assert!(e.contains("s.toml:28:12: unknown field `x_mn`"), "{e}");
+        let e = load(&rectangle_with("[{ x_min = 0.01, axes = [\"z\"] }]", none, ""), &[]).err().unwrap().to_string();
+        assert!(e.contains("output.track.0.axes: `axes` applies to boundary.fix only"), "{e}");
+        let e = load(&rectangle_with("[3]", "[{ select = { y_min = 0.5 }, force = [0.0, 0.0, 1.0] }]", ""), &[])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("s.toml:21:19: loads.point_forces.0.select: selector (y >= 0.5) selects no node"), "{e}");
+        let both = "[{ node = 1, select = { x_min = 0.0 }, force = [0.0, 0.0, 1.0] }]";
+        let e = load(&rectangle_with("[3]", both, ""), &[]).err().unwrap().to_string();
+        assert!(
+            e.contains("s.toml:21:17: loads.point_forces.0: give exactly one of `node` (an id) and `select`"),
+            "{e}"
+        );
+        let e = load(&rectangle_with("[{ near = [0.0, 0.0, 0.0], count = 0 }]", none, ""), &[]).err().unwrap();
+        assert!(e.to_string().contains("output.track.0.count: 0 is invalid: expected >= 1"), "{e}");
+        let e = load(&rectangle_with("[{ x_min = 0.0, count = 2 }]", none, ""), &[]).err().unwrap();
+        assert!(e.to_string().contains("output.track.0.count: `count` goes with `near = [x, y, z]`"), "{e}");
     }
 
     #[test]

@@ -1,9 +1,8 @@
 //! The scene schema: the top-level [`Scene`] and the scene-only tables (integrator choice,
 //! outputs). Everything else is the library's own settings structs, deserialized as they are.
 
-use crate::bc::BoundarySpec;
+use crate::bc::{BoundarySpec, FixSelector};
 use crate::energy::TermSpec;
-use crate::loads::Loads;
 use crate::mesh::source::MeshSpec;
 use crate::model::{MassSpec, Material, default_terms};
 use crate::parallel::Parallelism;
@@ -33,9 +32,10 @@ pub struct Scene {
     /// Fixed nodes and DOFs (default: none).
     #[serde(default)]
     pub boundary: BoundarySpec,
-    /// Loads: gravity (m/s^2), point forces (N), surface load (Pa) (default: none).
+    /// Loads: gravity (m/s^2), point forces (N) on nodes by id or selector, surface load
+    /// (Pa) (default: none).
     #[serde(default)]
-    pub loads: Loads,
+    pub loads: SceneLoads,
     /// Which solver runs and for how many steps.
     #[serde(default)]
     pub integrator: IntegratorSpec,
@@ -99,9 +99,11 @@ pub struct OutputSpec {
     pub energy: bool,
     /// Write `plot.png` and `final.png` (default true).
     pub plots: bool,
-    /// Nodes (0-based) whose positions are recorded in `trajectory.csv`, plotted and
-    /// reported (default none).
-    pub track: Vec<usize>,
+    /// Nodes whose positions are recorded in `trajectory.csv`, plotted and reported
+    /// (default none): ids (0-based) or selectors (`{ x_min = 0.099 }`,
+    /// `{ near = [0.1, 0.005, 0.0] }`), in the order given (a selector's nodes by id, or by
+    /// distance for `near`).
+    pub track: Vec<NodeRef>,
 }
 
 impl Default for OutputSpec {
@@ -117,4 +119,79 @@ impl Default for OutputSpec {
             track: Vec::new(),
         }
     }
+}
+
+/// A node given by id (`3`) or by a selector (`{ x_min = 0.099 }`, `{ near = [x, y, z] }`;
+/// the keys of [`FixSelector`] except `axes`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum NodeRef {
+    /// A node id (0-based).
+    Id(usize),
+    /// The nodes a selector picks.
+    Select(FixSelector),
+}
+
+impl From<usize> for NodeRef {
+    fn from(i: usize) -> Self {
+        NodeRef::Id(i)
+    }
+}
+
+impl<'de> Deserialize<'de> for NodeRef {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = NodeRef;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a node id (0-based) or a selector table such as { x_min = 0.1 } or { near = [x, y, z] }")
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<NodeRef, E> {
+                usize::try_from(v).map(NodeRef::Id).map_err(|_| E::custom(format!("node id {v} is too large")))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<NodeRef, E> {
+                match u64::try_from(v) {
+                    Ok(u) => self.visit_u64(u),
+                    Err(_) => Err(E::invalid_value(serde::de::Unexpected::Signed(v), &self)),
+                }
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<NodeRef, A::Error> {
+                FixSelector::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(NodeRef::Select)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// `[loads]` of a scene: [`crate::loads::Loads`] with point forces on nodes by id or
+/// selector.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SceneLoads {
+    /// Gravitational acceleration (m/s^2) on every node's mass; `None`: no gravity.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<[f64; 3]>,
+    /// Constant point forces (N); several on one node add up.
+    pub point_forces: Vec<ScenePointForce>,
+    /// A uniform dead load per unit area of the initial mesh (Pa), lumped as area / 3 per
+    /// triangle vertex.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surface_load: Option<[f64; 3]>,
+}
+
+/// `point_forces = [{ node = 2, force = [...] }, { select = { x_min = 0.099 }, force = [...] }]`:
+/// a constant force on one node, or the same force on *each* node a selector picks (per
+/// node, not split: a selector of 3 nodes applies 3 x `force` in total). Exactly one of
+/// `node` and `select`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenePointForce {
+    /// The node (0-based).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub node: Option<usize>,
+    /// The nodes, by selector (the keys of [`FixSelector`] except `axes`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub select: Option<FixSelector>,
+    /// The force on each node (N), global x, y, z components.
+    pub force: [f64; 3],
 }
