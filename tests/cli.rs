@@ -665,3 +665,151 @@ fn reactions_are_grouped_by_selector_fixed_nodes_and_fixed_dofs() {
     assert!((rows[3].3[2] - 0.0981).abs() < 1e-9 * 0.0981, "{:?}", rows[3].3);
     assert!(rows[0].3[2] > 0.0 && rows[1].3[2] > 0.0);
 }
+
+/// Exit code and stderr of `lamina args...` whose stdout reader goes away at once (as
+/// `lamina ... | head -0` would).
+fn lamina_with_closed_stdout(args: &[&str]) -> (i32, String) {
+    use std::io::Read;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_lamina"))
+        .current_dir(repo())
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let mut stderr = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    let status = child.wait().unwrap();
+    (status.code().unwrap_or(-1), stderr)
+}
+
+#[test]
+fn a_closed_stdout_stops_the_printing_without_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, stderr) = lamina_with_closed_stdout(&["run", "scenes/plate_4node.toml", "--out", out]);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(stderr, "");
+    let s = json(&dir.path().join("summary.json"));
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["statistics"]["steps"], 500);
+    for args in [&["check", "scenes/plate_4node.toml"][..], &["kinds"][..]] {
+        let (code, stderr) = lamina_with_closed_stdout(args);
+        assert!(!stderr.contains("panicked"), "lamina {args:?}: {stderr}");
+        assert_eq!(code, 0, "lamina {args:?}: {stderr}");
+        assert_eq!(stderr, "", "lamina {args:?}");
+    }
+}
+
+#[test]
+fn nodes_near_and_in_a_box_on_the_seed_plate() {
+    let (code, stdout, stderr) = lamina(&["nodes", "scenes/plate_4node.toml", "--near", "0.005,0,0", "--count", "4"]);
+    assert_eq!(code, 0, "{stderr}");
+    // Nodes 0 and 1 tie at 5 mm, nodes 2 and 3 at 10 mm: ties go by id.
+    assert_eq!(
+        stdout,
+        "node 0: x = 0.000000000e0 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 5.000000000e-3 m\n\
+         node 1: x = 1.000000000e-2 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 5.000000000e-3 m\n\
+         node 2: x = 5.000000000e-3 m, y = 1.000000000e-2 m, z = 0.000000000e0 m, distance = 1.000000000e-2 m\n\
+         node 3: x = 5.000000000e-3 m, y = -1.000000000e-2 m, z = 0.000000000e0 m, distance = 1.000000000e-2 m\n"
+    );
+    // --count defaults to 1; distance sqrt(2) mm.
+    let (code, stdout, _) = lamina(&["nodes", "scenes/plate_4node.toml", "--near", "0.011,0.001,0"]);
+    assert_eq!(code, 0);
+    assert_eq!(
+        stdout,
+        "node 1: x = 1.000000000e-2 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 1.414213562e-3 m\n"
+    );
+    // The box is inclusive (x = 0.005 m exactly on both bounds), sorted by id.
+    let (code, stdout, _) = lamina(&["nodes", "scenes/plate_4node.toml", "--box", "0.005,0.005,-1,1,-1,1"]);
+    assert_eq!(code, 0);
+    assert_eq!(
+        stdout,
+        "node 2: x = 5.000000000e-3 m, y = 1.000000000e-2 m, z = 0.000000000e0 m\n\
+         node 3: x = 5.000000000e-3 m, y = -1.000000000e-2 m, z = 0.000000000e0 m\n"
+    );
+}
+
+#[test]
+fn nodes_of_a_translated_rectangle_are_numbered_row_by_row() {
+    // 3 x 2 nodes on [0, 0.2] x [0, 0.1] m, moved by 0.5 m along x: node (i, j) = j nx + i.
+    let set =
+        ["--set", "mesh.rectangle={ nx = 3, ny = 2, lx = 0.2, ly = 0.1 }", "--set", "mesh.translate=[0.5, 0.0, 0.0]"];
+    let mut args = vec!["nodes", "scenes/plate_4node.toml"];
+    args.extend_from_slice(&set);
+    let mut near = args.clone();
+    near.extend_from_slice(&["--near", "0.6,0.09,0", "--count", "2"]);
+    let (code, stdout, stderr) = lamina(&near);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(
+        stdout,
+        "node 4: x = 6.000000000e-1 m, y = 1.000000000e-1 m, z = 0.000000000e0 m, distance = 1.000000000e-2 m\n\
+         node 1: x = 6.000000000e-1 m, y = 0.000000000e0 m, z = 0.000000000e0 m, distance = 9.000000000e-2 m\n"
+    );
+    let mut bx = args.clone();
+    bx.extend_from_slice(&["--box", "0.6,0.7,0,0.1,0,0"]);
+    let (code, stdout, stderr) = lamina(&bx);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(
+        stdout,
+        "node 1: x = 6.000000000e-1 m, y = 0.000000000e0 m, z = 0.000000000e0 m\n\
+         node 2: x = 7.000000000e-1 m, y = 0.000000000e0 m, z = 0.000000000e0 m\n\
+         node 4: x = 6.000000000e-1 m, y = 1.000000000e-1 m, z = 0.000000000e0 m\n\
+         node 5: x = 7.000000000e-1 m, y = 1.000000000e-1 m, z = 0.000000000e0 m\n"
+    );
+}
+
+#[test]
+fn bad_nodes_arguments_exit_2_with_one_line() {
+    let p = "scenes/plate_4node.toml";
+    for (args, message) in [
+        (vec!["nodes", p], "error: give --near x,y,z [--count k] or --box xmin,xmax,ymin,ymax,zmin,zmax\n"),
+        (
+            vec!["nodes", p, "--near", "1,2"],
+            "error: --near 1,2: expected x,y,z (3 comma-separated finite numbers, m)\n",
+        ),
+        (
+            vec!["nodes", p, "--near", "1,2,nan"],
+            "error: --near 1,2,nan: expected x,y,z (3 comma-separated finite numbers, m)\n",
+        ),
+        (vec!["nodes", p, "--near", "0,0,0", "--count", "0"], "error: --count 0: expected >= 1\n"),
+        (vec!["nodes", p, "--near", "0,0,0", "--box", "0,1,0,1,0,1"], "error: give either --near or --box, not both\n"),
+        (vec!["nodes", p, "--box", "0,1,0,1,0,1", "--count", "2"], "error: --count goes with --near, not --box\n"),
+        (
+            vec!["nodes", p, "--box", "0,1,0.5,-0.5,0,1"],
+            "error: --box 0,1,0.5,-0.5,0,1: ymin = 0.5 > ymax = -0.5: expected min <= max\n",
+        ),
+        (
+            vec!["nodes", p, "--box", "0,1,0,1"],
+            "error: --box 0,1,0,1: expected xmin,xmax,ymin,ymax,zmin,zmax (6 comma-separated finite numbers, m)\n",
+        ),
+    ] {
+        let (code, stdout, stderr) = lamina(&args);
+        assert_eq!(code, 2, "{args:?}");
+        assert_eq!(stdout, "", "{args:?}");
+        assert_eq!(stderr, message, "{args:?}");
+    }
+}
+
+#[test]
+fn a_point_force_and_tracking_by_selector_match_the_same_by_id_bit_for_bit() {
+    let scene = "scenes/plate_4node.toml";
+    let by_id = ["integrator.kind=static", "loads.point_forces=[{ node = 3, force = [0.0, 1e-4, -1e-3] }]"];
+    let by_selector = [
+        "integrator.kind=static",
+        "loads.point_forces=[{ select = { near = [0.005, -0.011, 0.0] }, force = [0.0, 1e-4, -1e-3] }]",
+        "output.track=[{ y_max = -0.005 }]",
+    ];
+    let (_d1, s1, _) = run_scene(scene, &by_id);
+    let (_d2, s2, _) = run_scene(scene, &by_selector);
+    let (_d0, s0, _) = run_scene(scene, &["integrator.kind=static"]);
+    let (t1, t2, t0) = (tracked(&s1), tracked(&s2), tracked(&s0));
+    assert_eq!(t1.len(), 1);
+    assert_eq!(t1[0].0, 3);
+    assert_eq!(t2[0].0, 3);
+    assert_eq!(t1[0].1.map(f64::to_bits), t2[0].1.map(f64::to_bits), "{t1:?} vs {t2:?}");
+    // The force was applied: node 3 sags more than under gravity alone (by 9.4e-5 m, measured).
+    assert!(t1[0].1[2] < t0[0].1[2] - 5e-5, "{t1:?} vs {t0:?}");
+}
