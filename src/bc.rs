@@ -150,7 +150,7 @@ impl FixSelector {
                 if let Some(&bad) = list.iter().find(|&&i| i >= n) {
                     return Err(invalid(
                         &format!("{key}.nodes"),
-                        format!("node {bad} does not exist: the mesh has {n} nodes (0..{n})"),
+                        format!("node {bad} does not exist: the mesh has {n} nodes (ids 0 to {})", n.saturating_sub(1)),
                     ));
                 }
                 list.clone()
@@ -238,7 +238,7 @@ impl BoundarySpec {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum BoundaryError {
     /// A fixed node that does not exist.
-    #[error("fixed node {node} does not exist: the mesh has {n_nodes} nodes (0..{n_nodes})")]
+    #[error("fixed node {node} does not exist: the mesh has {n_nodes} nodes (ids 0 to {})", n_nodes.saturating_sub(1))]
     FixedNodeOutOfRange {
         /// The node (0-based).
         node: usize,
@@ -247,7 +247,7 @@ pub enum BoundaryError {
     },
     /// A fixed DOF that does not exist.
     #[error(
-        "fixed DOF {dof} does not exist: the model has {n_dofs} DOFs (0..{n_dofs}, DOF 3i+c = coordinate c of node i)"
+        "fixed DOF {dof} does not exist: the model has {n_dofs} DOFs (ids 0 to {}, DOF 3i+c = coordinate c of node i)", n_dofs.saturating_sub(1)
     )]
     FixedDofOutOfRange {
         /// The DOF (0-based).

@@ -49,7 +49,7 @@ pub enum LoadError {
         value: f64,
     },
     /// A point force on a node that does not exist.
-    #[error("point force on node {node}, but the mesh has {n_nodes} nodes (0..{n_nodes})")]
+    #[error("point force on node {node}, but the mesh has {n_nodes} nodes (ids 0 to {})", n_nodes.saturating_sub(1))]
     PointForceNodeOutOfRange {
         /// The node (0-based).
         node: usize,

@@ -705,6 +705,16 @@ mod tests {
     }
 
     #[test]
+    fn id_ranges_in_messages_name_the_last_valid_id() {
+        let e = Model::builder(mesh(), mat()).fix_nodes([9]).build().unwrap_err();
+        assert_eq!(e.to_string(), "fixed node 9 does not exist: the mesh has 9 nodes (ids 0 to 8)");
+        let e = Model::builder(mesh(), mat()).fix_dofs([27]).build().unwrap_err();
+        assert!(e.to_string().starts_with("fixed DOF 27 does not exist: the model has 27 DOFs (ids 0 to 26,"), "{e}");
+        let e = Model::builder(mesh(), mat()).point_force(12, [0.0, 0.0, 1.0]).build().unwrap_err();
+        assert_eq!(e.to_string(), "point force on node 12, but the mesh has 9 nodes (ids 0 to 8)");
+    }
+
+    #[test]
     fn term_errors_carry_the_index_and_the_scene_key() {
         let e = Model::builder(mesh(), mat()).term(TermSpec::new("spring")).build().unwrap_err();
         assert_eq!(e.key(), "terms.0.kind");

@@ -760,6 +760,8 @@ fn a_failing_thin_sheet_step_names_the_setting_that_rescues_it() {
     };
     let e = run(0).unwrap_err().to_string();
     assert!(e.contains("to try: stepper.max_dt_halvings = 4 (retries a failed step as smaller steps)"), "{e}");
+    // Times print as the decimals they stand for (not 0.21000000000000002).
+    assert!(e.contains("time step 20 (t = 0.2 s -> 0.21 s, dt = 0.01 s, after 0 dt halvings)"), "{e}");
     let state = run(4).unwrap();
     assert_eq!(state.step, 50);
     assert!((state.time - 0.5).abs() < 1e-12, "t = {} s", state.time);

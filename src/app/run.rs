@@ -42,7 +42,7 @@ use crate::io::{IoError, write_atomic};
 use crate::model::{Model, State};
 use crate::scene::{IntegratorKind, LoadedScene};
 use crate::solve::NewtonReport;
-use crate::time::{ImplicitEuler, SolveError, StaticSolver};
+use crate::time::{ImplicitEuler, SolveError, StaticSolver, format_time};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -64,7 +64,7 @@ pub enum RunError {
     Settings(SolveError),
     /// The solver failed (the message has the step, time and residual); outputs up to the
     /// last converged step are valid.
-    #[error("solver failed after {step} completed steps (t = {time} s), residual {residual:e} N: {source}")]
+    #[error("solver failed after {step} completed steps (t = {} s), residual {residual:e} N: {source}", format_time(*time))]
     Solve {
         /// Steps completed before the failure (the failed step started at `time`).
         step: usize,
@@ -79,7 +79,7 @@ pub enum RunError {
     #[error("{0}")]
     Output(#[from] IoError),
     /// The run was interrupted (cancel flag); outputs up to the last step are valid.
-    #[error("interrupted after step {step} (t = {time} s); outputs so far are valid")]
+    #[error("interrupted after step {step} (t = {} s); outputs so far are valid", format_time(*time))]
     Interrupted {
         /// Completed steps.
         step: usize,

@@ -43,7 +43,7 @@ pub enum MeshError {
         value: f64,
     },
     /// A triangle refers to a node that does not exist.
-    #[error("triangle {triangle} refers to node {node}, but the mesh has {n_nodes} nodes (0..{n_nodes})")]
+    #[error("triangle {triangle} refers to node {node}, but the mesh has {n_nodes} nodes (ids 0 to {})", n_nodes.saturating_sub(1))]
     NodeOutOfRange {
         /// Triangle index.
         triangle: usize,

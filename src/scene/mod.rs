@@ -219,7 +219,10 @@ fn resolve_track(track: &[NodeRef], mesh: &TriMesh, loc: &KeyLocator<'_>) -> Res
             NodeRef::Id(i) if *i >= n => {
                 return Err(loc.invalid(
                     "output.track",
-                    format!("tracked node {i} does not exist: the mesh has {n} nodes (0-based ids 0..{n})"),
+                    format!(
+                        "tracked node {i} does not exist: the mesh has {n} nodes (0-based ids 0 to {})",
+                        n.saturating_sub(1)
+                    ),
                 ));
             }
             NodeRef::Id(i) => ids.push(*i),

@@ -166,13 +166,25 @@ impl StaticSettings {
     }
 }
 
+/// A time (s) as the decimal it stands for: at most 12 decimals, trailing zeros dropped, so
+/// that `k dt` accumulated in floating point prints as `0.47`, not `0.47000000000000003`
+/// (times below 1e-12 s print in exponent form).
+pub fn format_time(t: f64) -> String {
+    if t == 0.0 || !t.is_finite() {
+        return format!("{t}");
+    }
+    let fixed = format!("{t:.12}");
+    let trimmed = fixed.trim_end_matches('0').trim_end_matches('.');
+    if trimmed == "0" || trimmed == "-0" { format!("{t:e}") } else { trimmed.to_string() }
+}
+
 /// A failed solve, with where it happened and Newton's history.
 #[derive(Debug, thiserror::Error)]
 pub enum SolveError {
     /// A time step did not converge (after any dt halvings allowed).
     #[error(
-        "time step {step} (t = {time} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (retries a failed step as smaller steps) or a smaller stepper.dt",
-        time + dt, halvings + 4
+        "time step {step} (t = {} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (retries a failed step as smaller steps) or a smaller stepper.dt",
+        format_time(*time), format_time(time + dt), halvings + 4
     )]
     Step {
         /// Index of the failed step (0-based: the step from `time` to `time + dt`).
@@ -211,6 +223,20 @@ pub enum SolveError {
 mod tests {
     use super::*;
     use crate::solve::Criterion;
+
+    #[test]
+    fn times_print_as_the_decimal_they_stand_for() {
+        let t = (0..47).fold(0.0, |t, _| t + 0.01);
+        assert_ne!(t, 0.47, "the accumulated sum is not 0.47 exactly");
+        assert_eq!(format_time(t), "0.47");
+        assert_eq!(format_time(0.2 + 0.01), "0.21");
+        assert_eq!(format_time(5.0), "5");
+        assert_eq!(format_time(0.0), "0");
+        assert_eq!(format_time(7.0 * 1e-3), "0.007");
+        assert_eq!(format_time(3.0 * 0.005), "0.015");
+        assert_eq!(format_time(2.5e-13), "2.5e-13");
+        assert_eq!(format_time(-0.25), "-0.25");
+    }
 
     #[test]
     fn settings_from_toml_with_defaults_and_unknown_fields_rejected() {
