@@ -525,19 +525,6 @@ where
     Const<N>: super::forward::SizedDual2<N>,
     Const<R>: super::forward::SizedDual2<R>,
 {
-    derivs_generic::<S, N, R>(stencil, x, rest)
-}
-
-#[inline(always)]
-fn derivs_generic<S: Stencil<N>, const N: usize, const R: usize>(
-    stencil: &S,
-    x: &nalgebra::SVector<f64, N>,
-    rest: &S::Rest,
-) -> Derivs<N>
-where
-    Const<N>: super::forward::SizedDual2<N>,
-    Const<R>: super::forward::SizedDual2<R>,
-{
     const { assert!(R + 3 == N, "R must equal N - 3") };
     let result = if S::TRANSLATION_INVARIANT {
         let mut tape = Tape::<R>::new();
