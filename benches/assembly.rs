@@ -17,7 +17,7 @@ use lamina::energy::TermSpec;
 use lamina::mesh::generate::{Diagonal, rectangle};
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::linear::{FactorKind, LinearSolver};
-use lamina::time::{ImplicitEuler, StepSettings};
+use lamina::time::{StepSettings, Stepper};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -119,7 +119,7 @@ fn bench_step(c: &mut Criterion) {
         for backend in [Backend::Ad, Backend::Analytic] {
             let (model, _) = plate(n, backend);
             let settings = StepSettings { dt: 1e-3, ..Default::default() };
-            let mut stepper = ImplicitEuler::new(&model, settings).expect("stepper");
+            let mut stepper = Stepper::new(&model, settings).expect("stepper");
             let state0 = model.initial_state();
             group.bench_with_input(BenchmarkId::new(backend.to_string(), n), &n, |b, _| {
                 b.iter(|| {

@@ -19,7 +19,7 @@ use lamina::energy::Backend;
 use lamina::energy::TermSpec;
 use lamina::mesh::generate::{Diagonal, rectangle};
 use lamina::model::{MassSpec, Material, Model};
-use lamina::time::{ImplicitEuler, StepSettings};
+use lamina::time::{StepSettings, Stepper};
 
 fn env_list(name: &str, default: &str) -> Vec<String> {
     std::env::var(name).unwrap_or_else(|_| default.to_string()).split(',').map(|v| v.trim().to_string()).collect()
@@ -72,7 +72,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 parallel: lamina::parallel::Parallelism { assembly: parallel, factorization: parallel },
                 ..Default::default()
             };
-            let mut stepper = ImplicitEuler::new(&model, settings)?;
+            let mut stepper = Stepper::new(&model, settings)?;
             let mut state = model.initial_state();
             stepper.step(&model, &mut state)?;
             let r = stepper.run(&model, &mut state, steps, |_, _| {})?;

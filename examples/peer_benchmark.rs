@@ -3,13 +3,17 @@
 //! rho = 1200 kg/m^3 (mass rho h A / 3 per triangle vertex), gravity -9.81 m/s^2 along z,
 //! implicit Euler with dt = 0.01 s for 80 steps, theta_bar = 0.
 //!
-//! For both derivative backends (ad, analytic) and two Newton tolerances (loose: the seed's
-//! criterion sum |f_free| < 1e-4 N; tight: max |f_free| < 1e-10 N, since the 1-norm over
-//! 1203 free DOFs has a round-off floor near 6e-10 N), it reports the wall time per step against the Python DisMech figure of
-//! 44 ms per step on this machine type, Newton iterations, and the tip z (mean of the 5
-//! nodes with the largest x) at t = 0.07 s and 0.8 s. Each configuration is run `LAMINA_REPEATS`
-//! times (default 5, median quoted); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_TOLS=1e-4,1e-10`
-//! choose the configurations, `LAMINA_PARALLEL=1` assembles and factorizes on all cores (`=assembly`, `=factorization`: one of them), `LAMINA_REUSE=0.1` sets
+//! For both derivative backends (ad, analytic) and three stopping rules (`dismech`: DisMech's
+//! own rule with Py-DiSMech's defaults, no line search, compared with Py-DiSMech's default run,
+//! 30.4 ms per step; `loose`: the seed's criterion sum |f_free| < 1e-4 N, 3.9e-10 m from the
+//! converged trajectory, and `tight`: max |f_free| < 1e-10 N, both compared with Py-DiSMech's
+//! tight run (tol 1e-10, ftol 1e-14, dtol 1e-10), 67.8 ms per step, which is 1.6e-9 m off), it
+//! reports the wall time per step (median, min-max), the ratio to Py-DiSMech's figure, Newton
+//! iterations and the tip z (mean of the 5 nodes with the largest x) at t = 0.07 s and 0.8 s.
+//! Py-DiSMech's figures were measured side by side on this machine class (Intel Xeon, Sapphire
+//! Rapids, 2 cores, idle, one thread each). Each configuration is run `LAMINA_REPEATS` times
+//! (default 5); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_RULES=dismech,loose,tight` choose the
+//! configurations, `LAMINA_PARALLEL=1` assembles and factorizes on all cores (`=assembly`, `=factorization`: one of them), `LAMINA_REUSE=0.1` sets
 //! `newton.reuse_factorization` (modified Newton), `LAMINA_FACTOR=band|supernodal` forces the Cholesky variant (default auto),
 //! `LAMINA_WATCHDOG=2` sets `newton.watchdog`, `LAMINA_LINE_SEARCH=0` turns the line search off,
 //! `LAMINA_LOOSE=sum` checks the loose tolerance at the returned state (criterion `sum`) instead of the seed's rule, `LAMINA_WARM_START=0`
@@ -25,11 +29,13 @@ use lamina::energy::Backend;
 use lamina::energy::TermSpec;
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::{Criterion, NewtonSettings};
-use lamina::time::{ImplicitEuler, Predictor, StepSettings};
+use lamina::time::{Predictor, StepSettings, Stepper};
 use std::path::Path;
 use std::time::Instant;
 
-const PYTHON_DISMECH_MS_PER_STEP: f64 = 44.0;
+/// Py-DiSMech on this machine class, ms per step: its default rule, and tight tolerances.
+const PY_DISMECH_DEFAULT_MS: f64 = 30.4;
+const PY_DISMECH_TIGHT_MS: f64 = 67.8;
 
 /// CPU time of this thread (ns) from `/proc/thread-self/schedstat` (Linux), if available: on
 /// a shared machine it excludes the time spent waiting for a core.
@@ -80,11 +86,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("mesh {}: {} nodes, {} DOF; tip nodes {:?}", path.display(), mesh.n_nodes(), mesh.n_dofs(), tip);
     let repeats: usize = std::env::var("LAMINA_REPEATS").ok().and_then(|v| v.parse().ok()).unwrap_or(5).max(1);
     let backends = env_list("LAMINA_BACKENDS").unwrap_or_else(|| vec!["analytic".into(), "ad".into()]);
-    let tols: Vec<f64> = env_list("LAMINA_TOLS")
-        .map(|v| v.iter().filter_map(|t| t.parse().ok()).collect())
-        .unwrap_or_else(|| vec![1e-4, 1e-10]);
+    let rules = env_list("LAMINA_RULES").unwrap_or_else(|| vec!["dismech".into(), "loose".into(), "tight".into()]);
     println!(
-        "| backend | tolerance (N) | wall ms/step (median of {repeats}) | CPU ms/step | speed-up vs 44 ms (wall) | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
+        "| backend | rule | wall ms/step (median of {repeats}; min-max) | CPU ms/step | vs Py-DiSMech | Newton its (80 steps) | tip z at 0.07 s (m) | tip z at 0.8 s (m) |"
     );
     println!("|---|---|---|---|---|---|---|---|");
     for backend in &backends {
@@ -93,7 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "analytic" => Backend::Analytic,
             other => return Err(format!("LAMINA_BACKENDS: unknown backend {other}").into()),
         };
-        for &tol in &tols {
+        for rule in &rules {
             let mut times = Vec::new();
             let mut cpu_times = Vec::new();
             let mut result = None;
@@ -107,21 +111,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .build()?;
                 model.set_backend("stretch", backend)?;
                 model.set_backend("bend", backend)?;
-                let newton = if tol >= 1e-6 {
-                    let criterion = if std::env::var("LAMINA_LOOSE").as_deref() == Ok("sum") {
-                        Criterion::Sum
-                    } else {
-                        Criterion::SumThenUpdate
-                    };
-                    NewtonSettings { criterion, tol, ..Default::default() }
-                } else {
-                    NewtonSettings {
+                let newton = match rule.as_str() {
+                    "dismech" => NewtonSettings::dismech(),
+                    "loose" => {
+                        let criterion = if std::env::var("LAMINA_LOOSE").as_deref() == Ok("sum") {
+                            Criterion::Sum
+                        } else {
+                            Criterion::SumThenUpdate
+                        };
+                        NewtonSettings { criterion, tol: 1e-4, ..Default::default() }
+                    }
+                    "tight" => NewtonSettings {
                         criterion: Criterion::Relative,
-                        tol,
+                        tol: 1e-10,
                         rtol: 0.0,
                         step_tol: 0.0,
                         ..Default::default()
-                    }
+                    },
+                    other => return Err(format!("LAMINA_RULES: unknown rule {other} (dismech, loose, tight)").into()),
                 };
                 let predictor = match std::env::var("LAMINA_PREDICTOR").as_deref() {
                     Ok("velocity") => Predictor::Velocity,
@@ -157,7 +164,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     parallel,
                     ..Default::default()
                 };
-                let mut stepper = ImplicitEuler::new(&model, settings)?;
+                let mut stepper = Stepper::new(&model, settings)?;
                 let mut state = model.initial_state();
                 let mut tip_z = [0.0; 2];
                 let t0 = Instant::now();
@@ -192,11 +199,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             times.sort_by(f64::total_cmp);
             cpu_times.sort_by(f64::total_cmp);
             let ms = times[repeats / 2];
+            let (lo, hi) = (times[0], times[repeats - 1]);
             let cpu = cpu_times.get(cpu_times.len() / 2).map_or("n/a".to_string(), |c| format!("{c:.2}"));
             let (its, z) = result.expect("ran");
+            let (peer, label) = match rule.as_str() {
+                "dismech" => (PY_DISMECH_DEFAULT_MS, "rule-matched, vs 30.4 ms"),
+                _ => (PY_DISMECH_TIGHT_MS, "accuracy-matched, vs 67.8 ms"),
+            };
             println!(
-                "| {backend} | {tol:.0e} | {ms:.2} | {cpu} | {:.1}x | {its} | {:.6e} | {:.6e} |",
-                PYTHON_DISMECH_MS_PER_STEP / ms,
+                "| {backend} | {rule} | {ms:.2} ({lo:.2}-{hi:.2}) | {cpu} | {:.1}x ({label}) | {its} | {:.6e} | {:.6e} |",
+                peer / ms,
                 z[0],
                 z[1]
             );

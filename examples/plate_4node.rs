@@ -8,7 +8,7 @@
 use lamina::energy::TermSpec;
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::NewtonSettings;
-use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
+use lamina::time::{StaticSettings, StaticSolver, StepSettings, Stepper};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mesh = lamina::mesh::generate::four_node();
@@ -22,7 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .build()?;
     let tol = material.hinge_stiffness() / 0.01 * 1e-3;
     let settings = StepSettings { dt: 0.01, end_time: 5.0, newton: NewtonSettings::seed(tol), ..Default::default() };
-    let mut stepper = ImplicitEuler::new(&model, settings)?;
+    let mut stepper = Stepper::new(&model, settings)?;
     let mut state = model.initial_state();
     let mut iterations = Vec::new();
     println!("seed tolerance sum|f| < {tol:.6e} N");

@@ -324,10 +324,8 @@ fn run(registry: &Registry, scene_path: PathBuf, out: Option<PathBuf>, set: Vec<
             );
             text.push_str(&format!("outputs in {dir}/: {}\n", summary.outputs.join(", ")));
             let when = match scene.scene.integrator.kind {
-                IntegratorKind::ImplicitEuler => {
-                    format!("at t = {} s", crate::time::format_time(summary.final_state.t))
-                }
                 IntegratorKind::Static => "at equilibrium".to_string(),
+                _ => format!("at t = {} s", crate::time::format_time(summary.final_state.t)),
             };
             for p in &summary.final_state.tracked {
                 text.push_str(&format!(

@@ -7,6 +7,7 @@
 pub mod cli;
 pub mod report;
 pub mod run;
+pub mod scheme_study;
 pub mod tradeoff;
 
 pub use cli::{main_with, main_with_args};

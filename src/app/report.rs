@@ -95,18 +95,26 @@ pub fn check_report(s: &LoadedScene) -> String {
         json(&l.surface_load)
     );
     let newton = match s.scene.integrator.kind {
-        IntegratorKind::ImplicitEuler => {
-            let st = &s.stepper;
-            let _ = writeln!(
-                r,
-                "integrator: implicit_euler, dt = {} s, {} steps, end_time = {} s",
-                st.dt, s.steps, st.end_time
-            );
-            st.newton
-        }
         IntegratorKind::Static => {
             let _ = writeln!(r, "integrator: static, {} load steps", s.scene.statics.load_steps);
             s.scene.statics.newton
+        }
+        _ => {
+            let st = &s.stepper;
+            let params = match st.scheme {
+                crate::time::Scheme::Newmark { beta, gamma } => format!(" (beta = {beta}, gamma = {gamma})"),
+                _ => String::new(),
+            };
+            let _ = writeln!(
+                r,
+                "integrator: {}{params}, dt = {} s, {} steps, end_time = {} s, at most {} dt halvings",
+                st.scheme.name(),
+                st.dt,
+                s.steps,
+                st.end_time,
+                st.max_dt_halvings
+            );
+            st.newton
         }
     };
     let _ = match newton.criterion {
@@ -122,6 +130,11 @@ pub fn check_report(s: &LoadedScene) -> String {
             r,
             "newton: relative criterion max|f| <= max({:e} N, {:e} x force scale) or step < {:e} x size, max {} iterations",
             newton.tol, newton.rtol, newton.step_tol, newton.max_iterations
+        ),
+        Criterion::Dismech => writeln!(
+            r,
+            "newton: dismech criterion |f|_2 < {:e} N or < {:e} x first, or max|update|/dt < {:e} m/s (update kept; none below {:e} N), max {} iterations",
+            newton.tol, newton.ftol, newton.dtol, newton.min_force, newton.max_iterations
         ),
     };
     let o = &s.scene.output;

@@ -42,7 +42,7 @@ use crate::io::{IoError, write_atomic};
 use crate::model::{Model, State};
 use crate::scene::{IntegratorKind, LoadedScene};
 use crate::solve::NewtonReport;
-use crate::time::{ImplicitEuler, SolveError, StaticSolver, format_time};
+use crate::time::{SolveError, StaticSolver, Stepper, format_time};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -308,8 +308,10 @@ pub struct Statistics {
     /// through the round-off floor of some residual row, not by the requested tolerance
     /// ([`NewtonReport::floor_decided`]).
     pub floor_decided: usize,
-    /// dt halvings.
+    /// dt halvings: failed sub-step solves retried at half the size.
     pub dt_halvings: u32,
+    /// Implicit solves that made the steps (more than `steps` after dt halvings).
+    pub substeps: usize,
 }
 
 /// `summary.json`.
@@ -669,9 +671,12 @@ pub fn run_scene(
     let nnz;
     let summary_path = out.dir.join("summary.json");
     match scene.scene.integrator.kind {
-        IntegratorKind::ImplicitEuler => {
+        IntegratorKind::ImplicitEuler
+        | IntegratorKind::Newmark
+        | IntegratorKind::ImplicitMidpoint
+        | IntegratorKind::Bdf2 => {
             time_label = "t (s)";
-            let mut stepper = ImplicitEuler::new(model, scene.stepper).map_err(RunError::Settings)?;
+            let mut stepper = Stepper::new(model, scene.stepper).map_err(RunError::Settings)?;
             nnz = stepper.assembler().nnz();
             let summary = make_summary(scene, &out, &stats, &wall, &state, "running", None, nnz);
             write_summary(&summary_path, &summary)?;
@@ -687,6 +692,7 @@ pub fn run_scene(
                     Ok(s) => {
                         stats.steps += 1;
                         stats.dt_halvings += s.dt_halvings;
+                        stats.substeps += s.substeps;
                         absorb(&mut stats, &mut wall, &s.newton);
                         stats.floor_decided += usize::from(s.newton.floor_decided);
                         let last = k + 1 == scene.steps;

@@ -18,6 +18,8 @@
 //!    `(1 + omega^2 dt^2)^(-P/2)` (`P` = steps per numerical period).
 //! 3. **Robustness** ([`robustness_table`]): exact vs Gauss-Newton Hessians on a thin (stiff)
 //!    strip, on large time steps and from a strongly folded start; failures are rows too.
+//! 4. **Integrators** ([`super::scheme_study`]): error against a converged reference vs wall
+//!    time per time-integration scheme and step size.
 //!
 //! Wall times are medians of repeated solves on the machine that runs the command (set-up of
 //! the model excluded, the solver's symbolic analysis included); they are measurements, not
@@ -30,7 +32,7 @@ use crate::io::plot::{Legend, Series, Style, xy_plot_with_legend};
 use crate::mesh::{MeshError, TriMesh, generate};
 use crate::model::{MassSpec, Material, Model, ModelError};
 use crate::solve::NewtonSettings;
-use crate::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
+use crate::time::{StaticSettings, StaticSolver, StepSettings, Stepper};
 use nalgebra::Vector3;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -48,6 +50,9 @@ pub enum TradeoffError {
     /// An output file could not be written.
     #[error("{0}")]
     Io(#[from] IoError),
+    /// A reference run of the study failed.
+    #[error("the reference run failed: {0}")]
+    Reference(String),
     /// The output folder could not be created.
     #[error("cannot create output folder {path}: {source}")]
     CreateDir {
@@ -543,7 +548,7 @@ pub fn dynamic_table(opts: &Options) -> Result<(Vec<DynamicRow>, f64), TradeoffE
         let settings = StepSettings { dt, newton: cfg.tol.settings(), ..Default::default() };
         let mut y = vec![strip.tip_z(model.initial_positions()) - z_static];
         let t0 = Instant::now();
-        let run = ImplicitEuler::new(&model, settings).and_then(|mut s| {
+        let run = Stepper::new(&model, settings).and_then(|mut s| {
             let mut state = model.initial_state();
             s.run(&model, &mut state, steps, |st, _| y.push(strip.tip_z(&st.q) - z_static))
         });
@@ -640,7 +645,7 @@ pub fn robustness_table(opts: &Options) -> Result<Vec<RobustRow>, TradeoffError>
                 Some(dt) => {
                     let mut state = model.initial_state();
                     let mut its = 0;
-                    match ImplicitEuler::new(&model, StepSettings { dt, newton, ..Default::default() })
+                    match Stepper::new(&model, StepSettings { dt, newton, ..Default::default() })
                         .and_then(|mut s| s.run(&model, &mut state, 3, |_, st| its += st.newton.iterations))
                     {
                         Ok(r) => (r.iterations, Ok(strip.tip_z(&state.q))),
@@ -689,6 +694,9 @@ pub struct Report {
     pub omega: f64,
     /// Robustness table.
     pub robust: Vec<RobustRow>,
+    /// Integrator table ([`super::scheme_study`]) and the first bending frequency (rad/s) it
+    /// used.
+    pub schemes: (Vec<super::scheme_study::SchemeRow>, f64),
     /// Machine: `nproc` and CPU model.
     pub machine: String,
     /// Total wall time of the study (s).
@@ -714,12 +722,14 @@ pub fn run(options: &Options) -> Result<Report, TradeoffError> {
     let statics = static_table(options)?;
     let (dynamics, omega) = dynamic_table(options)?;
     let robust = robustness_table(options)?;
+    let schemes = super::scheme_study::scheme_table(options.quick)?;
     Ok(Report {
         options: options.clone(),
         statics,
         dynamics,
         omega,
         robust,
+        schemes,
         machine: machine(),
         wall: t0.elapsed().as_secs_f64(),
     })
@@ -887,6 +897,8 @@ pub fn markdown(r: &Report) -> String {
             if row.tip_z.is_finite() { format!("{:.6e}", row.tip_z) } else { "-".into() }
         );
     }
+    s.push('\n');
+    super::scheme_study::markdown(&r.schemes.0, r.schemes.1, &mut s);
     s
 }
 

@@ -287,6 +287,11 @@ pub fn load_scene(
     scene.stepper.parallel = scene.parallel;
     scene.statics.parallel = scene.parallel;
     let mut stepper = scene.stepper;
+    match scene.integrator.scheme() {
+        Ok(scheme) => stepper.scheme = scheme.unwrap_or_default(),
+        Err((key, msg)) => return Err(loc.invalid(key, msg)),
+    }
+    scene.stepper.scheme = stepper.scheme;
     // Both solvers' settings are checked, whichever runs, so that a bad value never waits
     // for the day the integrator is switched.
     finite_positive(&loc, "stepper.dt", stepper.dt, "s")?;
@@ -297,6 +302,12 @@ pub fn load_scene(
         let msg = e.to_string();
         let key = if msg.contains("end_time") {
             "stepper.end_time"
+        } else if msg.contains("integrator.beta") {
+            "integrator.beta"
+        } else if msg.contains("integrator.gamma") {
+            "integrator.gamma"
+        } else if msg.contains("max_dt_halvings") {
+            "stepper.max_dt_halvings"
         } else if msg.contains("newton") {
             "stepper.newton"
         } else {
@@ -306,19 +317,26 @@ pub fn load_scene(
     })?;
     scene.statics.validate().map_err(|e| {
         let msg = e.to_string();
-        loc.invalid(if msg.contains("newton") { "static.newton" } else { "static.load_steps" }, msg)
+        let key = if msg.contains("newton") {
+            "static.newton"
+        } else if msg.contains("max_load_cuts") {
+            "static.max_load_cuts"
+        } else {
+            "static.load_steps"
+        };
+        loc.invalid(key, msg)
     })?;
     let steps = match scene.integrator.kind {
-        IntegratorKind::ImplicitEuler => {
+        IntegratorKind::Static => 1,
+        kind => {
             if scene.mass.is_none() {
                 return Err(loc.invalid(
                     "mass",
-                    "implicit_euler needs a mass: give [mass] total = .. (kg) or density = .. (kg/m^3)",
+                    format!("{} needs a mass: give [mass] total = .. (kg) or density = .. (kg/m^3)", kind.name()),
                 ));
             }
             stepper.steps()
         }
-        IntegratorKind::Static => 1,
     };
     if scene.output.every == 0 {
         return Err(loc.invalid("output.every", "0 is invalid: expected >= 1"));

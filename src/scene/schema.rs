@@ -6,7 +6,7 @@ use crate::energy::TermSpec;
 use crate::mesh::source::MeshSpec;
 use crate::model::{MassSpec, Material, default_terms};
 use crate::parallel::Parallelism;
-use crate::time::{StaticSettings, StepSettings};
+use crate::time::{Scheme, StaticSettings, StepSettings};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -55,27 +55,82 @@ pub struct Scene {
     pub output: OutputSpec,
 }
 
-/// Which solver a run uses.
+/// Which solver a run uses: a dynamic scheme (settings in `[stepper]`) or statics.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum IntegratorKind {
-    /// Implicit (backward) Euler, settings in `[stepper]`.
+    /// Implicit (backward) Euler: first order, damps every mode.
     #[default]
     ImplicitEuler,
+    /// Newmark-beta (`beta`, `gamma`; default 1/4, 1/2: average acceleration).
+    Newmark,
+    /// Implicit midpoint: second order, symplectic.
+    ImplicitMidpoint,
+    /// BDF2: second order, mildly damping.
+    Bdf2,
     /// Static equilibrium, settings in `[static]`.
     Static,
+}
+
+impl IntegratorKind {
+    /// Whether the kind is a time-stepping scheme (not `static`).
+    pub fn is_dynamic(self) -> bool {
+        self != IntegratorKind::Static
+    }
+
+    /// The scene name.
+    pub fn name(self) -> &'static str {
+        match self {
+            IntegratorKind::ImplicitEuler => "implicit_euler",
+            IntegratorKind::Newmark => "newmark",
+            IntegratorKind::ImplicitMidpoint => "implicit_midpoint",
+            IntegratorKind::Bdf2 => "bdf2",
+            IntegratorKind::Static => "static",
+        }
+    }
 }
 
 /// `[integrator]`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IntegratorSpec {
-    /// `implicit_euler` (default) or `static`.
+    /// `implicit_euler` (default), `newmark`, `implicit_midpoint`, `bdf2` or `static`.
     pub kind: IntegratorKind,
     /// Number of time steps; when given it wins over `stepper.end_time` (the run ends at
     /// `steps x dt`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub steps: Option<usize>,
+    /// Newmark's `beta` (default 1/4); only with `kind = "newmark"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub beta: Option<f64>,
+    /// Newmark's `gamma` (default 1/2); only with `kind = "newmark"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<f64>,
+}
+
+impl IntegratorSpec {
+    /// The dynamic scheme (`None` for `static`), or the key that does not belong.
+    pub fn scheme(&self) -> Result<Option<Scheme>, (&'static str, String)> {
+        if self.kind != IntegratorKind::Newmark {
+            for (key, v) in [("integrator.beta", self.beta), ("integrator.gamma", self.gamma)] {
+                if v.is_some() {
+                    return Err((
+                        key,
+                        format!("only `kind = \"newmark\"` takes it (kind is \"{}\")", self.kind.name()),
+                    ));
+                }
+            }
+        }
+        Ok(match self.kind {
+            IntegratorKind::ImplicitEuler => Some(Scheme::ImplicitEuler),
+            IntegratorKind::Newmark => {
+                Some(Scheme::Newmark { beta: self.beta.unwrap_or(0.25), gamma: self.gamma.unwrap_or(0.5) })
+            }
+            IntegratorKind::ImplicitMidpoint => Some(Scheme::ImplicitMidpoint),
+            IntegratorKind::Bdf2 => Some(Scheme::Bdf2),
+            IntegratorKind::Static => None,
+        })
+    }
 }
 
 /// `[output]`.

@@ -42,6 +42,14 @@ pub enum Criterion {
     /// precision.
     #[default]
     Relative,
+    /// DisMech's rule (Py-DiSMech's default): at each iterate, with `r` the 2-norm of the free
+    /// residual (N), no update is made if `r < min_force`; otherwise the Newton update is
+    /// computed and always applied, and the solve ends when `r < tol`, or `r < ftol x r_0`
+    /// (`r_0`: the step's first residual), or the update's largest component divided by the
+    /// step's `dt` is below `dtol` (m/s; statics: that test is off). The returned state's own
+    /// residual is not measured: accepted residuals can be far above `tol` (see README).
+    /// Scene value `dismech`.
+    Dismech,
 }
 
 /// Newton settings. Serde: every field optional (`#[serde(default)]`), unknown fields
@@ -96,6 +104,14 @@ pub struct NewtonSettings {
     /// The Cholesky factorization of the linear solves (default `auto`: banded for narrow
     /// meshes, supernodal otherwise; [`FactorKind`]).
     pub linear_solver: FactorKind,
+    /// `dismech` criterion: the residual relative to the step's first one (default 1e-4).
+    pub ftol: f64,
+    /// `dismech` criterion: the update's largest component divided by `dt` (m/s, default
+    /// 1e-2).
+    pub dtol: f64,
+    /// `dismech` criterion: below this 2-norm of the residual (N) no update is made (default
+    /// 1e-8).
+    pub min_force: f64,
 }
 
 impl Default for NewtonSettings {
@@ -116,11 +132,20 @@ impl Default for NewtonSettings {
             max_step: 1e3,
             reuse_factorization: 0.0,
             linear_solver: FactorKind::Auto,
+            ftol: 1e-4,
+            dtol: 1e-2,
+            min_force: 1e-8,
         }
     }
 }
 
 impl NewtonSettings {
+    /// DisMech's rule with Py-DiSMech's defaults (tol 1e-4 N, ftol 1e-4, dtol 1e-2 m/s,
+    /// min_force 1e-8 N), without line search, as Py-DiSMech runs it.
+    pub fn dismech() -> Self {
+        Self { criterion: Criterion::Dismech, tol: 1e-4, line_search: false, ..Self::default() }
+    }
+
     /// The seed's criterion `sum |f| < tol` (N), without line search, as in Algorithm 1.
     pub fn seed(tol: f64) -> Self {
         Self { criterion: Criterion::SumThenUpdate, tol, line_search: false, ..Self::default() }
@@ -139,6 +164,15 @@ impl NewtonSettings {
             Criterion::SumThenUpdate => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"seed\"")?,
             Criterion::Sum => check("tol", self.tol, self.tol > 0.0, "> 0 (N) with criterion = \"sum\"")?,
             Criterion::Relative => check("tol", self.tol, self.tol >= 0.0, ">= 0 (N)")?,
+            Criterion::Dismech => {
+                check("tol", self.tol, self.tol >= 0.0, ">= 0 (N) with criterion = \"dismech\"")?;
+                check("ftol", self.ftol, self.ftol >= 0.0, ">= 0 with criterion = \"dismech\"")?;
+                check("dtol", self.dtol, self.dtol >= 0.0, ">= 0 (m/s) with criterion = \"dismech\"")?;
+                check("min_force", self.min_force, self.min_force >= 0.0, ">= 0 (N)")?;
+                if self.tol == 0.0 && self.ftol == 0.0 && self.dtol == 0.0 {
+                    return Err("newton: tol, ftol and dtol are all 0, the dismech criterion could never stop".into());
+                }
+            }
         }
         check("rtol", self.rtol, self.rtol >= 0.0, ">= 0")?;
         check("step_tol", self.step_tol, self.step_tol >= 0.0, ">= 0")?;

@@ -69,6 +69,11 @@ pub trait Objective {
     fn value_scale(&self) -> f64 {
         0.0
     }
+    /// The time step (s) of a dynamic step's objective (`None`: static), for the `dismech`
+    /// criterion's update test.
+    fn time_step(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// What a Newton solve may assume at its initial guess.
@@ -99,6 +104,8 @@ pub enum ConvergedBy {
     Residual,
     /// A full Newton update was below `step_tol x L`.
     Step,
+    /// `dismech`: the update divided by `dt` was below `dtol`.
+    Update,
 }
 
 /// Statistics of one Newton solve (or, summed, of several).
@@ -412,12 +419,21 @@ impl Newton {
                     (r, r < s.tol)
                 }
                 Criterion::Relative => (self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs())), rows_converged),
+                Criterion::Dismech => {
+                    let r = self.grad.iter().map(|g| g * g).sum::<f64>().sqrt();
+                    let r0 = report.residuals.first().copied().unwrap_or(r);
+                    (r, r < s.tol || r < s.ftol * r0)
+                }
             };
             if !residual.is_finite() {
                 return Err(fail(EvalError(format!("residual is {residual}")).into(), &report));
             }
             report.residuals.push(residual);
-            if s.criterion != Criterion::SumThenUpdate && converged_now {
+            if s.criterion == Criterion::Dismech && residual < s.min_force {
+                report.converged_by = ConvergedBy::Residual;
+                return Ok(report);
+            }
+            if !matches!(s.criterion, Criterion::SumThenUpdate | Criterion::Dismech) && converged_now {
                 report.converged_by = ConvergedBy::Residual;
                 report.floor_decided = s.criterion == Criterion::Relative && above_target;
                 report.hessian_at_solution = true;
@@ -428,7 +444,8 @@ impl Newton {
                 report.hessian_at_solution = true;
                 return Ok(report);
             }
-            if report.iterations >= s.max_iterations && !(s.criterion == Criterion::SumThenUpdate && converged_now) {
+            let update_after_test = matches!(s.criterion, Criterion::SumThenUpdate | Criterion::Dismech);
+            if report.iterations >= s.max_iterations && !(update_after_test && converged_now) {
                 return Err(fail(NewtonFailure::MaxIterations(report.iterations), &report));
             }
             // A watchdog whose relaxed steps did not pay off: back to the saved iterate and the
@@ -486,13 +503,18 @@ impl Newton {
                         return Err(fail(NewtonFailure::SingularStep { step, limit: s.max_step * length }, &report));
                     }
                     report.iterations += 1;
-                    if s.criterion == Criterion::SumThenUpdate && converged_now {
-                        // The seed applies the update computed from the residual it checked.
+                    let small_update =
+                        s.criterion == Criterion::Dismech && obj.time_step().is_some_and(|dt| step / dt < s.dtol);
+                    if update_after_test && (converged_now || small_update) {
+                        // The seed (and DisMech) apply the update computed from the residual
+                        // they checked.
                         for (xi, d) in x.iter_mut().zip(&self.dir) {
                             *xi += d;
                         }
-                        report.converged_by = ConvergedBy::Residual;
-                        report.factorization_at_solution = !was_reused;
+                        report.converged_by = if converged_now { ConvergedBy::Residual } else { ConvergedBy::Update };
+                        // Only the seed's warm start continues from this factorization
+                        // (DisMech's rule starts every step afresh).
+                        report.factorization_at_solution = !was_reused && s.criterion == Criterion::SumThenUpdate;
                         return Ok(report);
                     }
                     let slope: f64 = self.grad.iter().zip(&self.dir).map(|(g, d)| g * d).sum();

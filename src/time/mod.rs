@@ -1,7 +1,8 @@
 //! Time integration and static equilibrium: the only code that knows masses and `dt`.
 //!
-//! - [`implicit_euler::ImplicitEuler`]: backward Euler, one Newton solve per step on the
-//!   incremental potential.
+//! - [`stepper::Stepper`]: a dynamic run with one of the implicit [`Scheme`]s (implicit
+//!   Euler, Newmark-beta, implicit midpoint, BDF2), one Newton solve per step on the scheme's
+//!   incremental potential, with automatic step halving and re-growth.
 //! - [`static_eq::StaticSolver`]: static equilibrium by Newton on the potential energy,
 //!   optionally in load steps.
 //!
@@ -11,7 +12,7 @@
 //! use lamina::energy::TermSpec;
 //! use lamina::mesh::generate;
 //! use lamina::model::{MassSpec, Material, Model};
-//! use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
+//! use lamina::time::{StaticSettings, StaticSolver, StepSettings, Stepper};
 //! // A 2 cm x 1 cm plate clamped along x = 0 (two node columns), sagging under gravity.
 //! let mesh = generate::rectangle(5, 3, 0.02, 0.01, generate::Diagonal::Alternating).unwrap();
 //! let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
@@ -23,7 +24,7 @@
 //!     .build()
 //!     .unwrap();
 //! let settings = StepSettings { dt: 0.01, end_time: 0.5, ..Default::default() };
-//! let mut stepper = ImplicitEuler::new(&model, settings).unwrap();
+//! let mut stepper = Stepper::new(&model, settings).unwrap();
 //! let mut state = model.initial_state();
 //! let report = stepper.run(&model, &mut state, settings.steps(), |_state, _stats| {}).unwrap();
 //! assert_eq!((report.steps, state.step), (50, 50));
@@ -33,12 +34,14 @@
 //! assert!(state.q[3 * 4 + 2] < 0.0 && (state.q[3 * 4 + 2] / q[3 * 4 + 2] - 1.0).abs() < 0.05);
 //! ```
 
-pub mod implicit_euler;
 mod objective;
+pub mod scheme;
 pub mod static_eq;
+pub mod stepper;
 
-pub use implicit_euler::{ImplicitEuler, RunReport, StepStats};
+pub use scheme::Scheme;
 pub use static_eq::{StaticReport, StaticSolver};
+pub use stepper::{RunReport, StepStats, Stepper};
 
 use crate::parallel::Parallelism;
 use crate::solve::{NewtonError, NewtonSettings};
@@ -77,8 +80,13 @@ pub struct StepSettings {
     pub dt: f64,
     /// End time of a run (s), >= 0 (default 1.0); a run takes `round(end_time / dt)` steps.
     pub end_time: f64,
-    /// How often a failed step may be retried as two steps of half the size, recursively
-    /// (default 0: a failed step is an error). Output times stay on the `dt` grid.
+    /// The scheme (default implicit Euler). Not a key of `[stepper]`: a scene chooses it in
+    /// `[integrator]` (`kind`, Newmark's `beta` and `gamma`).
+    #[serde(skip)]
+    pub scheme: Scheme,
+    /// How many times a failed sub-step may be halved: the smallest sub-step is
+    /// `dt / 2^max_dt_halvings` (default 8, at most 40; 0: a failed step is an error). After
+    /// two successes the sub-step doubles again; output times stay on the `dt` grid.
     pub max_dt_halvings: u32,
     /// Initial guess of Newton (default `previous`, as in the seed).
     pub predictor: Predictor,
@@ -106,7 +114,8 @@ impl Default for StepSettings {
         Self {
             dt: 0.01,
             end_time: 1.0,
-            max_dt_halvings: 0,
+            scheme: Scheme::ImplicitEuler,
+            max_dt_halvings: 8,
             predictor: Predictor::Previous,
             parallel: Parallelism::default(),
             warm_start: true,
@@ -132,6 +141,13 @@ impl StepSettings {
                 self.end_time
             )));
         }
+        if self.max_dt_halvings > 40 {
+            return Err(SolveError::Settings(format!(
+                "max_dt_halvings = {} is invalid: expected at most 40 (dt / 2^40)",
+                self.max_dt_halvings
+            )));
+        }
+        self.scheme.validate().map_err(SolveError::Settings)?;
         self.newton.validate().map_err(SolveError::Settings)
     }
 }
@@ -143,6 +159,10 @@ pub struct StaticSettings {
     /// Number of load steps (>= 1, default 1): the loads are ramped `k / load_steps`,
     /// `k = 1..=load_steps`, each solved to convergence from the previous solution.
     pub load_steps: usize,
+    /// How many times a failed load increment may be halved: the smallest increment is
+    /// `1 / (load_steps 2^max_load_cuts)` of the load (default 8, at most 40; 0: a failed
+    /// increment is an error). After two successes the increment doubles again.
+    pub max_load_cuts: u32,
     /// What runs on several threads (default: nothing); a scene sets it in `[parallel]`.
     #[serde(skip)]
     pub parallel: Parallelism,
@@ -152,7 +172,7 @@ pub struct StaticSettings {
 
 impl Default for StaticSettings {
     fn default() -> Self {
-        Self { load_steps: 1, parallel: Parallelism::default(), newton: NewtonSettings::default() }
+        Self { load_steps: 1, max_load_cuts: 8, parallel: Parallelism::default(), newton: NewtonSettings::default() }
     }
 }
 
@@ -161,6 +181,12 @@ impl StaticSettings {
     pub fn validate(&self) -> Result<(), SolveError> {
         if self.load_steps == 0 {
             return Err(SolveError::Settings("load_steps = 0 is invalid: expected >= 1".into()));
+        }
+        if self.max_load_cuts > 40 {
+            return Err(SolveError::Settings(format!(
+                "max_load_cuts = {} is invalid: expected at most 40",
+                self.max_load_cuts
+            )));
         }
         self.newton.validate().map_err(SolveError::Settings)
     }
@@ -183,31 +209,39 @@ pub fn format_time(t: f64) -> String {
 pub enum SolveError {
     /// A time step did not converge (after any dt halvings allowed).
     #[error(
-        "time step {step} (t = {} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (retries a failed step as smaller steps) or a smaller stepper.dt",
-        format_time(*time), format_time(time + dt), halvings + 4
+        "time step {step} (from t = {} s, sub-step dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (now {max_halvings}: smaller sub-steps) or a smaller stepper.dt",
+        format_time(*time), max_halvings + 4
     )]
     Step {
         /// Index of the failed step (0-based: the step from `time` to `time + dt`).
         step: usize,
         /// Time at the start of the step (s).
         time: f64,
-        /// The step size that failed last (s).
+        /// The sub-step size that failed last (s).
         dt: f64,
-        /// dt halvings tried.
+        /// dt halvings tried (failed sub-step solves).
         halvings: u32,
+        /// The allowed depth ([`StepSettings::max_dt_halvings`]).
+        max_halvings: u32,
         /// Newton's failure.
         source: Box<NewtonError>,
     },
     /// A static load step did not converge.
     #[error(
-        "static solve, load step {load_step} of {load_steps}: {source}; to try: more static.load_steps (e.g. {}) and a larger static.newton.max_shifts (diagonal-shift retries)",
-        4 * load_steps
+        "static solve, load step {load_step} of {load_steps} (from load factor {load_factor}, after {cuts} load cuts): {source}; to try: static.max_load_cuts = {} (now {max_cuts}: smaller increments), more static.load_steps (e.g. {}) or a larger static.newton.max_shifts (diagonal-shift retries)",
+        max_cuts + 4, 4 * load_steps
     )]
     Static {
         /// Load step (1-based).
         load_step: usize,
         /// Number of load steps.
         load_steps: usize,
+        /// The load factor reached (the last converged one).
+        load_factor: f64,
+        /// Increments that failed and were retried as halves.
+        cuts: u32,
+        /// The allowed depth ([`StaticSettings::max_load_cuts`]).
+        max_cuts: u32,
         /// Newton's failure.
         source: Box<NewtonError>,
     },

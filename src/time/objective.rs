@@ -1,22 +1,22 @@
-//! The objectives of the integrators over the free DOFs: the incremental potential of
-//! implicit Euler and the potential energy of statics.
+//! The objectives of the solvers over the free DOFs: the incremental potential of a dynamic
+//! scheme's step and the potential energy of statics.
 
 use crate::assembly::Assembler;
 use crate::model::Model;
 use crate::solve::{EvalError, Objective};
 use faer::sparse::SparseColMat;
 
-/// Inertia data of one implicit Euler step.
+/// Inertia data of one dynamic step: the term `sum_free m/(2 h^2) |q - target|^2`.
 pub(crate) struct Inertia<'a> {
-    /// Positions at the start of the step (m).
-    pub q_old: &'a [f64],
-    /// Velocities at the start of the step (m/s).
-    pub v_old: &'a [f64],
-    /// Step (s).
+    /// The scheme's target `y_tilde` (m) (implicit Euler: `q_old + dt v_old`).
+    pub target: &'a [f64],
+    /// The scheme's effective step `h` (s) (implicit Euler: `dt`).
+    pub h: f64,
+    /// The step `dt` (s).
     pub dt: f64,
 }
 
-/// `phi(q) = E(q) + sum_free m/(2 dt^2) |q - q_old - dt v_old|^2 - lambda f_ext . (q - q_ref)`
+/// `phi(q) = E(q) + sum_free m/(2 h^2) |q - target|^2 - lambda f_ext . (q - q_ref)`
 /// (dynamic), or without the inertia sum (static), over the free DOFs `x`; fixed DOFs are
 /// held at `q_ref`'s values.
 pub(crate) struct FemObjective<'a> {
@@ -56,8 +56,8 @@ impl FemObjective<'_> {
         for &d in self.asm.free_dofs() {
             work += self.lambda * f[d] * (self.q[d] - self.q_ref[d]);
             if let Some(i) = &self.inertia {
-                let r = self.q[d] - i.q_old[d] - i.dt * i.v_old[d];
-                kin += 0.5 * m[d / 3] / (i.dt * i.dt) * r * r;
+                let r = self.q[d] - i.target[d];
+                kin += 0.5 * m[d / 3] / (i.h * i.h) * r * r;
             }
         }
         (kin, work)
@@ -76,7 +76,7 @@ impl FemObjective<'_> {
             let mut gi = self.grad[d] - fe;
             let mut s = self.grad[d].abs().max(fe.abs());
             if let Some(inr) = &self.inertia {
-                let a = m[d / 3] / (inr.dt * inr.dt) * (self.q[d] - inr.q_old[d] - inr.dt * inr.v_old[d]);
+                let a = m[d / 3] / (inr.h * inr.h) * (self.q[d] - inr.target[d]);
                 gi += a;
                 s = s.max(a.abs());
             }
@@ -108,7 +108,7 @@ impl Objective for FemObjective<'_> {
         self.scale = self.residual(g);
         let m = self.model.masses();
         if let Some(inr) = &self.inertia {
-            let inv = 1.0 / (inr.dt * inr.dt);
+            let inv = 1.0 / (inr.h * inr.h);
             let n = self.asm.n_free();
             for i in 0..n {
                 let d = self.asm.free_dofs()[i];
@@ -151,5 +151,9 @@ impl Objective for FemObjective<'_> {
 
     fn value_scale(&self) -> f64 {
         self.value_scale
+    }
+
+    fn time_step(&self) -> Option<f64> {
+        self.inertia.as_ref().map(|i| i.dt)
     }
 }

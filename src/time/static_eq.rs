@@ -2,19 +2,27 @@
 //! on the potential energy `E(q) - lambda f_ext . (q - q_start)`, with the load factor
 //! `lambda` ramped over [`StaticSettings::load_steps`] steps (each solved to convergence
 //! from the previous solution). Masses and velocities play no part.
+//!
+//! **Adaptive increments.** A load increment whose solve fails is retried as two halves, down
+//! to `1 / (load_steps 2^max_load_cuts)` of the load ([`StaticSettings::max_load_cuts`],
+//! default 8); after two successes in a row the increment doubles again where that lands on
+//! the coarser grid, so every requested load step is still reached exactly.
 
 use super::objective::FemObjective;
 use super::{SolveError, StaticSettings};
 use crate::assembly::Assembler;
 use crate::model::Model;
-use crate::solve::{Newton, NewtonReport, Start};
+use crate::solve::{Newton, NewtonFailure, NewtonReport, Start};
 use std::time::{Duration, Instant};
 
 /// Statistics of a static solve.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StaticReport {
-    /// Newton statistics per load step.
+    /// Newton statistics per load increment solved (a requested load step cut into smaller
+    /// increments has one entry per increment).
     pub load_steps: Vec<NewtonReport>,
+    /// Load increments that failed and were retried as two halves.
+    pub load_cuts: u32,
     /// Potential energy at the solution (J), loads referenced to the initial positions of
     /// the model ([`Model::potential_energy`]).
     pub potential_energy: f64,
@@ -38,6 +46,8 @@ pub struct StaticSolver {
     q: Vec<f64>,
     grad: Vec<f64>,
     x: Vec<f64>,
+    /// The last converged free positions (restored when an increment fails).
+    x_save: Vec<f64>,
 }
 
 impl StaticSolver {
@@ -53,6 +63,7 @@ impl StaticSolver {
             q: vec![0.0; n],
             grad: vec![0.0; n],
             x: vec![0.0; asm.n_free()],
+            x_save: vec![0.0; asm.n_free()],
             asm,
         })
     }
@@ -83,34 +94,65 @@ impl StaticSolver {
             self.x[i] = q[d];
         }
         let n = self.settings.load_steps;
+        let levels = self.settings.max_load_cuts;
+        let per_step = 1u64 << levels;
         let mut report = StaticReport::default();
-        // Loads do not depend on the positions, so the Hessian at one load step's solution
-        // is the next load step's at its guess (that solution).
+        // Loads do not depend on the positions, so the Hessian at one increment's solution
+        // is the next increment's at its guess (that solution).
         let mut start = Start::Cold;
         let mut elastic = 0.0;
-        for k in 1..=n {
+        // Progress in units of 1 / (n 2^levels) of the load.
+        let mut done = 0u64;
+        let mut level = 0u32;
+        let mut streak = 0;
+        let x_save = &mut self.x_save;
+        while done < n as u64 * per_step {
+            let next = done + (1 << (levels - level));
             let mut obj = FemObjective {
                 model,
                 asm: &mut self.asm,
                 q: &mut self.q,
                 grad: &mut self.grad,
                 q_ref: &q_start,
-                lambda: k as f64 / n as f64,
+                lambda: next as f64 / (n as u64 * per_step) as f64,
                 inertia: None,
                 scale: 0.0,
                 value_scale: 0.0,
                 elastic,
                 elastic_current: start == Start::HessianCurrent,
             };
+            x_save.clone_from(&self.x);
             let result = self.newton.solve_from(&mut obj, &mut self.x, start);
             elastic = obj.elastic;
             match result {
                 Ok(r) => {
                     start = if r.hessian_at_solution { Start::HessianCurrent } else { Start::Cold };
                     report.load_steps.push(r);
+                    done = next;
+                    streak += 1;
+                    if streak >= 2 && level > 0 && done.is_multiple_of(1 << (levels - level + 1)) {
+                        level -= 1;
+                        streak = 0;
+                    }
                 }
                 Err(source) => {
-                    return Err(SolveError::Static { load_step: k, load_steps: n, source: Box::new(source) });
+                    // A singular system (a free rigid motion under load) is so at any load.
+                    if level >= levels || matches!(source.failure, NewtonFailure::SingularStep { .. }) {
+                        return Err(SolveError::Static {
+                            load_step: (done / per_step) as usize + 1,
+                            load_steps: n,
+                            load_factor: done as f64 / (n as u64 * per_step) as f64,
+                            cuts: report.load_cuts,
+                            max_cuts: levels,
+                            source: Box::new(source),
+                        });
+                    }
+                    // Back to the last converged solution, half the increment.
+                    self.x.clone_from(x_save);
+                    start = Start::Cold;
+                    report.load_cuts += 1;
+                    level += 1;
+                    streak = 0;
                 }
             }
         }

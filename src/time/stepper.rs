@@ -1,26 +1,45 @@
-//! Implicit (backward) Euler by Newton, the seed's Algorithm 1 on the free DOFs.
+//! The dynamic stepper: one implicit scheme ([`Scheme`]) by Newton on the free DOFs, with
+//! automatic step-size recovery.
 //!
-//! One step from `(q, v)` at `t` to `(q_new, v_new)` at `t + dt` solves, on the free DOFs,
+//! A step from `(q, v)` at `t` to `t + dt` is one Newton solve of the scheme's incremental
+//! potential (see [`super::scheme`]); for implicit Euler, the seed's Algorithm 1:
 //!
 //! `f(q_new) = m/dt ((q_new - q)/dt - v) + dE/dq(q_new) - f_ext = 0`,
 //! `J = m/dt^2 + d2E/dq2` (the loads are dead, `df_ext/dq = 0`),
 //!
-//! then sets `v_new = (q_new - q)/dt`. `f` is the gradient of the incremental potential
-//! `phi(q_new) = E(q_new) + sum m/(2 dt^2) |q_new - q - dt v|^2 - f_ext . (q_new - q)`,
-//! the line-search merit. Fixed DOFs keep their value and zero velocity.
+//! then `v_new = (q_new - q)/dt`. `f` is the gradient of the incremental potential, the
+//! line-search merit. Fixed DOFs keep their value and zero velocity.
 //!
-//! On the linear oscillator `x'' = -omega^2 x` this damps the amplitude by
-//! `(1 + omega^2 dt^2)^(-1/2)` per step and oscillates at `atan(omega dt)/dt`.
-//!
-//! A step either converges or fails with [`SolveError::Step`] (optionally after halving
-//! `dt`); the state is never advanced with an unconverged solution.
+//! **Recovery.** A sub-step whose Newton solve fails is retried at half the size, down to
+//! `dt / 2^max_dt_halvings` ([`StepSettings::max_dt_halvings`], default 8); after two
+//! successes in a row the size doubles again where that lands on the coarser grid, so output
+//! times stay on the `dt` grid and a run that needed small steps through a hard passage
+//! returns to `dt` after it. The next step starts at the size the last one ended with. A
+//! step either converges or fails with [`SolveError::Step`]; the state is never advanced
+//! with an unconverged solution.
 
 use super::objective::{FemObjective, Inertia};
+use super::scheme::{self, History, Scheme};
 use super::{Predictor, SolveError, StepSettings};
 use crate::assembly::Assembler;
 use crate::model::{Model, State};
-use crate::solve::{Newton, NewtonError, NewtonReport, Start};
+use crate::solve::{EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Start};
 use std::time::{Duration, Instant};
+
+/// A failure to evaluate the model outside a Newton solve, as Newton's error.
+fn evaluation_error(message: String) -> NewtonError {
+    NewtonError {
+        failure: NewtonFailure::Eval(EvalError(message)),
+        iterations: 0,
+        residual: f64::NAN,
+        force_scale: f64::NAN,
+        history: Vec::new(),
+        report: Box::default(),
+    }
+}
+
+/// Successes in a row after which a halved sub-step size doubles again.
+const REGROW_AFTER: u32 = 2;
 
 /// Statistics of one (outer) time step.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -33,8 +52,11 @@ pub struct StepStats {
     pub dt: f64,
     /// Implicit sub-steps actually taken (1 without dt halving).
     pub substeps: usize,
-    /// dt halvings that were needed (0 if the first attempt converged).
+    /// Sub-step solves that failed and were retried at half the size (0 if every attempt
+    /// converged).
     pub dt_halvings: u32,
+    /// The smallest sub-step taken (s).
+    pub min_substep: f64,
     /// Newton statistics summed over all attempts, failed ones included (residual histories
     /// concatenated).
     pub newton: NewtonReport,
@@ -42,7 +64,7 @@ pub struct StepStats {
     pub wall: Duration,
 }
 
-/// Totals of [`ImplicitEuler::run`].
+/// Totals of [`Stepper::run`].
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunReport {
     /// Steps taken.
@@ -62,8 +84,10 @@ pub struct RunReport {
     /// with `relative` / `sum` nothing is assembled (the previous Hessian, gradient and energy
     /// are reused), with `seed` a gradient-only evaluation is made.
     pub gradient_only_evaluations: usize,
-    /// dt halvings over all steps.
+    /// dt halvings (failed sub-step solves) over all steps.
     pub dt_halvings: u32,
+    /// Sub-steps over all steps.
+    pub substeps: usize,
     /// Time in assembly, factorization and solves.
     pub time_assembly: Duration,
     /// Time in factorization.
@@ -74,9 +98,9 @@ pub struct RunReport {
     pub wall: Duration,
 }
 
-/// The implicit Euler stepper of one model: owns the sparsity pattern, the symbolic
-/// factorization (through [`Newton`]) and the work buffers, all set up once.
-pub struct ImplicitEuler {
+/// The dynamic stepper of one model: owns the sparsity pattern, the symbolic factorization
+/// (through [`Newton`]), the scheme's history and the work buffers, all set up once.
+pub struct Stepper {
     settings: StepSettings,
     asm: Assembler,
     newton: Newton,
@@ -87,7 +111,14 @@ pub struct ImplicitEuler {
     x: Vec<f64>,
     q_work: Vec<f64>,
     v_work: Vec<f64>,
-    /// `dt` of the last solve and what the next solve may assume if it starts from that
+    /// The scheme's target `y_tilde` of the current solve.
+    target: Vec<f64>,
+    /// The scheme's history, for the state of the last completed step.
+    hist: History,
+    hist_work: History,
+    /// Halvings the next step starts with (sub-step `dt / 2^level`).
+    level: u32,
+    /// `h` of the last solve and what the next solve may assume if it starts from that
     /// solve's solution, held in `q`: its Hessian (with the inertia diagonal) is in the
     /// assembler, or (`seed`) its factorization in Newton's linear solver.
     warm: Option<(f64, Start)>,
@@ -95,7 +126,7 @@ pub struct ImplicitEuler {
     elastic: f64,
 }
 
-impl ImplicitEuler {
+impl Stepper {
     /// Set up the stepper for `model` (pattern and buffers); checks the settings.
     pub fn new(model: &Model, settings: StepSettings) -> Result<Self, SolveError> {
         settings.validate()?;
@@ -111,6 +142,10 @@ impl ImplicitEuler {
             x: vec![0.0; asm.n_free()],
             q_work: vec![0.0; n],
             v_work: vec![0.0; n],
+            target: vec![0.0; n],
+            hist: History::default(),
+            hist_work: History::default(),
+            level: 0,
             warm: None,
             elastic: 0.0,
             asm,
@@ -127,24 +162,38 @@ impl ImplicitEuler {
         &self.asm
     }
 
+    /// The sub-step size (s) the next step starts with: `dt`, or `dt / 2^k` after a hard
+    /// passage that has not been left yet.
+    pub fn next_substep(&self) -> f64 {
+        self.settings.dt / (1u64 << self.level) as f64
+    }
+
     /// Advance `state` by one step of `settings.dt`. On error `state` is unchanged.
     pub fn step(&mut self, model: &Model, state: &mut State) -> Result<StepStats, SolveError> {
         self.check(model, state)?;
         let t0 = Instant::now();
         let dt = self.settings.dt;
-        let mut stats = StepStats { dt, ..Default::default() };
+        let mut stats = StepStats { dt, min_substep: f64::INFINITY, ..Default::default() };
         // Work copies (buffers reused between steps: no allocation per step).
         let mut q = std::mem::take(&mut self.q_work);
         let mut v = std::mem::take(&mut self.v_work);
+        let mut hist = std::mem::take(&mut self.hist_work);
         q.clone_from(&state.q);
         v.clone_from(&state.v);
-        let result = self.advance(model, &mut q, &mut v, dt, 0, &mut stats);
+        if !self.hist.belongs_to(&state.q, &state.v) {
+            self.hist.clear();
+        }
+        hist.clone_from(&self.hist);
+        let result = self.advance(model, &mut q, &mut v, &mut hist, &mut stats);
         if result.is_ok() {
             std::mem::swap(&mut state.q, &mut q);
             std::mem::swap(&mut state.v, &mut v);
+            hist.mark(&state.q, &state.v);
+            std::mem::swap(&mut self.hist, &mut hist);
         }
         self.q_work = q;
         self.v_work = v;
+        self.hist_work = hist;
         match result {
             Ok(()) => {
                 state.step += 1;
@@ -159,6 +208,7 @@ impl ImplicitEuler {
                 time: state.time,
                 dt: failed_dt,
                 halvings: stats.dt_halvings,
+                max_halvings: self.settings.max_dt_halvings,
                 source: Box::new(source),
             }),
         }
@@ -184,6 +234,7 @@ impl ImplicitEuler {
             r.reused_factorizations += s.newton.reused_factorizations;
             r.gradient_only_evaluations += s.newton.gradient_only_evaluations;
             r.dt_halvings += s.dt_halvings;
+            r.substeps += s.substeps;
             r.time_assembly += s.newton.time_assembly;
             r.time_factorization += s.newton.time_factorization;
             r.time_solve += s.newton.time_solve;
@@ -216,50 +267,94 @@ impl ImplicitEuler {
         Ok(())
     }
 
-    /// Advance `(q, v)` by `dt`, halving on failure up to the allowed depth.
+    /// Advance `(q, v)` by `dt` in sub-steps of `dt / 2^level`: halved on failure (down to
+    /// `max_dt_halvings`), doubled after [`REGROW_AFTER`] successes where the coarser grid
+    /// allows.
     fn advance(
         &mut self,
         model: &Model,
-        q: &mut Vec<f64>,
-        v: &mut Vec<f64>,
-        dt: f64,
-        depth: u32,
+        q: &mut [f64],
+        v: &mut [f64],
+        hist: &mut History,
         stats: &mut StepStats,
     ) -> Result<(), (NewtonError, f64)> {
-        match self.solve_one(model, q, v, dt) {
-            Ok(report) => {
-                stats.newton.absorb(&report);
-                stats.substeps += 1;
-                Ok(())
-            }
-            Err(e) => {
-                stats.newton.absorb(&e.report);
-                if depth >= self.settings.max_dt_halvings {
-                    return Err((e, dt));
+        let dt = self.settings.dt;
+        let levels = self.settings.max_dt_halvings;
+        let total = 1u64 << levels;
+        let mut done = 0u64;
+        let mut level = self.level.min(levels);
+        let mut streak = 0;
+        while done < total {
+            let h = dt / (1u64 << level) as f64;
+            match self.solve_one(model, q, v, hist, h) {
+                Ok(report) => {
+                    stats.newton.absorb(&report);
+                    stats.substeps += 1;
+                    stats.min_substep = stats.min_substep.min(h);
+                    done += 1 << (levels - level);
+                    streak += 1;
+                    if streak >= REGROW_AFTER && level > 0 && done.is_multiple_of(1 << (levels - level + 1)) {
+                        level -= 1;
+                        streak = 0;
+                    }
                 }
-                stats.dt_halvings += 1;
-                let (q0, v0) = (q.clone(), v.clone());
-                let r = self
-                    .advance(model, q, v, 0.5 * dt, depth + 1, stats)
-                    .and_then(|()| self.advance(model, q, v, 0.5 * dt, depth + 1, stats));
-                if r.is_err() {
-                    q.copy_from_slice(&q0);
-                    v.copy_from_slice(&v0);
+                Err(e) => {
+                    stats.newton.absorb(&e.report);
+                    // A singular system (a free rigid motion under load) is so at any size.
+                    if level >= levels || matches!(e.failure, NewtonFailure::SingularStep { .. }) {
+                        return Err((e, h));
+                    }
+                    stats.dt_halvings += 1;
+                    level += 1;
+                    streak = 0;
                 }
-                r
             }
         }
+        self.level = level;
+        Ok(())
     }
 
-    /// One implicit Euler solve of size `dt` from `(q, v)`, written back on success.
-    fn solve_one(&mut self, model: &Model, q: &mut [f64], v: &mut [f64], dt: f64) -> Result<NewtonReport, NewtonError> {
+    /// Restart the scheme's history at `(q, v)` where it needs it (Newmark: the
+    /// accelerations `(f_ext - dE/dq)/m` of the free DOFs; zero where `m = 0`).
+    fn start_history(&mut self, model: &Model, q: &[f64], hist: &mut History) -> Result<(), NewtonError> {
+        if let Scheme::Newmark { .. } = self.settings.scheme {
+            if hist.a.len() == q.len() {
+                return Ok(());
+            }
+            hist.a = vec![0.0; q.len()];
+            Assembler::gradient(model.terms(), q, &mut self.grad)
+                .map_err(|e| evaluation_error(format!("initial acceleration: {e}")))?;
+            self.warm = None;
+            let (f, m) = (model.external_force(), model.masses());
+            for &d in self.asm.free_dofs() {
+                let mass = m[d / 3];
+                hist.a[d] = if mass > 0.0 { (f[d] - self.grad[d]) / mass } else { 0.0 };
+            }
+        }
+        Ok(())
+    }
+
+    /// One solve of the scheme, of size `dt` from `(q, v)`, written back on success.
+    fn solve_one(
+        &mut self,
+        model: &Model,
+        q: &mut [f64],
+        v: &mut [f64],
+        hist: &mut History,
+        dt: f64,
+    ) -> Result<NewtonReport, NewtonError> {
+        let scheme = self.settings.scheme;
+        self.start_history(model, q, hist)?;
+        let bdf = hist.dt_prev == dt && hist.q_prev.len() == q.len();
+        let form = scheme.form(dt, bdf);
+        scheme::target(scheme, hist, bdf, q, v, dt, self.asm.free_dofs(), &mut self.target);
         // `self.q` still holds the fixed DOFs of the last solve and `self.x` its solution.
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.q[d] = self.x[i];
         }
         let warm = self.settings.warm_start
             && self.settings.predictor == Predictor::Previous
-            && self.warm.is_some_and(|(t, _)| t == dt)
+            && self.warm.is_some_and(|(h, _)| h == form.h)
             && self.q.as_slice() == &*q;
         let start = match self.warm.take() {
             Some((_, start)) if warm => start,
@@ -269,7 +364,7 @@ impl ImplicitEuler {
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.x[i] = match self.settings.predictor {
                 Predictor::Previous => q[d],
-                Predictor::Velocity => q[d] + dt * v[d],
+                Predictor::Velocity => q[d] + form.guess_dt * v[d],
             };
         }
         let mut obj = FemObjective {
@@ -279,7 +374,7 @@ impl ImplicitEuler {
             grad: &mut self.grad,
             q_ref: q,
             lambda: 1.0,
-            inertia: Some(Inertia { q_old: q, v_old: v, dt }),
+            inertia: Some(Inertia { target: &self.target, h: form.h, dt }),
             scale: 0.0,
             value_scale: 0.0,
             elastic: self.elastic,
@@ -291,16 +386,11 @@ impl ImplicitEuler {
         self.elastic = obj.elastic;
         let report = result?;
         if report.hessian_at_solution {
-            self.warm = Some((dt, Start::HessianCurrent));
+            self.warm = Some((form.h, Start::HessianCurrent));
         } else if report.factorization_at_solution {
-            self.warm = Some((dt, Start::FactorizationCurrent));
+            self.warm = Some((form.h, Start::FactorizationCurrent));
         }
-        let free = self.asm.free_dofs();
-        for (i, &d) in free.iter().enumerate() {
-            let qn = self.x[i];
-            v[d] = (qn - q[d]) / dt;
-            q[d] = qn;
-        }
+        scheme::update(scheme, hist, bdf, q, v, &self.x, &self.target, dt, self.asm.free_dofs());
         Ok(report)
     }
 }
@@ -332,7 +422,7 @@ mod tests {
         for predictor in [Predictor::Previous, Predictor::Velocity] {
             let newton = crate::solve::NewtonSettings { rtol: 1e-13, ..Default::default() };
             let s = StepSettings { dt: 0.005, predictor, newton, ..Default::default() };
-            let mut stepper = ImplicitEuler::new(&m, s).unwrap();
+            let mut stepper = Stepper::new(&m, s).unwrap();
             let mut st = m.initial_state();
             stepper.run(&m, &mut st, 20, |_, _| {}).unwrap();
             assert_eq!(st.q[3 * 4..3 * 4 + 3], m.initial_positions()[3 * 4..3 * 4 + 3]);
@@ -365,7 +455,7 @@ mod tests {
             let mut runs = Vec::new();
             for warm_start in [false, true] {
                 let s = StepSettings { dt: 0.005, newton, warm_start, ..Default::default() };
-                let mut stepper = ImplicitEuler::new(&m, s).unwrap();
+                let mut stepper = Stepper::new(&m, s).unwrap();
                 let mut st = m.initial_state();
                 let r = stepper.run(&m, &mut st, 20, |_, _| {}).unwrap();
                 runs.push((st.q, r));
@@ -386,7 +476,7 @@ mod tests {
             assert!(scale > 1e-4 && diff <= tol * scale, "criterion {c}: diff {diff}, scale {scale}");
         }
         // A state changed between steps (here: nudged) is not the previous solution: cold start.
-        let mut stepper = ImplicitEuler::new(&m, StepSettings { dt: 0.005, ..Default::default() }).unwrap();
+        let mut stepper = Stepper::new(&m, StepSettings { dt: 0.005, ..Default::default() }).unwrap();
         let mut st = m.initial_state();
         let a = stepper.step(&m, &mut st).unwrap();
         st.q[5] += 1e-9;
@@ -417,7 +507,7 @@ mod tests {
                 parallel: crate::parallel::Parallelism { assembly: parallel, factorization: parallel },
                 ..Default::default()
             };
-            let mut stepper = ImplicitEuler::new(&m, s).unwrap();
+            let mut stepper = Stepper::new(&m, s).unwrap();
             let mut st = m.initial_state();
             stepper.run(&m, &mut st, 10, |_, _| {}).unwrap();
             assert_eq!(stepper.newton.linear_kind(), Some(crate::solve::FactorKind::Band));
@@ -432,12 +522,12 @@ mod tests {
     #[test]
     fn mismatched_state_and_bad_settings_are_errors() {
         let m = model();
-        let e = ImplicitEuler::new(&m, StepSettings { dt: 0.0, ..Default::default() }).err().unwrap();
+        let e = Stepper::new(&m, StepSettings { dt: 0.0, ..Default::default() }).err().unwrap();
         assert!(e.to_string().contains("dt = 0 s is invalid"), "{e}");
         let mut s = StepSettings::default();
         s.newton.criterion = crate::solve::Criterion::SumThenUpdate;
-        assert!(ImplicitEuler::new(&m, s).err().unwrap().to_string().contains("newton.tol = 0"));
-        let mut stepper = ImplicitEuler::new(&m, StepSettings::default()).unwrap();
+        assert!(Stepper::new(&m, s).err().unwrap().to_string().contains("newton.tol = 0"));
+        let mut stepper = Stepper::new(&m, StepSettings::default()).unwrap();
         let mut st = m.initial_state();
         st.v.pop();
         assert!(matches!(stepper.step(&m, &mut st), Err(SolveError::Mismatch(_))));
