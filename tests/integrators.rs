@@ -307,3 +307,67 @@ fn cantilever_first_mode_frequency_and_decay_match_the_closed_forms() {
         }
     }
 }
+
+/// Error-controlled sub-steps (`stepper.adaptive`) on a soft cantilever dropped from flat
+/// (L = 0.1 m, h = 1 mm, Y = 1 MPa: the tip swings down by ~0.09 m), Newmark (1/4, 1/2), 0.2 s,
+/// outputs every 0.01 s. The tolerance is a usable knob: every accepted sub-step's estimate is
+/// within `tol` (by construction), the number of sub-steps grows as `tol^(-1/3)` (local error
+/// ~ h^3: a factor 10^(1/3) = 2.15 per decade, asserted within 1.6-2.8), and the error
+/// against a converged reference falls with `tol` (by more than 2x per decade). On this
+/// undamped swing the error spreads evenly over time, so the adaptive run is about as
+/// efficient as the fixed-step run of the same error (numbers printed): the gain needs
+/// motion with slow phases (e.g. physically damped).
+#[test]
+fn adaptive_steps_follow_the_tolerance() {
+    use lamina::app::tradeoff::{CantileverStrip, DENSITY, GRAVITY};
+    use lamina::time::AdaptiveSettings;
+    let strip = CantileverStrip::new(0.1, 0.01, 4).unwrap();
+    let soft = Material { youngs_modulus: 1e6, thickness: 1e-3 };
+    let model = strip.model(soft, DENSITY, GRAVITY, lamina::energy::Backend::Analytic).unwrap();
+    let (t_end, outputs) = (0.2, 20usize);
+    let run = |dt: f64, adaptive: Option<AdaptiveSettings>| {
+        let settings = StepSettings {
+            dt,
+            scheme: Scheme::NEWMARK,
+            adaptive,
+            max_dt_halvings: 12,
+            newton: NewtonSettings { rtol: 1e-12, ..Default::default() },
+            ..Default::default()
+        };
+        let mut stepper = Stepper::new(&model, settings).unwrap();
+        let mut state = model.initial_state();
+        let (mut tip, mut worst) = (vec![], 0.0f64);
+        let r = stepper
+            .run(&model, &mut state, (t_end / dt).round() as usize, |s, st| {
+                tip.push(strip.tip_z(&s.q));
+                worst = worst.max(st.error_estimate);
+            })
+            .unwrap();
+        let every = tip.len() / outputs;
+        (tip.iter().skip(every - 1).step_by(every).copied().collect::<Vec<_>>(), r, worst)
+    };
+    let (reference, _, _) = run(t_end / 6400.0, None);
+    let err = |tip: &[f64]| tip.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let fixed: Vec<(usize, f64)> =
+        [400usize, 800].iter().map(|&n| run(t_end / n as f64, None)).map(|(t, r, _)| (r.substeps, err(&t))).collect();
+    println!(
+        "[adaptive] lowest tip z {:.4e} m; fixed steps (sub-steps, error m): {fixed:?}",
+        reference.iter().fold(0.0f64, |m, z| m.min(*z))
+    );
+    let mut rows = Vec::new();
+    for tol in [1e-6, 1e-7, 1e-8] {
+        let (tip, r, worst) = run(t_end / outputs as f64, Some(AdaptiveSettings { tol }));
+        let e = err(&tip);
+        println!(
+            "[adaptive] tol {tol:e} m: {} sub-steps, {} rejected, largest estimate {worst:.3e} m, error {e:.3e} m",
+            r.substeps, r.rejected
+        );
+        assert!(worst <= tol, "an accepted estimate above tol: {worst}");
+        rows.push((r.substeps as f64, e));
+    }
+    for w in rows.windows(2) {
+        let (growth, fall) = (w[1].0 / w[0].0, w[0].1 / w[1].1);
+        assert!(growth > 1.6 && growth < 2.8, "sub-steps grew {growth}x per decade");
+        assert!(fall > 2.0, "error fell only {fall}x per decade");
+    }
+}

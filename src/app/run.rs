@@ -312,6 +312,8 @@ pub struct Statistics {
     pub dt_halvings: u32,
     /// Implicit solves that made the steps (more than `steps` after dt halvings).
     pub substeps: usize,
+    /// Sub-steps rejected by the error control (`stepper.adaptive`).
+    pub rejected_substeps: u32,
 }
 
 /// `summary.json`.
@@ -693,6 +695,7 @@ pub fn run_scene(
                         stats.steps += 1;
                         stats.dt_halvings += s.dt_halvings;
                         stats.substeps += s.substeps;
+                        stats.rejected_substeps += s.rejected;
                         absorb(&mut stats, &mut wall, &s.newton);
                         stats.floor_decided += usize::from(s.newton.floor_decided);
                         let last = k + 1 == scene.steps;

@@ -306,6 +306,8 @@ pub fn load_scene(
             "integrator.beta"
         } else if msg.contains("integrator.gamma") {
             "integrator.gamma"
+        } else if msg.contains("adaptive.tol") {
+            "stepper.adaptive.tol"
         } else if msg.contains("max_dt_halvings") {
             "stepper.max_dt_halvings"
         } else if msg.contains("newton") {

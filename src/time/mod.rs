@@ -88,6 +88,12 @@ pub struct StepSettings {
     /// `dt / 2^max_dt_halvings` (default 8, at most 40; 0: a failed step is an error). After
     /// two successes the sub-step doubles again; output times stay on the `dt` grid.
     pub max_dt_halvings: u32,
+    /// Error-controlled sub-steps (default none: fixed `dt`, halved only on failure). With
+    /// it, `dt` is the largest sub-step (and the output interval), and a sub-step whose
+    /// estimated local position error exceeds `tol` is rejected and retried at half the size
+    /// (down to `dt / 2^max_dt_halvings`); see [`AdaptiveSettings`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub adaptive: Option<AdaptiveSettings>,
     /// Initial guess of Newton (default `previous`, as in the seed).
     pub predictor: Predictor,
     /// What runs on several threads (default: nothing). Not a key of `[stepper]`: a scene sets
@@ -116,6 +122,7 @@ impl Default for StepSettings {
             end_time: 1.0,
             scheme: Scheme::ImplicitEuler,
             max_dt_halvings: 8,
+            adaptive: None,
             predictor: Predictor::Previous,
             parallel: Parallelism::default(),
             warm_start: true,
@@ -148,8 +155,33 @@ impl StepSettings {
             )));
         }
         self.scheme.validate().map_err(SolveError::Settings)?;
+        if let Some(a) = self.adaptive
+            && !(a.tol.is_finite() && a.tol > 0.0)
+        {
+            return Err(SolveError::Settings(format!(
+                "adaptive.tol = {} m is invalid: expected a finite value > 0",
+                a.tol
+            )));
+        }
         self.newton.validate().map_err(SolveError::Settings)
     }
+}
+
+/// `[stepper.adaptive]`: sub-steps chosen from a local error estimate.
+///
+/// After each sub-step of size `h` the local error of the positions is estimated from the
+/// difference between the scheme's solution and the explicit Taylor predictor of the order
+/// below it (implicit Euler: `q + h v`, error `1/2 |q' - q - h v|`; second-order schemes:
+/// `q + h v + h^2/2 a`, error `c |q' - q - h v - h^2/2 a|` with `c = |beta - 1/6| / beta`
+/// (Newmark; at least 1/12), 1/3 (midpoint), 4/7 (BDF2): the leading terms of their local
+/// errors). A sub-step whose largest free-DOF estimate exceeds `tol` is rejected and retried
+/// at half the size; after two accepted sub-steps whose estimate would stay below `tol / 2`
+/// at twice the size, the size doubles where the `dt` grid allows.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptiveSettings {
+    /// Local position error per sub-step (m), > 0 (required).
+    pub tol: f64,
 }
 
 /// Settings of a static solve. Serde: every field optional, unknown fields rejected.

@@ -57,6 +57,12 @@ pub struct StepStats {
     pub dt_halvings: u32,
     /// The smallest sub-step taken (s).
     pub min_substep: f64,
+    /// Sub-steps rejected by the error control ([`StepSettings::adaptive`]) and retried at
+    /// half the size.
+    pub rejected: u32,
+    /// The largest local error estimate (m) of an accepted sub-step (error control only;
+    /// above `tol` only where the smallest sub-step could not meet it).
+    pub error_estimate: f64,
     /// Newton statistics summed over all attempts, failed ones included (residual histories
     /// concatenated).
     pub newton: NewtonReport,
@@ -88,6 +94,8 @@ pub struct RunReport {
     pub dt_halvings: u32,
     /// Sub-steps over all steps.
     pub substeps: usize,
+    /// Sub-steps rejected by the error control over all steps.
+    pub rejected: u32,
     /// Time in assembly, factorization and solves.
     pub time_assembly: Duration,
     /// Time in factorization.
@@ -118,6 +126,14 @@ pub struct Stepper {
     hist_work: History,
     /// Halvings the next step starts with (sub-step `dt / 2^level`).
     level: u32,
+    /// Error control: the state before the sub-step (restored on rejection), the explicit
+    /// predictor and the accelerations at the sub-step's start.
+    q_save: Vec<f64>,
+    v_save: Vec<f64>,
+    hist_save: History,
+    predictor: Vec<f64>,
+    accel: Vec<f64>,
+    grad_aux: Vec<f64>,
     /// `h` of the last solve and what the next solve may assume if it starts from that
     /// solve's solution, held in `q`: its Hessian (with the inertia diagonal) is in the
     /// assembler, or (`seed`) its factorization in Newton's linear solver.
@@ -146,6 +162,12 @@ impl Stepper {
             hist: History::default(),
             hist_work: History::default(),
             level: 0,
+            q_save: Vec::new(),
+            v_save: Vec::new(),
+            hist_save: History::default(),
+            predictor: vec![0.0; n],
+            accel: vec![0.0; n],
+            grad_aux: vec![0.0; n],
             warm: None,
             elastic: 0.0,
             asm,
@@ -235,6 +257,7 @@ impl Stepper {
             r.gradient_only_evaluations += s.newton.gradient_only_evaluations;
             r.dt_halvings += s.dt_halvings;
             r.substeps += s.substeps;
+            r.rejected += s.rejected;
             r.time_assembly += s.newton.time_assembly;
             r.time_factorization += s.newton.time_factorization;
             r.time_solve += s.newton.time_solve;
@@ -286,14 +309,40 @@ impl Stepper {
         let mut streak = 0;
         while done < total {
             let h = dt / (1u64 << level) as f64;
+            let control = self.settings.adaptive.map(|a| a.tol);
+            if control.is_some() {
+                self.q_save.clear();
+                self.q_save.extend_from_slice(q);
+                self.v_save.clear();
+                self.v_save.extend_from_slice(v);
+                self.hist_save.clone_from(hist);
+                self.predict(model, q, v, hist, h).map_err(|e| (e, h))?;
+            }
             match self.solve_one(model, q, v, hist, h) {
                 Ok(report) => {
                     stats.newton.absorb(&report);
+                    let mut may_grow = true;
+                    if let Some(tol) = control {
+                        let est = self.error_estimate(q, h);
+                        if est > tol && level < levels {
+                            q.copy_from_slice(&self.q_save);
+                            v.copy_from_slice(&self.v_save);
+                            hist.clone_from(&self.hist_save);
+                            stats.rejected += 1;
+                            level += 1;
+                            streak = 0;
+                            continue;
+                        }
+                        stats.error_estimate = stats.error_estimate.max(est);
+                        let p = self.settings.scheme.order() as i32 + 1;
+                        may_grow = est * 2f64.powi(p) < 0.5 * tol;
+                    }
                     stats.substeps += 1;
                     stats.min_substep = stats.min_substep.min(h);
                     done += 1 << (levels - level);
                     streak += 1;
-                    if streak >= REGROW_AFTER && level > 0 && done.is_multiple_of(1 << (levels - level + 1)) {
+                    if may_grow && streak >= REGROW_AFTER && level > 0 && done.is_multiple_of(1 << (levels - level + 1))
+                    {
                         level -= 1;
                         streak = 0;
                     }
@@ -312,6 +361,57 @@ impl Stepper {
         }
         self.level = level;
         Ok(())
+    }
+
+    /// The explicit Taylor predictor of a sub-step of size `h` from `(q, v)` (error control):
+    /// `q + h v` for first-order steps, `q + h v + h^2/2 a` for second-order ones, with the
+    /// accelerations `a = (f_ext - dE/dq)/m` at `q` (Newmark: its own).
+    fn predict(&mut self, model: &Model, q: &[f64], v: &[f64], hist: &mut History, h: f64) -> Result<(), NewtonError> {
+        let second = self.second_order_step(q, hist, h);
+        self.start_history(model, q, hist)?;
+        if second {
+            if let Scheme::Newmark { .. } = self.settings.scheme {
+                self.accel.copy_from_slice(&hist.a);
+            } else {
+                Assembler::gradient(model.terms(), q, &mut self.grad_aux)
+                    .map_err(|e| evaluation_error(format!("error estimate: {e}")))?;
+                let (f, m) = (model.external_force(), model.masses());
+                for &d in self.asm.free_dofs() {
+                    let mass = m[d / 3];
+                    self.accel[d] = if mass > 0.0 { (f[d] - self.grad_aux[d]) / mass } else { 0.0 };
+                }
+            }
+        }
+        for &d in self.asm.free_dofs() {
+            let a = if second { 0.5 * h * h * self.accel[d] } else { 0.0 };
+            self.predictor[d] = q[d] + h * v[d] + a;
+        }
+        Ok(())
+    }
+
+    /// Whether a sub-step of size `h` from this history is of second order (BDF2 without its
+    /// history takes an implicit-Euler step).
+    fn second_order_step(&self, q: &[f64], hist: &History, h: f64) -> bool {
+        match self.settings.scheme {
+            Scheme::ImplicitEuler => false,
+            Scheme::Bdf2 => hist.dt_prev == h && hist.q_prev.len() == q.len(),
+            _ => true,
+        }
+    }
+
+    /// The local error estimate (m) of the sub-step just taken, from its solution `q` and
+    /// the predictor (see [`super::AdaptiveSettings`]).
+    fn error_estimate(&self, q: &[f64], h: f64) -> f64 {
+        // The order is that of the step taken: read from the history it started from.
+        let second = self.second_order_step(q, &self.hist_save, h);
+        let c = match self.settings.scheme {
+            _ if !second => 0.5,
+            Scheme::Newmark { beta, .. } => ((beta - 1.0 / 6.0).abs() / beta).max(1.0 / 12.0),
+            Scheme::ImplicitMidpoint => 1.0 / 3.0,
+            Scheme::Bdf2 => 4.0 / 7.0,
+            Scheme::ImplicitEuler => 0.5,
+        };
+        c * self.asm.free_dofs().iter().map(|&d| (q[d] - self.predictor[d]).abs()).fold(0.0, f64::max)
     }
 
     /// Restart the scheme's history at `(q, v)` where it needs it (Newmark: the
