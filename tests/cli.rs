@@ -813,3 +813,49 @@ fn a_point_force_and_tracking_by_selector_match_the_same_by_id_bit_for_bit() {
     // The force was applied: node 3 sags more than under gravity alone (by 9.4e-5 m, measured).
     assert!(t1[0].1[2] < t0[0].1[2] - 5e-5, "{t1:?} vs {t0:?}");
 }
+
+/// `scenes/cantilever_vibration.toml`: released from flat, the strip's tip under Newmark
+/// (1/4, 1/2) swings down to twice its static sag in the last period (within 3 %: the first
+/// mode carries nearly all of it, and an undamped linear oscillator suddenly loaded swings to
+/// exactly 2x), while implicit Euler has damped the swing to under 20 % of Newmark's. The
+/// Newmark parameters belong to `kind = "newmark"` only, and are checked, by key.
+#[test]
+fn vibration_scene_keeps_its_swing_with_newmark_and_loses_it_with_implicit_euler() {
+    let tip_z = |dir: &std::path::Path| -> Vec<f64> {
+        let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+        text.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect()
+    };
+    let (_s, statics, _) = run_scene("scenes/cantilever_vibration.toml", &["integrator.kind=static"]);
+    let sag = statics["final"]["tracked"][0]["z"].as_f64().unwrap();
+    let (nm, summary, _) = run_scene("scenes/cantilever_vibration.toml", &[]);
+    assert_eq!(summary["settings"]["integrator"]["kind"], "newmark");
+    let (ie, _, _) = run_scene("scenes/cantilever_vibration.toml", &["integrator.kind=implicit_euler"]);
+    // The last period: 28 of the 100 steps of 2 ms (period ~55 ms).
+    let swing = |z: &[f64]| {
+        let last = &z[z.len() - 28..];
+        let (lo, hi) = last.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        (lo, hi - lo)
+    };
+    let ((nm_low, nm_swing), (_, ie_swing)) = (swing(&tip_z(nm.path())), swing(&tip_z(ie.path())));
+    println!(
+        "[vibration] static sag {sag:.6e} m; Newmark lowest {nm_low:.6e} m, swing {nm_swing:.3e} m; implicit Euler swing {ie_swing:.3e} m"
+    );
+    assert!((nm_low / (2.0 * sag) - 1.0).abs() < 0.03, "{nm_low} vs 2 x {sag}");
+    assert!(ie_swing < 0.2 * nm_swing, "{ie_swing} vs {nm_swing}");
+    let (code, _, stderr) = lamina(&[
+        "check",
+        "scenes/cantilever_vibration.toml",
+        "--set",
+        "integrator.kind=implicit_euler",
+        "--set",
+        "integrator.gamma=0.6",
+    ]);
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("integrator.gamma: only `kind = \"newmark\"` takes it (kind is \"implicit_euler\")"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = lamina(&["check", "scenes/cantilever_vibration.toml", "--set", "integrator.beta=0"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("integrator.beta = 0 is invalid: expected 0 < beta <= 1"), "{stderr}");
+}
