@@ -1,5 +1,6 @@
 //! Sparse symmetric positive-definite solves with a Cholesky (LLT) factorization: faer's
-//! supernodal one after an AMD ordering, or lamina's banded one ([`super::band`]) after a
+//! supernodal one after an AMD or nested-dissection ordering ([`super::ordering`]), or
+//! lamina's banded one ([`super::band`]) after a
 //! reverse Cuthill–McKee ordering, for narrow meshes ([`FactorKind`]).
 //!
 //! The symbolic analysis (ordering, elimination tree or band) is done once, on the first
@@ -25,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
 use super::band::BandCholesky;
+use super::ordering::{ND_MIN_UNKNOWNS, Ordering, nested_dissection};
 
 /// Which Cholesky factorization the linear solver uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -126,6 +128,9 @@ pub struct LinearReport {
 #[derive(Default)]
 pub struct LinearSolver {
     kind: FactorKind,
+    ordering: Ordering,
+    /// The ordering the analysis chose (supernodal only).
+    ordering_in_use: Option<Ordering>,
     parallel: bool,
     factor: Option<Factor>,
     pattern: (usize, usize),
@@ -158,6 +163,33 @@ impl LinearSolver {
             self.kind = kind;
             self.factor = None;
             self.factored = false;
+        }
+    }
+
+    /// Choose the supernodal factorization's ordering (takes effect at the next analysis).
+    pub fn set_ordering(&mut self, ordering: Ordering) {
+        if ordering != self.ordering {
+            self.ordering = ordering;
+            self.factor = None;
+            self.factored = false;
+        }
+    }
+
+    /// The ordering the analysis chose for the supernodal factorization ([`Ordering::Amd`]
+    /// or [`Ordering::NestedDissection`]); `None` before it or with the band.
+    pub fn ordering_in_use(&self) -> Option<Ordering> {
+        match self.factor {
+            Some(Factor::Supernodal { .. }) => self.ordering_in_use,
+            _ => None,
+        }
+    }
+
+    /// Multiply-adds of one numeric factorization with the analysis in use (0 before it).
+    pub fn factor_flops(&self) -> f64 {
+        match &self.factor {
+            Some(Factor::Supernodal { symbolic, .. }) => supernodal_flops(symbolic),
+            Some(Factor::Band(b)) => b.flops(),
+            None => 0.0,
         }
     }
 
@@ -211,8 +243,8 @@ impl LinearSolver {
                     supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                     ..Default::default()
                 };
-                let sym = factorize_symbolic_cholesky(h.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
-                    .map_err(|e| LinearError::Faer(format!("{e:?}")))?;
+                let (sym, ordering) = self.supernodal_analysis(h, params)?;
+                self.ordering_in_use = Some(ordering);
                 match band {
                     Some(b)
                         if b.flops() <= AUTO_BAND_MAX_FLOPS
@@ -240,6 +272,46 @@ impl LinearSolver {
         self.shifted = None;
         self.diagonal.clear();
         Ok(())
+    }
+
+    /// The supernodal symbolic analysis with the ordering of [`LinearSolver::set_ordering`]:
+    /// AMD, nested dissection, or (auto, from [`ND_MIN_UNKNOWNS`] unknowns on) the one whose
+    /// factorization needs fewer multiply-adds.
+    fn supernodal_analysis(
+        &self,
+        h: &SparseColMat<usize, f64>,
+        params: CholeskySymbolicParams<'_>,
+    ) -> Result<(SymbolicCholesky<usize>, Ordering), LinearError> {
+        let faer_err = |e: faer::sparse::FaerError| LinearError::Faer(format!("{e:?}"));
+        let amd = || factorize_symbolic_cholesky(h.symbolic(), Side::Lower, SymmetricOrdering::Amd, params);
+        let nd = || -> Result<SymbolicCholesky<usize>, LinearError> {
+            // `order[k]`: the column at position k; faer's forward array is the inverse (each
+            // column's new position), as for its own AMD.
+            let order = nested_dissection(h.symbolic()).map_err(|e| LinearError::Faer(e.to_string()))?;
+            let mut position = vec![0usize; order.len()];
+            for (k, &c) in order.iter().enumerate() {
+                position[c] = k;
+            }
+            let perm = faer::perm::PermRef::new_checked(&position, &order, order.len());
+            factorize_symbolic_cholesky(h.symbolic(), Side::Lower, SymmetricOrdering::Custom(perm), params)
+                .map_err(faer_err)
+        };
+        match self.ordering {
+            Ordering::Amd => Ok((amd().map_err(faer_err)?, Ordering::Amd)),
+            Ordering::NestedDissection => Ok((nd()?, Ordering::NestedDissection)),
+            Ordering::Auto => {
+                let a = amd().map_err(faer_err)?;
+                if h.ncols() < ND_MIN_UNKNOWNS {
+                    return Ok((a, Ordering::Amd));
+                }
+                let d = nd()?;
+                if supernodal_flops(&d) < supernodal_flops(&a) {
+                    Ok((d, Ordering::NestedDissection))
+                } else {
+                    Ok((a, Ordering::Amd))
+                }
+            }
+        }
     }
 
     /// Factorize `mat` and, if it is positive definite, solve in place for `rhs` (left
@@ -471,6 +543,35 @@ mod tests {
             assert!(diff < 1e-12 * scale, "matrix {k}: band vs supernodal differ by {diff} (scale {scale})");
             assert_eq!(x[k].1, x[k + 2].1);
         }
+    }
+
+    /// Nested dissection: the same solution as AMD (to 1e-12 relative) on a 200 x 200 grid
+    /// Laplacian, with fewer factor multiply-adds there (a 2D mesh, where nested dissection's
+    /// O(n^1.5) beats minimum degree), and `auto` keeps the cheaper of the two at this size;
+    /// below 20 000 unknowns `auto` is AMD.
+    #[test]
+    fn nested_dissection_solves_like_amd_with_less_work_on_a_large_grid() {
+        let h = grid(200, 200, 0.01);
+        let b: Vec<f64> = (0..40_000).map(|i| (i as f64 * 0.01).sin()).collect();
+        let mut out = Vec::new();
+        for ordering in [Ordering::Amd, Ordering::NestedDissection, Ordering::Auto] {
+            let mut s = LinearSolver::new();
+            s.set_kind(FactorKind::Supernodal);
+            s.set_ordering(ordering);
+            let mut v = b.clone();
+            s.solve(&h, &mut v, 1e-8, 10.0, 8).unwrap();
+            out.push((v, s.factor_flops(), s.ordering_in_use()));
+        }
+        let scale = out[0].0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let diff = out[0].0.iter().zip(&out[1].0).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-12 * scale, "AMD vs ND differ by {diff} (scale {scale})");
+        println!("[ordering] 200 x 200 grid: AMD {:.3e}, ND {:.3e} multiply-adds", out[0].1, out[1].1);
+        assert!(out[1].1 < out[0].1, "ND {} vs AMD {}", out[1].1, out[0].1);
+        assert_eq!(out[2].2, Some(Ordering::NestedDissection));
+        let mut small = LinearSolver::new();
+        small.set_kind(FactorKind::Supernodal);
+        small.solve(&grid(20, 20, 0.01), &mut vec![1.0; 400], 1e-8, 10.0, 8).unwrap();
+        assert_eq!(small.ordering_in_use(), Some(Ordering::Amd));
     }
 
     #[test]

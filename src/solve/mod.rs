@@ -8,9 +8,11 @@
 pub mod band;
 pub mod linear;
 pub mod newton;
+pub mod ordering;
 
 pub use linear::{AUTO_BAND_FLOP_RATIO, AUTO_BAND_MAX_FLOPS, FactorKind, LinearError, LinearSolver};
 pub use newton::{ConvergedBy, EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Objective, Start};
+pub use ordering::Ordering;
 
 use serde::{Deserialize, Serialize};
 
@@ -104,6 +106,10 @@ pub struct NewtonSettings {
     /// The Cholesky factorization of the linear solves (default `auto`: banded for narrow
     /// meshes, supernodal otherwise; [`FactorKind`]).
     pub linear_solver: FactorKind,
+    /// The supernodal factorization's fill-reducing ordering (default `auto`: AMD below
+    /// 20 000 unknowns, else whichever of AMD and nested dissection needs fewer
+    /// multiply-adds; [`Ordering`]).
+    pub ordering: Ordering,
     /// `dismech` criterion: the residual relative to the step's first one (default 1e-4).
     pub ftol: f64,
     /// `dismech` criterion: the update's largest component divided by `dt` (m/s, default
@@ -132,6 +138,7 @@ impl Default for NewtonSettings {
             max_step: 1e3,
             reuse_factorization: 0.0,
             linear_solver: FactorKind::Auto,
+            ordering: Ordering::Auto,
             ftol: 1e-4,
             dtol: 1e-2,
             min_force: 1e-8,

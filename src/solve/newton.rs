@@ -317,6 +317,7 @@ impl Newton {
     pub fn new(settings: NewtonSettings) -> Self {
         let mut linear = LinearSolver::new();
         linear.set_kind(settings.linear_solver);
+        linear.set_ordering(settings.ordering);
         Self {
             settings,
             linear,
