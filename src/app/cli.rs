@@ -1,7 +1,8 @@
 //! The command line: `run` a scene, `check` it without running, `nodes` (find node ids by
 //! position), `info` on a mesh file,
 //! `kinds` (the registered term kinds), `tradeoff` (the speed-accuracy study,
-//! [`super::tradeoff`]).
+//! [`super::tradeoff`]), `sweep` (parameter sweeps, locally or as a Slurm job array,
+//! [`super::sweep`]).
 //!
 //! [`main_with`] is the whole `lamina` command for a given term [`Registry`]: the `lamina`
 //! binary calls it with [`Registry::builtin`], and a researcher's program calls it with its
@@ -92,6 +93,44 @@ enum Command {
         #[arg(long = "box", value_name = "XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX", allow_hyphen_values = true)]
         bbox: Option<String>,
     },
+    /// Run the cartesian product of --set values as separate `run` cases (local processes, or
+    /// a Slurm job array with --emit slurm) and tabulate them in sweep.csv.
+    #[command(after_help = SWEEP_HELP)]
+    Sweep {
+        /// The scene file (TOML); not with --collect.
+        #[arg(required_unless_present = "collect")]
+        scene: Option<PathBuf>,
+        /// KEY=V1,V2,... : the values of one key (repeatable; commas inside [..], {..} or
+        /// quotes do not separate values). The cases are the product, the first key slowest.
+        #[arg(long = "set", value_name = "KEY=VALUES")]
+        set: Vec<String>,
+        /// The sweep folder (default: out/<scene name>-sweep).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Cases run at once (default: the available cores, at most the number of cases);
+        /// with --emit slurm, the array's limit of tasks at once (--array=0-N%JOBS).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Write a job-array script and its case list instead of running (see below).
+        #[arg(long, value_enum, value_name = "SCHEDULER")]
+        emit: Option<Emit>,
+        /// Slurm partition (default: a commented-out placeholder line to edit).
+        #[arg(long, requires = "emit")]
+        partition: Option<String>,
+        /// Slurm time limit per case ([D-]HH:MM:SS or minutes; default 01:00:00).
+        #[arg(long, requires = "emit")]
+        time: Option<String>,
+        /// Slurm CPUs per case (--cpus-per-task; default 1).
+        #[arg(long, requires = "emit")]
+        cpus: Option<usize>,
+        /// Only (re)build DIR/sweep.csv from DIR/cases.tsv and the case folders (after a
+        /// Slurm job array, or to refresh the table).
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "set", "out", "jobs", "emit"])]
+        collect: Option<PathBuf>,
+        /// Nothing on stdout (errors still go to stderr).
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// List the term kinds a scene can name (`terms = [{ kind = ... }]`).
     Kinds,
     /// Facts about a mesh file (.obj or DisMech text): counts, boundary, edge lengths,
@@ -101,6 +140,21 @@ enum Command {
         mesh: PathBuf,
     },
 }
+
+/// The schedulers `lamina sweep --emit` writes scripts for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Emit {
+    /// A Slurm job array: sweep.sbatch and cases.tsv.
+    Slurm,
+}
+
+const SWEEP_HELP: &str = "\
+Each case is `lamina run SCENE --out DIR/<case folder> --quiet --set KEY=VALUE...` run by this \
+executable; every case's scene is validated before any runs. A failed case is a row of the table \
+(status, error) and does not stop the others. Exit code: 0 if every case completed, 1 if one did \
+not, 2 for bad input (no case run), 130 if interrupted.
+With --emit slurm: writes DIR/cases.tsv and DIR/sweep.sbatch (submit with `sbatch DIR/sweep.sbatch`), \
+then `lamina sweep --collect DIR` builds DIR/sweep.csv.";
 
 static CANCEL: AtomicBool = AtomicBool::new(false);
 static CTRL_C: AtomicUsize = AtomicUsize::new(0);
@@ -162,6 +216,14 @@ where
         },
         Command::Nodes { scene, set, near, count, bbox } => nodes(&registry, &scene, &set, near, count, bbox),
         Command::Tradeoff { out, quick } => tradeoff(&out, quick),
+        Command::Sweep { scene, set, out, jobs, emit, partition, time, cpus, collect, quiet } => match collect {
+            Some(dir) => sweep_collect(&dir, quiet),
+            None => {
+                let Some(scene) = scene else { return fail(2, "give a scene file, or --collect DIR") };
+                let slurm = emit.map(|_| (partition, time, cpus));
+                sweep(&registry, &scene, &set, out, jobs, slurm, quiet)
+            }
+        },
         Command::Kinds => {
             let mut text = String::new();
             for (kind, summary) in registry.describe() {
@@ -258,6 +320,137 @@ fn tradeoff(out: &std::path::Path, quick: bool) -> ExitCode {
         }
         Err(e) => fail(1, &e.to_string()),
     }
+}
+
+/// `lamina sweep --collect DIR`.
+fn sweep_collect(dir: &std::path::Path, quiet: bool) -> ExitCode {
+    match super::sweep::write_table(dir) {
+        Ok((table, path)) => {
+            let text = format!("{}\ntable of {} cases: {}", status_counts(&table), table.rows.len(), path.display());
+            finish(ExitCode::SUCCESS, if quiet { Ok(()) } else { say(&text) })
+        }
+        Err(e) => fail(e.exit_code(), &e.to_string()),
+    }
+}
+
+/// "N completed, M failed, ..." of a sweep table.
+fn status_counts(table: &super::sweep::Table) -> String {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for r in 0..table.rows.len() {
+        let s = table.get(r, "status").unwrap_or("").to_string();
+        match counts.iter_mut().find(|(k, _)| *k == s) {
+            Some(c) => c.1 += 1,
+            None => counts.push((s, 1)),
+        }
+    }
+    counts.iter().map(|(s, n)| format!("{n} {s}")).collect::<Vec<_>>().join(", ")
+}
+
+/// Slurm options of `lamina sweep --emit slurm`: partition, time, cpus.
+type SlurmArgs = (Option<String>, Option<String>, Option<usize>);
+
+fn sweep(
+    registry: &Registry,
+    scene: &std::path::Path,
+    set: &[String],
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    slurm: Option<SlurmArgs>,
+    quiet: bool,
+) -> ExitCode {
+    use super::sweep as sw;
+    let axes = match sw::parse_axes(set) {
+        Ok(a) => a,
+        Err(e) => return fail(e.exit_code(), &e.to_string()),
+    };
+    let out = out.unwrap_or_else(|| {
+        let stem = scene.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+        PathBuf::from("out").join(format!("{stem}-sweep"))
+    });
+    let exe = match std::env::current_exe() {
+        Ok(e) => e,
+        Err(e) => return fail(1, &format!("cannot find this executable (to run the cases): {e}")),
+    };
+    let mut plan = sw::plan(scene, &out, axes);
+    if let Err(e) = sw::validate(&plan, registry) {
+        return fail(e.exit_code(), &e.to_string());
+    }
+    let n = plan.cases.len();
+    if let Some((partition, time, cpus)) = slurm {
+        // The nodes may start elsewhere: absolute paths.
+        let abs = |p: &std::path::Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+        plan.scene = std::fs::canonicalize(&plan.scene).unwrap_or_else(|_| abs(&plan.scene));
+        plan.out = abs(&plan.out);
+        let o = sw::SlurmOptions {
+            exe,
+            partition,
+            time: time.unwrap_or_else(|| "01:00:00".into()),
+            cpus: cpus.unwrap_or(1),
+            throttle: jobs,
+        };
+        return match sw::emit_slurm(&plan, &o) {
+            Ok([tsv, sbatch]) => {
+                let d = plan.out.display();
+                let text = format!(
+                    "{n} cases: {}, {}\nsubmit: sbatch {}\nthen: lamina sweep --collect {d}",
+                    tsv.display(),
+                    sbatch.display(),
+                    sbatch.display()
+                );
+                finish(ExitCode::SUCCESS, if quiet { Ok(()) } else { say(&text) })
+            }
+            Err(e) => fail(e.exit_code(), &e.to_string()),
+        };
+    }
+    let jobs = match jobs {
+        Some(0) => return fail(2, "--jobs 0: expected at least 1"),
+        Some(j) => j,
+        None => std::thread::available_parallelism().map(|c| c.get()).unwrap_or(1),
+    }
+    .min(n);
+    // First Ctrl-C: start no new case (running ones get it too and stop after their step);
+    // second: exit at once.
+    let _ = ctrlc::set_handler(|| {
+        if CTRL_C.fetch_add(1, Ordering::SeqCst) == 0 {
+            CANCEL.store(true, Ordering::SeqCst);
+            eprintln!("\ninterrupt: starting no new case (Ctrl-C again to quit at once)");
+        } else {
+            std::process::exit(130);
+        }
+    });
+    if !quiet {
+        let _ = say(&format!("sweep of {}: {n} cases, {jobs} at a time, in {}/", scene.display(), out.display()));
+    }
+    let count = AtomicUsize::new(0);
+    let done = |c: &sw::Case, f: &sw::Finished| {
+        let k = count.fetch_add(1, Ordering::SeqCst) + 1;
+        if quiet {
+            return;
+        }
+        let status = match f.exit_code {
+            Some(0) => "completed".to_string(),
+            Some(130) => "interrupted".to_string(),
+            _ => format!("failed: {}", f.error),
+        };
+        let _ = say(&format!("[{k}/{n}] case {} ({:.2} s): {status}", c.dir, f.wall));
+    };
+    let finished = match sw::run_local(&plan, &exe, jobs, &CANCEL, &done) {
+        Ok(f) => f,
+        Err(e) => return fail(e.exit_code(), &e.to_string()),
+    };
+    let (table, path) = match sw::write_table(&out) {
+        Ok(t) => t,
+        Err(e) => return fail(e.exit_code(), &e.to_string()),
+    };
+    let code = if CANCEL.load(Ordering::SeqCst) {
+        ExitCode::from(130)
+    } else if finished.len() == n && finished.iter().all(|f| f.exit_code == Some(0)) {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    };
+    let text = format!("{n} cases: {}; table: {}", status_counts(&table), path.display());
+    finish(code, if quiet { Ok(()) } else { say(&text) })
 }
 
 /// Write `text` to the locked stdout and flush it.

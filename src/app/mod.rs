@@ -1,12 +1,13 @@
 //! The application around the physics: running a scene with its outputs ([`run`]), reports
-//! ([`report`]), the speed-accuracy study ([`tradeoff`]) and the command line ([`cli`],
-//! entered through [`main_with`]).
+//! ([`report`]), the speed-accuracy study ([`tradeoff`]), parameter sweeps ([`sweep`]) and the
+//! command line ([`cli`], entered through [`main_with`]).
 //!
 //! Nothing below `app` knows about output folders or the command line.
 
 pub mod cli;
 pub mod report;
 pub mod run;
+pub mod sweep;
 pub mod tradeoff;
 
 pub use cli::{main_with, main_with_args};
