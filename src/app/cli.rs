@@ -432,7 +432,7 @@ fn sweep(
             Some(130) => "interrupted".to_string(),
             _ => format!("failed: {}", f.error),
         };
-        let _ = say(&format!("[{k}/{n}] case {} ({:.2} s): {status}", c.dir, f.wall));
+        let _ = say(&format!("[{k}/{n}] {} ({:.2} s): {status}", c.dir, f.wall));
     };
     let finished = match sw::run_local(&plan, &exe, jobs, &CANCEL, &done) {
         Ok(f) => f,
