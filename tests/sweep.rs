@@ -18,6 +18,19 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The example program with a term kind of its own (`examples/custom_energy.rs`), which
+/// `cargo test` builds beside the `lamina` binary.
+fn custom_energy_exe() -> PathBuf {
+    let lamina = PathBuf::from(env!("CARGO_BIN_EXE_lamina"));
+    let exe = lamina.parent().unwrap().join("examples").join(format!("custom_energy{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        exe.exists(),
+        "{} not built: `cargo test --release` builds the examples (or `cargo build --release --example custom_energy`)",
+        exe.display()
+    );
+    exe
+}
+
 /// A CSV file as (header, rows), fields unquoted (RFC 4180).
 fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).unwrap();
@@ -297,4 +310,59 @@ exit "$code"
         let ep = num(&column(&a, "energy_gravity_potential")[k]);
         assert!((ep - 0.0025 * g * dz).abs() < 1e-12 * ep.abs(), "case {k}: {ep} J vs {} J", 0.0025 * g * dz);
     }
+}
+
+#[test]
+fn a_users_program_sweeps_its_own_term_kind() {
+    // examples/area_square.toml (its header): equilibrium at s = F h / k, y = h (1 + s), energy
+    // k s^2, with F = 10 N, h = 0.01 m: k = 0.5 gives y = 0.012 m, 0.02 J; k = 1 gives
+    // y = 0.011 m, 0.01 J. The cases run as children of the user's program, which knows "area".
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sw");
+    let st = Command::new(custom_energy_exe())
+        .current_dir(repo())
+        .args([
+            "sweep",
+            "examples/area_square.toml",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--set",
+            "terms.0.stiffness=0.5,1.0",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(0), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(st.stdout.is_empty(), "--quiet: nothing on stdout");
+    let t = read_csv(&out.join("sweep.csv"));
+    assert_eq!(column(&t, "status"), ["completed", "completed"]);
+    assert_eq!(column(&t, "terms.0.stiffness"), ["0.5", "1.0"]);
+    for (k, (y, e)) in [(0.012, 0.02), (0.011, 0.01)].iter().enumerate() {
+        let (yk, ek) = (num(&column(&t, "node2_y")[k]), num(&column(&t, "energy_area")[k]));
+        assert!((yk - y).abs() < 1e-15, "case {k}: y = {yk} m, expected {y} m");
+        assert!((ek - e).abs() < 1e-12, "case {k}: area energy {ek} J, expected {e} J");
+    }
+    // `lamina` itself does not know the kind: the sweep stops before running anything.
+    let x = dir.path().join("x");
+    let (code, _, stderr) = lamina(&[
+        "sweep",
+        "examples/area_square.toml",
+        "--out",
+        x.to_str().unwrap(),
+        "--set",
+        "terms.0.stiffness=0.5,1.0",
+    ]);
+    assert_eq!(code, 2);
+    assert!(stderr.starts_with("error: case 0 (case_000_stiffness=0.5): "), "{stderr}");
+    assert!(stderr.contains("unknown term kind"), "{stderr}");
+    assert!(!x.exists());
+    // --collect of a folder that is no sweep's: bad input.
+    let (code, _, stderr) = lamina(&["sweep", "--collect", dir.path().to_str().unwrap()]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr
+            .trim_end()
+            .ends_with("cases.tsv: file not found (--collect wants a sweep folder: the --out of `lamina sweep`)"),
+        "{stderr}"
+    );
 }

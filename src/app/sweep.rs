@@ -60,6 +60,9 @@ pub enum SweepError {
     /// A bad sweep option (`--jobs 0`, a Slurm value the script cannot hold).
     #[error("{0}")]
     Option(String),
+    /// `cases.tsv` cannot be read (`--collect` of a folder that is not a sweep's).
+    #[error("{0} (--collect wants a sweep folder: the --out of `lamina sweep`)")]
+    NoCaseList(IoError),
     /// A line of `cases.tsv` that does not parse.
     #[error("{path}:{line}: {message}")]
     CaseList {
@@ -87,9 +90,11 @@ impl SweepError {
     /// Exit code of the CLI: 2 for bad input, 1 for a failure to run or write.
     pub fn exit_code(&self) -> u8 {
         match self {
-            SweepError::Set { .. } | SweepError::Scene { .. } | SweepError::Option(_) | SweepError::CaseList { .. } => {
-                2
-            }
+            SweepError::Set { .. }
+            | SweepError::Scene { .. }
+            | SweepError::Option(_)
+            | SweepError::NoCaseList(_)
+            | SweepError::CaseList { .. } => 2,
             SweepError::Spawn { .. } | SweepError::Io(_) => 1,
         }
     }
@@ -277,7 +282,7 @@ pub fn cases_tsv(plan: &Plan) -> String {
 /// Read the cases of `dir/cases.tsv`.
 pub fn read_cases(dir: &Path) -> Result<Vec<Case>, SweepError> {
     let path = dir.join("cases.tsv");
-    let text = read_text(&path)?;
+    let text = read_text(&path).map_err(SweepError::NoCaseList)?;
     let mut cases = Vec::new();
     for (k, line) in text.lines().enumerate() {
         let bad = |message: String| SweepError::CaseList { path: path.clone(), line: k + 1, message };
