@@ -300,6 +300,17 @@ pub fn read_cases(dir: &Path) -> Result<Vec<Case>, SweepError> {
     Ok(cases)
 }
 
+/// Remove the `summary.json` and `lamina.log` an earlier sweep left in `plan`'s case folders
+/// (only these two files, which lamina writes), so that a case that does not run this time
+/// shows as `not run`, never with old figures.
+pub fn clear_stale(plan: &Plan) {
+    for c in &plan.cases {
+        for f in ["summary.json", "lamina.log"] {
+            let _ = std::fs::remove_file(plan.out.join(&c.dir).join(f));
+        }
+    }
+}
+
 /// What happened to one case of a local sweep.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Finished {
@@ -338,6 +349,7 @@ pub fn run_local(
     if jobs == 0 {
         return Err(SweepError::Option("--jobs 0: expected at least 1".into()));
     }
+    clear_stale(plan);
     write_atomic(&plan.out.join("cases.tsv"), cases_tsv(plan).as_bytes())?;
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Finished>> = Mutex::new(Vec::new());
@@ -381,8 +393,6 @@ pub fn run_local(
 /// Run one case as a child process and write its `lamina.log`.
 fn run_case(plan: &Plan, case: &Case, exe: &Path) -> Result<Finished, SweepError> {
     let dir = plan.out.join(&case.dir);
-    // A summary of an earlier sweep in this folder must not stand for this run.
-    let _ = std::fs::remove_file(dir.join("summary.json"));
     let mut cmd = Command::new(exe);
     cmd.arg("run").arg(&plan.scene).arg("--out").arg(&dir).arg("--quiet");
     for s in &case.set {
@@ -655,6 +665,7 @@ pub fn emit_slurm(plan: &Plan, o: &SlurmOptions) -> Result<[PathBuf; 2], SweepEr
     let script = slurm_script(plan, o)?;
     let tsv = plan.out.join("cases.tsv");
     let sbatch = plan.out.join("sweep.sbatch");
+    clear_stale(plan);
     write_atomic(&tsv, cases_tsv(plan).as_bytes())?;
     write_atomic(&sbatch, script.as_bytes())?;
     #[cfg(unix)]
@@ -837,6 +848,23 @@ mod tests {
             csv.lines().nth(2).unwrap().starts_with("1,case_001_dt=0.01_gravity=_0_0_-2_,0.01,\"[0,0,-2]\",failed,1,"),
             "{csv}"
         );
+    }
+
+    #[test]
+    fn stale_case_results_are_cleared_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = plan(Path::new("s.toml"), dir.path(), axes(&["stepper.dt=0.01,0.02"]));
+        let case = dir.path().join(&p.cases[1].dir);
+        std::fs::create_dir_all(&case).unwrap();
+        for f in ["summary.json", "lamina.log", "notes.txt"] {
+            std::fs::write(case.join(f), "old").unwrap();
+        }
+        std::fs::write(dir.path().join("cases.tsv"), cases_tsv(&p)).unwrap();
+        clear_stale(&p);
+        let left: Vec<bool> =
+            ["summary.json", "lamina.log", "notes.txt"].iter().map(|f| case.join(f).exists()).collect();
+        assert_eq!(left, [false, false, true]);
+        assert_eq!(collect(dir.path()).unwrap().get(1, "status"), Some("not run"));
     }
 
     #[test]
