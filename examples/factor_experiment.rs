@@ -7,6 +7,11 @@
 //! factor's stored entries. Also times one assembly (energy, gradient, Hessian) serial and
 //! parallel (bit-identical, `Assembler::set_parallel`) for both backends.
 //!
+//! `LAMINA_ORDERING=40,100,200` prints only the ordering table instead: square plates of n x n
+//! nodes (0.1 m, clamped along x = 0), lamina's supernodal solver with AMD and with nested
+//! dissection: analysis time (first factorization minus a numeric one), time per numeric
+//! factorization (median of 3), multiply-adds and factor entries, and what `auto` picks.
+//!
 //! Run: `cargo run --release --example factor_experiment`
 
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -110,7 +115,45 @@ fn band_vs_supernodal() {
     }
 }
 
+/// The ordering table (`LAMINA_ORDERING=n1,n2,...`).
+fn ordering_table(sizes: &str) {
+    use lamina::mesh::generate::{Diagonal, rectangle};
+    use lamina::solve::{FactorKind, LinearSolver, Ordering};
+    println!("| plate (nodes) | free DOF | ordering | analysis ms | numeric factorization ms (median of 3) | M multiply-adds | factor entries (M) | auto picks |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for n in sizes.split(',').filter_map(|s| s.trim().parse::<usize>().ok()) {
+        let mesh = rectangle(n, n, 0.1, 0.1, Diagonal::Alternating).unwrap();
+        let (_, h) = newton_matrix(mesh, 1e-12, false);
+        let mut auto = LinearSolver::new();
+        auto.set_kind(FactorKind::Supernodal);
+        auto.solve(&h, &mut vec![1.0; h.ncols()], 1e-8, 10.0, 8).unwrap();
+        for ordering in [Ordering::Amd, Ordering::NestedDissection] {
+            let mut s = LinearSolver::new();
+            s.set_kind(FactorKind::Supernodal);
+            s.set_ordering(ordering);
+            let first = s.solve(&h, &mut vec![1.0; h.ncols()], 1e-8, 10.0, 8).unwrap().factorization;
+            let mut times: Vec<f64> = (0..3)
+                .map(|_| s.solve(&h, &mut vec![1.0; h.ncols()], 1e-8, 10.0, 8).unwrap().factorization.as_secs_f64())
+                .collect();
+            times.sort_by(f64::total_cmp);
+            println!(
+                "| {n} x {n} | {} | {ordering:?} | {:.1} | {:.1} | {:.1} | {:.2} | {:?} |",
+                h.ncols(),
+                (first.as_secs_f64() - times[1]) * 1e3,
+                times[1] * 1e3,
+                s.factor_flops() * 1e-6,
+                s.factor_entries() as f64 * 1e-6,
+                auto.ordering_in_use().unwrap()
+            );
+        }
+    }
+}
+
 fn main() {
+    if let Ok(sizes) = std::env::var("LAMINA_ORDERING") {
+        ordering_table(&sizes);
+        return;
+    }
     if std::env::var("LAMINA_BAND_ONLY").is_ok() {
         band_vs_supernodal();
         return;
