@@ -31,7 +31,7 @@ fn sizes() -> Vec<usize> {
 fn plate(n: usize, backend: Backend) -> (Model, Vec<f64>) {
     let mesh = rectangle(n, n, 0.1, 0.1, Diagonal::UnionJack).expect("mesh");
     let fixed: Vec<usize> = (0..n).map(|j| j * n).collect();
-    let mut model = Model::builder(mesh, Material { youngs_modulus: 1e6, thickness: 1e-3 })
+    let mut model = Model::builder(mesh, Material::new(1e6, 1e-3))
         .term(TermSpec::new("stretch"))
         .term(TermSpec::new("bend"))
         .mass(MassSpec::Density(1000.0))

@@ -30,13 +30,7 @@ fn edges() -> Vec<(SVector<f64, 6>, StretchRest)> {
             let base = [0.0, 0.0, 0.0, 0.01, 0.0, 0.0];
             let x = SVector::<f64, 6>::from_fn(|i, _| base[i] + 1e-3 * rand(&mut s));
             let len = (x.fixed_rows::<3>(3) - x.fixed_rows::<3>(0)).norm();
-            (
-                x,
-                StretchRest::for_material(
-                    len * (1.0 + 0.1 * rand(&mut s)),
-                    &lamina::energy::Material { youngs_modulus: 1e7, thickness: 1e-3 },
-                ),
-            )
+            (x, StretchRest::for_material(len * (1.0 + 0.1 * rand(&mut s)), &lamina::energy::Material::new(1e7, 1e-3)))
         })
         .collect()
 }
@@ -49,13 +43,7 @@ fn hinges() -> Vec<(SVector<f64, 12>, HingeRest)> {
         .map(|_| {
             let x = SVector::<f64, 12>::from_fn(|i, _| base[i] + 2e-3 * rand(&mut s));
             let theta = dihedral_angle(&x);
-            (
-                x,
-                HingeRest::for_material(
-                    theta + 0.1 * rand(&mut s),
-                    &lamina::energy::Material { youngs_modulus: 1e7, thickness: 1e-3 },
-                ),
-            )
+            (x, HingeRest::for_material(theta + 0.1 * rand(&mut s), &lamina::energy::Material::new(1e7, 1e-3)))
         })
         .collect()
 }

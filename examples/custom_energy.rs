@@ -140,7 +140,7 @@ mod tests {
         let mesh = generate::rectangle(4, 3, 0.03, 0.02, Diagonal::Alternating).unwrap();
         let mut registry = Registry::builtin();
         registry.add::<AreaPreservation>();
-        let model = Model::builder(mesh.clone(), Material { youngs_modulus: 1e7, thickness: 1e-3 })
+        let model = Model::builder(mesh.clone(), Material::new(1e7, 1e-3))
             .registry(registry)
             .term(TermSpec::new("area").param("stiffness", 1.0))
             .build()

@@ -26,7 +26,7 @@ fn newton_matrix(
     gravity: bool,
 ) -> (Model, faer::sparse::SparseColMat<usize, f64>) {
     let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= clamp_x).collect();
-    let mut builder = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
+    let mut builder = Model::builder(mesh, Material::new(2e8, 1e-3))
         .term(TermSpec::new("stretch"))
         .term(TermSpec::new("bend"))
         .mass(MassSpec::Density(1200.0))
@@ -196,7 +196,7 @@ fn main() {
     }
     // Assembly serial vs parallel, both backends (the parallel result must be bit-identical).
     for backend in [lamina::energy::Backend::Analytic, lamina::energy::Backend::Ad] {
-        let mut m2 = Model::builder(model.mesh().clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
+        let mut m2 = Model::builder(model.mesh().clone(), Material::new(2e8, 1e-3))
             .term(TermSpec::new("stretch"))
             .term(TermSpec::new("bend"))
             .mass(MassSpec::Density(1200.0))

@@ -28,7 +28,7 @@ fn env_list(name: &str, default: &str) -> Vec<String> {
 fn plate(n: usize, backend: Backend) -> Result<Model, Box<dyn std::error::Error>> {
     let mesh = rectangle(n, n, 0.1, 0.1, Diagonal::UnionJack)?;
     let fixed: Vec<usize> = (0..n).map(|j| j * n).collect();
-    let mut model = Model::builder(mesh, Material { youngs_modulus: 1e6, thickness: 1e-3 })
+    let mut model = Model::builder(mesh, Material::new(1e6, 1e-3))
         .term(TermSpec::new("stretch"))
         .term(TermSpec::new("bend"))
         .mass(MassSpec::Density(1000.0))

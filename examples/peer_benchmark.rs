@@ -98,7 +98,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut cpu_times = Vec::new();
             let mut result = None;
             for _ in 0..repeats {
-                let mut model = Model::builder(mesh.clone(), Material { youngs_modulus: 2e8, thickness: 1e-3 })
+                let mut model = Model::builder(mesh.clone(), Material::new(2e8, 1e-3))
                     .term(TermSpec::new("stretch"))
                     .term(TermSpec::new("bend"))
                     .mass(MassSpec::Density(1200.0))

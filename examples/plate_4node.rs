@@ -12,7 +12,7 @@ use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mesh = lamina::mesh::generate::four_node();
-    let material = Material { youngs_modulus: 1e7, thickness: 1e-3 };
+    let material = Material::new(1e7, 1e-3);
     let model = Model::builder(mesh, material)
         .term(TermSpec::new("stretch"))
         .term(TermSpec::new("bend"))

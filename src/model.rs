@@ -16,7 +16,7 @@
 //! use lamina::mesh::{TriMesh, generate};
 //! use lamina::model::{Material, MassSpec, Model};
 //! let mesh = generate::rectangle(5, 3, 0.04, 0.02, generate::Diagonal::Alternating).unwrap();
-//! let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+//! let model = Model::builder(mesh, Material::new(1e7, 1e-3))
 //!     .term(TermSpec::new("stretch"))
 //!     .term(TermSpec::new("bend"))
 //!     .mass(MassSpec::Density(1000.0))
@@ -147,6 +147,7 @@ impl ModelError {
                 EnergyError::Params { field: Some(f), .. } => format!("terms.{index}.{f}"),
                 EnergyError::Material(e) => e.field.key().to_string(),
                 EnergyError::NeedsMaterial { .. } => "material".into(),
+                EnergyError::NeedsPoissonRatio { .. } => "material.poisson_ratio".into(),
                 _ => format!("terms.{index}"),
             },
             ModelError::Energy(_) => "terms".into(),
@@ -600,18 +601,16 @@ mod tests {
         generate::rectangle(3, 3, 0.02, 0.02, generate::Diagonal::Alternating).unwrap()
     }
     fn mat() -> Material {
-        Material { youngs_modulus: 1e7, thickness: 1e-3 }
+        Material::new(1e7, 1e-3)
     }
 
     #[test]
     fn invalid_inputs_name_the_value() {
-        let e = Model::builder(mesh(), Material { youngs_modulus: -1.0, thickness: 1e-3 })
-            .term(TermSpec::new("stretch"))
-            .build();
+        let e = Model::builder(mesh(), Material::new(-1.0, 1e-3)).term(TermSpec::new("stretch")).build();
         assert!(e.unwrap_err().to_string().contains("youngs_modulus (Pa) = -1"));
-        let e = Model::builder(mesh(), Material { youngs_modulus: 1e7, thickness: 0.0 }).build();
+        let e = Model::builder(mesh(), Material::new(1e7, 0.0)).build();
         assert!(e.unwrap_err().to_string().contains("thickness (m) = 0"));
-        let e = Model::builder(mesh(), Material { youngs_modulus: f64::NAN, thickness: 1e-3 }).build();
+        let e = Model::builder(mesh(), Material::new(f64::NAN, 1e-3)).build();
         assert!(e.unwrap_err().to_string().contains("NaN"));
         let e = Model::builder(mesh(), mat()).mass(MassSpec::Density(-2.0)).build().unwrap_err();
         assert!(e.to_string().contains("density (kg/m^3) = -2"), "{e}");
@@ -720,7 +719,7 @@ mod tests {
         assert_eq!(e.key(), "terms.0.kind");
         assert_eq!(
             e.to_string(),
-            "term 0 (spring): unknown term kind \"spring\"; registered kinds: bend, stretch, tether"
+            "term 0 (spring): unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, stretch, tether"
         );
         let spec = TermSpec::new("bend").hessian(HessianMode::GaussNewton);
         let e = Model::builder(mesh(), mat()).term(TermSpec::new("stretch")).term(spec.clone()).build();

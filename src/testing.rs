@@ -322,13 +322,7 @@ pub fn stretch_cases(scale: f64) -> impl Strategy<Value = (SVector<f64, 6>, Stre
         |(x, strain, compress, y, h)| {
             let len = (crate::diff::real::node(&x, 1) - crate::diff::real::node(&x, 0)).norm();
             let s = if compress { -strain } else { strain };
-            (
-                x,
-                StretchRest::for_material(
-                    len / (1.0 + s),
-                    &crate::energy::Material { youngs_modulus: y, thickness: h },
-                ),
-            )
+            (x, StretchRest::for_material(len / (1.0 + s), &crate::energy::Material::new(y, h)))
         },
     )
 }
@@ -340,9 +334,7 @@ pub fn stretch_cases(scale: f64) -> impl Strategy<Value = (SVector<f64, 6>, Stre
 /// `[1e5, 1e9]` Pa and thickness log-uniform in `[1e-4, 1e-2]` m.
 pub fn hinge_cases(scale: f64) -> impl Strategy<Value = (SVector<f64, 12>, HingeRest)> {
     (hinge_coords(scale, 3.0), -3.0..3.0f64, log_uniform(1e5, 1e9), log_uniform(1e-4, 1e-2))
-        .prop_map(|(x, angle, y, h)| {
-            (x, HingeRest::for_material(angle, &crate::energy::Material { youngs_modulus: y, thickness: h }))
-        })
+        .prop_map(|(x, angle, y, h)| (x, HingeRest::for_material(angle, &crate::energy::Material::new(y, h))))
         .prop_filter("delta near 0 or pi", |(x, r)| {
             let d = wrap_angle(dihedral_angle(x) - r.angle).abs();
             (0.01..=PI - 0.01).contains(&d)

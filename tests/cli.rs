@@ -539,7 +539,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, stdout, _) = custom_energy(&["kinds"]);
     assert_eq!(code, 0);
     let kinds: Vec<&str> = stdout.lines().map(|l| l.split_whitespace().next().unwrap()).collect();
-    assert_eq!(kinds, vec!["area", "bend", "stretch", "tether"]);
+    assert_eq!(kinds, vec!["area", "bend", "discrete_shell", "membrane", "stretch", "tether"]);
     let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 0);
     assert!(stdout.contains("backend ad, hessian exact (kind area, {\"stiffness\":0.5})"), "{stdout}");
@@ -548,7 +548,12 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.kind=areaa"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
-    assert!(stderr.contains("unknown term kind \"areaa\"; registered kinds: area, bend, stretch, tether"), "{stderr}");
+    assert!(
+        stderr.contains(
+            "unknown term kind \"areaa\"; registered kinds: area, bend, discrete_shell, membrane, stretch, tether"
+        ),
+        "{stderr}"
+    );
     let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.stiffnes=1"]);
     assert_eq!(code, 2);
     assert!(
@@ -559,7 +564,8 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, _, stderr) = lamina(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 2);
     assert!(
-        stderr.contains("area_square.toml:8:") && stderr.contains("registered kinds: bend, stretch, tether"),
+        stderr.contains("area_square.toml:8:")
+            && stderr.contains("registered kinds: bend, discrete_shell, membrane, stretch, tether"),
         "{stderr}"
     );
 }

@@ -48,7 +48,7 @@ lamina::stencil_property_tests!(
     Hinge,
     12,
     (testing::well_shaped_coords::<12>(1e-6), -3.0..3.0f64)
-        .prop_map(|(x, angle)| (x, HingeRest::for_material(angle, &Material { youngs_modulus: 1e9, thickness: 1e-7 })))
+        .prop_map(|(x, angle)| (x, HingeRest::for_material(angle, &Material::new(1e9, 1e-7))))
         .prop_filter("delta near 0 or pi", |(x, r)| {
             let d = hinge::wrap_angle(dihedral_angle(x) - r.angle).abs();
             (0.01..=PI - 0.01).contains(&d)
@@ -359,11 +359,11 @@ fn youngs_modulus_1e3_to_1e12_and_thickness_1e6_to_1e1() {
     let unit_s = Stretch.energy(&e, &StretchRest { length: 0.01, stiffness: 1.0 });
     for y in [1e3, 1e6, 1e9, 1e12] {
         for h in [1e-6, 1e-4, 1e-2, 1e-1] {
-            let r = HingeRest::for_material(0.1, &Material { youngs_modulus: y, thickness: h });
+            let r = HingeRest::for_material(0.1, &Material::new(y, h));
             for (name, d) in agree_h(&x, &r, 1e-10) {
                 assert!(rel_err_scalar(d.value / r.stiffness, unit_h) < 1e-14, "{name}");
             }
-            let rs = StretchRest::for_material(0.01, &Material { youngs_modulus: y, thickness: h });
+            let rs = StretchRest::for_material(0.01, &Material::new(y, h));
             // Every backend finite (checked by `agree`) and within 1e-10 of the kernel and num-dual.
             for (name, ds) in agree(&Stretch, &e, &rs, 1e-10) {
                 assert!(rel_err_scalar(ds.value / rs.stiffness, unit_s) < 1e-14, "{name}");
@@ -413,8 +413,8 @@ fn course_plate() -> (TriMesh, Vec<Box<dyn ElasticTerm>>) {
     let mesh = lamina::mesh::generate::four_node();
     let topo = Topology::new(&mesh).unwrap();
     let terms: Vec<Box<dyn ElasticTerm>> = vec![
-        Box::new(stretch::term(&mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap()),
-        Box::new(hinge::term(&mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap()),
+        Box::new(stretch::term(&mesh, &topo, &Material::new(1e7, 1e-3)).unwrap()),
+        Box::new(hinge::term(&mesh, &topo, &Material::new(1e7, 1e-3)).unwrap()),
     ];
     (mesh, terms)
 }
@@ -457,8 +457,8 @@ fn assembler_reports_degenerate_stencils_by_term_stencil_and_nodes() {
 
 fn terms_for(mesh: &TriMesh, backend: Backend) -> (EdgeTerm<Stretch>, HingeTerm<Hinge>) {
     let topo = Topology::new(mesh).unwrap();
-    let mut s = stretch::term(mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap();
-    let mut b = hinge::term(mesh, &topo, &Material { youngs_modulus: 1e7, thickness: 1e-3 }).unwrap();
+    let mut s = stretch::term(mesh, &topo, &Material::new(1e7, 1e-3)).unwrap();
+    let mut b = hinge::term(mesh, &topo, &Material::new(1e7, 1e-3)).unwrap();
     s.set_backend(backend).unwrap();
     b.set_backend(backend).unwrap();
     (s, b)

@@ -43,7 +43,7 @@ fn seed_model(backend: Backend) -> Model {
 }
 
 fn seed_material() -> Material {
-    Material { youngs_modulus: 1e7, thickness: 1e-3 }
+    Material::new(1e7, 1e-3)
 }
 
 /// The seed's tolerance: k_b / 0.01 m x 1e-3 = 9.6225e-5 N.
@@ -184,7 +184,7 @@ fn strip_ratio(rows: usize) -> (f64, f64) {
     let (l, b, h, rho, y) = (0.1, 0.01, 1e-3, 1000.0, 1.5e9);
     let t0 = Instant::now();
     let s = strip(l, b, rows);
-    let mat = Material { youngs_modulus: y, thickness: h };
+    let mat = Material::new(y, h);
     let model = strip_model(&s, mat, rho, 9.81, Backend::Ad);
     let (q, it) = static_solve(&model, StaticSettings::default());
     let tip = -mean_z(&q, &s.tip);
@@ -220,7 +220,7 @@ fn cantilever_strip_small_deflection_vs_euler_bernoulli() {
 fn elastica(l: f64, b: f64, h: f64, rows: usize, load_steps: usize) -> f64 {
     let t0 = Instant::now();
     let s = strip(l, b, rows);
-    let mat = Material { youngs_modulus: 1e9, thickness: h };
+    let mat = Material::new(1e9, h);
     let ei = 8.0 / 9.0 * mat.bending_rigidity() * b;
     let rho = 1000.0;
     let g = 10.0 * ei / l.powi(3) / (rho * h * b);
@@ -256,7 +256,7 @@ fn first_bending_frequency_with_implicit_euler_dispersion() {
     let (l, b, h, rho, y) = (0.1, 0.01, 1e-3, 1000.0, 1.5e9);
     let rows = 8;
     let s = strip(l, b, rows);
-    let mat = Material { youngs_modulus: y, thickness: h };
+    let mat = Material::new(y, h);
     let model = strip_model(&s, mat, rho, 9.81, Backend::Ad);
     let ei = 8.0 / 9.0 * mat.bending_rigidity() * b;
     let omega = 1.8751f64.powi(2) * (ei / (rho * h * b * l.powi(4))).sqrt();
@@ -353,7 +353,7 @@ fn ss_plate(cells: usize) -> f64 {
     let mesh = generate::equilateral_strip(a, a, a / cells as f64).unwrap();
     let edge = |p: &Vector3<f64>| p.x < 1e-12 || p.y < 1e-12 || p.x > a - 1e-12 || p.y > a - 1e-12;
     let boundary: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| edge(&mesh.positions[i])).collect();
-    let mat = Material { youngs_modulus: y, thickness: h };
+    let mat = Material::new(y, h);
     let d = mat.bending_rigidity();
     // Load for w_c = 1e-5 m = h / 100: membrane stiffening ~ (w/h)^2 = 1e-4, negligible.
     let q = 1e-5 / (0.0040624 * a.powi(4) / d);
@@ -420,7 +420,7 @@ fn cylindrical_shell_rests_and_is_stiffer_than_flat() {
     let s = strip(l, b, 8);
     // Rolled about x: the cross-section is an arc of b / R = 1 rad (a tape spring).
     let curved = generate::bend_onto_cylinder(&s.mesh, radius).unwrap();
-    let mat = Material { youngs_modulus: y, thickness: h };
+    let mat = Material::new(y, h);
     let build = |mesh: TriMesh, gravity: bool| {
         let mut bld = Model::builder(mesh, mat)
             .term(TermSpec::new("stretch"))
@@ -479,7 +479,7 @@ fn dismech_shell_cantilever() {
     let mut by_x: Vec<usize> = (0..mesh.n_nodes()).collect();
     by_x.sort_by(|&i, &j| mesh.positions[j].x.total_cmp(&mesh.positions[i].x));
     let tip = by_x[..5].to_vec();
-    let model = Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
+    let model = Model::builder(mesh, Material::new(2e8, 1e-3))
         .term(TermSpec::new("stretch"))
         .term(TermSpec::new("bend"))
         .mass(MassSpec::Density(1200.0))
@@ -567,7 +567,7 @@ fn newton_converges_quadratically() {
     // A thin strip (1 900 DOFs), first step under gravity: the membrane residual jumps,
     // then Newton squares it down to the round-off floor.
     let s = strip(0.1, 0.01, 8);
-    let model = strip_model(&s, Material { youngs_modulus: 1.5e9, thickness: 1e-3 }, 1000.0, 9.81, Backend::Ad);
+    let model = strip_model(&s, Material::new(1.5e9, 1e-3), 1000.0, 9.81, Backend::Ad);
     let mut st = model.initial_state();
     let rep = ImplicitEuler::new(&model, StepSettings { dt: 0.01, newton: tight, ..Default::default() })
         .unwrap()
@@ -588,7 +588,7 @@ fn newton_converges_quadratically() {
 fn ad_and_analytic_backends_give_the_same_trajectory() {
     let tight = NewtonSettings { rtol: 1e-13, step_tol: 1e-15, ..Default::default() };
     let s = strip(0.05, 0.01, 6);
-    let mat = Material { youngs_modulus: 1e7, thickness: 1e-3 };
+    let mat = Material::new(1e7, 1e-3);
     let mut traj = Vec::new();
     for backend in [Backend::Ad, Backend::Analytic] {
         let model = strip_model(&s, mat, 1000.0, 9.81, backend);
@@ -614,7 +614,7 @@ fn energy_never_exceeds_the_work_of_the_loads() {
     // increase. For a convex energy H_{n+1} <= H_n - 1/2 m |v_{n+1} - v_n|^2 exactly; the
     // hinge and compressed springs are mildly non-convex, hence a round-off allowance.
     let s = strip(0.1, 0.01, 6);
-    let model = strip_model(&s, Material { youngs_modulus: 5e7, thickness: 1e-3 }, 1000.0, 9.81, Backend::Ad);
+    let model = strip_model(&s, Material::new(5e7, 1e-3), 1000.0, 9.81, Backend::Ad);
     let mut stepper = ImplicitEuler::new(&model, StepSettings { dt: 2e-3, ..Default::default() }).unwrap();
     let mut st = model.initial_state();
     let energy = |q: &[f64], v: &[f64]| model.elastic_energy(q) + model.kinetic_energy(v) - model.external_work(q);
@@ -641,7 +641,7 @@ fn energy_never_exceeds_the_work_of_the_loads() {
 #[test]
 fn no_free_dof_and_singular_systems_are_clear_errors() {
     let mesh = generate::rectangle(3, 3, 0.02, 0.02, generate::Diagonal::Alternating).unwrap();
-    let mat = Material { youngs_modulus: 1e7, thickness: 1e-3 };
+    let mat = Material::new(1e7, 1e-3);
     let e = Model::builder(mesh.clone(), mat)
         .term(TermSpec::new("stretch"))
         .term(TermSpec::new("bend"))
@@ -745,7 +745,7 @@ fn watchdog_reaches_the_same_state_in_fewer_updates() {
 fn a_failing_thin_sheet_step_names_the_setting_that_rescues_it() {
     let mesh = generate::rectangle(21, 11, 0.2, 0.1, generate::Diagonal::Parallel).unwrap();
     let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
-    let model = Model::builder(mesh, Material { youngs_modulus: 5e6, thickness: 5e-4 })
+    let model = Model::builder(mesh, Material::new(5e6, 5e-4))
         .terms(&lamina::model::default_terms())
         .mass(MassSpec::Density(1000.0))
         .gravity([0.0, 0.0, -9.81])
@@ -798,7 +798,7 @@ fn elastic_gradient(model: &Model, q: &[f64]) -> Vec<f64> {
 #[test]
 fn reactions_of_a_clamped_strip_carry_its_weight() {
     let s = strip(0.1, 0.01, 8);
-    let model = strip_model(&s, Material { youngs_modulus: 1.5e9, thickness: 1e-3 }, 1000.0, 9.81, Backend::Analytic);
+    let model = strip_model(&s, Material::new(1.5e9, 1e-3), 1000.0, 9.81, Backend::Analytic);
     let (q, _) = static_solve(&model, StaticSettings::default());
     let r = model.reactions(&q).unwrap();
     let free = model.free_mask();

@@ -173,7 +173,7 @@ pub const DENSITY: f64 = 1000.0;
 /// Gravity (m/s^2).
 pub const GRAVITY: f64 = 9.81;
 /// The study's material: Y = 1.5 GPa, h = 1 mm (tip/L ~ 1.1 %: small deflection).
-pub const MATERIAL: Material = Material { youngs_modulus: 1.5e9, thickness: 1e-3 };
+pub const MATERIAL: Material = Material::new(1.5e9, 1e-3);
 /// The discrete model's expected band of tip / Euler-Bernoulli on a narrow equilateral strip
 /// (bending Poisson ratio -1/3: ~1.10, limit 1.125 for EI = (8/9) D b).
 pub const EXPECTED_BAND: (f64, f64) = (1.10, 1.125);

@@ -268,8 +268,8 @@ mod tests {
     /// Stretch then bend, both with `backend`.
     fn terms(mesh: &TriMesh, backend: Backend) -> Vec<Box<dyn ElasticTerm>> {
         let topo = crate::mesh::Topology::new(mesh).unwrap();
-        let mut s = stretch::term(mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
-        let mut b = hinge::term(mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
+        let mut s = stretch::term(mesh, &topo, &Material::new(1e6, 1e-3)).unwrap();
+        let mut b = hinge::term(mesh, &topo, &Material::new(1e6, 1e-3)).unwrap();
         s.set_backend(backend).unwrap();
         b.set_backend(backend).unwrap();
         vec![Box::new(s), Box::new(b)]
@@ -330,16 +330,13 @@ mod tests {
         let q = perturbed(&mesh);
         let free = vec![true; mesh.n_dofs()];
         let topo = crate::mesh::Topology::new(&mesh).unwrap();
-        let bend = hinge::term(&mesh, &topo, &Material { youngs_modulus: 1e6, thickness: 1e-3 }).unwrap();
+        let bend = hinge::term(&mesh, &topo, &Material::new(1e6, 1e-3)).unwrap();
         let n_edges = topo.edges.len();
         let last = topo.edges[n_edges - 1][0];
         let early = topo.edges[n_edges / 5][1];
         // A stretch term that avoids `last`, so that a NaN there fails only in the bending term.
         let edges: Vec<[usize; 2]> = topo.edges.iter().copied().filter(|e| !e.contains(&last)).collect();
-        let rest = vec![
-            stretch::StretchRest::for_material(0.01, &Material { youngs_modulus: 1e6, thickness: 1e-3 });
-            edges.len()
-        ];
+        let rest = vec![stretch::StretchRest::for_material(0.01, &Material::new(1e6, 1e-3)); edges.len()];
         let s = EdgeTerm::new(stretch::Stretch, &edges, rest, mesh.n_nodes()).unwrap();
         let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(s), Box::new(bend)];
         let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);

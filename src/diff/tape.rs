@@ -581,7 +581,7 @@ mod tests {
         assert!(rel(t.grad.as_slice(), a.grad.as_slice()) < 1e-13);
         assert!(rel(t.hess.as_slice(), a.hess.as_slice()) < 1e-13);
         let xs = SVector::<f64, 6>::from([0.0, 0.0, 0.0, 0.011, 0.001, -0.002]);
-        let rs = StretchRest::for_material(0.01, &crate::energy::Material { youngs_modulus: 1e7, thickness: 1e-3 });
+        let rs = StretchRest::for_material(0.01, &crate::energy::Material::new(1e7, 1e-3));
         let a = crate::diff::forward::derivs::<Stretch, 6>(&Stretch, &xs, &rs);
         let t = derivs::<Stretch, 6>(&Stretch, &xs, &rs);
         assert!(rel(t.hess.as_slice(), a.hess.as_slice()) < 1e-13);

@@ -11,8 +11,10 @@
 //! in the order of the node list (for a hinge: x0, x1 on the shared edge, x2 on the first
 //! triangle, x3 on the second).
 
+pub mod discrete_shell;
 pub mod hinge;
 pub mod material;
+pub mod membrane;
 pub mod registry;
 pub mod stretch;
 mod term;
@@ -81,6 +83,12 @@ pub enum EnergyError {
     /// A kind that needs the material was built without one.
     #[error("term kind \"{kind}\" needs a material (youngs_modulus, thickness)")]
     NeedsMaterial {
+        /// The kind.
+        kind: String,
+    },
+    /// A kind that needs the Poisson ratio was built with a material without one.
+    #[error("term kind \"{kind}\" needs material.poisson_ratio (-1 < nu < 0.5)")]
+    NeedsPoissonRatio {
         /// The kind.
         kind: String,
     },

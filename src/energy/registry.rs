@@ -37,6 +37,12 @@ impl TermContext<'_> {
     pub fn material(&self) -> Result<&Material, EnergyError> {
         self.material.ok_or_else(|| EnergyError::NeedsMaterial { kind: self.kind.to_string() })
     }
+
+    /// The material's Poisson ratio `nu`, or an error naming the term that needs it (no
+    /// material, or a material without `poisson_ratio`).
+    pub fn poisson_ratio(&self) -> Result<f64, EnergyError> {
+        self.material()?.require_poisson_ratio(self.kind)
+    }
 }
 
 /// An energy a scene can name. Implement it once per term (usually on the stencil type) and
@@ -154,6 +160,8 @@ impl Registry {
         r.add::<super::stretch::Stretch>();
         r.add::<super::hinge::Hinge>();
         r.add::<super::tether::Tether>();
+        r.add::<super::membrane::Membrane>();
+        r.add::<super::discrete_shell::DiscreteShell>();
         r
     }
 
@@ -216,7 +224,7 @@ mod tests {
     fn ctx_parts() -> (TriMesh, Topology, Material) {
         let mesh = generate::rectangle(3, 3, 0.02, 0.02, generate::Diagonal::Alternating).unwrap();
         let topo = Topology::new(&mesh).unwrap();
-        (mesh, topo, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+        (mesh, topo, Material::new(1e7, 1e-3))
     }
 
     #[test]
@@ -224,7 +232,7 @@ mod tests {
         let (mesh, topology, m) = ctx_parts();
         let ctx = TermContext { mesh: &mesh, topology: &topology, material: Some(&m), kind: "" };
         let r = Registry::builtin();
-        assert_eq!(r.kinds(), vec!["bend", "stretch", "tether"]);
+        assert_eq!(r.kinds(), vec!["bend", "discrete_shell", "membrane", "stretch", "tether"]);
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
         let b = r.build(&spec, &ctx).unwrap();
         assert_eq!(b.term.name(), "bend");
@@ -241,7 +249,10 @@ mod tests {
         let ctx = TermContext { mesh: &mesh, topology: &topology, material: Some(&m), kind: "" };
         let r = Registry::builtin();
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
-        assert_eq!(e.to_string(), "unknown term kind \"spring\"; registered kinds: bend, stretch, tether");
+        assert_eq!(
+            e.to_string(),
+            "unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, stretch, tether"
+        );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");
         assert!(e.to_string().contains("unknown field `stiffnes`"), "{e}");

@@ -119,7 +119,7 @@ mod tests {
     #[test]
     fn course_stiffness_and_energy_of_a_stretched_edge() {
         // l = 0.01 m, Y = 1e7 Pa, h = 1e-3 m: k_s = sqrt(3)/2 * 1e7 * 1e-3 * 1e-4 = 0.8660254 J.
-        let rest = StretchRest::for_material(0.01, &Material { youngs_modulus: 1e7, thickness: 1e-3 });
+        let rest = StretchRest::for_material(0.01, &Material::new(1e7, 1e-3));
         assert!((rest.stiffness - 0.866_025_403_784_438_6).abs() < 1e-12);
         // Stretched by 10 %: E = 1/2 * 0.8660254 * 0.01 = 4.330127e-3 J.
         let x = SVector::<f64, 6>::from([0.0, 0.0, 0.0, 0.011, 0.0, 0.0]);

@@ -117,7 +117,7 @@ mod tests {
         // Tethers alone (k = 50 N/m on every node), F = (0.1, -0.2, 0.3) N on node 4:
         // u = F / k = (2, -4, 6) mm exactly (the energy is quadratic), every other node at rest.
         let mesh = generate::rectangle(3, 3, 0.02, 0.02, generate::Diagonal::Alternating).unwrap();
-        let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+        let model = Model::builder(mesh, Material::new(1e7, 1e-3))
             .term(TermSpec::new("tether").param("stiffness", 50.0))
             .point_force(4, [0.1, -0.2, 0.3])
             .build()

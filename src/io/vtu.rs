@@ -254,16 +254,13 @@ mod tests {
             .map(|[a, b]| {
                 StretchRest::for_material(
                     (m.positions[*a] - m.positions[*b]).norm(),
-                    &crate::energy::Material { youngs_modulus: 1e7, thickness: 1e-3 },
+                    &crate::energy::Material::new(1e7, 1e-3),
                 )
             })
             .collect();
         let s = EdgeTerm::new(Stretch, &topo.edges, rest, m.n_nodes()).unwrap();
         let hn: Vec<[usize; 4]> = topo.hinges.iter().map(|h| h.nodes).collect();
-        let hr = vec![
-            HingeRest::for_material(0.0, &crate::energy::Material { youngs_modulus: 1e7, thickness: 1e-3 });
-            hn.len()
-        ];
+        let hr = vec![HingeRest::for_material(0.0, &crate::energy::Material::new(1e7, 1e-3)); hn.len()];
         let b = HingeTerm::new(Hinge, &hn, hr, m.n_nodes()).unwrap();
         (m, vec![Box::new(s), Box::new(b)])
     }

@@ -697,6 +697,28 @@ mod tests {
         assert_eq!(results[1].line_search_cuts, results[0].line_search_cuts);
     }
 
+    /// A barrier: phi(y) = (1 + y) - ln(1 + y), minimum at y = 0, +infinity at y = -1 and NaN
+    /// below (as a neo-Hookean membrane at a collapsed triangle). The Newton update is
+    /// d = -y (1 + y): from y = 1 the full step lands on y = -1 (phi = +inf), from y = 3 on
+    /// y = -9 (phi = NaN); both must be cut back (to y = 0 and y = -3 -> 0: alpha = 1/2,
+    /// then 1/4), never accepted, with and without the watchdog.
+    #[test]
+    fn non_finite_trial_merits_are_rejected_by_the_line_search() {
+        const BARRIER: fn(f64) -> (f64, f64, f64) =
+            |y| (1.0 + y - (1.0 + y).ln(), 1.0 - 1.0 / (1.0 + y), (1.0 + y).powi(-2));
+        for watchdog in [0, 2] {
+            for (start, cuts) in [(1.0, 1), (3.0, 2)] {
+                let mut obj = Separable::new(vec![0.0], BARRIER);
+                let mut newton = Newton::new(NewtonSettings { rtol: 1e-12, watchdog, ..Default::default() });
+                let mut x = [start];
+                let r = newton.solve(&mut obj, &mut x).unwrap();
+                assert!(x[0].abs() < 1e-10, "from {start}: x = {}", x[0]);
+                assert!(r.residuals.iter().all(|g| g.is_finite()), "{r:?}");
+                assert_eq!((r.line_search_cuts, r.watchdog_restarts), (cuts, 0), "from {start}: {r:?}");
+            }
+        }
+    }
+
     #[test]
     fn converges_quadratically_and_line_searches_from_far() {
         let mut obj = cosh(vec![1.0, -2.0, 0.5]);

@@ -314,7 +314,7 @@ mod tests {
 
     fn model() -> Model {
         let mesh = generate::rectangle(4, 3, 0.03, 0.02, generate::Diagonal::UnionJack).unwrap();
-        Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+        Model::builder(mesh, Material::new(1e7, 1e-3))
             .term(TermSpec::new("stretch"))
             .term(TermSpec::new("bend"))
             .mass(MassSpec::Total(0.01))
@@ -402,7 +402,7 @@ mod tests {
     fn parallel_steps_are_bit_identical_to_serial() {
         let mesh = generate::rectangle(40, 3, 0.2, 0.01, generate::Diagonal::Alternating).unwrap();
         let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
-        let m = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+        let m = Model::builder(mesh, Material::new(1e7, 1e-3))
             .term(TermSpec::new("stretch"))
             .term(TermSpec::new("bend"))
             .mass(MassSpec::Total(0.01))

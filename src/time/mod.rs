@@ -14,7 +14,7 @@
 //! use lamina::time::{ImplicitEuler, StaticSettings, StaticSolver, StepSettings};
 //! // A 2 cm x 1 cm plate clamped along x = 0 (two node columns), sagging under gravity.
 //! let mesh = generate::rectangle(5, 3, 0.02, 0.01, generate::Diagonal::Alternating).unwrap();
-//! let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+//! let model = Model::builder(mesh, Material::new(1e7, 1e-3))
 //!     .term(TermSpec::new("stretch"))
 //!     .term(TermSpec::new("bend"))
 //!     .mass(MassSpec::Density(1000.0))

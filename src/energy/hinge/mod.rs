@@ -108,7 +108,7 @@ mod tests {
     #[test]
     fn course_bending_stiffness() {
         // Y = 1e7 Pa, h = 1e-3 m: k_b = 2/sqrt(3) * 1e7 * 1e-9 / 12 = 9.6225045e-4 J.
-        let r = HingeRest::for_material(0.0, &Material { youngs_modulus: 1e7, thickness: 1e-3 });
+        let r = HingeRest::for_material(0.0, &Material::new(1e7, 1e-3));
         assert!((r.stiffness - 9.622_504_486_493_763e-4).abs() < 1e-16);
     }
 }
