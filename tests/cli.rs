@@ -121,6 +121,37 @@ fn plate_4node_static_matches_the_dynamic_end_state() {
     assert_eq!(s["statistics"]["steps"], 1);
 }
 
+/// scenes/membrane_uniaxial.toml: St. Venant-Kirchhoff under a dead membrane force f with
+/// f / (Y h) = 1e-3 stretches by u with u + 3/2 u^2 + u^3/2 = 1e-3 (P = F S, S = Y (u + u^2/2));
+/// lateral contraction nu = 0.3 + O(1e-3).
+#[test]
+fn membrane_scene_stretches_by_theory_and_contracts_by_nu() {
+    let (_d, s, _) = run_scene("scenes/membrane_uniaxial.toml", &[]);
+    let t = tracked(&s);
+    assert_eq!(t[2].0, 120);
+    let (ux, uy) = (t[2].1[0] - 0.05, t[2].1[1] - 0.05);
+    // Newton on u + 3/2 u^2 + 1/2 u^3 = 1e-3.
+    let mut u = 1e-3;
+    for _ in 0..20 {
+        u -= (u + 1.5 * u * u + 0.5 * u * u * u - 1e-3) / (1.0 + 3.0 * u + 1.5 * u * u);
+    }
+    assert!((ux / 0.05 / u - 1.0).abs() < 1e-6, "strain {} vs {u}", ux / 0.05);
+    let nu = -uy / ux;
+    assert!((nu - 0.3).abs() < 1e-3, "contraction {nu}");
+}
+
+/// scenes/cantilever_discrete_shell.toml: membrane + discrete_shell, tip -> (9/8)(1 - nu^2) x
+/// Euler-Bernoulli (EI = Y b h^3/12) for a narrow strip; 1 % (the mesh is ~0.6 % short).
+#[test]
+fn discrete_shell_cantilever_scene_is_near_its_strip_limit() {
+    let (_d, s, _) = run_scene("scenes/cantilever_discrete_shell.toml", &[]);
+    let eb = 1000.0 * 1e-3 * 9.81 * 0.1f64.powi(4) / (8.0 * 1.5e9 * 1e-9 / 12.0);
+    for (node, p) in tracked(&s) {
+        let ratio = -p[2] / eb;
+        assert!((ratio / (9.0 / 8.0 * 0.91) - 1.0).abs() < 1e-2, "node {node}: tip / EB = {ratio}");
+    }
+}
+
 #[test]
 fn cantilever_is_about_1_12_times_euler_bernoulli() {
     let (_d, s, _) = run_scene("scenes/cantilever.toml", &[]);
