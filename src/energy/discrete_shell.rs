@@ -41,9 +41,10 @@ use nalgebra::SVector;
 pub struct DiscreteShell;
 
 /// The calibration constant `k_d = D / 6` (J) for `material` with Poisson ratio `nu`,
-/// `D = Y h^3 / (12 (1 - nu^2))` (see the module docs).
+/// `D = Y h^3 / (12 (1 - nu^2))` ([`Material::discrete_shell_constant`]; derivation in the
+/// module docs).
 pub fn calibration(material: &Material, nu: f64) -> f64 {
-    material.plate_rigidity(nu) / 6.0
+    material.discrete_shell_constant(nu)
 }
 
 /// The hinge stiffness `k = 2 k_d |e|^2 / A_bar` (J) of a hinge at rest coordinates `x` (m),

@@ -128,6 +128,13 @@ impl Material {
         self.bending_rigidity() / (1.0 - nu * nu)
     }
 
+    /// The discrete-shell constant `k_d = D / 6` (J), `D` the [`Material::plate_rigidity`]:
+    /// cylindrical bending of a fine equilateral mesh then has energy `1/2 D kappa^2 A`
+    /// (derivation in [`crate::energy::discrete_shell`]).
+    pub fn discrete_shell_constant(&self, nu: f64) -> f64 {
+        self.plate_rigidity(nu) / 6.0
+    }
+
     /// Cylindrical bending rigidity `D = Y h^3 / 12` (N m) of a continuum plate; the hinge
     /// model on an equilateral mesh reproduces it for cylindrical bending.
     pub fn bending_rigidity(&self) -> f64 {
@@ -184,6 +191,7 @@ mod tests {
         let (l, mu) = m.plane_stress_lame(0.3);
         assert!((l - 3e6 / 0.91).abs() < 1e-8 && (mu - 1e7 / 2.6).abs() < 1e-8);
         assert!((m.plate_rigidity(0.3) - 1e-2 / (12.0 * 0.91)).abs() < 1e-17);
+        assert!((m.discrete_shell_constant(0.3) - 1e-2 / (72.0 * 0.91)).abs() < 1e-18);
         let e = Material::new(1e7, 1e-3).require_poisson_ratio("membrane").unwrap_err();
         assert_eq!(e.to_string(), "term kind \"membrane\" needs material.poisson_ratio (-1 < nu < 0.5)");
     }
