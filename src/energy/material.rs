@@ -50,12 +50,12 @@ impl MaterialField {
             MaterialField::PoissonRatio => "material.poisson_ratio",
         }
     }
-    /// The field's SI unit.
+    /// The field's SI unit (empty for the dimensionless Poisson ratio).
     pub fn unit(self) -> &'static str {
         match self {
             MaterialField::YoungsModulus => "Pa",
             MaterialField::Thickness => "m",
-            MaterialField::PoissonRatio => "1",
+            MaterialField::PoissonRatio => "",
         }
     }
     fn label(self) -> &'static str {
@@ -65,7 +65,8 @@ impl MaterialField {
             MaterialField::PoissonRatio => "poisson_ratio",
         }
     }
-    fn expected(self) -> &'static str {
+    /// What a valid value is, e.g. `a finite value > 0`.
+    pub fn expected(self) -> &'static str {
         match self {
             MaterialField::PoissonRatio => "a finite value with -1 < nu < 0.5",
             _ => "a finite value > 0",
@@ -177,7 +178,7 @@ mod tests {
         assert_eq!(e.field.key(), "material.thickness");
         for nu in [-1.0, 0.5, f64::NAN] {
             let e = Material::new(1.0, 1.0).with_poisson_ratio(nu).validate().unwrap_err();
-            assert_eq!((e.field.key(), e.field.unit()), ("material.poisson_ratio", "1"));
+            assert_eq!((e.field.key(), e.field.unit()), ("material.poisson_ratio", ""));
         }
         let e = Material::new(1.0, 1.0).with_poisson_ratio(0.5).validate().unwrap_err();
         assert_eq!(e.to_string(), "poisson_ratio = 0.5 is invalid: expected a finite value with -1 < nu < 0.5");

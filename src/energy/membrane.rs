@@ -27,7 +27,10 @@
 //! (returned for `det C <= 0` in the value part, with zero derivatives): the assembly
 //! reports the stencil as not finite, and Newton's line search rejects such a trial point
 //! and cuts the step (src/solve/newton.rs), so no accepted state has a collapsed triangle.
-//! St. Venant-Kirchhoff is finite and smooth there.
+//! St. Venant-Kirchhoff is finite and smooth there. Consequence for a plane problem (every z
+//! fixed): a triangle pushed through one of its edges lands in its mirror image, which both
+//! laws treat as a rotation of the unfolded one, so neither detects 2D inversion; a step that
+//! lands exactly on the collapsed state is rejected, one that jumps over it is not.
 //!
 //! Scene: `{ kind = "membrane" }` or `{ kind = "membrane", model = "neo_hookean" }`; needs
 //! `material.poisson_ratio`.

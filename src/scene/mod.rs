@@ -270,10 +270,11 @@ pub fn load_scene(
 
     // Settings that need no mesh.
     if let Err(e) = scene.material.validate() {
-        return Err(loc.invalid(
-            e.field.key(),
-            format!("{} {} is invalid: expected a finite value > 0", e.value, e.field.unit()),
-        ));
+        let value = match e.field.unit() {
+            "" => e.value.to_string(),
+            unit => format!("{} {unit}", e.value),
+        };
+        return Err(loc.invalid(e.field.key(), format!("{value} is invalid: expected {}", e.field.expected())));
     }
     match &scene.mass {
         Some(MassSpec::Density(rho)) if !(rho.is_finite() && *rho >= 0.0) => {
@@ -561,6 +562,11 @@ mod tests {
 
     #[test]
     fn invalid_values_name_the_key_and_its_line() {
+        let e = load(PLATE, &["material.poisson_ratio=0.5"]).err().unwrap().to_string();
+        assert!(
+            e.contains("material.poisson_ratio: 0.5 is invalid: expected a finite value with -1 < nu < 0.5"),
+            "{e}"
+        );
         let e = load(PLATE, &["material.youngs_modulus=-1"]).err().unwrap().to_string();
         assert!(e.contains("material.youngs_modulus: -1 Pa is invalid") && e.contains("--set"), "{e}");
         let e = load(&PLATE.replace("thickness = 1e-3", "thickness = 0.0"), &[]).err().unwrap().to_string();
