@@ -260,3 +260,34 @@ fn cantilever_strip_against_euler_bernoulli_for_both_bending_terms() {
     println!("[shell] cantilever tip discrete_shell / bend = {ratio:.6} (theory {:.6})", 1.0 - NU * NU);
     assert!((ratio / (1.0 - NU * NU) - 1.0).abs() < 2e-3, "ratio {ratio}");
 }
+
+#[test]
+fn right_triangle_meshes_cylinder_and_sphere_for_both_terms() {
+    // Union-jack and alternating 41 x 41 meshes of the 0.1 x 0.1 m square, the estimator and
+    // shapes of the random-mesh test. Measured values (a regression); the lattice theory does
+    // not apply. Cylinders are close (discrete_shell +0.3 %), spheres not, and the plate (whose
+    // twist these meshes get wrong) is far off: tests/plate.rs.
+    let c = Vector3::new(0.05, 0.05, 0.0);
+    let near = |p: &Vector3<f64>| (p - c).norm() < 0.03;
+    for (name, d) in [("union jack", generate::Diagonal::UnionJack), ("alternating", generate::Diagonal::Alternating)] {
+        let rest = generate::rectangle(41, 41, 0.1, 0.1, d).unwrap();
+        let cyl = generate::bend_onto_cylinder(&rest, 0.1).unwrap();
+        let sph = generate::bend_onto_sphere(&rest, 0.5, [0.05, 0.05]).unwrap();
+        let rest_rot = swap_xy(&rest);
+        let cyl_rot = generate::bend_onto_cylinder(&rest_rot, 0.1).unwrap();
+        for kind in ["discrete_shell", "bend"] {
+            let c1 = area_ratio(&rest, &cyl, kind, (10.0, 0.0), near);
+            let c2 = area_ratio(&rest_rot, &cyl_rot, kind, (10.0, 0.0), near);
+            let s = area_ratio(&rest, &sph, kind, (2.0, 2.0), near);
+            println!(
+                "[shell] {name} 40x40 {kind}: cylinder (axis x) {c1:.4}, cylinder (axis y) {c2:.4}, sphere {s:.4} x continuum"
+            );
+            // Measured: discrete_shell 1.0030, 1.0030, 0.7713; bend 1.0539, 1.0539, 0.8104 (both
+            // meshes alike); to 1e-3.
+            let want = if kind == "bend" { [1.0539, 1.0539, 0.8104] } else { [1.0030, 1.0030, 0.7713] };
+            for (g, w) in [c1, c2, s].iter().zip(want) {
+                assert!((g - w).abs() < 1e-3, "{name} {kind}: {c1}, {c2}, {s}; expected {want:?}");
+            }
+        }
+    }
+}
