@@ -19,7 +19,7 @@ fn cantilever() -> Option<Model> {
     mesh.orient_consistently().unwrap();
     let fixed: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 0.01).collect();
     Some(
-        Model::builder(mesh, Material { youngs_modulus: 2e8, thickness: 1e-3 })
+        Model::builder(mesh, Material::new(2e8, 1e-3))
             .term(TermSpec::new("stretch"))
             .term(TermSpec::new("bend"))
             .mass(MassSpec::Density(1200.0))

@@ -24,7 +24,7 @@ const SCHEMES: [Scheme; 5] = [
 fn oscillators(k: f64, m: f64) -> Model {
     let mesh = generate::rectangle(2, 2, 0.01, 0.01, generate::Diagonal::Parallel).unwrap();
     let n = mesh.n_nodes();
-    Model::builder(mesh, Material { youngs_modulus: 1e6, thickness: 1e-3 })
+    Model::builder(mesh, Material::new(1e6, 1e-3))
         .term(TermSpec::new("tether").param("stiffness", k))
         .mass(MassSpec::Nodal(vec![m; n]))
         .build()
@@ -118,7 +118,7 @@ fn trapezoidal_schemes_conserve_the_energy_of_a_linear_system() {
 #[test]
 fn orders_of_accuracy_by_step_refinement() {
     let mesh = generate::four_node();
-    let model = Model::builder(mesh, Material { youngs_modulus: 1e7, thickness: 1e-3 })
+    let model = Model::builder(mesh, Material::new(1e7, 1e-3))
         .terms(&lamina::model::default_terms())
         .mass(MassSpec::Total(0.01))
         .gravity([0.0, 0.0, -9.81])
@@ -159,7 +159,7 @@ fn orders_of_accuracy_by_step_refinement() {
 fn the_thin_sheet_runs_with_the_default_settings() {
     let mesh = generate::rectangle(21, 11, 0.2, 0.1, generate::Diagonal::Parallel).unwrap();
     let clamped: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 1e-12).collect();
-    let model = Model::builder(mesh, Material { youngs_modulus: 5e6, thickness: 5e-4 })
+    let model = Model::builder(mesh, Material::new(5e6, 5e-4))
         .terms(&lamina::model::default_terms())
         .mass(MassSpec::Density(1000.0))
         .gravity([0.0, 0.0, -9.81])
@@ -200,7 +200,7 @@ fn the_thin_sheet_runs_with_the_default_settings() {
 #[test]
 fn static_load_increments_are_cut_automatically() {
     let strip = lamina::app::tradeoff::CantileverStrip::new(0.1, 0.01, 4).unwrap();
-    let mat = Material { youngs_modulus: 1e6, thickness: 1e-3 };
+    let mat = Material::new(1e6, 1e-3);
     let model = strip.model(mat, 1000.0, 9.81, lamina::energy::Backend::Ad).unwrap();
     let newton = NewtonSettings { max_iterations: 8, rtol: 1e-12, ..Default::default() };
     let solve = |settings: StaticSettings| {
@@ -322,7 +322,7 @@ fn adaptive_steps_follow_the_tolerance() {
     use lamina::app::tradeoff::{CantileverStrip, DENSITY, GRAVITY};
     use lamina::time::AdaptiveSettings;
     let strip = CantileverStrip::new(0.1, 0.01, 4).unwrap();
-    let soft = Material { youngs_modulus: 1e6, thickness: 1e-3 };
+    let soft = Material::new(1e6, 1e-3);
     let model = strip.model(soft, DENSITY, GRAVITY, lamina::energy::Backend::Analytic).unwrap();
     let (t_end, outputs) = (0.2, 20usize);
     let run = |dt: f64, adaptive: Option<AdaptiveSettings>| {
