@@ -1,6 +1,9 @@
 //! Per-stencil kernel cost: value + gradient + Hessian of one edge (stretch) and one hinge
 //! (bend) with the `ad`, `analytic` and `num_dual` backends, and the gradient-only AD pass
-//! (`ad::gradient`).
+//! (`ad::gradient`); the PSD projection of the local Hessian (`psd/...`): alone on the
+//! exact Hessians of the batch (`relative`: the (N-3)-block form lamina uses for
+//! translation-invariant stencils; `full`: the N x N eigen decomposition), and the whole
+//! `analytic` kernel in Hessian mode `projected`.
 //!
 //! Run: `cargo bench --bench kernels` (short: 1 s warm-up, 2 s measurement per kernel).
 //! Each iteration evaluates a batch of 64 distinct stencils, so the reported time divided
@@ -8,7 +11,7 @@
 //! criterion also prints stencils per second).
 
 use criterion::{BenchmarkId, Criterion, Throughput, black_box, criterion_group, criterion_main};
-use lamina::diff::{Backend, Stencil, derivs, forward as ad};
+use lamina::diff::{Backend, HessianMode, Stencil, derivs, evaluate, forward as ad, psd};
 use lamina::energy::hinge::{Hinge, HingeRest, dihedral_angle};
 use lamina::energy::stretch::{Stretch, StretchRest};
 use nalgebra::SVector;
@@ -111,9 +114,62 @@ fn bench_kernel<S: Stencil<N>, const N: usize>(
     g.finish();
 }
 
+/// The projection benches of `bench_kernel` for a stencil of size `N` (relative block `P`).
+fn bench_projection<S: Stencil<N>, const N: usize, const P: usize>(
+    c: &mut Criterion,
+    group: &str,
+    stencil: &S,
+    cases: &[(SVector<f64, N>, S::Rest)],
+) where
+    nalgebra::Const<N>: lamina::diff::StencilDim<N> + psd::Clamp<N>,
+    nalgebra::Const<P>: psd::Clamp<P>,
+{
+    let mut g = c.benchmark_group(group);
+    g.throughput(Throughput::Elements(cases.len() as u64));
+    g.warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(2)).sample_size(50);
+    let hessians: Vec<_> = cases.iter().map(|(x, r)| derivs::<S, N>(stencil, x, r, Backend::Analytic).hess).collect();
+    let indefinite = hessians.iter().filter(|h| psd::project::<N, P>(&mut h.clone_owned())).count();
+    println!("{group}: {indefinite} of {} exact Hessians are indefinite", hessians.len());
+    g.bench_function(BenchmarkId::new("psd", "relative"), |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for h in &hessians {
+                let mut h = *black_box(h);
+                psd::project::<N, P>(&mut h);
+                acc += h[(N - 1, N - 2)];
+            }
+            acc
+        })
+    });
+    g.bench_function(BenchmarkId::new("psd", "full"), |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for h in &hessians {
+                let mut h = *black_box(h);
+                psd::project::<N, N>(&mut h);
+                acc += h[(N - 1, N - 2)];
+            }
+            acc
+        })
+    });
+    g.bench_function(BenchmarkId::new("value_grad_hess_projected", "analytic"), |b| {
+        b.iter(|| {
+            let mut acc = 0.0;
+            for (x, r) in cases {
+                let d = evaluate::<S, N>(stencil, black_box(x), r, Backend::Analytic, HessianMode::Projected);
+                acc += d.value + d.grad[N - 1] + d.hess[(N - 1, N - 2)];
+            }
+            acc
+        })
+    });
+    g.finish();
+}
+
 fn kernels(c: &mut Criterion) {
     bench_kernel::<Stretch, 6>(c, "edge", &Stretch, &edges());
     bench_kernel::<Hinge, 12>(c, "hinge", &Hinge, &hinges());
+    bench_projection::<Stretch, 6, 3>(c, "edge", &Stretch, &edges());
+    bench_projection::<Hinge, 12, 9>(c, "hinge", &Hinge, &hinges());
 }
 
 criterion_group!(benches, kernels);

@@ -431,10 +431,10 @@ fn tradeoff_quick_writes_the_tables_and_the_plot() {
     let png = std::fs::read(dir.path().join("tradeoff.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
     let md = std::fs::read_to_string(dir.path().join("tradeoff.md")).unwrap();
-    // Static table: 2 levels (4, 8 rows) x 10 configurations (3 exact backends + 2 Gauss-Newton,
-    // loose and tight), every one converged; the reference is 8 rows, analytic, exact, tight.
+    // Static table: 2 levels (4, 8 rows) x 12 configurations (3 exact backends, 2 Gauss-Newton,
+    // analytic projected; loose and tight), every one converged; the reference is 8 rows, analytic, exact, tight.
     let (r4, r8) = (table_rows(&md, "4"), table_rows(&md, "8"));
-    assert_eq!((r4.len(), r8.len()), (10, 10), "{md}");
+    assert_eq!((r4.len(), r8.len()), (12, 12), "{md}");
     assert!(r4.iter().chain(&r8).all(|c| c.len() == 11 && c[5] != "failed"), "{md}");
     let reference: Vec<_> = r8.iter().filter(|c| c[10] == "R P").collect();
     assert_eq!(reference.len(), 1);
@@ -466,10 +466,10 @@ fn tradeoff_quick_writes_the_tables_and_the_plot() {
     // omega dt = 0.1 keeps 0.7315 of the amplitude per period (DESIGN.md).
     let d: f64 = table_rows(&md, "0.1")[0][8].parse().unwrap();
     assert!((d - 0.7315).abs() < 1e-3, "{d}");
-    // Robustness: three cases x (exact, Gauss-Newton), each reported (converged or not).
+    // Robustness: three cases x (exact, Gauss-Newton, projected), each reported (converged or not).
     let robust = md.lines().filter(|l| l.starts_with("| (a)") || l.starts_with("| (b)") || l.starts_with("| (c)"));
     let robust: Vec<_> = robust.collect();
-    assert_eq!(robust.len(), 6, "{md}");
+    assert_eq!(robust.len(), 9, "{md}");
     assert!(robust.iter().all(|l| l.contains("| yes |") || l.contains("| no: ")), "{md}");
 }
 

@@ -678,7 +678,13 @@ fn no_free_dof_and_singular_systems_are_clear_errors() {
     match &e {
         SolveError::Step { step: 0, time, source, .. } => {
             assert_eq!(*time, 0.0);
-            assert!(matches!(source.failure, NewtonFailure::Linear(_) | NewtonFailure::SingularStep { .. }), "{e}");
+            assert!(
+                matches!(
+                    source.failure,
+                    NewtonFailure::Linear(_) | NewtonFailure::Indefinite { .. } | NewtonFailure::SingularStep { .. }
+                ),
+                "{e}"
+            );
         }
         _ => panic!("{e}"),
     }

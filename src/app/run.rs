@@ -304,6 +304,9 @@ pub struct Statistics {
     pub line_search_cuts: usize,
     /// Shifted refactorizations (indefinite Hessians).
     pub factorization_fallbacks: usize,
+    /// Hessians re-assembled with PSD-projected stencil blocks after a failed factorization
+    /// (`newton.indefinite = "project_then_shift"`).
+    pub projection_fallbacks: usize,
     /// Steps (implicit Euler) or load steps (static) whose Newton solve was accepted only
     /// through the round-off floor of some residual row, not by the requested tolerance
     /// ([`NewtonReport::floor_decided`]).
@@ -661,6 +664,7 @@ pub fn run_scene(
         stats.max_newton_iterations = stats.max_newton_iterations.max(n.iterations);
         stats.line_search_cuts += n.line_search_cuts;
         stats.factorization_fallbacks += n.factorization_fallbacks;
+        stats.projection_fallbacks += n.projection_fallbacks;
         wall.assembly += n.time_assembly.as_secs_f64();
         wall.factorization += n.time_factorization.as_secs_f64();
         wall.solve += n.time_solve.as_secs_f64();

@@ -7,7 +7,7 @@
 //! 1. **Static** ([`static_table`]): the tip deflection under gravity (small deflection, tip/L
 //!    ~ 1 %) over mesh refinement (rows of triangles across the width), Newton tolerance
 //!    (loose / tight), derivative backend (analytic, ad, fd) and Hessian mode (exact,
-//!    Gauss-Newton). Errors against Euler-Bernoulli `w L^4 / (8 D b)` (the discrete model
+//!    Gauss-Newton, projected onto PSD per stencil). Errors against Euler-Bernoulli `w L^4 / (8 D b)` (the discrete model
 //!    bends with Poisson -1/3, so its tip is ~1.10-1.125 x that) and against the finest
 //!    mesh solved with the analytic backend at the tight tolerance. The Pareto front of
 //!    (wall time, error vs reference) is marked.
@@ -16,7 +16,7 @@
 //!    under implicit Euler) over the first period gives the numerical frequency and the
 //!    amplitude kept per period, against implicit Euler's `atan(omega dt)/dt` and
 //!    `(1 + omega^2 dt^2)^(-P/2)` (`P` = steps per numerical period).
-//! 3. **Robustness** ([`robustness_table`]): exact vs Gauss-Newton Hessians on a thin (stiff)
+//! 3. **Robustness** ([`robustness_table`]): exact vs Gauss-Newton vs projected Hessians on a thin (stiff)
 //!    strip, on large time steps and from a strongly folded start; failures are rows too.
 //!
 //! Wall times are medians of repeated solves on the machine that runs the command (set-up of
@@ -223,11 +223,7 @@ pub struct Config {
 impl Config {
     /// "analytic / exact", "ad / gauss_newton", ...
     pub fn label(&self) -> String {
-        let mode = match self.mode {
-            HessianMode::Exact => "exact",
-            HessianMode::GaussNewton => "gauss_newton",
-        };
-        format!("{} / {mode}", self.backend)
+        format!("{} / {}", self.backend, self.mode)
     }
 }
 
@@ -327,6 +323,7 @@ pub fn static_configs() -> Vec<Config> {
             (Backend::Fd, HessianMode::Exact),
             (Backend::Analytic, HessianMode::GaussNewton),
             (Backend::Ad, HessianMode::GaussNewton),
+            (Backend::Analytic, HessianMode::Projected),
         ] {
             v.push(Config { backend, mode, tol });
         }
@@ -606,7 +603,7 @@ pub struct RobustRow {
 /// statically in one load step; (b) large dt: 3 implicit steps of 0.5 s (omega dt ~ 60) on the
 /// h = 1 mm strip; (c) near-fold: the strip folded by 160 degrees over one cell at mid-length,
 /// released (static solve back to equilibrium under gravity). Analytic vs AD backend with an
-/// exact Hessian, and Gauss-Newton; tight tolerance, 100 iterations at most.
+/// exact Hessian, Gauss-Newton and the projected Hessian; tight tolerance, 100 iterations at most.
 pub fn robustness_table(opts: &Options) -> Result<Vec<RobustRow>, TradeoffError> {
     let rows = if opts.quick { 4 } else { 8 };
     let strip = CantileverStrip::new(LENGTH, WIDTH, rows)?;
@@ -614,6 +611,7 @@ pub fn robustness_table(opts: &Options) -> Result<Vec<RobustRow>, TradeoffError>
     let configs = [
         Config { backend: Backend::Analytic, mode: HessianMode::Exact, tol: Tolerance::Tight },
         Config { backend: Backend::Ad, mode: HessianMode::GaussNewton, tol: Tolerance::Tight },
+        Config { backend: Backend::Analytic, mode: HessianMode::Projected, tol: Tolerance::Tight },
     ];
     let fold = strip.folded(0.5 * LENGTH, strip.cell, 160f64.to_radians());
     let mut out = Vec::new();
@@ -864,10 +862,10 @@ pub fn markdown(r: &Report) -> String {
         );
     }
     // Robustness.
-    let _ = writeln!(s, "\n## 3. Exact vs Gauss-Newton Hessian: robustness\n");
+    let _ = writeln!(s, "\n## 3. Exact vs Gauss-Newton vs projected Hessian: robustness\n");
     let _ = writeln!(
         s,
-        "Tight tolerance, at most 100 Newton iterations, line search and diagonal-shift fallback on, on the {rows_dyn}-row strip. \
+        "Tight tolerance, at most 100 Newton iterations, line search, projection-then-shift fallback on (`newton.indefinite` default), on the {rows_dyn}-row strip. \
          Failures are reported as they happened.\n"
     );
     let _ = writeln!(s, "| case | backend / Hessian | converged | Newton it | wall (s) | tip z (m) |");

@@ -15,7 +15,7 @@ pub mod scatter;
 
 pub use scatter::ScatterMap;
 
-use crate::energy::ElasticTerm;
+use crate::energy::{ElasticTerm, Projection};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use parallel::ParallelPlan;
 use scatter::Pattern;
@@ -180,6 +180,18 @@ impl Assembler {
         q: &[f64],
         grad: &mut [f64],
     ) -> Result<f64, NonFiniteError> {
+        self.assemble_with(terms, q, grad, Projection::AsConfigured)
+    }
+
+    /// As [`Assembler::assemble`], with every stencil Hessian made positive semi-definite if
+    /// `projection` is [`Projection::Forced`] (energy and gradient are the same).
+    pub fn assemble_with(
+        &mut self,
+        terms: &[Box<dyn ElasticTerm>],
+        q: &[f64],
+        grad: &mut [f64],
+        projection: Projection,
+    ) -> Result<f64, NonFiniteError> {
         assert_eq!(terms.len(), self.scatter.len(), "assembler built for another term list");
         grad.fill(0.0);
         self.hessian.val_mut().fill(0.0);
@@ -187,12 +199,15 @@ impl Assembler {
             // Both paths give the same bits; take the one that is faster on this machine now.
             let parallel = self.adaptive.parallel_next();
             let start = std::time::Instant::now();
-            let r =
-                if parallel { self.assemble_parallel(terms, q, grad) } else { self.assemble_serial(terms, q, grad) };
+            let r = if parallel {
+                self.assemble_parallel(terms, q, grad, projection)
+            } else {
+                self.assemble_serial(terms, q, grad, projection)
+            };
             self.adaptive.record(parallel, start.elapsed());
             r
         } else {
-            self.assemble_serial(terms, q, grad)
+            self.assemble_serial(terms, q, grad, projection)
         }
     }
 
@@ -203,13 +218,14 @@ impl Assembler {
         terms: &[Box<dyn ElasticTerm>],
         q: &[f64],
         grad: &mut [f64],
+        projection: Projection,
     ) -> Result<f64, NonFiniteError> {
         let values = self.hessian.val_mut();
         let mut e = 0.0;
         for ((term, hess_map), grad_map) in terms.iter().zip(&self.scatter).zip(&self.grad_scatter) {
             // One range over all stencils, every entry in place.
             let mut total = 0.0;
-            term.visit_derivatives(q, 0..term.len(), &mut |k, energy, g, h| {
+            term.visit_derivatives(q, 0..term.len(), projection, &mut |k, energy, g, h| {
                 total += energy;
                 scatter::add_in_place(grad_map, k, g, grad);
                 scatter::add_in_place(hess_map, k, h, values);

@@ -52,7 +52,7 @@
 
 use super::scatter::ScatterMap;
 use super::{Assembler, NonFiniteError, non_finite};
-use crate::energy::ElasticTerm;
+use crate::energy::{ElasticTerm, Projection};
 use std::marker::PhantomData;
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -66,9 +66,10 @@ impl Assembler {
         terms: &[Box<dyn ElasticTerm>],
         q: &[f64],
         grad: &mut [f64],
+        projection: Projection,
     ) -> Result<f64, NonFiniteError> {
         let threads = self.threads();
-        let Some(helpers) = crate::parallel::pool() else { return self.assemble_serial(terms, q, grad) };
+        let Some(helpers) = crate::parallel::pool() else { return self.assemble_serial(terms, q, grad, projection) };
         let nnz = self.hessian.val().len();
         let plan = match &mut self.plan {
             Some(plan) if plan.fits(terms, threads) => plan,
@@ -80,12 +81,12 @@ impl Assembler {
             let plan = &*plan;
             helpers.in_place_scope(|scope| {
                 for j in 1..threads {
-                    scope.spawn(move |_| plan.work(j, terms, q, values, grad));
+                    scope.spawn(move |_| plan.work(j, terms, q, projection, values, grad));
                 }
                 // End the keep-awake jobs now that ours are queued: the helpers go straight
                 // from spinning to our jobs.
                 crate::parallel::wake();
-                plan.work(0, terms, q, values, grad);
+                plan.work(0, terms, q, projection, values, grad);
                 // Spin until the spawned jobs are done too, so that the scope's own wait (which
                 // sleeps, and waking up takes tens of microseconds) finds them finished; end
                 // any keep-awake job another assembler left queued ahead of our jobs.
@@ -301,12 +302,13 @@ impl ParallelPlan {
         j: usize,
         terms: &[Box<dyn ElasticTerm>],
         q: &[f64],
+        projection: Projection,
         values: SharedArray<'_>,
         grad: SharedArray<'_>,
     ) {
         let n = self.ranges.len();
         for i in (0..n).map(|i| (j + i) % n) {
-            run_range(&self.ranges[i], &self.ranges_left, terms, q, values, grad);
+            run_range(&self.ranges[i], &self.ranges_left, terms, q, projection, values, grad);
         }
         spin_until_zero(&self.ranges_left);
         for i in (0..n).map(|i| (j + i) % n) {
@@ -421,6 +423,7 @@ fn run_range(
     left: &AtomicUsize,
     terms: &[Box<dyn ElasticTerm>],
     q: &[f64],
+    projection: Projection,
     values: SharedArray<'_>,
     grad: SharedArray<'_>,
 ) {
@@ -440,7 +443,7 @@ fn run_range(
         let Piece {
             hess_direct, hess_deferred, grad_direct, grad_deferred, hess_buffer, grad_buffer, energies, ..
         } = piece;
-        let result = term.visit_derivatives(q, piece.stencils.clone(), &mut |k, e, g, h| {
+        let result = term.visit_derivatives(q, piece.stencils.clone(), projection, &mut |k, e, g, h| {
             let i = k - start;
             if first {
                 energy += e;

@@ -27,6 +27,7 @@ mod ops;
 pub mod fd;
 pub mod forward;
 pub mod numdual;
+pub mod psd;
 pub mod real;
 pub mod tape;
 
@@ -129,6 +130,12 @@ pub enum HessianMode {
     /// converges linearly rather than quadratically (the dropped term `k s Hess(s)` vanishes
     /// at zero strain).
     GaussNewton,
+    /// The exact Hessian of each stencil projected onto the positive semi-definite matrices
+    /// (negative eigenvalues clamped to 0, [`psd`]), by any backend: the assembled Hessian
+    /// is then PSD whatever the state (a strongly folded hinge, a compressed edge), at the
+    /// price of one small symmetric eigen decomposition per stencil; it equals the exact one
+    /// where every stencil's is already PSD, so Newton keeps its quadratic rate there.
+    Projected,
 }
 
 impl fmt::Display for HessianMode {
@@ -136,6 +143,7 @@ impl fmt::Display for HessianMode {
         f.write_str(match self {
             HessianMode::Exact => "exact",
             HessianMode::GaussNewton => "gauss_newton",
+            HessianMode::Projected => "projected",
         })
     }
 }
@@ -155,10 +163,13 @@ pub trait StencilDim<const N: usize> {
     fn gradient<S: Stencil<N>>(stencil: &S, x: &SVector<f64, N>, rest: &S::Rest) -> (f64, SVector<f64, N>);
     /// The Gauss-Newton triple of a stencil with a strain form.
     fn gauss_newton<S: Stencil<N>>(stencil: &S, x: &SVector<f64, N>, rest: &S::Rest) -> Option<Derivs<N>>;
+    /// Project the Hessian `h` onto the PSD matrices ([`psd::project`]; of its relative
+    /// block if `translation_invariant`); true if it changed.
+    fn project(h: &mut SMatrix<f64, N, N>, translation_invariant: bool) -> bool;
 }
 
 macro_rules! stencil_dim {
-    ($($n:literal => $r:literal),* $(,)?) => {
+    ($($n:literal => $r:literal / $p:literal),* $(,)?) => {
         $(impl StencilDim<$n> for Const<$n> {
             const RELATIVE: usize = $r;
             #[inline(always)]
@@ -185,12 +196,18 @@ macro_rules! stencil_dim {
             ) -> Option<Derivs<$n>> {
                 forward::gauss_newton_in::<S, $n, $r>(stencil, x, rest)
             }
+            #[inline]
+            fn project(h: &mut SMatrix<f64, $n, $n>, translation_invariant: bool) -> bool {
+                if translation_invariant && $r > 0 { psd::project::<$n, $p>(h) } else { psd::project::<$n, $n>(h) }
+            }
         })*
     };
 }
-stencil_dim!(3 => 0, 4 => 1, 5 => 2, 6 => 3, 7 => 4, 8 => 5, 9 => 6, 10 => 7, 11 => 8, 12 => 9, 13 => 10,
-    14 => 11, 15 => 12, 16 => 13, 17 => 14, 18 => 15, 19 => 16, 20 => 17, 21 => 18, 22 => 19, 23 => 20,
-    24 => 21);
+// `N => N - 3 / the size of the block a translation-invariant stencil's projection clamps`
+// (N - 3; the whole matrix for N = 3, whose relative block is empty).
+stencil_dim!(3 => 0 / 3, 4 => 1 / 1, 5 => 2 / 2, 6 => 3 / 3, 7 => 4 / 4, 8 => 5 / 5, 9 => 6 / 6, 10 => 7 / 7,
+    11 => 8 / 8, 12 => 9 / 9, 13 => 10 / 10, 14 => 11 / 11, 15 => 12 / 12, 16 => 13 / 13, 17 => 14 / 14,
+    18 => 15 / 15, 19 => 16 / 16, 20 => 17 / 17, 21 => 18 / 18, 22 => 19 / 19, 23 => 20 / 20, 24 => 21 / 21);
 
 /// The `ad` backend: forward-over-reverse on the tape ([`tape`]) for stencils with at least 9
 /// variables (hinges and larger: the Hessian costs O(M) energy evaluations instead of
@@ -231,7 +248,8 @@ where
 
 /// Value, gradient and Hessian by `backend` in Hessian mode `mode`: the one entry point of
 /// the assembly. `GaussNewton` on a stencil without a strain form gives the exact Hessian
-/// (terms refuse that mode when it is chosen).
+/// (terms refuse that mode when it is chosen). `Projected`: the backend's Hessian projected
+/// onto the PSD matrices ([`project_psd`]); value and gradient are the backend's.
 #[inline(always)]
 pub fn evaluate<S: Stencil<N>, const N: usize>(
     stencil: &S,
@@ -247,7 +265,24 @@ where
         HessianMode::Exact => derivs(stencil, x, rest, backend),
         HessianMode::GaussNewton => <Const<N> as StencilDim<N>>::gauss_newton(stencil, x, rest)
             .unwrap_or_else(|| derivs(stencil, x, rest, backend)),
+        HessianMode::Projected => {
+            let mut d = derivs(stencil, x, rest, backend);
+            project_psd::<S, N>(&mut d.hess);
+            d
+        }
     }
+}
+
+/// Project the local Hessian `h` of a stencil of type `S` onto the positive semi-definite
+/// matrices (negative eigenvalues clamped to 0; for a translation-invariant stencil, of its
+/// relative block; [`psd`]). Returns true if `h` changed (false: it was PSD up to
+/// round-off, or not finite). No heap allocation.
+#[inline]
+pub fn project_psd<S: Stencil<N>, const N: usize>(h: &mut SMatrix<f64, N, N>) -> bool
+where
+    Const<N>: StencilDim<N>,
+{
+    <Const<N> as StencilDim<N>>::project(h, S::TRANSLATION_INVARIANT)
 }
 
 /// Value (J) and gradient (N) of `stencil` at `x` by `backend`, without a Hessian: AD by

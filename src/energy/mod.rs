@@ -21,7 +21,7 @@ pub mod tether;
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
 pub use material::{Material, MaterialError, MaterialField};
 pub use registry::{BuiltTerm, NoParams, Registry, TermContext, TermKind, TermSpec};
-pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, StencilTerm, StencilVisitor, TriangleTerm};
+pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, Projection, StencilTerm, StencilVisitor, TriangleTerm};
 
 /// Errors of energy set-up.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]

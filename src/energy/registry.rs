@@ -62,7 +62,8 @@ pub struct TermSpec {
     /// How gradient and Hessian are computed: `ad` (default), `analytic`, `num_dual`, `fd`.
     #[serde(default)]
     pub backend: Backend,
-    /// Which Hessian: `exact` (default) or `gauss_newton`.
+    /// Which Hessian: `exact` (default), `gauss_newton` or `projected` (each stencil's exact
+    /// Hessian projected onto the positive semi-definite matrices).
     #[serde(default)]
     pub hessian: HessianMode,
     /// Name in outputs (energy.csv column, VTU field `<name>_energy_density`); default: the

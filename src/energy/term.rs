@@ -29,6 +29,18 @@ fn derivs_finite<const N: usize>(d: &Derivs<N>) -> bool {
     d.value.is_finite() && all_finite(d.grad.as_slice()) && all_finite(d.hess.as_slice())
 }
 
+/// Which local Hessians an assembly asks of a term ([`ElasticTerm::visit_derivatives`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Projection {
+    /// The term's own Hessian mode.
+    #[default]
+    AsConfigured,
+    /// Every stencil's Hessian positive semi-definite: a term in mode `exact` delivers its
+    /// Hessians projected ([`HessianMode::Projected`]); `gauss_newton` and `projected` are
+    /// PSD already and unchanged. Newton's fallback for indefinite Hessians uses it.
+    Forced,
+}
+
 /// The callback of [`ElasticTerm::visit_derivatives`]: `(k, energy, grad, hess)` of stencil
 /// `k` (J, N, N/m; local DOF order, `hess` column-major).
 pub type StencilVisitor<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
@@ -71,7 +83,8 @@ pub trait ElasticTerm: Send + Sync {
     /// first stencil whose gradient is not finite.
     fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize>;
     /// Compute the local derivatives of the stencils `stencils`, in ascending order, with the
-    /// term's backend and Hessian mode, and hand each to `visit(k, energy, grad, hess)`: `energy` in J, `grad` (N, length `n = 3 x
+    /// term's backend and Hessian mode (made positive semi-definite if `projection` is
+    /// [`Projection::Forced`]), and hand each to `visit(k, energy, grad, hess)`: `energy` in J, `grad` (N, length `n = 3 x
     /// nodes_per_stencil`) and `hess` (N/m, `n x n` column-major, the layout the
     /// [`crate::assembly::ScatterMap`] local indices refer to) in local DOF order. Stops at the first stencil
     /// whose energy or derivatives are not finite, without visiting it, and returns its index.
@@ -80,8 +93,13 @@ pub trait ElasticTerm: Send + Sync {
     /// This is what the assembly calls: once over all stencils serially, one contiguous range
     /// per thread in parallel ([`crate::assembly::Assembler::set_parallel`]); the caller does
     /// the scattering.
-    fn visit_derivatives(&self, q: &[f64], stencils: Range<usize>, visit: &mut StencilVisitor<'_>)
-    -> Result<(), usize>;
+    fn visit_derivatives(
+        &self,
+        q: &[f64],
+        stencils: Range<usize>,
+        projection: Projection,
+        visit: &mut StencilVisitor<'_>,
+    ) -> Result<(), usize>;
 }
 
 /// A [`Stencil`] with `N` coordinates applied to a list of node tuples with per-stencil rest
@@ -168,11 +186,17 @@ where
         SVector::from_fn(|i, _| q[3 * nodes[i / 3] + i % 3])
     }
 
-    /// Derivatives of stencil `k` at `q` with the term's backend.
+    /// Derivatives of stencil `k` at `q` with the term's backend and Hessian mode.
     #[inline(always)]
     pub fn local(&self, q: &[f64], k: usize) -> Derivs<N> {
+        self.local_in(q, k, self.hessian_mode)
+    }
+
+    /// Derivatives of stencil `k` at `q` with the term's backend in Hessian mode `mode`.
+    #[inline(always)]
+    pub fn local_in(&self, q: &[f64], k: usize, mode: HessianMode) -> Derivs<N> {
         let x = self.gather(q, k);
-        diff::evaluate(&self.stencil, &x, &self.rest[k], self.backend, self.hessian_mode)
+        diff::evaluate(&self.stencil, &x, &self.rest[k], self.backend, mode)
     }
 
     /// Coordinates of a unit reference stencil (node a at (a, a^2, a^3)), for probing the
@@ -252,15 +276,114 @@ where
         &self,
         q: &[f64],
         stencils: Range<usize>,
+        projection: Projection,
         visit: &mut StencilVisitor<'_>,
     ) -> Result<(), usize> {
+        let mode = match (projection, self.hessian_mode) {
+            (Projection::Forced, HessianMode::Exact) => HessianMode::Projected,
+            (_, mode) => mode,
+        };
         for k in stencils {
-            let d = self.local(q, k);
+            let d = self.local_in(q, k, mode);
             if !derivs_finite(&d) {
                 return Err(k);
             }
             visit(k, d.value, d.grad.as_slice(), d.hess.as_slice());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::energy::Material;
+    use crate::energy::hinge::{Hinge, HingeRest, dihedral_angle};
+    use crate::energy::stretch::{Stretch, StretchRest};
+    use nalgebra::SMatrix;
+
+    const MAT: Material = Material { youngs_modulus: 1e7, thickness: 1e-3 };
+
+    fn min_eig<const N: usize>(h: &SMatrix<f64, N, N>) -> f64 {
+        // Smallest eigenvalue by the Rayleigh quotient over a Jacobi-free route: nalgebra's
+        // dynamic eigen solver (test only).
+        let d = nalgebra::DMatrix::from_fn(N, N, |i, j| h[(i, j)]);
+        d.symmetric_eigen().eigenvalues.min()
+    }
+
+    fn rand(s: &mut u64) -> f64 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*s >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+
+    /// Hinges folded far from their rest angle (theta - theta_bar up to ~2.5 rad) and edges
+    /// compressed to 40-90 % of their rest length have indefinite exact Hessians; in mode
+    /// `projected` (every backend) the Hessian is PSD (min eigenvalue >= -1e-12 |H|), the
+    /// energy and gradient are the exact ones (bit for bit), and where the exact Hessian is
+    /// PSD (an edge in tension) it is returned unchanged.
+    #[test]
+    fn projected_hessians_are_psd_with_energy_and_gradient_unchanged() {
+        let mut s = 5;
+        let (mut hinges_indefinite, mut edges_indefinite) = (0, 0);
+        for _ in 0..40 {
+            let base = [0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.005, 0.01, 0.0, 0.005, -0.01, 0.0];
+            let mut x = SVector::<f64, 12>::from_fn(|i, _| base[i] + 2e-3 * rand(&mut s));
+            x[11] += 0.012 * rand(&mut s).abs(); // fold the second wing up
+            let rest = HingeRest::for_material(dihedral_angle(&x) - 1.5 - rand(&mut s), &MAT);
+            for backend in [Backend::Ad, Backend::Analytic] {
+                let exact = diff::evaluate(&Hinge, &x, &rest, backend, HessianMode::Exact);
+                let proj = diff::evaluate(&Hinge, &x, &rest, backend, HessianMode::Projected);
+                assert_eq!((exact.value, exact.grad), (proj.value, proj.grad));
+                let norm = exact.hess.norm();
+                hinges_indefinite += usize::from(min_eig(&exact.hess) < -1e-6 * norm);
+                assert!(min_eig(&proj.hess) >= -1e-12 * norm, "hinge: {} (|H| {norm:e})", min_eig(&proj.hess));
+                assert!((proj.hess - proj.hess.transpose()).amax() <= 1e-15 * norm);
+            }
+            let xe = SVector::<f64, 6>::from_fn(|i, _| [0.0, 0.0, 0.0, 0.01, 0.0, 0.0][i] + 1e-3 * rand(&mut s));
+            let len = (xe.fixed_rows::<3>(3) - xe.fixed_rows::<3>(0)).norm();
+            for (factor, compressed) in [(1.0 / (0.4 + 0.5 * rand(&mut s).abs()), true), (0.8, false)] {
+                let rest = StretchRest::for_material(len * factor, &MAT);
+                let exact = diff::evaluate(&Stretch, &xe, &rest, Backend::Ad, HessianMode::Exact);
+                let proj = diff::evaluate(&Stretch, &xe, &rest, Backend::Ad, HessianMode::Projected);
+                assert_eq!((exact.value, exact.grad), (proj.value, proj.grad));
+                let norm = exact.hess.norm();
+                assert!(min_eig(&proj.hess) >= -1e-12 * norm, "edge: {}", min_eig(&proj.hess));
+                if compressed {
+                    edges_indefinite += usize::from(min_eig(&exact.hess) < -1e-6 * norm);
+                    // Compressed edge: H = k/l0^2 [(1 - l0/l)(I - nn^T) + nn^T] (x) [[1,-1],[-1,1]]
+                    // has the transverse eigenvalues clamped; the axial one 2 k / l0^2 stays.
+                    let axial = 2.0 * rest.stiffness / (rest.length * rest.length);
+                    let max = diff::psd::clamp(&mut proj.hess.clone_owned());
+                    assert!(!max, "already PSD");
+                    let top = nalgebra::DMatrix::from_fn(6, 6, |i, j| proj.hess[(i, j)]).symmetric_eigen();
+                    assert!(
+                        (top.eigenvalues.max() / axial - 1.0).abs() < 1e-12,
+                        "{} vs {axial}",
+                        top.eigenvalues.max()
+                    );
+                } else {
+                    assert_eq!(exact.hess, proj.hess, "a stretched edge's Hessian is PSD: unchanged");
+                }
+            }
+        }
+        assert_eq!((hinges_indefinite, edges_indefinite), (80, 40), "every test state is indefinite");
+    }
+
+    /// `Projection::Forced` projects a term in mode `exact` and leaves energy and gradient alone.
+    #[test]
+    fn forced_projection_in_visit_derivatives() {
+        let x = [0.0, 0.0, 0.0, 0.006, 0.0, 0.0];
+        let rest = vec![StretchRest::for_material(0.01, &MAT)];
+        let term = EdgeTerm::new(Stretch, &[[0usize, 1]], rest, 2).unwrap();
+        let mut seen = Vec::new();
+        for p in [Projection::AsConfigured, Projection::Forced] {
+            term.visit_derivatives(&x, 0..1, p, &mut |_, e, g, h| {
+                seen.push((e, g.to_vec(), SMatrix::<f64, 6, 6>::from_column_slice(h)));
+            })
+            .unwrap();
+        }
+        assert_eq!((seen[0].0, &seen[0].1), (seen[1].0, &seen[1].1));
+        assert!(min_eig(&seen[0].2) < 0.0 && min_eig(&seen[1].2) >= -1e-12 * seen[1].2.norm());
+        assert_eq!(seen[1].2, term.local_in(&x, 0, HessianMode::Projected).hess);
     }
 }

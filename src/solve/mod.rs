@@ -12,6 +12,23 @@ pub mod newton;
 pub use linear::{AUTO_BAND_FLOP_RATIO, AUTO_BAND_MAX_FLOPS, FactorKind, LinearError, LinearSolver};
 pub use newton::{ConvergedBy, EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Objective, Start};
 
+/// What Newton does when the Hessian is not positive definite (scene key
+/// `newton.indefinite`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Indefinite {
+    /// Diagonal shifts only: `H + mu I` with growing `mu` (`shift`, `shift_growth`,
+    /// `max_shifts`).
+    Shift,
+    /// First re-evaluate the Hessian with every element's (stencil's) block projected onto
+    /// the positive semi-definite matrices ([`Objective::evaluate_projected`]) and
+    /// factorize that; only if it still fails (or the objective has no projected form), the
+    /// diagonal shifts. The default: the update is then a descent direction built from the
+    /// curvature that is there, not from an arbitrary shift.
+    #[default]
+    ProjectThenShift,
+}
+
 use serde::{Deserialize, Serialize};
 
 /// Which convergence test Newton uses.
@@ -77,6 +94,9 @@ pub struct NewtonSettings {
     /// quadratic basin, where cutting it back costs several updates (the trade study's
     /// robustness table, docs/tradeoff.md, has the counts).
     pub watchdog: usize,
+    /// What to do when the Hessian is not positive definite (default `project_then_shift`:
+    /// re-assemble with per-stencil PSD projection, then shift; `shift`: shifts only).
+    pub indefinite: Indefinite,
     /// Relative diagonal shift first tried when the Hessian is not positive definite:
     /// `H + mu I`, `mu = shift x max_i |H_ii|` (default 1e-8); 0 disables the fallback.
     pub shift: f64,
@@ -110,6 +130,7 @@ impl Default for NewtonSettings {
             max_line_search_cuts: 30,
             armijo: 1e-4,
             watchdog: 2,
+            indefinite: Indefinite::ProjectThenShift,
             shift: 1e-8,
             shift_growth: 10.0,
             max_shifts: 8,

@@ -30,7 +30,7 @@
 //! Nothing here knows about meshes, masses or time: the integrators build the objective.
 
 use super::linear::{LinearError, LinearSolver};
-use super::{Criterion, NewtonSettings};
+use super::{Criterion, Indefinite, NewtonSettings};
 use faer::sparse::SparseColMat;
 use std::time::{Duration, Instant};
 
@@ -55,6 +55,14 @@ pub trait Objective {
     /// The default evaluates the Hessian too.
     fn evaluate_gradient(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalError> {
         self.evaluate(x, grad)
+    }
+    /// As [`Objective::evaluate`], with the Hessian's per-element blocks (the stencils'
+    /// local Hessians) projected onto the positive semi-definite matrices before they are
+    /// summed; merit and gradient are those of [`Objective::evaluate`]. Newton's fallback
+    /// for an indefinite Hessian ([`Indefinite::ProjectThenShift`]). `Ok(None)` (the
+    /// default): the objective has no such form.
+    fn evaluate_projected(&mut self, _x: &[f64], _grad: &mut [f64]) -> Result<Option<f64>, EvalError> {
+        Ok(None)
     }
     /// The Hessian of the last [`Objective::evaluate`]: lower triangle, the same sparsity
     /// pattern on every call.
@@ -128,6 +136,9 @@ pub struct NewtonReport {
     pub line_search_cuts: usize,
     /// Shifted refactorizations (non-positive-definite Hessians).
     pub factorization_fallbacks: usize,
+    /// Hessians re-evaluated with PSD-projected stencil blocks after a failed factorization
+    /// ([`Indefinite::ProjectThenShift`]).
+    pub projection_fallbacks: usize,
     /// Updates that reused an earlier factorization (`reuse_factorization`, or a
     /// [`Start::FactorizationCurrent`] start).
     pub reused_factorizations: usize,
@@ -164,6 +175,7 @@ impl NewtonReport {
         self.floor_decided |= other.floor_decided;
         self.line_search_cuts += other.line_search_cuts;
         self.factorization_fallbacks += other.factorization_fallbacks;
+        self.projection_fallbacks += other.projection_fallbacks;
         self.reused_factorizations += other.reused_factorizations;
         self.converged_by = other.converged_by;
         self.hessian_at_solution = other.hessian_at_solution;
@@ -193,6 +205,18 @@ pub enum NewtonFailure {
     /// The linear system could not be solved.
     #[error("{0}")]
     Linear(#[from] LinearError),
+    /// The Hessian was not positive definite, even after the fallbacks.
+    #[error("{source}{}", if *.projected {
+        "; also with every stencil's Hessian projected onto positive semi-definite matrices, so the system itself is singular"
+    } else {
+        "; if the energy's Hessian is indefinite (a strongly bent or compressed thin sheet), to try: newton.indefinite = \"project_then_shift\" or terms.K.hessian = \"projected\" (each stencil's Hessian made positive semi-definite; K the term's index)"
+    })]
+    Indefinite {
+        /// The factorization's failure.
+        source: LinearError,
+        /// Whether the Hessian had been re-evaluated with projected stencil blocks.
+        projected: bool,
+    },
     /// The Newton update was absurdly long: the system is (nearly) singular.
     #[error(
         "Newton update of length {step:e} exceeds {limit:e} (max_step x model size): the system is singular or nearly so (a free rigid motion under load? missing boundary conditions?)"
@@ -467,12 +491,38 @@ impl Newton {
                     if was_reused {
                         report.reused_factorizations += 1;
                     }
+                    let project = s.indefinite == Indefinite::ProjectThenShift;
+                    let mut projected = false;
                     let lin = match reused {
                         Some(l) => Ok(l),
+                        None if project => match self.linear.solve(obj.hessian(), &mut self.dir, 0.0, 1.0, 0) {
+                            Err(LinearError::NotPositiveDefinite { .. }) => {
+                                // Re-evaluate at x with PSD stencil blocks, then shifts if need be.
+                                let t = Instant::now();
+                                let r = obj.evaluate_projected(x, &mut self.grad);
+                                report.time_assembly += t.elapsed();
+                                match r {
+                                    Ok(Some(_)) => {
+                                        projected = true;
+                                        report.projection_fallbacks += 1;
+                                    }
+                                    Ok(None) => {}
+                                    Err(e) => return Err(fail(e.into(), &report)),
+                                }
+                                for (d, g) in self.dir.iter_mut().zip(&self.grad) {
+                                    *d = -g;
+                                }
+                                self.linear.solve(obj.hessian(), &mut self.dir, s.shift, s.shift_growth, s.max_shifts)
+                            }
+                            other => other,
+                        },
                         None => self.linear.solve(obj.hessian(), &mut self.dir, s.shift, s.shift_growth, s.max_shifts),
                     };
                     let lin = match lin {
                         Ok(l) => l,
+                        Err(source @ LinearError::NotPositiveDefinite { .. }) => {
+                            return Err(fail(NewtonFailure::Indefinite { source, projected }, &report));
+                        }
                         Err(e) => return Err(fail(e.into(), &report)),
                     };
                     report.factorization_fallbacks += lin.fallbacks;

@@ -55,6 +55,8 @@ pub struct RunReport {
     pub line_search_cuts: usize,
     /// Factorization fallbacks over all steps.
     pub factorization_fallbacks: usize,
+    /// Projected re-assemblies over all steps ([`crate::solve::NewtonReport::projection_fallbacks`]).
+    pub projection_fallbacks: usize,
     /// Updates that reused an earlier factorization (so `iterations - reused_factorizations`
     /// numeric factorizations were made).
     pub reused_factorizations: usize,
@@ -181,6 +183,7 @@ impl ImplicitEuler {
             r.max_iterations = r.max_iterations.max(s.newton.iterations);
             r.line_search_cuts += s.newton.line_search_cuts;
             r.factorization_fallbacks += s.newton.factorization_fallbacks;
+            r.projection_fallbacks += s.newton.projection_fallbacks;
             r.reused_factorizations += s.newton.reused_factorizations;
             r.gradient_only_evaluations += s.newton.gradient_only_evaluations;
             r.dt_halvings += s.dt_halvings;

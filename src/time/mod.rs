@@ -183,7 +183,7 @@ pub fn format_time(t: f64) -> String {
 pub enum SolveError {
     /// A time step did not converge (after any dt halvings allowed).
     #[error(
-        "time step {step} (t = {} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (retries a failed step as smaller steps) or a smaller stepper.dt",
+        "time step {step} (t = {} s -> {} s, dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (retries a failed step as smaller steps), a smaller stepper.dt, or PSD stencil Hessians (stepper.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
         format_time(*time), format_time(time + dt), halvings + 4
     )]
     Step {
@@ -200,7 +200,7 @@ pub enum SolveError {
     },
     /// A static load step did not converge.
     #[error(
-        "static solve, load step {load_step} of {load_steps}: {source}; to try: more static.load_steps (e.g. {}) and a larger static.newton.max_shifts (diagonal-shift retries)",
+        "static solve, load step {load_step} of {load_steps}: {source}; to try: more static.load_steps (e.g. {}), a larger static.newton.max_iterations or static.newton.max_shifts (diagonal-shift retries), or PSD stencil Hessians (static.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
         4 * load_steps
     )]
     Static {

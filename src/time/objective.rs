@@ -2,6 +2,7 @@
 //! implicit Euler and the potential energy of statics.
 
 use crate::assembly::Assembler;
+use crate::energy::Projection;
 use crate::model::Model;
 use crate::solve::{EvalError, Objective};
 use faer::sparse::SparseColMat;
@@ -87,22 +88,14 @@ impl FemObjective<'_> {
     }
 }
 
-impl Objective for FemObjective<'_> {
-    fn dim(&self) -> usize {
-        self.asm.n_free()
-    }
-
-    fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
-        self.elastic_current = false;
+impl FemObjective<'_> {
+    /// [`Objective::evaluate`] with the stencil Hessians as `projection` asks.
+    fn evaluate_as(&mut self, x: &[f64], g: &mut [f64], projection: Projection) -> Result<f64, EvalError> {
         self.scatter(x);
-        let e = Assembler::energy(self.model.terms(), self.q);
-        let (kin, work) = self.extra();
-        Ok(e + kin - work)
-    }
-
-    fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
-        self.scatter(x);
-        let e = self.asm.assemble(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?;
+        let e = self
+            .asm
+            .assemble_with(self.model.terms(), self.q, self.grad, projection)
+            .map_err(|e| EvalError(e.to_string()))?;
         self.elastic = e;
         self.elastic_current = false;
         self.scale = self.residual(g);
@@ -119,6 +112,28 @@ impl Objective for FemObjective<'_> {
         let (kin, work) = self.extra();
         self.value_scale = e.abs() + kin + work.abs();
         Ok(e + kin - work)
+    }
+}
+
+impl Objective for FemObjective<'_> {
+    fn dim(&self) -> usize {
+        self.asm.n_free()
+    }
+
+    fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+        self.elastic_current = false;
+        self.scatter(x);
+        let e = Assembler::energy(self.model.terms(), self.q);
+        let (kin, work) = self.extra();
+        Ok(e + kin - work)
+    }
+
+    fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+        self.evaluate_as(x, g, Projection::AsConfigured)
+    }
+
+    fn evaluate_projected(&mut self, x: &[f64], g: &mut [f64]) -> Result<Option<f64>, EvalError> {
+        self.evaluate_as(x, g, Projection::Forced).map(Some)
     }
 
     fn evaluate_gradient(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
