@@ -133,8 +133,13 @@ pub enum HessianMode {
     /// The exact Hessian of each stencil projected onto the positive semi-definite matrices
     /// (negative eigenvalues clamped to 0, [`psd`]), by any backend: the assembled Hessian
     /// is then PSD whatever the state (a strongly folded hinge, a compressed edge), at the
-    /// price of one small symmetric eigen decomposition per stencil; it equals the exact one
-    /// where every stencil's is already PSD, so Newton keeps its quadratic rate there.
+    /// price of one small symmetric eigen decomposition per stencil. It equals the exact one
+    /// only where every stencil's is PSD; at a bent or strained equilibrium many stencils'
+    /// Hessians are indefinite (a hinge away from its rest angle, a compressed edge) while
+    /// the global one is not, so Newton then converges linearly, not quadratically, and the
+    /// step criterion (`step_tol`) may stop it before the residual tolerance is met (README,
+    /// "Indefinite Hessians"). Newton's fallback (`newton.indefinite`) uses it only where
+    /// the exact Hessian fails to factorize.
     Projected,
 }
 
