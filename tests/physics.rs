@@ -18,7 +18,7 @@ use lamina::energy::Backend;
 use lamina::energy::TermSpec;
 use lamina::mesh::{TriMesh, generate};
 use lamina::model::{MassSpec, Material, Model, ModelError};
-use lamina::solve::{Criterion, NewtonFailure, NewtonSettings};
+use lamina::solve::{Criterion, Indefinite, NewtonFailure, NewtonSettings};
 use lamina::time::{ImplicitEuler, SolveError, StaticSettings, StaticSolver, StepSettings};
 use nalgebra::Vector3;
 use std::time::Instant;
@@ -744,9 +744,11 @@ fn watchdog_reaches_the_same_state_in_fewer_updates() {
 
 /// Regression (issue 10): a thin sheet that fails by default must say which setting helps,
 /// and that setting must help. 0.2 m x 0.1 m rectangle (21 x 11 nodes), h = 0.5 mm, Y = 5 MPa,
-/// rho = 1000 kg/m^3, clamped along x = 0, gravity, dt = 0.01 s: without dt halvings the step
-/// from t = 0.2 s fails with an indefinite system (measured); the message names
-/// `stepper.max_dt_halvings = 4`, and with it all 50 steps complete.
+/// rho = 1000 kg/m^3, clamped along x = 0, gravity, dt = 0.01 s: with diagonal shifts only
+/// (`newton.indefinite = "shift"`) and without dt halvings the step from t = 0.2 s fails with
+/// an indefinite system (measured); the message names `stepper.max_dt_halvings = 4` and the
+/// PSD Hessian settings, and with either all 50 steps complete (the projection fallback is
+/// the default; `tests/indefinite.rs` checks the physics of that run).
 #[test]
 fn a_failing_thin_sheet_step_names_the_setting_that_rescues_it() {
     let mesh = generate::rectangle(21, 11, 0.2, 0.1, generate::Diagonal::Parallel).unwrap();
@@ -758,19 +760,24 @@ fn a_failing_thin_sheet_step_names_the_setting_that_rescues_it() {
         .fix_nodes(clamped)
         .build()
         .unwrap();
-    let run = |halvings: u32| {
-        let settings = StepSettings { dt: 0.01, max_dt_halvings: halvings, ..Default::default() };
+    let run = |halvings: u32, indefinite: Indefinite| {
+        let newton = NewtonSettings { indefinite, ..Default::default() };
+        let settings = StepSettings { dt: 0.01, max_dt_halvings: halvings, newton, ..Default::default() };
         let mut stepper = ImplicitEuler::new(&model, settings).unwrap();
         let mut state = model.initial_state();
         stepper.run(&model, &mut state, 50, |_, _| {}).map(|_| state)
     };
-    let e = run(0).unwrap_err().to_string();
+    let e = run(0, Indefinite::Shift).unwrap_err().to_string();
     assert!(e.contains("to try: stepper.max_dt_halvings = 4 (retries a failed step as smaller steps)"), "{e}");
+    assert!(e.contains("stepper.newton.indefinite = \"project_then_shift\""), "{e}");
+    assert!(e.contains("terms.K.hessian = \"projected\""), "{e}");
     // Times print as the decimals they stand for (not 0.21000000000000002).
     assert!(e.contains("time step 20 (t = 0.2 s -> 0.21 s, dt = 0.01 s, after 0 dt halvings)"), "{e}");
-    let state = run(4).unwrap();
-    assert_eq!(state.step, 50);
-    assert!((state.time - 0.5).abs() < 1e-12, "t = {} s", state.time);
+    for (halvings, indefinite) in [(4, Indefinite::Shift), (0, Indefinite::ProjectThenShift)] {
+        let state = run(halvings, indefinite).unwrap();
+        assert_eq!(state.step, 50);
+        assert!((state.time - 0.5).abs() < 1e-12, "t = {} s", state.time);
+    }
 }
 
 // ---------------------------------------------------------------------------------------

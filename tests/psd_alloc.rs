@@ -30,9 +30,8 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn projection_allocates_nothing() {
     let mat = Material { youngs_modulus: 1e7, thickness: 1e-3 };
-    let x = SVector::<f64, 12>::from_column_slice(&[
-        0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.005, 0.01, 0.0, 0.005, -0.01, 0.008,
-    ]);
+    let x =
+        SVector::<f64, 12>::from_column_slice(&[0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.005, 0.01, 0.0, 0.005, -0.01, 0.008]);
     let hinge_rest = HingeRest::for_material(-2.0, &mat);
     let xe = SVector::<f64, 6>::from_column_slice(&[0.0, 0.0, 0.0, 0.006, 0.001, 0.0]);
     let edge_rest = StretchRest::for_material(0.01, &mat);

@@ -204,7 +204,11 @@ impl Assembler {
             } else {
                 self.assemble_serial(terms, q, grad, projection)
             };
-            self.adaptive.record(parallel, start.elapsed());
+            // A projected assembly costs several times an ordinary one: it would skew the
+            // timing of the path it took.
+            if projection == Projection::AsConfigured {
+                self.adaptive.record(parallel, start.elapsed());
+            }
             r
         } else {
             self.assemble_serial(terms, q, grad, projection)
