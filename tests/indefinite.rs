@@ -17,7 +17,7 @@ use lamina::energy::{HessianMode, TermSpec};
 use lamina::mesh::generate;
 use lamina::model::{MassSpec, Material, Model};
 use lamina::solve::{Indefinite, NewtonFailure, NewtonSettings};
-use lamina::time::{ImplicitEuler, SolveError, StaticSettings, StaticSolver, StepSettings};
+use lamina::time::{SolveError, StaticSettings, StaticSolver, StepSettings, Stepper};
 
 const L: f64 = 0.2;
 const RHO: f64 = 1000.0;
@@ -51,8 +51,10 @@ fn newton(indefinite: Indefinite) -> NewtonSettings {
 #[test]
 fn thin_sheet_steps_through_the_fold_with_the_projection_fallback() {
     let model = sheet(HessianMode::Exact);
-    let settings = |indefinite| StepSettings { dt: 0.01, newton: newton(indefinite), ..Default::default() };
-    let mut stepper = ImplicitEuler::new(&model, settings(Indefinite::Shift)).unwrap();
+    // dt halvings off: this test is about the Hessian (tests/integrators.rs has the halvings).
+    let settings =
+        |indefinite| StepSettings { dt: 0.01, max_dt_halvings: 0, newton: newton(indefinite), ..Default::default() };
+    let mut stepper = Stepper::new(&model, settings(Indefinite::Shift)).unwrap();
     let mut state = model.initial_state();
     let e = stepper.run(&model, &mut state, 30, |_, _| {}).unwrap_err();
     println!("[sheet] shifts only: {e}");
@@ -65,7 +67,7 @@ fn thin_sheet_steps_through_the_fold_with_the_projection_fallback() {
     }
     assert!(e.to_string().contains("terms.K.hessian = \"projected\""), "{e}");
 
-    let mut stepper = ImplicitEuler::new(&model, settings(Indefinite::ProjectThenShift)).unwrap();
+    let mut stepper = Stepper::new(&model, settings(Indefinite::ProjectThenShift)).unwrap();
     let mut state = model.initial_state();
     let r = stepper.run(&model, &mut state, 30, |_, _| {}).unwrap();
     println!(
@@ -95,7 +97,7 @@ fn thin_sheet_steps_through_the_fold_with_the_projection_fallback() {
     }
 }
 
-/// The static sheet in one load step (max_iterations = 200): with diagonal shifts only
+/// The static sheet in one load step (max_iterations = 200, no load cuts): with diagonal shifts only
 /// Newton fails (the flat start is a mechanism, rotation about the rod, and the folding
 /// iterates are strongly indefinite); with the projection fallback or in mode `projected` it
 /// converges to the hanging sheet, whose mid-width tip (node 125) sits at
@@ -112,8 +114,11 @@ fn hanging_sheet_static_tip_matches_length_plus_self_weight_extension() {
         (HessianMode::Projected, Indefinite::Shift),
     ] {
         let model = sheet(mode);
+        // Load cuts off: this test is about the Hessian (with the default cuts shifts alone
+        // also get there, by smaller increments).
         let settings = StaticSettings {
             load_steps: 1,
+            max_load_cuts: 0,
             newton: NewtonSettings { max_iterations: 200, ..newton(indefinite) },
             ..Default::default()
         };
