@@ -119,7 +119,9 @@ fn band_vs_supernodal() {
 fn ordering_table(sizes: &str) {
     use lamina::mesh::generate::{Diagonal, rectangle};
     use lamina::solve::{FactorKind, LinearSolver, Ordering};
-    println!("| plate (nodes) | free DOF | ordering | analysis ms | numeric factorization ms (median of 3) | M multiply-adds | factor entries (M) | auto picks |");
+    println!(
+        "| plate (nodes) | free DOF | ordering | analysis ms | numeric factorization ms (median of 3) | M multiply-adds | factor entries (M) | auto picks |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for n in sizes.split(',').filter_map(|s| s.trim().parse::<usize>().ok()) {
         let mesh = rectangle(n, n, 0.1, 0.1, Diagonal::Alternating).unwrap();

@@ -153,8 +153,9 @@ fn orders_of_accuracy_by_step_refinement() {
 
 /// Issue 10's thin sheet: 0.2 m x 0.1 m (21 x 11 nodes), h = 0.5 mm, Y = 5 MPa,
 /// rho = 1000 kg/m^3, clamped along x = 0, gravity, dt = 0.01 s. With dt halving off the step
-/// from t = 0.2 s fails (measured; the message names the setting); with the defaults the run
-/// completes, halving through the hard passage and growing back to dt after it.
+/// from t = 0.2 s fails with diagonal shifts only (measured; the message names the setting);
+/// with the default halvings the run completes, halving through the hard passage and growing
+/// back to dt after it.
 #[test]
 fn the_thin_sheet_runs_with_the_default_settings() {
     let mesh = generate::rectangle(21, 11, 0.2, 0.1, generate::Diagonal::Parallel).unwrap();
@@ -166,12 +167,15 @@ fn the_thin_sheet_runs_with_the_default_settings() {
         .fix_nodes(clamped)
         .build()
         .unwrap();
-    let strict = StepSettings { dt: 0.01, max_dt_halvings: 0, ..Default::default() };
+    // Diagonal shifts only: with the default projection fallback (`newton.indefinite`) this
+    // sheet needs no halving at all (tests/indefinite.rs).
+    let shifts = NewtonSettings { indefinite: lamina::solve::Indefinite::Shift, ..Default::default() };
+    let strict = StepSettings { dt: 0.01, max_dt_halvings: 0, newton: shifts, ..Default::default() };
     let mut state = model.initial_state();
     let e = Stepper::new(&model, strict).unwrap().run(&model, &mut state, 50, |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("time step 20 (from t = 0.2 s, sub-step dt = 0.01 s, after 0 dt halvings)"), "{e}");
     assert!(e.contains("to try: stepper.max_dt_halvings = 4 (now 0: smaller sub-steps)"), "{e}");
-    let settings = StepSettings { dt: 0.01, ..Default::default() };
+    let settings = StepSettings { dt: 0.01, newton: shifts, ..Default::default() };
     assert_eq!(settings.max_dt_halvings, 8);
     let mut stepper = Stepper::new(&model, settings).unwrap();
     let mut state = model.initial_state();

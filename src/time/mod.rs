@@ -241,7 +241,7 @@ pub fn format_time(t: f64) -> String {
 pub enum SolveError {
     /// A time step did not converge (after any dt halvings allowed).
     #[error(
-        "time step {step} (from t = {} s, sub-step dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (now {max_halvings}: smaller sub-steps) or a smaller stepper.dt",
+        "time step {step} (from t = {} s, sub-step dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (now {max_halvings}: smaller sub-steps), a smaller stepper.dt or PSD stencil Hessians (stepper.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
         format_time(*time), max_halvings + 4
     )]
     Step {
@@ -260,7 +260,7 @@ pub enum SolveError {
     },
     /// A static load step did not converge.
     #[error(
-        "static solve, load step {load_step} of {load_steps} (from load factor {load_factor}, after {cuts} load cuts): {source}; to try: static.max_load_cuts = {} (now {max_cuts}: smaller increments), more static.load_steps (e.g. {}) or a larger static.newton.max_shifts (diagonal-shift retries)",
+        "static solve, load step {load_step} of {load_steps} (from load factor {load_factor}, after {cuts} load cuts): {source}; to try: static.max_load_cuts = {} (now {max_cuts}: smaller increments), more static.load_steps (e.g. {}), a larger static.newton.max_iterations or static.newton.max_shifts (diagonal-shift retries), or PSD stencil Hessians (static.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
         max_cuts + 4, 4 * load_steps
     )]
     Static {
