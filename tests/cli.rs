@@ -494,12 +494,23 @@ fn custom_energy(args: &[&str]) -> (i32, String, String) {
     (out.status.code().unwrap_or(-1), stdout, stderr)
 }
 
-/// The values of the `Name="name"` data array of a VTU file.
-fn vtu_array(vtu: &str, name: &str) -> Vec<f64> {
-    let start = vtu.find(&format!("Name=\"{name}\"")).unwrap_or_else(|| panic!("no {name} in the VTU"));
-    let body = &vtu[start..];
-    let body = &body[body.find('>').unwrap() + 1..body.find("</DataArray>").unwrap()];
-    body.split_whitespace().map(|v| v.parse().unwrap()).collect()
+/// The values of the point or cell data array `name` of a VTU file (any encoding), read by
+/// vtkio.
+fn vtu_array(path: &std::path::Path, name: &str) -> Vec<f64> {
+    use vtkio::model::{Attribute, DataSet, Piece};
+    let vtk = vtkio::Vtk::import(path).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("not an unstructured grid") };
+    let Piece::Inline(piece) = &pieces[0] else { panic!("not an inline piece") };
+    piece
+        .data
+        .point
+        .iter()
+        .chain(&piece.data.cell)
+        .find_map(|a| match a {
+            Attribute::DataArray(d) if d.name == name => d.data.cast_into::<f64>(),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("no {name} in {}", path.display()))
 }
 
 #[test]
@@ -519,8 +530,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let e: f64 = last[col].parse().unwrap();
     assert!((e - 0.02).abs() < 1e-12, "area energy {e} J");
     // The VTU cell data of the last frame.
-    let vtu = std::fs::read_to_string(dir.path().join("frames/frame_00001.vtu")).unwrap();
-    for d in vtu_array(&vtu, "area_energy_density") {
+    for d in vtu_array(&dir.path().join("frames/frame_00001.vtu"), "area_energy_density") {
         assert!((d - 200.0).abs() < 1e-9, "density {d} J/m^2");
     }
     // summary.json: kind, parameters, backend.

@@ -533,7 +533,7 @@ impl<'a> Outputs<'a> {
         {
             let fields: Vec<(String, Vec<f64>)> =
                 self.density.field_names().into_iter().zip(self.density.densities(model.terms(), &state.q)).collect();
-            let text = vtu_string(&model.mesh().triangles, q0, &state.q, &state.v, &fields);
+            let text = vtu_string(&model.mesh().triangles, q0, &state.q, &state.v, &fields, out.vtu_format);
             pvd.add_frame(state.time, &text)?;
             self.last_frame_step = Some(state.step);
         }

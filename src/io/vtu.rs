@@ -1,5 +1,16 @@
-//! ParaView output: one VTU file (VTK XML UnstructuredGrid, ASCII) per frame and a PVD
-//! collection listing the frames with their times.
+//! ParaView output: one VTU file (VTK XML UnstructuredGrid) per frame and a PVD collection
+//! listing the frames with their times.
+//!
+//! Data arrays are written in one of three encodings ([`VtuFormat`], `output.vtu_format`), all
+//! inline (no appended section), as VTK itself writes them (`header_type="UInt64"`,
+//! little-endian):
+//! - `binary` (default): base64 of one stream holding the byte count as a `u64` followed by
+//!   the raw little-endian values (exact: f64 values read back bit for bit);
+//! - `compressed`: zlib (`compressor="vtkZLibDataCompressor"`), the values cut into blocks
+//!   of 32768 bytes each compressed separately; the header `[blocks, block size, size of the
+//!   last partial block (0 if full), compressed size of each block]` (all `u64`) is
+//!   base64-encoded on its own, followed by the base64 of the concatenated compressed blocks;
+//! - `ascii`: text, shortest round-trip decimals (exact too, but about 3x larger than binary).
 //!
 //! A frame holds the current node positions (m) as points, the triangles as cells (VTK type
 //! 5), point data `displacement` (m, from the rest positions) and `velocity` (m/s), and cell
@@ -11,6 +22,9 @@
 use super::{IoError, write_atomic};
 use crate::energy::ElasticTerm;
 use crate::mesh::TriMesh;
+use base64::Engine as _;
+use base64::engine::general_purpose::STANDARD as BASE64;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -99,41 +113,120 @@ impl EnergyDensityMap {
     }
 }
 
-/// Append `values` as an ASCII data array, several values per line.
-fn push_array(s: &mut String, ty: &str, name: Option<&str>, comps: usize, values: impl Iterator<Item = String>) {
-    push_array_lines(s, ty, name, comps, 3 * comps.max(1), values)
+/// How the data arrays of a VTU frame are encoded (`output.vtu_format`); see the module docs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VtuFormat {
+    /// Inline base64 of the raw little-endian values with a `u64` byte count (default).
+    #[default]
+    Binary,
+    /// As `binary`, zlib-compressed in blocks of [`COMPRESSION_BLOCK`] bytes.
+    Compressed,
+    /// Decimal text.
+    Ascii,
 }
 
-/// As [`push_array`] with `per_line` values per line.
-fn push_array_lines(
-    s: &mut String,
-    ty: &str,
-    name: Option<&str>,
-    comps: usize,
-    per_line: usize,
-    values: impl Iterator<Item = String>,
-) {
-    let _ = write!(s, "        <DataArray type=\"{ty}\"");
-    if let Some(n) = name {
-        let _ = write!(s, " Name=\"{n}\"");
+/// Uncompressed size (bytes) of one zlib block of a `compressed` frame (VTK's default).
+pub const COMPRESSION_BLOCK: usize = 32768;
+
+/// Values of one data array, in their VTK type.
+enum Values<'a> {
+    /// `Float64`.
+    F64(&'a mut dyn Iterator<Item = f64>),
+    /// `Int64`.
+    I64(&'a mut dyn Iterator<Item = i64>),
+    /// `UInt8`.
+    U8(&'a mut dyn Iterator<Item = u8>),
+}
+
+impl Values<'_> {
+    fn vtk_type(&self) -> &'static str {
+        match self {
+            Values::F64(_) => "Float64",
+            Values::I64(_) => "Int64",
+            Values::U8(_) => "UInt8",
+        }
     }
+
+    /// The values as text, one string each.
+    fn texts(&mut self) -> Vec<String> {
+        match self {
+            Values::F64(it) => it.map(num).collect(),
+            Values::I64(it) => it.map(|v| v.to_string()).collect(),
+            Values::U8(it) => it.map(|v| v.to_string()).collect(),
+        }
+    }
+
+    /// The values as little-endian bytes.
+    fn bytes(&mut self) -> Vec<u8> {
+        match self {
+            Values::F64(it) => it.flat_map(f64::to_le_bytes).collect(),
+            Values::I64(it) => it.flat_map(i64::to_le_bytes).collect(),
+            Values::U8(it) => it.collect(),
+        }
+    }
+}
+
+/// The base64 text of a `binary` array: the byte count (u64) and the bytes, one stream.
+fn encode_binary(bytes: &[u8]) -> String {
+    let mut raw = Vec::with_capacity(8 + bytes.len());
+    raw.extend_from_slice(&(bytes.len() as u64).to_le_bytes());
+    raw.extend_from_slice(bytes);
+    BASE64.encode(raw)
+}
+
+/// The base64 text of a `compressed` array: the block header, then the compressed blocks,
+/// each base64-encoded on its own (as VTK writes and reads them).
+fn encode_compressed(bytes: &[u8]) -> String {
+    use flate2::Compression;
+    use flate2::write::ZlibEncoder;
+    use std::io::Write as _;
+    let blocks: Vec<Vec<u8>> = bytes
+        .chunks(COMPRESSION_BLOCK)
+        .map(|chunk| {
+            let mut z = ZlibEncoder::new(Vec::with_capacity(chunk.len() / 2 + 64), Compression::default());
+            // Writing into a Vec cannot fail.
+            let _ = z.write_all(chunk);
+            z.finish().unwrap_or_default()
+        })
+        .collect();
+    let last = bytes.len() % COMPRESSION_BLOCK;
+    let mut header: Vec<u8> = Vec::with_capacity(8 * (3 + blocks.len()));
+    for v in [blocks.len(), COMPRESSION_BLOCK, last].into_iter().chain(blocks.iter().map(Vec::len)) {
+        header.extend_from_slice(&(v as u64).to_le_bytes());
+    }
+    let mut s = BASE64.encode(header);
+    s.push_str(&BASE64.encode(blocks.concat()));
+    s
+}
+
+/// Append one data array of `comps` components in `format`.
+fn push_array(s: &mut String, format: VtuFormat, name: &str, comps: usize, mut values: Values<'_>) {
+    let per_line = if values.vtk_type() == "Int64" && comps == 1 && name == "connectivity" { 9 } else { 3 * comps };
+    let _ = write!(s, "        <DataArray type=\"{}\" Name=\"{name}\"", values.vtk_type());
     if comps > 1 {
         let _ = write!(s, " NumberOfComponents=\"{comps}\"");
     }
-    s.push_str(" format=\"ascii\">\n");
-    for (i, v) in values.enumerate() {
-        if i % per_line == 0 {
-            s.push_str("          ");
-        } else {
-            s.push(' ');
+    match format {
+        VtuFormat::Ascii => {
+            s.push_str(" format=\"ascii\">\n");
+            for (i, v) in values.texts().iter().enumerate() {
+                s.push_str(if i % per_line == 0 { "          " } else { " " });
+                s.push_str(v);
+                if (i + 1) % per_line == 0 {
+                    s.push('\n');
+                }
+            }
+            if !s.ends_with('\n') {
+                s.push('\n');
+            }
         }
-        s.push_str(&v);
-        if (i + 1) % per_line == 0 {
+        VtuFormat::Binary | VtuFormat::Compressed => {
+            s.push_str(" format=\"binary\">\n          ");
+            let bytes = values.bytes();
+            s.push_str(&if format == VtuFormat::Binary { encode_binary(&bytes) } else { encode_compressed(&bytes) });
             s.push('\n');
         }
-    }
-    if !s.ends_with('\n') {
-        s.push('\n');
     }
     s.push_str("        </DataArray>\n");
 }
@@ -143,30 +236,30 @@ fn num(v: f64) -> String {
     super::fmt_real(v)
 }
 
-/// The VTU text of one frame: points `q` (m), displacement `q - q_rest` (m), velocity `v`
-/// (m/s), and the cell fields `(name, one value per triangle)`.
+/// The VTU text of one frame in `format`: points `q` (m), displacement `q - q_rest` (m),
+/// velocity `v` (m/s), and the cell fields `(name, one value per triangle)`.
 pub fn vtu_string(
     triangles: &[[usize; 3]],
     q_rest: &[f64],
     q: &[f64],
     v: &[f64],
     cells: &[(String, Vec<f64>)],
+    format: VtuFormat,
 ) -> String {
     let n = q.len() / 3;
     let mut s = String::with_capacity(64 * (n + triangles.len()) + 1024);
     s.push_str("<?xml version=\"1.0\"?>\n");
-    s.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
-    s.push_str("  <UnstructuredGrid>\n");
+    s.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\"");
+    if format == VtuFormat::Compressed {
+        s.push_str(" compressor=\"vtkZLibDataCompressor\"");
+    }
+    s.push_str(">\n  <UnstructuredGrid>\n");
     let _ = writeln!(s, "    <Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{}\">", triangles.len());
     s.push_str("      <PointData Vectors=\"displacement\">\n");
-    push_array(
-        &mut s,
-        "Float64",
-        Some("displacement"),
-        3,
-        (0..3 * n).map(|i| num(q[i] - q_rest.get(i).copied().unwrap_or(q[i]))),
-    );
-    push_array(&mut s, "Float64", Some("velocity"), 3, (0..3 * n).map(|i| num(v.get(i).copied().unwrap_or(0.0))));
+    let mut disp = (0..3 * n).map(|i| q[i] - q_rest.get(i).copied().unwrap_or(q[i]));
+    push_array(&mut s, format, "displacement", 3, Values::F64(&mut disp));
+    let mut vel = (0..3 * n).map(|i| v.get(i).copied().unwrap_or(0.0));
+    push_array(&mut s, format, "velocity", 3, Values::F64(&mut vel));
     s.push_str("      </PointData>\n");
     match cells.first() {
         Some((first, _)) => {
@@ -175,16 +268,18 @@ pub fn vtu_string(
         None => s.push_str("      <CellData>\n"),
     }
     for (name, vals) in cells {
-        push_array(&mut s, "Float64", Some(name), 1, vals.iter().map(|x| num(*x)));
+        push_array(&mut s, format, name, 1, Values::F64(&mut vals.iter().copied()));
     }
     s.push_str("      </CellData>\n");
     s.push_str("      <Points>\n");
-    push_array(&mut s, "Float64", Some("position"), 3, q.iter().map(|x| num(*x)));
+    push_array(&mut s, format, "position", 3, Values::F64(&mut q.iter().copied()));
     s.push_str("      </Points>\n");
     s.push_str("      <Cells>\n");
-    push_array_lines(&mut s, "Int64", Some("connectivity"), 1, 9, triangles.iter().flatten().map(|i| i.to_string()));
-    push_array(&mut s, "Int64", Some("offsets"), 1, (1..=triangles.len()).map(|k| (3 * k).to_string()));
-    push_array(&mut s, "UInt8", Some("types"), 1, triangles.iter().map(|_| "5".to_string()));
+    let mut conn = triangles.iter().flatten().map(|&i| i as i64);
+    push_array(&mut s, format, "connectivity", 1, Values::I64(&mut conn));
+    let mut offsets = (1..=triangles.len()).map(|k| 3 * k as i64);
+    push_array(&mut s, format, "offsets", 1, Values::I64(&mut offsets));
+    push_array(&mut s, format, "types", 1, Values::U8(&mut triangles.iter().map(|_| 5u8)));
     s.push_str("      </Cells>\n");
     s.push_str("    </Piece>\n  </UnstructuredGrid>\n</VTKFile>\n");
     s
@@ -295,7 +390,7 @@ mod tests {
         let v = vec![1.0; q.len()];
         let map = EnergyDensityMap::new(&m, &terms);
         let cells: Vec<(String, Vec<f64>)> = map.field_names().into_iter().zip(map.densities(&terms, &q)).collect();
-        let s = vtu_string(&m.triangles, &q0, &q, &v, &cells);
+        let s = vtu_string(&m.triangles, &q0, &q, &v, &cells, VtuFormat::Ascii);
         assert!(s.contains("NumberOfPoints=\"9\" NumberOfCells=\"8\""));
         assert!(s.contains("Name=\"bend_energy_density\""));
         assert!(s.contains("\n          0 0 0.0005 0 0 0 0 0 0\n"), "displacement of node 0:\n{s}");

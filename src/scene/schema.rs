@@ -3,6 +3,7 @@
 
 use crate::bc::{BoundarySpec, FixSelector};
 use crate::energy::TermSpec;
+use crate::io::vtu::VtuFormat;
 use crate::mesh::source::MeshSpec;
 use crate::model::{MassSpec, Material, default_terms};
 use crate::parallel::Parallelism;
@@ -93,6 +94,9 @@ pub struct OutputSpec {
     pub frame_every: usize,
     /// Write `series.pvd` + `frames/` (default true).
     pub frames: bool,
+    /// Encoding of the VTU frames' data arrays: `binary` (default, base64), `compressed`
+    /// (zlib + base64) or `ascii`.
+    pub vtu_format: VtuFormat,
     /// Write `trajectory.csv` (default true).
     pub trajectory: bool,
     /// Write `energy.csv` (default true).
@@ -113,6 +117,7 @@ impl Default for OutputSpec {
             every: 1,
             frame_every: 1,
             frames: true,
+            vtu_format: VtuFormat::default(),
             trajectory: true,
             energy: true,
             plots: true,
