@@ -11,6 +11,7 @@
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
+//! | `.lamina-outputs` | the manifest of the files above that this run wrote ([`crate::io::manifest`]): a later run into the folder removes those it does not rewrite, and nothing else |
 //!
 //! For a `static` run, step 0 is the initial state and step 1 the equilibrium, with
 //! `t` = the load factor (0 and 1); step 1's Newton columns sum the iterations of all load
@@ -38,12 +39,13 @@ use crate::io::plot::{Series, length_unit, line_plot};
 use crate::io::render::{RenderOptions, render_mesh};
 use crate::io::table::{Cell, CsvTable};
 use crate::io::vtu::{EnergyDensityMap, PvdSeries, vtu_string};
-use crate::io::{IoError, write_atomic};
+use crate::io::{IoError, manifest, write_atomic};
 use crate::model::{Model, State};
 use crate::scene::{IntegratorKind, LoadedScene};
 use crate::solve::NewtonReport;
 use crate::time::{ImplicitEuler, SolveError, StaticSolver, format_time};
 use serde::Serialize;
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -415,6 +417,12 @@ struct Outputs<'a> {
     /// written later for that step (the final state, off the output grid) has its counts.
     last_newton: Option<(usize, usize, f64)>,
     time: Duration,
+    /// The files the output folder's manifest listed before this run.
+    previous: BTreeSet<String>,
+    /// Every file this run may write.
+    planned: BTreeSet<String>,
+    /// Whether plot.png and final.png were written.
+    pictures_written: bool,
 }
 
 impl<'a> Outputs<'a> {
@@ -422,15 +430,9 @@ impl<'a> Outputs<'a> {
         let dir = scene.out_dir.clone();
         let out = &scene.scene.output;
         std::fs::create_dir_all(&dir).map_err(|e| RunError::OutputDir { path: dir.clone(), message: e.to_string() })?;
-        // Frames of an earlier run in the same folder would be mixed with ours: remove them.
-        if let Ok(entries) = std::fs::read_dir(dir.join("frames")) {
-            for e in entries.flatten() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with("frame_") && name.ends_with(".vtu") {
-                    let _ = std::fs::remove_file(e.path());
-                }
-            }
-        }
+        // Outputs of an earlier run that this one will not rewrite go; nothing else does.
+        let planned = planned_files(scene);
+        let previous = manifest::begin(&dir, &planned)?;
         let model = &scene.model;
         let mut names: Vec<String> = vec!["step".into(), "t".into()];
         names.extend(model.terms().iter().map(|t| t.name().to_string()));
@@ -457,6 +459,9 @@ impl<'a> Outputs<'a> {
             last_row_step: None,
             last_newton: None,
             time: Duration::ZERO,
+            previous,
+            planned,
+            pictures_written: false,
         })
     }
 
@@ -607,8 +612,34 @@ impl<'a> Outputs<'a> {
         let caption = format!("{title}: {when}");
         let opts = RenderOptions { title: &caption, node_values: Some((&u, "displacement")), markers: track };
         render_mesh(&model.mesh().triangles, &state.q, &opts).save(&self.dir.join("final.png"))?;
+        self.pictures_written = true;
         self.time += t0.elapsed();
         Ok(())
+    }
+
+    /// The files this run wrote (relative to the output folder, `/`-separated).
+    fn written(&self) -> BTreeSet<String> {
+        let out = &self.scene.scene.output;
+        let mut f: BTreeSet<String> = ["reactions.csv", "summary.json"].map(String::from).into();
+        if let Some(p) = &self.pvd {
+            f.insert("series.pvd".into());
+            f.extend((0..p.len()).map(frame_file));
+        }
+        if out.trajectory {
+            f.insert("trajectory.csv".into());
+        }
+        if out.energy {
+            f.insert("energy.csv".into());
+        }
+        if self.pictures_written {
+            f.extend(["plot.png", "final.png"].map(String::from));
+        }
+        f
+    }
+
+    /// Remove what the manifest listed and this run did not write, and list what it wrote.
+    fn finish_manifest(&self) -> Result<(), IoError> {
+        manifest::finish(&self.dir, &self.previous, &self.planned, &self.written())
     }
 
     fn files(&self) -> Vec<String> {
@@ -632,6 +663,32 @@ impl<'a> Outputs<'a> {
         f.push("summary.json".into());
         f
     }
+}
+
+/// The path of frame `k` (relative to the output folder), as [`PvdSeries`] writes it.
+fn frame_file(k: usize) -> String {
+    format!("frames/frame_{k:05}.vtu")
+}
+
+/// Every file a run of `scene` may write: its outputs, and as many frames as a complete run
+/// writes plus one (the last state of a failed run, off the frame grid).
+fn planned_files(scene: &LoadedScene) -> BTreeSet<String> {
+    let out = &scene.scene.output;
+    let mut f: BTreeSet<String> = ["reactions.csv", "summary.json"].map(String::from).into();
+    if out.frames {
+        f.insert("series.pvd".into());
+        f.extend((0..scene.steps.max(1) / out.frame_every.max(1) + 3).map(frame_file));
+    }
+    if out.trajectory {
+        f.insert("trajectory.csv".into());
+    }
+    if out.energy {
+        f.insert("energy.csv".into());
+    }
+    if out.plots {
+        f.extend(["plot.png", "final.png"].map(String::from));
+    }
+    f
 }
 
 fn max_displacement(q: &[f64], q0: &[f64]) -> f64 {
@@ -772,6 +829,7 @@ pub fn run_scene(
     let mut summary = make_summary(scene, &out, &stats, &wall, &state, status, err, nnz);
     summary.interrupted = interrupted;
     write_summary(&summary_path, &summary)?;
+    out.finish_manifest()?;
     match failure {
         Some(e) => Err(e),
         None if interrupted => Err(RunError::Interrupted { step: state.step, time: state.time }),
@@ -969,6 +1027,48 @@ mod tests {
         assert_eq!(f(1), [12.0, 15.0, 18.0]);
         assert_eq!(f(2), f(1));
         assert_eq!((sums[0].dofs, sums[1].dofs, sums[2].dofs), (6, 9, 9));
+    }
+
+    #[test]
+    fn a_rerun_removes_the_stale_outputs_of_the_earlier_run_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        // Run 1: 5 steps, frames every step (frames 0..=5), plots on.
+        let first = loaded(dir.path(), &["output.frame_every=1"]);
+        run_scene(&first, &AtomicBool::new(false), &mut Silent).unwrap();
+        for f in ["plot.png", "final.png", "trajectory.csv", "frames/frame_00005.vtu"] {
+            assert!(out.join(f).exists(), "{f} after run 1");
+        }
+        // The user's own files, beside and among lamina's, and a frame lamina never wrote.
+        std::fs::write(out.join("notes.txt"), "mine").unwrap();
+        std::fs::write(out.join("frames/frame_00099.vtu"), "mine too").unwrap();
+        // Run 2: 2 steps (frames 0..=2), no plots, no trajectory.
+        let second = loaded(
+            dir.path(),
+            &["stepper.end_time=0.02", "output.frame_every=1", "output.plots=false", "output.trajectory=false"],
+        );
+        run_scene(&second, &AtomicBool::new(false), &mut Silent).unwrap();
+        for gone in ["plot.png", "final.png", "trajectory.csv", "frames/frame_00003.vtu", "frames/frame_00005.vtu"] {
+            assert!(!out.join(gone).exists(), "{gone} is stale after run 2");
+        }
+        for kept in ["frames/frame_00002.vtu", "energy.csv", "summary.json", "series.pvd"] {
+            assert!(out.join(kept).exists(), "{kept} written by run 2");
+        }
+        assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine");
+        assert_eq!(std::fs::read_to_string(out.join("frames/frame_00099.vtu")).unwrap(), "mine too");
+        let listed: Vec<String> = manifest::read(&out).into_iter().collect();
+        assert_eq!(
+            listed,
+            [
+                "energy.csv",
+                "frames/frame_00000.vtu",
+                "frames/frame_00001.vtu",
+                "frames/frame_00002.vtu",
+                "reactions.csv",
+                "series.pvd",
+                "summary.json"
+            ]
+        );
     }
 
     #[test]

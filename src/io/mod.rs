@@ -8,6 +8,7 @@
 //! Readers report problems as [`IoError`], always naming the file and, where it applies,
 //! the 1-based line number, the offending text and what was expected.
 
+pub mod manifest;
 pub mod mesh_files;
 pub mod plot;
 pub mod raster;
