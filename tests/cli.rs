@@ -311,7 +311,7 @@ fn bad_mesh_files_name_the_file_and_line() {
     );
     // A third triangle on edge (1, 2): non-manifold.
     let nm = "*Nodes\n0,0,0\n0.01,0,0\n0.005,0.01,0\n0.005,-0.01,0\n0.005,0,0.01\n*Triangles\n1,2,3\n2,1,4\n1,2,5\n";
-    expect_bad(SCENE, Some(nm), &[], &["m.txt:10: invalid mesh", "edge (0, 1) is non-manifold"]);
+    expect_bad(SCENE, Some(nm), &[], &["m.txt:10: invalid mesh", "edge (1, 2) is non-manifold"]);
     // Node 4 on the segment 1-2: a zero-area triangle.
     let deg = MESH.replace("0.005,-0.01,0", "0.005,0,0");
     expect_bad(SCENE, Some(&deg), &[], &["m.txt:8: invalid mesh", "degenerate"]);

@@ -41,7 +41,7 @@ use crate::io::table::{Cell, CsvTable};
 use crate::io::vtu::{EnergyDensityMap, PvdSeries, vtu_string};
 use crate::io::{IoError, manifest, write_atomic};
 use crate::model::{Model, State};
-use crate::scene::{IntegratorKind, LoadedScene};
+use crate::scene::{IntegratorKind, LoadedScene, PlotComponent};
 use crate::solve::NewtonReport;
 use crate::time::{ImplicitEuler, SolveError, StaticSolver, format_time};
 use serde::Serialize;
@@ -559,13 +559,13 @@ impl<'a> Outputs<'a> {
         Ok(())
     }
 
-    fn pictures(&mut self, state: &State, time_label: &str) -> Result<(), IoError> {
+    fn pictures(&mut self, state: &State, time_label: &str, status: &str) -> Result<(), IoError> {
         let t0 = Instant::now();
         let scene = self.scene;
         let model = &scene.model;
         let track = &scene.track;
+        let out = &scene.scene.output;
         let title = scene.title();
-        // plot.png: the component with the largest excursion, per tracked node.
         let (series, ylabel) = if track.is_empty() {
             let m = self.max_u_history.iter().map(|p| p.1).fold(0.0, f64::max);
             let (f, unit) = length_unit(m);
@@ -575,43 +575,57 @@ impl<'a> Outputs<'a> {
             };
             (vec![s], format!("max displacement ({unit})"))
         } else {
-            let mut best = (0usize, 0.0f64);
-            for (_, u) in &self.history {
-                for d in u {
-                    for c in 0..3 {
-                        if d[c].abs() > best.1 {
-                            best = (c, d[c].abs());
-                        }
-                    }
-                }
-            }
-            let (c, m) = best;
+            let component = plot_component(out.plot_component, &self.history);
+            let value = |d: &[f64; 3]| match component {
+                Some(c) => d[c],
+                None => (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
+            };
+            let m = self.history.iter().flat_map(|(_, u)| u.iter().map(|d| value(d).abs())).fold(0.0, f64::max);
             let (f, unit) = length_unit(m);
-            let axis = ["x", "y", "z"][c];
             let series = track
                 .iter()
                 .enumerate()
                 .map(|(k, node)| Series {
                     label: format!("node {node}"),
-                    points: self.history.iter().map(|(t, u)| (*t, u[k][c] * f)).collect(),
+                    points: self.history.iter().map(|(t, u)| (*t, value(&u[k]) * f)).collect(),
                 })
                 .collect();
-            (series, format!("u_{axis} ({unit})"))
+            let name = match component {
+                Some(c) => format!("u_{}", ["x", "y", "z"][c]),
+                None => "|u|".to_string(),
+            };
+            (series, format!("{name} ({unit})"))
         };
-        line_plot(&series, &format!("{title}: tracked displacement"), time_label, &ylabel)
-            .save(&self.dir.join("plot.png"))?;
+        let plot_title = run_title(&format!("{title}: tracked displacement"), status, state);
+        line_plot(&series, &plot_title, time_label, &ylabel).save(&self.dir.join("plot.png"))?;
         let q0 = model.initial_positions();
         let u: Vec<f64> = (0..model.n_nodes())
             .map(|i| (0..3).map(|c| (state.q[3 * i + c] - q0[3 * i + c]).powi(2)).sum::<f64>().sqrt())
             .collect();
         let when = if time_label.starts_with('t') {
-            format!("t = {:.4} s, {} step{}", state.time, state.step, if state.step == 1 { "" } else { "s" })
+            format!("t = {} s, {} step{}", format_time(state.time), state.step, if state.step == 1 { "" } else { "s" })
         } else {
             format!("static equilibrium, load factor {}", state.time)
         };
-        let caption = format!("{title}: {when}");
-        let opts = RenderOptions { title: &caption, node_values: Some((&u, "displacement")), markers: track };
-        render_mesh(&model.mesh().triangles, &state.q, &opts).save(&self.dir.join("final.png"))?;
+        let caption = run_title(&format!("{title}: {when}"), status, state);
+        let s = out.displacement_scale;
+        let drawn: Vec<f64> =
+            if s == 1.0 { state.q.clone() } else { state.q.iter().zip(q0).map(|(x, x0)| x0 + s * (x - x0)).collect() };
+        let subtitle = if s == 1.0 {
+            String::new()
+        } else {
+            format!(
+                "displacements drawn x {} (output.displacement_scale); colours: the true displacement",
+                crate::io::fmt_real(s)
+            )
+        };
+        let opts = RenderOptions {
+            title: &caption,
+            node_values: Some((&u, "displacement")),
+            markers: track,
+            subtitle: &subtitle,
+        };
+        render_mesh(&model.mesh().triangles, &drawn, &opts).save(&self.dir.join("final.png"))?;
         self.pictures_written = true;
         self.time += t0.elapsed();
         Ok(())
@@ -662,6 +676,37 @@ impl<'a> Outputs<'a> {
         }
         f.push("summary.json".into());
         f
+    }
+}
+
+/// The component index (0, 1, 2) `plot.png` shows for `choice`, `None` for the magnitude;
+/// `auto`: the one with the largest excursion in `history` (x if all are zero).
+fn plot_component(choice: PlotComponent, history: &[(f64, Vec<[f64; 3]>)]) -> Option<usize> {
+    match choice {
+        PlotComponent::X => Some(0),
+        PlotComponent::Y => Some(1),
+        PlotComponent::Z => Some(2),
+        PlotComponent::Magnitude => None,
+        PlotComponent::Auto => {
+            let mut best = (0usize, 0.0f64);
+            for d in history.iter().flat_map(|(_, u)| u) {
+                for (c, x) in d.iter().enumerate() {
+                    if x.abs() > best.1 {
+                        best = (c, x.abs());
+                    }
+                }
+            }
+            Some(best.0)
+        }
+    }
+}
+
+/// A picture's title: `base`, and for a run that did not complete, what stopped it.
+fn run_title(base: &str, status: &str, state: &State) -> String {
+    match status {
+        "failed" => format!("{base} - FAILED after step {}", state.step),
+        "interrupted" => format!("{base} - INTERRUPTED after step {}", state.step),
+        _ => base.to_string(),
     }
 }
 
@@ -817,7 +862,12 @@ pub fn run_scene(
     out.record(&state, None, true)?;
     out.flush()?;
     if scene.scene.output.plots {
-        out.pictures(&state, time_label)?;
+        let status = match (&failure, interrupted) {
+            (Some(_), _) => "failed",
+            (None, true) => "interrupted",
+            (None, false) => "completed",
+        };
+        out.pictures(&state, time_label, status)?;
     }
     wall.output = out.time.as_secs_f64();
     wall.total = t_start.elapsed().as_secs_f64();
@@ -1069,6 +1119,19 @@ mod tests {
                 "summary.json"
             ]
         );
+    }
+
+    #[test]
+    fn the_plotted_component_is_the_chosen_one_and_titles_say_how_the_run_ended() {
+        let h = vec![(0.0, vec![[0.0, 0.0, 0.0]]), (1.0, vec![[3e-3, -4e-3, 1e-3]])];
+        assert_eq!(plot_component(PlotComponent::Auto, &h), Some(1));
+        assert_eq!(plot_component(PlotComponent::X, &h), Some(0));
+        assert_eq!(plot_component(PlotComponent::Z, &h), Some(2));
+        assert_eq!(plot_component(PlotComponent::Magnitude, &h), None);
+        let s = State { time: 0.07, step: 7, q: Vec::new(), v: Vec::new() };
+        assert_eq!(run_title("p", "failed", &s), "p - FAILED after step 7");
+        assert_eq!(run_title("p", "interrupted", &s), "p - INTERRUPTED after step 7");
+        assert_eq!(run_title("p", "completed", &s), "p");
     }
 
     #[test]

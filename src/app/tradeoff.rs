@@ -912,13 +912,13 @@ pub fn plot(r: &Report) -> crate::io::raster::Canvas {
         let label = if loose { String::new() } else { cfg.label() };
         series.push(Series { label, points: pts });
         let colour = crate::io::plot::PALETTE[(k % n_kinds) * 2 % 10];
-        styles.push(Style { line: false, marker: if loose { 3 } else { 5 }, colour: Some(colour) });
+        styles.push(Style { line: false, marker: if loose { 3 } else { 5 }, colour: Some(colour), ..Style::LINE });
     }
     let mut front: Vec<(f64, f64)> = r.statics.iter().filter(|row| row.pareto && !row.reference).map(point).collect();
     front.sort_by(|a, b| a.0.total_cmp(&b.0));
     // Drawn first, so that the front's points show as their own colour in a black frame.
     series.insert(0, Series { label: "Pareto front (black frame)".into(), points: front });
-    styles.insert(0, Style { line: true, marker: 8, colour: Some([0, 0, 0]) });
+    styles.insert(0, Style { line: true, marker: 8, colour: Some([0, 0, 0]), ..Style::LINE });
     xy_plot_with_legend(
         &series,
         &styles,

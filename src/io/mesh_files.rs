@@ -349,7 +349,7 @@ fn build(
             Some(l) => std::path::PathBuf::from(format!("{}:{l}", path.display())),
             None => path.to_path_buf(),
         };
-        IoError::Mesh { path, source }
+        IoError::Mesh { path, source: source.one_based() }
     })
 }
 
@@ -468,12 +468,14 @@ mod tests {
         // Degenerate (collinear) triangle on line 7.
         let text = "*Nodes\n0,0,0\n1,0,0\n0,1,0\n2,0,0\n*Triangles\n1,2,3\n1,2,4\n";
         let e = parse_dismech(text, p()).unwrap_err();
-        assert!(matches!(e, IoError::Mesh { source: MeshError::Degenerate { triangle: 1, .. }, .. }), "{e}");
-        assert!(e.to_string().starts_with("m.txt:8: invalid mesh: triangle 1"), "{e}");
+        assert!(matches!(e, IoError::Mesh { source: MeshError::Degenerate { triangle: 2, .. }, .. }), "{e}");
+        // Numbered as in the file: the second triangle, nodes 1, 2, 4 as written on line 8.
+        assert!(e.to_string().starts_with("m.txt:8: invalid mesh: triangle 2 = [1, 2, 4] is degenerate"), "{e}");
+        assert!(e.to_string().ends_with("(numbers 1-based, as in the file)"), "{e}");
         // Three triangles on edge (1, 2).
         let text = "*Nodes\n0,0,0\n1,0,0\n0,1,0\n0,-1,0\n0.5,0.5,1\n*Triangles\n1,2,3\n2,1,4\n1,2,5\n";
         let e = parse_dismech(text, p()).unwrap_err();
-        assert!(matches!(e, IoError::Mesh { source: MeshError::NonManifoldEdge { a: 0, b: 1, .. }, .. }), "{e}");
+        assert!(matches!(e, IoError::Mesh { source: MeshError::NonManifoldEdge { a: 1, b: 2, .. }, .. }), "{e}");
         assert!(e.to_string().contains("non-manifold"), "{e}");
     }
 

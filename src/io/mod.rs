@@ -92,12 +92,13 @@ pub enum IoError {
         /// Number of nodes.
         n_nodes: usize,
     },
-    /// The mesh parsed but is not a valid triangle mesh.
-    #[error("{path}: invalid mesh: {source}")]
+    /// The mesh parsed but is not a valid triangle mesh. Node and triangle numbers in
+    /// `source` are 1-based, as the file numbers its nodes (triangle k: the k-th read).
+    #[error("{path}: invalid mesh: {source} (numbers 1-based, as in the file)")]
     Mesh {
         /// The file.
         path: PathBuf,
-        /// What is wrong with it.
+        /// What is wrong with it, numbered from 1 ([`MeshError::one_based`]).
         source: MeshError,
     },
     /// Writing an output failed.

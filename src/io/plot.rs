@@ -79,18 +79,57 @@ pub struct Style {
     pub marker: i64,
     /// Colour; `None`: the series' [`PALETTE`] colour.
     pub colour: Option<Rgb>,
+    /// Dash length (pixels) of the line, gaps as long; 0: solid.
+    pub dash: f64,
+    /// Line width (pixels); 0: 2.5.
+    pub width: f64,
 }
 
 impl Style {
-    /// A line without markers (what [`line_plot`] draws).
-    pub const LINE: Style = Style { line: true, marker: 0, colour: None };
+    /// A solid line of width 2.5 without markers.
+    pub const LINE: Style = Style { line: true, marker: 0, colour: None, dash: 0.0, width: 0.0 };
     /// Markers of half-width 4 pixels, no line (a scatter plot).
-    pub const MARKERS: Style = Style { line: false, marker: 4, colour: None };
+    pub const MARKERS: Style = Style { line: false, marker: 4, colour: None, dash: 0.0, width: 0.0 };
+
+    /// The style [`line_plot`] gives series `k` of `n`: solid, long dashes, short dashes in
+    /// turn, earlier series wider (by 1.5 px a series, up to 4 steps), so that curves lying
+    /// on top of each other all stay visible.
+    pub fn distinct(k: usize, n: usize) -> Style {
+        let wider = n.saturating_sub(1 + k).min(4) as f64;
+        Style { dash: [0.0, 16.0, 6.0][k % 3], width: 2.5 + 1.5 * wider, ..Style::LINE }
+    }
 }
 
-/// Draw a line plot of `series` with axis labels and a title, on a 1200 x 720 canvas.
+/// Draw a line plot of `series` with axis labels and a title, on a 1200 x 720 canvas; series
+/// are told apart by colour, dash pattern and width ([`Style::distinct`]).
 pub fn line_plot(series: &[Series], title: &str, x_label: &str, y_label: &str) -> Canvas {
-    xy_plot(series, &[], title, x_label, y_label)
+    let styles: Vec<Style> = (0..series.len()).map(|k| Style::distinct(k, series.len())).collect();
+    xy_plot(series, &styles, title, x_label, y_label)
+}
+
+/// Draw the polyline `pts` (pixels) with dashes of `dash` pixels (0: solid), the dash phase
+/// running on across the vertices.
+fn polyline(c: &mut Canvas, pts: &[(f64, f64)], width: f64, dash: f64, col: Rgb) {
+    let mut phase = 0.0;
+    for p in pts.windows(2) {
+        let ((x0, y0), (x1, y1)) = (p[0], p[1]);
+        let len = ((x1 - x0).powi(2) + (y1 - y0).powi(2)).sqrt();
+        if dash <= 0.0 || !len.is_finite() {
+            c.line(x0, y0, x1, y1, width, col);
+            continue;
+        }
+        let mut s = 0.0;
+        while s < len {
+            let in_dash = phase % (2.0 * dash) < dash;
+            let step = (dash - phase % dash).min(len - s);
+            if in_dash && len > 0.0 {
+                let (a, b) = (s / len, (s + step) / len);
+                c.line(x0 + a * (x1 - x0), y0 + a * (y1 - y0), x0 + b * (x1 - x0), y0 + b * (y1 - y0), width, col);
+            }
+            s += step;
+            phase += step;
+        }
+    }
 }
 
 /// Where [`xy_plot`] puts the legend (inside the frame).
@@ -183,9 +222,8 @@ pub fn xy_plot_with_legend(
         let (col, st) = (colour(k), style(k));
         let pts: Vec<(f64, f64)> = s.points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()).copied().collect();
         if st.line {
-            for p in pts.windows(2) {
-                c.line(sx(p[0].0), sy(p[0].1), sx(p[1].0), sy(p[1].1), 2.5, col);
-            }
+            let px: Vec<(f64, f64)> = pts.iter().map(|p| (sx(p.0), sy(p.1))).collect();
+            polyline(&mut c, &px, if st.width > 0.0 { st.width } else { 2.5 }, st.dash, col);
         }
         let m = if st.marker > 0 {
             st.marker
@@ -220,7 +258,8 @@ pub fn xy_plot_with_legend(
             let y = ly + 8 + 24 * row as i64;
             let (col, st) = (colour(*k), style(*k));
             if st.line || st.marker == 0 {
-                c.line((lx + 8) as f64, (y + 8) as f64, (lx + 40) as f64, (y + 8) as f64, 3.0, col);
+                let (y, w) = ((y + 8) as f64, if st.width > 0.0 { st.width.max(3.0) } else { 3.0 });
+                polyline(&mut c, &[((lx + 4) as f64, y), ((lx + 44) as f64, y)], w, st.dash / 2.0, col);
             }
             if st.marker > 0 {
                 let m = st.marker;
@@ -251,6 +290,20 @@ mod tests {
         assert_eq!(tick_label(-0.0120000001, 0.002), "-0.012");
         assert_eq!(tick_label(1e-18, 0.002), "0");
         assert_eq!(length_unit(0.004), (1e3, "mm"));
+    }
+
+    #[test]
+    fn curves_on_top_of_each_other_stay_visible() {
+        // Three identical series: each colour must cover a visible length of the line (the
+        // plot is 970 px wide: the later, narrower and dashed lines leave the earlier ones'
+        // margins and gaps), where a single solid width would show only the last colour.
+        let pts: Vec<(f64, f64)> = (0..50).map(|k| (k as f64, (k as f64 / 8.0).sin())).collect();
+        let s: Vec<Series> = (0..3).map(|k| Series { label: format!("node {k}"), points: pts.clone() }).collect();
+        let c = line_plot(&s, "t", "x", "y");
+        for (k, col) in PALETTE[..3].iter().enumerate() {
+            let n = (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).filter(|&(x, y)| c.get(x, y) == *col);
+            assert!(n.count() > 1500, "series {k} hidden");
+        }
     }
 
     #[test]

@@ -1,9 +1,11 @@
 //! `final.png`: a shaded software render of a triangle mesh.
 //!
 //! Orthographic projection from a fixed oblique view (azimuth -60 degrees about +z from the
-//! +x axis, elevation 25 degrees, z up on screen), flat two-sided Lambert shading, a depth
-//! buffer for hidden surfaces, triangle edges on small meshes, and the faces coloured by a
-//! per-node value (e.g. displacement magnitude) with a colour bar.
+//! +x axis, elevation 25 degrees, z up on screen), a depth buffer for hidden surfaces,
+//! triangle edges on small meshes, and either the faces coloured by a per-node value (e.g.
+//! displacement magnitude) exactly as the colour bar shows it (no lighting on the colours,
+//! so a colour reads the same value on every face; the shape shows through the edges), or,
+//! without values, a uniform colour with flat two-sided Lambert shading.
 
 use super::plot::length_unit;
 use super::raster::{Canvas, colormap, rgb};
@@ -19,6 +21,8 @@ pub struct RenderOptions<'a> {
     pub node_values: Option<(&'a [f64], &'a str)>,
     /// Nodes marked with a red square (e.g. the tracked nodes).
     pub markers: &'a [usize],
+    /// A second line under the title (e.g. the displacement scale); empty: none.
+    pub subtitle: &'a str,
 }
 
 /// Render the mesh `triangles` (0-based) at positions `q` (m, 3 per node) on a 1200 x 900
@@ -84,7 +88,7 @@ pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>
             _ => None,
         };
         c.triangle_with([screen[a], screen[b], screen[d]], |w| match vals {
-            Some(t) => rgb(colormap(w[0] * t[0] + w[1] * t[1] + w[2] * t[2]).map(|x| x * shade)),
+            Some(t) => rgb(colormap(w[0] * t[0] + w[1] * t[1] + w[2] * t[2])),
             None => rgb(base.map(|x| x * shade)),
         });
     }
@@ -109,6 +113,10 @@ pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>
     }
     let tw = Canvas::text_width(opts.title, 2) as f64;
     c.text(((w as f64 - tw) / 2.0).max(4.0) as i64, 24, opts.title, 2, [0; 3]);
+    if !opts.subtitle.is_empty() {
+        let sw = Canvas::text_width(opts.subtitle, 2) as f64;
+        c.text(((w as f64 - sw) / 2.0).max(4.0) as i64, 46, opts.subtitle, 2, [0; 3]);
+    }
     if let Some((_, label)) = opts.node_values {
         let (bx, by, bw, bh) = (w as i64 - 190, 140i64, 30i64, 500i64);
         for y in 0..bh {
@@ -144,11 +152,42 @@ mod tests {
     fn a_square_covers_the_middle_of_the_picture() {
         let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0];
         let v = [0.0, 1.0, 2.0, 3.0];
-        let opts = RenderOptions { title: "square", node_values: Some((&v, "|u|")), markers: &[2] };
+        let opts = RenderOptions { title: "square", node_values: Some((&v, "|u|")), markers: &[2], subtitle: "" };
         let c = render_mesh(&[[0, 1, 2], [0, 2, 3]], &q, &opts);
         let bg = [250, 250, 250];
         let covered = (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).filter(|&(x, y)| c.get(x, y) != bg);
         let frac = covered.count() as f64 / (c.width * c.height) as f64;
         assert!(frac > 0.1 && frac < 0.9, "covered fraction {frac}");
+    }
+
+    #[test]
+    fn face_colours_are_colour_bar_colours_whatever_the_tilt() {
+        // A square tilted steeply away from the light, coloured by a value ramp: every pixel
+        // inside it (edges, markers and text aside) must be a colour of the bar, to within
+        // the rounding of one channel step, whatever the face's angle to the light.
+        let bar: Vec<[u8; 3]> = (0..=2000).map(|k| rgb(colormap(k as f64 / 2000.0))).collect();
+        for tilt in [0.0f64, 1.2, 3.0] {
+            let (cz, sz) = (tilt.cos(), tilt.sin());
+            let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, cz, sz, 0.0, cz, sz];
+            let v = [0.0, 1.0, 2.0, 3.0];
+            let opts = RenderOptions { title: "", node_values: Some((&v, "|u|")), markers: &[], subtitle: "" };
+            let c = render_mesh(&[[0, 1, 2], [0, 2, 3]], &q, &opts);
+            let mut checked = 0;
+            for y in 80..c.height - 50 {
+                for x in 50..c.width - 270 {
+                    let p = c.get(x, y);
+                    if p == [250, 250, 250] || p == [70, 70, 70] {
+                        continue;
+                    }
+                    let d = bar.iter().map(|b| (0..3).map(|i| (b[i] as i32 - p[i] as i32).abs()).max().unwrap()).min();
+                    // Anti-aliased edge pixels blend with grey: only pixels far from it count.
+                    if (0..3).all(|i| (p[i] as i32 - 70).abs() > 12) {
+                        assert!(d.unwrap() <= 1, "tilt {tilt}: pixel {p:?} at ({x}, {y}) is no bar colour");
+                        checked += 1;
+                    }
+                }
+            }
+            assert!(checked > 1000, "tilt {tilt}: only {checked} face pixels");
+        }
     }
 }

@@ -121,6 +121,34 @@ pub enum MeshError {
     Generator(String),
 }
 
+impl MeshError {
+    /// The same error with every node and triangle number counted from 1 (as a mesh file
+    /// numbers its nodes; triangle k is the k-th triangle read), for messages about a file.
+    pub fn one_based(self) -> Self {
+        use MeshError::*;
+        let p = |n: [usize; 3]| n.map(|i| i + 1);
+        match self {
+            NonFiniteCoordinate { node, axis, value } => NonFiniteCoordinate { node: node + 1, axis, value },
+            NodeOutOfRange { triangle, node, n_nodes } => {
+                NodeOutOfRange { triangle: triangle + 1, node: node + 1, n_nodes }
+            }
+            RepeatedNode { triangle, nodes } => RepeatedNode { triangle: triangle + 1, nodes: p(nodes) },
+            Degenerate { triangle, nodes, area } => Degenerate { triangle: triangle + 1, nodes: p(nodes), area },
+            NonManifoldEdge { a, b, triangles } => {
+                NonManifoldEdge { a: a + 1, b: b + 1, triangles: triangles.into_iter().map(|t| t + 1).collect() }
+            }
+            DuplicateTriangle { first, second, nodes } => {
+                DuplicateTriangle { first: first + 1, second: second + 1, nodes: p(nodes) }
+            }
+            NonOrientable { a, b, n0, n1 } => NonOrientable { a: a + 1, b: b + 1, n0: n0 + 1, n1: n1 + 1 },
+            InconsistentOrientation { a, b, n0, n1 } => {
+                InconsistentOrientation { a: a + 1, b: b + 1, n0: n0 + 1, n1: n1 + 1 }
+            }
+            e @ (Empty { .. } | Generator(_)) => e,
+        }
+    }
+}
+
 impl TriMesh {
     /// A mesh from positions (m) and triangles, validated: every node index in range, no
     /// repeated node, finite coordinates, no zero-area triangle (area below `1e-12` times the

@@ -45,7 +45,9 @@ pub use crate::bc::{Axis, BoundarySpec, FixSelector};
 pub use crate::mesh::source::{CapSpec, FourNodeSpec, InlineMesh, MESH_SOURCES, MeshSpec, RectangleSpec, StripSpec};
 pub use locate::Location;
 pub use overrides::apply_overrides;
-pub use schema::{IntegratorKind, IntegratorSpec, NodeRef, OutputSpec, Scene, SceneLoads, ScenePointForce};
+pub use schema::{
+    IntegratorKind, IntegratorSpec, NodeRef, OutputSpec, PlotComponent, Scene, SceneLoads, ScenePointForce,
+};
 
 use crate::energy::Registry;
 use crate::io::{self, IoError};
@@ -323,6 +325,12 @@ pub fn load_scene(
     if scene.output.every == 0 {
         return Err(loc.invalid("output.every", "0 is invalid: expected >= 1"));
     }
+    if !(scene.output.displacement_scale.is_finite() && scene.output.displacement_scale > 0.0) {
+        return Err(loc.invalid(
+            "output.displacement_scale",
+            format!("{} is invalid: expected a finite number > 0", scene.output.displacement_scale),
+        ));
+    }
     if scene.output.frame_every == 0 {
         return Err(loc.invalid("output.frame_every", "0 is invalid: expected >= 1"));
     }
@@ -333,7 +341,10 @@ pub fn load_scene(
         *p = f.clone();
     }
     let flipped = mesh.orient_consistently().map_err(|e| match &mesh_file {
-        Some(f) => SceneError::Mesh { scene: path.to_path_buf(), source: IoError::Mesh { path: f.clone(), source: e } },
+        Some(f) => SceneError::Mesh {
+            scene: path.to_path_buf(),
+            source: IoError::Mesh { path: f.clone(), source: e.one_based() },
+        },
         None => loc.invalid("mesh", e.to_string()),
     })?;
     let track = resolve_track(&scene.output.track, &mesh, &loc)?;

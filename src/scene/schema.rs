@@ -103,6 +103,12 @@ pub struct OutputSpec {
     pub energy: bool,
     /// Write `plot.png` and `final.png` (default true).
     pub plots: bool,
+    /// The displacement component `plot.png` shows for the tracked nodes: `auto` (default:
+    /// the component x, y or z with the largest excursion), `x`, `y`, `z` or `magnitude`.
+    pub plot_component: PlotComponent,
+    /// Factor s on the displacements drawn in `final.png` (the picture shows
+    /// `x0 + s (x - x0)` and says so when s != 1; default 1, must be > 0).
+    pub displacement_scale: f64,
     /// Nodes whose positions are recorded in `trajectory.csv`, plotted and reported
     /// (default none): ids (0-based) or selectors (`{ x_min = 0.099 }`,
     /// `{ near = [0.1, 0.005, 0.0] }`), in the order given (a selector's nodes by id, or by
@@ -121,9 +127,28 @@ impl Default for OutputSpec {
             trajectory: true,
             energy: true,
             plots: true,
+            plot_component: PlotComponent::default(),
+            displacement_scale: 1.0,
             track: Vec::new(),
         }
     }
+}
+
+/// `output.plot_component`: which displacement component `plot.png` shows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlotComponent {
+    /// x, y or z, whichever has the largest excursion over the run and the tracked nodes.
+    #[default]
+    Auto,
+    /// u_x.
+    X,
+    /// u_y.
+    Y,
+    /// u_z.
+    Z,
+    /// |u|.
+    Magnitude,
 }
 
 /// A node given by id (`3`) or by a selector (`{ x_min = 0.099 }`, `{ near = [x, y, z] }`;
