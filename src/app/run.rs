@@ -11,6 +11,7 @@
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
+//! | `state.json` | the last state (positions, velocities, step, time; [`crate::io::state_file`]), for `initial.state` |
 //! | `.lamina-outputs` | the manifest of the files above that this run wrote ([`crate::io::manifest`]): a later run into the folder removes those it does not rewrite, and nothing else |
 //!
 //! For a `static` run, step 0 is the initial state and step 1 the equilibrium, with
@@ -634,7 +635,7 @@ impl<'a> Outputs<'a> {
     /// The files this run wrote (relative to the output folder, `/`-separated).
     fn written(&self) -> BTreeSet<String> {
         let out = &self.scene.scene.output;
-        let mut f: BTreeSet<String> = ["reactions.csv", "summary.json"].map(String::from).into();
+        let mut f: BTreeSet<String> = ["reactions.csv", "summary.json", "state.json"].map(String::from).into();
         if let Some(p) = &self.pvd {
             f.insert("series.pvd".into());
             f.extend((0..p.len()).map(frame_file));
@@ -674,6 +675,7 @@ impl<'a> Outputs<'a> {
             f.push("plot.png".into());
             f.push("final.png".into());
         }
+        f.push("state.json".into());
         f.push("summary.json".into());
         f
     }
@@ -719,7 +721,7 @@ fn frame_file(k: usize) -> String {
 /// writes plus one (the last state of a failed run, off the frame grid).
 fn planned_files(scene: &LoadedScene) -> BTreeSet<String> {
     let out = &scene.scene.output;
-    let mut f: BTreeSet<String> = ["reactions.csv", "summary.json"].map(String::from).into();
+    let mut f: BTreeSet<String> = ["reactions.csv", "summary.json", "state.json"].map(String::from).into();
     if out.frames {
         f.insert("series.pvd".into());
         f.extend((0..scene.steps.max(1) / out.frame_every.max(1) + 3).map(frame_file));
@@ -755,7 +757,7 @@ pub fn run_scene(
     let mut out = Outputs::new(scene)?;
     let mut stats = Statistics { steps_planned: scene.steps, ..Default::default() };
     let mut wall = WallTimes::default();
-    let mut state = model.initial_state();
+    let mut state = scene.initial.clone();
     let mut failure: Option<RunError> = None;
     let mut interrupted = false;
     let absorb = |stats: &mut Statistics, wall: &mut WallTimes, n: &NewtonReport| {
@@ -780,7 +782,7 @@ pub fn run_scene(
             out.record(&state, None, true)?;
             out.flush()?;
             observer.started(scene.steps);
-            for k in 0..scene.steps {
+            for k in state.step..scene.steps {
                 if cancel.load(Ordering::SeqCst) {
                     interrupted = true;
                     break;
@@ -876,6 +878,7 @@ pub fn run_scene(
         (None, true) => ("interrupted", None),
         (None, false) => ("completed", None),
     };
+    crate::io::state_file::write_state(&out.dir.join("state.json"), &state)?;
     let mut summary = make_summary(scene, &out, &stats, &wall, &state, status, err, nnz);
     summary.interrupted = interrupted;
     write_summary(&summary_path, &summary)?;
@@ -1116,6 +1119,7 @@ mod tests {
                 "frames/frame_00002.vtu",
                 "reactions.csv",
                 "series.pvd",
+                "state.json",
                 "summary.json"
             ]
         );
@@ -1132,6 +1136,74 @@ mod tests {
         assert_eq!(run_title("p", "failed", &s), "p - FAILED after step 7");
         assert_eq!(run_title("p", "interrupted", &s), "p - INTERRUPTED after step 7");
         assert_eq!(run_title("p", "completed", &s), "p");
+    }
+
+    /// The seed plate (5 steps, frames every step) loaded with output folder `dir/out`.
+    fn loaded_into(dir: &Path, out: &str, overrides: &[&str]) -> LoadedScene {
+        let path = dir.join("s.toml");
+        std::fs::write(&path, crate::scene::SEED_PLATE_SCENE).unwrap();
+        let o: Vec<String> =
+            ["stepper.end_time=0.05", "output.frame_every=1"].iter().chain(overrides).map(|s| s.to_string()).collect();
+        load_scene(&path, &o, Some(&dir.join(out)), &crate::energy::Registry::builtin()).unwrap()
+    }
+
+    fn final_bits(dir: &Path, out: &str) -> (usize, Vec<u64>) {
+        let s = crate::io::state_file::read_state(&dir.join(out).join("state.json"), 4).unwrap();
+        (s.step, s.q.iter().chain(&s.v).map(|x| x.to_bits()).collect())
+    }
+
+    #[test]
+    fn a_run_continued_from_its_state_file_is_the_uninterrupted_run_bit_for_bit() {
+        // Without warm start, step k + 1 depends only on the state after step k (positions,
+        // velocities, t = k dt): a run interrupted after step 2 and continued from its
+        // state.json ends in exactly the state of the run that went through, and its
+        // trajectory rows for steps 3..5 are the same text.
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        run_scene(&loaded_into(d, "full", &["stepper.warm_start=false"]), &AtomicBool::new(false), &mut Silent)
+            .unwrap();
+        let cancel = AtomicBool::new(false);
+        let e = run_scene(
+            &loaded_into(d, "part", &["stepper.warm_start=false"]),
+            &cancel,
+            &mut CancelAt(2, &cancel, Vec::new()),
+        )
+        .unwrap_err();
+        assert!(matches!(e, RunError::Interrupted { step: 2, .. }), "{e}");
+        assert_eq!(final_bits(d, "part").0, 2);
+        let more = loaded_into(d, "more", &["stepper.warm_start=false", "initial.state=\"part/state.json\""]);
+        assert_eq!(more.initial.step, 2);
+        run_scene(&more, &AtomicBool::new(false), &mut Silent).unwrap();
+        let (full, cont) = (final_bits(d, "full"), final_bits(d, "more"));
+        assert_eq!(full.0, 5);
+        assert_eq!(full, cont, "the continued run differs from the uninterrupted one");
+        let rows = |out: &str| -> Vec<String> {
+            let t = std::fs::read_to_string(d.join(out).join("trajectory.csv")).unwrap();
+            t.lines().filter(|l| ["3,", "4,", "5,"].iter().any(|p| l.starts_with(p))).map(String::from).collect()
+        };
+        assert_eq!(rows("full").len(), 3);
+        assert_eq!(rows("full"), rows("more"));
+    }
+
+    #[test]
+    fn initial_velocities_by_selector_and_positions_from_a_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        // Node 3 of the seed plate is the free one: a spin about z through the origin gives it
+        // v = rate * z x r; the fixed nodes keep v = 0.
+        let s = loaded_into(d, "o", &["initial.velocities=[{ spin = { axis = [0, 0, 2], rate = 3.0 } }]"]);
+        let r = s.model.mesh().positions[3];
+        let want = [-3.0 * r.y, 3.0 * r.x, 0.0];
+        assert_eq!(&s.initial.v[9..12], &want);
+        assert!(s.initial.v[..9].iter().all(|&v| v == 0.0));
+        let s = loaded_into(d, "o", &["initial.velocities=[{ select = { nodes = [3] }, uniform = [0, 0, 0.5] }]"]);
+        assert_eq!(&s.initial.v[9..12], &[0.0, 0.0, 0.5]);
+        // Positions from the last frame of a run (binary VTU) are that run's final positions.
+        run_scene(&s, &AtomicBool::new(false), &mut Silent).unwrap();
+        let s2 = loaded_into(d, "p", &["initial.vtu=\"o/frames/frame_00005.vtu\""]);
+        let end = crate::io::state_file::read_state(&d.join("o/state.json"), 4).unwrap();
+        assert_eq!(s2.initial.q, end.q);
+        assert_eq!((s2.initial.step, s2.initial.v.iter().all(|&v| v == 0.0)), (0, true));
     }
 
     #[test]

@@ -13,8 +13,10 @@ pub mod mesh_files;
 pub mod plot;
 pub mod raster;
 pub mod render;
+pub mod state_file;
 pub mod table;
 pub mod vtu;
+pub mod vtu_read;
 
 pub use mesh_files::{MeshFormat, parse_dismech, parse_obj, read_mesh};
 

@@ -37,12 +37,14 @@
 //! Relative paths (`mesh.path`, `output.dir`) resolve against the scene file's folder, also
 //! when given with `--set`.
 
+mod initial;
 mod locate;
 mod overrides;
 mod schema;
 
 pub use crate::bc::{Axis, BoundarySpec, FixSelector};
 pub use crate::mesh::source::{CapSpec, FourNodeSpec, InlineMesh, MESH_SOURCES, MeshSpec, RectangleSpec, StripSpec};
+pub use initial::{InitialSpec, Spin, VelocitySpec};
 pub use locate::Location;
 pub use overrides::apply_overrides;
 pub use schema::{
@@ -128,6 +130,8 @@ pub struct LoadedScene {
     pub model: Model,
     /// Nodes fixed by each `[[boundary.fix]]` selector.
     pub selected: Vec<Vec<usize>>,
+    /// The state the run starts from (`[initial]`; default the model's initial state).
+    pub initial: crate::model::State,
     /// The tracked nodes (0-based): `output.track` resolved, in its order.
     pub track: Vec<usize>,
     /// The effective step settings (`end_time` from `integrator.steps` when given).
@@ -364,6 +368,8 @@ pub fn load_scene(
         let key = source.key();
         SceneError::Model { location: Box::new(loc.locate(&key)), key, source: Box::new(source) }
     })?;
+    let dt = (scene.integrator.kind == IntegratorKind::ImplicitEuler).then_some(stepper.dt);
+    let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, &loc)?;
     let out_dir = match (out, &scene.output.dir) {
         (Some(o), _) => o.to_path_buf(),
         (None, Some(d)) => dir.join(d),
@@ -377,6 +383,7 @@ pub fn load_scene(
         flipped,
         model,
         selected,
+        initial,
         track,
         stepper,
         steps,

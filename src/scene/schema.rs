@@ -1,6 +1,7 @@
 //! The scene schema: the top-level [`Scene`] and the scene-only tables (integrator choice,
 //! outputs). Everything else is the library's own settings structs, deserialized as they are.
 
+use super::initial::InitialSpec;
 use crate::bc::{BoundarySpec, FixSelector};
 use crate::energy::TermSpec;
 use crate::io::vtu::VtuFormat;
@@ -51,6 +52,10 @@ pub struct Scene {
     /// default none; results are bit-identical either way).
     #[serde(default)]
     pub parallel: Parallelism,
+    /// The initial state: the mesh at rest (default), a state file or a VTU frame, and
+    /// initial velocities by selector.
+    #[serde(default)]
+    pub initial: InitialSpec,
     /// What is written where.
     #[serde(default)]
     pub output: OutputSpec,

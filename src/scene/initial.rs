@@ -1,0 +1,161 @@
+//! `[initial]`: the state a run starts from. By default the mesh at rest (zero velocity,
+//! step 0); or a state file of an earlier run (`initial.state`: positions, velocities, step
+//! and time, to continue that run), or the positions of a VTU frame (`initial.vtu`, velocity
+//! zero, step 0); then velocities set by selector (`initial.velocities`), on free DOFs only.
+
+use super::SceneError;
+use super::locate::KeyLocator;
+use crate::bc::FixSelector;
+use crate::io::state_file::read_state;
+use crate::io::vtu_read::read_vtu_positions;
+use crate::model::{Model, State};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// `[initial]` (default: the mesh at rest).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InitialSpec {
+    /// A `state.json` of an earlier run (relative to the scene file's folder): positions (m),
+    /// velocities (m/s), step and time; the run continues from that step to the scene's end.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state: Option<PathBuf>,
+    /// A VTU frame (relative to the scene file's folder): its points are the initial
+    /// positions (m); velocity zero, step 0.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vtu: Option<PathBuf>,
+    /// Initial velocities, applied in order (a later entry wins on a node both pick).
+    pub velocities: Vec<VelocitySpec>,
+}
+
+/// `[[initial.velocities]]`: the velocity of the nodes a selector picks (all nodes without
+/// `select`), either `uniform` or a `spin`. Fixed DOFs keep velocity zero.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VelocitySpec {
+    /// The nodes (the keys of `boundary.fix` except `axes`); default every node.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub select: Option<FixSelector>,
+    /// A uniform velocity (m/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uniform: Option<[f64; 3]>,
+    /// A rigid rotation: `v = rate * axis/|axis| x (x - center)`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spin: Option<Spin>,
+}
+
+/// A rigid rotation's velocity field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Spin {
+    /// Rotation axis (any non-zero length; right-hand rule).
+    pub axis: [f64; 3],
+    /// A point on the axis (m); default the origin.
+    #[serde(default)]
+    pub center: [f64; 3],
+    /// Angular velocity (rad/s).
+    pub rate: f64,
+}
+
+/// The initial state of `model` per `spec` (paths relative to `dir`), checked against the
+/// stepper's time step `dt` (s; `None` for a static run, which starts at step 0 from the
+/// positions).
+pub(super) fn resolve_initial(
+    spec: &InitialSpec,
+    model: &Model,
+    dir: &Path,
+    dt: Option<f64>,
+    loc: &KeyLocator<'_>,
+) -> Result<State, SceneError> {
+    let n = model.n_nodes();
+    let mut state = match (&spec.state, &spec.vtu) {
+        (Some(_), Some(_)) => {
+            return Err(loc.invalid("initial", "both state and vtu are given: expected at most one of them"));
+        }
+        (Some(p), None) => {
+            let s = read_state(&dir.join(p), n).map_err(|e| loc.invalid("initial.state", e.to_string()))?;
+            match dt {
+                Some(dt) if (s.time - s.step as f64 * dt).abs() > 1e-9 * dt.max(s.time.abs()) => {
+                    return Err(loc.invalid(
+                        "initial.state",
+                        format!(
+                            "the state is at step {} and t = {} s, which is not step x dt for this scene's dt = {dt} s (continue with the dt of the run that wrote it)",
+                            s.step, s.time
+                        ),
+                    ));
+                }
+                Some(_) => s,
+                None => State { step: 0, time: 0.0, ..s },
+            }
+        }
+        (None, Some(p)) => {
+            let q = read_vtu_positions(&dir.join(p)).map_err(|e| loc.invalid("initial.vtu", e.to_string()))?;
+            if q.len() != 3 * n {
+                return Err(loc.invalid(
+                    "initial.vtu",
+                    format!("the frame has {} points, the scene's mesh {n} nodes", q.len() / 3),
+                ));
+            }
+            State { time: 0.0, step: 0, q, v: vec![0.0; 3 * n] }
+        }
+        (None, None) => model.initial_state(),
+    };
+    if let Some(i) = state.q.iter().chain(&state.v).position(|x| !x.is_finite()) {
+        let key = if spec.state.is_some() { "initial.state" } else { "initial.vtu" };
+        return Err(loc.invalid(key, format!("value {i} is not finite")));
+    }
+    let free = model.free_mask();
+    for (k, vel) in spec.velocities.iter().enumerate() {
+        let key = format!("initial.velocities.{k}");
+        let nodes: Vec<usize> = match &vel.select {
+            Some(sel) => {
+                if sel.axes.is_some() {
+                    return Err(loc.invalid(&format!("{key}.select"), "axes is not a node selector key here"));
+                }
+                sel.select(model.mesh(), &format!("{key}.select")).map_err(|e| loc.invalid(&e.key, e.message))?
+            }
+            None => (0..n).collect(),
+        };
+        let field: Box<dyn Fn(usize) -> [f64; 3]> = match (&vel.uniform, &vel.spin) {
+            (Some(u), None) if u.iter().all(|x| x.is_finite()) => {
+                let u = *u;
+                Box::new(move |_| u)
+            }
+            (None, Some(s)) => {
+                let a = nalgebra::Vector3::from(s.axis);
+                if !(a.norm() > 0.0
+                    && a.norm().is_finite()
+                    && s.rate.is_finite()
+                    && s.center.iter().all(|x| x.is_finite()))
+                {
+                    return Err(loc.invalid(
+                        &format!("{key}.spin"),
+                        "expected a non-zero finite axis, a finite center and rate (rad/s)",
+                    ));
+                }
+                let w = a.normalize() * s.rate;
+                let c = nalgebra::Vector3::from(s.center);
+                let q = state.q.clone();
+                Box::new(move |i| {
+                    let r = nalgebra::Vector3::new(q[3 * i], q[3 * i + 1], q[3 * i + 2]) - c;
+                    w.cross(&r).into()
+                })
+            }
+            (Some(_), None) => return Err(loc.invalid(&format!("{key}.uniform"), "expected finite numbers (m/s)")),
+            _ => {
+                return Err(
+                    loc.invalid(&key, "expected exactly one of uniform = [vx, vy, vz] and spin = { axis, rate }")
+                );
+            }
+        };
+        for i in nodes {
+            let v = field(i);
+            for c in 0..3 {
+                if free[3 * i + c] {
+                    state.v[3 * i + c] = v[c];
+                }
+            }
+        }
+    }
+    Ok(state)
+}
