@@ -1154,35 +1154,34 @@ mod tests {
 
     #[test]
     fn a_run_continued_from_its_state_file_is_the_uninterrupted_run_bit_for_bit() {
-        // Without warm start, step k + 1 depends only on the state after step k (positions,
-        // velocities, t = k dt): a run interrupted after step 2 and continued from its
-        // state.json ends in exactly the state of the run that went through, and its
-        // trajectory rows for steps 3..5 are the same text.
-        let dir = tempfile::tempdir().unwrap();
-        let d = dir.path();
-        run_scene(&loaded_into(d, "full", &["stepper.warm_start=false"]), &AtomicBool::new(false), &mut Silent)
-            .unwrap();
-        let cancel = AtomicBool::new(false);
-        let e = run_scene(
-            &loaded_into(d, "part", &["stepper.warm_start=false"]),
-            &cancel,
-            &mut CancelAt(2, &cancel, Vec::new()),
-        )
-        .unwrap_err();
-        assert!(matches!(e, RunError::Interrupted { step: 2, .. }), "{e}");
-        assert_eq!(final_bits(d, "part").0, 2);
-        let more = loaded_into(d, "more", &["stepper.warm_start=false", "initial.state=\"part/state.json\""]);
-        assert_eq!(more.initial.step, 2);
-        run_scene(&more, &AtomicBool::new(false), &mut Silent).unwrap();
-        let (full, cont) = (final_bits(d, "full"), final_bits(d, "more"));
-        assert_eq!(full.0, 5);
-        assert_eq!(full, cont, "the continued run differs from the uninterrupted one");
-        let rows = |out: &str| -> Vec<String> {
-            let t = std::fs::read_to_string(d.join(out).join("trajectory.csv")).unwrap();
-            t.lines().filter(|l| ["3,", "4,", "5,"].iter().any(|p| l.starts_with(p))).map(String::from).collect()
-        };
-        assert_eq!(rows("full").len(), 3);
-        assert_eq!(rows("full"), rows("more"));
+        // Step k + 1 depends only on the state after step k (positions, velocities, t = k dt);
+        // with the default criterion (`relative`) the warm start is exact too (it reuses the
+        // evaluation a cold start would make, see `StepSettings::warm_start`). A run
+        // interrupted after step 2 and continued from its state.json ends in exactly the
+        // state of the run that went through, and its trajectory rows for steps 3..5 are the
+        // same text.
+        for warm in ["stepper.warm_start=false", "stepper.warm_start=true"] {
+            let dir = tempfile::tempdir().unwrap();
+            let d = dir.path();
+            run_scene(&loaded_into(d, "full", &[warm]), &AtomicBool::new(false), &mut Silent).unwrap();
+            let cancel = AtomicBool::new(false);
+            let e = run_scene(&loaded_into(d, "part", &[warm]), &cancel, &mut CancelAt(2, &cancel, Vec::new()))
+                .unwrap_err();
+            assert!(matches!(e, RunError::Interrupted { step: 2, .. }), "{e}");
+            assert_eq!(final_bits(d, "part").0, 2);
+            let more = loaded_into(d, "more", &[warm, "initial.state=\"part/state.json\""]);
+            assert_eq!(more.initial.step, 2);
+            run_scene(&more, &AtomicBool::new(false), &mut Silent).unwrap();
+            let (full, cont) = (final_bits(d, "full"), final_bits(d, "more"));
+            assert_eq!(full.0, 5);
+            assert_eq!(full, cont, "{warm}: the continued run differs from the uninterrupted one");
+            let rows = |out: &str| -> Vec<String> {
+                let t = std::fs::read_to_string(d.join(out).join("trajectory.csv")).unwrap();
+                t.lines().filter(|l| ["3,", "4,", "5,"].iter().any(|p| l.starts_with(p))).map(String::from).collect()
+            };
+            assert_eq!(rows("full").len(), 3);
+            assert_eq!(rows("full"), rows("more"), "{warm}");
+        }
     }
 
     #[test]
