@@ -823,3 +823,53 @@ fn a_point_force_and_tracking_by_selector_match_the_same_by_id_bit_for_bit() {
     // The force was applied: node 3 sags more than under gravity alone (by 9.4e-5 m, measured).
     assert!(t1[0].1[2] < t0[0].1[2] - 5e-5, "{t1:?} vs {t0:?}");
 }
+
+#[test]
+fn export_obj_writes_the_last_state_or_a_frame_as_an_obj_mesh() {
+    // The OBJ's vertices are the positions of state.json (and of the last frame, the same
+    // state), exactly: shortest round-trip decimals; its faces the mesh's, 1-based.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = out.to_str().unwrap();
+    let (code, _, stderr) = lamina(&[
+        "run",
+        "scenes/plate_4node.toml",
+        "--quiet",
+        "--out",
+        o,
+        "--set",
+        "stepper.end_time=0.05",
+        "--set",
+        "output.frame_every=1",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let state = json(&out.join("state.json"));
+    let q: Vec<f64> = state["q"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!((state["step"].as_u64(), q.len()), (Some(5), 12));
+    for from in ["state.json", "frames/frame_00005.vtu"] {
+        let obj = dir.path().join("m.obj");
+        let from_path = out.join(from);
+        let args = [
+            "export-obj",
+            "scenes/plate_4node.toml",
+            "--from",
+            from_path.to_str().unwrap(),
+            "-o",
+            obj.to_str().unwrap(),
+        ];
+        let (code, stdout, stderr) = lamina(&args);
+        assert_eq!(code, 0, "{stderr}");
+        assert!(stdout.contains("(4 vertices, 2 triangles)"), "{stdout}");
+        let text = std::fs::read_to_string(&obj).unwrap();
+        let v: Vec<f64> = text
+            .lines()
+            .filter(|l| l.starts_with("v "))
+            .flat_map(|l| l[2..].split(' ').map(|x| x.parse::<f64>().unwrap()).collect::<Vec<_>>())
+            .collect();
+        assert_eq!(v, q, "{from}");
+        assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), 2);
+    }
+    let (code, _, stderr) = lamina(&["export-obj", "scenes/plate_4node.toml", "--from", "nowhere.json", "-o", "x.obj"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("nowhere.json") && stderr.contains("not found"), "{stderr}");
+}

@@ -24,7 +24,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
 use std::io::{IsTerminal, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
@@ -91,6 +91,22 @@ enum Command {
         /// The nodes in the box (m, bounds inclusive), sorted by id.
         #[arg(long = "box", value_name = "XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX", allow_hyphen_values = true)]
         bbox: Option<String>,
+    },
+    /// Write a state of a scene's mesh as an OBJ mesh (vertices in m, shortest round-trip
+    /// decimals; 1-based faces): the positions of a state.json or of a VTU frame.
+    ExportObj {
+        /// The scene file (TOML) whose mesh (triangles) is written.
+        scene: PathBuf,
+        /// Override a scene value by its dotted key (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// A state.json or a .vtu frame (default: state.json in the scene's output folder,
+        /// i.e. the last state of its latest run).
+        #[arg(long)]
+        from: Option<PathBuf>,
+        /// The OBJ file to write.
+        #[arg(long, short)]
+        out: PathBuf,
     },
     /// List the term kinds a scene can name (`terms = [{ kind = ... }]`).
     Kinds,
@@ -162,6 +178,7 @@ where
         },
         Command::Nodes { scene, set, near, count, bbox } => nodes(&registry, &scene, &set, near, count, bbox),
         Command::Tradeoff { out, quick } => tradeoff(&out, quick),
+        Command::ExportObj { scene, set, from, out } => export_obj(&registry, &scene, &set, from, &out),
         Command::Kinds => {
             let mut text = String::new();
             for (kind, summary) in registry.describe() {
@@ -280,6 +297,36 @@ fn finish(code: ExitCode, printed: std::io::Result<()>) -> ExitCode {
 fn fail(code: u8, message: &str) -> ExitCode {
     eprintln!("error: {message}");
     ExitCode::from(code)
+}
+
+/// `lamina export-obj`: the positions of `from` (a state.json or a VTU frame; default the
+/// scene's last state.json) on the scene's mesh, written to `out` as OBJ.
+fn export_obj(registry: &Registry, scene: &Path, set: &[String], from: Option<PathBuf>, out: &Path) -> ExitCode {
+    let s = match load_scene(scene, set, None, registry) {
+        Ok(s) => s,
+        Err(e) => return fail(2, &e.to_string()),
+    };
+    let from = from.unwrap_or_else(|| s.out_dir.join("state.json"));
+    let mesh = s.model.mesh();
+    let n = mesh.n_nodes();
+    let q = if from.extension().is_some_and(|e| e.eq_ignore_ascii_case("vtu")) {
+        crate::io::vtu_read::read_vtu_positions(&from)
+    } else {
+        crate::io::state_file::read_state(&from, n).map(|st| st.q)
+    };
+    let q = match q {
+        Ok(q) if q.len() == 3 * n => q,
+        Ok(q) => {
+            return fail(2, &format!("{}: {} points, but the scene's mesh has {n} nodes", from.display(), q.len() / 3));
+        }
+        Err(e) => return fail(2, &e.to_string()),
+    };
+    if let Err(e) = crate::io::write_atomic(out, crate::io::mesh_files::to_obj_string(mesh, Some(&q)).as_bytes()) {
+        return fail(1, &e.to_string());
+    }
+    let text =
+        format!("wrote {} ({n} vertices, {} triangles) from {}\n", out.display(), mesh.triangles.len(), from.display());
+    finish(ExitCode::SUCCESS, say(&text))
 }
 
 fn run(registry: &Registry, scene_path: PathBuf, out: Option<PathBuf>, set: Vec<String>, quiet: bool) -> ExitCode {
