@@ -25,6 +25,10 @@
 //! Both readers validate the result with [`TriMesh::new`]; a mesh error about a triangle or
 //! node names its line in the file. They do not orient triangles consistently: that is
 //! [`TriMesh::orient_consistently`]'s job (the scene builder calls it and reports flips).
+//!
+//! The OBJ reader is hand-written rather than `tobj`'s: tobj's `LoadError` variants
+//! (`PositionParseError`, `FaceParseError`, `FaceVertexOutOfBounds`, ...) carry no line, text
+//! or index, where every error here names the file, the line, its text and what was expected.
 
 use super::{IoError, read_text};
 use crate::mesh::{MeshError, TriMesh};

@@ -10,7 +10,13 @@
 //!   of 32768 bytes each compressed separately; the header `[blocks, block size, size of the
 //!   last partial block (0 if full), compressed size of each block]` (all `u64`) is
 //!   base64-encoded on its own, followed by the base64 of the concatenated compressed blocks;
-//! - `ascii`: text, shortest round-trip decimals (exact too, but about 3x larger than binary).
+//! - `ascii`: text, shortest round-trip decimals (exact too, but larger than binary).
+//!
+//! Written by hand (about 150 lines) rather than through the `vtkio` crate, which the tests
+//! use as an independent reader: its latest stable release (0.6.3) reads inline compressed
+//! arrays without decompressing them, only its release candidate 0.7.0-rc2 reads them, and
+//! writing through it means copying every array of every frame into its owned model. Both
+//! vtkio and Python's meshio read these frames back bit for bit (`tests/vtu_readers.rs`).
 //!
 //! A frame holds the current node positions (m) as points, the triangles as cells (VTK type
 //! 5), point data `displacement` (m, from the rest positions) and `velocity` (m/s), and cell
