@@ -82,7 +82,7 @@ pub enum RunError {
     #[error("{0}")]
     Output(#[from] IoError),
     /// The run was interrupted (cancel flag); outputs up to the last step are valid.
-    #[error("interrupted after step {step} (t = {} s); outputs so far are valid", format_time(*time))]
+    #[error("interrupted after step {step} (t = {} s); outputs so far are valid; state.json holds the last state (continue with --set initial.state=...)", format_time(*time))]
     Interrupted {
         /// Completed steps.
         step: usize,
