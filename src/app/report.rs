@@ -210,9 +210,9 @@ pub fn mesh_report(path: &Path) -> Result<String, IoError> {
             mesh.triangles.len()
         ),
         Err(e @ MeshError::NonOrientable { .. }) => format!("not orientable ({e})"),
-        Err(e) => return Err(IoError::Mesh { path: path.to_path_buf(), source: e }),
+        Err(e) => return Err(IoError::Mesh { path: path.to_path_buf(), source: e.one_based() }),
     };
-    let topo = Topology::new(&mesh).map_err(|e| IoError::Mesh { path: path.to_path_buf(), source: e })?;
+    let topo = Topology::new(&mesh).map_err(|e| IoError::Mesh { path: path.to_path_buf(), source: e.one_based() })?;
     let n = mesh.n_nodes();
     let nt = mesh.triangles.len();
     let boundary = topo.boundary_edges().count();
