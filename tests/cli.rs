@@ -342,7 +342,7 @@ fn bad_mesh_files_name_the_file_and_line() {
     );
     // A third triangle on edge (1, 2): non-manifold.
     let nm = "*Nodes\n0,0,0\n0.01,0,0\n0.005,0.01,0\n0.005,-0.01,0\n0.005,0,0.01\n*Triangles\n1,2,3\n2,1,4\n1,2,5\n";
-    expect_bad(SCENE, Some(nm), &[], &["m.txt:10: invalid mesh", "edge (0, 1) is non-manifold"]);
+    expect_bad(SCENE, Some(nm), &[], &["m.txt:10: invalid mesh", "edge (1, 2) is non-manifold"]);
     // Node 4 on the segment 1-2: a zero-area triangle.
     let deg = MESH.replace("0.005,-0.01,0", "0.005,0,0");
     expect_bad(SCENE, Some(&deg), &[], &["m.txt:8: invalid mesh", "degenerate"]);
@@ -525,12 +525,23 @@ fn custom_energy(args: &[&str]) -> (i32, String, String) {
     (out.status.code().unwrap_or(-1), stdout, stderr)
 }
 
-/// The values of the `Name="name"` data array of a VTU file.
-fn vtu_array(vtu: &str, name: &str) -> Vec<f64> {
-    let start = vtu.find(&format!("Name=\"{name}\"")).unwrap_or_else(|| panic!("no {name} in the VTU"));
-    let body = &vtu[start..];
-    let body = &body[body.find('>').unwrap() + 1..body.find("</DataArray>").unwrap()];
-    body.split_whitespace().map(|v| v.parse().unwrap()).collect()
+/// The values of the point or cell data array `name` of a VTU file (any encoding), read by
+/// vtkio.
+fn vtu_array(path: &std::path::Path, name: &str) -> Vec<f64> {
+    use vtkio::model::{Attribute, DataSet, Piece};
+    let vtk = vtkio::Vtk::import(path).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else { panic!("not an unstructured grid") };
+    let Piece::Inline(piece) = &pieces[0] else { panic!("not an inline piece") };
+    piece
+        .data
+        .point
+        .iter()
+        .chain(&piece.data.cell)
+        .find_map(|a| match a {
+            Attribute::DataArray(d) if d.name == name => d.data.cast_into::<f64>(),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("no {name} in {}", path.display()))
 }
 
 #[test]
@@ -550,8 +561,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let e: f64 = last[col].parse().unwrap();
     assert!((e - 0.02).abs() < 1e-12, "area energy {e} J");
     // The VTU cell data of the last frame.
-    let vtu = std::fs::read_to_string(dir.path().join("frames/frame_00001.vtu")).unwrap();
-    for d in vtu_array(&vtu, "area_energy_density") {
+    for d in vtu_array(&dir.path().join("frames/frame_00001.vtu"), "area_energy_density") {
         assert!((d - 200.0).abs() < 1e-9, "density {d} J/m^2");
     }
     // summary.json: kind, parameters, backend.
@@ -895,4 +905,54 @@ fn vibration_scene_keeps_its_swing_with_newmark_and_loses_it_with_implicit_euler
     let (code, _, stderr) = lamina(&["check", "scenes/cantilever_vibration.toml", "--set", "integrator.beta=0"]);
     assert_ne!(code, 0);
     assert!(stderr.contains("integrator.beta = 0 is invalid: expected 0 < beta <= 1"), "{stderr}");
+}
+
+#[test]
+fn export_obj_writes_the_last_state_or_a_frame_as_an_obj_mesh() {
+    // The OBJ's vertices are the positions of state.json (and of the last frame, the same
+    // state), exactly: shortest round-trip decimals; its faces the mesh's, 1-based.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = out.to_str().unwrap();
+    let (code, _, stderr) = lamina(&[
+        "run",
+        "scenes/plate_4node.toml",
+        "--quiet",
+        "--out",
+        o,
+        "--set",
+        "stepper.end_time=0.05",
+        "--set",
+        "output.frame_every=1",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let state = json(&out.join("state.json"));
+    let q: Vec<f64> = state["q"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!((state["step"].as_u64(), q.len()), (Some(5), 12));
+    for from in ["state.json", "frames/frame_00005.vtu"] {
+        let obj = dir.path().join("m.obj");
+        let from_path = out.join(from);
+        let args = [
+            "export-obj",
+            "scenes/plate_4node.toml",
+            "--from",
+            from_path.to_str().unwrap(),
+            "-o",
+            obj.to_str().unwrap(),
+        ];
+        let (code, stdout, stderr) = lamina(&args);
+        assert_eq!(code, 0, "{stderr}");
+        assert!(stdout.contains("(4 vertices, 2 triangles)"), "{stdout}");
+        let text = std::fs::read_to_string(&obj).unwrap();
+        let v: Vec<f64> = text
+            .lines()
+            .filter(|l| l.starts_with("v "))
+            .flat_map(|l| l[2..].split(' ').map(|x| x.parse::<f64>().unwrap()).collect::<Vec<_>>())
+            .collect();
+        assert_eq!(v, q, "{from}");
+        assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), 2);
+    }
+    let (code, _, stderr) = lamina(&["export-obj", "scenes/plate_4node.toml", "--from", "nowhere.json", "-o", "x.obj"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("nowhere.json") && stderr.contains("not found"), "{stderr}");
 }

@@ -11,6 +11,8 @@
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
+//! | `state.json` | the last state (positions, velocities, step, time; [`crate::io::state_file`]), for `initial.state` |
+//! | `.lamina-outputs` | the manifest of the files above that this run wrote ([`crate::io::manifest`]): a later run into the folder removes those it does not rewrite, and nothing else |
 //!
 //! For a `static` run, step 0 is the initial state and step 1 the equilibrium, with
 //! `t` = the load factor (0 and 1); step 1's Newton columns sum the iterations of all load
@@ -38,12 +40,13 @@ use crate::io::plot::{Series, length_unit, line_plot};
 use crate::io::render::{RenderOptions, render_mesh};
 use crate::io::table::{Cell, CsvTable};
 use crate::io::vtu::{EnergyDensityMap, PvdSeries, vtu_string};
-use crate::io::{IoError, write_atomic};
+use crate::io::{IoError, manifest, write_atomic};
 use crate::model::{Model, State};
-use crate::scene::{IntegratorKind, LoadedScene};
+use crate::scene::{IntegratorKind, LoadedScene, PlotComponent};
 use crate::solve::NewtonReport;
 use crate::time::{SolveError, StaticSolver, Stepper, format_time};
 use serde::Serialize;
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -79,7 +82,7 @@ pub enum RunError {
     #[error("{0}")]
     Output(#[from] IoError),
     /// The run was interrupted (cancel flag); outputs up to the last step are valid.
-    #[error("interrupted after step {step} (t = {} s); outputs so far are valid", format_time(*time))]
+    #[error("interrupted after step {step} (t = {} s); outputs so far are valid; state.json holds the last state (continue with --set initial.state=...)", format_time(*time))]
     Interrupted {
         /// Completed steps.
         step: usize,
@@ -422,6 +425,12 @@ struct Outputs<'a> {
     /// written later for that step (the final state, off the output grid) has its counts.
     last_newton: Option<(usize, usize, f64)>,
     time: Duration,
+    /// The files the output folder's manifest listed before this run.
+    previous: BTreeSet<String>,
+    /// Every file this run may write.
+    planned: BTreeSet<String>,
+    /// Whether plot.png and final.png were written.
+    pictures_written: bool,
 }
 
 impl<'a> Outputs<'a> {
@@ -429,15 +438,9 @@ impl<'a> Outputs<'a> {
         let dir = scene.out_dir.clone();
         let out = &scene.scene.output;
         std::fs::create_dir_all(&dir).map_err(|e| RunError::OutputDir { path: dir.clone(), message: e.to_string() })?;
-        // Frames of an earlier run in the same folder would be mixed with ours: remove them.
-        if let Ok(entries) = std::fs::read_dir(dir.join("frames")) {
-            for e in entries.flatten() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                if name.starts_with("frame_") && name.ends_with(".vtu") {
-                    let _ = std::fs::remove_file(e.path());
-                }
-            }
-        }
+        // Outputs of an earlier run that this one will not rewrite go; nothing else does.
+        let planned = planned_files(scene);
+        let previous = manifest::begin(&dir, &planned)?;
         let model = &scene.model;
         let mut names: Vec<String> = vec!["step".into(), "t".into()];
         names.extend(model.terms().iter().map(|t| t.name().to_string()));
@@ -464,6 +467,9 @@ impl<'a> Outputs<'a> {
             last_row_step: None,
             last_newton: None,
             time: Duration::ZERO,
+            previous,
+            planned,
+            pictures_written: false,
         })
     }
 
@@ -540,7 +546,7 @@ impl<'a> Outputs<'a> {
         {
             let fields: Vec<(String, Vec<f64>)> =
                 self.density.field_names().into_iter().zip(self.density.densities(model.terms(), &state.q)).collect();
-            let text = vtu_string(&model.mesh().triangles, q0, &state.q, &state.v, &fields);
+            let text = vtu_string(&model.mesh().triangles, q0, &state.q, &state.v, &fields, out.vtu_format);
             pvd.add_frame(state.time, &text)?;
             self.last_frame_step = Some(state.step);
         }
@@ -561,13 +567,13 @@ impl<'a> Outputs<'a> {
         Ok(())
     }
 
-    fn pictures(&mut self, state: &State, time_label: &str) -> Result<(), IoError> {
+    fn pictures(&mut self, state: &State, time_label: &str, status: &str) -> Result<(), IoError> {
         let t0 = Instant::now();
         let scene = self.scene;
         let model = &scene.model;
         let track = &scene.track;
+        let out = &scene.scene.output;
         let title = scene.title();
-        // plot.png: the component with the largest excursion, per tracked node.
         let (series, ylabel) = if track.is_empty() {
             let m = self.max_u_history.iter().map(|p| p.1).fold(0.0, f64::max);
             let (f, unit) = length_unit(m);
@@ -577,45 +583,85 @@ impl<'a> Outputs<'a> {
             };
             (vec![s], format!("max displacement ({unit})"))
         } else {
-            let mut best = (0usize, 0.0f64);
-            for (_, u) in &self.history {
-                for d in u {
-                    for c in 0..3 {
-                        if d[c].abs() > best.1 {
-                            best = (c, d[c].abs());
-                        }
-                    }
-                }
-            }
-            let (c, m) = best;
+            let component = plot_component(out.plot_component, &self.history);
+            let value = |d: &[f64; 3]| match component {
+                Some(c) => d[c],
+                None => (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
+            };
+            let m = self.history.iter().flat_map(|(_, u)| u.iter().map(|d| value(d).abs())).fold(0.0, f64::max);
             let (f, unit) = length_unit(m);
-            let axis = ["x", "y", "z"][c];
             let series = track
                 .iter()
                 .enumerate()
                 .map(|(k, node)| Series {
                     label: format!("node {node}"),
-                    points: self.history.iter().map(|(t, u)| (*t, u[k][c] * f)).collect(),
+                    points: self.history.iter().map(|(t, u)| (*t, value(&u[k]) * f)).collect(),
                 })
                 .collect();
-            (series, format!("u_{axis} ({unit})"))
+            let name = match component {
+                Some(c) => format!("u_{}", ["x", "y", "z"][c]),
+                None => "|u|".to_string(),
+            };
+            (series, format!("{name} ({unit})"))
         };
-        line_plot(&series, &format!("{title}: tracked displacement"), time_label, &ylabel)
-            .save(&self.dir.join("plot.png"))?;
+        let plot_title = run_title(&format!("{title}: tracked displacement"), status, state);
+        line_plot(&series, &plot_title, time_label, &ylabel).save(&self.dir.join("plot.png"))?;
         let q0 = model.initial_positions();
         let u: Vec<f64> = (0..model.n_nodes())
             .map(|i| (0..3).map(|c| (state.q[3 * i + c] - q0[3 * i + c]).powi(2)).sum::<f64>().sqrt())
             .collect();
         let when = if time_label.starts_with('t') {
-            format!("t = {:.4} s, {} step{}", state.time, state.step, if state.step == 1 { "" } else { "s" })
+            format!("t = {} s, {} step{}", format_time(state.time), state.step, if state.step == 1 { "" } else { "s" })
         } else {
             format!("static equilibrium, load factor {}", state.time)
         };
-        let caption = format!("{title}: {when}");
-        let opts = RenderOptions { title: &caption, node_values: Some((&u, "displacement")), markers: track };
-        render_mesh(&model.mesh().triangles, &state.q, &opts).save(&self.dir.join("final.png"))?;
+        let caption = run_title(&format!("{title}: {when}"), status, state);
+        let s = out.displacement_scale;
+        let drawn: Vec<f64> =
+            if s == 1.0 { state.q.clone() } else { state.q.iter().zip(q0).map(|(x, x0)| x0 + s * (x - x0)).collect() };
+        let subtitle = if s == 1.0 {
+            String::new()
+        } else {
+            format!(
+                "displacements drawn x {} (output.displacement_scale); colours: the true displacement",
+                crate::io::fmt_real(s)
+            )
+        };
+        let opts = RenderOptions {
+            title: &caption,
+            node_values: Some((&u, "displacement")),
+            markers: track,
+            subtitle: &subtitle,
+        };
+        render_mesh(&model.mesh().triangles, &drawn, &opts).save(&self.dir.join("final.png"))?;
+        self.pictures_written = true;
         self.time += t0.elapsed();
         Ok(())
+    }
+
+    /// The files this run wrote (relative to the output folder, `/`-separated).
+    fn written(&self) -> BTreeSet<String> {
+        let out = &self.scene.scene.output;
+        let mut f: BTreeSet<String> = ["reactions.csv", "summary.json", "state.json"].map(String::from).into();
+        if let Some(p) = &self.pvd {
+            f.insert("series.pvd".into());
+            f.extend((0..p.len()).map(frame_file));
+        }
+        if out.trajectory {
+            f.insert("trajectory.csv".into());
+        }
+        if out.energy {
+            f.insert("energy.csv".into());
+        }
+        if self.pictures_written {
+            f.extend(["plot.png", "final.png"].map(String::from));
+        }
+        f
+    }
+
+    /// Remove what the manifest listed and this run did not write, and list what it wrote.
+    fn finish_manifest(&self) -> Result<(), IoError> {
+        manifest::finish(&self.dir, &self.previous, &self.planned, &self.written())
     }
 
     fn files(&self) -> Vec<String> {
@@ -636,9 +682,67 @@ impl<'a> Outputs<'a> {
             f.push("plot.png".into());
             f.push("final.png".into());
         }
+        f.push("state.json".into());
         f.push("summary.json".into());
         f
     }
+}
+
+/// The component index (0, 1, 2) `plot.png` shows for `choice`, `None` for the magnitude;
+/// `auto`: the one with the largest excursion in `history` (x if all are zero).
+fn plot_component(choice: PlotComponent, history: &[(f64, Vec<[f64; 3]>)]) -> Option<usize> {
+    match choice {
+        PlotComponent::X => Some(0),
+        PlotComponent::Y => Some(1),
+        PlotComponent::Z => Some(2),
+        PlotComponent::Magnitude => None,
+        PlotComponent::Auto => {
+            let mut best = (0usize, 0.0f64);
+            for d in history.iter().flat_map(|(_, u)| u) {
+                for (c, x) in d.iter().enumerate() {
+                    if x.abs() > best.1 {
+                        best = (c, x.abs());
+                    }
+                }
+            }
+            Some(best.0)
+        }
+    }
+}
+
+/// A picture's title: `base`, and for a run that did not complete, what stopped it.
+fn run_title(base: &str, status: &str, state: &State) -> String {
+    match status {
+        "failed" => format!("{base} - FAILED after step {}", state.step),
+        "interrupted" => format!("{base} - INTERRUPTED after step {}", state.step),
+        _ => base.to_string(),
+    }
+}
+
+/// The path of frame `k` (relative to the output folder), as [`PvdSeries`] writes it.
+fn frame_file(k: usize) -> String {
+    format!("frames/frame_{k:05}.vtu")
+}
+
+/// Every file a run of `scene` may write: its outputs, and as many frames as a complete run
+/// writes plus one (the last state of a failed run, off the frame grid).
+fn planned_files(scene: &LoadedScene) -> BTreeSet<String> {
+    let out = &scene.scene.output;
+    let mut f: BTreeSet<String> = ["reactions.csv", "summary.json", "state.json"].map(String::from).into();
+    if out.frames {
+        f.insert("series.pvd".into());
+        f.extend((0..scene.steps.max(1) / out.frame_every.max(1) + 3).map(frame_file));
+    }
+    if out.trajectory {
+        f.insert("trajectory.csv".into());
+    }
+    if out.energy {
+        f.insert("energy.csv".into());
+    }
+    if out.plots {
+        f.extend(["plot.png", "final.png"].map(String::from));
+    }
+    f
 }
 
 fn max_displacement(q: &[f64], q0: &[f64]) -> f64 {
@@ -660,7 +764,7 @@ pub fn run_scene(
     let mut out = Outputs::new(scene)?;
     let mut stats = Statistics { steps_planned: scene.steps, ..Default::default() };
     let mut wall = WallTimes::default();
-    let mut state = model.initial_state();
+    let mut state = scene.initial.clone();
     let mut failure: Option<RunError> = None;
     let mut interrupted = false;
     let absorb = |stats: &mut Statistics, wall: &mut WallTimes, n: &NewtonReport| {
@@ -689,7 +793,7 @@ pub fn run_scene(
             out.record(&state, None, true)?;
             out.flush()?;
             observer.started(scene.steps);
-            for k in 0..scene.steps {
+            for k in state.step..scene.steps {
                 if cancel.load(Ordering::SeqCst) {
                     interrupted = true;
                     break;
@@ -773,7 +877,12 @@ pub fn run_scene(
     out.record(&state, None, true)?;
     out.flush()?;
     if scene.scene.output.plots {
-        out.pictures(&state, time_label)?;
+        let status = match (&failure, interrupted) {
+            (Some(_), _) => "failed",
+            (None, true) => "interrupted",
+            (None, false) => "completed",
+        };
+        out.pictures(&state, time_label, status)?;
     }
     wall.output = out.time.as_secs_f64();
     wall.total = t_start.elapsed().as_secs_f64();
@@ -782,9 +891,11 @@ pub fn run_scene(
         (None, true) => ("interrupted", None),
         (None, false) => ("completed", None),
     };
+    crate::io::state_file::write_state(&out.dir.join("state.json"), &state)?;
     let mut summary = make_summary(scene, &out, &stats, &wall, &state, status, err, nnz);
     summary.interrupted = interrupted;
     write_summary(&summary_path, &summary)?;
+    out.finish_manifest()?;
     match failure {
         Some(e) => Err(e),
         None if interrupted => Err(RunError::Interrupted { step: state.step, time: state.time }),
@@ -982,6 +1093,129 @@ mod tests {
         assert_eq!(f(1), [12.0, 15.0, 18.0]);
         assert_eq!(f(2), f(1));
         assert_eq!((sums[0].dofs, sums[1].dofs, sums[2].dofs), (6, 9, 9));
+    }
+
+    #[test]
+    fn a_rerun_removes_the_stale_outputs_of_the_earlier_run_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        // Run 1: 5 steps, frames every step (frames 0..=5), plots on.
+        let first = loaded(dir.path(), &["output.frame_every=1"]);
+        run_scene(&first, &AtomicBool::new(false), &mut Silent).unwrap();
+        for f in ["plot.png", "final.png", "trajectory.csv", "frames/frame_00005.vtu"] {
+            assert!(out.join(f).exists(), "{f} after run 1");
+        }
+        // The user's own files, beside and among lamina's, and a frame lamina never wrote.
+        std::fs::write(out.join("notes.txt"), "mine").unwrap();
+        std::fs::write(out.join("frames/frame_00099.vtu"), "mine too").unwrap();
+        // Run 2: 2 steps (frames 0..=2), no plots, no trajectory.
+        let second = loaded(
+            dir.path(),
+            &["stepper.end_time=0.02", "output.frame_every=1", "output.plots=false", "output.trajectory=false"],
+        );
+        run_scene(&second, &AtomicBool::new(false), &mut Silent).unwrap();
+        for gone in ["plot.png", "final.png", "trajectory.csv", "frames/frame_00003.vtu", "frames/frame_00005.vtu"] {
+            assert!(!out.join(gone).exists(), "{gone} is stale after run 2");
+        }
+        for kept in ["frames/frame_00002.vtu", "energy.csv", "summary.json", "series.pvd"] {
+            assert!(out.join(kept).exists(), "{kept} written by run 2");
+        }
+        assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine");
+        assert_eq!(std::fs::read_to_string(out.join("frames/frame_00099.vtu")).unwrap(), "mine too");
+        let listed: Vec<String> = manifest::read(&out).into_iter().collect();
+        assert_eq!(
+            listed,
+            [
+                "energy.csv",
+                "frames/frame_00000.vtu",
+                "frames/frame_00001.vtu",
+                "frames/frame_00002.vtu",
+                "reactions.csv",
+                "series.pvd",
+                "state.json",
+                "summary.json"
+            ]
+        );
+    }
+
+    #[test]
+    fn the_plotted_component_is_the_chosen_one_and_titles_say_how_the_run_ended() {
+        let h = vec![(0.0, vec![[0.0, 0.0, 0.0]]), (1.0, vec![[3e-3, -4e-3, 1e-3]])];
+        assert_eq!(plot_component(PlotComponent::Auto, &h), Some(1));
+        assert_eq!(plot_component(PlotComponent::X, &h), Some(0));
+        assert_eq!(plot_component(PlotComponent::Z, &h), Some(2));
+        assert_eq!(plot_component(PlotComponent::Magnitude, &h), None);
+        let s = State { time: 0.07, step: 7, q: Vec::new(), v: Vec::new() };
+        assert_eq!(run_title("p", "failed", &s), "p - FAILED after step 7");
+        assert_eq!(run_title("p", "interrupted", &s), "p - INTERRUPTED after step 7");
+        assert_eq!(run_title("p", "completed", &s), "p");
+    }
+
+    /// The seed plate (5 steps, frames every step) loaded with output folder `dir/out`.
+    fn loaded_into(dir: &Path, out: &str, overrides: &[&str]) -> LoadedScene {
+        let path = dir.join("s.toml");
+        std::fs::write(&path, crate::scene::SEED_PLATE_SCENE).unwrap();
+        let o: Vec<String> =
+            ["stepper.end_time=0.05", "output.frame_every=1"].iter().chain(overrides).map(|s| s.to_string()).collect();
+        load_scene(&path, &o, Some(&dir.join(out)), &crate::energy::Registry::builtin()).unwrap()
+    }
+
+    fn final_bits(dir: &Path, out: &str) -> (usize, Vec<u64>) {
+        let s = crate::io::state_file::read_state(&dir.join(out).join("state.json"), 4).unwrap();
+        (s.step, s.q.iter().chain(&s.v).map(|x| x.to_bits()).collect())
+    }
+
+    #[test]
+    fn a_run_continued_from_its_state_file_is_the_uninterrupted_run_bit_for_bit() {
+        // Step k + 1 depends only on the state after step k (positions, velocities, t = k dt);
+        // with the default criterion (`relative`) the warm start is exact too (it reuses the
+        // evaluation a cold start would make, see `StepSettings::warm_start`). A run
+        // interrupted after step 2 and continued from its state.json ends in exactly the
+        // state of the run that went through, and its trajectory rows for steps 3..5 are the
+        // same text.
+        for warm in ["stepper.warm_start=false", "stepper.warm_start=true"] {
+            let dir = tempfile::tempdir().unwrap();
+            let d = dir.path();
+            run_scene(&loaded_into(d, "full", &[warm]), &AtomicBool::new(false), &mut Silent).unwrap();
+            let cancel = AtomicBool::new(false);
+            let e = run_scene(&loaded_into(d, "part", &[warm]), &cancel, &mut CancelAt(2, &cancel, Vec::new()))
+                .unwrap_err();
+            assert!(matches!(e, RunError::Interrupted { step: 2, .. }), "{e}");
+            assert_eq!(final_bits(d, "part").0, 2);
+            let more = loaded_into(d, "more", &[warm, "initial.state=\"part/state.json\""]);
+            assert_eq!(more.initial.step, 2);
+            run_scene(&more, &AtomicBool::new(false), &mut Silent).unwrap();
+            let (full, cont) = (final_bits(d, "full"), final_bits(d, "more"));
+            assert_eq!(full.0, 5);
+            assert_eq!(full, cont, "{warm}: the continued run differs from the uninterrupted one");
+            let rows = |out: &str| -> Vec<String> {
+                let t = std::fs::read_to_string(d.join(out).join("trajectory.csv")).unwrap();
+                t.lines().filter(|l| ["3,", "4,", "5,"].iter().any(|p| l.starts_with(p))).map(String::from).collect()
+            };
+            assert_eq!(rows("full").len(), 3);
+            assert_eq!(rows("full"), rows("more"), "{warm}");
+        }
+    }
+
+    #[test]
+    fn initial_velocities_by_selector_and_positions_from_a_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        // Node 3 of the seed plate is the free one: a spin about z through the origin gives it
+        // v = rate * z x r; the fixed nodes keep v = 0.
+        let s = loaded_into(d, "o", &["initial.velocities=[{ spin = { axis = [0, 0, 2], rate = 3.0 } }]"]);
+        let r = s.model.mesh().positions[3];
+        let want = [-3.0 * r.y, 3.0 * r.x, 0.0];
+        assert_eq!(&s.initial.v[9..12], &want);
+        assert!(s.initial.v[..9].iter().all(|&v| v == 0.0));
+        let s = loaded_into(d, "o", &["initial.velocities=[{ select = { nodes = [3] }, uniform = [0, 0, 0.5] }]"]);
+        assert_eq!(&s.initial.v[9..12], &[0.0, 0.0, 0.5]);
+        // Positions from the last frame of a run (binary VTU) are that run's final positions.
+        run_scene(&s, &AtomicBool::new(false), &mut Silent).unwrap();
+        let s2 = loaded_into(d, "p", &["initial.vtu=\"o/frames/frame_00005.vtu\""]);
+        let end = crate::io::state_file::read_state(&d.join("o/state.json"), 4).unwrap();
+        assert_eq!(s2.initial.q, end.q);
+        assert_eq!((s2.initial.step, s2.initial.v.iter().all(|&v| v == 0.0)), (0, true));
     }
 
     #[test]

@@ -8,12 +8,15 @@
 //! Readers report problems as [`IoError`], always naming the file and, where it applies,
 //! the 1-based line number, the offending text and what was expected.
 
+pub mod manifest;
 pub mod mesh_files;
 pub mod plot;
 pub mod raster;
 pub mod render;
+pub mod state_file;
 pub mod table;
 pub mod vtu;
+pub mod vtu_read;
 
 pub use mesh_files::{MeshFormat, parse_dismech, parse_obj, read_mesh};
 
@@ -91,12 +94,13 @@ pub enum IoError {
         /// Number of nodes.
         n_nodes: usize,
     },
-    /// The mesh parsed but is not a valid triangle mesh.
-    #[error("{path}: invalid mesh: {source}")]
+    /// The mesh parsed but is not a valid triangle mesh. Node and triangle numbers in
+    /// `source` are 1-based, as the file numbers its nodes (triangle k: the k-th read).
+    #[error("{path}: invalid mesh: {source} (numbers 1-based, as in the file)")]
     Mesh {
         /// The file.
         path: PathBuf,
-        /// What is wrong with it.
+        /// What is wrong with it, numbered from 1 ([`MeshError::one_based`]).
         source: MeshError,
     },
     /// Writing an output failed.

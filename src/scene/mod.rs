@@ -37,15 +37,19 @@
 //! Relative paths (`mesh.path`, `output.dir`) resolve against the scene file's folder, also
 //! when given with `--set`.
 
+mod initial;
 mod locate;
 mod overrides;
 mod schema;
 
 pub use crate::bc::{Axis, BoundarySpec, FixSelector};
 pub use crate::mesh::source::{CapSpec, FourNodeSpec, InlineMesh, MESH_SOURCES, MeshSpec, RectangleSpec, StripSpec};
+pub use initial::{InitialSpec, Spin, VelocitySpec};
 pub use locate::Location;
 pub use overrides::apply_overrides;
-pub use schema::{IntegratorKind, IntegratorSpec, NodeRef, OutputSpec, Scene, SceneLoads, ScenePointForce};
+pub use schema::{
+    IntegratorKind, IntegratorSpec, NodeRef, OutputSpec, PlotComponent, Scene, SceneLoads, ScenePointForce,
+};
 
 use crate::energy::Registry;
 use crate::io::{self, IoError};
@@ -126,6 +130,8 @@ pub struct LoadedScene {
     pub model: Model,
     /// Nodes fixed by each `[[boundary.fix]]` selector.
     pub selected: Vec<Vec<usize>>,
+    /// The state the run starts from (`[initial]`; default the model's initial state).
+    pub initial: crate::model::State,
     /// The tracked nodes (0-based): `output.track` resolved, in its order.
     pub track: Vec<usize>,
     /// The effective step settings (`end_time` from `integrator.steps` when given).
@@ -344,6 +350,12 @@ pub fn load_scene(
     if scene.output.every == 0 {
         return Err(loc.invalid("output.every", "0 is invalid: expected >= 1"));
     }
+    if !(scene.output.displacement_scale.is_finite() && scene.output.displacement_scale > 0.0) {
+        return Err(loc.invalid(
+            "output.displacement_scale",
+            format!("{} is invalid: expected a finite number > 0", scene.output.displacement_scale),
+        ));
+    }
     if scene.output.frame_every == 0 {
         return Err(loc.invalid("output.frame_every", "0 is invalid: expected >= 1"));
     }
@@ -354,7 +366,10 @@ pub fn load_scene(
         *p = f.clone();
     }
     let flipped = mesh.orient_consistently().map_err(|e| match &mesh_file {
-        Some(f) => SceneError::Mesh { scene: path.to_path_buf(), source: IoError::Mesh { path: f.clone(), source: e } },
+        Some(f) => SceneError::Mesh {
+            scene: path.to_path_buf(),
+            source: IoError::Mesh { path: f.clone(), source: e.one_based() },
+        },
         None => loc.invalid("mesh", e.to_string()),
     })?;
     let track = resolve_track(&scene.output.track, &mesh, &loc)?;
@@ -374,6 +389,8 @@ pub fn load_scene(
         let key = source.key();
         SceneError::Model { location: Box::new(loc.locate(&key)), key, source: Box::new(source) }
     })?;
+    let dt = (scene.integrator.kind == IntegratorKind::ImplicitEuler).then_some(stepper.dt);
+    let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, &loc)?;
     let out_dir = match (out, &scene.output.dir) {
         (Some(o), _) => o.to_path_buf(),
         (None, Some(d)) => dir.join(d),
@@ -387,6 +404,7 @@ pub fn load_scene(
         flipped,
         model,
         selected,
+        initial,
         track,
         stepper,
         steps,

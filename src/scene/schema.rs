@@ -1,8 +1,10 @@
 //! The scene schema: the top-level [`Scene`] and the scene-only tables (integrator choice,
 //! outputs). Everything else is the library's own settings structs, deserialized as they are.
 
+use super::initial::InitialSpec;
 use crate::bc::{BoundarySpec, FixSelector};
 use crate::energy::TermSpec;
+use crate::io::vtu::VtuFormat;
 use crate::mesh::source::MeshSpec;
 use crate::model::{MassSpec, Material, default_terms};
 use crate::parallel::Parallelism;
@@ -50,6 +52,10 @@ pub struct Scene {
     /// default none; results are bit-identical either way).
     #[serde(default)]
     pub parallel: Parallelism,
+    /// The initial state: the mesh at rest (default), a state file or a VTU frame, and
+    /// initial velocities by selector.
+    #[serde(default)]
+    pub initial: InitialSpec,
     /// What is written where.
     #[serde(default)]
     pub output: OutputSpec,
@@ -148,12 +154,21 @@ pub struct OutputSpec {
     pub frame_every: usize,
     /// Write `series.pvd` + `frames/` (default true).
     pub frames: bool,
+    /// Encoding of the VTU frames' data arrays: `binary` (default, base64), `compressed`
+    /// (zlib + base64) or `ascii`.
+    pub vtu_format: VtuFormat,
     /// Write `trajectory.csv` (default true).
     pub trajectory: bool,
     /// Write `energy.csv` (default true).
     pub energy: bool,
     /// Write `plot.png` and `final.png` (default true).
     pub plots: bool,
+    /// The displacement component `plot.png` shows for the tracked nodes: `auto` (default:
+    /// the component x, y or z with the largest excursion), `x`, `y`, `z` or `magnitude`.
+    pub plot_component: PlotComponent,
+    /// Factor s on the displacements drawn in `final.png` (the picture shows
+    /// `x0 + s (x - x0)` and says so when s != 1; default 1, must be > 0).
+    pub displacement_scale: f64,
     /// Nodes whose positions are recorded in `trajectory.csv`, plotted and reported
     /// (default none): ids (0-based) or selectors (`{ x_min = 0.099 }`,
     /// `{ near = [0.1, 0.005, 0.0] }`), in the order given (a selector's nodes by id, or by
@@ -168,12 +183,32 @@ impl Default for OutputSpec {
             every: 1,
             frame_every: 1,
             frames: true,
+            vtu_format: VtuFormat::default(),
             trajectory: true,
             energy: true,
             plots: true,
+            plot_component: PlotComponent::default(),
+            displacement_scale: 1.0,
             track: Vec::new(),
         }
     }
+}
+
+/// `output.plot_component`: which displacement component `plot.png` shows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlotComponent {
+    /// x, y or z, whichever has the largest excursion over the run and the tracked nodes.
+    #[default]
+    Auto,
+    /// u_x.
+    X,
+    /// u_y.
+    Y,
+    /// u_z.
+    Z,
+    /// |u|.
+    Magnitude,
 }
 
 /// A node given by id (`3`) or by a selector (`{ x_min = 0.099 }`, `{ near = [x, y, z] }`;
