@@ -162,12 +162,35 @@ pub fn markdown(rows: &[SchemeRow], omega: f64, s: &mut String) {
             }
         }
     }
-    let _ = writeln!(
-        s,
-        "\nImplicit Euler's error is its damping and dispersion (first order): it needs about 100x the steps of the \
-         second-order schemes for the same error at 1e-2. Newmark (1/4, 1/2) and the midpoint rule coincide on the \
-         linear part and differ only through the nonlinearity; BDF2 damps mildly.\n"
-    );
+    // The comparison in words, from the rows: implicit Euler's finest run against the fewest
+    // steps with which each second-order scheme does at least as well.
+    let finest = |scheme: Scheme| rows.iter().rfind(|r| r.scheme == scheme && r.failure.is_none());
+    if let Some(ie) = finest(Scheme::ImplicitEuler) {
+        let mut parts = Vec::new();
+        for scheme in [Scheme::NEWMARK, Scheme::ImplicitMidpoint, Scheme::Bdf2] {
+            let best = rows
+                .iter()
+                .filter(|r| r.scheme == scheme && r.failure.is_none() && r.error <= ie.error)
+                .min_by_key(|r| r.steps);
+            if let Some(b) = best {
+                parts.push(format!("{} with {} steps ({:.2e}, {:.3} s)", b.scheme.name(), b.steps, b.error, b.wall));
+            }
+        }
+        let _ = writeln!(
+            s,
+            "\nImplicit Euler's error is its numerical damping and dispersion: with {} steps it is {:.2e} of the deflection \
+             ({:.3} s); the second-order schemes do as well or better {}. Newmark (1/4, 1/2) and the midpoint rule \
+             coincide on the linear part of the motion and differ only through the nonlinearity; BDF2 damps mildly.\n",
+            ie.steps,
+            ie.error,
+            ie.wall,
+            if parts.is_empty() {
+                "only with more steps than were run".to_string()
+            } else {
+                format!("with fewer: {}", parts.join(", "))
+            }
+        );
+    }
 }
 
 #[cfg(test)]
