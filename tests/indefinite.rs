@@ -114,11 +114,12 @@ fn hanging_sheet_static_tip_matches_length_plus_self_weight_extension() {
         (HessianMode::Projected, Indefinite::Shift),
     ] {
         let model = sheet(mode);
-        // Load cuts off: this test is about the Hessian (with the default cuts shifts alone
-        // also get there, by smaller increments).
+        // Load cuts and proximal relaxation off: this test is about the Hessian (with the
+        // default cuts shifts alone also get there, by smaller increments).
         let settings = StaticSettings {
             load_steps: 1,
             max_load_cuts: 0,
+            relaxation: false,
             newton: NewtonSettings { max_iterations: 200, ..newton(indefinite) },
             ..Default::default()
         };
@@ -141,6 +142,32 @@ fn hanging_sheet_static_tip_matches_length_plus_self_weight_extension() {
             }
         }
     }
+}
+
+/// Issue 10's static sheet "fails even with 50 load steps": the first increment (1/50 of the
+/// load, and every cut of it) fails from the flat start, a mechanism (rotation about the rod)
+/// that must swing through 90 degrees whatever the load. With the default settings the solver
+/// then relaxes to the requested load step by proximal steps and goes on: all 50 load steps
+/// complete and the tip is where the one-step solve puts it (the closed form, as above, to
+/// 10 % of the self-weight extension); the relaxation steps are counted in the report.
+#[test]
+fn the_static_sheet_in_50_load_steps_converges_by_proximal_relaxation() {
+    let extension = RHO * G * L * L / (2.0 * YOUNG);
+    let expected = -(L + extension);
+    let model = sheet(HessianMode::Exact);
+    let settings = StaticSettings { load_steps: 50, ..Default::default() };
+    let mut q = model.initial_positions().to_vec();
+    let r = StaticSolver::new(&model, settings).unwrap().solve(&model, &mut q).unwrap();
+    let (x, z) = (q[3 * 125], q[3 * 125 + 2]);
+    println!(
+        "[hanging, 50 load steps] {} load cuts, {} relaxation steps, {} Newton iterations, tip z = {z:.9} m (expected {expected:.9} m)",
+        r.load_cuts,
+        r.relaxation_steps,
+        r.iterations()
+    );
+    assert!(r.relaxation_steps > 0, "the first increment needs the relaxation");
+    assert!((z - expected).abs() <= 0.1 * extension, "tip z = {z} m, expected {expected} m");
+    assert!(x.abs() <= 1e-9, "tip x = {x:e} m");
 }
 
 /// A stiffer plate (Y = 1e7 Pa, h = 1 mm, 0.1 m x 0.05 m, two node columns clamped) sagging

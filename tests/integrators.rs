@@ -198,9 +198,9 @@ fn the_thin_sheet_runs_with_the_default_settings() {
     assert!(state.q.iter().all(|q| q.is_finite()));
 }
 
-/// Adaptive load increments: a static solve whose single full-load increment fails is cut
-/// into halves automatically and reaches the equilibrium that many fixed load steps reach
-/// (to 1e-9 m).
+/// Adaptive load increments: a static solve whose single full-load increment fails (the error,
+/// with cuts and the proximal relaxation off, names the setting) is cut into halves
+/// automatically and reaches the equilibrium that many fixed load steps reach (to 1e-9 m).
 #[test]
 fn static_load_increments_are_cut_automatically() {
     let strip = lamina::app::tradeoff::CantileverStrip::new(0.1, 0.01, 4).unwrap();
@@ -211,7 +211,9 @@ fn static_load_increments_are_cut_automatically() {
         let mut q = model.initial_positions().to_vec();
         StaticSolver::new(&model, settings).unwrap().solve(&model, &mut q).map(|r| (q, r))
     };
-    let e = solve(StaticSettings { max_load_cuts: 0, newton, ..Default::default() }).unwrap_err().to_string();
+    let e = solve(StaticSettings { max_load_cuts: 0, relaxation: false, newton, ..Default::default() })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("static solve, load step 1 of 1 (from load factor 0, after 0 load cuts)"), "{e}");
     assert!(e.contains("to try: static.max_load_cuts = 4 (now 0: smaller increments)"), "{e}");
     let (q, r) = solve(StaticSettings { newton, ..Default::default() }).unwrap();

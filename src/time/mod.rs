@@ -195,6 +195,9 @@ pub struct StaticSettings {
     /// `1 / (load_steps 2^max_load_cuts)` of the load (default 8, at most 40; 0: a failed
     /// increment is an error). After two successes the increment doubles again.
     pub max_load_cuts: u32,
+    /// When even the smallest increment fails, solve the requested load step by proximal
+    /// relaxation (default true; see [`static_eq`]).
+    pub relaxation: bool,
     /// What runs on several threads (default: nothing); a scene sets it in `[parallel]`.
     #[serde(skip)]
     pub parallel: Parallelism,
@@ -204,7 +207,13 @@ pub struct StaticSettings {
 
 impl Default for StaticSettings {
     fn default() -> Self {
-        Self { load_steps: 1, max_load_cuts: 8, parallel: Parallelism::default(), newton: NewtonSettings::default() }
+        Self {
+            load_steps: 1,
+            max_load_cuts: 8,
+            relaxation: true,
+            parallel: Parallelism::default(),
+            newton: NewtonSettings::default(),
+        }
     }
 }
 

@@ -15,6 +15,9 @@ pub(crate) struct Inertia<'a> {
     pub h: f64,
     /// The step `dt` (s).
     pub dt: f64,
+    /// Node masses (kg) of the inertia term instead of the model's (a static solve's
+    /// proximal relaxation of a massless model).
+    pub masses: Option<&'a [f64]>,
 }
 
 /// `phi(q) = E(q) + sum_free m/(2 h^2) |q - target|^2 - lambda f_ext . (q - q_ref)`
@@ -51,7 +54,7 @@ impl FemObjective<'_> {
     /// (inertia potential, work, their magnitudes) at the current `q`.
     fn extra(&self) -> (f64, f64) {
         let f = self.model.external_force();
-        let m = self.model.masses();
+        let m = self.inertia.as_ref().and_then(|i| i.masses).unwrap_or(self.model.masses());
         let mut kin = 0.0;
         let mut work = 0.0;
         for &d in self.asm.free_dofs() {
@@ -70,7 +73,7 @@ impl FemObjective<'_> {
     /// force scale (largest |elastic|, |external| or |inertial| force component).
     fn residual(&self, g: &mut [f64]) -> f64 {
         let f = self.model.external_force();
-        let m = self.model.masses();
+        let m = self.inertia.as_ref().and_then(|i| i.masses).unwrap_or(self.model.masses());
         let mut scale = 0.0f64;
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             let fe = self.lambda * f[d];
@@ -99,7 +102,7 @@ impl FemObjective<'_> {
         self.elastic = e;
         self.elastic_current = false;
         self.scale = self.residual(g);
-        let m = self.model.masses();
+        let m = self.inertia.as_ref().and_then(|i| i.masses).unwrap_or(self.model.masses());
         if let Some(inr) = &self.inertia {
             let inv = 1.0 / (inr.h * inr.h);
             let n = self.asm.n_free();

@@ -7,8 +7,18 @@
 //! to `1 / (load_steps 2^max_load_cuts)` of the load ([`StaticSettings::max_load_cuts`],
 //! default 8); after two successes in a row the increment doubles again where that lands on
 //! the coarser grid, so every requested load step is still reached exactly.
+//!
+//! **Proximal relaxation.** When even the smallest increment fails (typically a mechanism: a
+//! sheet hung from one line of pinned nodes must swing through 90 degrees whatever the load,
+//! and its flat start has no stiffness against that swing), the requested load step is
+//! solved by proximal steps instead: each minimizes `E(q) - lambda f_ext . q + sum m/(2 h^2)
+//! |q - q_k|^2` from the last iterate `q_k` (well posed for small `h`; `m`: the model's masses,
+//! 1 kg per node if it has none), `h` doubling after each success and quartered after a
+//! failure, and a plain Newton solve is tried whenever the proximal steps have nearly stopped
+//! moving; the equilibrium it converges to is the result. Counted in
+//! [`StaticReport::relaxation_steps`].
 
-use super::objective::FemObjective;
+use super::objective::{FemObjective, Inertia};
 use super::{SolveError, StaticSettings};
 use crate::assembly::Assembler;
 use crate::model::Model;
@@ -19,10 +29,12 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StaticReport {
     /// Newton statistics per load increment solved (a requested load step cut into smaller
-    /// increments has one entry per increment).
+    /// increments has one entry per increment, a relaxed one an entry per proximal step).
     pub load_steps: Vec<NewtonReport>,
     /// Load increments that failed and were retried as two halves.
     pub load_cuts: u32,
+    /// Proximal relaxation steps (0 unless the smallest increment failed).
+    pub relaxation_steps: usize,
     /// Potential energy at the solution (J), loads referenced to the initial positions of
     /// the model ([`Model::potential_energy`]).
     pub potential_energy: f64,
@@ -105,7 +117,6 @@ impl StaticSolver {
         let mut done = 0u64;
         let mut level = 0u32;
         let mut streak = 0;
-        let x_save = &mut self.x_save;
         while done < n as u64 * per_step {
             let next = done + (1 << (levels - level));
             let mut obj = FemObjective {
@@ -121,7 +132,7 @@ impl StaticSolver {
                 elastic,
                 elastic_current: start == Start::HessianCurrent,
             };
-            x_save.clone_from(&self.x);
+            self.x_save.clone_from(&self.x);
             let result = self.newton.solve_from(&mut obj, &mut self.x, start);
             elastic = obj.elastic;
             match result {
@@ -136,8 +147,24 @@ impl StaticSolver {
                     }
                 }
                 Err(source) => {
+                    let singular = matches!(source.failure, NewtonFailure::SingularStep { .. });
+                    if level >= levels && !singular && self.settings.relaxation {
+                        // The requested load step by proximal relaxation.
+                        let target = done - done % per_step + per_step;
+                        let lambda = target as f64 / (n as u64 * per_step) as f64;
+                        self.x.clone_from(&self.x_save);
+                        if let Some(steps) = self.relax(model, &q_start, lambda, &mut report) {
+                            report.relaxation_steps += steps;
+                            done = target;
+                            level = 0;
+                            streak = 0;
+                            start = Start::Cold;
+                            continue;
+                        }
+                    }
                     // A singular system (a free rigid motion under load) is so at any load.
-                    if level >= levels || matches!(source.failure, NewtonFailure::SingularStep { .. }) {
+                    if level >= levels || singular {
+                        self.x.clone_from(&self.x_save);
                         return Err(SolveError::Static {
                             load_step: (done / per_step) as usize + 1,
                             load_steps: n,
@@ -148,7 +175,7 @@ impl StaticSolver {
                         });
                     }
                     // Back to the last converged solution, half the increment.
-                    self.x.clone_from(x_save);
+                    self.x.clone_from(&self.x_save);
                     start = Start::Cold;
                     report.load_cuts += 1;
                     level += 1;
@@ -162,5 +189,84 @@ impl StaticSolver {
         report.potential_energy = model.potential_energy(q);
         report.wall = t0.elapsed();
         Ok(report)
+    }
+
+    /// Proximal relaxation to equilibrium at load factor `lambda` from `self.x` (see the
+    /// module docs); on success `self.x` is the equilibrium and the number of proximal steps
+    /// is returned, on failure `self.x` is unchanged.
+    fn relax(&mut self, model: &Model, q_start: &[f64], lambda: f64, report: &mut StaticReport) -> Option<usize> {
+        const MAX_STEPS: usize = 400;
+        let x0 = self.x.clone();
+        let unit;
+        let masses = if model.masses().iter().any(|&m| m > 0.0) {
+            model.masses()
+        } else {
+            unit = vec![1.0; model.n_nodes()];
+            &unit
+        };
+        let length = model.length_scale();
+        let mut target = self.q.clone();
+        let mut h = 1e-2;
+        let mut since_try = 0;
+        for step in 1..=MAX_STEPS {
+            for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+                target[d] = self.x[i];
+            }
+            let before = self.x.clone();
+            let mut obj = FemObjective {
+                model,
+                asm: &mut self.asm,
+                q: &mut self.q,
+                grad: &mut self.grad,
+                q_ref: q_start,
+                lambda,
+                inertia: Some(Inertia { target: &target, h, dt: h, masses: Some(masses) }),
+                scale: 0.0,
+                value_scale: 0.0,
+                elastic: 0.0,
+                elastic_current: false,
+            };
+            match self.newton.solve(&mut obj, &mut self.x) {
+                Ok(r) => {
+                    report.load_steps.push(r);
+                    let moved = self.x.iter().zip(&before).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                    h = (2.0 * h).min(1e6);
+                    since_try += 1;
+                    if moved < 1e-4 * length || since_try >= 8 {
+                        since_try = 0;
+                        let mut obj = FemObjective {
+                            model,
+                            asm: &mut self.asm,
+                            q: &mut self.q,
+                            grad: &mut self.grad,
+                            q_ref: q_start,
+                            lambda,
+                            inertia: None,
+                            scale: 0.0,
+                            value_scale: 0.0,
+                            elastic: 0.0,
+                            elastic_current: false,
+                        };
+                        let from = self.x.clone();
+                        match self.newton.solve(&mut obj, &mut self.x) {
+                            Ok(r) => {
+                                report.load_steps.push(r);
+                                return Some(step);
+                            }
+                            Err(_) => self.x.copy_from_slice(&from),
+                        }
+                    }
+                }
+                Err(_) => {
+                    self.x.copy_from_slice(&before);
+                    h *= 0.25;
+                    if h < 1e-10 {
+                        break;
+                    }
+                }
+            }
+        }
+        self.x.copy_from_slice(&x0);
+        None
     }
 }

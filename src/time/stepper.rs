@@ -477,7 +477,7 @@ impl Stepper {
             grad: &mut self.grad,
             q_ref: q,
             lambda: 1.0,
-            inertia: Some(Inertia { target: &self.target, h: form.h, dt }),
+            inertia: Some(Inertia { target: &self.target, h: form.h, dt, masses: None }),
             scale: 0.0,
             value_scale: 0.0,
             elastic: self.elastic,
