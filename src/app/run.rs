@@ -320,6 +320,10 @@ pub struct Statistics {
     pub substeps: usize,
     /// Sub-steps rejected by the error control (`stepper.adaptive`).
     pub rejected_substeps: u32,
+    /// Static: load increments that failed and were halved (`static.max_load_cuts`).
+    pub load_cuts: u32,
+    /// Static: proximal relaxation steps (`static.relaxation`).
+    pub relaxation_steps: usize,
 }
 
 /// `summary.json`.
@@ -849,6 +853,8 @@ pub fn run_scene(
                     absorb(&mut stats, &mut wall, &all);
                     stats.max_newton_iterations = r.load_steps.iter().map(|l| l.iterations).max().unwrap_or(0);
                     stats.floor_decided = r.load_steps.iter().filter(|l| l.floor_decided).count();
+                    stats.load_cuts = r.load_cuts;
+                    stats.relaxation_steps = r.relaxation_steps;
                     state.q = q;
                     state.step = 1;
                     state.time = 1.0;
