@@ -377,3 +377,106 @@ fn adaptive_steps_follow_the_tolerance() {
         assert!(fall > 2.0, "error fell only {fall}x per decade");
     }
 }
+
+/// Mass-proportional damping (`stepper.damping = c`): on `x'' + c x' + omega^2 x = 0` each
+/// scheme's fitted amplitude factor and phase per step match the scheme applied to the
+/// continuous eigenvalue `lambda = -c/2 + i sqrt(omega^2 - c^2/4)`: implicit Euler
+/// `1/(1 - dt lambda)`, Newmark (1/4, 1/2) and the midpoint rule (the trapezoidal rule on a
+/// linear system) `(1 + dt lambda/2)/(1 - dt lambda/2)`, BDF2 `(2 + sqrt(1 + 2 dt lambda))/(3 -
+/// 2 dt lambda)`; to 1e-6, at c = 0.2 omega and omega dt = 0.1, 0.5, 1.
+#[test]
+fn damped_oscillator_matches_each_schemes_closed_form() {
+    use nalgebra::Complex;
+    let (k, m): (f64, f64) = (4.0, 0.01);
+    let omega = (k / m).sqrt();
+    let c = 0.2 * omega;
+    let model = oscillators(k, m);
+    let lambda = Complex::new(-0.5 * c, (omega * omega - 0.25 * c * c).sqrt());
+    for scheme in [Scheme::ImplicitEuler, Scheme::NEWMARK, Scheme::ImplicitMidpoint, Scheme::Bdf2] {
+        for wdt in [0.1, 0.5, 1.0] {
+            let dt = wdt / omega;
+            let l = lambda * dt;
+            let one = Complex::new(1.0, 0.0);
+            let z = match scheme {
+                Scheme::ImplicitEuler => one / (one - l),
+                Scheme::Bdf2 => (2.0 * one + (one + 2.0 * l).sqrt()) / (3.0 * one - 2.0 * l),
+                _ => (one + 0.5 * l) / (one - 0.5 * l),
+            };
+            let settings = StepSettings { dt, scheme, damping: c, newton: tight(), ..Default::default() };
+            let mut stepper = Stepper::new(&model, settings).unwrap();
+            let mut state = model.initial_state();
+            let x0 = state.q[2];
+            state.q[2] += 1e-3;
+            let mut x = vec![state.q[2] - x0];
+            let steps = ((1e-4f64.ln() / z.norm().ln()).ceil() as usize).clamp(30, 400);
+            stepper.run(&model, &mut state, steps, |s, _| x.push(s.q[2] - x0)).unwrap();
+            let skip = if scheme == Scheme::Bdf2 { 12 } else { 0 };
+            let (r, phase) = damped_mode_fit(&x[skip..]).expect("an oscillation");
+            println!(
+                "[damped] {:<18} omega dt = {wdt:<4}: |z| {r:.9} (theory {:.9}), arg z {phase:.9} (theory {:.9})",
+                scheme.name(),
+                z.norm(),
+                z.arg()
+            );
+            assert!((r / z.norm() - 1.0).abs() < 1e-6, "{scheme:?} at {wdt}");
+            assert!((phase / z.arg() - 1.0).abs() < 1e-6, "{scheme:?} at {wdt}");
+        }
+    }
+}
+
+/// Error control where it pays: the trade-study strip (omega_1 ~ 117 rad/s) released from flat
+/// with damping c = 235 1/s (mode 1 critically damped, every mode decaying as exp(-c t/2)) sags
+/// onto its static shape within ~0.1 s and then rests; 0.5 s, outputs every 5 ms, BDF2 (L-stable:
+/// Newmark's trapezoidal rule keeps unresolved stiff membrane modes ringing at |z| -> 1 even with
+/// damping, and their noise would hold the sub-steps small). The adaptive run takes small
+/// sub-steps during the sag and the full 5 ms after it, so it is at least as accurate
+/// (largest tip deviation at the outputs from a converged reference) as fixed-step runs with
+/// more sub-steps: measured 156 sub-steps for 2.6e-6 m (fixed: 800 for 1.9e-6 m, 400 for
+/// 3.7e-6 m) and 296 for 2.6e-7 m (fixed 1600: 5.7e-7 m).
+#[test]
+fn adaptive_steps_beat_fixed_steps_on_a_damped_drop() {
+    use lamina::app::tradeoff::{CantileverStrip, DENSITY, GRAVITY, MATERIAL};
+    use lamina::time::AdaptiveSettings;
+    let strip = CantileverStrip::new(0.1, 0.01, 4).unwrap();
+    let model = strip.model(MATERIAL, DENSITY, GRAVITY, lamina::energy::Backend::Analytic).unwrap();
+    let (t_end, outputs) = (0.5, 100usize);
+    let run = |dt: f64, adaptive: Option<AdaptiveSettings>| {
+        let settings = StepSettings {
+            dt,
+            scheme: Scheme::Bdf2,
+            adaptive,
+            damping: 235.0,
+            max_dt_halvings: 12,
+            newton: NewtonSettings { rtol: 1e-12, ..Default::default() },
+            ..Default::default()
+        };
+        let mut stepper = Stepper::new(&model, settings).unwrap();
+        let mut state = model.initial_state();
+        let mut tip = vec![];
+        let r =
+            stepper.run(&model, &mut state, (t_end / dt).round() as usize, |s, _| tip.push(strip.tip_z(&s.q))).unwrap();
+        let every = tip.len() / outputs;
+        (tip.iter().skip(every - 1).step_by(every).copied().collect::<Vec<_>>(), r)
+    };
+    let (reference, _) = run(t_end / 6400.0, None);
+    let err = |tip: &[f64]| tip.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let fixed: Vec<(usize, f64)> = [200usize, 400, 800, 1600]
+        .iter()
+        .map(|&n| run(t_end / n as f64, None))
+        .map(|(t, r)| (r.substeps, err(&t)))
+        .collect();
+    println!("[damped drop] static-ish tip {:.4e} m; fixed (sub-steps, error m): {fixed:?}", reference.last().unwrap());
+    for tol in [1e-6, 1e-7] {
+        let (tip, r) = run(t_end / outputs as f64, Some(AdaptiveSettings { tol }));
+        let e = err(&tip);
+        let fewest = fixed.iter().filter(|f| f.1 <= e).map(|f| f.0).min();
+        println!(
+            "[damped drop] tol {tol:e} m: {} sub-steps ({} rejected), error {e:.3e} m; fixed runs at least as accurate take {fewest:?}",
+            r.substeps, r.rejected
+        );
+        // Fewer sub-steps than the cheapest fixed run that is as accurate (or than the finest
+        // fixed run, when none is).
+        let bound = fewest.unwrap_or(fixed.last().unwrap().0);
+        assert!(r.substeps < bound, "adaptive {} sub-steps vs fixed {bound}", r.substeps);
+    }
+}

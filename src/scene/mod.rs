@@ -313,6 +313,8 @@ pub fn load_scene(
             "integrator.beta"
         } else if msg.contains("integrator.gamma") {
             "integrator.gamma"
+        } else if msg.contains("damping =") {
+            "stepper.damping"
         } else if msg.contains("adaptive.tol") {
             "stepper.adaptive.tol"
         } else if msg.contains("max_dt_halvings") {

@@ -94,6 +94,12 @@ pub struct StepSettings {
     /// (down to `dt / 2^max_dt_halvings`); see [`AdaptiveSettings`].
     #[serde(skip_serializing_if = "Option::is_none")]
     pub adaptive: Option<AdaptiveSettings>,
+    /// Mass-proportional viscous damping `c` (1/s, >= 0; default 0): a force `-c m_i v_i` on
+    /// every free node, at the velocity where the scheme evaluates its forces. Written as the
+    /// quadratic potential `c m alpha/2 |y - y_v|^2` of the step's unknown (see
+    /// [`scheme::velocity_form`]), so Newton's merit and line search stay exact. A mode of
+    /// frequency omega then decays as `exp(-c t / 2)`.
+    pub damping: f64,
     /// Initial guess of Newton (default `previous`, as in the seed).
     pub predictor: Predictor,
     /// What runs on several threads (default: nothing). Not a key of `[stepper]`: a scene sets
@@ -123,6 +129,7 @@ impl Default for StepSettings {
             scheme: Scheme::ImplicitEuler,
             max_dt_halvings: 8,
             adaptive: None,
+            damping: 0.0,
             predictor: Predictor::Previous,
             parallel: Parallelism::default(),
             warm_start: true,
@@ -155,6 +162,12 @@ impl StepSettings {
             )));
         }
         self.scheme.validate().map_err(SolveError::Settings)?;
+        if !(self.damping.is_finite() && self.damping >= 0.0) {
+            return Err(SolveError::Settings(format!(
+                "damping = {} 1/s is invalid: expected a finite value >= 0",
+                self.damping
+            )));
+        }
         if let Some(a) = self.adaptive
             && !(a.tol.is_finite() && a.tol > 0.0)
         {

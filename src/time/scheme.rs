@@ -233,6 +233,53 @@ pub(crate) fn target(
     }
 }
 
+/// The velocity at which a step's forces act, as an affine function of the unknown: `v(y) =
+/// alpha (y - y_v)` on every free DOF (implicit Euler and BDF2: the end velocity; Newmark:
+/// `v'`; implicit midpoint: the mean velocity `(q' - q)/dt`). Writes `y_v` into `out` and
+/// returns `alpha` (1/s). A force `-c m v` is then the gradient of `c m alpha/2 |y - y_v|^2`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn velocity_form(
+    scheme: Scheme,
+    hist: &History,
+    bdf: bool,
+    q: &[f64],
+    v: &[f64],
+    y_tilde: &[f64],
+    dt: f64,
+    free: &[usize],
+    out: &mut [f64],
+) -> f64 {
+    match scheme {
+        Scheme::ImplicitEuler => {
+            free.iter().for_each(|&d| out[d] = q[d]);
+            1.0 / dt
+        }
+        Scheme::Newmark { beta, gamma } => {
+            // v' = v + dt ((1 - gamma) a + gamma a'), a' = (y - y_tilde)/(beta dt^2).
+            let alpha = gamma / (beta * dt);
+            for &d in free {
+                out[d] = y_tilde[d] - (v[d] + dt * (1.0 - gamma) * hist.a[d]) / alpha;
+            }
+            alpha
+        }
+        Scheme::ImplicitMidpoint => {
+            // (q' - q)/dt = 2 (y - q)/dt.
+            free.iter().for_each(|&d| out[d] = q[d]);
+            2.0 / dt
+        }
+        Scheme::Bdf2 if bdf => {
+            for &d in free {
+                out[d] = (4.0 * q[d] - hist.q_prev[d]) / 3.0;
+            }
+            1.5 / dt
+        }
+        Scheme::Bdf2 => {
+            free.iter().for_each(|&d| out[d] = q[d]);
+            1.0 / dt
+        }
+    }
+}
+
 /// Update `(q, v)` and the history from the solved unknown `y` (values on the free DOFs, in
 /// the order of `free`) of a step of size `dt`; `y_tilde` is that step's target.
 #[allow(clippy::too_many_arguments)]

@@ -123,6 +123,9 @@ pub struct Stepper {
     v_work: Vec<f64>,
     /// The scheme's target `y_tilde` of the current solve.
     target: Vec<f64>,
+    /// With damping: the velocity form's `y_v` and the target of inertia and damping together.
+    velocity_zero: Vec<f64>,
+    combined_target: Vec<f64>,
     /// The scheme's history, for the state of the last completed step.
     hist: History,
     hist_work: History,
@@ -161,6 +164,8 @@ impl Stepper {
             q_work: vec![0.0; n],
             v_work: vec![0.0; n],
             target: vec![0.0; n],
+            velocity_zero: Vec::new(),
+            combined_target: Vec::new(),
             hist: History::default(),
             hist_work: History::default(),
             level: 0,
@@ -371,7 +376,7 @@ impl Stepper {
     /// accelerations `a = (f_ext - dE/dq)/m` at `q` (Newmark: its own).
     fn predict(&mut self, model: &Model, q: &[f64], v: &[f64], hist: &mut History, h: f64) -> Result<(), NewtonError> {
         let second = self.second_order_step(q, hist, h);
-        self.start_history(model, q, hist)?;
+        self.start_history(model, q, v, hist)?;
         if second {
             if let Scheme::Newmark { .. } = self.settings.scheme {
                 self.accel.copy_from_slice(&hist.a);
@@ -381,7 +386,8 @@ impl Stepper {
                 let (f, m) = (model.external_force(), model.masses());
                 for &d in self.asm.free_dofs() {
                     let mass = m[d / 3];
-                    self.accel[d] = if mass > 0.0 { (f[d] - self.grad_aux[d]) / mass } else { 0.0 };
+                    self.accel[d] =
+                        if mass > 0.0 { (f[d] - self.grad_aux[d]) / mass - self.settings.damping * v[d] } else { 0.0 };
                 }
             }
         }
@@ -418,8 +424,8 @@ impl Stepper {
     }
 
     /// Restart the scheme's history at `(q, v)` where it needs it (Newmark: the
-    /// accelerations `(f_ext - dE/dq)/m` of the free DOFs; zero where `m = 0`).
-    fn start_history(&mut self, model: &Model, q: &[f64], hist: &mut History) -> Result<(), NewtonError> {
+    /// accelerations `(f_ext - dE/dq)/m - c v` of the free DOFs; zero where `m = 0`).
+    fn start_history(&mut self, model: &Model, q: &[f64], v: &[f64], hist: &mut History) -> Result<(), NewtonError> {
         if let Scheme::Newmark { .. } = self.settings.scheme {
             if hist.a.len() == q.len() {
                 return Ok(());
@@ -431,7 +437,7 @@ impl Stepper {
             let (f, m) = (model.external_force(), model.masses());
             for &d in self.asm.free_dofs() {
                 let mass = m[d / 3];
-                hist.a[d] = if mass > 0.0 { (f[d] - self.grad[d]) / mass } else { 0.0 };
+                hist.a[d] = if mass > 0.0 { (f[d] - self.grad[d]) / mass - self.settings.damping * v[d] } else { 0.0 };
             }
         }
         Ok(())
@@ -447,17 +453,43 @@ impl Stepper {
         dt: f64,
     ) -> Result<NewtonReport, NewtonError> {
         let scheme = self.settings.scheme;
-        self.start_history(model, q, hist)?;
+        self.start_history(model, q, v, hist)?;
         let bdf = hist.dt_prev == dt && hist.q_prev.len() == q.len();
         let form = scheme.form(dt, bdf);
         scheme::target(scheme, hist, bdf, q, v, dt, self.asm.free_dofs(), &mut self.target);
+        // Damping: m/(2 h^2) |y - y_tilde|^2 + c m alpha/2 |y - y_v|^2 is one quadratic
+        // m/(2 h_eff^2) |y - y_hat|^2 (+ a constant).
+        let c = self.settings.damping;
+        let h_eff = if c > 0.0 {
+            let n = q.len();
+            self.velocity_zero.resize(n, 0.0);
+            self.combined_target.resize(n, 0.0);
+            let alpha = scheme::velocity_form(
+                scheme,
+                hist,
+                bdf,
+                q,
+                v,
+                &self.target,
+                dt,
+                self.asm.free_dofs(),
+                &mut self.velocity_zero,
+            );
+            let (k1, k2) = (1.0 / (form.h * form.h), c * alpha);
+            for &d in self.asm.free_dofs() {
+                self.combined_target[d] = (k1 * self.target[d] + k2 * self.velocity_zero[d]) / (k1 + k2);
+            }
+            1.0 / (k1 + k2).sqrt()
+        } else {
+            form.h
+        };
         // `self.q` still holds the fixed DOFs of the last solve and `self.x` its solution.
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.q[d] = self.x[i];
         }
         let warm = self.settings.warm_start
             && self.settings.predictor == Predictor::Previous
-            && self.warm.is_some_and(|(h, _)| h == form.h)
+            && self.warm.is_some_and(|(h, _)| h == h_eff)
             && self.q.as_slice() == &*q;
         let start = match self.warm.take() {
             Some((_, start)) if warm => start,
@@ -477,7 +509,12 @@ impl Stepper {
             grad: &mut self.grad,
             q_ref: q,
             lambda: 1.0,
-            inertia: Some(Inertia { target: &self.target, h: form.h, dt, masses: None }),
+            inertia: Some(Inertia {
+                target: if c > 0.0 { &self.combined_target } else { &self.target },
+                h: h_eff,
+                dt,
+                masses: None,
+            }),
             scale: 0.0,
             value_scale: 0.0,
             elastic: self.elastic,
@@ -489,9 +526,9 @@ impl Stepper {
         self.elastic = obj.elastic;
         let report = result?;
         if report.hessian_at_solution {
-            self.warm = Some((form.h, Start::HessianCurrent));
+            self.warm = Some((h_eff, Start::HessianCurrent));
         } else if report.factorization_at_solution {
-            self.warm = Some((form.h, Start::FactorizationCurrent));
+            self.warm = Some((h_eff, Start::FactorizationCurrent));
         }
         scheme::update(scheme, hist, bdf, q, v, &self.x, &self.target, dt, self.asm.free_dofs());
         Ok(report)
