@@ -956,3 +956,26 @@ fn export_obj_writes_the_last_state_or_a_frame_as_an_obj_mesh() {
     assert_eq!(code, 2);
     assert!(stderr.contains("nowhere.json") && stderr.contains("not found"), "{stderr}");
 }
+
+/// `stepper.damping` and `stepper.adaptive` from a scene: the vibration scene with damping
+/// c = 235 1/s (its first mode critically damped), BDF2 and error control settles on the
+/// static sag (`integrator.kind = "static"` of the same scene, to 1e-8 m) by t = 0.2 s, with
+/// sub-steps and rejections in summary.json; a negative damping is refused by key.
+#[test]
+fn damping_and_error_control_from_a_scene_settle_on_the_static_sag() {
+    let (_s, statics, _) = run_scene("scenes/cantilever_vibration.toml", &["integrator.kind=static"]);
+    let sag = statics["final"]["tracked"][0]["z"].as_f64().unwrap();
+    let (_d, s, _) = run_scene(
+        "scenes/cantilever_vibration.toml",
+        &["stepper.damping=235", "integrator.kind=bdf2", "stepper.adaptive={tol=1e-6}"],
+    );
+    let z = s["final"]["tracked"][0]["z"].as_f64().unwrap();
+    let (substeps, rejected) =
+        (s["statistics"]["substeps"].as_u64().unwrap(), s["statistics"]["rejected_substeps"].as_u64().unwrap());
+    println!("[damped scene] z(0.2 s) = {z:.9e} m, static {sag:.9e} m; {substeps} sub-steps, {rejected} rejected");
+    assert!((z - sag).abs() < 1e-8, "{z} vs {sag}");
+    assert!(substeps >= 100 && rejected > 0, "{substeps} sub-steps, {rejected} rejected");
+    let (code, _, stderr) = lamina(&["check", "scenes/cantilever_vibration.toml", "--set", "stepper.damping=-1"]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("stepper.damping: invalid settings: damping = -1 1/s is invalid"), "{stderr}");
+}
