@@ -90,33 +90,6 @@ fn uniaxial_tension_gives_y_h_and_lateral_contraction_nu() {
     }
 }
 
-/// The equilateral lattice with zig-zag short ends (no closing nodes): `rows + 1` rows of
-/// `m` nodes, spacing `l` along x, `s = sqrt(3)/2 l` across, odd rows shifted by `l/2`.
-/// Node `(j, i)` is `j m + i`.
-fn zigzag_lattice(m: usize, rows: usize, l: f64) -> TriMesh {
-    let s = 3f64.sqrt() / 2.0 * l;
-    let mut p = Vec::new();
-    for j in 0..=rows {
-        for i in 0..m {
-            p.push(Vector3::new((i as f64 + 0.5 * (j % 2) as f64) * l, j as f64 * s, 0.0));
-        }
-    }
-    let id = |j: usize, i: usize| j * m + i;
-    let mut t = Vec::new();
-    for j in 0..rows {
-        for i in 0..m - 1 {
-            if j % 2 == 0 {
-                t.push([id(j, i), id(j, i + 1), id(j + 1, i)]);
-                t.push([id(j, i + 1), id(j + 1, i + 1), id(j + 1, i)]);
-            } else {
-                t.push([id(j, i), id(j + 1, i + 1), id(j + 1, i)]);
-                t.push([id(j, i), id(j, i + 1), id(j + 1, i + 1)]);
-            }
-        }
-    }
-    TriMesh::new(p, t).unwrap()
-}
-
 /// Uniaxial tension along the rows of the zig-zag lattice, pulled at both ends (row `j`'s
 /// first node by `-F_j`, its last by `+F_j`), node 0 held in x and y, the last node of row
 /// 0 in y. `F_j = f s`: for the membrane the consistent loads of the membrane force `f`
@@ -128,7 +101,7 @@ fn zigzag_lattice(m: usize, rows: usize, l: f64) -> TriMesh {
 fn uniaxial_lattice(term: TermSpec, springs: bool, strain: f64) -> (f64, f64) {
     let (m, rows, l) = (9, 6, 0.005);
     let s = 3f64.sqrt() / 2.0 * l;
-    let mesh = zigzag_lattice(m, rows, l);
+    let mesh = generate::zigzag_lattice(m, rows, l).unwrap();
     let f = Y * H * strain;
     let mut fixed = all_z(&mesh);
     fixed.extend([0, 1, 3 * (m - 1) + 1]);

@@ -37,31 +37,6 @@ fn plate_d() -> f64 {
     Y * H.powi(3) / (12.0 * (1.0 - NU * NU))
 }
 
-/// The equilateral lattice with zig-zag ends: `rows + 1` rows of `m` nodes, spacing `l`.
-fn zigzag_lattice(m: usize, rows: usize, l: f64) -> TriMesh {
-    let s = 3f64.sqrt() / 2.0 * l;
-    let mut p = Vec::new();
-    for j in 0..=rows {
-        for i in 0..m {
-            p.push(Vector3::new((i as f64 + 0.5 * (j % 2) as f64) * l, j as f64 * s, 0.0));
-        }
-    }
-    let id = |j: usize, i: usize| j * m + i;
-    let mut t = Vec::new();
-    for j in 0..rows {
-        for i in 0..m - 1 {
-            if j % 2 == 0 {
-                t.push([id(j, i), id(j, i + 1), id(j + 1, i)]);
-                t.push([id(j, i + 1), id(j + 1, i + 1), id(j + 1, i)]);
-            } else {
-                t.push([id(j, i), id(j + 1, i + 1), id(j + 1, i)]);
-                t.push([id(j, i), id(j, i + 1), id(j + 1, i + 1)]);
-            }
-        }
-    }
-    TriMesh::new(p, t).unwrap()
-}
-
 /// Swap x and y of a flat mesh (triangles re-ordered to stay counter-clockwise).
 fn swap_xy(m: &TriMesh) -> TriMesh {
     let p = m.positions.iter().map(|p| Vector3::new(p.y, p.x, p.z)).collect();
@@ -146,7 +121,7 @@ fn discrete_shell_calibration_on_equilateral_cylinders_and_spheres() {
     // l = 5 mm, an O((l/R)^2) error: the tolerance is (l/R)^2.
     let r = 0.1;
     for (m, rows, l) in [(9, 9, 5e-3), (17, 17, 2.5e-3), (33, 33, 1.25e-3)] {
-        let flat = zigzag_lattice(m, rows, l);
+        let flat = generate::zigzag_lattice(m, rows, l).unwrap();
         for (name, rest) in [("axis along rows", flat.clone()), ("axis across rows", swap_xy(&flat))] {
             let curved = generate::bend_onto_cylinder(&rest, r).unwrap();
             let ds = lattice_ratio(&rest, &curved, "discrete_shell", l, (1.0 / r, 0.0), |_| true);
@@ -162,7 +137,7 @@ fn discrete_shell_calibration_on_equilateral_cylinders_and_spheres() {
     }
     let r = 0.5;
     for (m, rows, l) in [(41, 47, 1e-3), (81, 93, 0.5e-3)] {
-        let rest = zigzag_lattice(m, rows, l);
+        let rest = generate::zigzag_lattice(m, rows, l).unwrap();
         let c = Vector3::new(0.5 * (m - 1) as f64 * l, 0.5 * rows as f64 * 3f64.sqrt() / 2.0 * l, 0.0);
         let curved = generate::bend_onto_sphere(&rest, r, [c.x, c.y]).unwrap();
         let near = |p: &Vector3<f64>| (p - c).norm() < 5e-3;

@@ -133,6 +133,39 @@ fn zip_rows(lower: &(Vec<usize>, Vec<usize>), upper: &(Vec<usize>, Vec<usize>), 
     }
 }
 
+/// The equilateral lattice with zig-zag short ends (no closing half cells): `rows + 1` rows
+/// of `m` nodes in the plane z = 0, spacing `l` (m) along x and `sqrt(3)/2 l` across, odd rows
+/// shifted by `l/2`; node `(j, i)` (row j, column i) is `j m + i`. Every triangle is
+/// equilateral with edge `l` (the lattice the hinge terms' constants are derived on).
+pub fn zigzag_lattice(m: usize, rows: usize, l: f64) -> Result<TriMesh, MeshError> {
+    if m < 2 || rows < 1 || !(l.is_finite() && l > 0.0) {
+        return Err(MeshError::Generator(format!(
+            "zigzag lattice needs at least 2 nodes per row, 1 row of cells and a finite edge > 0, got {m}, {rows}, {l} m"
+        )));
+    }
+    let s = 3f64.sqrt() / 2.0 * l;
+    let mut p = Vec::with_capacity((rows + 1) * m);
+    for j in 0..=rows {
+        for i in 0..m {
+            p.push(Vector3::new((i as f64 + 0.5 * (j % 2) as f64) * l, j as f64 * s, 0.0));
+        }
+    }
+    let id = |j: usize, i: usize| j * m + i;
+    let mut t = Vec::with_capacity(2 * rows * (m - 1));
+    for j in 0..rows {
+        for i in 0..m - 1 {
+            if j % 2 == 0 {
+                t.push([id(j, i), id(j, i + 1), id(j + 1, i)]);
+                t.push([id(j, i + 1), id(j + 1, i + 1), id(j + 1, i)]);
+            } else {
+                t.push([id(j, i), id(j + 1, i + 1), id(j + 1, i)]);
+                t.push([id(j, i), id(j, i + 1), id(j + 1, i + 1)]);
+            }
+        }
+    }
+    TriMesh::new(p, t)
+}
+
 /// The seed's 4-node plate (two triangles sharing the edge 0-1): nodes (0, 0, 0),
 /// (0.01, 0, 0), (0.005, 0.01, 0), (0.005, -0.01, 0) m; triangles `[0, 1, 2]`, `[1, 0, 3]`.
 pub fn four_node() -> TriMesh {
@@ -186,6 +219,20 @@ pub fn bend_onto_sphere(mesh: &TriMesh, radius: f64, center: [f64; 2]) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zigzag_lattice_is_equilateral() {
+        let mesh = zigzag_lattice(6, 3, 0.01).unwrap();
+        assert_eq!((mesh.n_nodes(), mesh.triangles.len()), (24, 30));
+        for t in &mesh.triangles {
+            for k in 0..3 {
+                let d = (mesh.positions[t[k]] - mesh.positions[t[(k + 1) % 3]]).norm();
+                assert!((d - 0.01).abs() < 1e-15, "edge {d}");
+            }
+        }
+        assert!(zigzag_lattice(1, 3, 0.01).is_err() && zigzag_lattice(3, 0, 0.01).is_err());
+        assert!(zigzag_lattice(3, 2, f64::NAN).is_err());
+    }
     use crate::mesh::Topology;
 
     #[test]
