@@ -44,6 +44,33 @@ pub(crate) struct FemObjective<'a> {
     pub elastic_current: bool,
 }
 
+impl<'a> FemObjective<'a> {
+    /// The objective of `model` at load factor `lambda`, with nothing evaluated yet.
+    pub fn new(
+        model: &'a Model,
+        asm: &'a mut Assembler,
+        q: &'a mut [f64],
+        grad: &'a mut [f64],
+        q_ref: &'a [f64],
+        lambda: f64,
+        inertia: Option<Inertia<'a>>,
+    ) -> Self {
+        Self {
+            model,
+            asm,
+            q,
+            grad,
+            q_ref,
+            lambda,
+            inertia,
+            scale: 0.0,
+            value_scale: 0.0,
+            elastic: 0.0,
+            elastic_current: false,
+        }
+    }
+}
+
 impl FemObjective<'_> {
     fn scatter(&mut self, x: &[f64]) {
         for (&d, &xi) in self.asm.free_dofs().iter().zip(x) {

@@ -213,19 +213,9 @@ impl StaticSolver {
                 target[d] = self.x[i];
             }
             let before = self.x.clone();
-            let mut obj = FemObjective {
-                model,
-                asm: &mut self.asm,
-                q: &mut self.q,
-                grad: &mut self.grad,
-                q_ref: q_start,
-                lambda,
-                inertia: Some(Inertia { target: &target, h, dt: h, masses: Some(masses) }),
-                scale: 0.0,
-                value_scale: 0.0,
-                elastic: 0.0,
-                elastic_current: false,
-            };
+            let inertia = Some(Inertia { target: &target, h, dt: h, masses: Some(masses) });
+            let mut obj =
+                FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q_start, lambda, inertia);
             match self.newton.solve(&mut obj, &mut self.x) {
                 Ok(r) => {
                     report.load_steps.push(r);
@@ -234,19 +224,8 @@ impl StaticSolver {
                     since_try += 1;
                     if moved < 1e-4 * length || since_try >= 8 {
                         since_try = 0;
-                        let mut obj = FemObjective {
-                            model,
-                            asm: &mut self.asm,
-                            q: &mut self.q,
-                            grad: &mut self.grad,
-                            q_ref: q_start,
-                            lambda,
-                            inertia: None,
-                            scale: 0.0,
-                            value_scale: 0.0,
-                            elastic: 0.0,
-                            elastic_current: false,
-                        };
+                        let mut obj =
+                            FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q_start, lambda, None);
                         let from = self.x.clone();
                         match self.newton.solve(&mut obj, &mut self.x) {
                             Ok(r) => {
