@@ -138,6 +138,7 @@
 pub mod app;
 pub mod assembly;
 pub mod bc;
+pub mod contact;
 pub mod diff;
 pub mod energy;
 pub mod io;
@@ -145,6 +146,7 @@ pub mod loads;
 pub mod mesh;
 pub mod model;
 pub mod parallel;
+pub mod profile;
 pub mod scene;
 pub mod solve;
 #[cfg(feature = "testing")]

@@ -32,7 +32,10 @@
 
 use crate::assembly::{Assembler, NonFiniteError};
 use crate::bc::{Boundary, BoundaryError};
-use crate::energy::{Backend, ElasticTerm, EnergyError, HessianMode, MaterialError, Registry, TermContext, TermSpec};
+use crate::energy::{
+    Backend, ElasticTerm, EnergyError, HessianMode, MaterialError, Registry, StepData, StepHandle, TermContext,
+    TermSpec,
+};
 use crate::loads::{LoadError, Loads, PointForce};
 use crate::mesh::{MeshError, Topology, TriMesh};
 use nalgebra::Vector3;
@@ -308,33 +311,6 @@ impl ModelBuilder {
         if let Some(m) = &self.material {
             m.validate()?;
         }
-        let mut terms: Vec<Box<dyn ElasticTerm>> = Vec::new();
-        let mut records = Vec::new();
-        let ctx = TermContext { mesh: &rest_mesh, topology: &topology, material: self.material.as_ref(), kind: "" };
-        for (index, spec) in self.terms.iter().enumerate() {
-            let built = self.registry.build(spec, &ctx).map_err(|source| ModelError::Term {
-                index,
-                kind: spec.kind.clone(),
-                source,
-            })?;
-            terms.push(built.term);
-            records.push(TermRecord { kind: Some(spec.kind.clone()), params: built.params });
-        }
-        for (k, t) in self.user_terms.into_iter().enumerate() {
-            for s in 0..t.len() {
-                if let Some(&bad) = t.stencil_nodes(s).iter().find(|&&i| i >= n) {
-                    return Err(EnergyError::NodeOutOfRange {
-                        term: format!("{} (user term {k})", t.name()),
-                        stencil: s,
-                        node: bad,
-                        n_nodes: n,
-                    }
-                    .into());
-                }
-            }
-            terms.push(t);
-            records.push(TermRecord { kind: None, params: serde_json::Value::Null });
-        }
         let masses = match &self.mass {
             None => vec![0.0; n],
             Some(MassSpec::Total(m)) => {
@@ -368,6 +344,41 @@ impl ModelBuilder {
                 m.clone()
             }
         };
+        let step = StepHandle::new(StepData::at_rest(&mesh.dofs()));
+        let mut terms: Vec<Box<dyn ElasticTerm>> = Vec::new();
+        let mut records = Vec::new();
+        let ctx = TermContext {
+            mesh: &rest_mesh,
+            topology: &topology,
+            material: self.material.as_ref(),
+            masses: &masses,
+            step: &step,
+            kind: "",
+        };
+        for (index, spec) in self.terms.iter().enumerate() {
+            let built = self.registry.build(spec, &ctx).map_err(|source| ModelError::Term {
+                index,
+                kind: spec.kind.clone(),
+                source,
+            })?;
+            terms.push(built.term);
+            records.push(TermRecord { kind: Some(spec.kind.clone()), params: built.params });
+        }
+        for (k, t) in self.user_terms.into_iter().enumerate() {
+            for s in 0..t.len() {
+                if let Some(&bad) = t.stencil_nodes(s).iter().find(|&&i| i >= n) {
+                    return Err(EnergyError::NodeOutOfRange {
+                        term: format!("{} (user term {k})", t.name()),
+                        stencil: s,
+                        node: bad,
+                        n_nodes: n,
+                    }
+                    .into());
+                }
+            }
+            terms.push(t);
+            records.push(TermRecord { kind: None, params: serde_json::Value::Null });
+        }
         let free = self.boundary.free_mask(n)?;
         self.loads.validate(n)?;
         if self.loads.gravity.is_some_and(|g| g.iter().any(|&c| c != 0.0)) && masses.iter().all(|&m| m == 0.0) {
@@ -391,6 +402,7 @@ impl ModelBuilder {
             f_ext,
             q0,
             length_scale,
+            step,
         })
     }
 }
@@ -410,6 +422,7 @@ pub struct Model {
     f_ext: Vec<f64>,
     q0: Vec<f64>,
     length_scale: f64,
+    step: StepHandle,
 }
 
 impl std::fmt::Debug for Model {
@@ -536,9 +549,19 @@ impl Model {
     pub fn initial_state(&self) -> State {
         State { time: 0.0, step: 0, q: self.q0.clone(), v: vec![0.0; self.q0.len()] }
     }
-    /// Elastic energy (J) at `q` (m).
+    /// Elastic energy (J) at `q` (m): the stored energies of the terms (dissipation potentials
+    /// left out, [`ElasticTerm::is_dissipative`]).
     pub fn elastic_energy(&self, q: &[f64]) -> f64 {
-        self.terms.iter().map(|t| t.energy(q)).sum()
+        self.terms.iter().filter(|t| !t.is_dissipative()).map(|t| t.energy(q)).sum()
+    }
+    /// The data of the solve the terms are evaluated in (written by the solvers before each
+    /// solve, read by step-dependent terms; see [`crate::energy::step`]).
+    pub fn step_data(&self) -> &StepHandle {
+        &self.step
+    }
+    /// True if some term reads the solve's data ([`ElasticTerm::depends_on_step`]).
+    pub fn depends_on_step(&self) -> bool {
+        self.terms.iter().any(|t| t.depends_on_step())
     }
     /// Work (J) done by the external loads from the initial positions to `q`:
     /// `f_ext . (q - q0)`.

@@ -67,8 +67,27 @@ pub trait Stencil<const N: usize>: Send + Sync + 'static {
     /// True if `energy(x + t) == energy(x)` for every translation `t` of all nodes.
     const TRANSLATION_INVARIANT: bool = false;
 
+    /// True if the rest data depend on the solve the stencil is evaluated in (time-varying
+    /// magnitudes, the step's velocity, quantities lagged at the start of the step): the
+    /// term then evaluates the stencil with [`Stencil::rest_in_step`] instead of its stored
+    /// rest data.
+    const STEP_DEPENDENT: bool = false;
+
+    /// True if the energy is a dissipation potential of the step (a velocity-dependent force
+    /// written as the gradient of a potential of the step's unknown, see
+    /// [`crate::energy::step`]) rather than a stored energy: it is left out of
+    /// [`crate::model::Model::elastic_energy`] and of energy outputs.
+    const DISSIPATIVE: bool = false;
+
     /// Short name of the energy ("stretch", "bend", ...), used in outputs.
     fn name(&self) -> &'static str;
+
+    /// The rest data of the stencil with nodes `nodes` (0-based) in the solve `step`, from
+    /// its stored rest data (called only if [`Stencil::STEP_DEPENDENT`]; must not allocate).
+    #[inline(always)]
+    fn rest_in_step(&self, rest: &Self::Rest, _nodes: &[usize], _step: &crate::energy::StepData) -> Self::Rest {
+        *rest
+    }
 
     /// The energy (J) of one stencil at coordinates `x` (m), local DOF order.
     fn energy<T: Real>(&self, x: &SVector<T, N>, rest: &Self::Rest) -> T;

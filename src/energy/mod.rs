@@ -16,6 +16,7 @@ pub mod hinge;
 pub mod material;
 pub mod membrane;
 pub mod registry;
+pub mod step;
 pub mod stretch;
 mod term;
 pub mod tether;
@@ -23,6 +24,7 @@ pub mod tether;
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
 pub use material::{Material, MaterialError, MaterialField};
 pub use registry::{BuiltTerm, NoParams, Registry, TermContext, TermKind, TermSpec};
+pub use step::{StepData, StepHandle};
 pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, Projection, StencilTerm, StencilVisitor, TriangleTerm};
 
 /// Errors of energy set-up.

@@ -15,7 +15,7 @@
 //! [`crate::app::main_with`] to get the whole command line.
 
 use super::material::Material;
-use super::{Backend, ElasticTerm, EnergyError, HessianMode};
+use super::{Backend, ElasticTerm, EnergyError, HessianMode, StepHandle};
 use crate::mesh::{Topology, TriMesh};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -28,6 +28,11 @@ pub struct TermContext<'a> {
     pub topology: &'a Topology,
     /// The scene's material, if one was given.
     pub material: Option<&'a Material>,
+    /// The lumped node masses (kg), one per node (zeros without a mass).
+    pub masses: &'a [f64],
+    /// The model's solve data: hand it to a step-dependent term
+    /// ([`super::StencilTerm::with_step`]).
+    pub step: &'a StepHandle,
     /// The kind being built (for messages).
     pub kind: &'a str,
 }
@@ -231,7 +236,15 @@ mod tests {
     #[test]
     fn builds_builtin_kinds_with_backend_hessian_and_name() {
         let (mesh, topology, m) = ctx_parts();
-        let ctx = TermContext { mesh: &mesh, topology: &topology, material: Some(&m), kind: "" };
+        let (masses, step) = (vec![0.0; mesh.n_nodes()], StepHandle::default());
+        let ctx = TermContext {
+            mesh: &mesh,
+            topology: &topology,
+            material: Some(&m),
+            masses: &masses,
+            step: &step,
+            kind: "",
+        };
         let r = Registry::builtin();
         assert_eq!(r.kinds(), vec!["bend", "discrete_shell", "membrane", "stretch", "tether"]);
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
@@ -247,7 +260,15 @@ mod tests {
     #[test]
     fn unknown_kinds_keys_and_missing_material_are_typed_errors() {
         let (mesh, topology, m) = ctx_parts();
-        let ctx = TermContext { mesh: &mesh, topology: &topology, material: Some(&m), kind: "" };
+        let (masses, step) = (vec![0.0; mesh.n_nodes()], StepHandle::default());
+        let ctx = TermContext {
+            mesh: &mesh,
+            topology: &topology,
+            material: Some(&m),
+            masses: &masses,
+            step: &step,
+            kind: "",
+        };
         let r = Registry::builtin();
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(

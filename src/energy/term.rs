@@ -1,6 +1,6 @@
 //! A stencil bound to its node lists and rest data: the object the assembler sees.
 
-use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, StencilDim};
+use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, StencilDim, StepData, StepHandle};
 use crate::diff;
 use nalgebra::{Const, SVector};
 use std::ops::Range;
@@ -100,6 +100,26 @@ pub trait ElasticTerm: Send + Sync {
         projection: Projection,
         visit: &mut StencilVisitor<'_>,
     ) -> Result<(), usize>;
+    /// True if the term's energy is a dissipation potential of the step, not a stored
+    /// energy ([`Stencil::DISSIPATIVE`]): left out of the model's elastic energy.
+    fn is_dissipative(&self) -> bool {
+        false
+    }
+    /// True if the term reads the solve's [`StepData`] ([`Stencil::STEP_DEPENDENT`]).
+    fn depends_on_step(&self) -> bool {
+        false
+    }
+    /// True if the term limits Newton's updates ([`ElasticTerm::step_limit`]).
+    fn limits_steps(&self) -> bool {
+        false
+    }
+    /// The largest fraction `s` in (0, 1] of the update `dq` (m, full DOF vector) from `q`
+    /// that the term admits, e.g. the fraction of the time of first contact that keeps a
+    /// barrier's arguments positive; Newton shortens its update to `s dq` before the line
+    /// search. Default 1 (no limit); only called if [`ElasticTerm::limits_steps`].
+    fn step_limit(&self, _q: &[f64], _dq: &[f64]) -> f64 {
+        1.0
+    }
 }
 
 /// A [`Stencil`] with `N` coordinates applied to a list of node tuples with per-stencil rest
@@ -111,6 +131,8 @@ pub struct StencilTerm<S: Stencil<N>, const N: usize> {
     backend: Backend,
     hessian_mode: HessianMode,
     name: String,
+    /// The solve's data, read by step-dependent stencils ([`Stencil::STEP_DEPENDENT`]).
+    step: StepHandle,
 }
 
 /// A two-node term (edges).
@@ -160,7 +182,23 @@ where
         if let Some(pos) = nodes.iter().position(|&n| n >= n_nodes) {
             return Err(EnergyError::NodeOutOfRange { term: name, stencil: pos / k, node: nodes[pos], n_nodes });
         }
-        Ok(Self { stencil, nodes, rest, backend: Backend::Ad, hessian_mode: HessianMode::Exact, name })
+        Ok(Self {
+            stencil,
+            nodes,
+            rest,
+            backend: Backend::Ad,
+            hessian_mode: HessianMode::Exact,
+            name,
+            step: StepHandle::default(),
+        })
+    }
+
+    /// Read the solve's data from `step` (a model's [`crate::energy::TermContext::step`]);
+    /// needed by step-dependent stencils, ignored by the others. Without it a step-dependent
+    /// stencil sees [`StepData::default`] (time 0, no velocity).
+    pub fn with_step(mut self, step: &StepHandle) -> Self {
+        self.step = step.clone();
+        self
     }
 
     /// Rename the term (outputs use the name).
@@ -174,9 +212,27 @@ where
         &self.stencil
     }
 
-    /// Rest data of every stencil.
+    /// Rest data of every stencil (as stored; see [`StencilTerm::rest_at`]).
     pub fn rest(&self) -> &[S::Rest] {
         &self.rest
+    }
+
+    /// The rest data stencil `k` is evaluated with in the solve `step` (`None`: the stored
+    /// ones; only step-dependent stencils differ).
+    #[inline(always)]
+    pub fn rest_at(&self, k: usize, step: Option<&StepData>) -> S::Rest {
+        match step {
+            Some(d) if S::STEP_DEPENDENT => {
+                self.stencil.rest_in_step(&self.rest[k], &self.nodes[k * (N / 3)..(k + 1) * (N / 3)], d)
+            }
+            _ => self.rest[k],
+        }
+    }
+
+    /// The solve's data, held for one evaluation, if the stencil reads it.
+    #[inline(always)]
+    fn step_guard(&self) -> Option<std::sync::RwLockReadGuard<'_, StepData>> {
+        S::STEP_DEPENDENT.then(|| self.step.read())
     }
 
     /// Local coordinates of stencil `k`.
@@ -195,8 +251,14 @@ where
     /// Derivatives of stencil `k` at `q` with the term's backend in Hessian mode `mode`.
     #[inline(always)]
     pub fn local_in(&self, q: &[f64], k: usize, mode: HessianMode) -> Derivs<N> {
+        let guard = self.step_guard();
+        self.local_with(q, k, mode, guard.as_deref())
+    }
+
+    #[inline(always)]
+    fn local_with(&self, q: &[f64], k: usize, mode: HessianMode, step: Option<&StepData>) -> Derivs<N> {
         let x = self.gather(q, k);
-        diff::evaluate(&self.stencil, &x, &self.rest[k], self.backend, mode)
+        diff::evaluate(&self.stencil, &x, &self.rest_at(k, step), self.backend, mode)
     }
 
     /// Coordinates of a unit reference stencil (node a at (a, a^2, a^3)), for probing the
@@ -257,13 +319,19 @@ where
         &self.nodes[k * (N / 3)..(k + 1) * (N / 3)]
     }
     fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
-        self.stencil.energy(&self.gather(q, k), &self.rest[k])
+        let guard = self.step_guard();
+        self.stencil.energy(&self.gather(q, k), &self.rest_at(k, guard.as_deref()))
+    }
+    fn energy(&self, q: &[f64]) -> f64 {
+        let guard = self.step_guard();
+        (0..self.len()).map(|k| self.stencil.energy(&self.gather(q, k), &self.rest_at(k, guard.as_deref()))).sum()
     }
     fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
+        let guard = self.step_guard();
         let mut total = 0.0;
         for k in 0..self.len() {
             let x = self.gather(q, k);
-            let (e, g) = diff::gradient(&self.stencil, &x, &self.rest[k], self.backend);
+            let (e, g) = diff::gradient(&self.stencil, &x, &self.rest_at(k, guard.as_deref()), self.backend);
             if !(e.is_finite() && all_finite(g.as_slice())) {
                 return Err(k);
             }
@@ -283,14 +351,21 @@ where
             (Projection::Forced, HessianMode::Exact) => HessianMode::Projected,
             (_, mode) => mode,
         };
+        let guard = self.step_guard();
         for k in stencils {
-            let d = self.local_in(q, k, mode);
+            let d = self.local_with(q, k, mode, guard.as_deref());
             if !derivs_finite(&d) {
                 return Err(k);
             }
             visit(k, d.value, d.grad.as_slice(), d.hess.as_slice());
         }
         Ok(())
+    }
+    fn is_dissipative(&self) -> bool {
+        S::DISSIPATIVE
+    }
+    fn depends_on_step(&self) -> bool {
+        S::STEP_DEPENDENT
     }
 }
 

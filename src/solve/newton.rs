@@ -82,6 +82,13 @@ pub trait Objective {
     fn time_step(&self) -> Option<f64> {
         None
     }
+    /// The largest fraction `s` in (0, 1] of the update `dx` from `x` that the objective
+    /// admits (e.g. what keeps every barrier's argument positive, from a continuous
+    /// collision query); Newton shortens its update to `s dx` before the line search (and
+    /// before the update-after-test criteria apply it). Default 1.
+    fn step_limit(&mut self, _x: &[f64], _dx: &[f64]) -> f64 {
+        1.0
+    }
 }
 
 /// What a Newton solve may assume at its initial guess.
@@ -141,6 +148,8 @@ pub struct NewtonReport {
     pub floor_decided: bool,
     /// Line-search step halvings.
     pub line_search_cuts: usize,
+    /// Updates shortened by the objective's step limit ([`Objective::step_limit`]).
+    pub limited_steps: usize,
     /// Shifted refactorizations (non-positive-definite Hessians).
     pub factorization_fallbacks: usize,
     /// Hessians re-evaluated with PSD-projected stencil blocks after a failed factorization
@@ -181,6 +190,7 @@ impl NewtonReport {
         self.force_floor = other.force_floor;
         self.floor_decided |= other.floor_decided;
         self.line_search_cuts += other.line_search_cuts;
+        self.limited_steps += other.limited_steps;
         self.factorization_fallbacks += other.factorization_fallbacks;
         self.projection_fallbacks += other.projection_fallbacks;
         self.reused_factorizations += other.reused_factorizations;
@@ -546,6 +556,18 @@ impl Newton {
                     report.factorization_fallbacks += lin.fallbacks;
                     report.time_factorization += lin.factorization;
                     report.time_solve += lin.solve;
+                    let limit = obj.step_limit(x, &self.dir);
+                    if !(limit > 0.0 && limit <= 1.0) {
+                        return Err(fail(
+                            EvalError(format!("step limit {limit} of the update: expected a fraction in (0, 1]"))
+                                .into(),
+                            &report,
+                        ));
+                    }
+                    if limit < 1.0 {
+                        self.dir.iter_mut().for_each(|d| *d *= limit);
+                        report.limited_steps += 1;
+                    }
                     let step = self.dir.iter().fold(0.0f64, |m, d| m.max(d.abs()));
                     if !step.is_finite() {
                         return Err(fail(NewtonFailure::NonFiniteStep, &report));
@@ -683,6 +705,59 @@ mod tests {
         }
         fn length_scale(&self) -> f64 {
             1.0
+        }
+    }
+
+    /// `phi(x) = (x - 2)^2/2 - mu ln(1 - x)` (mu = 0.1), admissible for x < 1 only, from
+    /// x = 0: the full Newton update (to x = 1.9/1.1 = 1.73, beyond the wall) would leave the
+    /// domain; with a step limit of 0.9 of the distance to the wall (a continuous collision
+    /// query's conservative fraction) no trial point ever leaves it, and Newton converges to
+    /// the root of (x - 2)(1 - x) + mu = 0, x = (3 - sqrt(1.4))/2, to 1e-12, for every criterion.
+    #[test]
+    fn the_step_limit_keeps_every_trial_admissible() {
+        struct Walled {
+            inner: Separable,
+            worst: f64,
+        }
+        impl Objective for Walled {
+            fn dim(&self) -> usize {
+                1
+            }
+            fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+                self.worst = self.worst.max(x[0]);
+                self.inner.value(x)
+            }
+            fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+                self.worst = self.worst.max(x[0]);
+                self.inner.evaluate(x, g)
+            }
+            fn hessian(&self) -> &SparseColMat<usize, f64> {
+                self.inner.hessian()
+            }
+            fn force_scale(&self) -> f64 {
+                1.0
+            }
+            fn length_scale(&self) -> f64 {
+                1.0
+            }
+            fn step_limit(&mut self, x: &[f64], dx: &[f64]) -> f64 {
+                if x[0] + dx[0] < 1.0 { 1.0 } else { 0.9 * (1.0 - x[0]) / dx[0] }
+            }
+        }
+        const BARRIER: fn(f64) -> (f64, f64, f64) = |x| {
+            let mu = 0.1;
+            (0.5 * (x - 2.0).powi(2) - mu * (1.0 - x).ln(), x - 2.0 + mu / (1.0 - x), 1.0 + mu / (1.0 - x).powi(2))
+        };
+        let root = (3.0 - 1.4f64.sqrt()) / 2.0;
+        for settings in [
+            NewtonSettings { rtol: 1e-13, ..Default::default() },
+            NewtonSettings { criterion: Criterion::Sum, tol: 1e-13, line_search: false, ..Default::default() },
+        ] {
+            let mut obj = Walled { inner: Separable::new(vec![0.0], BARRIER), worst: f64::NEG_INFINITY };
+            let mut x = vec![0.0];
+            let r = Newton::new(settings).solve(&mut obj, &mut x).unwrap();
+            assert!((x[0] - root).abs() < 1e-12, "x = {}, root {root}: {r:?}", x[0]);
+            assert!(obj.worst < 1.0 && r.limited_steps >= 1, "worst trial {}: {r:?}", obj.worst);
         }
     }
 

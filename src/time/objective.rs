@@ -42,6 +42,8 @@ pub(crate) struct FemObjective<'a> {
     /// The next [`Objective::evaluate_gradient`] is at the positions of the last evaluation
     /// (`q` unchanged since, as is `grad`): reuse `elastic` and `grad` (cleared when used).
     pub elastic_current: bool,
+    /// The full update vector of [`Objective::step_limit`] (sized at its first use).
+    update: Vec<f64>,
 }
 
 impl<'a> FemObjective<'a> {
@@ -67,6 +69,7 @@ impl<'a> FemObjective<'a> {
             value_scale: 0.0,
             elastic: 0.0,
             elastic_current: false,
+            update: Vec::new(),
         }
     }
 }
@@ -200,5 +203,18 @@ impl Objective for FemObjective<'_> {
 
     fn time_step(&self) -> Option<f64> {
         self.inertia.as_ref().map(|i| i.dt)
+    }
+
+    fn step_limit(&mut self, x: &[f64], dx: &[f64]) -> f64 {
+        let terms = self.model.terms();
+        if !terms.iter().any(|t| t.limits_steps()) {
+            return 1.0;
+        }
+        self.scatter(x);
+        self.update.resize(self.q.len(), 0.0);
+        for (&d, &di) in self.asm.free_dofs().iter().zip(dx) {
+            self.update[d] = di;
+        }
+        terms.iter().filter(|t| t.limits_steps()).map(|t| t.step_limit(self.q, &self.update)).fold(1.0, f64::min)
     }
 }

@@ -101,6 +101,14 @@ impl StaticSolver {
         }
         let t0 = Instant::now();
         let q_start = q.to_vec();
+        if model.depends_on_step() {
+            // A static solve: time 0, nothing moves (every dissipation potential vanishes).
+            model.step_data().update(|s| {
+                (s.time, s.dt, s.alpha) = (0.0, 0.0, 0.0);
+                s.start.clone_from(&q_start);
+                s.velocity_origin.clone_from(&q_start);
+            });
+        }
         self.q.copy_from_slice(q);
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.x[i] = q[d];
@@ -119,19 +127,10 @@ impl StaticSolver {
         let mut streak = 0;
         while done < n as u64 * per_step {
             let next = done + (1 << (levels - level));
-            let mut obj = FemObjective {
-                model,
-                asm: &mut self.asm,
-                q: &mut self.q,
-                grad: &mut self.grad,
-                q_ref: &q_start,
-                lambda: next as f64 / (n as u64 * per_step) as f64,
-                inertia: None,
-                scale: 0.0,
-                value_scale: 0.0,
-                elastic,
-                elastic_current: start == Start::HessianCurrent,
-            };
+            let lambda = next as f64 / (n as u64 * per_step) as f64;
+            let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, &q_start, lambda, None);
+            obj.elastic = elastic;
+            obj.elastic_current = start == Start::HessianCurrent;
             self.x_save.clone_from(&self.x);
             let result = self.newton.solve_from(&mut obj, &mut self.x, start);
             elastic = obj.elastic;

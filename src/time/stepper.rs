@@ -38,6 +38,22 @@ fn evaluation_error(message: String) -> NewtonError {
     }
 }
 
+/// Point the model's step data at the state `(q, v)` at time `t` (for evaluations outside a
+/// solve: the forces of step-dependent terms at the state's own velocity), with the velocity
+/// form `v = alpha (q - y_v)`, `alpha = 1/dt`, `y_v = q - dt v`.
+fn set_state_data(model: &Model, q: &[f64], v: &[f64], t: f64, dt: f64) {
+    if !model.depends_on_step() {
+        return;
+    }
+    model.step_data().update(|s| {
+        (s.time, s.dt, s.alpha) = (t, dt, 1.0 / dt);
+        s.start.clear();
+        s.start.extend_from_slice(q);
+        s.velocity_origin.clear();
+        s.velocity_origin.extend(q.iter().zip(v).map(|(q, v)| q - dt * v));
+    });
+}
+
 /// Successes in a row after which a halved sub-step size doubles again.
 const REGROW_AFTER: u32 = 2;
 
@@ -213,7 +229,7 @@ impl Stepper {
             self.hist.clear();
         }
         hist.clone_from(&self.hist);
-        let result = self.advance(model, &mut q, &mut v, &mut hist, &mut stats);
+        let result = self.advance(model, &mut q, &mut v, &mut hist, state.time, &mut stats);
         if result.is_ok() {
             std::mem::swap(&mut state.q, &mut q);
             std::mem::swap(&mut state.v, &mut v);
@@ -307,6 +323,7 @@ impl Stepper {
         q: &mut [f64],
         v: &mut [f64],
         hist: &mut History,
+        t0: f64,
         stats: &mut StepStats,
     ) -> Result<(), (NewtonError, f64)> {
         let dt = self.settings.dt;
@@ -324,9 +341,10 @@ impl Stepper {
                 self.v_save.clear();
                 self.v_save.extend_from_slice(v);
                 self.hist_save.clone_from(hist);
-                self.predict(model, q, v, hist, h).map_err(|e| (e, h))?;
+                self.predict(model, q, v, hist, t0 + dt * done as f64 / total as f64, h).map_err(|e| (e, h))?;
             }
-            match self.solve_one(model, q, v, hist, h) {
+            let t = t0 + dt * done as f64 / total as f64;
+            match self.solve_one(model, q, v, hist, t, h) {
                 Ok(report) => {
                     stats.newton.absorb(&report);
                     let mut may_grow = true;
@@ -374,10 +392,19 @@ impl Stepper {
     /// The explicit Taylor predictor of a sub-step of size `h` from `(q, v)` (error control):
     /// `q + h v` for first-order steps, `q + h v + h^2/2 a` for second-order ones, with the
     /// accelerations `a = (f_ext - dE/dq)/m` at `q` (Newmark: its own).
-    fn predict(&mut self, model: &Model, q: &[f64], v: &[f64], hist: &mut History, h: f64) -> Result<(), NewtonError> {
+    fn predict(
+        &mut self,
+        model: &Model,
+        q: &[f64],
+        v: &[f64],
+        hist: &mut History,
+        t: f64,
+        h: f64,
+    ) -> Result<(), NewtonError> {
         let second = self.second_order_step(q, hist, h);
-        self.start_history(model, q, v, hist)?;
+        self.start_history(model, q, v, hist, t, h)?;
         if second {
+            set_state_data(model, q, v, t, h);
             if let Scheme::Newmark { .. } = self.settings.scheme {
                 self.accel.copy_from_slice(&hist.a);
             } else {
@@ -423,13 +450,23 @@ impl Stepper {
         c * self.asm.free_dofs().iter().map(|&d| (q[d] - self.predictor[d]).abs()).fold(0.0, f64::max)
     }
 
-    /// Restart the scheme's history at `(q, v)` where it needs it (Newmark: the
-    /// accelerations `(f_ext - dE/dq)/m - c v` of the free DOFs; zero where `m = 0`).
-    fn start_history(&mut self, model: &Model, q: &[f64], v: &[f64], hist: &mut History) -> Result<(), NewtonError> {
+    /// Restart the scheme's history at `(q, v)` at time `t` where it needs it (Newmark: the
+    /// accelerations `(f_ext - dE/dq)/m - c v` of the free DOFs, the step-dependent terms
+    /// evaluated at the state's own velocity; zero where `m = 0`).
+    fn start_history(
+        &mut self,
+        model: &Model,
+        q: &[f64],
+        v: &[f64],
+        hist: &mut History,
+        t: f64,
+        dt: f64,
+    ) -> Result<(), NewtonError> {
         if let Scheme::Newmark { .. } = self.settings.scheme {
             if hist.a.len() == q.len() {
                 return Ok(());
             }
+            set_state_data(model, q, v, t, dt);
             hist.a = vec![0.0; q.len()];
             Assembler::gradient(model.terms(), q, &mut self.grad)
                 .map_err(|e| evaluation_error(format!("initial acceleration: {e}")))?;
@@ -443,28 +480,31 @@ impl Stepper {
         Ok(())
     }
 
-    /// One solve of the scheme, of size `dt` from `(q, v)`, written back on success.
+    /// One solve of the scheme, of size `dt` from `(q, v)` at time `t`, written back on
+    /// success.
     fn solve_one(
         &mut self,
         model: &Model,
         q: &mut [f64],
         v: &mut [f64],
         hist: &mut History,
+        t: f64,
         dt: f64,
     ) -> Result<NewtonReport, NewtonError> {
         let scheme = self.settings.scheme;
-        self.start_history(model, q, v, hist)?;
+        self.start_history(model, q, v, hist, t, dt)?;
         let bdf = hist.dt_prev == dt && hist.q_prev.len() == q.len();
         let form = scheme.form(dt, bdf);
         scheme::target(scheme, hist, bdf, q, v, dt, self.asm.free_dofs(), &mut self.target);
         // Damping: m/(2 h^2) |y - y_tilde|^2 + c m alpha/2 |y - y_v|^2 is one quadratic
         // m/(2 h_eff^2) |y - y_hat|^2 (+ a constant).
         let c = self.settings.damping;
-        let h_eff = if c > 0.0 {
+        let stepped = model.depends_on_step();
+        let alpha = if c > 0.0 || stepped {
             let n = q.len();
             self.velocity_zero.resize(n, 0.0);
             self.combined_target.resize(n, 0.0);
-            let alpha = scheme::velocity_form(
+            scheme::velocity_form(
                 scheme,
                 hist,
                 bdf,
@@ -474,7 +514,29 @@ impl Stepper {
                 dt,
                 self.asm.free_dofs(),
                 &mut self.velocity_zero,
-            );
+            )
+        } else {
+            0.0
+        };
+        if stepped {
+            // Step-dependent terms read the time of the forces and the velocity form (fixed
+            // DOFs at rest in it) from the model's step data.
+            for (d, &free) in model.free_mask().iter().enumerate() {
+                if !free {
+                    self.velocity_zero[d] = q[d];
+                }
+            }
+            let force_time = t + if scheme == Scheme::ImplicitMidpoint { 0.5 * dt } else { dt };
+            model.step_data().update(|s| {
+                s.time = force_time;
+                s.dt = dt;
+                s.alpha = alpha;
+                s.velocity_origin.clone_from(&self.velocity_zero);
+                s.start.clear();
+                s.start.extend_from_slice(q);
+            });
+        }
+        let h_eff = if c > 0.0 {
             let (k1, k2) = (1.0 / (form.h * form.h), c * alpha);
             for &d in self.asm.free_dofs() {
                 self.combined_target[d] = (k1 * self.target[d] + k2 * self.velocity_zero[d]) / (k1 + k2);
@@ -487,7 +549,9 @@ impl Stepper {
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.q[d] = self.x[i];
         }
+        // Step-dependent terms change between steps: nothing of the last solve carries over.
         let warm = self.settings.warm_start
+            && !stepped
             && self.settings.predictor == Predictor::Previous
             && self.warm.is_some_and(|(h, _)| h == h_eff)
             && self.q.as_slice() == &*q;
@@ -502,26 +566,13 @@ impl Stepper {
                 Predictor::Velocity => q[d] + form.guess_dt * v[d],
             };
         }
-        let mut obj = FemObjective {
-            model,
-            asm: &mut self.asm,
-            q: &mut self.q,
-            grad: &mut self.grad,
-            q_ref: q,
-            lambda: 1.0,
-            inertia: Some(Inertia {
-                target: if c > 0.0 { &self.combined_target } else { &self.target },
-                h: h_eff,
-                dt,
-                masses: None,
-            }),
-            scale: 0.0,
-            value_scale: 0.0,
-            elastic: self.elastic,
-            // After a solve that ended at an evaluated iterate, `grad` and `elastic` are that
-            // iterate's, and the guess is that iterate.
-            elastic_current: start == Start::HessianCurrent,
-        };
+        let inertia =
+            Inertia { target: if c > 0.0 { &self.combined_target } else { &self.target }, h: h_eff, dt, masses: None };
+        let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q, 1.0, Some(inertia));
+        obj.elastic = self.elastic;
+        // After a solve that ended at an evaluated iterate, `grad` and `elastic` are that
+        // iterate's, and the guess is that iterate.
+        obj.elastic_current = start == Start::HessianCurrent;
         let result = self.newton.solve_from(&mut obj, &mut self.x, start);
         self.elastic = obj.elastic;
         let report = result?;

@@ -1,0 +1,7 @@
+//! Contact: barrier potentials over distance stencils, written once over the scalar and
+//! differentiated by AD like every other term.
+//!
+//! - [`barrier`]: the IPC log barrier `b(d)` of a distance, active below `d_hat`, and the
+//!   adaptive stiffness of Li et al. 2020.
+
+pub mod barrier;
