@@ -20,6 +20,8 @@
 //!    strip, on large time steps and from a strongly folded start; failures are rows too.
 //! 4. **Integrators** ([`super::scheme_study`]): error against a converged reference vs wall
 //!    time per time-integration scheme and step size.
+//! 5. **Models** ([`super::model_study`]): each membrane + bending pair against theory
+//!    (Euler-Bernoulli on the strip, Kirchhoff on a simply supported plate) vs wall time.
 //!
 //! Wall times are medians of repeated solves on the machine that runs the command (set-up of
 //! the model excluded, the solver's symbolic analysis included); they are measurements, not
@@ -695,6 +697,8 @@ pub struct Report {
     /// Integrator table ([`super::scheme_study`]) and the first bending frequency (rad/s) it
     /// used.
     pub schemes: (Vec<super::scheme_study::SchemeRow>, f64),
+    /// Model table ([`super::model_study`]).
+    pub models: Vec<super::model_study::ModelRow>,
     /// Machine: `nproc` and CPU model.
     pub machine: String,
     /// Total wall time of the study (s).
@@ -721,6 +725,7 @@ pub fn run(options: &Options) -> Result<Report, TradeoffError> {
     let (dynamics, omega) = dynamic_table(options)?;
     let robust = robustness_table(options)?;
     let schemes = super::scheme_study::scheme_table(options.quick)?;
+    let models = super::model_study::model_table(options.quick)?;
     Ok(Report {
         options: options.clone(),
         statics,
@@ -728,6 +733,7 @@ pub fn run(options: &Options) -> Result<Report, TradeoffError> {
         omega,
         robust,
         schemes,
+        models,
         machine: machine(),
         wall: t0.elapsed().as_secs_f64(),
     })
@@ -897,6 +903,7 @@ pub fn markdown(r: &Report) -> String {
     }
     s.push('\n');
     super::scheme_study::markdown(&r.schemes.0, r.schemes.1, &mut s);
+    super::model_study::markdown(&r.models, &mut s);
     s
 }
 
