@@ -267,7 +267,7 @@ pub fn markdown(rows: &[ModelRow], s: &mut String) {
          equilateral meshes, so it is ~1/(1 - nu^2) = 1.10 x Kirchhoff on the plate and ~1.12 x the narrow beam; \
          `discrete_shell` carries D with nu and is within about 1-2 % on equilateral meshes, but not on union-jack \
          meshes (-25 %: the hinge sum is mesh dependent). The membrane kind changes the in-plane response only, \
-         which these small-deflection problems barely load: it costs time, not accuracy.\n"
+         which these small-deflection problems barely load: same results, at a cost within the timing noise here.\n"
     );
 }
 

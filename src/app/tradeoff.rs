@@ -715,7 +715,12 @@ fn machine() -> String {
                 .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into());
-    format!("{cpus} CPUs available ({model})")
+    // The load when the study starts: timings on a shared machine are longer than on an idle one.
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(|l| format!(", load average {l} at the start")))
+        .unwrap_or_default();
+    format!("{cpus} CPUs available ({model}{load})")
 }
 
 /// Run the whole study.
