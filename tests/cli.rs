@@ -963,9 +963,9 @@ fn export_obj_writes_the_last_state_or_a_frame_as_an_obj_mesh() {
 /// sub-steps and rejections in summary.json; a negative damping is refused by key.
 #[test]
 fn damping_and_error_control_from_a_scene_settle_on_the_static_sag() {
-    let (_s, statics, _) = run_scene("scenes/cantilever_vibration.toml", &["integrator.kind=static"]);
+    let (static_dir, statics, _) = run_scene("scenes/cantilever_vibration.toml", &["integrator.kind=static"]);
     let sag = statics["final"]["tracked"][0]["z"].as_f64().unwrap();
-    let (_d, s, _) = run_scene(
+    let (d, s, _) = run_scene(
         "scenes/cantilever_vibration.toml",
         &["stepper.damping=235", "integrator.kind=bdf2", "stepper.adaptive={tol=1e-6}"],
     );
@@ -975,6 +975,10 @@ fn damping_and_error_control_from_a_scene_settle_on_the_static_sag() {
     println!("[damped scene] z(0.2 s) = {z:.9e} m, static {sag:.9e} m; {substeps} sub-steps, {rejected} rejected");
     assert!((z - sag).abs() < 1e-8, "{z} vs {sag}");
     assert!(substeps >= 100 && rejected > 0, "{substeps} sub-steps, {rejected} rejected");
+    // The sub-steps and rejections are plotted against time (steps.png, listed in the summary's
+    // outputs); a run with one sub-step per step has no such plot.
+    assert!(d.path().join("steps.png").is_file() && s["outputs"].to_string().contains("steps.png"));
+    assert!(!static_dir.path().join("steps.png").exists());
     let (code, _, stderr) = lamina(&["check", "scenes/cantilever_vibration.toml", "--set", "stepper.damping=-1"]);
     assert_ne!(code, 0);
     assert!(stderr.contains("stepper.damping: invalid settings: damping = -1 1/s is invalid"), "{stderr}");

@@ -11,6 +11,7 @@
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
+//! | `steps.png` | sub-steps, rejected sub-steps and failed solves per step vs time (only when a step needed more than one sub-step) |
 //! | `state.json` | the last state (positions, velocities, step, time; [`crate::io::state_file`]), for `initial.state` |
 //! | `.lamina-outputs` | the manifest of the files above that this run wrote ([`crate::io::manifest`]): a later run into the folder removes those it does not rewrite, and nothing else |
 //!
@@ -423,6 +424,10 @@ struct Outputs<'a> {
     /// (t, displacement of each tracked node) per output step, or (t, max |u|) if none tracked.
     history: Vec<(f64, Vec<[f64; 3]>)>,
     max_u_history: Vec<(f64, f64)>,
+    /// Per dynamic step: (end time s, sub-steps, rejected sub-steps, failed solves).
+    step_history: Vec<(f64, usize, u32, u32)>,
+    /// Whether steps.png was written.
+    steps_plot_written: bool,
     last_frame_step: Option<usize>,
     last_row_step: Option<usize>,
     /// (step, Newton iterations, final residual (N)) of the last step solved, so that a row
@@ -467,6 +472,8 @@ impl<'a> Outputs<'a> {
             scene,
             history: Vec::new(),
             max_u_history: Vec::new(),
+            step_history: Vec::new(),
+            steps_plot_written: false,
             last_frame_step: None,
             last_row_step: None,
             last_newton: None,
@@ -639,6 +646,20 @@ impl<'a> Outputs<'a> {
         };
         render_mesh(&model.mesh().triangles, &drawn, &opts).save(&self.dir.join("final.png"))?;
         self.pictures_written = true;
+        if self.step_history.iter().any(|&(_, n, r, f)| n > 1 || r > 0 || f > 0) {
+            let series = |label: &str, pick: fn(&(f64, usize, u32, u32)) -> f64| Series {
+                label: label.into(),
+                points: self.step_history.iter().map(|h| (h.0, pick(h))).collect(),
+            };
+            let series = [
+                series("sub-steps taken", |h| h.1 as f64),
+                series("rejected by the error control", |h| h.2 as f64),
+                series("failed solves (dt halved)", |h| h.3 as f64),
+            ];
+            let plot_title = run_title(&format!("{title}: sub-steps per step"), status, state);
+            line_plot(&series, &plot_title, time_label, "count per step").save(&self.dir.join("steps.png"))?;
+            self.steps_plot_written = true;
+        }
         self.time += t0.elapsed();
         Ok(())
     }
@@ -659,6 +680,9 @@ impl<'a> Outputs<'a> {
         }
         if self.pictures_written {
             f.extend(["plot.png", "final.png"].map(String::from));
+        }
+        if self.steps_plot_written {
+            f.insert("steps.png".into());
         }
         f
     }
@@ -685,6 +709,9 @@ impl<'a> Outputs<'a> {
         if out.plots {
             f.push("plot.png".into());
             f.push("final.png".into());
+        }
+        if self.steps_plot_written {
+            f.push("steps.png".into());
         }
         f.push("state.json".into());
         f.push("summary.json".into());
@@ -744,7 +771,7 @@ fn planned_files(scene: &LoadedScene) -> BTreeSet<String> {
         f.insert("energy.csv".into());
     }
     if out.plots {
-        f.extend(["plot.png", "final.png"].map(String::from));
+        f.extend(["plot.png", "final.png", "steps.png"].map(String::from));
     }
     f
 }
@@ -808,6 +835,7 @@ pub fn run_scene(
                         stats.dt_halvings += s.dt_halvings;
                         stats.substeps += s.substeps;
                         stats.rejected_substeps += s.rejected;
+                        out.step_history.push((state.time, s.substeps, s.rejected, s.dt_halvings));
                         absorb(&mut stats, &mut wall, &s.newton);
                         stats.floor_decided += usize::from(s.newton.floor_decided);
                         let last = k + 1 == scene.steps;
