@@ -1,10 +1,13 @@
-//! Boundary conditions: fixed nodes and fixed single DOFs, turned into the free-DOF mask.
+//! Boundary conditions: fixed nodes and fixed single DOFs, turned into the free-DOF mask, and
+//! the scene form of prescribed motion ([`MoveSpec`], evaluated by [`crate::motion`]).
 //!
 //! Fixed DOFs are *eliminated*: they keep their initial coordinate (m) and zero velocity, and
 //! never enter the linear system (no penalty springs). A DOF is free unless its node is in
-//! [`Boundary::fixed_nodes`] or the DOF itself is in [`Boundary::fixed_dofs`].
+//! [`Boundary::fixed_nodes`] or the DOF itself is in [`Boundary::fixed_dofs`] or its node is
+//! moved by a [`MoveSpec`] (then the solvers set its value from the motion).
 
 use crate::mesh::TriMesh;
+use crate::profile::Profile;
 use serde::{Deserialize, Serialize};
 
 /// A coordinate axis.
@@ -40,6 +43,50 @@ pub struct BoundarySpec {
     pub fixed_dofs: Vec<usize>,
     /// Selectors (`[[boundary.fix]]`), each fixing `axes` of the nodes it selects.
     pub fix: Vec<FixSelector>,
+    /// Prescribed motions (`[[boundary.move]]`), each moving all three coordinates of the
+    /// nodes it selects.
+    #[serde(rename = "move", skip_serializing_if = "Vec::is_empty")]
+    pub moves: Vec<MoveSpec>,
+}
+
+/// `[[boundary.move]]`: the nodes `select` picks follow a rigid motion of time, scaled by
+/// `profile` `s(t)` (default the constant 1), from their initial positions `X` (m):
+/// - `translation = [dx, dy, dz]` (m): `x(t) = X + s(t) d`;
+/// - `rotation = { axis = [..], point = [..], angle = a }` (axis: any non-zero vector, point
+///   in m, default the origin, angle in rad): `x(t) = p + R(s(t) a) (X - p)`, the rotation by
+///   `s(t) a` about the axis through `p` (right-handed).
+///
+/// Exactly one of `translation` and `rotation`. The nodes' three coordinates are fixed
+/// (eliminated) DOFs whose values the solvers set; their velocities are the motion's
+/// (`s'(t)` from [`Profile::rate`]). A node may be moved by one `[[boundary.move]]` only.
+/// `s(0)` should be 0 for a motion that starts from the mesh (otherwise the first step jumps).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MoveSpec {
+    /// The moved nodes (a selector: the keys of [`FixSelector`] except `axes`).
+    pub select: FixSelector,
+    /// Translation `d` (m) at profile value 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translation: Option<[f64; 3]>,
+    /// Rotation at profile value 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation: Option<RotationSpec>,
+    /// The factor `s(t)` (default the constant 1).
+    #[serde(default)]
+    pub profile: Profile,
+}
+
+/// `rotation = { axis = [0, 1, 0], point = [0, 0, 0], angle = 0.5 }` of a [`MoveSpec`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationSpec {
+    /// The axis direction (any non-zero length; normalized).
+    pub axis: [f64; 3],
+    /// A point (m) on the axis (default the origin).
+    #[serde(default)]
+    pub point: [f64; 3],
+    /// The angle (rad) at profile value 1, right-handed about `axis`.
+    pub angle: f64,
 }
 
 /// `[[boundary.fix]]`: the nodes in `nodes` (or all nodes) that satisfy every given

@@ -145,6 +145,7 @@ pub mod io;
 pub mod loads;
 pub mod mesh;
 pub mod model;
+pub mod motion;
 pub mod parallel;
 pub mod profile;
 pub mod scene;

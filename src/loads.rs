@@ -1,26 +1,61 @@
-//! External loads: gravity, constant point forces and a uniform surface load, all *dead*
-//! loads (constant in magnitude and direction, independent of `q`), so `df_ext/dq = 0` and
-//! they have the potential `-f_ext . (q - q0)`.
+//! External loads: gravity, point forces and a uniform surface load, all *dead* loads
+//! (independent of `q`), so `df_ext/dq = 0` and, at a fixed time, they have the potential
+//! `-f_ext . (q - q0)`.
+//!
+//! Each load `k` may be scaled by a [`Profile`] of time `s_k(t)` (default the constant 1):
+//! `f_ext(t) = sum_k s_k(t) f_k`. The solvers evaluate it at the time their scheme evaluates
+//! forces (the end of a step; implicit midpoint: its middle; a static solve: at
+//! `static.time`, default 0). Loads whose profiles are all constant are summed once
+//! ([`LoadParts::constant`]) and cost nothing per step.
 //!
 //! The assembled external force is a 3N vector (N): `f_ext[3i + c]` acts on coordinate `c`
 //! of node `i`, positive along the axis.
 
 use crate::mesh::TriMesh;
+use crate::profile::Profile;
 use serde::{Deserialize, Serialize};
 
-/// A constant force on one node.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// A force on one node, optionally scaled by a profile of time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PointForce {
     /// The node (0-based).
     pub node: usize,
-    /// The force (N), global x, y, z components.
+    /// The force (N), global x, y, z components (at profile value 1).
     pub force: [f64; 3],
+    /// The factor `s(t)` on `force` (default: the constant 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile: Option<Profile>,
+}
+
+/// The external force split by how it depends on time ([`Loads::parts`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LoadParts {
+    /// The loads with constant profiles, summed (N, 3N entries).
+    pub constant: Vec<f64>,
+    /// Each time-varying load: its profile and its force at profile value 1 as sparse
+    /// `(DOF, N)` entries.
+    pub varying: Vec<(Profile, Vec<(usize, f64)>)>,
+}
+
+impl LoadParts {
+    /// `f_ext(t)` (N) into `out` (3N entries).
+    pub fn force_at(&self, t: f64, out: &mut [f64]) {
+        out.copy_from_slice(&self.constant);
+        for (p, entries) in &self.varying {
+            let s = p.value(t);
+            for &(d, f) in entries {
+                out[d] += s * f;
+            }
+        }
+    }
 }
 
 /// The external loads of a model. Serde (all optional):
 /// `gravity = [0, 0, -9.81]`, `surface_load = [0, 0, -1.0]`,
-/// `point_forces = [{ node = 3, force = [0, 0, -0.1] }]`.
+/// `point_forces = [{ node = 3, force = [0, 0, -0.1] }]`, and profiles of time
+/// `gravity_profile = { kind = "ramp", end = 1.0 }`, `surface_load_profile = {..}`,
+/// `point_forces = [{ node = 3, force = [..], profile = {..} }]`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Loads {
@@ -33,6 +68,12 @@ pub struct Loads {
     /// `[0, 0, -q]` for a pressure `q` pushing down a horizontal plate), lumped as
     /// `area / 3` per triangle vertex. It keeps its direction as the mesh deforms (dead load).
     pub surface_load: Option<[f64; 3]>,
+    /// The factor `s(t)` on gravity (default: the constant 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity_profile: Option<Profile>,
+    /// The factor `s(t)` on the surface load (default: the constant 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surface_load_profile: Option<Profile>,
 }
 
 /// A load that is not acceptable.
@@ -48,6 +89,14 @@ pub enum LoadError {
         /// The value.
         value: f64,
     },
+    /// A profile with invalid parameters.
+    #[error("{key}: {message}")]
+    Profile {
+        /// The profile's scene key (`loads.gravity_profile`, `loads.point_forces.profile`, ...).
+        key: &'static str,
+        /// What is wrong (names the profile's own key).
+        message: String,
+    },
     /// A point force on a node that does not exist.
     #[error("point force on node {node}, but the mesh has {n_nodes} nodes (ids 0 to {})", n_nodes.saturating_sub(1))]
     PointForceNodeOutOfRange {
@@ -62,7 +111,7 @@ impl LoadError {
     /// The scene key the error is about.
     pub fn key(&self) -> &'static str {
         match self {
-            LoadError::NotFinite { key, .. } => key,
+            LoadError::NotFinite { key, .. } | LoadError::Profile { key, .. } => key,
             LoadError::PointForceNodeOutOfRange { .. } => "loads.point_forces",
         }
     }
@@ -88,7 +137,14 @@ impl Loads {
         if let Some(p) = &self.surface_load {
             finite3("loads.surface_load", "surface_load (Pa)", p)?;
         }
+        let profile = |key: &'static str, p: &Option<Profile>| match p {
+            Some(p) => p.validate().map_err(|message| LoadError::Profile { key, message }),
+            None => Ok(()),
+        };
+        profile("loads.gravity_profile", &self.gravity_profile)?;
+        profile("loads.surface_load_profile", &self.surface_load_profile)?;
         for pf in &self.point_forces {
+            profile("loads.point_forces.profile", &pf.profile)?;
             if pf.node >= n_nodes {
                 return Err(LoadError::PointForceNodeOutOfRange { node: pf.node, n_nodes });
             }
@@ -97,31 +153,43 @@ impl Loads {
         Ok(())
     }
 
-    /// The external force vector (N, 3N entries) for node masses `masses` (kg) on `mesh`.
-    pub fn force_vector(&self, mesh: &TriMesh, masses: &[f64]) -> Vec<f64> {
+    /// The external force vector (N, 3N entries) for node masses `masses` (kg) on `mesh`, with
+    /// every profile at time `t` (s).
+    pub fn force_vector(&self, mesh: &TriMesh, masses: &[f64], t: f64) -> Vec<f64> {
+        let parts = self.parts(mesh, masses);
         let mut f = vec![0.0; mesh.n_dofs()];
-        if let Some(g) = self.gravity {
-            for (i, m) in masses.iter().enumerate() {
-                for c in 0..3 {
-                    f[3 * i + c] += m * g[c];
-                }
+        parts.force_at(t, &mut f);
+        f
+    }
+
+    /// The loads split into the constant sum and the time-varying loads ([`LoadParts`]),
+    /// for node masses `masses` (kg) on `mesh`. A constant profile of value `c` scales its
+    /// load into the constant sum.
+    pub fn parts(&self, mesh: &TriMesh, masses: &[f64]) -> LoadParts {
+        let n = mesh.n_dofs();
+        let mut parts = LoadParts { constant: vec![0.0; n], varying: Vec::new() };
+        let mut add = |profile: &Option<Profile>, entries: &mut dyn Iterator<Item = (usize, f64)>| match profile {
+            Some(p) if !p.is_constant() => parts.varying.push((p.clone(), entries.collect())),
+            p => {
+                let s = p.as_ref().map_or(1.0, |p| p.value(0.0));
+                entries.for_each(|(d, f)| parts.constant[d] += s * f);
             }
+        };
+        if let Some(g) = self.gravity {
+            let mut it = masses.iter().enumerate().flat_map(|(i, m)| (0..3).map(move |c| (3 * i + c, m * g[c])));
+            add(&self.gravity_profile, &mut it);
         }
         if let Some(p) = self.surface_load {
-            for (t, tri) in mesh.triangles.iter().enumerate() {
+            let mut it = mesh.triangles.iter().enumerate().flat_map(|(t, tri)| {
                 let a3 = mesh.triangle_area(t) / 3.0;
-                for &n in tri {
-                    for c in 0..3 {
-                        f[3 * n + c] += a3 * p[c];
-                    }
-                }
-            }
+                tri.iter().flat_map(move |&n| (0..3).map(move |c| (3 * n + c, a3 * p[c])))
+            });
+            add(&self.surface_load_profile, &mut it);
         }
         for pf in &self.point_forces {
-            for c in 0..3 {
-                f[3 * pf.node + c] += pf.force[c];
-            }
+            let mut it = (0..3).map(|c| (3 * pf.node + c, pf.force[c]));
+            add(&pf.profile, &mut it);
         }
-        f
+        parts
     }
 }

@@ -36,8 +36,9 @@ use crate::energy::{
     Backend, ElasticTerm, EnergyError, HessianMode, MaterialError, Registry, StepData, StepHandle, TermContext,
     TermSpec,
 };
-use crate::loads::{LoadError, Loads, PointForce};
+use crate::loads::{LoadError, LoadParts, Loads, PointForce};
 use crate::mesh::{MeshError, Topology, TriMesh};
+use crate::motion::Motion;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -125,6 +126,14 @@ pub enum ModelError {
     /// A term handed over already built is inconsistent with the mesh.
     #[error("term: {0}")]
     Energy(#[from] EnergyError),
+    /// A node moved by two prescribed motions, or a moved node that does not exist.
+    #[error("boundary.move.{motion}: {message}")]
+    Motion {
+        /// The motion (0-based, in the order given).
+        motion: usize,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 impl ModelError {
@@ -154,6 +163,7 @@ impl ModelError {
                 _ => format!("terms.{index}"),
             },
             ModelError::Energy(_) => "terms".into(),
+            ModelError::Motion { motion, .. } => format!("boundary.move.{motion}"),
         }
     }
 }
@@ -216,6 +226,7 @@ pub struct ModelBuilder {
     mass: Option<MassSpec>,
     boundary: Boundary,
     loads: Loads,
+    motions: Vec<Motion>,
 }
 
 impl ModelBuilder {
@@ -272,6 +283,12 @@ impl ModelBuilder {
         self.boundary.fixed_dofs.extend(dofs);
         self
     }
+    /// Add a prescribed motion ([`crate::motion`]): its nodes become fixed DOFs whose values
+    /// the solvers set.
+    pub fn motion(mut self, motion: Motion) -> Self {
+        self.motions.push(motion);
+        self
+    }
     /// Replace the loads.
     pub fn loads(mut self, loads: Loads) -> Self {
         self.loads = loads;
@@ -284,7 +301,7 @@ impl ModelBuilder {
     }
     /// A constant force `force` (N) on `node` (0-based).
     pub fn point_force(mut self, node: usize, force: [f64; 3]) -> Self {
-        self.loads.point_forces.push(PointForce { node, force });
+        self.loads.point_forces.push(PointForce { node, force, profile: None });
         self
     }
     /// A uniform dead load per unit area (Pa), lumped by area / 3 per vertex.
@@ -379,12 +396,34 @@ impl ModelBuilder {
             terms.push(t);
             records.push(TermRecord { kind: None, params: serde_json::Value::Null });
         }
-        let free = self.boundary.free_mask(n)?;
+        let mut boundary = self.boundary.clone();
+        let mut mover = vec![usize::MAX; n];
+        for (k, m) in self.motions.iter().enumerate() {
+            for &i in &m.nodes {
+                if i >= n {
+                    return Err(ModelError::Motion {
+                        motion: k,
+                        message: format!("node {i} does not exist: the mesh has {n} nodes"),
+                    });
+                }
+                if mover[i] != usize::MAX {
+                    return Err(ModelError::Motion {
+                        motion: k,
+                        message: format!("node {i} is moved by boundary.move.{} already", mover[i]),
+                    });
+                }
+                mover[i] = k;
+            }
+            boundary.fixed_nodes.extend_from_slice(&m.nodes);
+        }
+        let free = boundary.free_mask(n)?;
         self.loads.validate(n)?;
         if self.loads.gravity.is_some_and(|g| g.iter().any(|&c| c != 0.0)) && masses.iter().all(|&m| m == 0.0) {
             return Err(ModelError::GravityWithoutMass);
         }
-        let f_ext = self.loads.force_vector(&rest_mesh, &masses);
+        let load_parts = self.loads.parts(&rest_mesh, &masses);
+        let mut f_ext = vec![0.0; 3 * n];
+        load_parts.force_at(0.0, &mut f_ext);
         let q0 = mesh.dofs();
         let (lo, hi) = mesh.bounding_box();
         let length_scale = (hi - lo).norm();
@@ -400,6 +439,8 @@ impl ModelBuilder {
             boundary: self.boundary,
             loads: self.loads,
             f_ext,
+            load_parts,
+            motions: self.motions,
             q0,
             length_scale,
             step,
@@ -420,6 +461,8 @@ pub struct Model {
     boundary: Boundary,
     loads: Loads,
     f_ext: Vec<f64>,
+    load_parts: LoadParts,
+    motions: Vec<Motion>,
     q0: Vec<f64>,
     length_scale: f64,
     step: StepHandle,
@@ -458,6 +501,7 @@ impl Model {
             mass: None,
             boundary: Boundary::default(),
             loads: Loads::default(),
+            motions: Vec::new(),
         }
     }
 
@@ -533,9 +577,44 @@ impl Model {
     pub fn loads(&self) -> &Loads {
         &self.loads
     }
-    /// The external (dead) force vector (N, 3N entries), gravity + surface load + point forces.
+    /// The external (dead) force vector (N, 3N entries), gravity + surface load + point
+    /// forces, with every load profile at t = 0 (the force at every time when
+    /// [`Model::loads_vary`] is false).
     pub fn external_force(&self) -> &[f64] {
         &self.f_ext
+    }
+    /// Whether some load has a time-varying profile (otherwise [`Model::external_force`] is
+    /// the force at every time).
+    pub fn loads_vary(&self) -> bool {
+        !self.load_parts.varying.is_empty()
+    }
+    /// The external force `f_ext(t) = sum_k s_k(t) f_k` (N) at time `t` (s) into `out` (3N
+    /// entries).
+    pub fn external_force_at(&self, t: f64, out: &mut [f64]) {
+        self.load_parts.force_at(t, out);
+    }
+    /// The prescribed motions ([`crate::motion`]), in the order given.
+    pub fn motions(&self) -> &[Motion] {
+        &self.motions
+    }
+    /// Whether some node follows a prescribed motion.
+    pub fn has_motion(&self) -> bool {
+        !self.motions.is_empty()
+    }
+    /// Write the moved nodes' positions (m) at time `t` (s) into `q` (3N entries; other
+    /// entries untouched). With `load_factor` `lambda`, each motion is at profile value
+    /// `lambda s(t)` (1 for dynamics; a static solve's load factor).
+    pub fn prescribed_positions(&self, t: f64, load_factor: f64, q: &mut [f64]) {
+        for m in &self.motions {
+            m.write_positions(load_factor * m.profile.value(t), q);
+        }
+    }
+    /// Write the moved nodes' velocities (m/s) at time `t` (s) into `v` (3N entries; other
+    /// entries untouched).
+    pub fn prescribed_velocities(&self, t: f64, v: &mut [f64]) {
+        for m in &self.motions {
+            m.write_velocities(t, v);
+        }
     }
     /// Initial positions (m), 3N entries.
     pub fn initial_positions(&self) -> &[f64] {
@@ -563,8 +642,18 @@ impl Model {
     pub fn depends_on_step(&self) -> bool {
         self.terms.iter().any(|t| t.depends_on_step())
     }
+    /// Work (J) done by the external loads at time `t` (s), held constant, from the initial
+    /// positions to `q`: `f_ext(t) . (q - q0)` (a potential only for constant profiles).
+    pub fn external_work_at(&self, q: &[f64], t: f64) -> f64 {
+        if !self.loads_vary() {
+            return self.external_work(q);
+        }
+        let mut f = vec![0.0; self.n_dofs()];
+        self.external_force_at(t, &mut f);
+        f.iter().zip(q).zip(&self.q0).map(|((f, q), q0)| f * (q - q0)).sum()
+    }
     /// Work (J) done by the external loads from the initial positions to `q`:
-    /// `f_ext . (q - q0)`.
+    /// `f_ext . (q - q0)` (loads at t = 0).
     pub fn external_work(&self, q: &[f64]) -> f64 {
         self.f_ext.iter().zip(q).zip(&self.q0).map(|((f, q), q0)| f * (q - q0)).sum()
     }
@@ -594,6 +683,16 @@ impl Model {
     /// residual of the free DOFs: `sum_fixed R = -sum_all f_ext - sum_free (grad E - f_ext)`
     /// for translation-invariant terms (a `tether` is a support of its own and is not counted).
     pub fn reactions_at_load(&self, q: &[f64], load_factor: f64) -> Result<Vec<f64>, ReactionError> {
+        self.reactions_at(q, 0.0, load_factor)
+    }
+
+    /// Reaction forces (N), 3N entries, at positions `q` (m) with the external loads at time
+    /// `t` (s) scaled by `load_factor`: `R = grad E(q) - load_factor f_ext(t)` at the fixed
+    /// and moved DOFs, 0 at free ones ([`Model::reactions_at_load`] is `t = 0`). At a moved
+    /// node this is the force the motion's driver exerts on the sheet, less the node's own
+    /// inertia `m a` (not included: with lumped masses it is the moved nodes' mass share
+    /// times their prescribed acceleration).
+    pub fn reactions_at(&self, q: &[f64], t: f64, load_factor: f64) -> Result<Vec<f64>, ReactionError> {
         let n = self.n_dofs();
         if q.len() != n {
             return Err(ReactionError::WrongLength { got: q.len(), expected: n });
@@ -603,7 +702,15 @@ impl Model {
         }
         let mut r = vec![0.0; n];
         Assembler::gradient(&self.terms, q, &mut r)?;
-        for ((r, &free), f) in r.iter_mut().zip(&self.free).zip(&self.f_ext) {
+        let mut f_t = Vec::new();
+        let f_ext = if self.loads_vary() {
+            f_t.resize(n, 0.0);
+            self.external_force_at(t, &mut f_t);
+            &f_t
+        } else {
+            &self.f_ext
+        };
+        for ((r, &free), f) in r.iter_mut().zip(&self.free).zip(f_ext) {
             *r = if free { 0.0 } else { *r - load_factor * f };
         }
         Ok(r)

@@ -26,6 +26,9 @@
 //! fixed DOF once; a DOF named by several groups counts in each of them). A group's row has
 //! the sums over its DOFs of each component (a selector fixing only z has fx = fy = 0). For
 //! a `static` run the loads are scaled by the load factor (step 0: no load, zero reactions).
+//! Each `[[boundary.move]]` (prescribed motion) is a group `boundary.move.K` of its nodes'
+//! three DOFs: the force the motion's driver exerts on the sheet at the row's time (loads at
+//! that time; its own nodes' inertia not included, see [`Model::reactions_at`]).
 //!
 //! Rows are written every `output.every` steps, and the last state is always written (the
 //! last converged step of a failed or interrupted run too, on the grid or not), with that
@@ -188,6 +191,9 @@ impl ReactionGroups {
         if !spec.fixed_dofs.is_empty() {
             groups.push(("boundary.fixed_dofs".to_string(), spec.fixed_dofs.clone()));
         }
+        for (k, m) in scene.model.motions().iter().enumerate() {
+            groups.push((format!("boundary.move.{k}"), m.nodes.iter().flat_map(|&i| 3 * i..3 * i + 3).collect()));
+        }
         let free = scene.model.free_mask();
         groups.push(("total".to_string(), (0..free.len()).filter(|&d| !free[d]).collect()));
         for (_, d) in &mut groups {
@@ -212,10 +218,10 @@ impl ReactionGroups {
             .collect()
     }
 
-    /// The reactions (N) of `scene`'s model at `q` (m) with the loads scaled by
-    /// `load_factor`, per group; `None` if they cannot be computed (non-finite gradient).
-    pub fn evaluate(&self, model: &Model, q: &[f64], load_factor: f64) -> Option<Reactions> {
-        let r = model.reactions_at_load(q, load_factor).ok()?;
+    /// The reactions (N) of `scene`'s model at `q` (m) with the loads at time `t` (s) scaled
+    /// by `load_factor`, per group; `None` if they cannot be computed (non-finite gradient).
+    pub fn evaluate(&self, model: &Model, q: &[f64], t: f64, load_factor: f64) -> Option<Reactions> {
+        let r = model.reactions_at(q, t, load_factor).ok()?;
         let mut groups = self.sums(&r);
         let total = groups.pop()?;
         Some(Reactions { groups, total })
@@ -477,6 +483,12 @@ impl<'a> Outputs<'a> {
         })
     }
 
+    /// The time (s) of the loads at `state` and their factor: `(t, 1)` for a dynamic run,
+    /// `(static.time, load factor)` for a static one.
+    fn load_time(&self, state: &State) -> (f64, f64) {
+        if self.load_factor_is_t { (self.scene.scene.statics.time, state.time) } else { (state.time, 1.0) }
+    }
+
     /// Record an output step; `frame` forces a VTU frame.
     fn record(&mut self, state: &State, newton: Option<&NewtonReport>, frame: bool) -> Result<(), IoError> {
         let t0 = Instant::now();
@@ -494,6 +506,7 @@ impl<'a> Outputs<'a> {
                     tr.push(&[state.step.into(), state.time.into(), i.into(), p.x.into(), p.y.into(), p.z.into()]);
                 }
             }
+            let (lt, lf) = self.load_time(state);
             if let Some(en) = &mut self.energy {
                 let mut row: Vec<Cell> = vec![state.step.into(), state.time.into()];
                 let mut elastic = 0.0;
@@ -503,13 +516,14 @@ impl<'a> Outputs<'a> {
                     row.push(e.into());
                 }
                 let kinetic = model.kinetic_energy(&state.v);
-                let g = model.loads().gravity.unwrap_or([0.0; 3]);
+                let sg = lf * model.loads().gravity_profile.as_ref().map_or(1.0, |p| p.value(lt));
+                let g = model.loads().gravity.unwrap_or([0.0; 3]).map(|c| sg * c);
                 let gravity: f64 = -(0..model.n_nodes())
                     .map(|i| {
                         model.masses()[i] * (0..3).map(|c| g[c] * (state.q[3 * i + c] - q0[3 * i + c])).sum::<f64>()
                     })
                     .sum::<f64>();
-                let loads = -model.external_work(&state.q) - gravity;
+                let loads = -lf * model.external_work_at(&state.q, lt) - gravity;
                 row.extend([kinetic, gravity, loads, elastic + kinetic + gravity + loads].map(Cell::from));
                 // Empty fields, not 0, for a state reached without a Newton solve.
                 match self.last_newton.filter(|n| n.0 == state.step) {
@@ -518,8 +532,7 @@ impl<'a> Outputs<'a> {
                 }
                 en.push(&row);
             }
-            let lf = if self.load_factor_is_t { state.time } else { 1.0 };
-            match self.groups.evaluate(model, &state.q, lf) {
+            match self.groups.evaluate(model, &state.q, lt, lf) {
                 Some(r) => {
                     for g in r.groups.iter().chain([&r.total]) {
                         self.reactions.push(&[
@@ -952,7 +965,10 @@ fn make_summary(
                 })
                 .collect(),
             max_displacement: max_displacement(&state.q, q0),
-            reactions: out.groups.evaluate(model, &state.q, if out.load_factor_is_t { state.time } else { 1.0 }),
+            reactions: {
+                let (lt, lf) = out.load_time(state);
+                out.groups.evaluate(model, &state.q, lt, lf)
+            },
         },
         outputs: out.files(),
     }

@@ -256,9 +256,29 @@ fn resolve_loads(l: &SceneLoads, mesh: &TriMesh, loc: &KeyLocator<'_>) -> Result
             }
             _ => return Err(loc.invalid(&key, "give exactly one of `node` (an id) and `select` (a selector)")),
         };
-        point_forces.extend(nodes.into_iter().map(|node| PointForce { node, force: pf.force }));
+        if let Some(p) = &pf.profile {
+            p.validate().map_err(|m| loc.invalid(&format!("{key}.profile"), m))?;
+        }
+        point_forces.extend(nodes.into_iter().map(|node| PointForce {
+            node,
+            force: pf.force,
+            profile: pf.profile.clone(),
+        }));
     }
-    Ok(Loads { gravity: l.gravity, point_forces, surface_load: l.surface_load })
+    for (key, p) in
+        [("loads.gravity_profile", &l.gravity_profile), ("loads.surface_load_profile", &l.surface_load_profile)]
+    {
+        if let Some(p) = p {
+            p.validate().map_err(|m| loc.invalid(key, m))?;
+        }
+    }
+    Ok(Loads {
+        gravity: l.gravity,
+        point_forces,
+        surface_load: l.surface_load,
+        gravity_profile: l.gravity_profile.clone(),
+        surface_load_profile: l.surface_load_profile.clone(),
+    })
 }
 
 /// Read, override, validate and resolve a scene file into a model, building its terms with
@@ -332,6 +352,8 @@ pub fn load_scene(
             "static.newton"
         } else if msg.contains("max_load_cuts") {
             "static.max_load_cuts"
+        } else if msg.contains("time =") {
+            "static.time"
         } else {
             "static.load_steps"
         };
@@ -377,6 +399,12 @@ pub fn load_scene(
     let track = resolve_track(&scene.output.track, &mesh, &loc)?;
     let (boundary, selected) = scene.boundary.resolve(&mesh).map_err(|e| loc.invalid(&e.key, e.message))?;
     let loads = resolve_loads(&scene.loads, &mesh, &loc)?;
+    let mut motions = Vec::new();
+    for (k, spec) in scene.boundary.moves.iter().enumerate() {
+        let m = crate::motion::Motion::resolve(spec, &mesh, &format!("boundary.move.{k}"))
+            .map_err(|e| loc.invalid(&e.key, e.message))?;
+        motions.push(m);
+    }
 
     // The model.
     let mut b = Model::builder(mesh, scene.material)
@@ -384,6 +412,9 @@ pub fn load_scene(
         .terms(&scene.terms)
         .boundary(boundary)
         .loads(loads);
+    for m in motions {
+        b = b.motion(m);
+    }
     if let Some(mass) = &scene.mass {
         b = b.mass(mass.clone());
     }

@@ -8,6 +8,7 @@ use crate::io::vtu::VtuFormat;
 use crate::mesh::source::MeshSpec;
 use crate::model::{MassSpec, Material, default_terms};
 use crate::parallel::Parallelism;
+use crate::profile::Profile;
 use crate::time::{Scheme, StaticSettings, StepSettings};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -267,6 +268,12 @@ pub struct SceneLoads {
     /// triangle vertex.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub surface_load: Option<[f64; 3]>,
+    /// The factor `s(t)` on gravity (a [`Profile`]; default the constant 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity_profile: Option<Profile>,
+    /// The factor `s(t)` on the surface load (a [`Profile`]; default the constant 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surface_load_profile: Option<Profile>,
 }
 
 /// `point_forces = [{ node = 2, force = [...] }, { select = { x_min = 0.099 }, force = [...] }]`:
@@ -284,4 +291,7 @@ pub struct ScenePointForce {
     pub select: Option<FixSelector>,
     /// The force on each node (N), global x, y, z components.
     pub force: [f64; 3],
+    /// The factor `s(t)` on the force (a [`Profile`]; default the constant 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile: Option<Profile>,
 }

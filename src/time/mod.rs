@@ -211,6 +211,10 @@ pub struct StaticSettings {
     /// When even the smallest increment fails, solve the requested load step by proximal
     /// relaxation (default true; see [`static_eq`]).
     pub relaxation: bool,
+    /// The time (s) at which the static solve evaluates load profiles and prescribed motions
+    /// (default 0; see [`static_eq`]): the loads are `f_ext(time)` and each moved node goes
+    /// to its motion at `time`, both ramped by the load factor.
+    pub time: f64,
     /// What runs on several threads (default: nothing); a scene sets it in `[parallel]`.
     #[serde(skip)]
     pub parallel: Parallelism,
@@ -224,6 +228,7 @@ impl Default for StaticSettings {
             load_steps: 1,
             max_load_cuts: 8,
             relaxation: true,
+            time: 0.0,
             parallel: Parallelism::default(),
             newton: NewtonSettings::default(),
         }
@@ -241,6 +246,9 @@ impl StaticSettings {
                 "max_load_cuts = {} is invalid: expected at most 40",
                 self.max_load_cuts
             )));
+        }
+        if !self.time.is_finite() {
+            return Err(SolveError::Settings(format!("time = {} s is invalid: expected a finite number", self.time)));
         }
         self.newton.validate().map_err(SolveError::Settings)
     }

@@ -34,6 +34,9 @@ pub(crate) struct FemObjective<'a> {
     pub q_ref: &'a [f64],
     /// Load factor.
     pub lambda: f64,
+    /// The external force (N, 3N entries) of this solve (default the model's
+    /// [`Model::external_force`]; the solvers set `f_ext(t)` when loads vary in time).
+    pub f_ext: &'a [f64],
     pub inertia: Option<Inertia<'a>>,
     pub scale: f64,
     pub value_scale: f64,
@@ -64,6 +67,7 @@ impl<'a> FemObjective<'a> {
             grad,
             q_ref,
             lambda,
+            f_ext: model.external_force(),
             inertia,
             scale: 0.0,
             value_scale: 0.0,
@@ -83,7 +87,7 @@ impl FemObjective<'_> {
 
     /// (inertia potential, work, their magnitudes) at the current `q`.
     fn extra(&self) -> (f64, f64) {
-        let f = self.model.external_force();
+        let f = self.f_ext;
         let m = self.inertia.as_ref().and_then(|i| i.masses).unwrap_or(self.model.masses());
         let mut kin = 0.0;
         let mut work = 0.0;
@@ -102,7 +106,7 @@ impl FemObjective<'_> {
     /// The free residual into `g` from the full elastic gradient in `self.grad`; returns the
     /// force scale (largest |elastic|, |external| or |inertial| force component).
     fn residual(&self, g: &mut [f64]) -> f64 {
-        let f = self.model.external_force();
+        let f = self.f_ext;
         let m = self.inertia.as_ref().and_then(|i| i.masses).unwrap_or(self.model.masses());
         let mut scale = 0.0f64;
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {

@@ -3,6 +3,13 @@
 //! `lambda` ramped over [`StaticSettings::load_steps`] steps (each solved to convergence
 //! from the previous solution). Masses and velocities play no part.
 //!
+//! **Profiles of time.** A static solve is at one time, [`StaticSettings::time`] (default 0):
+//! the loads are `f_ext(time) = sum_k s_k(time) f_k`, and each prescribed motion places its
+//! nodes at profile value `lambda s(time)` (load step `lambda`: the translation or angle is
+//! ramped with the loads). Scenes without profiles and motions solve as before. To follow a
+//! profile through a sequence of equilibria, solve at several `time`s (e.g. `--set
+//! static.time=..`), each from the last solution.
+//!
 //! **Adaptive increments.** A load increment whose solve fails is retried as two halves, down
 //! to `1 / (load_steps 2^max_load_cuts)` of the load ([`StaticSettings::max_load_cuts`],
 //! default 8); after two successes in a row the increment doubles again where that lands on
@@ -60,6 +67,8 @@ pub struct StaticSolver {
     x: Vec<f64>,
     /// The last converged free positions (restored when an increment fails).
     x_save: Vec<f64>,
+    /// `f_ext(time)` when loads vary in time.
+    force: Vec<f64>,
 }
 
 impl StaticSolver {
@@ -76,6 +85,7 @@ impl StaticSolver {
             grad: vec![0.0; n],
             x: vec![0.0; asm.n_free()],
             x_save: vec![0.0; asm.n_free()],
+            force: Vec::new(),
             asm,
         })
     }
@@ -101,10 +111,11 @@ impl StaticSolver {
         }
         let t0 = Instant::now();
         let q_start = q.to_vec();
+        let time = self.settings.time;
         if model.depends_on_step() {
-            // A static solve: time 0, nothing moves (every dissipation potential vanishes).
+            // A static solve: at `time`, nothing moves (every dissipation potential vanishes).
             model.step_data().update(|s| {
-                (s.time, s.dt, s.alpha) = (0.0, 0.0, 0.0);
+                (s.time, s.dt, s.alpha) = (time, 0.0, 0.0);
                 s.start.clone_from(&q_start);
                 s.velocity_origin.clone_from(&q_start);
             });
@@ -121,6 +132,11 @@ impl StaticSolver {
         // is the next increment's at its guess (that solution).
         let mut start = Start::Cold;
         let mut elastic = 0.0;
+        if model.loads_vary() {
+            self.force.resize(q.len(), 0.0);
+            model.external_force_at(time, &mut self.force);
+        }
+        let moving = model.has_motion();
         // Progress in units of 1 / (n 2^levels) of the load.
         let mut done = 0u64;
         let mut level = 0u32;
@@ -128,7 +144,15 @@ impl StaticSolver {
         while done < n as u64 * per_step {
             let next = done + (1 << (levels - level));
             let lambda = next as f64 / (n as u64 * per_step) as f64;
+            if moving {
+                // The moved DOFs change with the load factor: no Hessian carries over.
+                model.prescribed_positions(time, lambda, &mut self.q);
+                start = Start::Cold;
+            }
             let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, &q_start, lambda, None);
+            if model.loads_vary() {
+                obj.f_ext = &self.force;
+            }
             obj.elastic = elastic;
             obj.elastic_current = start == Start::HessianCurrent;
             self.x_save.clone_from(&self.x);
@@ -152,6 +176,7 @@ impl StaticSolver {
                         let target = done - done % per_step + per_step;
                         let lambda = target as f64 / (n as u64 * per_step) as f64;
                         self.x.clone_from(&self.x_save);
+                        model.prescribed_positions(time, lambda, &mut self.q);
                         if let Some(steps) = self.relax(model, &q_start, lambda, &mut report) {
                             report.relaxation_steps += steps;
                             done = target;
@@ -185,6 +210,7 @@ impl StaticSolver {
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             q[d] = self.x[i];
         }
+        model.prescribed_positions(time, 1.0, q);
         report.potential_energy = model.potential_energy(q);
         report.wall = t0.elapsed();
         Ok(report)
@@ -215,6 +241,9 @@ impl StaticSolver {
             let inertia = Some(Inertia { target: &target, h, dt: h, masses: Some(masses) });
             let mut obj =
                 FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q_start, lambda, inertia);
+            if model.loads_vary() {
+                obj.f_ext = &self.force;
+            }
             match self.newton.solve(&mut obj, &mut self.x) {
                 Ok(r) => {
                     report.load_steps.push(r);
@@ -225,6 +254,9 @@ impl StaticSolver {
                         since_try = 0;
                         let mut obj =
                             FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q_start, lambda, None);
+                        if model.loads_vary() {
+                            obj.f_ext = &self.force;
+                        }
                         let from = self.x.clone();
                         match self.newton.solve(&mut obj, &mut self.x) {
                             Ok(r) => {

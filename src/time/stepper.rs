@@ -10,6 +10,17 @@
 //! then `v_new = (q_new - q)/dt`. `f` is the gradient of the incremental potential, the
 //! line-search merit. Fixed DOFs keep their value and zero velocity.
 //!
+//! **Time-varying loads** ([`crate::loads`]): `f_ext` is evaluated at the time the scheme
+//! evaluates its forces (the end of the step; implicit midpoint: its middle) and held over
+//! the solve; with constant profiles only, the model's force is used as it is.
+//!
+//! **Prescribed motion** ([`crate::motion`]): the moved (fixed) DOFs are set before each
+//! solve to the motion at the end of the step (implicit midpoint: the unknown is the
+//! midpoint, so they get the mean of the start and end positions), their velocity in the
+//! step's velocity form is the motion's at the force time (so step-dependent terms see them
+//! move), and after the solve the state gets the end positions and the motion's end
+//! velocities ([`crate::profile::Profile::rate`]).
+//!
 //! **Recovery.** A sub-step whose Newton solve fails is retried at half the size, down to
 //! `dt / 2^max_dt_halvings` ([`StepSettings::max_dt_halvings`], default 8); after two
 //! successes in a row the size doubles again where that lands on the coarser grid, so output
@@ -52,6 +63,50 @@ fn set_state_data(model: &Model, q: &[f64], v: &[f64], t: f64, dt: f64) {
         s.velocity_origin.clear();
         s.velocity_origin.extend(q.iter().zip(v).map(|(q, v)| q - dt * v));
     });
+}
+
+/// `f_ext(t)` (N): the model's force when no load varies, else evaluated into `buf`.
+fn force_at<'a>(model: &'a Model, buf: &'a mut Vec<f64>, t: f64) -> &'a [f64] {
+    if model.loads_vary() {
+        buf.resize(model.n_dofs(), 0.0);
+        model.external_force_at(t, buf);
+        buf
+    } else {
+        model.external_force()
+    }
+}
+
+/// The moved DOFs of one solve: their end positions and velocities and their velocity at
+/// the force time (full 3N vectors, meaningful on moved DOFs only).
+#[derive(Default)]
+struct Moved {
+    end_q: Vec<f64>,
+    end_v: Vec<f64>,
+    force_v: Vec<f64>,
+}
+
+impl Moved {
+    /// Evaluate the motions of `model` for the step from `t` to `t + dt` with forces at
+    /// `force_time`.
+    fn prepare(&mut self, model: &Model, t: f64, dt: f64, force_time: f64) {
+        let n = model.n_dofs();
+        for b in [&mut self.end_q, &mut self.end_v, &mut self.force_v] {
+            b.resize(n, 0.0);
+        }
+        model.prescribed_positions(t + dt, 1.0, &mut self.end_q);
+        model.prescribed_velocities(t + dt, &mut self.end_v);
+        model.prescribed_velocities(force_time, &mut self.force_v);
+    }
+
+    /// The value of the scheme's unknown on the moved DOFs of `motion` from start `q`.
+    fn unknown(&self, scheme: Scheme, q: &[f64], d: usize) -> f64 {
+        if scheme == Scheme::ImplicitMidpoint { 0.5 * (q[d] + self.end_q[d]) } else { self.end_q[d] }
+    }
+}
+
+/// Every moved DOF of `model` (3 per moved node).
+fn moved_dofs(model: &Model) -> impl Iterator<Item = usize> + '_ {
+    model.motions().iter().flat_map(|m| m.nodes.iter().flat_map(|&i| 3 * i..3 * i + 3))
 }
 
 /// Successes in a row after which a halved sub-step size doubles again.
@@ -161,6 +216,10 @@ pub struct Stepper {
     warm: Option<(f64, Start)>,
     /// Elastic energy (J) at the last evaluation of the last solve (its gradient is in `grad`).
     elastic: f64,
+    /// `f_ext(t)` of the current solve when loads vary in time.
+    force: Vec<f64>,
+    /// The moved DOFs of the current solve.
+    moved: Moved,
 }
 
 impl Stepper {
@@ -193,6 +252,8 @@ impl Stepper {
             grad_aux: vec![0.0; n],
             warm: None,
             elastic: 0.0,
+            force: Vec::new(),
+            moved: Moved::default(),
             asm,
         })
     }
@@ -410,7 +471,7 @@ impl Stepper {
             } else {
                 Assembler::gradient(model.terms(), q, &mut self.grad_aux)
                     .map_err(|e| evaluation_error(format!("error estimate: {e}")))?;
-                let (f, m) = (model.external_force(), model.masses());
+                let (f, m) = (force_at(model, &mut self.force, t), model.masses());
                 for &d in self.asm.free_dofs() {
                     let mass = m[d / 3];
                     self.accel[d] =
@@ -471,7 +532,7 @@ impl Stepper {
             Assembler::gradient(model.terms(), q, &mut self.grad)
                 .map_err(|e| evaluation_error(format!("initial acceleration: {e}")))?;
             self.warm = None;
-            let (f, m) = (model.external_force(), model.masses());
+            let (f, m) = (force_at(model, &mut self.force, t), model.masses());
             for &d in self.asm.free_dofs() {
                 let mass = m[d / 3];
                 hist.a[d] = if mass > 0.0 { (f[d] - self.grad[d]) / mass - self.settings.damping * v[d] } else { 0.0 };
@@ -518,15 +579,23 @@ impl Stepper {
         } else {
             0.0
         };
+        let force_time = t + if scheme == Scheme::ImplicitMidpoint { 0.5 * dt } else { dt };
+        let moving = model.has_motion();
+        if moving {
+            self.moved.prepare(model, t, dt, force_time);
+        }
         if stepped {
             // Step-dependent terms read the time of the forces and the velocity form (fixed
-            // DOFs at rest in it) from the model's step data.
+            // DOFs at rest in it, moved DOFs at their prescribed velocity) from the model's
+            // step data.
             for (d, &free) in model.free_mask().iter().enumerate() {
                 if !free {
                     self.velocity_zero[d] = q[d];
                 }
             }
-            let force_time = t + if scheme == Scheme::ImplicitMidpoint { 0.5 * dt } else { dt };
+            for d in moved_dofs(model) {
+                self.velocity_zero[d] = self.moved.unknown(scheme, q, d) - self.moved.force_v[d] / alpha;
+            }
             model.step_data().update(|s| {
                 s.time = force_time;
                 s.dt = dt;
@@ -552,6 +621,7 @@ impl Stepper {
         // Step-dependent terms change between steps: nothing of the last solve carries over.
         let warm = self.settings.warm_start
             && !stepped
+            && !moving
             && self.settings.predictor == Predictor::Previous
             && self.warm.is_some_and(|(h, _)| h == h_eff)
             && self.q.as_slice() == &*q;
@@ -560,6 +630,9 @@ impl Stepper {
             _ => Start::Cold,
         };
         self.q.copy_from_slice(q);
+        for d in moved_dofs(model) {
+            self.q[d] = self.moved.unknown(scheme, q, d);
+        }
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.x[i] = match self.settings.predictor {
                 Predictor::Previous => q[d],
@@ -569,6 +642,7 @@ impl Stepper {
         let inertia =
             Inertia { target: if c > 0.0 { &self.combined_target } else { &self.target }, h: h_eff, dt, masses: None };
         let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q, 1.0, Some(inertia));
+        obj.f_ext = force_at(model, &mut self.force, force_time);
         obj.elastic = self.elastic;
         // After a solve that ended at an evaluated iterate, `grad` and `elastic` are that
         // iterate's, and the guess is that iterate.
@@ -582,6 +656,9 @@ impl Stepper {
             self.warm = Some((h_eff, Start::FactorizationCurrent));
         }
         scheme::update(scheme, hist, bdf, q, v, &self.x, &self.target, dt, self.asm.free_dofs());
+        for d in moved_dofs(model) {
+            (q[d], v[d]) = (self.moved.end_q[d], self.moved.end_v[d]);
+        }
         Ok(report)
     }
 }
