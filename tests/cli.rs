@@ -979,3 +979,53 @@ fn damping_and_error_control_from_a_scene_settle_on_the_static_sag() {
     assert_ne!(code, 0);
     assert!(stderr.contains("stepper.damping: invalid settings: damping = -1 1/s is invalid"), "{stderr}");
 }
+
+/// The time-varying scenes: the ramped tip force ends at the static solution at the full
+/// load (`static.time` = the end of the ramp) to 1e-6 of the deflection (the hold's decay
+/// and the Newton tolerances; see tests/time_varying.rs), and the rotated clamp's motion
+/// reaction (group `boundary.move.0`) carries the strip's weight rho h A g to 1e-6 at the end
+/// of its first hold (1.5 s).
+#[test]
+fn time_varying_scenes_reach_their_static_solutions() {
+    let (_d, dynamic, _) = run_scene("scenes/ramped_load.toml", &[]);
+    let (_e, statics, _) = run_scene("scenes/ramped_load.toml", &["integrator.kind=static", "static.time=2"]);
+    let (zd, zs) = (tracked(&dynamic)[0].1[2], tracked(&statics)[0].1[2]);
+    assert!(zs < -6e-3 && ((zd - zs) / zs).abs() < 1e-6, "dynamic z = {zd} m, static z = {zs} m");
+    let total = &dynamic["final"]["reactions"]["total"];
+    assert!((total["fz"].as_f64().unwrap() / 1.5e-3 - 1.0).abs() < 1e-6, "{total}");
+    let (_f, s, _) = run_scene("scenes/rotated_clamp.toml", &["stepper.end_time=1.5"]);
+    let group = &s["final"]["reactions"]["groups"][0];
+    assert_eq!(group["group"], "boundary.move.0");
+    let weight = 1000.0 * 1e-3 * 0.05 * 0.01 * 9.81;
+    assert!((group["fz"].as_f64().unwrap() / weight - 1.0).abs() < 1e-6, "{group}");
+}
+
+#[test]
+fn motion_and_profile_mistakes_are_rejected_by_key() {
+    let scene = std::fs::read_to_string(repo().join("scenes/shaken_cantilever.toml")).unwrap();
+    let both = scene.replace(
+        "translation = [0.0, 0.0, 5e-5]",
+        "translation = [0.0, 0.0, 5e-5]\nrotation = { axis = [0.0, 1.0, 0.0], angle = 1.0 }",
+    );
+    expect_bad(&both, None, &[], &["boundary.move.0", "give exactly one of `translation"]);
+    expect_bad(
+        &scene,
+        None,
+        &["boundary.move.0.profile.frequency=-1.0"],
+        &["boundary.move.0.profile", "frequency = -1 is invalid"],
+    );
+    expect_bad(&scene, None, &["boundary.move.0.select.x_max=-1.0"], &["boundary.move.0.select", "selects no node"]);
+    let ramp = std::fs::read_to_string(repo().join("scenes/ramped_load.toml")).unwrap();
+    expect_bad(
+        &ramp,
+        None,
+        &["loads.point_forces.0.profile.times=[0.0, 0.0, 1.0, 1.5]"],
+        &["loads.point_forces.0.profile", "times[1] = 0 is invalid"],
+    );
+    expect_bad(&ramp, None, &["static.time=nan"], &["static.time"]);
+    let twice = scene.replace(
+        "[integrator]",
+        "[[boundary.move]]\nselect = { x_max = 0.0 }\ntranslation = [0.0, 0.0, 1e-3]\n\n[integrator]",
+    );
+    expect_bad(&twice, None, &[], &["boundary.move.1", "node 0 is moved by boundary.move.0 already"]);
+}
