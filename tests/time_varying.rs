@@ -289,3 +289,98 @@ fn a_shaken_clamp_excites_the_first_mode_at_resonance() {
     assert!((peak / predicted - 1.0).abs() < 0.01, "peak at f/f1 = {peak}, predicted {predicted}");
     assert!(amps[k] > 5.0, "the resonant amplification is {}", amps[k]);
 }
+
+/// A relative damper `-c (v_1 - v_0)` between node 0 and node 1, as the dissipation potential
+/// `c alpha/2 |(y_1 - y_v1) - (y_0 - y_v0)|^2` of the step's unknown (read from the step data).
+struct LinkDamper;
+
+/// c (kg/s), alpha (1/s), the two nodes' y_v (m).
+type LinkRest = (f64, f64, [f64; 3], [f64; 3]);
+
+impl lamina::energy::Stencil<6> for LinkDamper {
+    type Rest = LinkRest;
+    const STEP_DEPENDENT: bool = true;
+    const DISSIPATIVE: bool = true;
+    fn name(&self) -> &'static str {
+        "link_damper"
+    }
+    fn energy<T: lamina::Real>(&self, x: &nalgebra::SVector<T, 6>, r: &LinkRest) -> T {
+        let v = |k: usize, o: &[f64; 3]| {
+            lamina::node(x, k) - nalgebra::Vector3::new(T::from_f64(o[0]), T::from_f64(o[1]), T::from_f64(o[2]))
+        };
+        let d = v(1, &r.3) - v(0, &r.2);
+        d.dot(&d) * (0.5 * r.0 * r.1)
+    }
+    fn rest_in_step(&self, r: &LinkRest, nodes: &[usize], step: &lamina::energy::StepData) -> LinkRest {
+        (r.0, step.alpha, step.velocity_origin_of(nodes[0]), step.velocity_origin_of(nodes[1]))
+    }
+}
+
+impl lamina::energy::TermKind for LinkDamper {
+    const KIND: &'static str = "test_link_damper";
+    const SUMMARY: &'static str = "test: -c (v_1 - v_0) between nodes 0 and 1";
+    type Params = lamina::energy::NoParams;
+    fn build(
+        _: &lamina::energy::NoParams,
+        ctx: &lamina::energy::TermContext<'_>,
+    ) -> Result<Box<dyn lamina::energy::ElasticTerm>, lamina::energy::EnergyError> {
+        let term = lamina::energy::EdgeTerm::new(
+            LinkDamper,
+            &[[0, 1]],
+            vec![(2.0, 0.0, [0.0; 3], [0.0; 3])],
+            ctx.mesh.n_nodes(),
+        )?;
+        Ok(Box::new(term.with_step(ctx.step)))
+    }
+}
+
+/// The step data give a moved node its prescribed velocity (not 0): node 0 moves at U = 0.01
+/// m/s along x (a ramp profile), node 1 (mass m = 1 kg) is dragged by the link damper c = 2
+/// kg/s, `m v' = -c (v - U)`. With k = c dt/m, implicit Euler gives `v_{n+1} = (v_n + k U)/(1 +
+/// k)` and the midpoint rule `v_{n+1} = ((1 - k/2) v_n + k U)/(1 + k/2)`: both to 1e-12 of U
+/// (with a velocity of 0 in the form node 1 would not move at all).
+#[test]
+fn moved_nodes_have_their_prescribed_velocity_in_the_step_data() {
+    let mesh = generate::rectangle(2, 2, 0.01, 0.01, generate::Diagonal::Alternating).unwrap();
+    let mut registry = lamina::energy::Registry::builtin();
+    registry.add::<LinkDamper>();
+    let u = 0.01;
+    let motion = Motion::new(
+        &mesh,
+        vec![0],
+        lamina::motion::MotionKind::Translation(nalgebra::Vector3::new(u, 0.0, 0.0)),
+        Profile::Ramp { start: 0.0, end: 1.0, from: 0.0, to: 1.0 },
+    );
+    let model = Model::builder_without_material(mesh)
+        .registry(registry)
+        .term(TermSpec::new("test_link_damper"))
+        .mass(MassSpec::Nodal(vec![1.0; 4]))
+        .motion(motion)
+        .fix_nodes([2, 3])
+        .build()
+        .unwrap();
+    let dt = 0.05;
+    let k = 2.0 * dt;
+    for scheme in [Scheme::ImplicitEuler, Scheme::ImplicitMidpoint] {
+        let s = StepSettings {
+            dt,
+            scheme,
+            newton: NewtonSettings { rtol: 1e-13, ..Default::default() },
+            ..Default::default()
+        };
+        let mut stepper = Stepper::new(&model, s).unwrap();
+        let mut st = model.initial_state();
+        let mut v = 0.0;
+        for _ in 0..10 {
+            stepper.step(&model, &mut st).unwrap();
+            v = match scheme {
+                Scheme::ImplicitEuler => (v + k * u) / (1.0 + k),
+                _ => ((1.0 - 0.5 * k) * v + k * u) / (1.0 + 0.5 * k),
+            };
+            assert!((st.v[3] - v).abs() < 1e-12 * u, "{scheme:?} at t = {}: v = {}, expected {v}", st.time, st.v[3]);
+            // The moved node is where the motion puts it, at its velocity.
+            assert!((st.q[0] - u * st.time).abs() < 1e-15 && st.v[0] == u, "{:?}", &st.q[..3]);
+        }
+        assert!(v > 0.3 * u);
+    }
+}
