@@ -193,3 +193,49 @@ impl Loads {
         parts
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate;
+
+    /// Constant profiles fold into the constant sum (scaled by their value); a varying
+    /// profile keeps its load apart and scales it at each time: a ramped gravity is half on
+    /// at the ramp's middle, a `sin` point force follows its sine.
+    #[test]
+    fn parts_split_constant_and_varying_loads() {
+        let mesh = generate::rectangle(2, 2, 0.01, 0.01, generate::Diagonal::Alternating).unwrap();
+        let masses = [1e-3; 4];
+        let sin = Profile::Sin { amplitude: 2.0, frequency: 0.25, phase: 0.0, offset: 0.0 };
+        let loads = Loads {
+            gravity: Some([0.0, 0.0, -10.0]),
+            gravity_profile: Some(Profile::Ramp { start: 0.0, end: 2.0, from: 0.0, to: 1.0 }),
+            surface_load: Some([0.0, 0.0, -100.0]),
+            surface_load_profile: Some(Profile::Constant { value: 2.0 }),
+            point_forces: vec![
+                PointForce { node: 3, force: [1.0, 0.0, 0.0], profile: Some(sin) },
+                PointForce { node: 1, force: [0.0, 0.5, 0.0], profile: None },
+            ],
+        };
+        assert!(loads.validate(4).is_ok());
+        let parts = loads.parts(&mesh, &masses);
+        assert_eq!(parts.varying.len(), 2);
+        let f = loads.force_vector(&mesh, &masses, 1.0);
+        // Node 0: a quarter of the 1e-4 m^2 at 2 x -100 Pa (it is a corner of one triangle
+        // of two: area/3 of 5e-5 m^2), half its weight.
+        let area0: f64 = mesh
+            .triangles
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.contains(&0))
+            .map(|(k, _)| mesh.triangle_area(k) / 3.0)
+            .sum();
+        assert!((f[2] - (-200.0 * area0 - 0.5 * 1e-2)).abs() < 1e-15, "{}", f[2]);
+        // t = 1 s: a quarter period of the 0.25 Hz sine, 2 x 1 N on node 3.
+        assert!((f[9] - 2.0).abs() < 1e-15 && f[4] == 0.5);
+        let bad = Loads { gravity_profile: Some(Profile::Ramp { start: 1.0, end: 1.0, from: 0.0, to: 1.0 }), ..loads };
+        let e = bad.validate(4).unwrap_err();
+        assert_eq!(e.key(), "loads.gravity_profile");
+        assert!(e.to_string().starts_with("loads.gravity_profile: end = 1 is invalid"), "{e}");
+    }
+}
