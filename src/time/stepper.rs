@@ -98,7 +98,8 @@ impl Moved {
         model.prescribed_velocities(force_time, &mut self.force_v);
     }
 
-    /// The value of the scheme's unknown on the moved DOFs of `motion` from start `q`.
+    /// The value of the scheme's unknown on moved DOF `d` for a step from `q`: the end
+    /// position, or for implicit midpoint the mean of the start and end positions.
     fn unknown(&self, scheme: Scheme, q: &[f64], d: usize) -> f64 {
         if scheme == Scheme::ImplicitMidpoint { 0.5 * (q[d] + self.end_q[d]) } else { self.end_q[d] }
     }
