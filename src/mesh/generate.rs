@@ -216,6 +216,66 @@ pub fn bend_onto_sphere(mesh: &TriMesh, radius: f64, center: [f64; 2]) -> Result
     TriMesh::new(positions, mesh.triangles.clone())
 }
 
+/// A geodesic sphere of radius `radius` (m) centred at the origin: the icosahedron with a
+/// vertex on each pole (0, 0, +-R), each triangle split `subdivisions` times into four
+/// (edge midpoints pushed out onto the sphere). `10 4^n + 2` nodes, `20 4^n` triangles, every
+/// node on the sphere, triangles counter-clockwise seen from outside (outward normals). A
+/// closed surface: its topology has no boundary edge.
+pub fn icosphere(radius: f64, subdivisions: u32) -> Result<TriMesh, MeshError> {
+    if !(radius > 0.0 && radius.is_finite()) {
+        return Err(MeshError::Generator(format!("icosphere radius must be positive and finite, got {radius} m")));
+    }
+    if subdivisions > 7 {
+        return Err(MeshError::Generator(format!("icosphere subdivisions must be at most 7, got {subdivisions}")));
+    }
+    use std::f64::consts::PI;
+    let (z, r) = (1.0 / 5f64.sqrt(), 2.0 / 5f64.sqrt());
+    let mut p: Vec<Vector3<f64>> = vec![Vector3::z(), -Vector3::z()];
+    for k in 0..5 {
+        let a = 2.0 * PI * k as f64 / 5.0;
+        p.push(Vector3::new(r * a.cos(), r * a.sin(), z));
+    }
+    for k in 0..5 {
+        let a = 2.0 * PI * k as f64 / 5.0 + PI / 5.0;
+        p.push(Vector3::new(r * a.cos(), r * a.sin(), -z));
+    }
+    let (up, lo) = (|k: usize| 2 + k % 5, |k: usize| 7 + k % 5);
+    let mut t: Vec<[usize; 3]> = Vec::with_capacity(20 * 4usize.pow(subdivisions));
+    for k in 0..5 {
+        t.push([0, up(k), up(k + 1)]);
+        t.push([up(k), lo(k), up(k + 1)]);
+        t.push([up(k + 1), lo(k), lo(k + 1)]);
+        t.push([1, lo(k + 1), lo(k)]);
+    }
+    for _ in 0..subdivisions {
+        let mut mid: std::collections::HashMap<(usize, usize), usize> = std::collections::HashMap::new();
+        let mut next = Vec::with_capacity(4 * t.len());
+        for tri in &t {
+            let mut m = [0usize; 3];
+            for i in 0..3 {
+                let (a, b) = (tri[i], tri[(i + 1) % 3]);
+                m[i] = *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                    p.push((p[a] + p[b]).normalize());
+                    p.len() - 1
+                });
+            }
+            next.push([tri[0], m[0], m[2]]);
+            next.push([m[0], tri[1], m[1]]);
+            next.push([m[2], m[1], tri[2]]);
+            next.push([m[0], m[1], m[2]]);
+        }
+        t = next;
+    }
+    // Outward: the normal of every triangle points away from the centre.
+    for tri in &mut t {
+        let n = (p[tri[1]] - p[tri[0]]).cross(&(p[tri[2]] - p[tri[0]]));
+        if n.dot(&(p[tri[0]] + p[tri[1]] + p[tri[2]])) < 0.0 {
+            tri.swap(1, 2);
+        }
+    }
+    TriMesh::new(p.into_iter().map(|x| x * radius).collect(), t)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -347,5 +407,28 @@ mod tests {
             let p = &m.positions;
             assert!((p[tri[1]] - p[tri[0]]).cross(&(p[tri[2]] - p[tri[0]])).z > 0.0);
         }
+    }
+
+    #[test]
+    fn icosphere_is_a_closed_outward_sphere_with_the_expected_counts() {
+        for n in 0..4u32 {
+            let m = icosphere(0.2, n).unwrap();
+            let k = 4usize.pow(n);
+            assert_eq!((m.n_nodes(), m.triangles.len()), (10 * k + 2, 20 * k));
+            let t = Topology::new(&m).unwrap();
+            // Closed: every edge has two triangles (E = 3F/2), Euler characteristic 2.
+            assert_eq!((t.boundary_edges().count(), t.edges.len()), (0, 30 * k));
+            assert_eq!(m.n_nodes() + m.triangles.len() - t.edges.len(), 2);
+            for x in &m.positions {
+                assert!((x.norm() - 0.2).abs() < 1e-15, "node at radius {}", x.norm());
+            }
+            for tri in &m.triangles {
+                let p = &m.positions;
+                let nrm = (p[tri[1]] - p[tri[0]]).cross(&(p[tri[2]] - p[tri[0]]));
+                assert!(nrm.dot(&p[tri[0]]) > 0.0, "inward triangle {tri:?}");
+            }
+        }
+        assert_eq!(icosphere(1.0, 0).unwrap().positions[0], Vector3::new(0.0, 0.0, 1.0));
+        assert!(icosphere(0.0, 1).is_err() && icosphere(1.0, 8).is_err());
     }
 }

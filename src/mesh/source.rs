@@ -33,6 +33,9 @@ pub struct MeshSpec {
     /// Nodes and triangles given in the scene (0-based indices).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inline: Option<InlineMesh>,
+    /// A closed geodesic sphere centred at the origin ([`generate::icosphere`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub icosphere: Option<IcosphereSpec>,
     /// A translation `[dx, dy, dz]` (m) applied to the mesh after it is read or generated
     /// (default none), e.g. to put a clamp at x = 0.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -40,8 +43,8 @@ pub struct MeshSpec {
 }
 
 /// The names of the mesh sources, in [`MeshSpec`] field order.
-pub const MESH_SOURCES: [&str; 7] =
-    ["path", "rectangle", "equilateral_strip", "four_node", "cylinder_cap", "sphere_cap", "inline"];
+pub const MESH_SOURCES: [&str; 8] =
+    ["path", "rectangle", "equilateral_strip", "four_node", "cylinder_cap", "sphere_cap", "inline", "icosphere"];
 
 /// `[mesh.rectangle]`: see [`generate::rectangle`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -104,6 +107,16 @@ pub struct InlineMesh {
     pub triangles: Vec<[usize; 3]>,
 }
 
+/// `[mesh.icosphere]`: see [`generate::icosphere`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IcosphereSpec {
+    /// Radius (m): every node on the sphere.
+    pub radius: f64,
+    /// Times each icosahedron face is split into four (0 to 7): `10 4^n + 2` nodes.
+    pub subdivisions: u32,
+}
+
 /// A mesh source that cannot be built: the scene key and what is wrong.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{key}: {message}")]
@@ -127,6 +140,7 @@ impl MeshSpec {
                 self.cylinder_cap.is_some(),
                 self.sphere_cap.is_some(),
                 self.inline.is_some(),
+                self.icosphere.is_some(),
             ])
             .filter(|(_, g)| *g)
             .map(|(n, _)| *n)
@@ -178,6 +192,8 @@ impl MeshSpec {
         } else if let Some(m) = &self.inline {
             let p = m.nodes.iter().map(|n| Vector3::new(n[0], n[1], n[2])).collect();
             TriMesh::new(p, m.triangles.clone()).map_err(err("mesh.inline"))?
+        } else if let Some(c) = &self.icosphere {
+            generate::icosphere(c.radius, c.subdivisions).map_err(err("mesh.icosphere"))?
         } else {
             return Err(MeshSourceError { key: "mesh", message: "no mesh source given".into() });
         };
