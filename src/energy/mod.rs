@@ -11,10 +11,12 @@
 //! in the order of the node list (for a hinge: x0, x1 on the shared edge, x2 on the first
 //! triangle, x3 on the second).
 
+pub mod actuated_bend;
 pub mod discrete_shell;
 pub mod hinge;
 pub mod material;
 pub mod membrane;
+pub mod pressure;
 pub mod registry;
 pub mod step;
 pub mod stretch;
