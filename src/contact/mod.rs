@@ -3,5 +3,11 @@
 //!
 //! - [`barrier`]: the IPC log barrier `b(d)` of a distance, active below `d_hat`, and the
 //!   adaptive stiffness of Li et al. 2020.
+//! - [`distance`]: point-triangle and edge-edge squared distances (closest-feature cases)
+//!   and the edge-edge mollifier, generic over the scalar.
 
 pub mod barrier;
+pub mod broad_phase;
+pub mod ccd;
+pub mod distance;
+pub mod stencils;
