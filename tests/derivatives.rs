@@ -594,11 +594,11 @@ fn assembled_hessian_equals_dense_sum_of_stencil_locals() {
         };
         for k in 0..s.len() {
             let d = s.local(&q, k);
-            add(s.stencil_nodes(k), d.value, d.grad.as_slice(), &|a, c| d.hess[(a, c)]);
+            add(&s.stencil_nodes(k), d.value, d.grad.as_slice(), &|a, c| d.hess[(a, c)]);
         }
         for k in 0..b.len() {
             let d = b.local(&q, k);
-            add(b.stencil_nodes(k), d.value, d.grad.as_slice(), &|a, c| d.hess[(a, c)]);
+            add(&b.stencil_nodes(k), d.value, d.grad.as_slice(), &|a, c| d.hess[(a, c)]);
         }
         let terms = boxed((s, b));
         let mut asm = Assembler::new(&terms, n, &free);

@@ -5,6 +5,13 @@
 //! one scatter map per term are computed once in [`Assembler::new`]; [`Assembler::assemble`]
 //! only zeroes and refills values, with no allocation.
 //!
+//! Terms whose stencil list changes with the state (contact pairs: [`ElasticTerm::prepare`],
+//! [`ElasticTerm::pattern_version`]) are handled at the start of [`Assembler::assemble`]:
+//! when a term's version changed, the scatter maps are rebuilt over a pattern that is the
+//! union of the old one and the new stencils' entries, so the pattern (and the linear
+//! solver's symbolic analysis, which is redone only when the pattern differs) changes only
+//! when new DOF pairs couple; [`Assembler::pattern_updates`] counts both.
+//!
 //!
 //! [`Assembler::set_parallel`] assembles on all cores with results bit-identical to the serial
 //! assembly ([`parallel`] has the design and its proof). The serial assembly is its one-range
@@ -56,6 +63,10 @@ pub struct Assembler {
     plan: Option<ParallelPlan>,
     /// Parallel or serial, by measured time ([`crate::parallel::Adaptive`]).
     adaptive: crate::parallel::Adaptive,
+    /// Each term's [`ElasticTerm::pattern_version`] the scatter maps were built for.
+    versions: Vec<u64>,
+    /// (scatter-map rebuilds, of which the pattern grew).
+    updates: (usize, usize),
 }
 
 impl Assembler {
@@ -76,7 +87,10 @@ impl Assembler {
         let nnz = row_idx.len();
         let symbolic = SymbolicSparseColMat::new_checked(nf, nf, col_ptr, None, row_idx);
         let hessian = SparseColMat::new(symbolic, vec![0.0; nnz]);
+        let versions = terms.iter().map(|t| t.pattern_version()).collect();
         Self {
+            versions,
+            updates: (0, 0),
             n_dofs,
             free_index,
             free_dofs,
@@ -156,6 +170,42 @@ impl Assembler {
         &mut self.hessian
     }
 
+    /// How often the stencil lists changed since [`Assembler::new`] (scatter maps rebuilt),
+    /// and how often of those the sparsity pattern grew (the linear solver then redoes its
+    /// symbolic analysis).
+    pub fn pattern_updates(&self) -> (usize, usize) {
+        self.updates
+    }
+
+    /// Bring every term's stencil list up to date at `q` ([`ElasticTerm::prepare`]) and the
+    /// scatter maps and pattern with them: the union of the current pattern and the terms'
+    /// stencils (a pattern only grows). No work if no term's version changed.
+    pub fn update_pattern(&mut self, terms: &[Box<dyn ElasticTerm>], q: &[f64]) {
+        for t in terms {
+            t.prepare(q);
+        }
+        if terms.iter().zip(&self.versions).all(|(t, &v)| t.pattern_version() == v) {
+            return;
+        }
+        let nf = self.free_dofs.len();
+        let sym = self.hessian.symbolic();
+        let Pattern { col_ptr, row_idx, diagonal, hessian: scatter, gradient: grad_scatter } =
+            Pattern::with_seed(terms, &self.free_index, nf, Some((sym.col_ptr(), sym.row_idx())));
+        self.updates.0 += 1;
+        if row_idx.len() != sym.row_idx().len() {
+            // The union only grows: same length, same pattern.
+            let nnz = row_idx.len();
+            let symbolic = SymbolicSparseColMat::new_checked(nf, nf, col_ptr, None, row_idx);
+            self.hessian = SparseColMat::new(symbolic, vec![0.0; nnz]);
+            self.diagonal = diagonal;
+            self.updates.1 += 1;
+        }
+        self.scatter = scatter;
+        self.grad_scatter = grad_scatter;
+        self.versions = terms.iter().map(|t| t.pattern_version()).collect();
+        self.plan = None;
+    }
+
     /// Total energy (J) of `terms` at `q`.
     pub fn energy(terms: &[Box<dyn ElasticTerm>], q: &[f64]) -> f64 {
         terms.iter().map(|t| t.energy(q)).sum()
@@ -166,6 +216,7 @@ impl Assembler {
         grad.fill(0.0);
         let mut e = 0.0;
         for term in terms {
+            term.prepare(q);
             e += term.add_gradient(q, grad).map_err(|k| non_finite(term.as_ref(), k))?;
         }
         Ok(e)
@@ -193,6 +244,7 @@ impl Assembler {
         projection: Projection,
     ) -> Result<f64, NonFiniteError> {
         assert_eq!(terms.len(), self.scatter.len(), "assembler built for another term list");
+        self.update_pattern(terms, q);
         grad.fill(0.0);
         self.hessian.val_mut().fill(0.0);
         if self.parallel && self.threads() > 1 {

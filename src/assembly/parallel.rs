@@ -219,6 +219,7 @@ impl ParallelPlan {
                         split(&mut slot_owner[slot as usize], j as u32, l, slot, hess_direct, hess_deferred);
                     }
                     let nodes = term.stencil_nodes(k);
+                    let nodes = nodes.as_slice();
                     for a in 0..n {
                         let dof = 3 * nodes[a / 3] + a % 3;
                         split(&mut dof_owner[dof], j as u32, a as u16, dof as u32, grad_direct, grad_deferred);

@@ -65,11 +65,27 @@ impl Pattern {
     /// The pattern of `terms`; `free_index[d]` is DOF `d`'s free index or [`FIXED`], `nf` the
     /// number of free DOFs.
     pub fn new(terms: &[Box<dyn ElasticTerm>], free_index: &[usize], nf: usize) -> Self {
+        Self::with_seed(terms, free_index, nf, None)
+    }
+
+    /// As [`Pattern::new`], the pattern also holding every entry of `seed` (the column
+    /// pointers and row indices of an earlier pattern over the same free DOFs): the union,
+    /// for terms whose stencils change ([`ElasticTerm::pattern_version`]).
+    pub fn with_seed(
+        terms: &[Box<dyn ElasticTerm>],
+        free_index: &[usize],
+        nf: usize,
+        seed: Option<(&[usize], &[usize])>,
+    ) -> Self {
         // Column lists of row indices (lower triangle: row >= col), including the diagonal.
-        let mut cols: Vec<Vec<usize>> = (0..nf).map(|c| vec![c]).collect();
+        let mut cols: Vec<Vec<usize>> = match seed {
+            Some((col_ptr, row_idx)) => (0..nf).map(|c| row_idx[col_ptr[c]..col_ptr[c + 1]].to_vec()).collect(),
+            None => (0..nf).map(|c| vec![c]).collect(),
+        };
         for term in terms {
             for k in 0..term.len() {
                 let nodes = term.stencil_nodes(k);
+                let nodes = nodes.as_slice();
                 for &a in nodes {
                     for &b in nodes {
                         for ca in 0..3 {
@@ -108,6 +124,7 @@ impl Pattern {
             g.offsets.push(0);
             for k in 0..term.len() {
                 let nodes = term.stencil_nodes(k);
+                let nodes = nodes.as_slice();
                 let dof = |a: usize| 3 * nodes[a / 3] + a % 3;
                 for a in 0..n {
                     g.local.push(a as u16);

@@ -16,6 +16,7 @@ pub mod hinge;
 pub mod material;
 pub mod membrane;
 pub mod registry;
+pub mod self_contact;
 pub mod step;
 pub mod stretch;
 mod term;
@@ -25,7 +26,9 @@ pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
 pub use material::{Material, MaterialError, MaterialField};
 pub use registry::{BuiltTerm, NoParams, Registry, TermContext, TermKind, TermSpec};
 pub use step::{StepData, StepHandle};
-pub use term::{EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, Projection, StencilTerm, StencilVisitor, TriangleTerm};
+pub use term::{
+    EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, Projection, StencilNodes, StencilTerm, StencilVisitor, TriangleTerm,
+};
 
 /// Errors of energy set-up.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]

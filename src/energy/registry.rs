@@ -168,6 +168,7 @@ impl Registry {
         r.add::<super::tether::Tether>();
         r.add::<super::membrane::Membrane>();
         r.add::<super::discrete_shell::DiscreteShell>();
+        r.add::<super::self_contact::SelfContact>();
         r
     }
 

@@ -45,6 +45,43 @@ pub enum Projection {
 /// `k` (J, N, N/m; local DOF order, `hess` column-major).
 pub type StencilVisitor<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
 
+/// The node indices (0-based) of one stencil, by value (at most [`StencilNodes::MAX`]):
+/// what [`ElasticTerm::stencil_nodes`] returns, so that a term whose stencil list changes
+/// during a solve (behind a lock, e.g. contact pairs) can hand them out. Dereferences to
+/// `&[usize]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StencilNodes {
+    nodes: [usize; StencilNodes::MAX],
+    len: usize,
+}
+
+impl StencilNodes {
+    /// The most nodes of a stencil (N = 24 coordinates).
+    pub const MAX: usize = 8;
+
+    /// The nodes `nodes` (at most [`StencilNodes::MAX`]).
+    #[inline]
+    pub fn new(nodes: &[usize]) -> Self {
+        let mut s = Self { nodes: [0; Self::MAX], len: nodes.len() };
+        s.nodes[..nodes.len()].copy_from_slice(nodes);
+        s
+    }
+
+    /// The nodes as a slice.
+    #[inline]
+    pub fn as_slice(&self) -> &[usize] {
+        &self.nodes[..self.len]
+    }
+}
+
+impl std::ops::Deref for StencilNodes {
+    type Target = [usize];
+    #[inline]
+    fn deref(&self) -> &[usize] {
+        self.as_slice()
+    }
+}
+
 /// A term of the total energy, object-safe so the stepper never names a concrete energy.
 ///
 /// Index conventions: `q` is the global DOF vector (3 per node, DOF `3i + c` is coordinate
@@ -72,7 +109,19 @@ pub trait ElasticTerm: Send + Sync {
     /// Nodes per stencil (2 for an edge, 4 for a hinge, ...).
     fn nodes_per_stencil(&self) -> usize;
     /// The node indices (0-based) of stencil `k`.
-    fn stencil_nodes(&self, k: usize) -> &[usize];
+    fn stencil_nodes(&self, k: usize) -> StencilNodes;
+    /// A counter that changes whenever the term's stencil list changes (a term whose
+    /// stencils depend on the state, e.g. contact pairs, [`ElasticTerm::prepare`]); the
+    /// assembler rebuilds its scatter maps, and the sparsity pattern if it must, when it
+    /// changes. Default 0 (a fixed list).
+    fn pattern_version(&self) -> u64 {
+        0
+    }
+    /// Bring the stencil list up to date for an evaluation at `q` (interior mutability:
+    /// solvers hold the model by shared reference). The assembler calls it before it
+    /// assembles at `q`; a term's own `energy` and `add_gradient` call it too. Default: nothing
+    /// (a fixed list).
+    fn prepare(&self, _q: &[f64]) {}
     /// Energy (J) of stencil `k` at `q`.
     fn stencil_energy(&self, q: &[f64], k: usize) -> f64;
     /// Total energy (J) of the term at `q`.
@@ -315,8 +364,8 @@ where
     fn nodes_per_stencil(&self) -> usize {
         N / 3
     }
-    fn stencil_nodes(&self, k: usize) -> &[usize] {
-        &self.nodes[k * (N / 3)..(k + 1) * (N / 3)]
+    fn stencil_nodes(&self, k: usize) -> StencilNodes {
+        StencilNodes::new(&self.nodes[k * (N / 3)..(k + 1) * (N / 3)])
     }
     fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
         let guard = self.step_guard();

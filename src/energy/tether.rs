@@ -163,6 +163,6 @@ mod tests {
             )
             .build()
             .unwrap();
-        assert_eq!((m.terms()[0].len(), m.terms()[0].stencil_nodes(1)), (2, &[3usize][..]));
+        assert_eq!((m.terms()[0].len(), m.terms()[0].stencil_nodes(1).as_slice()), (2, &[3usize][..]));
     }
 }

@@ -66,6 +66,7 @@ impl EnergyDensityMap {
             let mut cand: Vec<u32> = Vec::new();
             for k in 0..term.len() {
                 let nodes = term.stencil_nodes(k);
+                let nodes = nodes.as_slice();
                 cand.clear();
                 for &v in nodes {
                     if let Some(ts) = node_tris.get(v) {

@@ -118,6 +118,8 @@ pub struct LinearReport {
     pub factorization: Duration,
     /// Time spent in the triangular solves.
     pub solve: Duration,
+    /// The symbolic analysis was (re)done: the first solve, or a changed sparsity pattern.
+    pub analyzed: bool,
 }
 
 /// Sparse LLT solver that keeps its symbolic analysis, the factor's storage and the work
@@ -403,6 +405,7 @@ impl LinearSolver {
         let t0 = Instant::now();
         if self.factor.is_none() || self.pattern != (n, h.val().len()) {
             self.analyze(h)?;
+            report.analyzed = true;
         }
         report.factorization = t0.elapsed();
         let pivot0 = match self.factor_and_solve(h.as_ref(), rhs, &mut report) {

@@ -150,6 +150,9 @@ pub struct NewtonReport {
     pub line_search_cuts: usize,
     /// Updates shortened by the objective's step limit ([`Objective::step_limit`]).
     pub limited_steps: usize,
+    /// Symbolic analyses of the linear solver: the first solve's, and one per change of the
+    /// Hessian's sparsity pattern (terms with changing stencils, e.g. self-contact).
+    pub symbolic_analyses: usize,
     /// Shifted refactorizations (non-positive-definite Hessians).
     pub factorization_fallbacks: usize,
     /// Hessians re-evaluated with PSD-projected stencil blocks after a failed factorization
@@ -191,6 +194,7 @@ impl NewtonReport {
         self.floor_decided |= other.floor_decided;
         self.line_search_cuts += other.line_search_cuts;
         self.limited_steps += other.limited_steps;
+        self.symbolic_analyses += other.symbolic_analyses;
         self.factorization_fallbacks += other.factorization_fallbacks;
         self.projection_fallbacks += other.projection_fallbacks;
         self.reused_factorizations += other.reused_factorizations;
@@ -554,6 +558,7 @@ impl Newton {
                         Err(e) => return Err(fail(e.into(), &report)),
                     };
                     report.factorization_fallbacks += lin.fallbacks;
+                    report.symbolic_analyses += usize::from(lin.analyzed);
                     report.time_factorization += lin.factorization;
                     report.time_solve += lin.solve;
                     let limit = obj.step_limit(x, &self.dir);

@@ -1,0 +1,516 @@
+//! Self-contact: IPC barriers between the sheet's own primitives, a term whose stencil set
+//! changes with the state.
+//!
+//! `E = sum_pt kappa b2(d^2_pt, d_hat^2) + sum_ee e_k kappa b2(d^2_ee, d_hat^2)` over the
+//! point-triangle and edge-edge pairs closer than `d_hat` that share no node
+//! ([`crate::contact::stencils`]; `b2` the squared-distance log barrier, `e_k` IPC's
+//! mollifier of nearly parallel edges). Scene:
+//! `{ kind = "self_contact", d_hat = 1e-3, stiffness = 1e8 }`, both optional:
+//!
+//! - `d_hat` (m, > 0): default 0.1 x the mean rest edge length;
+//! - `stiffness` `kappa` (J/m^4, > 0): default `E h / f''(d_hat / 2)` with `f(d) =
+//!   b2(d^2, d_hat^2)`: the barrier's stiffness at half `d_hat` equals the sheet's in-plane
+//!   stiffness `E h` (N/m); required without a material.
+//!
+//! The candidate pairs (every pair whose boxes come within `d_hat + 2 m`,
+//! [`crate::contact::broad_phase`]) are found at positions `q_ref` with a margin `m`, and are
+//! valid for every state whose nodes are within `m` of `q_ref` (their pairs closer than
+//! `d_hat` are all among them, so the energy is exact there): [`ElasticTerm::prepare`]
+//! rebuilds them only when a state leaves that region (margin `d_hat`), and
+//! [`ElasticTerm::step_limit`] with the update's largest node motion as margin, so the
+//! whole line search along it uses one stencil list. The step limit is the smallest
+//! conservative time of impact over the candidates ([`crate::contact::ccd`]): no update
+//! passes a primitive through another. The stencil list changes only when the candidate
+//! set does ([`ElasticTerm::pattern_version`]).
+//!
+//! This file and one line in [`super::Registry::builtin`] are the term; the house gained
+//! [`ElasticTerm::prepare`] / [`ElasticTerm::pattern_version`] (the assembler rebuilds its
+//! maps when the list changes) and by-value [`super::StencilNodes`] for it.
+
+use super::registry::{TermContext, TermKind};
+use super::{Backend, Derivs, ElasticTerm, EnergyError, HessianMode, Projection, StencilNodes, StencilVisitor};
+use crate::contact::barrier::{barrier_curvature, barrier_slope};
+use crate::contact::broad_phase::{candidates, max_motion};
+use crate::contact::ccd::{PairKind, additive_toi};
+use crate::contact::distance::{mollifier_threshold, point_triangle_squared, segment_segment_squared};
+use crate::contact::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarrier, PointTriangleRest};
+use crate::diff::{self, Stencil};
+use nalgebra::{SVector, Vector3};
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
+use std::sync::RwLock;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+/// The candidate pairs and the region they are valid in.
+#[derive(Default)]
+struct Pairs {
+    /// Positions the candidates were found at (m).
+    q_ref: Vec<f64>,
+    /// Valid for states whose every node is within this distance of `q_ref` (m).
+    margin: f64,
+    /// Point-triangle pairs `[p, t0, t1, t2]`, then edge-edge pairs `[a0, a1, b0, b1]`.
+    pt: Vec<[usize; 4]>,
+    ee: Vec<[usize; 4]>,
+    /// The mollifier threshold of each edge-edge pair (m^4).
+    ee_eps: Vec<f64>,
+}
+
+/// The self-contact term of a sheet.
+pub struct SelfContact {
+    name: String,
+    backend: Backend,
+    hessian_mode: HessianMode,
+    /// `d_hat` (m).
+    d_hat: f64,
+    /// `kappa` (J/m^4).
+    stiffness: f64,
+    /// Rest positions (m), for the mollifier thresholds.
+    rest: Vec<f64>,
+    nodes: Vec<usize>,
+    edges: Vec<[usize; 2]>,
+    triangles: Vec<[usize; 3]>,
+    pairs: RwLock<Pairs>,
+    version: AtomicU64,
+    refreshes: AtomicUsize,
+}
+
+const ZERO_G: [f64; 12] = [0.0; 12];
+const ZERO_H: [f64; 144] = [0.0; 144];
+
+#[inline]
+fn gather(q: &[f64], s: &[usize; 4]) -> SVector<f64, 12> {
+    SVector::from_fn(|i, _| q[3 * s[i / 3] + i % 3])
+}
+
+#[inline]
+fn points(x: &SVector<f64, 12>) -> [Vector3<f64>; 4] {
+    [0, 1, 2, 3].map(|k| Vector3::new(x[3 * k], x[3 * k + 1], x[3 * k + 2]))
+}
+
+impl SelfContact {
+    /// The term on a sheet with rest positions `rest` (m, 3 per node), its `edges` and
+    /// `triangles`, with `d_hat` (m) and `stiffness` (J/m^4).
+    pub fn new(rest: Vec<f64>, edges: Vec<[usize; 2]>, triangles: Vec<[usize; 3]>, d_hat: f64, stiffness: f64) -> Self {
+        let mut used = vec![false; rest.len() / 3];
+        for t in &triangles {
+            for &v in t {
+                used[v] = true;
+            }
+        }
+        let nodes = (0..used.len()).filter(|&i| used[i]).collect();
+        let s = Self {
+            name: "self_contact".into(),
+            backend: Backend::Ad,
+            hessian_mode: HessianMode::Exact,
+            d_hat,
+            stiffness,
+            nodes,
+            edges,
+            triangles,
+            pairs: RwLock::new(Pairs::default()),
+            version: AtomicU64::new(0),
+            refreshes: AtomicUsize::new(0),
+            rest,
+        };
+        let q = s.rest.clone();
+        s.refresh(&q, s.d_hat);
+        s
+    }
+
+    /// `d_hat` (m).
+    pub fn d_hat(&self) -> f64 {
+        self.d_hat
+    }
+
+    /// The barrier stiffness `kappa` (J/m^4).
+    pub fn stiffness(&self) -> f64 {
+        self.stiffness
+    }
+
+    /// How often the candidate pairs were searched (broad-phase runs) and how often the
+    /// stencil list changed since the term was built.
+    pub fn refresh_counts(&self) -> (usize, u64) {
+        (self.refreshes.load(Ordering::Relaxed), self.version.load(Ordering::Relaxed))
+    }
+
+    /// The default stiffness for `d_hat` (m) and a target stiffness `k` (N/m): `k /
+    /// f''(d_hat / 2)`, `f(d) = b2(d^2, d_hat^2)` (J/m^4).
+    pub fn default_stiffness(d_hat: f64, k: f64) -> f64 {
+        let d = 0.5 * d_hat;
+        let (s, s_hat) = (d * d, d_hat * d_hat);
+        k / (4.0 * s * barrier_curvature(s, s_hat) + 2.0 * barrier_slope(s, s_hat))
+    }
+
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, Pairs> {
+        self.pairs.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Find the candidates at `q` valid within `margin` of it; the list (and the version)
+    /// changes only if the candidates did.
+    fn refresh(&self, q: &[f64], margin: f64) {
+        let c = candidates(q, None, &self.nodes, &self.edges, &self.triangles, self.d_hat + 2.0 * margin);
+        self.refreshes.fetch_add(1, Ordering::Relaxed);
+        let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
+        if c.point_triangle != p.pt || c.edge_edge != p.ee {
+            let r = &self.rest;
+            let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
+            p.ee_eps =
+                c.edge_edge.iter().map(|s| mollifier_threshold([&v(s[0]), &v(s[1])], [&v(s[2]), &v(s[3])])).collect();
+            p.pt = c.point_triangle;
+            p.ee = c.edge_edge;
+            self.version.fetch_add(1, Ordering::Relaxed);
+        }
+        p.q_ref.clear();
+        p.q_ref.extend_from_slice(q);
+        p.margin = margin;
+    }
+
+    /// The largest node distance (m) between `q` and `q_ref`.
+    fn displacement(q: &[f64], q_ref: &[f64]) -> f64 {
+        let mut m = 0.0f64;
+        for (a, b) in q.chunks_exact(3).zip(q_ref.chunks_exact(3)) {
+            let d = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+            m = m.max(d);
+        }
+        m.sqrt()
+    }
+
+    fn covered(p: &Pairs, q: &[f64], extra: f64) -> bool {
+        p.q_ref.len() == q.len() && Self::displacement(q, &p.q_ref) + extra <= p.margin
+    }
+
+    /// Value, gradient and Hessian of stencil `k` (0 if the pair is beyond `d_hat`).
+    #[inline]
+    fn derivs(&self, p: &Pairs, q: &[f64], k: usize, mode: HessianMode) -> Option<Derivs<12>> {
+        let s_hat = self.d_hat * self.d_hat;
+        if k < p.pt.len() {
+            let x = gather(q, &p.pt[k]);
+            let v = points(&x);
+            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]) >= s_hat {
+                return None;
+            }
+            let rest = PointTriangleRest { stiffness: self.stiffness, s_hat };
+            Some(diff::evaluate(&PointTriangleBarrier, &x, &rest, self.backend, mode))
+        } else {
+            let j = k - p.pt.len();
+            let x = gather(q, &p.ee[j]);
+            let v = points(&x);
+            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]) >= s_hat {
+                return None;
+            }
+            let rest = EdgeEdgeRest { stiffness: self.stiffness, s_hat, eps_x: p.ee_eps[j] };
+            Some(diff::evaluate(&EdgeEdgeBarrier, &x, &rest, self.backend, mode))
+        }
+    }
+
+    fn value(&self, p: &Pairs, q: &[f64], k: usize) -> f64 {
+        let s_hat = self.d_hat * self.d_hat;
+        if k < p.pt.len() {
+            let rest = PointTriangleRest { stiffness: self.stiffness, s_hat };
+            PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &rest)
+        } else {
+            let j = k - p.pt.len();
+            let rest = EdgeEdgeRest { stiffness: self.stiffness, s_hat, eps_x: p.ee_eps[j] };
+            EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &rest)
+        }
+    }
+
+    fn nodes_of(p: &Pairs, k: usize) -> [usize; 4] {
+        if k < p.pt.len() { p.pt[k] } else { p.ee[k - p.pt.len()] }
+    }
+}
+
+impl ElasticTerm for SelfContact {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn set_name(&mut self, name: &str) {
+        self.name = name.to_string();
+    }
+    fn backend(&self) -> Backend {
+        self.backend
+    }
+    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError> {
+        if backend == Backend::Analytic {
+            return Err(EnergyError::NoAnalytic { term: self.name.clone() });
+        }
+        self.backend = backend;
+        Ok(())
+    }
+    fn hessian_mode(&self) -> HessianMode {
+        self.hessian_mode
+    }
+    fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
+        if mode == HessianMode::GaussNewton {
+            return Err(EnergyError::NoStrainForm { term: self.name.clone() });
+        }
+        self.hessian_mode = mode;
+        Ok(())
+    }
+    fn len(&self) -> usize {
+        let p = self.read();
+        p.pt.len() + p.ee.len()
+    }
+    fn nodes_per_stencil(&self) -> usize {
+        4
+    }
+    fn stencil_nodes(&self, k: usize) -> StencilNodes {
+        StencilNodes::new(&Self::nodes_of(&self.read(), k))
+    }
+    fn pattern_version(&self) -> u64 {
+        self.version.load(Ordering::Relaxed)
+    }
+    fn prepare(&self, q: &[f64]) {
+        if Self::covered(&self.read(), q, 0.0) {
+            return;
+        }
+        self.refresh(q, self.d_hat);
+    }
+    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
+        self.value(&self.read(), q, k)
+    }
+    fn energy(&self, q: &[f64]) -> f64 {
+        self.prepare(q);
+        let p = self.read();
+        (0..p.pt.len() + p.ee.len()).map(|k| self.value(&p, q, k)).sum()
+    }
+    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
+        self.prepare(q);
+        let p = self.read();
+        let mut total = 0.0;
+        for k in 0..p.pt.len() + p.ee.len() {
+            let nodes = Self::nodes_of(&p, k);
+            let (e, g) = if k < p.pt.len() {
+                let rest = PointTriangleRest { stiffness: self.stiffness, s_hat: self.d_hat * self.d_hat };
+                diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &rest, self.backend)
+            } else {
+                let eps_x = p.ee_eps[k - p.pt.len()];
+                let rest = EdgeEdgeRest { stiffness: self.stiffness, s_hat: self.d_hat * self.d_hat, eps_x };
+                diff::gradient(&EdgeEdgeBarrier, &gather(q, &nodes), &rest, self.backend)
+            };
+            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
+                return Err(k);
+            }
+            total += e;
+            for i in 0..12 {
+                grad[3 * nodes[i / 3] + i % 3] += g[i];
+            }
+        }
+        Ok(total)
+    }
+    fn visit_derivatives(
+        &self,
+        q: &[f64],
+        stencils: Range<usize>,
+        projection: Projection,
+        visit: &mut StencilVisitor<'_>,
+    ) -> Result<(), usize> {
+        let mode = match (projection, self.hessian_mode) {
+            (Projection::Forced, HessianMode::Exact) => HessianMode::Projected,
+            (_, mode) => mode,
+        };
+        let p = self.read();
+        for k in stencils {
+            match self.derivs(&p, q, k, mode) {
+                None => visit(k, 0.0, &ZERO_G, &ZERO_H),
+                Some(d) => {
+                    let finite = d.value.is_finite()
+                        && d.grad.iter().all(|v| v.is_finite())
+                        && d.hess.iter().all(|v| v.is_finite());
+                    if !finite {
+                        return Err(k);
+                    }
+                    visit(k, d.value, d.grad.as_slice(), d.hess.as_slice());
+                }
+            }
+        }
+        Ok(())
+    }
+    fn limits_steps(&self) -> bool {
+        true
+    }
+    /// The smallest conservative time of impact (ACCD) of the candidate pairs along `dq`;
+    /// the candidates are first refreshed to cover the whole update.
+    fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
+        let m = max_motion(dq);
+        if !Self::covered(&self.read(), q, m) {
+            self.refresh(q, m);
+        }
+        let p = self.read();
+        let mut t = 1.0f64;
+        let pairs =
+            p.pt.iter().map(|s| (PairKind::PointTriangle, s)).chain(p.ee.iter().map(|s| (PairKind::EdgeEdge, s)));
+        for (kind, s) in pairs {
+            let x = points(&gather(q, s));
+            let dx = points(&gather(dq, s));
+            t = t.min(additive_toi(kind, &x, &dx, t));
+        }
+        t.max(f64::MIN_POSITIVE)
+    }
+}
+
+/// `{ kind = "self_contact", d_hat = .., stiffness = .. }`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelfContactParams {
+    /// Barrier distance `d_hat` (m), > 0; default 0.1 x the mean rest edge length.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_hat: Option<f64>,
+    /// Barrier stiffness `kappa` (J/m^4), > 0; default from the material (module docs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<f64>,
+}
+
+impl TermKind for SelfContact {
+    const KIND: &'static str = "self_contact";
+    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) within d_hat (m, default 0.1 x mean edge); stiffness (J/m^4, default from E h)";
+    type Params = SelfContactParams;
+
+    fn build(p: &SelfContactParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+        let bad = |what: &str, value: f64| EnergyError::InvalidParameter {
+            what: what.into(),
+            value,
+            expected: "a finite value > 0".into(),
+        };
+        let edges = ctx.topology.edges.clone();
+        let rest = ctx.mesh.dofs();
+        let mean_edge = if edges.is_empty() {
+            0.0
+        } else {
+            let len = |e: &[usize; 2]| (ctx.mesh.positions[e[0]] - ctx.mesh.positions[e[1]]).norm();
+            edges.iter().map(len).sum::<f64>() / edges.len() as f64
+        };
+        let d_hat = p.d_hat.unwrap_or(0.1 * mean_edge);
+        if !(d_hat.is_finite() && d_hat > 0.0) {
+            return Err(bad("d_hat (m)", d_hat));
+        }
+        let stiffness = match p.stiffness {
+            Some(k) => k,
+            None => {
+                let m = ctx.material()?;
+                SelfContact::default_stiffness(d_hat, m.youngs_modulus * m.thickness)
+            }
+        };
+        if !(stiffness.is_finite() && stiffness > 0.0) {
+            return Err(bad("stiffness (J/m^4)", stiffness));
+        }
+        let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness);
+        // The rest state must be free of contact: a pair within d_hat there would start with
+        // a contact force, one at distance 0 with an infinite energy.
+        let q = ctx.mesh.dofs();
+        let pairs = term.read();
+        for k in 0..pairs.pt.len() + pairs.ee.len() {
+            if term.value(&pairs, &q, k) != 0.0 {
+                let nodes = SelfContact::nodes_of(&pairs, k);
+                return Err(EnergyError::InvalidParameter {
+                    what: format!("d_hat (m): the rest mesh has nodes {nodes:?} closer than d_hat; d_hat"),
+                    value: d_hat,
+                    expected: "a d_hat below every non-adjacent primitive distance of the rest mesh".into(),
+                });
+            }
+        }
+        drop(pairs);
+        Ok(Box::new(term))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assembly::Assembler;
+    use crate::mesh::TriMesh;
+
+    /// Two parallel unit-ish squares (2 triangles each) at height gap `h`.
+    fn two_squares(h: f64) -> TriMesh {
+        let a = 0.01;
+        let mut p = Vec::new();
+        for z in [0.0, h] {
+            p.extend([
+                Vector3::new(0.0, 0.0, z),
+                Vector3::new(a, 0.0, z),
+                Vector3::new(a, a, z),
+                Vector3::new(0.0, a, z),
+            ]);
+        }
+        TriMesh::new(p, vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]]).unwrap()
+    }
+
+    fn term(mesh: &TriMesh, d_hat: f64) -> SelfContact {
+        let topo = crate::mesh::Topology::new(mesh).unwrap();
+        SelfContact::new(mesh.dofs(), topo.edges.clone(), mesh.triangles.clone(), d_hat, 1e6)
+    }
+
+    /// Two squares 2 cm apart with d_hat = 1 mm: no active pair; moved to 0.5 mm apart the
+    /// energy is the sum over the 8 point-triangle pairs of the point-plane barrier
+    /// (each corner above or below the other square's 2 triangles: the corner lies on both,
+    /// so 2 pairs per corner at distance h) plus the edge-edge pairs; the gradient matches
+    /// central differences of the energy, and the assembler's pattern grew once.
+    #[test]
+    fn energy_and_gradient_of_two_approaching_squares() {
+        let mesh = two_squares(0.02);
+        let t = term(&mesh, 1e-3);
+        let terms: Vec<Box<dyn ElasticTerm>> = vec![Box::new(t)];
+        let mut q = mesh.dofs();
+        assert_eq!(terms[0].energy(&q), 0.0);
+        let free = vec![true; q.len()];
+        let mut asm = Assembler::new(&terms, q.len(), &free);
+        let nnz0 = asm.nnz();
+        for i in 12..24 {
+            if i % 3 == 2 {
+                q[i] = 5e-4;
+            }
+        }
+        let mut g = vec![0.0; q.len()];
+        let e = asm.assemble(&terms, &q, &mut g).unwrap();
+        assert!(e > 0.0 && e.is_finite());
+        assert_eq!(asm.pattern_updates().1, 1, "{:?}", asm.pattern_updates());
+        assert!(asm.nnz() > nnz0);
+        // Central differences of the energy.
+        for i in [2, 5, 14, 20, 0, 13] {
+            let h = 1e-9;
+            let (mut a, mut b) = (q.clone(), q.clone());
+            a[i] += h;
+            b[i] -= h;
+            let fd = (terms[0].energy(&a) - terms[0].energy(&b)) / (2.0 * h);
+            assert!(
+                (fd - g[i]).abs() < 1e-5 * g.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+                "DOF {i}: {fd} vs {}",
+                g[i]
+            );
+        }
+        // The forces push the squares apart and balance (a sum of internal forces).
+        let fz_top: f64 = (4..8).map(|n| -g[3 * n + 2]).sum();
+        let fz_all: f64 = (0..8).map(|n| -g[3 * n + 2]).sum();
+        assert!(fz_top > 0.0 && fz_all.abs() < 1e-9 * fz_top, "{fz_top} {fz_all}");
+    }
+
+    /// The step limit stops the upper square, falling by 1 cm onto the lower one from 2 mm,
+    /// with at least 10 % of the gap left (ACCD's separation), and does not limit a motion
+    /// away.
+    #[test]
+    fn the_step_limit_stops_a_falling_square_short_of_the_other() {
+        let mesh = two_squares(2e-3);
+        let t = term(&mesh, 1e-3);
+        let q = mesh.dofs();
+        let mut dq = vec![0.0; q.len()];
+        for n in 4..8 {
+            dq[3 * n + 2] = -1e-2;
+        }
+        let s = t.step_limit(&q, &dq);
+        let gap = 2e-3 - 1e-2 * s;
+        assert!((2e-4 - 1e-15..4e-4).contains(&gap), "limit {s}, gap {gap}");
+        let up: Vec<f64> = dq.iter().map(|d| -d).collect();
+        assert_eq!(t.step_limit(&q, &up), 1.0);
+    }
+
+    /// The default stiffness makes f''(d_hat/2) kappa = E h.
+    #[test]
+    fn the_default_stiffness_matches_the_target_curvature() {
+        let (d_hat, k) = (1e-3, 1e4);
+        let kappa = SelfContact::default_stiffness(d_hat, k);
+        let f = |d: f64| crate::contact::barrier::barrier_squared(d * d, d_hat * d_hat) * kappa;
+        let (d, h) = (0.5 * d_hat, 1e-6);
+        let curv = (f(d + h) - 2.0 * f(d) + f(d - h)) / (h * h);
+        assert!((curv / k - 1.0).abs() < 1e-5, "{curv}");
+    }
+}

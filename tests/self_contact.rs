@@ -1,0 +1,210 @@
+//! Self-contact (`self_contact` term): sheets never pass through each other.
+//!
+//! Every accepted state of every run here is checked for triangle-triangle intersections
+//! (`intersections`, orientation tests in floating point, snapped to 0 within round-off,
+//! where touching counts as intersecting, over every pair of triangles sharing no node) and for a finite energy.
+
+use lamina::energy::{ElasticTerm, TermSpec};
+use lamina::mesh::TriMesh;
+use lamina::mesh::generate::{self, Diagonal};
+use lamina::model::{MassSpec, Material, Model};
+use lamina::time::{StaticSettings, StaticSolver, StepSettings, Stepper};
+use nalgebra::Vector3;
+
+type V = Vector3<f64>;
+
+/// Relative size below which an orientation is taken as 0 (collinear, coplanar): round-off
+/// of the determinant of coordinates on a grid, which would otherwise give random signs.
+const SNAP: f64 = 1e-12;
+
+/// `(b - a) x (c - a) . (d - a)`: positive if `d` is on the side of `abc`'s normal; 0 within
+/// round-off of the product of the edge lengths.
+fn orient3(a: &V, b: &V, c: &V, d: &V) -> f64 {
+    let (u, v, w) = (b - a, c - a, d - a);
+    let o = u.cross(&v).dot(&w);
+    if o.abs() <= SNAP * u.norm() * v.norm() * w.norm() { 0.0 } else { o }
+}
+
+/// The 2-D orientation of `abc`, 0 within round-off.
+fn orient2(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
+    let (t1, t2) = ((b[0] - a[0]) * (c[1] - a[1]), (b[1] - a[1]) * (c[0] - a[0]));
+    if (t1 - t2).abs() <= SNAP * (t1.abs() + t2.abs()) { 0.0 } else { t1 - t2 }
+}
+
+/// 2-D segment `pq` against triangle `t` (touching counts).
+fn segment_hits_triangle_2d(p: [f64; 2], q: [f64; 2], t: [[f64; 2]; 3]) -> bool {
+    let inside = |x: [f64; 2]| {
+        let s = [orient2(t[0], t[1], x), orient2(t[1], t[2], x), orient2(t[2], t[0], x)];
+        s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0)
+    };
+    if inside(p) || inside(q) {
+        return true;
+    }
+    (0..3).any(|k| {
+        let (a, b) = (t[k], t[(k + 1) % 3]);
+        let (d1, d2) = (orient2(a, b, p), orient2(a, b, q));
+        let (d3, d4) = (orient2(p, q, a), orient2(p, q, b));
+        if d1 == 0.0 && d2 == 0.0 {
+            // Collinear: the segments meet if their extents overlap on both axes.
+            let overlap = |c: usize| p[c].min(q[c]) <= a[c].max(b[c]) && a[c].min(b[c]) <= p[c].max(q[c]);
+            return overlap(0) && overlap(1);
+        }
+        d1 * d2 <= 0.0 && d3 * d4 <= 0.0
+    })
+}
+
+/// Segment `pq` against triangle `t` in 3-D (touching counts).
+fn segment_hits_triangle(p: &V, q: &V, t: [&V; 3]) -> bool {
+    let (dp, dq) = (orient3(t[0], t[1], t[2], p), orient3(t[0], t[1], t[2], q));
+    if dp == 0.0 && dq == 0.0 {
+        // Coplanar: drop the axis of the normal's largest component.
+        let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
+        let ax = n.iamax();
+        let (i, j) = ((ax + 1) % 3, (ax + 2) % 3);
+        let f = |v: &V| [v[i], v[j]];
+        return segment_hits_triangle_2d(f(p), f(q), [f(t[0]), f(t[1]), f(t[2])]);
+    }
+    if dp * dq > 0.0 {
+        return false;
+    }
+    let s = [orient3(p, q, t[0], t[1]), orient3(p, q, t[1], t[2]), orient3(p, q, t[2], t[0])];
+    s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0)
+}
+
+/// Whether triangles `a` and `b` intersect: an edge of one meets the other.
+fn triangles_intersect(a: [&V; 3], b: [&V; 3]) -> bool {
+    (0..3).any(|k| segment_hits_triangle(a[k], a[(k + 1) % 3], b))
+        || (0..3).any(|k| segment_hits_triangle(b[k], b[(k + 1) % 3], a))
+}
+
+/// The pairs of triangles sharing no node that intersect at `q`.
+fn intersections(q: &[f64], triangles: &[[usize; 3]]) -> Vec<(usize, usize)> {
+    let v = |n: usize| V::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
+    let mut out = Vec::new();
+    for (i, a) in triangles.iter().enumerate() {
+        for (j, b) in triangles.iter().enumerate().skip(i + 1) {
+            if a.iter().any(|n| b.contains(n)) {
+                continue;
+            }
+            if triangles_intersect([&v(a[0]), &v(a[1]), &v(a[2])], [&v(b[0]), &v(b[1]), &v(b[2])]) {
+                out.push((i, j));
+            }
+        }
+    }
+    out
+}
+
+/// The helper itself: crossing, touching, separated, coplanar-overlapping and
+/// coplanar-disjoint triangles.
+#[test]
+fn the_intersection_test_finds_crossing_and_touching_triangles() {
+    let t = [V::new(0.0, 0.0, 0.0), V::new(1.0, 0.0, 0.0), V::new(0.0, 1.0, 0.0)];
+    let tr = [&t[0], &t[1], &t[2]];
+    let cross = [V::new(0.2, 0.2, -1.0), V::new(0.2, 0.2, 1.0), V::new(0.3, 0.25, 1.0)];
+    let above = cross.map(|v| v + V::new(0.0, 0.0, 1.5));
+    let touch = [V::new(0.2, 0.2, 0.0), V::new(0.2, 0.2, 1.0), V::new(0.3, 0.25, 1.0)];
+    let flat_in = [V::new(0.1, 0.1, 0.0), V::new(0.3, 0.1, 0.0), V::new(0.1, 0.3, 0.0)];
+    let flat_out = flat_in.map(|v| v + V::new(2.0, 0.0, 0.0));
+    // Coplanar, with edges on the same lines as t's but disjoint from it.
+    let flat_line = [V::new(2.0, 0.0, 0.0), V::new(3.0, 0.0, 0.0), V::new(2.0, 1.0, 0.0)];
+    let r = |a: &[V; 3]| triangles_intersect(tr, [&a[0], &a[1], &a[2]]);
+    assert_eq!((r(&cross), r(&above), r(&touch), r(&flat_in)), (true, false, true, true));
+    assert_eq!((r(&flat_out), r(&flat_line)), (false, false));
+}
+
+/// A mesh of two `n x n`-node squares of side `a` (m), the second `gap` (m) above the
+/// first; returns it and the node count of one square.
+fn two_sheets(n: usize, a: f64, gap: f64) -> (TriMesh, usize) {
+    let lower = generate::rectangle(n, n, a, a, Diagonal::Alternating).unwrap();
+    let k = lower.n_nodes();
+    let mut p = lower.positions.clone();
+    p.extend(lower.positions.iter().map(|x| x + V::new(0.0, 0.0, gap)));
+    let mut t = lower.triangles.clone();
+    t.extend(lower.triangles.iter().map(|tri| tri.map(|v| v + k)));
+    (TriMesh::new(p, t).unwrap(), k)
+}
+
+const D_HAT: f64 = 5e-4;
+
+fn model(mesh: TriMesh, fixed: impl IntoIterator<Item = usize>) -> Model {
+    Model::builder(mesh, Material::new(1e6, 1e-3))
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        .mass(MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_dofs(fixed)
+        .build()
+        .unwrap()
+}
+
+/// The smallest distance (m) from the upper sheet's nodes to the lower sheet's plane z = 0
+/// (the lower sheet is fixed and flat).
+fn min_height(q: &[f64], k: usize) -> f64 {
+    (k..2 * k).map(|n| q[3 * n + 2]).fold(f64::INFINITY, f64::min)
+}
+
+/// A sheet thrown at 3 m/s onto a fixed sheet 2 mm below it, in steps of 1 ms (3 mm per
+/// step: a step without the CCD limit would pass straight through): at every accepted state
+/// no two triangles intersect, the energy is finite and every upper node is above the lower
+/// sheet; the sheet is stopped within d_hat of it (positive gap, below d_hat) and the step
+/// limit was active.
+#[test]
+fn a_sheet_thrown_onto_another_never_passes_through() {
+    let (mesh, k) = two_sheets(5, 0.02, 2e-3);
+    let triangles = mesh.triangles.clone();
+    let m = model(mesh, 0..3 * k);
+    let mut state = m.initial_state();
+    for n in k..2 * k {
+        state.v[3 * n + 2] = -3.0;
+    }
+    let settings = StepSettings { dt: 1e-3, ..StepSettings::default() };
+    let mut stepper = Stepper::new(&m, settings).unwrap();
+    let mut limited = 0;
+    let mut analyses = 0;
+    for step in 0..20 {
+        let stats = stepper.step(&m, &mut state).unwrap();
+        limited += stats.newton.limited_steps;
+        analyses += stats.newton.symbolic_analyses;
+        let e = m.elastic_energy(&state.q);
+        assert!(e.is_finite(), "step {step}: energy {e}");
+        assert_eq!(intersections(&state.q, &triangles), vec![], "step {step}");
+        let h = min_height(&state.q, k);
+        assert!(h > 0.0, "step {step}: upper sheet at {h} m");
+    }
+    let h = min_height(&state.q, k);
+    assert!(h > 0.0 && h < D_HAT, "final gap {h} m, d_hat {D_HAT} m");
+    assert!(limited > 0, "the step limit never acted");
+    let (updates, grown) = stepper.assembler().pattern_updates();
+    eprintln!(
+        "thrown sheet: final gap {h:.3e} m, {limited} limited updates, {analyses} symbolic analyses, \
+         {updates} stencil-list changes of which {grown} grew the pattern"
+    );
+}
+
+/// A sheet resting on a fixed sheet (statics, in-plane DOFs of the upper sheet fixed, start
+/// 0.3 mm above, within d_hat = 0.5 mm): the self-contact forces on the upper sheet balance
+/// its weight (sum within 1e-6 relative, Newton's tolerance) and the gap stays in (0, d_hat).
+#[test]
+fn a_resting_sheet_is_carried_by_contact_forces_equal_to_its_weight() {
+    // Built 2 mm apart (the rest mesh must be free of contact), solved from 0.3 mm.
+    let (mesh, k) = two_sheets(5, 0.02, 2e-3);
+    let triangles = mesh.triangles.clone();
+    let in_plane = (k..2 * k).flat_map(|n| [3 * n, 3 * n + 1]);
+    let m = model(mesh, (0..3 * k).chain(in_plane));
+    let mut q = m.initial_positions().to_vec();
+    for n in k..2 * k {
+        q[3 * n + 2] = 3e-4;
+    }
+    StaticSolver::new(&m, StaticSettings::default()).unwrap().solve(&m, &mut q).unwrap();
+    assert_eq!(intersections(&q, &triangles), vec![]);
+    let contact: &dyn ElasticTerm = m.terms().iter().find(|t| t.name() == "self_contact").map(|t| t.as_ref()).unwrap();
+    let mut g = vec![0.0; q.len()];
+    contact.add_gradient(&q, &mut g).unwrap();
+    let lift: f64 = (k..2 * k).map(|n| -g[3 * n + 2]).sum();
+    let weight: f64 = (k..2 * k).map(|n| m.masses()[n] * 9.81).sum();
+    // rho h A g = 1000 * 1e-3 * 4e-4 * 9.81.
+    assert!((weight - 3.924e-3).abs() < 1e-12, "{weight}");
+    assert!((lift / weight - 1.0).abs() < 1e-6, "contact lift {lift} N vs weight {weight} N");
+    let h = min_height(&q, k);
+    assert!(h > 0.0 && h < D_HAT, "gap {h}");
+    eprintln!("resting sheet: lift/weight - 1 = {:.2e}, gap {h:.3e} m", lift / weight - 1.0);
+}
