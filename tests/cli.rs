@@ -152,6 +152,17 @@ fn discrete_shell_cantilever_scene_is_near_its_strip_limit() {
     }
 }
 
+/// scenes/fold_strip.toml: the flipped half lands on the fixed half: the tip (node 20) ends
+/// over it (x < 0.05 m) at a positive height below d_hat = 0.5 mm (header: x = 2.5e-3 m,
+/// z = 4.96e-4 m; tests/self_contact.rs checks every step for crossings).
+#[test]
+fn fold_strip_lands_on_its_fixed_half_within_d_hat() {
+    let (_d, s, _) = run_scene("scenes/fold_strip.toml", &[]);
+    let (node, p) = tracked(&s)[0];
+    assert_eq!(node, 20);
+    assert!(p[0] < 0.05 && p[2] > 0.0 && p[2] < 5e-4, "tip at {p:?}");
+}
+
 #[test]
 fn cantilever_is_about_1_12_times_euler_bernoulli() {
     let (_d, s, _) = run_scene("scenes/cantilever.toml", &[]);

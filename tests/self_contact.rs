@@ -1,7 +1,8 @@
 //! Self-contact (`self_contact` term): sheets never pass through each other.
 //!
 //! Every accepted state of every run here is checked for triangle-triangle intersections
-//! (`intersections`, orientation tests in floating point, snapped to 0 within round-off,
+//! (`intersections`: segment-plane crossings tested in the plane, orientations snapped to 0
+//! within round-off,
 //! where touching counts as intersecting, over every pair of triangles sharing no node) and for a finite energy.
 
 use lamina::energy::{ElasticTerm, TermSpec};
@@ -16,14 +17,6 @@ type V = Vector3<f64>;
 /// Relative size below which an orientation is taken as 0 (collinear, coplanar): round-off
 /// of the determinant of coordinates on a grid, which would otherwise give random signs.
 const SNAP: f64 = 1e-12;
-
-/// `(b - a) x (c - a) . (d - a)`: positive if `d` is on the side of `abc`'s normal; 0 within
-/// round-off of the product of the edge lengths.
-fn orient3(a: &V, b: &V, c: &V, d: &V) -> f64 {
-    let (u, v, w) = (b - a, c - a, d - a);
-    let o = u.cross(&v).dot(&w);
-    if o.abs() <= SNAP * u.norm() * v.norm() * w.norm() { 0.0 } else { o }
-}
 
 /// The 2-D orientation of `abc`, 0 within round-off.
 fn orient2(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
@@ -53,22 +46,34 @@ fn segment_hits_triangle_2d(p: [f64; 2], q: [f64; 2], t: [[f64; 2]; 3]) -> bool 
     })
 }
 
-/// Segment `pq` against triangle `t` in 3-D (touching counts).
+/// Segment `pq` against triangle `t` in 3-D (touching counts): from the endpoints' heights
+/// over `t`'s plane, the point where the segment meets the plane is tested against `t` in
+/// the plane; a segment within round-off of the plane is tested in 2-D. (Orientation
+/// determinants of four points would be ill-conditioned for nearly coplanar triangles, as
+/// in a sheet's flat parts.)
 fn segment_hits_triangle(p: &V, q: &V, t: [&V; 3]) -> bool {
-    let (dp, dq) = (orient3(t[0], t[1], t[2], p), orient3(t[0], t[1], t[2], q));
-    if dp == 0.0 && dq == 0.0 {
-        // Coplanar: drop the axis of the normal's largest component.
-        let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
-        let ax = n.iamax();
-        let (i, j) = ((ax + 1) % 3, (ax + 2) % 3);
-        let f = |v: &V| [v[i], v[j]];
-        return segment_hits_triangle_2d(f(p), f(q), [f(t[0]), f(t[1]), f(t[2])]);
+    let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
+    let nn = n.norm();
+    let scale = (q - p).norm().max((t[1] - t[0]).norm()).max((t[2] - t[0]).norm());
+    let tol = SNAP * scale;
+    let (hp, hq) = (n.dot(&(p - t[0])) / nn, n.dot(&(q - t[0])) / nn);
+    let ax = n.iamax();
+    let (i, j) = ((ax + 1) % 3, (ax + 2) % 3);
+    let f = |v: &V| [v[i], v[j]];
+    let tri = [f(t[0]), f(t[1]), f(t[2])];
+    if hp.abs() <= tol && hq.abs() <= tol {
+        return segment_hits_triangle_2d(f(p), f(q), tri);
     }
-    if dp * dq > 0.0 {
+    let x = if hp.abs() <= tol {
+        *p
+    } else if hq.abs() <= tol {
+        *q
+    } else if hp * hq > 0.0 {
         return false;
-    }
-    let s = [orient3(p, q, t[0], t[1]), orient3(p, q, t[1], t[2]), orient3(p, q, t[2], t[0])];
-    s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0)
+    } else {
+        p + (q - p) * (hp / (hp - hq))
+    };
+    segment_hits_triangle_2d(f(&x), f(&x), tri)
 }
 
 /// Whether triangles `a` and `b` intersect: an edge of one meets the other.
@@ -207,4 +212,65 @@ fn a_resting_sheet_is_carried_by_contact_forces_equal_to_its_weight() {
     let h = min_height(&q, k);
     assert!(h > 0.0 && h < D_HAT, "gap {h}");
     eprintln!("resting sheet: lift/weight - 1 = {:.2e}, gap {h:.3e} m", lift / weight - 1.0);
+}
+
+/// A strip (0.1 m x 0.01 m, 21 x 3 nodes, h = 0.1 mm, Y = 1 MPa) lies flat with its left half
+/// fixed; its right half is flipped over the middle by an initial spin of 60 rad/s about the
+/// y axis through x = 0.05 m (tip speed 3 m/s, 3 mm per 1 ms step against a 5 mm spacing)
+/// and gravity: it folds onto the fixed half. At every accepted state no two triangles
+/// intersect and the energy is finite; at the end the tip has passed over the fold line
+/// (x < 0.05 m, measured 2.5e-3 m) and lies within d_hat above the fixed half, and every
+/// free node over the fixed half stayed above it (z > 0, lowest measured 4.59e-4 m).
+#[test]
+fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
+    let (l, b) = (0.1, 0.01);
+    let mesh = generate::rectangle(21, 3, l, b, Diagonal::Alternating).unwrap();
+    let triangles = mesh.triangles.clone();
+    let half = 0.5 * l;
+    let x0: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
+    let fixed: Vec<usize> =
+        (0..mesh.n_nodes()).filter(|&n| x0[n] <= half + 1e-12).flat_map(|n| [3 * n, 3 * n + 1, 3 * n + 2]).collect();
+    let m = Model::builder(mesh, Material::new(1e6, 1e-4))
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        .mass(MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_dofs(fixed)
+        .build()
+        .unwrap();
+    let mut state = m.initial_state();
+    let omega = 60.0;
+    for (n, &x) in x0.iter().enumerate() {
+        if x > half + 1e-12 {
+            // v = omega e_y x (r - c), rotating +x towards +z: v_z = omega (x - c).
+            state.v[3 * n + 2] = omega * (x - half);
+        }
+    }
+    let tip = (0..x0.len()).find(|&n| (x0[n] - l).abs() < 1e-12).unwrap();
+    let settings = StepSettings { dt: 1e-3, ..StepSettings::default() };
+    let mut stepper = Stepper::new(&m, settings).unwrap();
+    let (mut limited, mut min_gap) = (0, f64::INFINITY);
+    for step in 0..120 {
+        let stats = stepper.step(&m, &mut state).unwrap();
+        limited += stats.newton.limited_steps;
+        let e = m.elastic_energy(&state.q);
+        assert!(e.is_finite(), "step {step}: energy {e}");
+        assert_eq!(intersections(&state.q, &triangles), vec![], "step {step}");
+        for n in 0..x0.len() {
+            if x0[n] > half + 1e-12 && state.q[3 * n] < half - 1e-3 {
+                min_gap = min_gap.min(state.q[3 * n + 2]);
+            }
+        }
+    }
+    let tip_x = state.q[3 * tip];
+    let (updates, grown) = stepper.assembler().pattern_updates();
+    eprintln!(
+        "fold: tip at x = {tip_x:.4} m, z = {:.3e} m; smallest height of a folded node over the fixed half {min_gap:.3e} m; \
+         {limited} limited updates, {updates} stencil-list changes, {grown} pattern growths",
+        state.q[3 * tip + 2]
+    );
+    assert!(tip_x < half, "the strip did not fold: tip at x = {tip_x}");
+    // The flap lies on the fixed half, within the barrier's range (measured 4.96e-4 m).
+    let tip_z = state.q[3 * tip + 2];
+    assert!(tip_z > 0.0 && tip_z < D_HAT, "tip height {tip_z}");
+    assert!(min_gap > 0.0 && min_gap < f64::INFINITY, "{min_gap}");
 }
