@@ -255,8 +255,8 @@ fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
         let e = m.elastic_energy(&state.q);
         assert!(e.is_finite(), "step {step}: energy {e}");
         assert_eq!(intersections(&state.q, &triangles), vec![], "step {step}");
-        for n in 0..x0.len() {
-            if x0[n] > half + 1e-12 && state.q[3 * n] < half - 1e-3 {
+        for (n, &x) in x0.iter().enumerate() {
+            if x > half + 1e-12 && state.q[3 * n] < half - 1e-3 {
                 min_gap = min_gap.min(state.q[3 * n + 2]);
             }
         }
