@@ -170,6 +170,7 @@ impl Registry {
         r.add::<super::discrete_shell::DiscreteShell>();
         r.add::<super::pressure::Pressure>();
         r.add::<super::actuated_bend::ActuatedHinge>();
+        r.add::<super::self_contact::SelfContact>();
         r
     }
 
@@ -250,7 +251,16 @@ mod tests {
         let r = Registry::builtin();
         assert_eq!(
             r.kinds(),
-            vec!["actuated_bend", "bend", "discrete_shell", "membrane", "pressure", "stretch", "tether"]
+            vec![
+                "actuated_bend",
+                "bend",
+                "discrete_shell",
+                "membrane",
+                "pressure",
+                "self_contact",
+                "stretch",
+                "tether"
+            ]
         );
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
         let b = r.build(&spec, &ctx).unwrap();
@@ -278,7 +288,7 @@ mod tests {
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, discrete_shell, membrane, pressure, stretch, tether"
+            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, discrete_shell, membrane, pressure, self_contact, stretch, tether"
         );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");
