@@ -161,3 +161,56 @@ fn time_dependent_stencils_see_the_scheme_force_time() {
     let euler = dt.powi(3) * n * (n + 1.0) * (n + 2.0) / 6.0;
     assert!((z[1] / euler - 1.0).abs() < 1e-9, "implicit Euler {} vs {euler}", z[1]);
 }
+
+/// A static solve in load steps hands each step's load factor to step-dependent terms
+/// (pressure and actuation scale by it), so they are ramped with the loads: with 4 load steps
+/// a term sees lambda = 1/4, 1/2, 3/4, 1, and the solve ends at the full-load equilibrium
+/// (a node force `lambda F` against a tether `k`: z = F/k to 1e-12).
+#[test]
+fn static_load_steps_ramp_step_dependent_terms() {
+    use std::sync::Mutex;
+    static SEEN: Mutex<Vec<f64>> = Mutex::new(Vec::new());
+    struct Ramped;
+    impl Stencil<3> for Ramped {
+        type Rest = f64; // the load factor
+        const STEP_DEPENDENT: bool = true;
+        fn name(&self) -> &'static str {
+            "ramped"
+        }
+        fn energy<T: Real>(&self, x: &SVector<T, 3>, lambda: &f64) -> T {
+            -x[2] * (2.0 * *lambda)
+        }
+        fn rest_in_step(&self, _: &f64, _: &[usize], step: &StepData) -> f64 {
+            let mut seen = SEEN.lock().unwrap();
+            if !seen.contains(&step.load_factor) {
+                seen.push(step.load_factor);
+            }
+            step.load_factor
+        }
+    }
+    impl TermKind for Ramped {
+        const KIND: &'static str = "test_ramped";
+        const SUMMARY: &'static str = "test: F = 2 lambda e_z";
+        type Params = NoParams;
+        fn build(_: &NoParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+            let nodes = [[0usize]];
+            Ok(Box::new(NodeTerm::new(Ramped, &nodes, vec![1.0], ctx.mesh.n_nodes())?.with_step(ctx.step)))
+        }
+    }
+    let mesh = generate::rectangle(2, 2, 0.01, 0.01, generate::Diagonal::Parallel).unwrap();
+    let mut registry = Registry::builtin();
+    registry.add::<Ramped>();
+    let model = Model::builder_without_material(mesh)
+        .registry(registry)
+        .term(TermSpec::new("tether").param("stiffness", 50.0))
+        .term(TermSpec::new("test_ramped"))
+        .build()
+        .unwrap();
+    let mut q = model.initial_positions().to_vec();
+    let settings = lamina::time::StaticSettings { load_steps: 4, ..Default::default() };
+    lamina::time::StaticSolver::new(&model, settings).unwrap().solve(&model, &mut q).unwrap();
+    assert!((q[2] - model.initial_positions()[2] - 2.0 / 50.0).abs() < 1e-12, "z = {}", q[2]);
+    let mut seen = SEEN.lock().unwrap().clone();
+    seen.sort_by(f64::total_cmp);
+    assert_eq!(seen, [0.25, 0.5, 0.75, 1.0]);
+}

@@ -67,10 +67,11 @@ impl Stencil<12> for ActuatedHinge {
         "actuated_bend"
     }
 
-    /// `theta_bar = theta_0 + s(t) change` at the solve's time.
+    /// `theta_bar = theta_0 + lambda s(t) change` at the solve's time (`lambda`: a static
+    /// solve's load factor, 1 in a dynamic step).
     #[inline(always)]
     fn rest_in_step(&self, rest: &ActuatedRest, _nodes: &[usize], step: &StepData) -> ActuatedRest {
-        ActuatedRest { angle: rest.angle0 + self.profile.value(step.time) * rest.change, ..*rest }
+        ActuatedRest { angle: rest.angle0 + step.load_factor * self.profile.value(step.time) * rest.change, ..*rest }
     }
 
     /// `1/2 k_b wrap(theta - theta_bar)^2` (J).

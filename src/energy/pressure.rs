@@ -89,10 +89,11 @@ impl Stencil<9> for Pressure {
         "pressure"
     }
 
-    /// The pressure at the solve's time: `p s(t)`.
+    /// The pressure at the solve's time: `lambda p s(t)` (`lambda`: a static solve's load
+    /// factor, 1 in a dynamic step).
     #[inline(always)]
     fn rest_in_step(&self, _rest: &PressureRest, _nodes: &[usize], step: &StepData) -> PressureRest {
-        PressureRest { pressure: self.pressure * self.profile.value(step.time) }
+        PressureRest { pressure: self.pressure * self.profile.value(step.time) * step.load_factor }
     }
 
     /// `-p s(t) x0 . (x1 x x2) / 6` (J).

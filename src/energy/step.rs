@@ -17,7 +17,7 @@
 use std::sync::{Arc, RwLock, RwLockReadGuard};
 
 /// The solve a term is evaluated in.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct StepData {
     /// The time (s) at which the solve evaluates its forces: the end of the step for
     /// implicit Euler, BDF2 and Newmark, its middle for implicit midpoint; 0 in a static
@@ -34,12 +34,23 @@ pub struct StepData {
     /// Positions at the start of the step (m), 3 per node (static: where the solve
     /// started): for quantities lagged at `q_n`, such as normals.
     pub start: Vec<f64>,
+    /// The load factor `lambda` in (0, 1] of a static solve's load step (its loads are
+    /// `lambda f_ext`); 1 in a dynamic step. Terms that apply a load or a change of shape
+    /// (pressure, actuation) scale it by `lambda`, so that static load steps ramp them too.
+    pub load_factor: f64,
+}
+
+impl Default for StepData {
+    /// Time 0, no velocity, load factor 1, no positions.
+    fn default() -> Self {
+        Self { time: 0.0, dt: 0.0, alpha: 0.0, velocity_origin: Vec::new(), start: Vec::new(), load_factor: 1.0 }
+    }
 }
 
 impl StepData {
     /// The data of a static solve at `q` (every DOF at rest, time 0).
     pub fn at_rest(q: &[f64]) -> Self {
-        Self { time: 0.0, dt: 0.0, alpha: 0.0, velocity_origin: q.to_vec(), start: q.to_vec() }
+        Self { velocity_origin: q.to_vec(), start: q.to_vec(), ..Self::default() }
     }
 
     /// Node `i`'s `y_v` (m).

@@ -137,6 +137,7 @@ impl StaticSolver {
             model.external_force_at(time, &mut self.force);
         }
         let moving = model.has_motion();
+        let stepped = model.depends_on_step();
         // Progress in units of 1 / (n 2^levels) of the load.
         let mut done = 0u64;
         let mut level = 0u32;
@@ -147,6 +148,11 @@ impl StaticSolver {
             if moving {
                 // The moved DOFs change with the load factor: no Hessian carries over.
                 model.prescribed_positions(time, lambda, &mut self.q);
+                start = Start::Cold;
+            }
+            if stepped {
+                // Step-dependent terms (pressure, actuation) are ramped with the loads.
+                model.step_data().update(|s| s.load_factor = lambda);
                 start = Start::Cold;
             }
             let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, &q_start, lambda, None);
@@ -177,6 +183,9 @@ impl StaticSolver {
                         let lambda = target as f64 / (n as u64 * per_step) as f64;
                         self.x.clone_from(&self.x_save);
                         model.prescribed_positions(time, lambda, &mut self.q);
+                        if stepped {
+                            model.step_data().update(|s| s.load_factor = lambda);
+                        }
                         if let Some(steps) = self.relax(model, &q_start, lambda, &mut report) {
                             report.relaxation_steps += steps;
                             done = target;

@@ -57,7 +57,7 @@ fn set_state_data(model: &Model, q: &[f64], v: &[f64], t: f64, dt: f64) {
         return;
     }
     model.step_data().update(|s| {
-        (s.time, s.dt, s.alpha) = (t, dt, 1.0 / dt);
+        (s.time, s.dt, s.alpha, s.load_factor) = (t, dt, 1.0 / dt, 1.0);
         s.start.clear();
         s.start.extend_from_slice(q);
         s.velocity_origin.clear();
@@ -598,9 +598,7 @@ impl Stepper {
                 self.velocity_zero[d] = self.moved.unknown(scheme, q, d) - self.moved.force_v[d] / alpha;
             }
             model.step_data().update(|s| {
-                s.time = force_time;
-                s.dt = dt;
-                s.alpha = alpha;
+                (s.time, s.dt, s.alpha, s.load_factor) = (force_time, dt, alpha, 1.0);
                 s.velocity_origin.clone_from(&self.velocity_zero);
                 s.start.clear();
                 s.start.extend_from_slice(q);
