@@ -552,7 +552,7 @@ impl Model {
     /// Elastic energy (J) at `q` (m): the stored energies of the terms (dissipation potentials
     /// left out, [`ElasticTerm::is_dissipative`]).
     pub fn elastic_energy(&self, q: &[f64]) -> f64 {
-        self.terms.iter().filter(|t| !t.is_dissipative()).map(|t| t.energy(q)).sum()
+        self.terms.iter().map(|t| t.stored_energy(q)).sum()
     }
     /// The data of the solve the terms are evaluated in (written by the solvers before each
     /// solve, read by step-dependent terms; see [`crate::energy::step`]).
@@ -742,7 +742,7 @@ mod tests {
         assert_eq!(e.key(), "terms.0.kind");
         assert_eq!(
             e.to_string(),
-            "term 0 (spring): unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, stretch, tether"
+            "term 0 (spring): unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, obstacle, stretch, tether"
         );
         let spec = TermSpec::new("bend").hessian(HessianMode::GaussNewton);
         let e = Model::builder(mesh(), mat()).term(TermSpec::new("stretch")).term(spec.clone()).build();

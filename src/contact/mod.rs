@@ -3,5 +3,9 @@
 //!
 //! - [`barrier`]: the IPC log barrier `b(d)` of a distance, active below `d_hat`, and the
 //!   adaptive stiffness of Li et al. 2020.
+//! - [`obstacle`]: rigid obstacles (half-space, sphere, box; static or moving), kind `obstacle`.
+//! - [`friction`]: lagged smoothed Coulomb friction against an obstacle.
 
 pub mod barrier;
+pub mod friction;
+pub mod obstacle;

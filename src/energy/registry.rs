@@ -168,6 +168,7 @@ impl Registry {
         r.add::<super::tether::Tether>();
         r.add::<super::membrane::Membrane>();
         r.add::<super::discrete_shell::DiscreteShell>();
+        r.add::<crate::contact::obstacle::Obstacle>();
         r
     }
 
@@ -246,7 +247,7 @@ mod tests {
             kind: "",
         };
         let r = Registry::builtin();
-        assert_eq!(r.kinds(), vec!["bend", "discrete_shell", "membrane", "stretch", "tether"]);
+        assert_eq!(r.kinds(), vec!["bend", "discrete_shell", "membrane", "obstacle", "stretch", "tether"]);
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
         let b = r.build(&spec, &ctx).unwrap();
         assert_eq!(b.term.name(), "bend");
@@ -273,7 +274,7 @@ mod tests {
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, stretch, tether"
+            "unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, obstacle, stretch, tether"
         );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");

@@ -105,6 +105,13 @@ pub trait ElasticTerm: Send + Sync {
     fn is_dissipative(&self) -> bool {
         false
     }
+    /// The stored (elastic) part of [`ElasticTerm::energy`] (J) at `q`: all of it, or 0 for
+    /// a dissipative term. A term that mixes stored and dissipative stencils (an obstacle
+    /// with friction) reports its stored part here; [`crate::model::Model::elastic_energy`]
+    /// sums these.
+    fn stored_energy(&self, q: &[f64]) -> f64 {
+        if self.is_dissipative() { 0.0 } else { self.energy(q) }
+    }
     /// True if the term reads the solve's [`StepData`] ([`Stencil::STEP_DEPENDENT`]).
     fn depends_on_step(&self) -> bool {
         false

@@ -1,0 +1,750 @@
+//! Obstacles: rigid shapes a sheet cannot pass through (kind `obstacle`).
+//!
+//! Each sheet node `i` carries one barrier stencil (N = 3, a fixed sparsity pattern):
+//!
+//! `E_i = kappa b(d_i, d_hat)`, `d_i = sd(x_i - s(t)) - offset`,
+//!
+//! with `b` the IPC log barrier ([`super::barrier::barrier`]), `sd` the shape's signed
+//! distance (m, positive outside), `s(t) = translation * profile(t)` the obstacle's
+//! displacement at the solve's force time ([`crate::energy::StepData::time`]) and `offset`
+//! (m) the half thickness of the sheet by default: `d` is the gap between the obstacle and
+//! the sheet's *surface* (mid-surface node minus `h/2`), so a plate resting on the ground
+//! has its mid-surface about `h/2` above it.
+//!
+//! Shapes (`shape = { kind = .., .. }`):
+//! - `half_space`: `point` (m) on the plane and outward `normal` (any length): the solid is
+//!   the side the normal points away from, `sd = n . (x - point)`;
+//! - `sphere`: `center` (m), `radius` (m): `sd = |x - center| - radius`;
+//! - `box`: axis-aligned, corners `min` and `max` (m): the exact box signed distance.
+//!
+//! Defaults: `d_hat` = 1e-3 of the rest mesh's bounding-box diagonal (IPC's default);
+//! `stiffness` (kappa, N/m) from [`super::barrier::initial_stiffness`] with the mean node
+//! mass, the step's `dt` and the membrane stiffness `Y h` (N/m) of the material: kappa
+//! `b''(d_hat/2)` matches the larger of `m/dt^2` and `Y h` (recomputed when `dt` changes;
+//! no adaptive raising of kappa during a solve).
+//!
+//! Never through: the term limits Newton's updates ([`crate::energy::ElasticTerm::step_limit`])
+//! by a conservative continuous collision query of each node's straight motion `x -> x + dx`
+//! against the obstacle at the solve's time: the update is cut at the first time the node's
+//! gap would fall to [`SAFETY`]` min(d_0, d_hat)` (`d_0` its gap before the update), so every
+//! accepted state keeps every node at a positive gap. Exact for the half-space and the
+//! sphere (linear / quadratic equation), conservative advancement for the box (the signed
+//! distance is 1-Lipschitz). The rest mesh must be admissible (every gap > 0 at t = 0),
+//! else building the term fails naming the node. Within a solve the obstacle stands at its
+//! position at the solve's time: a moving obstacle must move less than the gap per step
+//! (a start iterate inside it makes the energy infinite and the solve fails, naming the
+//! node).
+//!
+//! Friction (`friction` = mu > 0): lagged smoothed Coulomb friction, see
+//! [`super::friction`], one more node stencil per node.
+//!
+//! Scene: `{ kind = "obstacle", shape = { kind = "sphere", center = [0, 0, 0], radius = 0.05 } }`.
+
+use super::barrier::{barrier, barrier_slope, initial_stiffness};
+use super::friction::{FrictionRest, ObstacleFriction};
+use crate::diff::real::{Real, node, norm};
+use crate::energy::registry::{TermContext, TermKind};
+use crate::energy::{
+    Backend, ElasticTerm, EnergyError, HessianMode, NodeTerm, Projection, Stencil, StencilVisitor, StepData, StepHandle,
+};
+use crate::profile::Profile;
+use nalgebra::{SVector, Vector3};
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
+
+/// The fraction of a node's gap (`min(d_0, d_hat)`) an update may leave it at: the
+/// minimum separation of the continuous collision query (IPC's `s = 0.8`... of the time of
+/// first contact, stated on the gap instead: `d >= 0.2 min(d_0, d_hat)`).
+pub const SAFETY: f64 = 0.2;
+
+/// An obstacle's shape (m), at rest (the motion moves it).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Shape {
+    /// The solid `n . (x - point) < 0`.
+    HalfSpace {
+        /// A point on the plane (m).
+        point: [f64; 3],
+        /// The outward normal (any non-zero length; normalised when built).
+        normal: [f64; 3],
+    },
+    /// A solid ball.
+    Sphere {
+        /// Center (m).
+        center: [f64; 3],
+        /// Radius (m), > 0.
+        radius: f64,
+    },
+    /// A solid axis-aligned box.
+    Box {
+        /// The lower corner (m).
+        min: [f64; 3],
+        /// The upper corner (m), > `min` in every coordinate.
+        max: [f64; 3],
+    },
+}
+
+fn v3<T: Real>(a: [f64; 3]) -> Vector3<T> {
+    Vector3::new(T::from_f64(a[0]), T::from_f64(a[1]), T::from_f64(a[2]))
+}
+
+impl Shape {
+    /// Check the parameters; the normal is made unit. `Err(what is wrong)`.
+    pub fn validated(self) -> Result<Self, EnergyError> {
+        let bad = |what: &str, value: f64, expected: &str| EnergyError::InvalidParameter {
+            what: format!("shape.{what}"),
+            value,
+            expected: expected.into(),
+        };
+        let finite = |a: &[f64]| a.iter().all(|v| v.is_finite());
+        match self {
+            Shape::HalfSpace { point, normal } => {
+                let l = Vector3::from(normal).norm();
+                if !(finite(&point) && l.is_finite() && l > 0.0) {
+                    return Err(bad("normal (length)", l, "finite point and a finite non-zero normal"));
+                }
+                Ok(Shape::HalfSpace { point, normal: [normal[0] / l, normal[1] / l, normal[2] / l] })
+            }
+            Shape::Sphere { center, radius } => {
+                if !(finite(&center) && radius.is_finite() && radius > 0.0) {
+                    return Err(bad("radius (m)", radius, "a finite value > 0 (and a finite center)"));
+                }
+                Ok(self)
+            }
+            Shape::Box { min, max } => {
+                for c in 0..3 {
+                    if !(min[c].is_finite() && max[c].is_finite() && max[c] > min[c]) {
+                        return Err(bad(
+                            &format!("max[{c}] (m)"),
+                            max[c],
+                            &format!("finite and > min[{c}] = {}", min[c]),
+                        ));
+                    }
+                }
+                Ok(self)
+            }
+        }
+    }
+
+    /// The signed distance (m, positive outside) of the point `x`, generic over the scalar.
+    #[inline(always)]
+    pub fn distance<T: Real>(&self, x: &Vector3<T>) -> T {
+        match *self {
+            Shape::HalfSpace { point, normal } => (x - v3::<T>(point)).dot(&v3::<T>(normal)),
+            Shape::Sphere { center, radius } => norm(&(x - v3::<T>(center))) - T::from_f64(radius),
+            Shape::Box { min, max } => {
+                let mut q = [T::zero(); 3];
+                let mut outside = T::zero();
+                let (mut n_out, mut inside) = (0, T::from_f64(f64::NEG_INFINITY));
+                for c in 0..3 {
+                    let center = 0.5 * (min[c] + max[c]);
+                    let half = 0.5 * (max[c] - min[c]);
+                    q[c] = (x[c] - T::from_f64(center)).abs() - T::from_f64(half);
+                    if q[c].re() > 0.0 {
+                        outside += q[c] * q[c];
+                        n_out += 1;
+                    }
+                    if q[c].re() > inside.re() {
+                        inside = q[c];
+                    }
+                }
+                match n_out {
+                    0 => inside,
+                    1 => q.into_iter().find(|v| v.re() > 0.0).unwrap_or(inside),
+                    _ => outside.sqrt(),
+                }
+            }
+        }
+    }
+
+    /// The signed distance (m) and its gradient (the outward unit normal at the nearest
+    /// surface point) at `x`.
+    pub fn distance_and_normal(&self, x: [f64; 3]) -> (f64, [f64; 3]) {
+        let xv = Vector3::from(x);
+        let n = match *self {
+            Shape::HalfSpace { normal, .. } => Vector3::from(normal),
+            Shape::Sphere { center, .. } => {
+                let r = xv - Vector3::from(center);
+                let l = r.norm();
+                if l > 0.0 { r / l } else { Vector3::z() }
+            }
+            Shape::Box { min, max } => {
+                let mut q = Vector3::zeros();
+                let mut s = Vector3::zeros();
+                for c in 0..3 {
+                    let p = x[c] - 0.5 * (min[c] + max[c]);
+                    q[c] = p.abs() - 0.5 * (max[c] - min[c]);
+                    s[c] = if p < 0.0 { -1.0 } else { 1.0 };
+                }
+                let o = q.map(|v| v.max(0.0));
+                if o.norm() > 0.0 {
+                    o.component_mul(&s) / o.norm()
+                } else {
+                    let c = q.imax();
+                    let mut n = Vector3::zeros();
+                    n[c] = s[c];
+                    n
+                }
+            }
+        };
+        (self.distance::<f64>(&xv), [n.x, n.y, n.z])
+    }
+
+    /// The first `t` in `[0, 1]` at which the point `x + t dx` reaches signed distance
+    /// `level` (m), with `sd(x) > level`; 1 if it does not. Never later than the true first
+    /// time (exact for half-spaces and spheres, conservative advancement for boxes).
+    pub fn time_to_level(&self, x: [f64; 3], dx: [f64; 3], level: f64) -> f64 {
+        let (xv, dv) = (Vector3::from(x), Vector3::from(dx));
+        let len = dv.norm();
+        let d0 = self.distance::<f64>(&xv);
+        if len == 0.0 || d0 - len > level {
+            return 1.0;
+        }
+        match *self {
+            Shape::HalfSpace { normal, .. } => {
+                let rate = dv.dot(&Vector3::from(normal));
+                if rate >= 0.0 { 1.0 } else { ((d0 - level) / -rate).clamp(0.0, 1.0) }
+            }
+            Shape::Sphere { center, radius } => {
+                // |y + t dx|^2 = R^2, first root.
+                let y = xv - Vector3::from(center);
+                let r = radius + level;
+                let (a, b, c) = (len * len, y.dot(&dv), y.dot(&y) - r * r);
+                let disc = b * b - a * c;
+                if b >= 0.0 || disc < 0.0 {
+                    return 1.0;
+                }
+                // The smaller root, in the cancellation-free form c / (-b + sqrt(disc)).
+                (c / (-b + disc.sqrt())).clamp(0.0, 1.0)
+            }
+            Shape::Box { .. } => {
+                let mut t = 0.0;
+                for _ in 0..200 {
+                    let gap = self.distance::<f64>(&(xv + dv * t)) - level;
+                    if gap <= 1e-6 * level.abs().max(1e-300) {
+                        break;
+                    }
+                    t += gap / len;
+                    if t >= 1.0 {
+                        return 1.0;
+                    }
+                }
+                t
+            }
+        }
+    }
+}
+
+/// `motion = { translation = [..], profile = {..} }`: the obstacle is displaced by
+/// `translation * profile(t)` (m).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Motion {
+    /// The displacement (m) at profile value 1.
+    pub translation: [f64; 3],
+    /// The profile of time (default the constant 1).
+    #[serde(default)]
+    pub profile: Profile,
+}
+
+/// How the barrier stiffness is chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Stiffness {
+    /// A given kappa (N/m).
+    Fixed(f64),
+    /// [`initial_stiffness`] of the step: mean node mass (kg) and elastic stiffness (N/m).
+    Auto {
+        /// Mean node mass (kg).
+        mass: f64,
+        /// Elastic stiffness scale (N/m): `Y h`.
+        elastic: f64,
+    },
+}
+
+/// What both the barrier and the friction stencils of one obstacle know.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObstacleGeometry {
+    /// The shape at rest.
+    pub shape: Shape,
+    /// The motion (`None`: static).
+    pub motion: Option<Motion>,
+    /// Gap subtracted from the signed distance (m): the sheet's half thickness by default.
+    pub offset: f64,
+    /// Barrier activation distance (m).
+    pub d_hat: f64,
+    /// Barrier stiffness rule.
+    pub stiffness: Stiffness,
+}
+
+impl ObstacleGeometry {
+    /// The obstacle's displacement (m) at time `t` (s).
+    #[inline]
+    pub fn shift(&self, t: f64) -> [f64; 3] {
+        match &self.motion {
+            Some(m) => {
+                let s = m.profile.value(t);
+                [m.translation[0] * s, m.translation[1] * s, m.translation[2] * s]
+            }
+            None => [0.0; 3],
+        }
+    }
+
+    /// The obstacle's velocity (m/s) at time `t` (s).
+    #[inline]
+    pub fn velocity(&self, t: f64) -> [f64; 3] {
+        match &self.motion {
+            Some(m) => {
+                let s = m.profile.rate(t);
+                [m.translation[0] * s, m.translation[1] * s, m.translation[2] * s]
+            }
+            None => [0.0; 3],
+        }
+    }
+
+    /// kappa (N/m) in steps of `dt` (s; 0 for statics).
+    #[inline]
+    pub fn kappa(&self, dt: f64) -> f64 {
+        match self.stiffness {
+            Stiffness::Fixed(k) => k,
+            Stiffness::Auto { mass, elastic } => initial_stiffness(self.d_hat, mass, dt, elastic),
+        }
+    }
+
+    /// The gap `d` (m) of a point `x` from the obstacle displaced by `shift`, and the
+    /// outward normal there.
+    #[inline]
+    pub fn gap_and_normal(&self, x: [f64; 3], shift: [f64; 3]) -> (f64, [f64; 3]) {
+        let (d, n) = self.shape.distance_and_normal([x[0] - shift[0], x[1] - shift[1], x[2] - shift[2]]);
+        (d - self.offset, n)
+    }
+
+    /// The normal contact force magnitude `-kappa b'(d)` (N) at gap `d` (m).
+    #[inline]
+    pub fn normal_force(&self, d: f64, kappa: f64) -> f64 {
+        -kappa * barrier_slope(d, self.d_hat)
+    }
+}
+
+/// Rest data of a node's barrier in a solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObstacleRest {
+    /// The obstacle's displacement (m) at the solve's time.
+    pub shift: [f64; 3],
+    /// kappa (N/m).
+    pub kappa: f64,
+}
+
+/// The barrier of one node against one obstacle: `kappa b(sd(x - shift) - offset)`.
+#[derive(Clone, Debug)]
+pub struct ObstacleBarrier(pub ObstacleGeometry);
+
+impl Stencil<3> for ObstacleBarrier {
+    type Rest = ObstacleRest;
+    const STEP_DEPENDENT: bool = true;
+
+    fn name(&self) -> &'static str {
+        "obstacle"
+    }
+
+    #[inline(always)]
+    fn rest_in_step(&self, _: &ObstacleRest, _: &[usize], step: &StepData) -> ObstacleRest {
+        ObstacleRest { shift: self.0.shift(step.time), kappa: self.0.kappa(step.dt) }
+    }
+
+    /// `kappa b(d)` (J), `d = sd(x - shift) - offset`; `+inf` at `d <= 0`.
+    #[inline(always)]
+    fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &ObstacleRest) -> T {
+        let p = node(x, 0) - v3::<T>(r.shift);
+        let d = self.0.shape.distance(&p) - T::from_f64(self.0.offset);
+        barrier(d, self.0.d_hat) * r.kappa
+    }
+}
+
+fn default_friction_velocity() -> f64 {
+    1e-3
+}
+
+/// `{ kind = "obstacle", shape = {..}, motion = {..}, d_hat, stiffness, offset, friction,
+/// friction_velocity }`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleParams {
+    /// The shape (required): `{ kind = "half_space", point, normal }`, `{ kind = "sphere",
+    /// center, radius }` or `{ kind = "box", min, max }` (m).
+    pub shape: Shape,
+    /// The motion: `{ translation = [..] (m), profile = {..} }`; default static.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion: Option<Motion>,
+    /// Barrier activation distance (m), > 0; default 1e-3 x the rest mesh's bounding-box
+    /// diagonal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d_hat: Option<f64>,
+    /// Barrier stiffness kappa (N/m), > 0; default from `barrier::initial_stiffness`
+    /// (mean node mass, dt, `Y h`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<f64>,
+    /// Gap (m) subtracted from the node's signed distance, >= 0; default half the material's
+    /// thickness (0 without a material): contact with the sheet's surface.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
+    /// Coulomb friction coefficient mu (1), >= 0; default 0 (frictionless).
+    #[serde(default)]
+    pub friction: f64,
+    /// Smoothing velocity eps_v (m/s) of the friction, > 0; default 1e-3: sliding slower
+    /// than this is resisted by a force proportional to the speed (the "stick" regime).
+    #[serde(default = "default_friction_velocity")]
+    pub friction_velocity: f64,
+}
+
+/// The `obstacle` kind.
+pub struct Obstacle;
+
+fn positive(what: &str, v: f64) -> Result<f64, EnergyError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(EnergyError::InvalidParameter { what: what.into(), value: v, expected: "a finite value > 0".into() })
+    }
+}
+
+impl TermKind for Obstacle {
+    const KIND: &'static str = "obstacle";
+    const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box, static or moving): kappa b(d) per node, \
+         IPC log barrier of the gap d (m), never passed through; d_hat (m), stiffness (N/m), offset (m, default h/2), \
+         friction (mu), friction_velocity (m/s)";
+    type Params = ObstacleParams;
+
+    fn build(p: &ObstacleParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+        let shape = p.shape.validated()?;
+        if let Some(m) = &p.motion {
+            m.profile.validate().map_err(|e| EnergyError::InvalidParameter {
+                what: format!("motion.profile ({e})"),
+                value: f64::NAN,
+                expected: "a valid profile".into(),
+            })?;
+            if !m.translation.iter().all(|v| v.is_finite()) {
+                return Err(EnergyError::InvalidParameter {
+                    what: "motion.translation (m)".into(),
+                    value: m.translation.iter().copied().find(|v| !v.is_finite()).unwrap_or(f64::NAN),
+                    expected: "finite".into(),
+                });
+            }
+        }
+        let mesh = ctx.mesh;
+        let n = mesh.n_nodes();
+        let d_hat = match p.d_hat {
+            Some(d) => positive("d_hat (m)", d)?,
+            None => {
+                let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+                for x in &mesh.positions {
+                    lo = lo.inf(x);
+                    hi = hi.sup(x);
+                }
+                positive("d_hat (m) (default: 1e-3 x the mesh's bounding-box diagonal)", 1e-3 * (hi - lo).norm())?
+            }
+        };
+        let thickness = ctx.material.map(|m| m.thickness).unwrap_or(0.0);
+        let offset = p.offset.unwrap_or(0.5 * thickness);
+        if !(offset.is_finite() && offset >= 0.0) {
+            return Err(EnergyError::InvalidParameter {
+                what: "offset (m)".into(),
+                value: offset,
+                expected: "a finite value >= 0".into(),
+            });
+        }
+        let stiffness = match p.stiffness {
+            Some(k) => Stiffness::Fixed(positive("stiffness (N/m)", k)?),
+            None => {
+                let elastic = ctx.material.map(|m| m.youngs_modulus * m.thickness).unwrap_or(0.0);
+                let mass = if n > 0 { ctx.masses.iter().sum::<f64>() / n as f64 } else { 0.0 };
+                if !(elastic > 0.0 || mass > 0.0) {
+                    return Err(EnergyError::InvalidParameter {
+                        what: "stiffness (N/m)".into(),
+                        value: 0.0,
+                        expected: "a given stiffness: without a material and masses there is no default".into(),
+                    });
+                }
+                Stiffness::Auto { mass, elastic }
+            }
+        };
+        if !(p.friction.is_finite() && p.friction >= 0.0) {
+            return Err(EnergyError::InvalidParameter {
+                what: "friction (mu)".into(),
+                value: p.friction,
+                expected: "a finite value >= 0".into(),
+            });
+        }
+        positive("friction_velocity (m/s)", p.friction_velocity)?;
+        let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness };
+        // The rest mesh must be admissible at t = 0.
+        let shift = geometry.shift(0.0);
+        for (i, x) in mesh.positions.iter().enumerate() {
+            let (d, _) = geometry.gap_and_normal([x.x, x.y, x.z], shift);
+            if d.is_nan() || d <= 0.0 {
+                return Err(EnergyError::InvalidParameter {
+                    what: format!("gap (m) of node {i} at ({}, {}, {}) m to the obstacle at t = 0", x.x, x.y, x.z),
+                    value: d,
+                    expected: format!("> 0: the sheet must start outside the obstacle (offset {offset} m included)"),
+                });
+            }
+        }
+        Ok(Box::new(ObstacleTerm::new(geometry, p.friction, p.friction_velocity, n, ctx.step)?))
+    }
+}
+
+/// The obstacle term: one barrier stencil per node (stencils `0..n`) and, with friction,
+/// one friction stencil per node (stencils `n..2n`); limits Newton's updates by the
+/// continuous collision query.
+pub struct ObstacleTerm {
+    barrier: NodeTerm<ObstacleBarrier>,
+    friction: Option<NodeTerm<ObstacleFriction>>,
+    geometry: ObstacleGeometry,
+    step: StepHandle,
+}
+
+impl ObstacleTerm {
+    /// The term on all `n` nodes, with friction coefficient `mu` (none if 0) and smoothing
+    /// velocity `eps_v` (m/s), reading the solve's data from `step`.
+    pub fn new(
+        geometry: ObstacleGeometry,
+        mu: f64,
+        eps_v: f64,
+        n: usize,
+        step: &StepHandle,
+    ) -> Result<Self, EnergyError> {
+        let nodes: Vec<[usize; 1]> = (0..n).map(|i| [i]).collect();
+        let rest = ObstacleRest { shift: geometry.shift(0.0), kappa: geometry.kappa(0.0) };
+        let barrier = NodeTerm::new(ObstacleBarrier(geometry.clone()), &nodes, vec![rest; n], n)?.with_step(step);
+        let friction = if mu > 0.0 {
+            let f = ObstacleFriction { geometry: geometry.clone(), mu, eps_v };
+            Some(NodeTerm::new(f, &nodes, vec![FrictionRest::default(); n], n)?.with_step(step))
+        } else {
+            None
+        };
+        Ok(Self { barrier, friction, geometry, step: step.clone() })
+    }
+
+    /// The obstacle's geometry.
+    pub fn geometry(&self) -> &ObstacleGeometry {
+        &self.geometry
+    }
+
+    /// The gap (m) of every node at `q` against the obstacle at time `t` (s).
+    pub fn gaps(&self, q: &[f64], t: f64) -> Vec<f64> {
+        let shift = self.geometry.shift(t);
+        q.chunks_exact(3).map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0).collect()
+    }
+
+    fn n(&self) -> usize {
+        self.barrier.len()
+    }
+}
+
+impl ElasticTerm for ObstacleTerm {
+    fn name(&self) -> &str {
+        self.barrier.name()
+    }
+    fn set_name(&mut self, name: &str) {
+        self.barrier.set_name(name);
+    }
+    fn backend(&self) -> Backend {
+        self.barrier.backend()
+    }
+    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError> {
+        self.barrier.set_backend(backend)?;
+        if let Some(f) = &mut self.friction {
+            f.set_backend(backend)?;
+        }
+        Ok(())
+    }
+    fn hessian_mode(&self) -> HessianMode {
+        self.barrier.hessian_mode()
+    }
+    fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
+        self.barrier.set_hessian_mode(mode)?;
+        if let Some(f) = &mut self.friction {
+            f.set_hessian_mode(mode)?;
+        }
+        Ok(())
+    }
+    fn len(&self) -> usize {
+        self.n() + self.friction.as_ref().map_or(0, |f| f.len())
+    }
+    fn nodes_per_stencil(&self) -> usize {
+        1
+    }
+    fn stencil_nodes(&self, k: usize) -> &[usize] {
+        match &self.friction {
+            Some(f) if k >= self.n() => f.stencil_nodes(k - self.n()),
+            _ => self.barrier.stencil_nodes(k),
+        }
+    }
+    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
+        match &self.friction {
+            Some(f) if k >= self.n() => f.stencil_energy(q, k - self.n()),
+            _ => self.barrier.stencil_energy(q, k),
+        }
+    }
+    fn energy(&self, q: &[f64]) -> f64 {
+        self.barrier.energy(q) + self.friction.as_ref().map_or(0.0, |f| f.energy(q))
+    }
+    fn stored_energy(&self, q: &[f64]) -> f64 {
+        self.barrier.energy(q)
+    }
+    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
+        let mut e = self.barrier.add_gradient(q, grad)?;
+        if let Some(f) = &self.friction {
+            e += f.add_gradient(q, grad).map_err(|k| k + self.n())?;
+        }
+        Ok(e)
+    }
+    fn visit_derivatives(
+        &self,
+        q: &[f64],
+        stencils: Range<usize>,
+        projection: Projection,
+        visit: &mut StencilVisitor<'_>,
+    ) -> Result<(), usize> {
+        let n = self.n();
+        let b = stencils.start.min(n)..stencils.end.min(n);
+        if !b.is_empty() {
+            self.barrier.visit_derivatives(q, b, projection, visit)?;
+        }
+        if let Some(f) = &self.friction {
+            let r = stencils.start.max(n) - n..stencils.end.max(n) - n;
+            if !r.is_empty() {
+                f.visit_derivatives(q, r, projection, &mut |k, e, g, h| visit(k + n, e, g, h)).map_err(|k| k + n)?;
+            }
+        }
+        Ok(())
+    }
+    fn depends_on_step(&self) -> bool {
+        true
+    }
+    fn limits_steps(&self) -> bool {
+        true
+    }
+    /// The continuous collision query: the smallest over nodes of the first fraction of
+    /// `dq` at which the node's gap reaches [`SAFETY`]` min(d_0, d_hat)`.
+    fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
+        let shift = self.geometry.shift(self.step.read().time);
+        let g = &self.geometry;
+        let mut s = 1.0f64;
+        for (x, dx) in q.chunks_exact(3).zip(dq.chunks_exact(3)) {
+            let x = [x[0] - shift[0], x[1] - shift[1], x[2] - shift[2]];
+            let d0 = g.shape.distance::<f64>(&Vector3::from(x)) - g.offset;
+            if d0.is_nan() || d0 <= 0.0 {
+                continue; // not admissible already: the energy says so
+            }
+            let level = g.offset + SAFETY * d0.min(g.d_hat);
+            s = s.min(g.shape.time_to_level(x, [dx[0], dx[1], dx[2]], level));
+        }
+        // A node already at its level cannot move closer at all: keep a tiny step.
+        s.max(1e-12)
+    }
+}
+
+#[cfg(all(test, feature = "testing"))]
+mod tests {
+    use super::*;
+    use crate::testing::proptest::prelude::*;
+
+    const D_HAT: f64 = 1e-3;
+
+    fn geometry(shape: Shape) -> ObstacleGeometry {
+        ObstacleGeometry { shape, motion: None, offset: 2e-4, d_hat: D_HAT, stiffness: Stiffness::Fixed(1.0) }
+    }
+    fn half_space() -> ObstacleBarrier {
+        ObstacleBarrier(geometry(Shape::HalfSpace { point: [0.0, 0.0, 0.01], normal: [0.6, 0.0, 0.8] }))
+    }
+    fn sphere() -> ObstacleBarrier {
+        ObstacleBarrier(geometry(Shape::Sphere { center: [0.0, 0.0, -0.02], radius: 0.02 }))
+    }
+    fn cube() -> ObstacleBarrier {
+        ObstacleBarrier(geometry(Shape::Box { min: [-0.01, -0.01, -0.02], max: [0.01, 0.01, 0.0] }))
+    }
+
+    /// A node at a gap in [0.05, 0.95] d_hat (the barrier active) from `shape`: chosen by a
+    /// surface point (through the obstacle's shift) and the normal there.
+    fn cases(b: ObstacleBarrier) -> impl Strategy<Value = (SVector<f64, 3>, ObstacleRest)> {
+        (
+            prop::array::uniform3(-8e-3..8e-3f64),
+            0.05..0.95f64,
+            prop::array::uniform3(-1e-2..1e-2f64),
+            crate::testing::log_uniform(1e-2, 1e4),
+        )
+            .prop_map(move |(p, frac, shift, kappa)| {
+                let g = &b.0;
+                // Project p onto the surface: walk along the normal to the gap wanted.
+                let (sd, n) = g.shape.distance_and_normal(p);
+                let target = g.offset + frac * D_HAT;
+                let mut x = Vector3::from(p) + Vector3::from(n) * (target - sd);
+                for _ in 0..20 {
+                    let (sd, n) = g.shape.distance_and_normal([x.x, x.y, x.z]);
+                    x += Vector3::from(n) * (target - sd);
+                }
+                (SVector::from([x.x + shift[0], x.y + shift[1], x.z + shift[2]]), ObstacleRest { shift, kappa })
+            })
+    }
+
+    // The barrier varies on the scale of the gap (>= 5e-5 m): finite differences need a
+    // step well below it.
+    crate::stencil_property_tests!(
+        half_space_props,
+        half_space(),
+        3,
+        cases(half_space()),
+        fd_step = 1e-6,
+        tol_fd = 1e-5
+    );
+    crate::stencil_property_tests!(sphere_props, sphere(), 3, cases(sphere()), fd_step = 1e-6, tol_fd = 1e-5);
+    crate::stencil_property_tests!(box_props, cube(), 3, cases(cube()), fd_step = 1e-6, tol_fd = 1e-5);
+
+    /// Signed distances and normals of the three shapes at known points.
+    #[test]
+    fn signed_distances_and_normals() {
+        let h = Shape::HalfSpace { point: [0.0, 0.0, 1.0], normal: [0.0, 0.0, 2.0] }.validated().unwrap();
+        assert_eq!(h.distance_and_normal([5.0, 1.0, 3.0]), (2.0, [0.0, 0.0, 1.0]));
+        let s = Shape::Sphere { center: [1.0, 0.0, 0.0], radius: 0.5 };
+        assert_eq!(s.distance_and_normal([1.0, 2.0, 0.0]), (1.5, [0.0, 1.0, 0.0]));
+        let b = Shape::Box { min: [0.0; 3], max: [1.0, 2.0, 3.0] };
+        assert_eq!(b.distance_and_normal([0.5, 1.0, 4.0]), (1.0, [0.0, 0.0, 1.0]));
+        assert_eq!(b.distance_and_normal([0.5, 1.8, 1.5]), (-0.19999999999999996, [0.0, 1.0, 0.0]));
+        let (d, n) = b.distance_and_normal([-3.0, 6.0, 1.0]);
+        assert!((d - 5.0).abs() < 1e-15 && (n[0] + 0.6).abs() < 1e-15 && (n[1] - 0.8).abs() < 1e-15);
+        assert!(Shape::Box { min: [0.0; 3], max: [1.0, 0.0, 1.0] }.validated().is_err());
+    }
+
+    /// The collision query: exact first times for the half-space and the sphere, and a
+    /// conservative one (within 1e-6 of the exact, never after) for the box.
+    #[test]
+    fn times_to_level() {
+        let h = Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] };
+        assert!((h.time_to_level([0.0, 0.0, 1.0], [3.0, 0.0, -2.0], 0.2) - 0.4).abs() < 1e-15);
+        assert_eq!(h.time_to_level([0.0, 0.0, 1.0], [3.0, 0.0, 2.0], 0.2), 1.0);
+        let s = Shape::Sphere { center: [0.0; 3], radius: 1.0 };
+        // From (0, 0, 3) straight down by 4: reaches |x| = 1.5 at t = 1.5 / 4.
+        assert!((s.time_to_level([0.0, 0.0, 3.0], [0.0, 0.0, -4.0], 0.5) - 0.375).abs() < 1e-15);
+        // Passing beside it (closest approach 2 > 1.5): never.
+        assert_eq!(s.time_to_level([2.0, 0.0, 3.0], [0.0, 0.0, -6.0], 0.5), 1.0);
+        let b = Shape::Box { min: [-1.0; 3], max: [1.0; 3] };
+        // Diagonally at the face z = 1: reaches z = 1.1 at t = (3 - 1.1) / 4.
+        let t = b.time_to_level([0.2, 0.0, 3.0], [0.5, 0.0, -4.0], 0.1);
+        assert!(t <= 0.475 && t > 0.475 - 1e-6, "{t}");
+    }
+
+    /// The query over a term: no node's gap falls below 0.2 min(d0, d_hat) at the limited
+    /// update, and a node already near the surface limits a large step.
+    #[test]
+    fn step_limit_keeps_the_gap() {
+        let g = geometry(Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] });
+        let term = ObstacleTerm::new(g, 0.0, 1e-3, 2, &StepHandle::default()).unwrap();
+        let q = [0.0, 0.0, 0.5, 0.0, 0.0, 2e-4 + 5e-4];
+        let dq = [0.0, 0.0, -0.1, 1.0, 0.0, -1e-3];
+        let s = term.step_limit(&q, &dq);
+        // Node 1: gap 5e-4 < d_hat, level 1e-4: t = 4e-4 / 1e-3.
+        assert!((s - 0.4).abs() < 1e-12, "{s}");
+        let after: Vec<f64> = q.iter().zip(&dq).map(|(x, d)| x + s * d).collect();
+        assert!((term.gaps(&after, 0.0)[1] - 1e-4).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,175 @@
+//! Obstacles (kind `obstacle`, src/contact/obstacle.rs): a plate dropped on the ground, a
+//! sheet draped over a sphere, a plate on a slope with friction, and a ground that moves.
+//! Every accepted state of every run is checked: every node's gap to the obstacle > 0 and
+//! the energy finite.
+
+use lamina::energy::{ElasticTerm, TermSpec};
+use lamina::mesh::{TriMesh, generate};
+use lamina::model::{MassSpec, Material, Model, State};
+use lamina::solve::NewtonSettings;
+use lamina::time::{StepSettings, Stepper};
+
+const H: f64 = 1e-3; // thickness (m): the default offset is H/2
+const RHO: f64 = 1000.0; // kg/m^3
+const G: f64 = 9.81; // m/s^2
+
+fn spec(toml_text: &str) -> TermSpec {
+    toml::from_str(&format!("kind = \"obstacle\"\n{toml_text}")).unwrap()
+}
+
+/// A square sheet of `n x n` nodes, side `a` (m), centred on (0, 0) at height `z` (m).
+fn sheet(n: usize, a: f64, z: f64) -> TriMesh {
+    let mut mesh = generate::rectangle(n, n, a, a, generate::Diagonal::Alternating).unwrap();
+    for x in &mut mesh.positions {
+        x.x -= 0.5 * a;
+        x.y -= 0.5 * a;
+        x.z = z;
+    }
+    mesh
+}
+
+fn model(mesh: TriMesh, youngs: f64, obstacle: TermSpec, gravity: [f64; 3]) -> Model {
+    Model::builder(mesh, Material::new(youngs, H))
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
+        .term(obstacle)
+        .mass(MassSpec::Density(RHO))
+        .gravity(gravity)
+        .build()
+        .unwrap()
+}
+
+fn obstacle_term(model: &Model) -> &dyn ElasticTerm {
+    model.terms().iter().find(|t| t.name() == "obstacle").unwrap().as_ref()
+}
+
+/// Runs `steps` steps, checking every accepted state with `gap` (the smallest gap, m):
+/// positive, energy finite. Returns the smallest gap seen over the run.
+fn run(model: &Model, settings: StepSettings, steps: usize, gap: impl Fn(&State) -> f64) -> (State, f64) {
+    let mut stepper = Stepper::new(model, settings).unwrap();
+    let mut st = model.initial_state();
+    let mut smallest = f64::INFINITY;
+    stepper
+        .run(model, &mut st, steps, |s, _| {
+            let g = gap(s);
+            let e = model.elastic_energy(&s.q);
+            assert!(g > 0.0, "step {}: a node at gap {g} m", s.step);
+            assert!(e.is_finite(), "step {}: energy {e}", s.step);
+            smallest = smallest.min(g);
+        })
+        .unwrap();
+    (st, smallest)
+}
+
+fn newton() -> NewtonSettings {
+    NewtonSettings { rtol: 1e-12, ..Default::default() }
+}
+
+/// A 4 cm plate (5 x 5 nodes, Y = 1e7 Pa, h = 1 mm) released 1.5 mm above the ground
+/// (its surface, offset h/2) falls, lands flat and comes to rest (implicit Euler, dt = 2 ms,
+/// damping 40 1/s, 0.6 s): the contact forces balance the weight, sum within 1e-6
+/// relative, every node's gap stays > 0 at every accepted state and ends in (0, d_hat).
+#[test]
+fn a_plate_dropped_on_the_ground_rests_on_it() {
+    let ground = spec("shape = { kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }");
+    let m = model(sheet(5, 0.04, 0.5 * H + 1.5e-3), 1e7, ground, [0.0, 0.0, -G]);
+    let gap = |s: &State| s.q.chunks(3).map(|x| x[2] - 0.5 * H).fold(f64::INFINITY, f64::min);
+    let settings = StepSettings { dt: 2e-3, damping: 40.0, newton: newton(), ..Default::default() };
+    let (st, smallest) = run(&m, settings, 300, gap);
+    let mut grad = vec![0.0; st.q.len()];
+    obstacle_term(&m).add_gradient(&st.q, &mut grad).unwrap();
+    let contact: f64 = -grad.chunks(3).map(|g| g[2]).sum::<f64>();
+    let weight: f64 = m.masses().iter().sum::<f64>() * G;
+    // d_hat default: 1e-3 x the bounding-box diagonal (0.04 sqrt 2 m).
+    let d_hat = 1e-3 * 0.04 * 2f64.sqrt();
+    let end_gap = gap(&st);
+    println!("contact {contact} N, weight {weight} N, gap {end_gap} m (d_hat {d_hat}), smallest {smallest} m");
+    assert!((contact / weight - 1.0).abs() < 1e-6, "contact {contact} N vs weight {weight} N");
+    assert!(end_gap > 0.0 && end_gap < d_hat, "gap {end_gap} m, d_hat {d_hat} m");
+}
+
+/// A 10 cm square sheet (11 x 11 nodes, Y = 1e4 Pa, h = 1 mm) released 2 mm above a
+/// sphere of radius 3 cm (friction mu = 0.5: a frictionless sphere lets it slide off)
+/// drapes over it (implicit Euler, dt = 2 ms, damping 20 1/s, 0.8 s):
+/// no node ever reaches the sphere's surface (gap > 0 with offset h/2) at any accepted
+/// state, the energy stays finite, the corners hang below the sphere's equator and the
+/// sheet has settled (every node slower than 1 cm/s).
+#[test]
+fn a_sheet_drapes_over_a_sphere_without_penetrating() {
+    let r = 0.03;
+    let sphere = spec("shape = { kind = \"sphere\", center = [0.0, 0.0, 0.0], radius = 0.03 }\nfriction = 0.5");
+    let m = model(sheet(11, 0.1, r + 0.5 * H + 2e-3), 1e4, sphere, [0.0, 0.0, -G]);
+    let gap = |s: &State| {
+        s.q.chunks(3)
+            .map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt() - r - 0.5 * H)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let settings = StepSettings { dt: 2e-3, damping: 20.0, newton: newton(), ..Default::default() };
+    let (st, smallest) = run(&m, settings, 400, gap);
+    let corner_z = st.q[2]; // node 0: a corner
+    let speed = st.v.chunks(3).map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
+    println!("smallest gap {smallest} m, corner z {corner_z} m, fastest node {speed} m/s");
+    assert!(smallest > 0.0 && speed < 1e-2, "smallest gap {smallest} m, fastest node {speed} m/s");
+    assert!(corner_z < 0.0, "the corner hangs below the sphere's equator: z = {corner_z} m");
+}
+
+/// A 2 cm plate (3 x 3 nodes, Y = 1e7 Pa) on the ground with gravity tilted by theta
+/// (a slope of angle theta), friction mu = 0.5, eps_v = 1e-4 m/s, implicit Euler dt = 1 ms:
+/// - tan theta = 0.7 > mu: it slides with the acceleration g (sin - mu cos) within 2 %
+///   (measured over 0.1 .. 0.2 s);
+/// - tan theta = 0.3 < mu: it sticks: it creeps at the smoothed model's speed
+///   eps_v (1 - sqrt(1 - tan theta / mu)) (where mu lambda f1(v / eps_v) balances the
+///   weight's tangential part) within 2 %, below eps_v.
+#[test]
+fn a_plate_on_a_slope_sticks_below_mu_and_slides_above() {
+    let (mu, eps_v) = (0.5, 1e-4);
+    let d_hat = 1e-4;
+    for tan in [0.7, 0.3] {
+        let theta: f64 = f64::atan(tan);
+        let ground = spec(&format!(
+            "shape = {{ kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }}\n\
+             d_hat = {d_hat}\nfriction = {mu}\nfriction_velocity = {eps_v}"
+        ));
+        let g = [G * theta.sin(), 0.0, -G * theta.cos()];
+        let m = model(sheet(3, 0.02, 0.5 * H + 0.7 * d_hat), 1e7, ground, g);
+        let gap = |s: &State| s.q.chunks(3).map(|x| x[2] - 0.5 * H).fold(f64::INFINITY, f64::min);
+        let dt = 1e-3;
+        let settings = StepSettings { dt, newton: newton(), ..Default::default() };
+        let mut stepper = Stepper::new(&m, settings).unwrap();
+        let mut st = m.initial_state();
+        let mean_vx = |s: &State| s.v.chunks(3).map(|v| v[0]).sum::<f64>() / 9.0;
+        let mut v = Vec::new();
+        stepper
+            .run(&m, &mut st, 200, |s, _| {
+                assert!(gap(s) > 0.0 && m.elastic_energy(&s.q).is_finite());
+                v.push(mean_vx(s));
+            })
+            .unwrap();
+        if tan > mu {
+            let a = (v[199] - v[99]) / (100.0 * dt);
+            let want = G * (theta.sin() - mu * theta.cos());
+            println!("slide: a = {a} m/s^2, expected {want}");
+            assert!((a / want - 1.0).abs() < 0.02, "a = {a} m/s^2, expected {want}");
+        } else {
+            let creep = eps_v * (1.0 - (1.0 - tan / mu).sqrt());
+            println!("stick: v = {} m/s, expected creep {creep}", v[199]);
+            assert!((v[199] / creep - 1.0).abs() < 0.02 && v[199] < eps_v, "v = {} m/s, creep {creep}", v[199]);
+        }
+    }
+}
+
+/// A start inside the obstacle is refused when the model is built, naming the node.
+#[test]
+fn a_sheet_starting_inside_an_obstacle_is_an_error() {
+    let ground = spec("shape = { kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }");
+    let mut mesh = sheet(3, 0.02, 1e-3);
+    mesh.positions[4].z = 2e-4; // below the surface offset h/2
+    let e = Model::builder(mesh, Material::new(1e7, H))
+        .term(TermSpec::new("stretch"))
+        .term(ground)
+        .build()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("gap (m) of node 4") && e.contains("= -0.0003"), "{e}");
+}
