@@ -44,13 +44,16 @@ fn obstacle_term(model: &Model) -> &dyn ElasticTerm {
 }
 
 /// Runs `steps` steps, checking every accepted state with `gap` (the smallest gap, m):
-/// positive, energy finite. Returns the smallest gap seen over the run.
-fn run(model: &Model, settings: StepSettings, steps: usize, gap: impl Fn(&State) -> f64) -> (State, f64) {
+/// positive, energy finite. Returns the final state, the smallest gap seen over the run
+/// and the number of Newton updates the collision query shortened.
+fn run(model: &Model, settings: StepSettings, steps: usize, gap: impl Fn(&State) -> f64) -> (State, f64, usize) {
     let mut stepper = Stepper::new(model, settings).unwrap();
     let mut st = model.initial_state();
     let mut smallest = f64::INFINITY;
+    let mut limited = 0;
     stepper
-        .run(model, &mut st, steps, |s, _| {
+        .run(model, &mut st, steps, |s, stats| {
+            limited += stats.newton.limited_steps;
             let g = gap(s);
             let e = model.elastic_energy(&s.q);
             assert!(g > 0.0, "step {}: a node at gap {g} m", s.step);
@@ -58,7 +61,7 @@ fn run(model: &Model, settings: StepSettings, steps: usize, gap: impl Fn(&State)
             smallest = smallest.min(g);
         })
         .unwrap();
-    (st, smallest)
+    (st, smallest, limited)
 }
 
 fn newton() -> NewtonSettings {
@@ -75,7 +78,7 @@ fn a_plate_dropped_on_the_ground_rests_on_it() {
     let m = model(sheet(5, 0.04, 0.5 * H + 1.5e-3), 1e7, ground, [0.0, 0.0, -G]);
     let gap = |s: &State| s.q.chunks(3).map(|x| x[2] - 0.5 * H).fold(f64::INFINITY, f64::min);
     let settings = StepSettings { dt: 2e-3, damping: 40.0, newton: newton(), ..Default::default() };
-    let (st, smallest) = run(&m, settings, 300, gap);
+    let (st, smallest, limited) = run(&m, settings, 300, gap);
     let mut grad = vec![0.0; st.q.len()];
     obstacle_term(&m).add_gradient(&st.q, &mut grad).unwrap();
     let contact: f64 = -grad.chunks(3).map(|g| g[2]).sum::<f64>();
@@ -83,7 +86,10 @@ fn a_plate_dropped_on_the_ground_rests_on_it() {
     // d_hat default: 1e-3 x the bounding-box diagonal (0.04 sqrt 2 m).
     let d_hat = 1e-3 * 0.04 * 2f64.sqrt();
     let end_gap = gap(&st);
-    println!("contact {contact} N, weight {weight} N, gap {end_gap} m (d_hat {d_hat}), smallest {smallest} m");
+    println!(
+        "contact {contact} N, weight {weight} N, gap {end_gap} m (d_hat {d_hat}), smallest {smallest} m, {limited} limited updates"
+    );
+    assert!(limited > 0, "the landing exercises the collision query");
     assert!((contact / weight - 1.0).abs() < 1e-6, "contact {contact} N vs weight {weight} N");
     assert!(end_gap > 0.0 && end_gap < d_hat, "gap {end_gap} m, d_hat {d_hat} m");
 }
@@ -105,10 +111,10 @@ fn a_sheet_drapes_over_a_sphere_without_penetrating() {
             .fold(f64::INFINITY, f64::min)
     };
     let settings = StepSettings { dt: 2e-3, damping: 20.0, newton: newton(), ..Default::default() };
-    let (st, smallest) = run(&m, settings, 400, gap);
+    let (st, smallest, limited) = run(&m, settings, 400, gap);
     let corner_z = st.q[2]; // node 0: a corner
     let speed = st.v.chunks(3).map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
-    println!("smallest gap {smallest} m, corner z {corner_z} m, fastest node {speed} m/s");
+    println!("smallest gap {smallest} m, corner z {corner_z} m, fastest node {speed} m/s, {limited} limited updates");
     assert!(smallest > 0.0 && speed < 1e-2, "smallest gap {smallest} m, fastest node {speed} m/s");
     assert!(corner_z < 0.0, "the corner hangs below the sphere's equator: z = {corner_z} m");
 }
@@ -172,4 +178,25 @@ fn a_sheet_starting_inside_an_obstacle_is_an_error() {
         .unwrap()
         .to_string();
     assert!(e.contains("gap (m) of node 4") && e.contains("= -0.0003"), "{e}");
+}
+
+/// A ground that rises by 2 mm (a ramp from 0.1 s to 0.3 s, `motion`) lifts the plate
+/// resting on it (3 x 3 nodes, d_hat = 1e-4 m, implicit Euler, dt = 1 ms, damping 40 1/s,
+/// 0.5 s): every node's gap to the moving ground stays > 0 at every accepted state, and the
+/// plate ends at rest on the raised ground with every gap in (0, d_hat).
+#[test]
+fn a_moving_ground_lifts_the_plate() {
+    let d_hat = 1e-4;
+    let ground = spec(&format!(
+        "shape = {{ kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }}\nd_hat = {d_hat}\n\
+         motion = {{ translation = [0.0, 0.0, 2e-3], profile = {{ kind = \"ramp\", start = 0.1, end = 0.3 }} }}"
+    ));
+    let m = model(sheet(3, 0.02, 0.5 * H + 0.7 * d_hat), 1e7, ground, [0.0, 0.0, -G]);
+    let lift = |t: f64| 2e-3 * ((t - 0.1) / 0.2).clamp(0.0, 1.0);
+    let gaps = |s: &State| -> Vec<f64> { s.q.chunks(3).map(|x| x[2] - 0.5 * H - lift(s.time)).collect() };
+    let settings = StepSettings { dt: 1e-3, damping: 40.0, newton: newton(), ..Default::default() };
+    let (st, smallest, _) = run(&m, settings, 500, |s| gaps(s).into_iter().fold(f64::INFINITY, f64::min));
+    let end = gaps(&st);
+    println!("smallest gap {smallest} m, end gaps {end:?}");
+    assert!(end.iter().all(|&g| g > 0.0 && g < d_hat), "{end:?}");
 }
