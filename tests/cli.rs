@@ -591,7 +591,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
     assert!(
         stderr.contains(
-            "unknown term kind \"areaa\"; registered kinds: area, bend, discrete_shell, membrane, stretch, tether"
+            "unknown term kind \"areaa\"; registered kinds: area, bend, discrete_shell, membrane, obstacle, stretch, tether"
         ),
         "{stderr}"
     );

@@ -200,3 +200,23 @@ fn a_moving_ground_lifts_the_plate() {
     println!("smallest gap {smallest} m, end gaps {end:?}");
     assert!(end.iter().all(|&g| g > 0.0 && g < d_hat), "{end:?}");
 }
+
+/// The shipped obstacle scenes are valid, and a scene whose sheet starts inside the
+/// obstacle is refused by `lamina check` naming the term's line, the node and its gap.
+#[test]
+fn obstacle_scenes_check_and_bad_starts_are_located() {
+    let check = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_lamina")).arg("check").args(args).output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).to_string())
+    };
+    for scene in ["scenes/drop_on_ground.toml", "scenes/drape_sphere.toml"] {
+        assert_eq!(check(&[scene]).0, Some(0), "{scene}");
+    }
+    let (code, err) = check(&["scenes/drop_on_ground.toml", "--set", "mesh.translate=[-0.02,-0.02,0.0]"]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("scenes/drop_on_ground.toml:23:3: terms.2: term 2 (obstacle): gap (m) of node 0")
+            && err.contains("= -0.0005 is invalid"),
+        "{err}"
+    );
+}

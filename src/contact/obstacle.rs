@@ -52,9 +52,10 @@ use nalgebra::{SVector, Vector3};
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
 
-/// The fraction of a node's gap (`min(d_0, d_hat)`) an update may leave it at: the
-/// minimum separation of the continuous collision query (IPC's `s = 0.8`... of the time of
-/// first contact, stated on the gap instead: `d >= 0.2 min(d_0, d_hat)`).
+/// The minimum separation of the continuous collision query, as a fraction of a node's
+/// gap: no update brings a node with gap `d_0` (m) closer than `SAFETY min(d_0, d_hat)`
+/// (for a straight approach to a plane, 0.8 of the time of first contact when
+/// `d_0 <= d_hat`).
 pub const SAFETY: f64 = 0.2;
 
 /// An obstacle's shape (m), at rest (the motion moves it).
