@@ -631,7 +631,7 @@ impl Model {
     /// Elastic energy (J) at `q` (m): the stored energies of the terms (dissipation potentials
     /// left out, [`ElasticTerm::is_dissipative`]).
     pub fn elastic_energy(&self, q: &[f64]) -> f64 {
-        self.terms.iter().filter(|t| !t.is_dissipative()).map(|t| t.energy(q)).sum()
+        self.terms.iter().map(|t| t.stored_energy(q)).sum()
     }
     /// The data of the solve the terms are evaluated in (written by the solvers before each
     /// solve, read by step-dependent terms; see [`crate::energy::step`]).
@@ -849,7 +849,7 @@ mod tests {
         assert_eq!(e.key(), "terms.0.kind");
         assert_eq!(
             e.to_string(),
-            "term 0 (spring): unknown term kind \"spring\"; registered kinds: actuated_bend, bend, discrete_shell, membrane, pressure, self_contact, stretch, tether"
+            "term 0 (spring): unknown term kind \"spring\"; registered kinds: actuated_bend, bend, discrete_shell, membrane, obstacle, pressure, self_contact, stretch, tether"
         );
         let spec = TermSpec::new("bend").hessian(HessianMode::GaussNewton);
         let e = Model::builder(mesh(), mat()).term(TermSpec::new("stretch")).term(spec.clone()).build();

@@ -599,6 +599,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
             "bend",
             "discrete_shell",
             "membrane",
+            "obstacle",
             "pressure",
             "self_contact",
             "stretch",
@@ -615,7 +616,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
     assert!(
         stderr.contains(
-            "unknown term kind \"areaa\"; registered kinds: actuated_bend, area, bend, discrete_shell, membrane, pressure, self_contact, stretch, tether"
+            "unknown term kind \"areaa\"; registered kinds: actuated_bend, area, bend, discrete_shell, membrane, obstacle, pressure, self_contact, stretch, tether"
         ),
         "{stderr}"
     );
@@ -631,7 +632,7 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert!(
         stderr.contains("area_square.toml:8:")
             && stderr
-                .contains("registered kinds: actuated_bend, bend, discrete_shell, membrane, pressure, self_contact, stretch, tether"),
+                .contains("registered kinds: actuated_bend, bend, discrete_shell, membrane, obstacle, pressure, self_contact, stretch, tether"),
         "{stderr}"
     );
 }

@@ -5,9 +5,13 @@
 //!   adaptive stiffness of Li et al. 2020.
 //! - [`distance`]: point-triangle and edge-edge squared distances (closest-feature cases)
 //!   and the edge-edge mollifier, generic over the scalar.
+//! - [`obstacle`]: rigid obstacles (half-space, sphere, box; static or moving), kind `obstacle`.
+//! - [`friction`]: lagged smoothed Coulomb friction against an obstacle.
 
 pub mod barrier;
 pub mod broad_phase;
 pub mod ccd;
 pub mod distance;
+pub mod friction;
+pub mod obstacle;
 pub mod stencils;

@@ -171,6 +171,7 @@ impl Registry {
         r.add::<super::pressure::Pressure>();
         r.add::<super::actuated_bend::ActuatedHinge>();
         r.add::<super::self_contact::SelfContact>();
+        r.add::<crate::contact::obstacle::Obstacle>();
         r
     }
 
@@ -256,6 +257,7 @@ mod tests {
                 "bend",
                 "discrete_shell",
                 "membrane",
+                "obstacle",
                 "pressure",
                 "self_contact",
                 "stretch",
@@ -288,7 +290,7 @@ mod tests {
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, discrete_shell, membrane, pressure, self_contact, stretch, tether"
+            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, discrete_shell, membrane, obstacle, pressure, self_contact, stretch, tether"
         );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");
