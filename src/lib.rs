@@ -87,7 +87,10 @@
 //! //    line (run, check, info, kinds) with the kind added.
 //! let mut registry = Registry::builtin();
 //! registry.add::<Anchor>();
-//! assert_eq!(registry.kinds(), vec!["anchor", "bend", "discrete_shell", "membrane", "stretch", "tether"]);
+//! assert_eq!(
+//!     registry.kinds(),
+//!     vec!["anchor", "bend", "buoyancy", "discrete_shell", "drag", "membrane", "stretch", "tether", "viscous_damping"]
+//! );
 //! // fn main() -> std::process::ExitCode { lamina::app::main_with(registry) }
 //! ```
 //!

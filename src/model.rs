@@ -742,7 +742,8 @@ mod tests {
         assert_eq!(e.key(), "terms.0.kind");
         assert_eq!(
             e.to_string(),
-            "term 0 (spring): unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, stretch, tether"
+            "term 0 (spring): unknown term kind \"spring\"; registered kinds: bend, buoyancy, discrete_shell, drag, \
+             membrane, stretch, tether, viscous_damping"
         );
         let spec = TermSpec::new("bend").hessian(HessianMode::GaussNewton);
         let e = Model::builder(mesh(), mat()).term(TermSpec::new("stretch")).term(spec.clone()).build();

@@ -580,7 +580,10 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, stdout, _) = custom_energy(&["kinds"]);
     assert_eq!(code, 0);
     let kinds: Vec<&str> = stdout.lines().map(|l| l.split_whitespace().next().unwrap()).collect();
-    assert_eq!(kinds, vec!["area", "bend", "discrete_shell", "membrane", "stretch", "tether"]);
+    assert_eq!(
+        kinds,
+        vec!["area", "bend", "buoyancy", "discrete_shell", "drag", "membrane", "stretch", "tether", "viscous_damping"]
+    );
     let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 0);
     assert!(stdout.contains("backend ad, hessian exact (kind area, {\"stiffness\":0.5})"), "{stdout}");
@@ -591,7 +594,8 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
     assert!(
         stderr.contains(
-            "unknown term kind \"areaa\"; registered kinds: area, bend, discrete_shell, membrane, stretch, tether"
+            "unknown term kind \"areaa\"; registered kinds: area, bend, buoyancy, discrete_shell, drag, membrane, \
+             stretch, tether, viscous_damping"
         ),
         "{stderr}"
     );
@@ -606,7 +610,9 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert_eq!(code, 2);
     assert!(
         stderr.contains("area_square.toml:8:")
-            && stderr.contains("registered kinds: bend, discrete_shell, membrane, stretch, tether"),
+            && stderr.contains(
+                "registered kinds: bend, buoyancy, discrete_shell, drag, membrane, stretch, tether, viscous_damping"
+            ),
         "{stderr}"
     );
 }

@@ -11,7 +11,9 @@
 //! in the order of the node list (for a hinge: x0, x1 on the shared edge, x2 on the first
 //! triangle, x3 on the second).
 
+pub mod buoyancy;
 pub mod discrete_shell;
+pub mod drag;
 pub mod hinge;
 pub mod material;
 pub mod membrane;
@@ -20,6 +22,7 @@ pub mod step;
 pub mod stretch;
 mod term;
 pub mod tether;
+pub mod viscous_damping;
 
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
 pub use material::{Material, MaterialError, MaterialField};

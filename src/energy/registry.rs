@@ -168,6 +168,9 @@ impl Registry {
         r.add::<super::tether::Tether>();
         r.add::<super::membrane::Membrane>();
         r.add::<super::discrete_shell::DiscreteShell>();
+        r.add::<super::viscous_damping::ViscousDamping>();
+        r.add::<super::drag::Drag>();
+        r.add::<super::buoyancy::Buoyancy>();
         r
     }
 
@@ -246,7 +249,10 @@ mod tests {
             kind: "",
         };
         let r = Registry::builtin();
-        assert_eq!(r.kinds(), vec!["bend", "discrete_shell", "membrane", "stretch", "tether"]);
+        assert_eq!(
+            r.kinds(),
+            vec!["bend", "buoyancy", "discrete_shell", "drag", "membrane", "stretch", "tether", "viscous_damping"]
+        );
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
         let b = r.build(&spec, &ctx).unwrap();
         assert_eq!(b.term.name(), "bend");
@@ -273,7 +279,8 @@ mod tests {
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown term kind \"spring\"; registered kinds: bend, discrete_shell, membrane, stretch, tether"
+            "unknown term kind \"spring\"; registered kinds: bend, buoyancy, discrete_shell, drag, membrane, stretch, \
+             tether, viscous_damping"
         );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");
