@@ -5,9 +5,9 @@
 //!
 //! | file | content |
 //! |---|---|
-//! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) |
+//! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) per stored energy |
 //! | `trajectory.csv` | `step,t,node,x,y,z`: tracked nodes' positions (m), node ids 0-based |
-//! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N); the last two are the step's Newton iterations and final residual, an empty field for a row without a Newton solve (step 0, the initial state) |
+//! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N), one `<term>` column per stored energy (dissipation potentials such as `viscous_damping` and `drag` have none: `total` then falls by the energy they dissipate); the last two are the step's Newton iterations and final residual, an empty field for a row without a Newton solve (step 0, the initial state) |
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
@@ -447,7 +447,9 @@ impl<'a> Outputs<'a> {
         let previous = manifest::begin(&dir, &planned)?;
         let model = &scene.model;
         let mut names: Vec<String> = vec!["step".into(), "t".into()];
-        names.extend(model.terms().iter().map(|t| t.name().to_string()));
+        // Stored energies only: a dissipation potential (viscous_damping, drag) is a function
+        // of the step, not of the state, and has no column.
+        names.extend(model.terms().iter().filter(|t| !t.is_dissipative()).map(|t| t.name().to_string()));
         names.extend(
             ["kinetic", "gravity_potential", "load_potential", "total", "newton_iterations", "residual"]
                 .map(String::from),
@@ -497,7 +499,7 @@ impl<'a> Outputs<'a> {
             if let Some(en) = &mut self.energy {
                 let mut row: Vec<Cell> = vec![state.step.into(), state.time.into()];
                 let mut elastic = 0.0;
-                for t in model.terms() {
+                for t in model.terms().iter().filter(|t| !t.is_dissipative()) {
                     let e = t.energy(&state.q);
                     elastic += e;
                     row.push(e.into());

@@ -45,7 +45,9 @@ pub struct EnergyDensityMap {
 }
 
 impl EnergyDensityMap {
-    /// The map for `terms` on `mesh` (rest areas from `mesh.positions`). A stencil of `m`
+    /// The map for the stored energies among `terms` on `mesh` (rest areas from
+    /// `mesh.positions`; dissipation potentials, [`ElasticTerm::is_dissipative`], have no
+    /// field: [`EnergyDensityMap::densities`] skips them too). A stencil of `m`
     /// nodes goes to the triangles holding `min(m, 3)` of its nodes; one that touches no
     /// triangle that way (an unusual custom term) goes to the triangles around its nodes.
     pub fn new(mesh: &TriMesh, terms: &[Box<dyn ElasticTerm>]) -> Self {
@@ -58,7 +60,7 @@ impl EnergyDensityMap {
         let mut names = Vec::new();
         let mut offsets = Vec::new();
         let mut shares = Vec::new();
-        for term in terms {
+        for term in terms.iter().filter(|t| !t.is_dissipative()) {
             names.push(term.name().to_string());
             let mut off = Vec::with_capacity(term.len() + 1);
             let mut sh = Vec::new();
@@ -101,6 +103,7 @@ impl EnergyDensityMap {
     pub fn densities(&self, terms: &[Box<dyn ElasticTerm>], q: &[f64]) -> Vec<Vec<f64>> {
         terms
             .iter()
+            .filter(|t| !t.is_dissipative())
             .zip(self.offsets.iter().zip(&self.shares))
             .map(|(term, (off, sh))| {
                 let mut d = vec![0.0; self.inv_area.len()];
