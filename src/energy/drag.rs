@@ -300,6 +300,8 @@ mod tests {
         assert!(e.to_string().ends_with("fluid_density = -1 kg/m^3 is invalid: expected a finite value >= 0"), "{e}");
         let e = build(TermSpec::new("drag").param("law", "cubic"));
         assert!(e.to_string().contains("unknown variant `cubic`"), "{e}");
+        let e = build(TermSpec::new("drag").param("fluid_density", 1.0).param("drag_coefficient", -1.0));
+        assert!(e.to_string().ends_with("drag_coefficient = -1 is invalid: expected a finite value >= 0"), "{e}");
         let flow = toml::Value::Array(vec![0.0.into(), f64::INFINITY.into(), 0.0.into()]);
         let e = build(
             TermSpec::new("drag").param("law", "linear").param("linear_coefficient", 1.0).param("flow_velocity", flow),

@@ -101,12 +101,14 @@ pub(crate) fn param_error(kind: &str, field: &str, message: String) -> EnergyErr
     EnergyError::Params { kind: kind.to_string(), field: Some(field.to_string()), message }
 }
 
-/// `value` (unit `unit`) of key `field` must be finite and >= 0.
+/// `value` (unit `unit`, empty for a dimensionless key) of key `field` must be finite and
+/// >= 0.
 pub(crate) fn non_negative(kind: &str, field: &str, unit: &str, value: f64) -> Result<f64, EnergyError> {
     if value.is_finite() && value >= 0.0 {
         Ok(value)
     } else {
-        Err(param_error(kind, field, format!("{field} = {value} {unit} is invalid: expected a finite value >= 0")))
+        let unit = if unit.is_empty() { String::new() } else { format!(" {unit}") };
+        Err(param_error(kind, field, format!("{field} = {value}{unit} is invalid: expected a finite value >= 0")))
     }
 }
 
