@@ -89,7 +89,10 @@
 //! registry.add::<Anchor>();
 //! assert_eq!(
 //!     registry.kinds(),
-//!     vec!["anchor", "bend", "buoyancy", "discrete_shell", "drag", "membrane", "stretch", "tether", "viscous_damping"]
+//!     vec![
+//!         "actuated_bend", "anchor", "bend", "buoyancy", "discrete_shell", "drag", "membrane", "pressure", "stretch",
+//!         "tether", "viscous_damping"
+//!     ]
 //! );
 //! // fn main() -> std::process::ExitCode { lamina::app::main_with(registry) }
 //! ```
@@ -148,6 +151,7 @@ pub mod io;
 pub mod loads;
 pub mod mesh;
 pub mod model;
+pub mod motion;
 pub mod parallel;
 pub mod profile;
 pub mod scene;

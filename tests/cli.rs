@@ -582,7 +582,19 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let kinds: Vec<&str> = stdout.lines().map(|l| l.split_whitespace().next().unwrap()).collect();
     assert_eq!(
         kinds,
-        vec!["area", "bend", "buoyancy", "discrete_shell", "drag", "membrane", "stretch", "tether", "viscous_damping"]
+        vec![
+            "actuated_bend",
+            "area",
+            "bend",
+            "buoyancy",
+            "discrete_shell",
+            "drag",
+            "membrane",
+            "pressure",
+            "stretch",
+            "tether",
+            "viscous_damping"
+        ]
     );
     let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 0);
@@ -594,8 +606,8 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
     assert!(
         stderr.contains(
-            "unknown term kind \"areaa\"; registered kinds: area, bend, buoyancy, discrete_shell, drag, membrane, \
-             stretch, tether, viscous_damping"
+            "unknown term kind \"areaa\"; registered kinds: actuated_bend, area, bend, buoyancy, discrete_shell, drag, \
+             membrane, pressure, stretch, tether, viscous_damping"
         ),
         "{stderr}"
     );
@@ -611,7 +623,8 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert!(
         stderr.contains("area_square.toml:8:")
             && stderr.contains(
-                "registered kinds: bend, buoyancy, discrete_shell, drag, membrane, stretch, tether, viscous_damping"
+                "registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, membrane, pressure, stretch, \
+                 tether, viscous_damping"
             ),
         "{stderr}"
     );
@@ -969,9 +982,9 @@ fn export_obj_writes_the_last_state_or_a_frame_as_an_obj_mesh() {
 /// sub-steps and rejections in summary.json; a negative damping is refused by key.
 #[test]
 fn damping_and_error_control_from_a_scene_settle_on_the_static_sag() {
-    let (_s, statics, _) = run_scene("scenes/cantilever_vibration.toml", &["integrator.kind=static"]);
+    let (static_dir, statics, _) = run_scene("scenes/cantilever_vibration.toml", &["integrator.kind=static"]);
     let sag = statics["final"]["tracked"][0]["z"].as_f64().unwrap();
-    let (_d, s, _) = run_scene(
+    let (d, s, _) = run_scene(
         "scenes/cantilever_vibration.toml",
         &["stepper.damping=235", "integrator.kind=bdf2", "stepper.adaptive={tol=1e-6}"],
     );
@@ -981,7 +994,61 @@ fn damping_and_error_control_from_a_scene_settle_on_the_static_sag() {
     println!("[damped scene] z(0.2 s) = {z:.9e} m, static {sag:.9e} m; {substeps} sub-steps, {rejected} rejected");
     assert!((z - sag).abs() < 1e-8, "{z} vs {sag}");
     assert!(substeps >= 100 && rejected > 0, "{substeps} sub-steps, {rejected} rejected");
+    // The sub-steps and rejections are plotted against time (steps.png, listed in the summary's
+    // outputs); a run with one sub-step per step has no such plot.
+    assert!(d.path().join("steps.png").is_file() && s["outputs"].to_string().contains("steps.png"));
+    assert!(!static_dir.path().join("steps.png").exists());
     let (code, _, stderr) = lamina(&["check", "scenes/cantilever_vibration.toml", "--set", "stepper.damping=-1"]);
     assert_ne!(code, 0);
     assert!(stderr.contains("stepper.damping: invalid settings: damping = -1 1/s is invalid"), "{stderr}");
+}
+
+/// The time-varying scenes: the ramped tip force ends at the static solution at the full
+/// load (`static.time` = the end of the ramp) to 1e-6 of the deflection (the hold's decay
+/// and the Newton tolerances; see tests/time_varying.rs), and the rotated clamp's motion
+/// reaction (group `boundary.move.0`) carries the strip's weight rho h A g to 1e-6 at the end
+/// of its first hold (1.5 s).
+#[test]
+fn time_varying_scenes_reach_their_static_solutions() {
+    let (_d, dynamic, _) = run_scene("scenes/ramped_load.toml", &[]);
+    let (_e, statics, _) = run_scene("scenes/ramped_load.toml", &["integrator.kind=static", "static.time=2"]);
+    let (zd, zs) = (tracked(&dynamic)[0].1[2], tracked(&statics)[0].1[2]);
+    assert!(zs < -6e-3 && ((zd - zs) / zs).abs() < 1e-6, "dynamic z = {zd} m, static z = {zs} m");
+    let total = &dynamic["final"]["reactions"]["total"];
+    assert!((total["fz"].as_f64().unwrap() / 1.5e-3 - 1.0).abs() < 1e-6, "{total}");
+    let (_f, s, _) = run_scene("scenes/rotated_clamp.toml", &["stepper.end_time=1.5"]);
+    let group = &s["final"]["reactions"]["groups"][0];
+    assert_eq!(group["group"], "boundary.move.0");
+    let weight = 1000.0 * 1e-3 * 0.05 * 0.01 * 9.81;
+    assert!((group["fz"].as_f64().unwrap() / weight - 1.0).abs() < 1e-6, "{group}");
+}
+
+#[test]
+fn motion_and_profile_mistakes_are_rejected_by_key() {
+    let scene = std::fs::read_to_string(repo().join("scenes/shaken_cantilever.toml")).unwrap();
+    let both = scene.replace(
+        "translation = [0.0, 0.0, 5e-5]",
+        "translation = [0.0, 0.0, 5e-5]\nrotation = { axis = [0.0, 1.0, 0.0], angle = 1.0 }",
+    );
+    expect_bad(&both, None, &[], &["boundary.move.0", "give exactly one of `translation"]);
+    expect_bad(
+        &scene,
+        None,
+        &["boundary.move.0.profile.frequency=-1.0"],
+        &["boundary.move.0.profile", "frequency = -1 is invalid"],
+    );
+    expect_bad(&scene, None, &["boundary.move.0.select.x_max=-1.0"], &["boundary.move.0.select", "selects no node"]);
+    let ramp = std::fs::read_to_string(repo().join("scenes/ramped_load.toml")).unwrap();
+    expect_bad(
+        &ramp,
+        None,
+        &["loads.point_forces.0.profile.times=[0.0, 0.0, 1.0, 1.5]"],
+        &["loads.point_forces.0.profile", "times[1] = 0 is invalid"],
+    );
+    expect_bad(&ramp, None, &["static.time=nan"], &["static.time"]);
+    let twice = scene.replace(
+        "[integrator]",
+        "[[boundary.move]]\nselect = { x_max = 0.0 }\ntranslation = [0.0, 0.0, 1e-3]\n\n[integrator]",
+    );
+    expect_bad(&twice, None, &[], &["boundary.move.1", "node 0 is moved by boundary.move.0 already"]);
 }

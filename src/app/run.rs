@@ -11,6 +11,7 @@
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
+//! | `steps.png` | sub-steps, rejected sub-steps and failed solves per step vs time (only when a step needed more than one sub-step) |
 //! | `state.json` | the last state (positions, velocities, step, time; [`crate::io::state_file`]), for `initial.state` |
 //! | `.lamina-outputs` | the manifest of the files above that this run wrote ([`crate::io::manifest`]): a later run into the folder removes those it does not rewrite, and nothing else |
 //!
@@ -26,6 +27,9 @@
 //! fixed DOF once; a DOF named by several groups counts in each of them). A group's row has
 //! the sums over its DOFs of each component (a selector fixing only z has fx = fy = 0). For
 //! a `static` run the loads are scaled by the load factor (step 0: no load, zero reactions).
+//! Each `[[boundary.move]]` (prescribed motion) is a group `boundary.move.K` of its nodes'
+//! three DOFs: the force the motion's driver exerts on the sheet at the row's time (loads at
+//! that time; its own nodes' inertia not included, see [`Model::reactions_at`]).
 //!
 //! Rows are written every `output.every` steps, and the last state is always written (the
 //! last converged step of a failed or interrupted run too, on the grid or not), with that
@@ -188,6 +192,9 @@ impl ReactionGroups {
         if !spec.fixed_dofs.is_empty() {
             groups.push(("boundary.fixed_dofs".to_string(), spec.fixed_dofs.clone()));
         }
+        for (k, m) in scene.model.motions().iter().enumerate() {
+            groups.push((format!("boundary.move.{k}"), m.nodes.iter().flat_map(|&i| 3 * i..3 * i + 3).collect()));
+        }
         let free = scene.model.free_mask();
         groups.push(("total".to_string(), (0..free.len()).filter(|&d| !free[d]).collect()));
         for (_, d) in &mut groups {
@@ -212,10 +219,10 @@ impl ReactionGroups {
             .collect()
     }
 
-    /// The reactions (N) of `scene`'s model at `q` (m) with the loads scaled by
-    /// `load_factor`, per group; `None` if they cannot be computed (non-finite gradient).
-    pub fn evaluate(&self, model: &Model, q: &[f64], load_factor: f64) -> Option<Reactions> {
-        let r = model.reactions_at_load(q, load_factor).ok()?;
+    /// The reactions (N) of `scene`'s model at `q` (m) with the loads at time `t` (s) scaled
+    /// by `load_factor`, per group; `None` if they cannot be computed (non-finite gradient).
+    pub fn evaluate(&self, model: &Model, q: &[f64], t: f64, load_factor: f64) -> Option<Reactions> {
+        let r = model.reactions_at(q, t, load_factor).ok()?;
         let mut groups = self.sums(&r);
         let total = groups.pop()?;
         Some(Reactions { groups, total })
@@ -423,6 +430,10 @@ struct Outputs<'a> {
     /// (t, displacement of each tracked node) per output step, or (t, max |u|) if none tracked.
     history: Vec<(f64, Vec<[f64; 3]>)>,
     max_u_history: Vec<(f64, f64)>,
+    /// Per dynamic step: (end time s, sub-steps, rejected sub-steps, failed solves).
+    step_history: Vec<(f64, usize, u32, u32)>,
+    /// Whether steps.png was written.
+    steps_plot_written: bool,
     last_frame_step: Option<usize>,
     last_row_step: Option<usize>,
     /// (step, Newton iterations, final residual (N)) of the last step solved, so that a row
@@ -469,6 +480,8 @@ impl<'a> Outputs<'a> {
             scene,
             history: Vec::new(),
             max_u_history: Vec::new(),
+            step_history: Vec::new(),
+            steps_plot_written: false,
             last_frame_step: None,
             last_row_step: None,
             last_newton: None,
@@ -477,6 +490,12 @@ impl<'a> Outputs<'a> {
             planned,
             pictures_written: false,
         })
+    }
+
+    /// The time (s) of the loads at `state` and their factor: `(t, 1)` for a dynamic run,
+    /// `(static.time, load factor)` for a static one.
+    fn load_time(&self, state: &State) -> (f64, f64) {
+        if self.load_factor_is_t { (self.scene.scene.statics.time, state.time) } else { (state.time, 1.0) }
     }
 
     /// Record an output step; `frame` forces a VTU frame.
@@ -496,6 +515,7 @@ impl<'a> Outputs<'a> {
                     tr.push(&[state.step.into(), state.time.into(), i.into(), p.x.into(), p.y.into(), p.z.into()]);
                 }
             }
+            let (lt, lf) = self.load_time(state);
             if let Some(en) = &mut self.energy {
                 let mut row: Vec<Cell> = vec![state.step.into(), state.time.into()];
                 let mut elastic = 0.0;
@@ -505,13 +525,14 @@ impl<'a> Outputs<'a> {
                     row.push(e.into());
                 }
                 let kinetic = model.kinetic_energy(&state.v);
-                let g = model.loads().gravity.unwrap_or([0.0; 3]);
+                let sg = lf * model.loads().gravity_profile.as_ref().map_or(1.0, |p| p.value(lt));
+                let g = model.loads().gravity.unwrap_or([0.0; 3]).map(|c| sg * c);
                 let gravity: f64 = -(0..model.n_nodes())
                     .map(|i| {
                         model.masses()[i] * (0..3).map(|c| g[c] * (state.q[3 * i + c] - q0[3 * i + c])).sum::<f64>()
                     })
                     .sum::<f64>();
-                let loads = -model.external_work(&state.q) - gravity;
+                let loads = -lf * model.external_work_at(&state.q, lt) - gravity;
                 row.extend([kinetic, gravity, loads, elastic + kinetic + gravity + loads].map(Cell::from));
                 // Empty fields, not 0, for a state reached without a Newton solve.
                 match self.last_newton.filter(|n| n.0 == state.step) {
@@ -520,8 +541,7 @@ impl<'a> Outputs<'a> {
                 }
                 en.push(&row);
             }
-            let lf = if self.load_factor_is_t { state.time } else { 1.0 };
-            match self.groups.evaluate(model, &state.q, lf) {
+            match self.groups.evaluate(model, &state.q, lt, lf) {
                 Some(r) => {
                     for g in r.groups.iter().chain([&r.total]) {
                         self.reactions.push(&[
@@ -641,6 +661,20 @@ impl<'a> Outputs<'a> {
         };
         render_mesh(&model.mesh().triangles, &drawn, &opts).save(&self.dir.join("final.png"))?;
         self.pictures_written = true;
+        if self.step_history.iter().any(|&(_, n, r, f)| n > 1 || r > 0 || f > 0) {
+            let series = |label: &str, pick: fn(&(f64, usize, u32, u32)) -> f64| Series {
+                label: label.into(),
+                points: self.step_history.iter().map(|h| (h.0, pick(h))).collect(),
+            };
+            let series = [
+                series("sub-steps taken", |h| h.1 as f64),
+                series("rejected by the error control", |h| h.2 as f64),
+                series("failed solves (dt halved)", |h| h.3 as f64),
+            ];
+            let plot_title = run_title(&format!("{title}: sub-steps per step"), status, state);
+            line_plot(&series, &plot_title, time_label, "count per step").save(&self.dir.join("steps.png"))?;
+            self.steps_plot_written = true;
+        }
         self.time += t0.elapsed();
         Ok(())
     }
@@ -661,6 +695,9 @@ impl<'a> Outputs<'a> {
         }
         if self.pictures_written {
             f.extend(["plot.png", "final.png"].map(String::from));
+        }
+        if self.steps_plot_written {
+            f.insert("steps.png".into());
         }
         f
     }
@@ -687,6 +724,9 @@ impl<'a> Outputs<'a> {
         if out.plots {
             f.push("plot.png".into());
             f.push("final.png".into());
+        }
+        if self.steps_plot_written {
+            f.push("steps.png".into());
         }
         f.push("state.json".into());
         f.push("summary.json".into());
@@ -746,7 +786,7 @@ fn planned_files(scene: &LoadedScene) -> BTreeSet<String> {
         f.insert("energy.csv".into());
     }
     if out.plots {
-        f.extend(["plot.png", "final.png"].map(String::from));
+        f.extend(["plot.png", "final.png", "steps.png"].map(String::from));
     }
     f
 }
@@ -810,6 +850,7 @@ pub fn run_scene(
                         stats.dt_halvings += s.dt_halvings;
                         stats.substeps += s.substeps;
                         stats.rejected_substeps += s.rejected;
+                        out.step_history.push((state.time, s.substeps, s.rejected, s.dt_halvings));
                         absorb(&mut stats, &mut wall, &s.newton);
                         stats.floor_decided += usize::from(s.newton.floor_decided);
                         let last = k + 1 == scene.steps;
@@ -954,7 +995,10 @@ fn make_summary(
                 })
                 .collect(),
             max_displacement: max_displacement(&state.q, q0),
-            reactions: out.groups.evaluate(model, &state.q, if out.load_factor_is_t { state.time } else { 1.0 }),
+            reactions: {
+                let (lt, lf) = out.load_time(state);
+                out.groups.evaluate(model, &state.q, lt, lf)
+            },
         },
         outputs: out.files(),
     }

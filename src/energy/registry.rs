@@ -168,6 +168,8 @@ impl Registry {
         r.add::<super::tether::Tether>();
         r.add::<super::membrane::Membrane>();
         r.add::<super::discrete_shell::DiscreteShell>();
+        r.add::<super::pressure::Pressure>();
+        r.add::<super::actuated_bend::ActuatedHinge>();
         r.add::<super::viscous_damping::ViscousDamping>();
         r.add::<super::drag::Drag>();
         r.add::<super::buoyancy::Buoyancy>();
@@ -251,7 +253,18 @@ mod tests {
         let r = Registry::builtin();
         assert_eq!(
             r.kinds(),
-            vec!["bend", "buoyancy", "discrete_shell", "drag", "membrane", "stretch", "tether", "viscous_damping"]
+            vec![
+                "actuated_bend",
+                "bend",
+                "buoyancy",
+                "discrete_shell",
+                "drag",
+                "membrane",
+                "pressure",
+                "stretch",
+                "tether",
+                "viscous_damping"
+            ]
         );
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
         let b = r.build(&spec, &ctx).unwrap();
@@ -279,8 +292,8 @@ mod tests {
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown term kind \"spring\"; registered kinds: bend, buoyancy, discrete_shell, drag, membrane, stretch, \
-             tether, viscous_damping"
+            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, \
+             membrane, pressure, stretch, tether, viscous_damping"
         );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");
