@@ -87,7 +87,12 @@
 //! //    line (run, check, info, kinds) with the kind added.
 //! let mut registry = Registry::builtin();
 //! registry.add::<Anchor>();
-//! assert_eq!(registry.kinds(), vec!["actuated_bend", "anchor", "bend", "discrete_shell", "membrane", "obstacle", "pressure", "self_contact", "stretch", "tether"]);
+//! assert_eq!(
+//!     registry.kinds(),
+//!     vec![
+//!         "actuated_bend", "anchor", "bend", "buoyancy", "discrete_shell", "drag", "membrane", "obstacle", "pressure", "self_contact", "stretch", "tether", "viscous_damping"
+//!     ]
+//! );
 //! // fn main() -> std::process::ExitCode { lamina::app::main_with(registry) }
 //! ```
 //!

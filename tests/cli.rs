@@ -597,13 +597,16 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
             "actuated_bend",
             "area",
             "bend",
+            "buoyancy",
             "discrete_shell",
+            "drag",
             "membrane",
             "obstacle",
             "pressure",
             "self_contact",
             "stretch",
-            "tether"
+            "tether",
+            "viscous_damping",
         ]
     );
     let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
@@ -615,11 +618,11 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert_eq!(code, 2);
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
     assert!(
-        stderr.contains(
-            "unknown term kind \"areaa\"; registered kinds: actuated_bend, area, bend, discrete_shell, membrane, obstacle, pressure, self_contact, stretch, tether"
-        ),
-        "{stderr}"
-    );
+            stderr.contains(
+                    "unknown term kind \"areaa\"; registered kinds: actuated_bend, area, bend, buoyancy, discrete_shell, drag, membrane, obstacle, pressure, self_contact, stretch, tether, viscous_damping"
+                ),
+            "{stderr}"
+        );
     let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.stiffnes=1"]);
     assert_eq!(code, 2);
     assert!(
@@ -630,11 +633,11 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, _, stderr) = lamina(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 2);
     assert!(
-        stderr.contains("area_square.toml:8:")
-            && stderr
-                .contains("registered kinds: actuated_bend, bend, discrete_shell, membrane, obstacle, pressure, self_contact, stretch, tether"),
-        "{stderr}"
-    );
+            stderr.contains("area_square.toml:8:")
+                    && stderr
+                    .contains("registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, membrane, obstacle, pressure, self_contact, stretch, tether, viscous_damping"),
+                "{stderr}"
+        );
 }
 
 /// `reactions.csv` rows `(step, t, group, [fx, fy, fz])`, after checking the header.

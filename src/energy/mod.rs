@@ -12,7 +12,9 @@
 //! triangle, x3 on the second).
 
 pub mod actuated_bend;
+pub mod buoyancy;
 pub mod discrete_shell;
+pub mod drag;
 pub mod hinge;
 pub mod material;
 pub mod membrane;
@@ -23,6 +25,7 @@ pub mod step;
 pub mod stretch;
 mod term;
 pub mod tether;
+pub mod viscous_damping;
 
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
 pub use material::{Material, MaterialError, MaterialField};

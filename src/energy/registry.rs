@@ -172,6 +172,9 @@ impl Registry {
         r.add::<super::actuated_bend::ActuatedHinge>();
         r.add::<super::self_contact::SelfContact>();
         r.add::<crate::contact::obstacle::Obstacle>();
+        r.add::<super::viscous_damping::ViscousDamping>();
+        r.add::<super::drag::Drag>();
+        r.add::<super::buoyancy::Buoyancy>();
         r
     }
 
@@ -255,13 +258,16 @@ mod tests {
             vec![
                 "actuated_bend",
                 "bend",
+                "buoyancy",
                 "discrete_shell",
+                "drag",
                 "membrane",
                 "obstacle",
                 "pressure",
                 "self_contact",
                 "stretch",
-                "tether"
+                "tether",
+                "viscous_damping",
             ]
         );
         let spec = TermSpec::new("bend").backend(Backend::Analytic).hessian(HessianMode::GaussNewton);
@@ -290,7 +296,7 @@ mod tests {
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, discrete_shell, membrane, obstacle, pressure, self_contact, stretch, tether"
+            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, membrane, obstacle, pressure, self_contact, stretch, tether, viscous_damping"
         );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");
