@@ -33,39 +33,6 @@ fn strip_model(strip: &CantileverStrip, extra: &[TermSpec]) -> Model {
     b.build().unwrap()
 }
 
-/// The first eigenmode of `K phi = omega^2 M phi` (K: the Hessian at the flat rest state, M:
-/// the lumped masses) as a start state with tip amplitude `tip_amplitude` (m), and omega_1
-/// (rad/s).
-fn first_mode(strip: &CantileverStrip, model: &Model, tip_amplitude: f64) -> (Vec<f64>, f64) {
-    let rest = model.initial_positions().to_vec();
-    let mut asm = lamina::assembly::Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
-    let mut grad = vec![0.0; model.n_dofs()];
-    asm.assemble(model.terms(), &rest, &mut grad).unwrap();
-    let free = asm.free_dofs().to_vec();
-    let n = free.len();
-    let h = asm.hessian();
-    let (ptr, rows, vals) = (h.symbolic().col_ptr(), h.symbolic().row_idx(), h.val());
-    let inv_sqrt_m: Vec<f64> = free.iter().map(|&d| 1.0 / model.masses()[d / 3].sqrt()).collect();
-    let mut a = nalgebra::DMatrix::<f64>::zeros(n, n);
-    for c in 0..n {
-        for k in ptr[c]..ptr[c + 1] {
-            let r = rows[k];
-            let v = vals[k] * inv_sqrt_m[r] * inv_sqrt_m[c];
-            a[(r, c)] = v;
-            a[(c, r)] = v;
-        }
-    }
-    let eig = nalgebra::SymmetricEigen::new(a);
-    let (k1, &lambda) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).unwrap();
-    let mut shape = vec![0.0; model.n_dofs()];
-    for (i, &d) in free.iter().enumerate() {
-        shape[d] = eig.eigenvectors[(i, k1)] * inv_sqrt_m[i];
-    }
-    let tip = strip.tip_z(&rest.iter().zip(&shape).map(|(r, s)| r + s).collect::<Vec<_>>()) - strip.tip_z(&rest);
-    let phi = rest.iter().zip(&shape).map(|(r, s)| r + tip_amplitude / tip * s).collect();
-    (phi, lambda.sqrt())
-}
-
 /// Run `steps` steps of `settings` from rest at `q0`; the tip z (m) after each (the start
 /// first), the final positions and the largest Newton count of a step.
 fn run_from(
@@ -105,7 +72,7 @@ fn viscous_damping_decays_the_first_mode_at_the_rate_it_implies() {
     const C: f64 = 8.0;
     let strip = CantileverStrip::new(0.1, 0.01, 4).unwrap();
     let model = strip_model(&strip, &[TermSpec::new("viscous_damping").param("c", C)]);
-    let (phi, omega) = first_mode(&strip, &strip_model(&strip, &[]), 1e-6);
+    let (phi, omega) = strip.first_mode(&strip_model(&strip, &[]), 1e-6).unwrap();
     let wd = (omega * omega - 0.25 * C * C).sqrt();
     let lambda = Complex::new(-0.5 * C, wd);
     let delta_continuous = PI * C / wd;
@@ -152,7 +119,7 @@ fn viscous_damping_equals_the_stepper_damping() {
     const C: f64 = 8.0;
     let strip = CantileverStrip::new(0.1, 0.01, 4).unwrap();
     let plain = strip_model(&strip, &[]);
-    let (phi, omega) = first_mode(&strip, &plain, 1e-3);
+    let (phi, omega) = strip.first_mode(&plain, 1e-3).unwrap();
     let eta = C * DENSITY * MATERIAL.thickness;
     let by_mass = strip_model(&strip, &[TermSpec::new("viscous_damping").param("c", C)]);
     let by_area = strip_model(&strip, &[TermSpec::new("viscous_damping").param("eta", eta)]);

@@ -241,37 +241,8 @@ fn cantilever_first_mode_frequency_and_decay_match_the_closed_forms() {
     let strip = CantileverStrip::new(0.1, 0.01, 4).unwrap();
     let model = strip.model(MATERIAL, DENSITY, 0.0, lamina::energy::Backend::Analytic).unwrap();
     let rest = model.initial_positions().to_vec();
-    let mut asm = lamina::assembly::Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
-    let mut grad = vec![0.0; model.n_dofs()];
-    asm.assemble(model.terms(), &rest, &mut grad).unwrap();
-    let free = asm.free_dofs().to_vec();
-    let n = free.len();
-    // A = M^-1/2 K M^-1/2 over the free DOFs (the Hessian is stored as its lower triangle).
-    let h = asm.hessian();
-    let (ptr, rows, vals) = (h.symbolic().col_ptr(), h.symbolic().row_idx(), h.val());
-    let inv_sqrt_m: Vec<f64> = free.iter().map(|&d| 1.0 / model.masses()[d / 3].sqrt()).collect();
-    let mut a = nalgebra::DMatrix::<f64>::zeros(n, n);
-    for c in 0..n {
-        for k in ptr[c]..ptr[c + 1] {
-            let r = rows[k];
-            let v = vals[k] * inv_sqrt_m[r] * inv_sqrt_m[c];
-            a[(r, c)] = v;
-            a[(c, r)] = v;
-        }
-    }
-    let eig = nalgebra::SymmetricEigen::new(a);
-    let (k1, &lambda) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).unwrap();
-    let omega = lambda.sqrt();
-    let mut phi = rest.clone();
     let tip_of = |q: &[f64]| strip.tip_z(q) - strip.tip_z(&rest);
-    let mut shape = vec![0.0; model.n_dofs()];
-    for (i, &d) in free.iter().enumerate() {
-        shape[d] = eig.eigenvectors[(i, k1)] * inv_sqrt_m[i];
-    }
-    let scale = 1e-6 / tip_of(&rest.iter().zip(&shape).map(|(r, s)| r + s).collect::<Vec<_>>());
-    for (p, s) in phi.iter_mut().zip(&shape) {
-        *p += scale * s;
-    }
+    let (phi, omega) = strip.first_mode(&model, 1e-6).unwrap();
     let ei = 8.0 / 9.0 * MATERIAL.bending_rigidity() * 0.01;
     let omega_eb = 1.8751f64.powi(2) * (ei / (DENSITY * MATERIAL.thickness * 0.01 * 0.1f64.powi(4))).sqrt();
     println!(

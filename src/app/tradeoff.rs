@@ -135,6 +135,46 @@ impl CantileverStrip {
         self.model_on(self.mesh.clone(), material, rho, g, backend)
     }
 
+    /// The first eigenmode of `K phi = omega^2 M phi` of `model` (K: its Hessian at its
+    /// initial positions, M: its lumped masses; free DOFs only) as positions: the initial
+    /// positions displaced along the mode so that the tip moves by `tip_amplitude` (m) in z,
+    /// and omega_1 (rad/s). Dense eigen-solve: for the study's small strips.
+    pub fn first_mode(&self, model: &Model, tip_amplitude: f64) -> Result<(Vec<f64>, f64), TradeoffError> {
+        let rest = model.initial_positions().to_vec();
+        let mut asm = crate::assembly::Assembler::new(model.terms(), model.n_dofs(), model.free_mask());
+        let mut grad = vec![0.0; model.n_dofs()];
+        asm.assemble(model.terms(), &rest, &mut grad).map_err(|e| TradeoffError::Reference(e.to_string()))?;
+        let free = asm.free_dofs().to_vec();
+        let n = free.len();
+        // A = M^-1/2 K M^-1/2 over the free DOFs (the Hessian is stored as its lower triangle).
+        let h = asm.hessian();
+        let (ptr, rows, vals) = (h.symbolic().col_ptr(), h.symbolic().row_idx(), h.val());
+        let inv_sqrt_m: Vec<f64> = free.iter().map(|&d| 1.0 / model.masses()[d / 3].sqrt()).collect();
+        let mut a = nalgebra::DMatrix::<f64>::zeros(n, n);
+        for c in 0..n {
+            for k in ptr[c]..ptr[c + 1] {
+                let r = rows[k];
+                let v = vals[k] * inv_sqrt_m[r] * inv_sqrt_m[c];
+                a[(r, c)] = v;
+                a[(c, r)] = v;
+            }
+        }
+        let eig = nalgebra::SymmetricEigen::new(a);
+        let (k1, &lambda) = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .ok_or_else(|| TradeoffError::Reference("no free DOF".into()))?;
+        let mut shape = vec![0.0; model.n_dofs()];
+        for (i, &d) in free.iter().enumerate() {
+            shape[d] = eig.eigenvectors[(i, k1)] * inv_sqrt_m[i];
+        }
+        let tip = self.tip_z(&rest.iter().zip(&shape).map(|(r, s)| r + s).collect::<Vec<_>>()) - self.tip_z(&rest);
+        let phi = rest.iter().zip(&shape).map(|(r, s)| r + tip_amplitude / tip * s).collect();
+        Ok((phi, lambda.max(0.0).sqrt()))
+    }
+
     /// Mean z (m) of the tip nodes in `q`.
     pub fn tip_z(&self, q: &[f64]) -> f64 {
         self.tip.iter().map(|&i| q[3 * i + 2]).sum::<f64>() / self.tip.len().max(1) as f64

@@ -305,10 +305,7 @@ impl ElasticTerm for SelfContact {
         projection: Projection,
         visit: &mut StencilVisitor<'_>,
     ) -> Result<(), usize> {
-        let mode = match (projection, self.hessian_mode) {
-            (Projection::Forced, HessianMode::Exact) => HessianMode::Projected,
-            (_, mode) => mode,
-        };
+        let mode = projection.mode_for(self.hessian_mode);
         let p = self.read();
         for k in stencils {
             match self.derivs(&p, q, k, mode) {

@@ -41,6 +41,17 @@ pub enum Projection {
     Forced,
 }
 
+impl Projection {
+    /// The Hessian mode a term configured with `mode` evaluates in under this projection.
+    #[inline]
+    pub fn mode_for(self, mode: HessianMode) -> HessianMode {
+        match (self, mode) {
+            (Projection::Forced, HessianMode::Exact) => HessianMode::Projected,
+            (_, mode) => mode,
+        }
+    }
+}
+
 /// The callback of [`ElasticTerm::visit_derivatives`]: `(k, energy, grad, hess)` of stencil
 /// `k` (J, N, N/m; local DOF order, `hess` column-major).
 pub type StencilVisitor<'a> = dyn FnMut(usize, f64, &[f64], &[f64]) + 'a;
@@ -403,10 +414,7 @@ where
         projection: Projection,
         visit: &mut StencilVisitor<'_>,
     ) -> Result<(), usize> {
-        let mode = match (projection, self.hessian_mode) {
-            (Projection::Forced, HessianMode::Exact) => HessianMode::Projected,
-            (_, mode) => mode,
-        };
+        let mode = projection.mode_for(self.hessian_mode);
         let guard = self.step_guard();
         for k in stencils {
             let d = self.local_with(q, k, mode, guard.as_deref());
