@@ -87,12 +87,8 @@
 //! //    line (run, check, info, kinds) with the kind added.
 //! let mut registry = Registry::builtin();
 //! registry.add::<Anchor>();
-//! assert_eq!(
-//!     registry.kinds(),
-//!     vec![
-//!         "actuated_bend", "anchor", "bend", "buoyancy", "discrete_shell", "drag", "membrane", "obstacle", "pressure", "self_contact", "stretch", "tether", "viscous_damping"
-//!     ]
-//! );
+//! assert!(registry.contains("anchor") && registry.contains("stretch"));
+//! assert_eq!(registry.kinds().len(), Registry::builtin().kinds().len() + 1);
 //! // fn main() -> std::process::ExitCode { lamina::app::main_with(registry) }
 //! ```
 //!

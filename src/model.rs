@@ -849,7 +849,10 @@ mod tests {
         assert_eq!(e.key(), "terms.0.kind");
         assert_eq!(
             e.to_string(),
-            "term 0 (spring): unknown term kind \"spring\"; registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, membrane, obstacle, pressure, self_contact, stretch, tether, viscous_damping"
+            format!(
+                "term 0 (spring): unknown term kind \"spring\"; registered kinds: {}",
+                Registry::builtin().kinds().join(", ")
+            )
         );
         let spec = TermSpec::new("bend").hessian(HessianMode::GaussNewton);
         let e = Model::builder(mesh(), mat()).term(TermSpec::new("stretch")).term(spec.clone()).build();

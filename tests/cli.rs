@@ -591,24 +591,12 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, stdout, _) = custom_energy(&["kinds"]);
     assert_eq!(code, 0);
     let kinds: Vec<&str> = stdout.lines().map(|l| l.split_whitespace().next().unwrap()).collect();
-    assert_eq!(
-        kinds,
-        vec![
-            "actuated_bend",
-            "area",
-            "bend",
-            "buoyancy",
-            "discrete_shell",
-            "drag",
-            "membrane",
-            "obstacle",
-            "pressure",
-            "self_contact",
-            "stretch",
-            "tether",
-            "viscous_damping",
-        ]
-    );
+    // lamina's own kinds (their list is asserted once, in the registry's tests) and `area`.
+    let builtin = lamina::energy::Registry::builtin().kinds();
+    let mut with_area = builtin.clone();
+    with_area.push("area");
+    with_area.sort_unstable();
+    assert_eq!(kinds, with_area);
     let (code, stdout, _) = custom_energy(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 0);
     assert!(stdout.contains("backend ad, hessian exact (kind area, {\"stiffness\":0.5})"), "{stdout}");
@@ -618,11 +606,9 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     assert_eq!(code, 2);
     assert!(stderr.contains("(--set terms.0.kind=areaa): terms.0.kind:"), "{stderr}");
     assert!(
-            stderr.contains(
-                    "unknown term kind \"areaa\"; registered kinds: actuated_bend, area, bend, buoyancy, discrete_shell, drag, membrane, obstacle, pressure, self_contact, stretch, tether, viscous_damping"
-                ),
-            "{stderr}"
-        );
+        stderr.contains(&format!("unknown term kind \"areaa\"; registered kinds: {}", with_area.join(", "))),
+        "{stderr}"
+    );
     let (code, _, stderr) = custom_energy(&["check", "examples/area_square.toml", "--set", "terms.0.stiffnes=1"]);
     assert_eq!(code, 2);
     assert!(
@@ -633,11 +619,9 @@ fn a_users_term_kind_runs_from_a_scene_through_the_whole_command_line() {
     let (code, _, stderr) = lamina(&["check", "examples/area_square.toml"]);
     assert_eq!(code, 2);
     assert!(
-            stderr.contains("area_square.toml:8:")
-                    && stderr
-                    .contains("registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, membrane, obstacle, pressure, self_contact, stretch, tether, viscous_damping"),
-                "{stderr}"
-        );
+        stderr.contains("area_square.toml:8:") && stderr.contains(&format!("registered kinds: {}", builtin.join(", "))),
+        "{stderr}"
+    );
 }
 
 /// `reactions.csv` rows `(step, t, group, [fx, fy, fz])`, after checking the header.
