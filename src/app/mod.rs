@@ -5,6 +5,7 @@
 //! Nothing below `app` knows about output folders or the command line.
 
 pub mod cli;
+pub mod contact_study;
 pub mod model_study;
 pub mod report;
 pub mod run;

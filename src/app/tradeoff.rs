@@ -739,6 +739,8 @@ pub struct Report {
     pub schemes: (Vec<super::scheme_study::SchemeRow>, f64),
     /// Model table ([`super::model_study`]).
     pub models: Vec<super::model_study::ModelRow>,
+    /// Contact table ([`super::contact_study`]) and its reference.
+    pub contact: (super::contact_study::ContactReference, Vec<super::contact_study::ContactRow>),
     /// Machine: `nproc` and CPU model.
     pub machine: String,
     /// Total wall time of the study (s).
@@ -771,6 +773,7 @@ pub fn run(options: &Options) -> Result<Report, TradeoffError> {
     let robust = robustness_table(options)?;
     let schemes = super::scheme_study::scheme_table(options.quick)?;
     let models = super::model_study::model_table(options.quick)?;
+    let contact = super::contact_study::contact_table(options.quick)?;
     Ok(Report {
         options: options.clone(),
         statics,
@@ -779,6 +782,7 @@ pub fn run(options: &Options) -> Result<Report, TradeoffError> {
         robust,
         schemes,
         models,
+        contact,
         machine: machine(),
         wall: t0.elapsed().as_secs_f64(),
     })
@@ -949,6 +953,7 @@ pub fn markdown(r: &Report) -> String {
     s.push('\n');
     super::scheme_study::markdown(&r.schemes.0, r.schemes.1, &mut s);
     super::model_study::markdown(&r.models, &mut s);
+    super::contact_study::markdown(&r.contact, &mut s);
     s
 }
 
