@@ -187,8 +187,32 @@ impl Assembler {
         if terms.iter().zip(&self.versions).all(|(t, &v)| t.pattern_version() == v) {
             return;
         }
-        let nf = self.free_dofs.len();
+        // Usually the changed lists' entries are all in the pattern already: only their own
+        // scatter maps are rebuilt, the other terms' maps and the pattern stay.
         let sym = self.hessian.symbolic();
+        let mut rebuilt = Vec::new();
+        for (i, t) in terms.iter().enumerate() {
+            if t.pattern_version() != self.versions[i] {
+                match scatter::term_maps(t.as_ref(), &self.free_index, sym.col_ptr(), sym.row_idx()) {
+                    Some(maps) => rebuilt.push((i, maps)),
+                    None => {
+                        rebuilt.clear();
+                        break;
+                    }
+                }
+            }
+        }
+        if !rebuilt.is_empty() {
+            for (i, (h, g)) in rebuilt {
+                self.scatter[i] = h;
+                self.grad_scatter[i] = g;
+                self.versions[i] = terms[i].pattern_version();
+            }
+            self.updates.0 += 1;
+            self.plan = None;
+            return;
+        }
+        let nf = self.free_dofs.len();
         let Pattern { col_ptr, row_idx, diagonal, hessian: scatter, gradient: grad_scatter } =
             Pattern::with_seed(terms, &self.free_index, nf, Some((sym.col_ptr(), sym.row_idx())));
         self.updates.0 += 1;

@@ -109,40 +109,57 @@ impl Pattern {
             row_idx.extend_from_slice(col);
             col_ptr.push(row_idx.len());
         }
-        let slot = |r: usize, c: usize| -> usize {
-            let start = col_ptr[c];
-            start + row_idx[start..col_ptr[c + 1]].binary_search(&r).expect("entry in pattern")
-        };
+        let slot = |r: usize, c: usize| -> usize { slot(&col_ptr, &row_idx, r, c).expect("entry in pattern") };
         let diagonal: Vec<usize> = (0..nf).map(|c| slot(c, c)).collect();
         let mut hessian = Vec::with_capacity(terms.len());
         let mut gradient = Vec::with_capacity(terms.len());
         for term in terms {
-            let n = 3 * term.nodes_per_stencil();
-            let new_map = || ScatterMap { offsets: Vec::with_capacity(term.len() + 1), ..Default::default() };
-            let (mut h, mut g) = (new_map(), new_map());
-            h.offsets.push(0);
-            g.offsets.push(0);
-            for k in 0..term.len() {
-                let nodes = term.stencil_nodes(k);
-                let nodes = nodes.as_slice();
-                let dof = |a: usize| 3 * nodes[a / 3] + a % 3;
-                for a in 0..n {
-                    g.local.push(a as u16);
-                    g.slot.push(dof(a) as u32);
-                    for b in 0..n {
-                        let (r, c) = (free_index[dof(a)], free_index[dof(b)]);
-                        if r != FIXED && c != FIXED && r >= c {
-                            h.local.push((b * n + a) as u16);
-                            h.slot.push(slot(r, c) as u32);
-                        }
-                    }
-                }
-                h.offsets.push(h.slot.len() as u32);
-                g.offsets.push(g.slot.len() as u32);
-            }
+            let (h, g) = term_maps(term.as_ref(), free_index, &col_ptr, &row_idx).expect("every entry in the pattern");
             hessian.push(h);
             gradient.push(g);
         }
         Self { col_ptr, row_idx, diagonal, hessian, gradient }
     }
+}
+
+/// The value-array position of entry `(r, c)` (`r >= c`) of the pattern (`col_ptr`,
+/// `row_idx`), if it has one.
+fn slot(col_ptr: &[usize], row_idx: &[usize], r: usize, c: usize) -> Option<usize> {
+    let start = col_ptr[c];
+    row_idx[start..col_ptr[c + 1]].binary_search(&r).ok().map(|k| start + k)
+}
+
+/// The Hessian and gradient scatter maps of `term` over the pattern (`col_ptr`, `row_idx`;
+/// `free_index` as for [`Pattern::new`]); `None` if an entry of one of its stencils is not in
+/// the pattern.
+pub(super) fn term_maps(
+    term: &dyn ElasticTerm,
+    free_index: &[usize],
+    col_ptr: &[usize],
+    row_idx: &[usize],
+) -> Option<(ScatterMap, ScatterMap)> {
+    let n = 3 * term.nodes_per_stencil();
+    let new_map = || ScatterMap { offsets: Vec::with_capacity(term.len() + 1), ..Default::default() };
+    let (mut h, mut g) = (new_map(), new_map());
+    h.offsets.push(0);
+    g.offsets.push(0);
+    for k in 0..term.len() {
+        let nodes = term.stencil_nodes(k);
+        let nodes = nodes.as_slice();
+        let dof = |a: usize| 3 * nodes[a / 3] + a % 3;
+        for a in 0..n {
+            g.local.push(a as u16);
+            g.slot.push(dof(a) as u32);
+            for b in 0..n {
+                let (r, c) = (free_index[dof(a)], free_index[dof(b)]);
+                if r != FIXED && c != FIXED && r >= c {
+                    h.local.push((b * n + a) as u16);
+                    h.slot.push(slot(col_ptr, row_idx, r, c)? as u32);
+                }
+            }
+        }
+        h.offsets.push(h.slot.len() as u32);
+        g.offsets.push(g.slot.len() as u32);
+    }
+    Some((h, g))
 }

@@ -13,15 +13,24 @@
 //!   stiffness `E h` (N/m); required without a material.
 //!
 //! The candidate pairs (every pair whose boxes come within `d_hat + 2 m`,
-//! [`crate::contact::broad_phase`]) are found at positions `q_ref` with a margin `m`, and are
-//! valid for every state whose nodes are within `m` of `q_ref` (their pairs closer than
-//! `d_hat` are all among them, so the energy is exact there): [`ElasticTerm::prepare`]
-//! rebuilds them only when a state leaves that region (margin `d_hat`), and
-//! [`ElasticTerm::step_limit`] with the update's largest node motion as margin, so the
-//! whole line search along it uses one stencil list. The step limit is the smallest
-//! conservative time of impact over the candidates ([`crate::contact::ccd`]): no update
-//! passes a primitive through another. The stencil list changes only when the candidate
-//! set does ([`ElasticTerm::pattern_version`]).
+//! [`crate::contact::broad_phase`], and whose distance, less the largest relative motion of
+//! their nodes along the path, is below `d_hat + 2 m`) are found along a straight path `q_ref + s dq_ref`,
+//! `s` in [0, 1], with a margin `m`, and are valid for every state whose nodes are within `m`
+//! of one point of that path (their pairs closer than `d_hat` are all among them, so the
+//! energy is exact there). [`ElasticTerm::prepare`] rebuilds them at a state (a path of
+//! length 0, margin `d_hat`) only when a state leaves that region; [`ElasticTerm::step_limit`]
+//! rebuilds them along the update `dq` with *swept* boxes (each primitive's box over `q` and
+//! `q + dq`), so the line search along the update uses one list, and a long update of the
+//! whole sheet (a falling sheet moving centimetres per iteration) adds only the pairs that
+//! its motion brings together, not every pair within the update's length. The step limit is
+//! the smallest conservative time of impact over the candidates ([`crate::contact::ccd`]):
+//! no update passes a primitive through another. The stencil list changes only when the
+//! candidate set does ([`ElasticTerm::pattern_version`]).
+//!
+//! Measured (`cargo bench --bench contact`, 10 082 triangles draped over a sphere): ball
+//! margins of the update's largest motion made a Newton iteration 75x slower than without
+//! self-contact (hundreds of thousands of pairs in the pattern); swept boxes fixed it (numbers
+//! in README).
 //!
 //! This file and one line in [`super::Registry::builtin`] are the term; the house gained
 //! [`ElasticTerm::prepare`] / [`ElasticTerm::pattern_version`] (the assembler rebuilds its
@@ -44,9 +53,11 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 /// The candidate pairs and the region they are valid in.
 #[derive(Default)]
 struct Pairs {
-    /// Positions the candidates were found at (m).
+    /// The path's start: the positions the candidates were found at (m).
     q_ref: Vec<f64>,
-    /// Valid for states whose every node is within this distance of `q_ref` (m).
+    /// The path's direction (m; empty: a path of length 0).
+    dq_ref: Vec<f64>,
+    /// Valid for states whose every node is within this distance of one point of the path (m).
     margin: f64,
     /// Point-triangle pairs `[p, t0, t1, t2]`, then edge-edge pairs `[a0, a1, b0, b1]`.
     pt: Vec<[usize; 4]>,
@@ -113,7 +124,7 @@ impl SelfContact {
             rest,
         };
         let q = s.rest.clone();
-        s.refresh(&q, s.d_hat);
+        s.refresh(&q, None, s.d_hat);
         s
     }
 
@@ -145,10 +156,33 @@ impl SelfContact {
         self.pairs.read().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Find the candidates at `q` valid within `margin` of it; the list (and the version)
-    /// changes only if the candidates did.
-    fn refresh(&self, q: &[f64], margin: f64) {
-        let c = candidates(q, None, &self.nodes, &self.edges, &self.triangles, self.d_hat + 2.0 * margin);
+    /// Find the candidates along `q + s dq` (at `q` if `dq` is `None`) valid within `margin` of
+    /// that path; the list (and the version) changes only if the candidates did.
+    fn refresh(&self, q: &[f64], dq: Option<&[f64]>, margin: f64) {
+        let mut c = candidates(q, dq, &self.nodes, &self.edges, &self.triangles, self.d_hat + 2.0 * margin);
+        // Narrow phase: keep the pairs that can come within d_hat. Along `q + s dq` a pair's
+        // distance falls by at most its largest relative node motion (the primitives move
+        // affinely), and within `margin` of the path by at most 2 margin more.
+        let reach = self.d_hat + 2.0 * margin;
+        let relative = |s: &[usize; 4], split: usize| -> f64 {
+            let Some(dq) = dq else { return 0.0 };
+            let d = |n: usize| Vector3::new(dq[3 * n], dq[3 * n + 1], dq[3 * n + 2]);
+            let mut m = 0.0f64;
+            for &a in &s[..split] {
+                for &b in &s[split..] {
+                    m = m.max((d(a) - d(b)).norm());
+                }
+            }
+            m
+        };
+        c.point_triangle.retain(|s| {
+            let x = points(&gather(q, s));
+            point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]).sqrt() - relative(s, 1) < reach
+        });
+        c.edge_edge.retain(|s| {
+            let x = points(&gather(q, s));
+            segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]).sqrt() - relative(s, 2) < reach
+        });
         self.refreshes.fetch_add(1, Ordering::Relaxed);
         let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
         if c.point_triangle != p.pt || c.edge_edge != p.ee {
@@ -162,21 +196,32 @@ impl SelfContact {
         }
         p.q_ref.clear();
         p.q_ref.extend_from_slice(q);
+        p.dq_ref.clear();
+        p.dq_ref.extend_from_slice(dq.unwrap_or(&[]));
         p.margin = margin;
     }
 
-    /// The largest node distance (m) between `q` and `q_ref`.
-    fn displacement(q: &[f64], q_ref: &[f64]) -> f64 {
+    /// The largest node distance (m) between `q` and the point `q_ref + s dq_ref` of the
+    /// path, `s` in [0, 1] the least-squares projection of `q - q_ref` onto `dq_ref`.
+    fn displacement(q: &[f64], q_ref: &[f64], dq_ref: &[f64]) -> f64 {
+        let s = if dq_ref.len() == q.len() {
+            let (num, den) =
+                q.iter().zip(q_ref).zip(dq_ref).fold((0.0, 0.0), |(n, d), ((a, b), c)| (n + (a - b) * c, d + c * c));
+            if den > 0.0 { (num / den).clamp(0.0, 1.0) } else { 0.0 }
+        } else {
+            0.0
+        };
+        let along = |k: usize| if dq_ref.len() == q.len() { s * dq_ref[k] } else { 0.0 };
         let mut m = 0.0f64;
-        for (a, b) in q.chunks_exact(3).zip(q_ref.chunks_exact(3)) {
-            let d = (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+        for (i, (a, b)) in q.chunks_exact(3).zip(q_ref.chunks_exact(3)).enumerate() {
+            let d = (0..3).map(|c| (a[c] - b[c] - along(3 * i + c)).powi(2)).sum::<f64>();
             m = m.max(d);
         }
         m.sqrt()
     }
 
     fn covered(p: &Pairs, q: &[f64], extra: f64) -> bool {
-        p.q_ref.len() == q.len() && Self::displacement(q, &p.q_ref) + extra <= p.margin
+        p.q_ref.len() == q.len() && Self::displacement(q, &p.q_ref, &p.dq_ref) + extra <= p.margin
     }
 
     /// Value, gradient and Hessian of stencil `k` (0 if the pair is beyond `d_hat`).
@@ -264,7 +309,7 @@ impl ElasticTerm for SelfContact {
         if Self::covered(&self.read(), q, 0.0) {
             return;
         }
-        self.refresh(q, self.d_hat);
+        self.refresh(q, None, self.d_hat);
     }
     fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
         self.value(&self.read(), q, k)
@@ -327,11 +372,11 @@ impl ElasticTerm for SelfContact {
         true
     }
     /// The smallest conservative time of impact (ACCD) of the candidate pairs along `dq`;
-    /// the candidates are first refreshed to cover the whole update.
+    /// the candidates are first refreshed (swept boxes) to cover the whole update.
     fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
         let m = max_motion(dq);
         if !Self::covered(&self.read(), q, m) {
-            self.refresh(q, m);
+            self.refresh(q, Some(dq), self.d_hat);
         }
         let p = self.read();
         let mut t = 1.0f64;
@@ -479,6 +524,76 @@ mod tests {
         let fz_top: f64 = (4..8).map(|n| -g[3 * n + 2]).sum();
         let fz_all: f64 = (0..8).map(|n| -g[3 * n + 2]).sum();
         assert!(fz_top > 0.0 && fz_all.abs() < 1e-9 * fz_top, "{fz_top} {fz_all}");
+    }
+
+    /// Regression (a 10 082-triangle drape took 3.3 s per Newton iteration): a long update
+    /// that moves a whole sheet together adds no pairs. A 20 x 20 sheet (1 cm cells, d_hat
+    /// 1 mm) translated by 5 cm in one update: with the update's length as a ball margin
+    /// every pair within 10 cm would have become a stencil; swept boxes and the relative-motion
+    /// bound keep none (no two non-adjacent primitives come within d_hat), and the step is
+    /// not limited.
+    #[test]
+    fn a_sheet_moving_as_a_whole_gets_no_pairs() {
+        let mesh =
+            crate::mesh::generate::rectangle(20, 20, 0.19, 0.19, crate::mesh::generate::Diagonal::Alternating).unwrap();
+        let t = term(&mesh, 1e-3);
+        let q = mesh.dofs();
+        let dq: Vec<f64> = (0..q.len()).map(|i| if i % 3 == 2 { -0.05 } else { 0.02 }).collect();
+        assert_eq!(t.step_limit(&q, &dq), 1.0);
+        assert_eq!(t.len(), 0);
+        let moved: Vec<f64> = q.iter().zip(&dq).map(|(a, b)| a + 0.5 * b).collect();
+        t.prepare(&moved);
+        assert_eq!(t.refresh_counts().0, 2, "the half-way state is on the covered path: no new search");
+    }
+
+    /// A pair list that changes within the pattern rebuilds only the changed term's scatter
+    /// maps (the pattern and the other terms' maps stay): the assembly equals a fresh
+    /// assembler's at the new list, bit for bit.
+    #[test]
+    fn a_changed_list_within_the_pattern_keeps_the_pattern() {
+        let mesh = two_squares(0.02);
+        let model = crate::model::Model::builder(mesh.clone(), crate::model::Material::new(1e6, 1e-4))
+            .term(crate::energy::TermSpec::new("self_contact"))
+            .term(crate::energy::TermSpec::new("stretch"))
+            .build()
+            .unwrap();
+        let terms = model.terms();
+        let mut q = mesh.dofs();
+        let free = vec![true; q.len()];
+        let mut asm = Assembler::new(terms, q.len(), &free);
+        let mut g = vec![0.0; q.len()];
+        for n in 4..8 {
+            q[3 * n + 2] = 5e-4;
+        }
+        asm.assemble(terms, &q, &mut g).unwrap();
+        assert_eq!(asm.pattern_updates(), (1, 1));
+        // Apart and back: the list empties (maps rebuilt within the pattern), then refills.
+        for (z, updates) in [(0.02, (2, 1)), (4e-4, (3, 1))] {
+            for n in 4..8 {
+                q[3 * n + 2] = z;
+            }
+            asm.assemble(terms, &q, &mut g).unwrap();
+            assert_eq!(asm.pattern_updates(), updates);
+        }
+        let mut fresh = Assembler::new(terms, q.len(), &free);
+        let mut g2 = vec![0.0; q.len()];
+        let e2 = fresh.assemble(terms, &q, &mut g2).unwrap();
+        let e = asm.assemble(terms, &q, &mut g).unwrap();
+        assert_eq!(e, e2);
+        assert_eq!(g, g2);
+        // The same matrix on the (larger) union pattern: compare as dense.
+        let dense = |a: &Assembler| {
+            let h = a.hessian();
+            let mut d = vec![0.0; q.len() * q.len()];
+            let (cp, ri, v) = (h.symbolic().col_ptr(), h.symbolic().row_idx(), h.val());
+            for c in 0..q.len() {
+                for k in cp[c]..cp[c + 1] {
+                    d[ri[k] * q.len() + c] = v[k];
+                }
+            }
+            d
+        };
+        assert_eq!(dense(&asm), dense(&fresh));
     }
 
     /// The step limit stops the upper square, falling by 1 cm onto the lower one from 2 mm,
