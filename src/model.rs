@@ -638,6 +638,11 @@ impl Model {
     pub fn step_data(&self) -> &StepHandle {
         &self.step
     }
+    /// Tell every term that a Newton solve starts at `q` (m, 3N;
+    /// [`ElasticTerm::begin_solve`]); true if some term changed its objective.
+    pub fn begin_solve(&self, q: &[f64]) -> bool {
+        self.terms.iter().fold(false, |changed, t| t.begin_solve(q) | changed)
+    }
     /// True if some term reads the solve's data ([`ElasticTerm::depends_on_step`]).
     pub fn depends_on_step(&self) -> bool {
         self.terms.iter().any(|t| t.depends_on_step())

@@ -5,7 +5,7 @@
 //!
 //! | file | content |
 //! |---|---|
-//! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) per stored energy |
+//! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) per stored energy, and every term's output fields (contact: point `contact_force`, `friction_force` (N), cell `min_gap` (m)) |
 //! | `trajectory.csv` | `step,t,node,x,y,z`: tracked nodes' positions (m), node ids 0-based |
 //! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N), one `<term>` column per stored energy (dissipation potentials such as `viscous_damping` and `drag` have none: `total` then falls by the energy they dissipate); the last two are the step's Newton iterations and final residual, an empty field for a row without a Newton solve (step 0, the initial state) |
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
@@ -43,7 +43,7 @@
 use crate::io::plot::{Series, length_unit, line_plot};
 use crate::io::render::{RenderOptions, render_mesh};
 use crate::io::table::{Cell, CsvTable};
-use crate::io::vtu::{EnergyDensityMap, PvdSeries, vtu_string};
+use crate::io::vtu::{EnergyDensityMap, PvdSeries, term_fields, vtu_frame};
 use crate::io::{IoError, manifest, write_atomic};
 use crate::model::{Model, State};
 use crate::scene::{IntegratorKind, LoadedScene, PlotComponent};
@@ -572,7 +572,9 @@ impl<'a> Outputs<'a> {
         {
             let fields: Vec<(String, Vec<f64>)> =
                 self.density.field_names().into_iter().zip(self.density.densities(model.terms(), &state.q)).collect();
-            let text = vtu_string(&model.mesh().triangles, q0, &state.q, &state.v, &fields, out.vtu_format);
+            let triangles = &model.mesh().triangles;
+            let extra = term_fields(model.terms(), &state.q, triangles);
+            let text = vtu_frame(triangles, q0, &state.q, &state.v, &fields, &extra, out.vtu_format);
             pvd.add_frame(state.time, &text)?;
             self.last_frame_step = Some(state.step);
         }

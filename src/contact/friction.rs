@@ -119,6 +119,7 @@ mod tests {
             offset: 0.0,
             d_hat: 1e-3,
             stiffness: Stiffness::Fixed(1.0),
+            adaptive: Default::default(),
         };
         ObstacleFriction { geometry, mu: 0.5, eps_v: 1e-3 }
     }

@@ -1,13 +1,14 @@
 //! Contact: barrier potentials over distance stencils, written once over the scalar and
 //! differentiated by AD like every other term.
 //!
-//! - [`barrier`]: the IPC log barrier `b(d)` of a distance, active below `d_hat`, and the
-//!   adaptive stiffness of Li et al. 2020.
+//! - [`barrier`]: the IPC log barrier `b(d)` of a distance, active below `d_hat`, and its
+//!   starting stiffness; [`adaptive`]: the stiffness raised between solves (Li et al. 2020).
 //! - [`distance`]: point-triangle and edge-edge squared distances (closest-feature cases)
 //!   and the edge-edge mollifier, generic over the scalar.
 //! - [`obstacle`]: rigid obstacles (half-space, sphere, box; static or moving), kind `obstacle`.
 //! - [`friction`]: lagged smoothed Coulomb friction against an obstacle.
 
+pub mod adaptive;
 pub mod barrier;
 pub mod broad_phase;
 pub mod ccd;

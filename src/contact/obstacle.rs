@@ -20,8 +20,17 @@
 //! Defaults: `d_hat` = 1e-3 of the rest mesh's bounding-box diagonal (IPC's default);
 //! `stiffness` (kappa, N/m) from [`super::barrier::initial_stiffness`] with the mean node
 //! mass, the step's `dt` and the membrane stiffness `Y h` (N/m) of the material: kappa
-//! `b''(d_hat/2)` matches the larger of `m/dt^2` and `Y h` (recomputed when `dt` changes;
-//! no adaptive raising of kappa during a solve).
+//! `b''(d_hat/2)` matches the larger of `m/dt^2` and `Y h` (recomputed when `dt` changes).
+//! Between solves kappa is doubled while the smallest node gap is squeezed below
+//! `adaptive_gap d_hat` (default 0.01) and does not recover, up to `max_stiffness_factor`
+//! (default 100) times its start ([`super::adaptive`]; `adaptive_stiffness = false` turns it
+//! off); never inside a solve.
+//!
+//! Output fields ([`ElasticTerm::output_fields`]): point data `contact_force` (N, minus the
+//! barrier's gradient on each node: the normal contact force), `friction_force` (N, minus
+//! the friction potential's gradient; only with friction), cell data `min_gap` (m, the
+//! smallest gap of the triangle's three nodes, capped at `d_hat`: `d_hat` means no node of
+//! the triangle within the barrier's reach).
 //!
 //! Never through: the term limits Newton's updates ([`crate::energy::ElasticTerm::step_limit`])
 //! by a conservative continuous collision query of each node's straight motion `x -> x + dx`
@@ -40,12 +49,14 @@
 //!
 //! Scene: `{ kind = "obstacle", shape = { kind = "sphere", center = [0, 0, 0], radius = 0.05 } }`.
 
+use super::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use super::barrier::{barrier, barrier_slope, initial_stiffness};
 use super::friction::{FrictionRest, ObstacleFriction};
 use crate::diff::real::{Real, node, norm};
 use crate::energy::registry::{TermContext, TermKind};
 use crate::energy::{
-    Backend, ElasticTerm, EnergyError, HessianMode, NodeTerm, Projection, Stencil, StencilVisitor, StepData, StepHandle,
+    Backend, ElasticTerm, EnergyError, Field, FieldLocation, HessianMode, Merge, NodeTerm, Projection, Stencil,
+    StencilVisitor, StepData, StepHandle,
 };
 use crate::profile::Profile;
 use nalgebra::{SVector, Vector3};
@@ -275,6 +286,9 @@ pub struct ObstacleGeometry {
     pub d_hat: f64,
     /// Barrier stiffness rule.
     pub stiffness: Stiffness,
+    /// The adaptive factor on the rule's kappa (shared by the barrier and friction
+    /// stencils; [`super::adaptive`]).
+    pub adaptive: AdaptiveStiffness,
 }
 
 impl ObstacleGeometry {
@@ -302,13 +316,15 @@ impl ObstacleGeometry {
         }
     }
 
-    /// kappa (N/m) in steps of `dt` (s; 0 for statics).
+    /// kappa (N/m) in steps of `dt` (s; 0 for statics): the rule's value times the
+    /// adaptive factor.
     #[inline]
     pub fn kappa(&self, dt: f64) -> f64 {
-        match self.stiffness {
+        let k = match self.stiffness {
             Stiffness::Fixed(k) => k,
             Stiffness::Auto { mass, elastic } => initial_stiffness(self.d_hat, mass, dt, elastic),
-        }
+        };
+        k * self.adaptive.factor()
     }
 
     /// The gap `d` (m) of a point `x` from the obstacle displaced by `shift`, and the
@@ -395,6 +411,16 @@ pub struct ObstacleParams {
     /// than this is resisted by a force proportional to the speed (the "stick" regime).
     #[serde(default = "default_friction_velocity")]
     pub friction_velocity: f64,
+    /// Raise kappa between solves when the gap is squeezed ([`super::adaptive`]); default
+    /// true.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_stiffness: Option<bool>,
+    /// The adaptive threshold as a fraction of `d_hat` (1), in (0, 1); default 0.01.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_gap: Option<f64>,
+    /// The bound on kappa over its start value (1), >= 1; default 100.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_stiffness_factor: Option<f64>,
 }
 
 /// The `obstacle` kind.
@@ -412,7 +438,7 @@ impl TermKind for Obstacle {
     const KIND: &'static str = "obstacle";
     const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box, static or moving): kappa b(d) per node, \
          IPC log barrier of the gap d (m), never passed through; d_hat (m), stiffness (N/m), offset (m, default h/2), \
-         friction (mu), friction_velocity (m/s)";
+         friction (mu), friction_velocity (m/s), adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
     type Params = ObstacleParams;
 
     fn build(p: &ObstacleParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -476,7 +502,12 @@ impl TermKind for Obstacle {
             });
         }
         positive("friction_velocity (m/s)", p.friction_velocity)?;
-        let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness };
+        let adaptive = AdaptiveStiffness::new(AdaptiveSettings::from_keys(
+            p.adaptive_stiffness,
+            p.adaptive_gap,
+            p.max_stiffness_factor,
+        )?);
+        let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness, adaptive };
         // The rest mesh must be admissible at t = 0.
         let shift = geometry.shift(0.0);
         for (i, x) in mesh.positions.iter().enumerate() {
@@ -490,6 +521,16 @@ impl TermKind for Obstacle {
             }
         }
         Ok(Box::new(ObstacleTerm::new(geometry, p.friction, p.friction_velocity, n, ctx.step)?))
+    }
+}
+
+/// Minus the gradient (N) of `term` at `q`; zeros where the energy is not finite (a state
+/// with no force to show).
+pub(crate) fn minus_gradient(term: &dyn ElasticTerm, q: &[f64]) -> Vec<f64> {
+    let mut g = vec![0.0; q.len()];
+    match term.add_gradient(q, &mut g) {
+        Ok(_) => g.iter().map(|v| -v).collect(),
+        Err(_) => vec![0.0; q.len()],
     }
 }
 
@@ -538,6 +579,12 @@ impl ObstacleTerm {
 
     fn n(&self) -> usize {
         self.barrier.len()
+    }
+
+    /// The smallest node gap (m) at `q` against the obstacle at time `t` (s).
+    pub fn min_gap(&self, q: &[f64], t: f64) -> f64 {
+        let shift = self.geometry.shift(t);
+        q.chunks_exact(3).map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0).fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -622,6 +669,39 @@ impl ElasticTerm for ObstacleTerm {
     fn depends_on_step(&self) -> bool {
         true
     }
+    /// The adaptive stiffness rule ([`super::adaptive`]) with the smallest node gap at `q`
+    /// against the obstacle at the solve's time.
+    fn begin_solve(&self, q: &[f64]) -> bool {
+        let gap = self.min_gap(q, self.step.read().time);
+        self.geometry.adaptive.begin_solve(gap, self.geometry.d_hat)
+    }
+    /// `contact_force`, `friction_force` (with friction) and `min_gap` (module docs).
+    fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
+        let point = |name: &str, values: Vec<f64>| Field {
+            name: name.into(),
+            unit: "N",
+            location: FieldLocation::Point,
+            components: 3,
+            merge: Merge::Sum,
+            values,
+        };
+        let mut fields = vec![point("contact_force", minus_gradient(&self.barrier, q))];
+        if let Some(f) = &self.friction {
+            fields.push(point("friction_force", minus_gradient(f, q)));
+        }
+        let d_hat = self.geometry.d_hat;
+        let gaps: Vec<f64> = self.gaps(q, self.step.read().time).into_iter().map(|d| d.min(d_hat)).collect();
+        let min_gap = triangles.iter().map(|t| t.iter().map(|&v| gaps.get(v).copied().unwrap_or(d_hat)).fold(d_hat, f64::min));
+        fields.push(Field {
+            name: "min_gap".into(),
+            unit: "m",
+            location: FieldLocation::Cell,
+            components: 1,
+            merge: Merge::Min,
+            values: min_gap.map(|d| if d.is_nan() { 0.0 } else { d }).collect(),
+        });
+        fields
+    }
     fn limits_steps(&self) -> bool {
         true
     }
@@ -653,7 +733,14 @@ mod tests {
     const D_HAT: f64 = 1e-3;
 
     fn geometry(shape: Shape) -> ObstacleGeometry {
-        ObstacleGeometry { shape, motion: None, offset: 2e-4, d_hat: D_HAT, stiffness: Stiffness::Fixed(1.0) }
+        ObstacleGeometry {
+            shape,
+            motion: None,
+            offset: 2e-4,
+            d_hat: D_HAT,
+            stiffness: Stiffness::Fixed(1.0),
+            adaptive: Default::default(),
+        }
     }
     fn half_space() -> ObstacleBarrier {
         ObstacleBarrier(geometry(Shape::HalfSpace { point: [0.0, 0.0, 0.01], normal: [0.6, 0.0, 0.8] }))

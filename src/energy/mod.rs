@@ -15,6 +15,7 @@ pub mod actuated_bend;
 pub mod buoyancy;
 pub mod discrete_shell;
 pub mod drag;
+pub mod field;
 pub mod hinge;
 pub mod material;
 pub mod membrane;
@@ -28,6 +29,7 @@ pub mod tether;
 pub mod viscous_damping;
 
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
+pub use field::{Field, FieldLocation, Merge};
 pub use material::{Material, MaterialError, MaterialField};
 pub use registry::{BuiltTerm, NoParams, Registry, TermContext, TermKind, TermSpec};
 pub use step::{StepData, StepHandle};

@@ -10,7 +10,17 @@
 //! - `d_hat` (m, > 0): default 0.1 x the mean rest edge length;
 //! - `stiffness` `kappa` (J/m^4, > 0): default `E h / f''(d_hat / 2)` with `f(d) =
 //!   b2(d^2, d_hat^2)`: the barrier's stiffness at half `d_hat` equals the sheet's in-plane
-//!   stiffness `E h` (N/m); required without a material.
+//!   stiffness `E h` (N/m); required without a material;
+//! - `adaptive_stiffness` (default true), `adaptive_gap` (fraction of `d_hat`, default 0.01),
+//!   `max_stiffness_factor` (default 100): between solves kappa is doubled while the smallest
+//!   pair distance is squeezed below `adaptive_gap d_hat` and does not recover, up to
+//!   `max_stiffness_factor` times `stiffness` ([`crate::contact::adaptive`]).
+//!
+//! Output fields ([`ElasticTerm::output_fields`]): point data `contact_force` (N, minus the
+//! term's gradient on each node), cell data `min_gap` (m): the smallest distance over the
+//! pairs closer than `d_hat` that involve the triangle (a point-triangle pair involves the
+//! triangle and every triangle around the point; an edge-edge pair every triangle on either
+//! edge), `d_hat` where there is none.
 //!
 //! The candidate pairs (every pair whose boxes come within `d_hat + 2 m`,
 //! [`crate::contact::broad_phase`]) are found at positions `q_ref` with a margin `m`, and are
@@ -28,7 +38,11 @@
 //! maps when the list changes) and by-value [`super::StencilNodes`] for it.
 
 use super::registry::{TermContext, TermKind};
-use super::{Backend, Derivs, ElasticTerm, EnergyError, HessianMode, Projection, StencilNodes, StencilVisitor};
+use super::{
+    Backend, Derivs, ElasticTerm, EnergyError, Field, FieldLocation, HessianMode, Merge, Projection, StencilNodes,
+    StencilVisitor,
+};
+use crate::contact::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use crate::contact::barrier::{barrier_curvature, barrier_slope};
 use crate::contact::broad_phase::{candidates, max_motion};
 use crate::contact::ccd::{PairKind, additive_toi};
@@ -62,8 +76,10 @@ pub struct SelfContact {
     hessian_mode: HessianMode,
     /// `d_hat` (m).
     d_hat: f64,
-    /// `kappa` (J/m^4).
+    /// `kappa_0` (J/m^4): the stiffness before adaptation.
     stiffness: f64,
+    /// The adaptive factor on `kappa_0`.
+    adaptive: AdaptiveStiffness,
     /// Rest positions (m), for the mollifier thresholds.
     rest: Vec<f64>,
     nodes: Vec<usize>,
@@ -104,6 +120,7 @@ impl SelfContact {
             hessian_mode: HessianMode::Exact,
             d_hat,
             stiffness,
+            adaptive: AdaptiveStiffness::default(),
             nodes,
             edges,
             triangles,
@@ -122,9 +139,40 @@ impl SelfContact {
         self.d_hat
     }
 
-    /// The barrier stiffness `kappa` (J/m^4).
+    /// The barrier stiffness `kappa` (J/m^4) in use: `kappa_0` times the adaptive factor.
+    #[inline]
     pub fn stiffness(&self) -> f64 {
-        self.stiffness
+        self.stiffness * self.adaptive.factor()
+    }
+
+    /// Adapt the stiffness under `settings` ([`crate::contact::adaptive`]; the default is on).
+    pub fn with_adaptive(mut self, settings: AdaptiveSettings) -> Self {
+        self.adaptive = AdaptiveStiffness::new(settings);
+        self
+    }
+
+    /// The adaptive factor `kappa / kappa_0`.
+    pub fn adaptive(&self) -> &AdaptiveStiffness {
+        &self.adaptive
+    }
+
+    /// The distance (m) of candidate pair `k` at `q`.
+    fn pair_distance(p: &Pairs, q: &[f64], k: usize) -> f64 {
+        let v = points(&gather(q, &Self::nodes_of(p, k)));
+        let s = if k < p.pt.len() {
+            point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]])
+        } else {
+            segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]])
+        };
+        s.sqrt()
+    }
+
+    /// The smallest distance (m) over the candidate pairs at `q` (`+inf` if none), after
+    /// [`ElasticTerm::prepare`]: every pair closer than `d_hat` is among them.
+    pub fn min_distance(&self, q: &[f64]) -> f64 {
+        self.prepare(q);
+        let p = self.read();
+        (0..p.pt.len() + p.ee.len()).map(|k| Self::pair_distance(&p, q, k)).fold(f64::INFINITY, f64::min)
     }
 
     /// How often the candidate pairs were searched (broad-phase runs) and how often the
@@ -189,7 +237,7 @@ impl SelfContact {
             if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]) >= s_hat {
                 return None;
             }
-            let rest = PointTriangleRest { stiffness: self.stiffness, s_hat };
+            let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat };
             Some(diff::evaluate(&PointTriangleBarrier, &x, &rest, self.backend, mode))
         } else {
             let j = k - p.pt.len();
@@ -198,7 +246,7 @@ impl SelfContact {
             if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]) >= s_hat {
                 return None;
             }
-            let rest = EdgeEdgeRest { stiffness: self.stiffness, s_hat, eps_x: p.ee_eps[j] };
+            let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat, eps_x: p.ee_eps[j] };
             Some(diff::evaluate(&EdgeEdgeBarrier, &x, &rest, self.backend, mode))
         }
     }
@@ -206,11 +254,11 @@ impl SelfContact {
     fn value(&self, p: &Pairs, q: &[f64], k: usize) -> f64 {
         let s_hat = self.d_hat * self.d_hat;
         if k < p.pt.len() {
-            let rest = PointTriangleRest { stiffness: self.stiffness, s_hat };
+            let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat };
             PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &rest)
         } else {
             let j = k - p.pt.len();
-            let rest = EdgeEdgeRest { stiffness: self.stiffness, s_hat, eps_x: p.ee_eps[j] };
+            let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat, eps_x: p.ee_eps[j] };
             EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &rest)
         }
     }
@@ -281,11 +329,11 @@ impl ElasticTerm for SelfContact {
         for k in 0..p.pt.len() + p.ee.len() {
             let nodes = Self::nodes_of(&p, k);
             let (e, g) = if k < p.pt.len() {
-                let rest = PointTriangleRest { stiffness: self.stiffness, s_hat: self.d_hat * self.d_hat };
+                let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat };
                 diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &rest, self.backend)
             } else {
                 let eps_x = p.ee_eps[k - p.pt.len()];
-                let rest = EdgeEdgeRest { stiffness: self.stiffness, s_hat: self.d_hat * self.d_hat, eps_x };
+                let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat, eps_x };
                 diff::gradient(&EdgeEdgeBarrier, &gather(q, &nodes), &rest, self.backend)
             };
             if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
@@ -323,6 +371,63 @@ impl ElasticTerm for SelfContact {
         }
         Ok(())
     }
+    fn begin_solve(&self, q: &[f64]) -> bool {
+        self.adaptive.begin_solve(self.min_distance(q), self.d_hat)
+    }
+    /// `contact_force` and `min_gap` (module docs).
+    fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
+        let mut g = vec![0.0; q.len()];
+        let force = match self.add_gradient(q, &mut g) {
+            Ok(_) => g.iter().map(|v| -v).collect(),
+            Err(_) => vec![0.0; q.len()],
+        };
+        let mut node_tris: Vec<Vec<usize>> = vec![Vec::new(); q.len() / 3];
+        for (t, tri) in triangles.iter().enumerate() {
+            for &v in tri {
+                if let Some(l) = node_tris.get_mut(v) {
+                    l.push(t);
+                }
+            }
+        }
+        let has = |t: usize, nodes: &[usize]| nodes.iter().all(|v| triangles[t].contains(v));
+        let mut gap = vec![self.d_hat; triangles.len()];
+        let p = self.read();
+        for k in 0..p.pt.len() + p.ee.len() {
+            let d = Self::pair_distance(&p, q, k);
+            if !(d < self.d_hat) {
+                continue;
+            }
+            let s = Self::nodes_of(&p, k);
+            let mut touch = |t: usize| gap[t] = gap[t].min(d);
+            let empty = Vec::new();
+            let around = |v: usize| node_tris.get(v).unwrap_or(&empty);
+            if k < p.pt.len() {
+                around(s[0]).iter().for_each(|&t| touch(t));
+                around(s[1]).iter().filter(|&&t| has(t, &s[1..4])).for_each(|&t| touch(t));
+            } else {
+                around(s[0]).iter().filter(|&&t| has(t, &s[0..2])).for_each(|&t| touch(t));
+                around(s[2]).iter().filter(|&&t| has(t, &s[2..4])).for_each(|&t| touch(t));
+            }
+        }
+        vec![
+            Field {
+                name: "contact_force".into(),
+                unit: "N",
+                location: FieldLocation::Point,
+                components: 3,
+                merge: Merge::Sum,
+                values: force,
+            },
+            Field {
+                name: "min_gap".into(),
+                unit: "m",
+                location: FieldLocation::Cell,
+                components: 1,
+                merge: Merge::Min,
+                values: gap,
+            },
+        ]
+    }
     fn limits_steps(&self) -> bool {
         true
     }
@@ -356,11 +461,21 @@ pub struct SelfContactParams {
     /// Barrier stiffness `kappa` (J/m^4), > 0; default from the material (module docs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stiffness: Option<f64>,
+    /// Raise kappa between solves when a pair is squeezed ([`crate::contact::adaptive`]);
+    /// default true.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_stiffness: Option<bool>,
+    /// The adaptive threshold as a fraction of `d_hat` (1), in (0, 1); default 0.01.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_gap: Option<f64>,
+    /// The bound on kappa over `stiffness` (1), >= 1; default 100.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_stiffness_factor: Option<f64>,
 }
 
 impl TermKind for SelfContact {
     const KIND: &'static str = "self_contact";
-    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) within d_hat (m, default 0.1 x mean edge); stiffness (J/m^4, default from E h)";
+    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) within d_hat (m, default 0.1 x mean edge); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
     type Params = SelfContactParams;
 
     fn build(p: &SelfContactParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -391,7 +506,8 @@ impl TermKind for SelfContact {
         if !(stiffness.is_finite() && stiffness > 0.0) {
             return Err(bad("stiffness (J/m^4)", stiffness));
         }
-        let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness);
+        let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?;
+        let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness).with_adaptive(adaptive);
         // The rest state must be free of contact: a pair within d_hat there would start with
         // a contact force, one at distance 0 with an infinite energy.
         let q = ctx.mesh.dofs();

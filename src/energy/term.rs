@@ -1,6 +1,6 @@
 //! A stencil bound to its node lists and rest data: the object the assembler sees.
 
-use super::{Backend, Derivs, EnergyError, HessianMode, Stencil, StencilDim, StepData, StepHandle};
+use super::{Backend, Derivs, EnergyError, Field, HessianMode, Stencil, StencilDim, StepData, StepHandle};
 use crate::diff;
 use nalgebra::{Const, SVector};
 use std::ops::Range;
@@ -186,6 +186,21 @@ pub trait ElasticTerm: Send + Sync {
     /// search. Default 1 (no limit); only called if [`ElasticTerm::limits_steps`].
     fn step_limit(&self, _q: &[f64], _dq: &[f64]) -> f64 {
         1.0
+    }
+    /// Called by the solvers once before each Newton solve (every (sub-)step of the
+    /// stepper, every load step of a static solve) with the solve's start positions `q`
+    /// (m, 3 per node), after the solve's [`StepData`] is written: the one point where a
+    /// term may change its objective (e.g. the adaptive barrier stiffness of the contact
+    /// kinds, [`crate::contact::adaptive`]). Returns true if it did, so that nothing of
+    /// the last solve (a Hessian, a factorization) is reused. Default: nothing, false.
+    fn begin_solve(&self, _q: &[f64]) -> bool {
+        false
+    }
+    /// Named arrays on the nodes or triangles that show the term's state at `q` (m), added
+    /// to every output frame ([`crate::energy::field`]; `triangles` the mesh's, for cell
+    /// fields). Default: none.
+    fn output_fields(&self, _q: &[f64], _triangles: &[[usize; 3]]) -> Vec<Field> {
+        Vec::new()
     }
 }
 

@@ -24,9 +24,15 @@
 //! shared equally among the triangles it touches (an edge's among its one or two triangles,
 //! a hinge's between its two, a triangle term's to itself) and divided by the triangle's
 //! rest area. Summing density x rest area over the cells gives back the term's energy.
+//!
+//! Every term's output fields ([`crate::energy::ElasticTerm::output_fields`], merged by name,
+//! [`crate::energy::field`]) follow: point data after `velocity`, cell data after the energy
+//! densities ([`vtu_frame`]). The contact kinds add `contact_force` (N, point),
+//! `friction_force` (N, point; obstacles with friction) and `min_gap` (m, cell); frames of
+//! scenes without such terms have none of them.
 
 use super::{IoError, write_atomic};
-use crate::energy::ElasticTerm;
+use crate::energy::{ElasticTerm, Field, FieldLocation};
 use crate::mesh::TriMesh;
 use base64::Engine as _;
 use base64::engine::general_purpose::STANDARD as BASE64;
@@ -256,6 +262,30 @@ pub fn vtu_string(
     cells: &[(String, Vec<f64>)],
     format: VtuFormat,
 ) -> String {
+    vtu_frame(triangles, q_rest, q, v, cells, &[], format)
+}
+
+/// The fields of every term of `terms` at `q` (m) on `triangles`, merged by name
+/// ([`crate::energy::field::merge_fields`]).
+pub fn term_fields(terms: &[Box<dyn ElasticTerm>], q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
+    crate::energy::field::merge_fields(
+        terms.iter().flat_map(|t| t.output_fields(q, triangles).into_iter().map(|f| (t.name().to_string(), f))),
+    )
+}
+
+/// As [`vtu_string`], with the term fields `fields` added: point fields after `velocity`,
+/// cell fields after `cells`. A field whose length is not its location's count times its
+/// components is left out (a term's bug must not corrupt the frame).
+pub fn vtu_frame(
+    triangles: &[[usize; 3]],
+    q_rest: &[f64],
+    q: &[f64],
+    v: &[f64],
+    cells: &[(String, Vec<f64>)],
+    fields: &[Field],
+    format: VtuFormat,
+) -> String {
+    let fits = |f: &&Field, loc: FieldLocation, count: usize| f.location == loc && f.values.len() == f.components * count;
     let n = q.len() / 3;
     let mut s = String::with_capacity(64 * (n + triangles.len()) + 1024);
     s.push_str("<?xml version=\"1.0\"?>\n");
@@ -270,6 +300,9 @@ pub fn vtu_string(
     push_array(&mut s, format, "displacement", 3, Values::F64(&mut disp));
     let mut vel = (0..3 * n).map(|i| v.get(i).copied().unwrap_or(0.0));
     push_array(&mut s, format, "velocity", 3, Values::F64(&mut vel));
+    for f in fields.iter().filter(|f| fits(f, FieldLocation::Point, n)) {
+        push_array(&mut s, format, &f.name, f.components, Values::F64(&mut f.values.iter().copied()));
+    }
     s.push_str("      </PointData>\n");
     match cells.first() {
         Some((first, _)) => {
@@ -279,6 +312,9 @@ pub fn vtu_string(
     }
     for (name, vals) in cells {
         push_array(&mut s, format, name, 1, Values::F64(&mut vals.iter().copied()));
+    }
+    for f in fields.iter().filter(|f| fits(f, FieldLocation::Cell, triangles.len())) {
+        push_array(&mut s, format, &f.name, f.components, Values::F64(&mut f.values.iter().copied()));
     }
     s.push_str("      </CellData>\n");
     s.push_str("      <Points>\n");

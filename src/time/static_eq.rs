@@ -155,6 +155,13 @@ impl StaticSolver {
                 model.step_data().update(|s| s.load_factor = lambda);
                 start = Start::Cold;
             }
+            // Terms may change their objective before the solve (adaptive contact stiffness).
+            for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+                self.q[d] = self.x[i];
+            }
+            if model.begin_solve(&self.q) {
+                start = Start::Cold;
+            }
             let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, &q_start, lambda, None);
             if model.loads_vary() {
                 obj.f_ext = &self.force;

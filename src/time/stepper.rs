@@ -617,9 +617,12 @@ impl Stepper {
         for (i, &d) in self.asm.free_dofs().iter().enumerate() {
             self.q[d] = self.x[i];
         }
+        // Terms may change their objective before the solve (adaptive contact stiffness).
+        let changed = model.begin_solve(q);
         // Step-dependent terms change between steps: nothing of the last solve carries over.
         let warm = self.settings.warm_start
             && !stepped
+            && !changed
             && !moving
             && self.settings.predictor == Predictor::Previous
             && self.warm.is_some_and(|(h, _)| h == h_eff)
