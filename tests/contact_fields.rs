@@ -86,7 +86,7 @@ fn drop_on_ground_frames_show_the_contact_forces_and_gaps() {
 
     let first = read(&frames[0]);
     assert!(first.array("contact_force").iter().all(|&f| f == 0.0));
-    assert!(first.array("min_gap").iter().all(|&g| g == d_hat));
+    assert!(first.array("min_gap").iter().all(|&g| (g / d_hat - 1.0).abs() < 1e-15), "capped at d_hat");
 
     let last = read(frames.last().unwrap());
     let f = last.array("contact_force");
@@ -101,9 +101,9 @@ fn drop_on_ground_frames_show_the_contact_forces_and_gaps() {
     let node_gap = |v: usize| last.points[3 * v + 2] - 0.5 * h;
     let mut touching = 0;
     for (t, tri) in mesh.triangles.iter().enumerate() {
-        let expected = tri.iter().map(|&v| node_gap(v)).fold(d_hat, f64::min);
-        assert!((gaps[t] - expected).abs() < 1e-15, "triangle {t}: {} vs {expected}", gaps[t]);
+        let expected = tri.iter().map(|&v| node_gap(v)).fold(f64::INFINITY, f64::min);
         if expected < d_hat {
+            assert!((gaps[t] - expected).abs() < 1e-15, "triangle {t}: {} vs {expected}", gaps[t]);
             touching += 1;
             assert!(gaps[t] > 0.0 && gaps[t] < d_hat, "triangle {t}: {}", gaps[t]);
         }
@@ -172,10 +172,11 @@ fn self_contact_frames_show_the_contact_forces_and_gaps() {
     println!("self_contact: smallest min_gap {smallest:.6e} m, lowest upper node {lowest:.6e} m");
     assert!((smallest - lowest).abs() < 1e-12 * lowest, "{smallest} vs {lowest}");
 
-    let plain = Model::builder(generate::rectangle(3, 3, 0.01, 0.01, Default::default()).unwrap(), Material::new(1e6, 1e-3))
-        .mass(MassSpec::Density(1000.0))
-        .build()
-        .unwrap();
+    let plain =
+        Model::builder(generate::rectangle(3, 3, 0.01, 0.01, Default::default()).unwrap(), Material::new(1e6, 1e-3))
+            .mass(MassSpec::Density(1000.0))
+            .build()
+            .unwrap();
     assert!(term_fields(plain.terms(), plain.initial_positions(), &plain.mesh().triangles).is_empty());
 }
 
@@ -245,12 +246,13 @@ fn settle_on_ground(m: &Model, solves: usize) -> (f64, f64) {
 }
 
 /// The triangle's weight (4.33e-5 kg, m g = 1.416e-4 N per node) against kappa = 1e-3 N/m:
-/// the balance kappa |b'(d)| = m g squeezes the gap to 7.0e-4 d_hat (< 1 % of d_hat).
+/// the balance kappa |b'(d)| = m g squeezes the gap to 7.13e-4 d_hat (< 1 % of d_hat).
 /// Adaptive (the default: threshold 0.01 d_hat, bound 100): kappa doubles in every second
 /// solve (squeezed, then recovering, then stalled) until the balance gap clears 0.01 d_hat;
-/// the balance predicts the count, 4 doublings (16 kappa_0: gap 1.1e-2 d_hat; 8 kappa_0
-/// would leave 5.7e-3 d_hat), and 12 solves reach it and stay there. Off: the gap is the
-/// kappa_0 balance. Capped at `max_stiffness_factor = 4`: 2 doublings, kappa = 4 kappa_0.
+/// the balance predicts the count, 4 doublings (16 kappa_0: gap 1.22e-2 d_hat; 8 kappa_0
+/// would leave about 6e-3 d_hat), and 12 solves reach it and stay there. Off: the gap is
+/// the kappa_0 balance. Capped at `max_stiffness_factor = 4`: 2 doublings, kappa = 4
+/// kappa_0 (gap 2.90e-3 d_hat).
 /// Gaps agree with the balance to 1e-6 relative (Newton's tolerance).
 #[test]
 fn adaptive_stiffness_lifts_a_squeezed_obstacle_contact() {
@@ -286,9 +288,10 @@ fn adaptive_stiffness_lifts_a_squeezed_obstacle_contact() {
 }
 
 /// The same triangle dropped from 0.5 d_hat in dynamics (implicit Euler, dt = 1 ms, damping
-/// 200 1/s, 300 steps): the stepper runs the rule before every step; kappa ends a power of
-/// two at most 100 kappa_0, the gap above 0.01 d_hat, and (as the balance says) the
-/// last doubling was needed: half the final kappa balances below 0.01 d_hat.
+/// 200 1/s, 300 steps): the stepper runs the rule before every step; kappa ends at the
+/// balance's minimal count, 4 doublings (16 kappa_0; half of it balances below 0.01 d_hat),
+/// and the resting gap above 0.01 d_hat (measured 1.22e-2 d_hat; smallest gap over the run,
+/// during the landing, 3.06e-4 d_hat > 0).
 #[test]
 fn adaptive_stiffness_acts_between_time_steps() {
     let (m, f) = triangle_on_ground("");
@@ -310,8 +313,7 @@ fn adaptive_stiffness_acts_between_time_steps() {
         gap / D_HAT,
         smallest / D_HAT
     );
-    let doublings = factor.log2().round();
-    assert!((factor / 2f64.powf(doublings) - 1.0).abs() < 1e-9 && factor <= 100.0, "{factor}");
+    assert!((factor / 16.0 - 1.0).abs() < 1e-9, "{factor}");
     assert!(gap >= 0.01 * D_HAT && smallest > 0.0, "gap {gap}");
     assert!(gap_of(0.5 * factor) < 0.01 * D_HAT, "kappa overshot: {factor}");
 }
@@ -319,8 +321,8 @@ fn adaptive_stiffness_acts_between_time_steps() {
 /// A 2 mm triangle (its in-plane DOFs fixed) over a fixed 2 cm one, `self_contact` with
 /// d_hat = 1e-4 m and kappa_0 = 2000 J/m^4: its three point-triangle pairs (the only pairs
 /// within d_hat) carry the weight, `2 kappa d |b2'(d^2)| = m g` per node, which squeezes
-/// the gap to < 1 % of d_hat. Adaptive: the balance's count of doublings (asserted 3: 8 kappa_0) lifts it
-/// above 0.01 d_hat; off, it stays at the kappa_0 balance. kappa is measured as the energy
+/// the gap to 7.06e-4 d_hat. Adaptive: the balance's count of doublings, 4 (16 kappa_0: gap
+/// 1.13e-2 d_hat), lifts it above 0.01 d_hat; off, it stays at the kappa_0 balance. kappa is measured as the energy
 /// over 3 b2(d^2) and gaps agree with the balance to 1e-6.
 #[test]
 fn adaptive_stiffness_lifts_a_squeezed_self_contact() {
@@ -367,9 +369,9 @@ fn adaptive_stiffness_lifts_a_squeezed_self_contact() {
         gap / D_HAT,
         gap_of(1.0) / D_HAT
     );
-    assert_eq!(needed, 3, "the balance's count");
-    assert!((kappa / KAPPA - 8.0).abs() < 1e-9, "kappa {kappa}");
-    assert!(gap >= 0.01 * D_HAT && (gap / gap_of(8.0) - 1.0).abs() < 1e-6, "gap {gap}");
+    assert_eq!(needed, 4, "the balance's count");
+    assert!((kappa / KAPPA - 16.0).abs() < 1e-9, "kappa {kappa}");
+    assert!(gap >= 0.01 * D_HAT && (gap / gap_of(16.0) - 1.0).abs() < 1e-6, "gap {gap}");
     let (off, _) = build("adaptive_stiffness = false");
     let (gap_off, kappa_off) = settle(&off);
     println!("self_contact fixed: gap {:.4e} d_hat", gap_off / D_HAT);

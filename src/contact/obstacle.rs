@@ -584,7 +584,9 @@ impl ObstacleTerm {
     /// The smallest node gap (m) at `q` against the obstacle at time `t` (s).
     pub fn min_gap(&self, q: &[f64], t: f64) -> f64 {
         let shift = self.geometry.shift(t);
-        q.chunks_exact(3).map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0).fold(f64::INFINITY, f64::min)
+        q.chunks_exact(3)
+            .map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0)
+            .fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -691,7 +693,8 @@ impl ElasticTerm for ObstacleTerm {
         }
         let d_hat = self.geometry.d_hat;
         let gaps: Vec<f64> = self.gaps(q, self.step.read().time).into_iter().map(|d| d.min(d_hat)).collect();
-        let min_gap = triangles.iter().map(|t| t.iter().map(|&v| gaps.get(v).copied().unwrap_or(d_hat)).fold(d_hat, f64::min));
+        let min_gap =
+            triangles.iter().map(|t| t.iter().map(|&v| gaps.get(v).copied().unwrap_or(d_hat)).fold(d_hat, f64::min));
         fields.push(Field {
             name: "min_gap".into(),
             unit: "m",

@@ -394,7 +394,7 @@ impl ElasticTerm for SelfContact {
         let p = self.read();
         for k in 0..p.pt.len() + p.ee.len() {
             let d = Self::pair_distance(&p, q, k);
-            if !(d < self.d_hat) {
+            if d.is_nan() || d >= self.d_hat {
                 continue;
             }
             let s = Self::nodes_of(&p, k);

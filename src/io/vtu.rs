@@ -285,7 +285,8 @@ pub fn vtu_frame(
     fields: &[Field],
     format: VtuFormat,
 ) -> String {
-    let fits = |f: &&Field, loc: FieldLocation, count: usize| f.location == loc && f.values.len() == f.components * count;
+    let fits =
+        |f: &&Field, loc: FieldLocation, count: usize| f.location == loc && f.values.len() == f.components * count;
     let n = q.len() / 3;
     let mut s = String::with_capacity(64 * (n + triangles.len()) + 1024);
     s.push_str("<?xml version=\"1.0\"?>\n");
