@@ -15,6 +15,8 @@
 //!   doubled if `d < adaptive_gap d_hat` and `d <= (1 + GROWTH) d_prev` (squeezed and not
 //!   recovering: IPC's "decreasing", extended to "stalled", so that a contact resting below
 //!   the threshold keeps stiffening until it is lifted above it);
+//!   a (sub-)step retried from the same state (dt halving) sees a stalled gap, so a squeezed
+//!   contact that made a solve fail is stiffened too;
 //! - **bound**: `kappa <= max_stiffness_factor kappa_0`, `kappa_0` the term's starting
 //!   stiffness (IPC: `kappa_max = 100 kappa_min`, the default factor here);
 //! - **start**: `kappa_0` is the term's `stiffness` (given, or its default from the balance of
