@@ -824,6 +824,36 @@ mod tests {
         assert!(t <= 0.475 && t > 0.475 - 1e-6, "{t}");
     }
 
+    /// The output fields of a term with friction: node 0 and 1 at gap 5e-4 m (d_hat 1e-3,
+    /// kappa 1 N/m) sliding at 1 m/s along x (1000 eps_v: Coulomb), node 2 far above:
+    /// `contact_force` = -kappa b'(d) along the normal on nodes 0 and 1, 0 on node 2;
+    /// `friction_force` = -mu lambda along x; `min_gap` of the triangle = 5e-4 m, exactly.
+    #[test]
+    fn output_fields_show_contact_friction_and_gaps() {
+        let g = geometry(Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] });
+        let z = 2e-4 + 5e-4;
+        let q = [0.0, 0.0, z, 0.01, 0.0, z, 0.0, 0.01, 0.5];
+        let alpha = 100.0;
+        let mut origin = q.to_vec();
+        origin[0] -= 1.0 / alpha;
+        origin[3] -= 1.0 / alpha;
+        let data = StepData { dt: 0.01, alpha, velocity_origin: origin, start: q.to_vec(), ..StepData::default() };
+        let term = ObstacleTerm::new(g.clone(), 0.5, 1e-3, 3, &StepHandle::new(data)).unwrap();
+        let fields = term.output_fields(&q, &[[0, 1, 2]]);
+        let names: Vec<&str> = fields.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["contact_force", "friction_force", "min_gap"]);
+        let lambda = g.normal_force(5e-4, 1.0);
+        assert!(lambda > 0.0);
+        let (fc, ff) = (&fields[0].values, &fields[1].values);
+        for n in 0..2 {
+            assert!((fc[3 * n + 2] / lambda - 1.0).abs() < 1e-9, "{fc:?}");
+            assert!((ff[3 * n] / (-0.5 * lambda) - 1.0).abs() < 1e-9, "{ff:?}");
+            assert!(fc[3 * n].abs() + fc[3 * n + 1].abs() + ff[3 * n + 1].abs() + ff[3 * n + 2].abs() < 1e-12 * lambda);
+        }
+        assert!(fc[6..].iter().chain(&ff[6..]).all(|&v| v == 0.0));
+        assert!((fields[2].values[0] - 5e-4).abs() < 1e-15, "{:?}", fields[2].values);
+    }
+
     /// The query over a term: no node's gap falls below 0.2 min(d0, d_hat) at the limited
     /// update, and a node already near the surface limits a large step.
     #[test]
