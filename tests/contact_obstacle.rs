@@ -214,8 +214,11 @@ fn obstacle_scenes_check_and_bad_starts_are_located() {
     }
     let (code, err) = check(&["scenes/drop_on_ground.toml", "--set", "mesh.translate=[-0.02,-0.02,0.0]"]);
     assert_eq!(code, Some(2));
+    // The obstacle's line in the scene (1-based), column 3.
+    let text = std::fs::read_to_string("scenes/drop_on_ground.toml").unwrap();
+    let line = 1 + text.lines().position(|l| l.trim_start().starts_with("{ kind = \"obstacle\"")).unwrap();
     assert!(
-        err.contains("scenes/drop_on_ground.toml:23:3: terms.2: term 2 (obstacle): gap (m) of node 0")
+        err.contains(&format!("scenes/drop_on_ground.toml:{line}:3: terms.2: term 2 (obstacle): gap (m) of node 0"))
             && err.contains("= -0.0005 is invalid"),
         "{err}"
     );

@@ -136,7 +136,7 @@ fn barrier_row(
     let stiffness = factor * initial_stiffness(d_hat, mean_mass, 0.0, MATERIAL.youngs_modulus * MATERIAL.thickness);
     let ground = -(r.delta_0 + 0.5 * MATERIAL.thickness);
     let spec: TermSpec = toml::from_str(&format!(
-        "kind = \"obstacle\"\nd_hat = {d_hat:e}\nstiffness = {stiffness:e}\n\
+        "kind = \"obstacle\"\nd_hat = {d_hat:e}\nstiffness = {stiffness:e}\nadaptive_stiffness = false\n\
          shape = {{ kind = \"half_space\", point = [0.0, 0.0, {ground:e}], normal = [0.0, 0.0, 1.0] }}"
     ))
     .map_err(|e| TradeoffError::Reference(format!("contact study: the obstacle spec: {e}")))?;
