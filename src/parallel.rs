@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::atomic::AtomicBool;
 
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 /// What runs on several threads (scene table `[parallel]`, shared by the dynamic and the
@@ -108,6 +108,42 @@ impl Adaptive {
     }
 }
 
+/// How often [`contended`] re-reads the kernel's count of runnable tasks.
+pub const CONTENTION_CHECK: Duration = Duration::from_millis(10);
+
+/// Helper threads spinning in a keep-awake job right now (they are runnable tasks of ours).
+static SPINNING: AtomicUsize = AtomicUsize::new(0);
+
+/// Whether another process is ready to run on this machine right now, so that a helper
+/// thread could only run by taking a core from it or by waiting for one: the kernel's count
+/// of runnable tasks (`procs_running` in `/proc/stat`, Linux) less the calling thread and
+/// lamina's spinning helpers is at least `cores - 1`. Re-read at most every
+/// [`CONTENTION_CHECK`] (a read costs a few microseconds); `false` where `/proc/stat` cannot
+/// be read. On a contended machine the parallel sections run serially and the helpers do
+/// not spin ([`keep_awake`]): beside a busy process, a spinning helper takes a third of each
+/// core from lamina's own thread, which no measurement of the parallel section itself sees.
+pub fn contended() -> bool {
+    static START: OnceLock<Instant> = OnceLock::new();
+    static NEXT_CHECK: AtomicU64 = AtomicU64::new(0);
+    static CONTENDED: AtomicBool = AtomicBool::new(false);
+    let now = START.get_or_init(Instant::now).elapsed().as_nanos() as u64;
+    if now >= NEXT_CHECK.load(Ordering::Relaxed) {
+        NEXT_CHECK.store(now + CONTENTION_CHECK.as_nanos() as u64, Ordering::Relaxed);
+        let busy = runnable_tasks().is_some_and(|running| {
+            let ours = 1 + SPINNING.load(Ordering::Relaxed);
+            running.saturating_sub(ours) + 1 > cores()
+        });
+        CONTENDED.store(busy, Ordering::Relaxed);
+    }
+    CONTENDED.load(Ordering::Relaxed)
+}
+
+/// The kernel's count of runnable tasks (`procs_running` of `/proc/stat`), if readable.
+fn runnable_tasks() -> Option<usize> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    stat.lines().find_map(|l| l.strip_prefix("procs_running "))?.trim().parse().ok()
+}
+
 /// How long the helpers stay awake (spinning) after a parallel assembly, waiting for the
 /// next: longer than a Newton iteration of a thousand-DOF sheet, so that they stay awake
 /// through a simulation and sleep soon after it.
@@ -144,9 +180,14 @@ pub(crate) fn wake() {
 /// Keep up to `jobs` helpers spinning until the next parallel section or [`KEEP_AWAKE`].
 pub(crate) fn keep_awake(jobs: usize) {
     let Some(pool) = pool() else { return };
+    if contended() {
+        return;
+    }
     let generation = GENERATION.load(Ordering::SeqCst);
     for _ in 0..jobs.min(pool.current_num_threads()) {
         pool.spawn(move || {
+            SPINNING.fetch_add(1, Ordering::Relaxed);
+            let _spinning = DecrementOnDrop(&SPINNING);
             let start = Instant::now();
             let mut spins = 0u32;
             while GENERATION.load(Ordering::Relaxed) == generation {
@@ -161,6 +202,15 @@ pub(crate) fn keep_awake(jobs: usize) {
                 }
             }
         });
+    }
+}
+
+/// Decrements its counter when dropped.
+struct DecrementOnDrop<'a>(&'a AtomicUsize);
+
+impl Drop for DecrementOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::Relaxed);
     }
 }
 

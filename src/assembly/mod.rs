@@ -272,8 +272,10 @@ impl Assembler {
         grad.fill(0.0);
         self.hessian.val_mut().fill(0.0);
         if self.parallel && self.threads() > 1 {
-            // Both paths give the same bits; take the one that is faster on this machine now.
-            let parallel = self.adaptive.parallel_next();
+            // Both paths give the same bits; take the one that is faster on this machine now
+            // (serial, untimed, while another process waits for a core).
+            let contended = crate::parallel::contended();
+            let parallel = !contended && self.adaptive.parallel_next();
             let start = std::time::Instant::now();
             let r = if parallel {
                 self.assemble_parallel(terms, q, grad, projection)
@@ -282,7 +284,7 @@ impl Assembler {
             };
             // A projected assembly costs several times an ordinary one: it would skew the
             // timing of the path it took.
-            if projection == Projection::AsConfigured {
+            if projection == Projection::AsConfigured && !contended {
                 self.adaptive.record(parallel, start.elapsed());
             }
             r

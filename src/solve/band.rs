@@ -274,7 +274,8 @@ impl BandCholesky {
         let (left, right) = self.l.split_at_mut(n1 * ld);
         let (map_left, map_right) = (&self.map_left, &self.map_right);
         // Two threads only while that is measured faster (same arithmetic either way).
-        let parallel = self.parallel && self.adaptive.parallel_next();
+        let contended = self.parallel && crate::parallel::contended();
+        let parallel = self.parallel && !contended && self.adaptive.parallel_next();
         let start = std::time::Instant::now();
         let (a, b) = crate::parallel::join(
             parallel,
@@ -287,7 +288,7 @@ impl BandCholesky {
                 factor(simd, right, n2, bw, 0, n2 - bw)
             },
         );
-        if self.parallel {
+        if self.parallel && !contended {
             self.adaptive.record(parallel, start.elapsed());
         }
         a?;
@@ -304,7 +305,8 @@ impl BandCholesky {
     /// Solve `A x = rhs` in place with the last successful factorization.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         assert_eq!(rhs.len(), self.n, "right-hand side size");
-        let parallel = self.parallel && self.adaptive.prefers_parallel().unwrap_or(true);
+        let parallel =
+            self.parallel && !crate::parallel::contended() && self.adaptive.prefers_parallel().unwrap_or(true);
         let (n, bw, s, n1, simd) = (self.n, self.bw, self.s, self.n1, self.simd);
         let split = self.is_split();
         let ld = stride(bw);
