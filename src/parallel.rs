@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::atomic::AtomicBool;
 
 use std::sync::OnceLock;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// What runs on several threads (scene table `[parallel]`, shared by the dynamic and the
@@ -111,14 +111,11 @@ impl Adaptive {
 /// How often [`contended`] re-reads the kernel's count of runnable tasks.
 pub const CONTENTION_CHECK: Duration = Duration::from_millis(10);
 
-/// Helper threads spinning in a keep-awake job right now (they are runnable tasks of ours).
-static SPINNING: AtomicUsize = AtomicUsize::new(0);
-
 /// Whether another process is ready to run on this machine right now, so that a helper
 /// thread could only run by taking a core from it or by waiting for one: the kernel's count
-/// of runnable tasks (`procs_running` in `/proc/stat`, Linux) less the calling thread and
-/// lamina's spinning helpers is at least `cores - 1`. Re-read at most every
-/// [`CONTENTION_CHECK`] (a read costs a few microseconds); `false` where `/proc/stat` cannot
+/// of runnable tasks (`procs_running` in `/proc/stat`, Linux) less this process's runnable
+/// threads is at least 1 (the parallel sections use every core). Re-read at most every
+/// [`CONTENTION_CHECK`] (a read costs some microseconds per thread); `false` where `/proc/stat` cannot
 /// be read. On a contended machine the parallel sections run serially and the helpers do
 /// not spin ([`keep_awake`]): beside a busy process, a spinning helper takes a third of each
 /// core from lamina's own thread, which no measurement of the parallel section itself sees.
@@ -129,13 +126,30 @@ pub fn contended() -> bool {
     let now = START.get_or_init(Instant::now).elapsed().as_nanos() as u64;
     if now >= NEXT_CHECK.load(Ordering::Relaxed) {
         NEXT_CHECK.store(now + CONTENTION_CHECK.as_nanos() as u64, Ordering::Relaxed);
-        let busy = runnable_tasks().is_some_and(|running| {
-            let ours = 1 + SPINNING.load(Ordering::Relaxed);
-            running.saturating_sub(ours) + 1 > cores()
-        });
+        // Ours: this process's runnable threads (the caller, helpers spinning or still in
+        // rayon's own search for work). The parallel sections want every core (the caller
+        // and `cores - 1` helpers), so one other runnable task is already one too many.
+        let busy = match (runnable_tasks(), runnable_threads_of_this_process()) {
+            (Some(running), Some(ours)) => running.saturating_sub(ours.max(1)) > 0,
+            _ => false,
+        };
         CONTENDED.store(busy, Ordering::Relaxed);
     }
     CONTENDED.load(Ordering::Relaxed)
+}
+
+/// How many of this process's threads are runnable (state `R` in
+/// `/proc/self/task/*/stat`), if readable.
+fn runnable_threads_of_this_process() -> Option<usize> {
+    let mut n = 0;
+    for task in std::fs::read_dir("/proc/self/task").ok()?.flatten() {
+        let Ok(stat) = std::fs::read_to_string(task.path().join("stat")) else { continue };
+        // `pid (comm) S ...`: the state follows the last ')' (comm may contain spaces).
+        if stat.rsplit_once(')').is_some_and(|(_, rest)| rest.trim_start().starts_with('R')) {
+            n += 1;
+        }
+    }
+    Some(n)
 }
 
 /// The kernel's count of runnable tasks (`procs_running` of `/proc/stat`), if readable.
@@ -186,8 +200,6 @@ pub(crate) fn keep_awake(jobs: usize) {
     let generation = GENERATION.load(Ordering::SeqCst);
     for _ in 0..jobs.min(pool.current_num_threads()) {
         pool.spawn(move || {
-            SPINNING.fetch_add(1, Ordering::Relaxed);
-            let _spinning = DecrementOnDrop(&SPINNING);
             let start = Instant::now();
             let mut spins = 0u32;
             while GENERATION.load(Ordering::Relaxed) == generation {
@@ -202,15 +214,6 @@ pub(crate) fn keep_awake(jobs: usize) {
                 }
             }
         });
-    }
-}
-
-/// Decrements its counter when dropped.
-struct DecrementOnDrop<'a>(&'a AtomicUsize);
-
-impl Drop for DecrementOnDrop<'_> {
-    fn drop(&mut self) {
-        self.0.fetch_sub(1, Ordering::Relaxed);
     }
 }
 
@@ -315,6 +318,26 @@ mod tests {
         let again = drive(&mut a, 5000, 1.0, 0.6);
         assert!(again.iter().rev().take(100).filter(|p| **p).count() >= 99);
         assert_eq!(a.prefers_parallel(), Some(true));
+    }
+
+    /// This thread is runnable while it reads its own state; a busy process beside this one
+    /// makes the machine contended (as soon as the next check is due). Only the positive is
+    /// asserted: on a shared machine other work may make it contended anyway.
+    #[test]
+    fn a_busy_process_makes_the_machine_contended() {
+        if runnable_tasks().is_none() {
+            return; // no /proc/stat: contended() is always false (documented)
+        }
+        assert!(runnable_threads_of_this_process().is_some_and(|n| n >= 1));
+        let mut busy = std::process::Command::new("sh").args(["-c", "while :; do :; done"]).spawn().unwrap();
+        std::thread::sleep(3 * CONTENTION_CHECK);
+        let seen = (0..50).any(|_| {
+            std::thread::sleep(CONTENTION_CHECK);
+            contended()
+        });
+        let _ = busy.kill();
+        let _ = busy.wait();
+        assert!(seen, "a spinning process beside this one was never seen");
     }
 
     #[test]

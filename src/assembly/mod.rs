@@ -122,7 +122,9 @@ impl Assembler {
     /// calling thread and the helper threads (one fewer than the machine's cores, shared by all
     /// assemblers). 0 (the default) means one per core; 1 is the serial path; at most
     /// [`MAX_THREADS`] are used. More ranges than threads is allowed (some thread then runs
-    /// several; the result is the same).
+    /// several; the result is the same). An explicit count (not 0) keeps the adaptive choice
+    /// but not the contention check ([`crate::parallel::contended`]): tests and experiments
+    /// get the parallel path whatever else runs on the machine.
     pub fn set_ranges(&mut self, threads: usize) {
         self.threads = threads;
     }
@@ -274,7 +276,7 @@ impl Assembler {
         if self.parallel && self.threads() > 1 {
             // Both paths give the same bits; take the one that is faster on this machine now
             // (serial, untimed, while another process waits for a core).
-            let contended = crate::parallel::contended();
+            let contended = self.threads == 0 && crate::parallel::contended();
             let parallel = !contended && self.adaptive.parallel_next();
             let start = std::time::Instant::now();
             let r = if parallel {
