@@ -243,11 +243,13 @@ pub fn markdown((r, rows): &(ContactReference, Vec<ContactRow>), s: &mut String)
     }
     let _ = writeln!(
         s,
-        "\nThe barrier holds the tip at a gap below d_hat, so the tip error is bounded by d_hat whatever the \
-         stiffness, and a stiffer barrier sits closer to the ground (a smaller fraction of d_hat). The contact \
-         force is the reaction of a support that is slightly too high by that gap: its error scales with tip gap \
-         / (delta_free - delta_0). Smaller d_hat and larger kappa make the barrier stiffer, which costs Newton \
-         iterations.\n"
+        "\nThe barrier holds the tip at a gap below d_hat whatever the stiffness, so the tip error is bounded by \
+         d_hat. The load here is small against the default stiffness (factor 1), so the tip rests near the top of \
+         the barrier (tip gap ~ d_hat); a softer barrier sits lower, a smaller fraction of d_hat, as long as it holds. \
+         The contact force is the reaction of a support that is too high by the tip gap: for a linear beam its \
+         error is tip gap / (delta_free - delta_0), which the rows follow. Accuracy is therefore set by d_hat (and \
+         improved by a softer kappa), down to a floor of about 5e-6 of the reference at the smallest gaps; neither \
+         costs much time here (3-26 Newton iterations, milliseconds).\n"
     );
 }
 
