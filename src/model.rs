@@ -227,9 +227,16 @@ pub struct ModelBuilder {
     boundary: Boundary,
     loads: Loads,
     motions: Vec<Motion>,
+    dir: std::path::PathBuf,
 }
 
 impl ModelBuilder {
+    /// The folder relative file paths in term parameters are relative to (a mesh
+    /// obstacle's `shape.file`); default the current folder. A scene sets its own folder.
+    pub fn dir(mut self, dir: impl Into<std::path::PathBuf>) -> Self {
+        self.dir = dir.into();
+        self
+    }
     /// Use `material` for the built-in terms and for density-based masses.
     pub fn material(mut self, material: Material) -> Self {
         self.material = Some(material);
@@ -371,6 +378,7 @@ impl ModelBuilder {
             masses: &masses,
             step: &step,
             kind: "",
+            dir: &self.dir,
         };
         for (index, spec) in self.terms.iter().enumerate() {
             let built = self.registry.build(spec, &ctx).map_err(|source| ModelError::Term {
@@ -502,6 +510,7 @@ impl Model {
             boundary: Boundary::default(),
             loads: Loads::default(),
             motions: Vec::new(),
+            dir: std::path::PathBuf::new(),
         }
     }
 

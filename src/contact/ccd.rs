@@ -43,6 +43,23 @@ fn distance(kind: PairKind, x: &[Vector3<f64>; 4]) -> f64 {
 /// starting distance at `toi`; `t_max` if the pair does not come that close by `t_max`.
 /// 0 if the pair touches at the start.
 pub fn additive_toi(kind: PairKind, x: &[Vector3<f64>; 4], dx: &[Vector3<f64>; 4], t_max: f64) -> f64 {
+    let d0 = distance(kind, x);
+    additive_toi_to(kind, x, dx, t_max, 0.0, RESCALE * d0)
+}
+
+/// ACCD for a pair with a thickness: the gap is the distance minus `offset` (m, >= 0), and
+/// the returned time in `[0, t_max]` keeps the gap positive on `[0, toi]` and at least
+/// `keep` (m, `0 <= keep <` the starting gap) at `toi`; `t_max` if the gap does not fall to
+/// `keep` by `t_max`; 0 if the gap is not above `keep` at the start. [`additive_toi`] is
+/// the case `offset = 0`, `keep = RESCALE d_0`.
+pub fn additive_toi_to(
+    kind: PairKind,
+    x: &[Vector3<f64>; 4],
+    dx: &[Vector3<f64>; 4],
+    t_max: f64,
+    offset: f64,
+    keep: f64,
+) -> f64 {
     let mean = (dx[0] + dx[1] + dx[2] + dx[3]) / 4.0;
     let p = dx.map(|d| d - mean);
     let n = p.map(|v| v.norm());
@@ -50,30 +67,31 @@ pub fn additive_toi(kind: PairKind, x: &[Vector3<f64>; 4], dx: &[Vector3<f64>; 4
         PairKind::PointTriangle => n[0] + n[1].max(n[2]).max(n[3]),
         PairKind::EdgeEdge => n[0].max(n[1]) + n[2].max(n[3]),
     };
-    let mut d = distance(kind, x);
-    if d <= 0.0 {
+    let mut gap = distance(kind, x) - offset;
+    if gap <= 0.0 || gap <= keep {
         return 0.0;
     }
     if l_p <= 0.0 {
         return t_max;
     }
-    let g = RESCALE * d;
     let mut y = *x;
     let mut t = 0.0;
-    let mut t_l = (1.0 - RESCALE) * d / l_p;
+    // The first advance cannot bring the gap below `keep`, the later ones not below a tenth
+    // of the gap before them; one that ends below `keep` is undone.
+    let mut t_l = (gap - keep) / l_p;
     for _ in 0..MAX_ITERATIONS {
         for (yi, pi) in y.iter_mut().zip(&p) {
             *yi += pi * t_l;
         }
-        d = distance(kind, &y);
-        if t > 0.0 && d < g {
+        gap = distance(kind, &y) - offset;
+        if t > 0.0 && gap < keep {
             return t;
         }
         t += t_l;
         if t >= t_max {
             return t_max;
         }
-        t_l = 0.9 * d / l_p;
+        t_l = 0.9 * gap / l_p;
     }
     t
 }

@@ -6,6 +6,8 @@
 //! - [`distance`]: point-triangle and edge-edge squared distances (closest-feature cases)
 //!   and the edge-edge mollifier, generic over the scalar.
 //! - [`obstacle`]: rigid obstacles (half-space, sphere, box; static or moving), kind `obstacle`.
+//! - [`mesh_obstacle`]: triangle-mesh obstacles read from a file (shape `mesh` of kind
+//!   `obstacle`): node-face, face-node and edge-edge barriers, CCD over all three.
 //! - [`friction`]: lagged smoothed Coulomb friction against an obstacle.
 
 pub mod barrier;
@@ -13,5 +15,6 @@ pub mod broad_phase;
 pub mod ccd;
 pub mod distance;
 pub mod friction;
+pub mod mesh_obstacle;
 pub mod obstacle;
 pub mod stencils;

@@ -42,6 +42,7 @@
 
 use super::barrier::{barrier, barrier_slope, initial_stiffness};
 use super::friction::{FrictionRest, ObstacleFriction};
+use super::mesh_obstacle::{self, MeshObstacleSettings};
 use crate::diff::real::{Real, node, norm};
 use crate::energy::registry::{TermContext, TermKind};
 use crate::energy::{
@@ -83,6 +84,40 @@ pub enum Shape {
         /// The upper corner (m), > `min` in every coordinate.
         max: [f64; 3],
     },
+}
+
+/// A shape as a scene gives it: one of the analytic [`Shape`]s, or a triangle mesh read
+/// from a file (`{ kind = "mesh", file = "ground.obj" }`, [`super::mesh_obstacle`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum ShapeSpec {
+    /// `half_space`, `sphere` or `box`.
+    Analytic(Shape),
+    /// `mesh`.
+    Mesh(MeshShape),
+}
+
+/// `{ kind = "mesh", file = ".." }`: a rigid triangle mesh (OBJ or DisMech text, m).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum MeshShape {
+    /// The mesh in `file`.
+    Mesh {
+        /// The mesh file, relative to the scene file's folder ([`TermContext::dir`]).
+        file: std::path::PathBuf,
+    },
+}
+
+impl<'de> Deserialize<'de> for ShapeSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let v = toml::Value::deserialize(d)?;
+        if v.get("kind").and_then(|k| k.as_str()) == Some("mesh") {
+            MeshShape::deserialize(v).map(ShapeSpec::Mesh).map_err(D::Error::custom)
+        } else {
+            Shape::deserialize(v).map(ShapeSpec::Analytic).map_err(D::Error::custom)
+        }
+    }
 }
 
 fn v3<T: Real>(a: [f64; 3]) -> Vector3<T> {
@@ -248,6 +283,22 @@ pub struct Motion {
     pub profile: Profile,
 }
 
+impl Motion {
+    /// The displacement (m) at time `t` (s).
+    #[inline]
+    pub fn shift(&self, t: f64) -> [f64; 3] {
+        let s = self.profile.value(t);
+        self.translation.map(|c| c * s)
+    }
+
+    /// The velocity (m/s) at time `t` (s).
+    #[inline]
+    pub fn velocity(&self, t: f64) -> [f64; 3] {
+        let s = self.profile.rate(t);
+        self.translation.map(|c| c * s)
+    }
+}
+
 /// How the barrier stiffness is chosen.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Stiffness {
@@ -281,34 +332,19 @@ impl ObstacleGeometry {
     /// The obstacle's displacement (m) at time `t` (s).
     #[inline]
     pub fn shift(&self, t: f64) -> [f64; 3] {
-        match &self.motion {
-            Some(m) => {
-                let s = m.profile.value(t);
-                [m.translation[0] * s, m.translation[1] * s, m.translation[2] * s]
-            }
-            None => [0.0; 3],
-        }
+        self.motion.as_ref().map_or([0.0; 3], |m| m.shift(t))
     }
 
     /// The obstacle's velocity (m/s) at time `t` (s).
     #[inline]
     pub fn velocity(&self, t: f64) -> [f64; 3] {
-        match &self.motion {
-            Some(m) => {
-                let s = m.profile.rate(t);
-                [m.translation[0] * s, m.translation[1] * s, m.translation[2] * s]
-            }
-            None => [0.0; 3],
-        }
+        self.motion.as_ref().map_or([0.0; 3], |m| m.velocity(t))
     }
 
     /// kappa (N/m) in steps of `dt` (s; 0 for statics).
     #[inline]
     pub fn kappa(&self, dt: f64) -> f64 {
-        match self.stiffness {
-            Stiffness::Fixed(k) => k,
-            Stiffness::Auto { mass, elastic } => initial_stiffness(self.d_hat, mass, dt, elastic),
-        }
+        self.stiffness.kappa(self.d_hat, dt)
     }
 
     /// The gap `d` (m) of a point `x` from the obstacle displaced by `shift`, and the
@@ -323,6 +359,17 @@ impl ObstacleGeometry {
     #[inline]
     pub fn normal_force(&self, d: f64, kappa: f64) -> f64 {
         -kappa * barrier_slope(d, self.d_hat)
+    }
+}
+
+impl Stiffness {
+    /// kappa (N/m) for a barrier of `d_hat` (m) in steps of `dt` (s; 0 for statics).
+    #[inline]
+    pub fn kappa(self, d_hat: f64, dt: f64) -> f64 {
+        match self {
+            Stiffness::Fixed(k) => k,
+            Stiffness::Auto { mass, elastic } => initial_stiffness(d_hat, mass, dt, elastic),
+        }
     }
 }
 
@@ -371,8 +418,8 @@ fn default_friction_velocity() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct ObstacleParams {
     /// The shape (required): `{ kind = "half_space", point, normal }`, `{ kind = "sphere",
-    /// center, radius }` or `{ kind = "box", min, max }` (m).
-    pub shape: Shape,
+    /// center, radius }`, `{ kind = "box", min, max }` (m) or `{ kind = "mesh", file }`.
+    pub shape: ShapeSpec,
     /// The motion: `{ translation = [..] (m), profile = {..} }`; default static.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motion: Option<Motion>,
@@ -410,13 +457,13 @@ fn positive(what: &str, v: f64) -> Result<f64, EnergyError> {
 
 impl TermKind for Obstacle {
     const KIND: &'static str = "obstacle";
-    const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box, static or moving): kappa b(d) per node, \
+    const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box | mesh file, static or moving): kappa b(d) per node (mesh: per \
+         node-face, face-node and edge-edge pair), \
          IPC log barrier of the gap d (m), never passed through; d_hat (m), stiffness (N/m), offset (m, default h/2), \
          friction (mu), friction_velocity (m/s)";
     type Params = ObstacleParams;
 
     fn build(p: &ObstacleParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
-        let shape = p.shape.validated()?;
         if let Some(m) = &p.motion {
             m.profile.validate().map_err(|e| EnergyError::InvalidParameter {
                 what: format!("motion.profile ({e})"),
@@ -476,6 +523,20 @@ impl TermKind for Obstacle {
             });
         }
         positive("friction_velocity (m/s)", p.friction_velocity)?;
+        let shape = match &p.shape {
+            ShapeSpec::Analytic(shape) => shape.validated()?,
+            ShapeSpec::Mesh(MeshShape::Mesh { file }) => {
+                if p.friction > 0.0 {
+                    return Err(EnergyError::InvalidParameter {
+                        what: "friction (mu) with shape.kind = \"mesh\"".into(),
+                        value: p.friction,
+                        expected: "0: friction is available for half_space, sphere and box obstacles only".into(),
+                    });
+                }
+                let settings = MeshObstacleSettings { motion: p.motion.clone(), offset, d_hat, stiffness };
+                return Ok(Box::new(mesh_obstacle::build(&ctx.dir.join(file), settings, ctx)?));
+            }
+        };
         let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness };
         // The rest mesh must be admissible at t = 0.
         let shift = geometry.shift(0.0);

@@ -105,6 +105,14 @@ pub enum EnergyError {
     /// The material is invalid.
     #[error(transparent)]
     Material(#[from] MaterialError),
+    /// A term's input other than a number is not acceptable (a file it reads).
+    #[error("{what}: {message}")]
+    Input {
+        /// Which parameter (`shape.file`, ...).
+        what: String,
+        /// What is wrong (the file's own error, with its path and line).
+        message: String,
+    },
     /// A rest or stencil value is not acceptable.
     #[error("{what} = {value} is invalid: expected {expected}")]
     InvalidParameter {

@@ -35,6 +35,9 @@ pub struct TermContext<'a> {
     pub step: &'a StepHandle,
     /// The kind being built (for messages).
     pub kind: &'a str,
+    /// The folder relative file paths in parameters are relative to: the scene file's
+    /// folder (the current folder, `""`, for a model built in code).
+    pub dir: &'a std::path::Path,
 }
 
 impl TermContext<'_> {
@@ -251,6 +254,7 @@ mod tests {
             masses: &masses,
             step: &step,
             kind: "",
+            dir: std::path::Path::new(""),
         };
         let r = Registry::builtin();
         assert_eq!(
@@ -291,6 +295,7 @@ mod tests {
             masses: &masses,
             step: &step,
             kind: "",
+            dir: std::path::Path::new(""),
         };
         let r = Registry::builtin();
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();

@@ -409,6 +409,7 @@ pub fn load_scene(
     // The model.
     let mut b = Model::builder(mesh, scene.material)
         .registry(registry.clone())
+        .dir(&dir)
         .terms(&scene.terms)
         .boundary(boundary)
         .loads(loads);

@@ -1,0 +1,973 @@
+//! Triangle-mesh obstacles: a rigid triangle mesh read from a file (kind `obstacle` with
+//! `shape = { kind = "mesh", file = "ground.obj" }`), static or moving by a profile, that
+//! a sheet never passes through.
+//!
+//! The obstacle's vertices `o_v(t) = o_v + s(t)` (m; `s(t) = translation * profile(t)`
+//! at the solve's time, [`crate::energy::StepData::time`]) are data, not unknowns. Three
+//! kinds of IPC barrier stencils couple the sheet to it, each `kappa b(d - offset, d_hat)`
+//! of the primitives' distance `d` minus `offset` (the sheet's half thickness by default,
+//! as for the analytic shapes; [`super::barrier::barrier`], `kappa` in N/m):
+//!
+//! - node-face: a sheet node against an obstacle triangle (3 unknowns);
+//! - face-node: an obstacle vertex against a sheet triangle (9 unknowns);
+//! - edge-edge: a sheet edge against an obstacle edge (6 unknowns), multiplied by IPC's
+//!   mollifier `e_k` of nearly parallel edges ([`super::distance::edge_edge_mollifier`],
+//!   `eps_x` of the rest edges).
+//!
+//! The distances are [`super::distance`]'s closest-feature squared distances, generic over
+//! the scalar (AD differentiates them). Each stencil is its own static size (`Stencil<3>`,
+//! `<9>`, `<6>`, the obstacle's points in the rest data); the term hands them to the
+//! assembler as 3-node stencils (a node-face stencil as `[p, p, p]`, an edge-edge one as
+//! `[a0, a1, a1]`, the padding's derivatives zero), so one scatter layout serves all three
+//! and nothing is allocated per stencil. As in IPC (Li et al. 2020) the barriers are summed
+//! over pairs: a sheet node within `d_hat` of an obstacle edge is held by both triangles
+//! there and by the edge-edge pairs, so near the obstacle's edges the contact is somewhat
+//! stiffer than a smooth surface's (over a triangle's interior it is the plane's barrier).
+//!
+//! Candidates: pairs whose boxes come within `d_hat + offset + 2 m` (a uniform hash grid,
+//! [`super::broad_phase::HashGrid`]) at the sheet's positions `q_ref` and the obstacle's
+//! shift `s_ref`, valid while `|q - q_ref|_max + |s - s_ref| <= m`; refreshed by
+//! [`ElasticTerm::prepare`] (margin `d_hat`) and by [`ElasticTerm::step_limit`] (margin the
+//! update's largest node motion), exactly as for self-contact.
+//!
+//! Never through: [`ElasticTerm::step_limit`] is the smallest additive-CCD time of impact
+//! ([`super::ccd::additive_toi_to`]) over the three pair types for the sheet's update, the
+//! obstacle standing at its solve-time position: no update brings a pair's gap below
+//! [`super::obstacle::SAFETY`]` min(gap_0, d_hat)`, so every accepted state has every gap >
+//! 0 and no crossing. The rest sheet must be outside at `t = 0`: a pair at gap <= 0, a sheet
+//! edge through an obstacle triangle or an obstacle edge through a sheet triangle, or (for a
+//! closed obstacle) a sheet node inside it (winding number) is a build error naming the
+//! primitives. Within a solve the obstacle stands still, so a moving obstacle must move
+//! less than the gap per step (a start iterate at gap <= 0 makes the energy infinite: the
+//! solve fails naming the stencil and the stepper halves dt).
+
+use super::barrier::barrier;
+use super::broad_phase::{Aabb, HashGrid, max_motion};
+use super::ccd::{PairKind, additive_toi_to};
+use super::distance::{edge_edge_mollifier, mollifier_threshold, point_triangle_squared, segment_segment_squared};
+use super::obstacle::{Motion, SAFETY, Stiffness};
+use crate::diff::real::{Real, node};
+use crate::diff::{self, Stencil};
+use crate::energy::{
+    Backend, Derivs, ElasticTerm, EnergyError, HessianMode, Projection, StencilNodes, StencilVisitor, StepHandle,
+};
+use crate::mesh::{Topology, TriMesh};
+use nalgebra::{SVector, Vector3};
+use std::ops::Range;
+use std::sync::RwLock;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+/// Rest data of a mesh-obstacle barrier: the obstacle's primitive at the solve's time and
+/// the barrier's constants.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeshContactRest {
+    /// The obstacle's points (m): a triangle's corners (node-face), the vertex in `[0]`
+    /// (face-node), an edge's ends in `[0]`, `[1]` (edge-edge).
+    pub points: [[f64; 3]; 3],
+    /// Barrier stiffness kappa (N/m).
+    pub kappa: f64,
+    /// Barrier activation distance (m).
+    pub d_hat: f64,
+    /// Subtracted from the distance (m).
+    pub offset: f64,
+    /// Mollifier threshold (m^4; edge-edge only).
+    pub eps_x: f64,
+}
+
+#[inline(always)]
+fn point<T: Real>(p: [f64; 3]) -> Vector3<T> {
+    Vector3::new(T::from_f64(p[0]), T::from_f64(p[1]), T::from_f64(p[2]))
+}
+
+/// `kappa b(sqrt(s) - offset)` (J) of a squared distance `s` (m^2); 0 beyond `d_hat`.
+#[inline(always)]
+fn gap_barrier<T: Real>(s: T, r: &MeshContactRest) -> T {
+    let reach = r.d_hat + r.offset;
+    if s.re() >= reach * reach {
+        return T::zero();
+    }
+    if s.re() <= r.offset * r.offset {
+        return T::from_f64(f64::INFINITY);
+    }
+    barrier(s.sqrt() - T::from_f64(r.offset), r.d_hat) * r.kappa
+}
+
+/// A sheet node (3 unknowns) against an obstacle triangle.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NodeFaceBarrier;
+
+impl Stencil<3> for NodeFaceBarrier {
+    type Rest = MeshContactRest;
+    fn name(&self) -> &'static str {
+        "obstacle_node_face"
+    }
+    #[inline(always)]
+    fn energy<T: Real>(&self, x: &SVector<T, 3>, r: &MeshContactRest) -> T {
+        let t = r.points.map(point::<T>);
+        gap_barrier(point_triangle_squared(&node(x, 0), [&t[0], &t[1], &t[2]]), r)
+    }
+}
+
+/// An obstacle vertex against a sheet triangle (9 unknowns).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FaceNodeBarrier;
+
+impl Stencil<9> for FaceNodeBarrier {
+    type Rest = MeshContactRest;
+    fn name(&self) -> &'static str {
+        "obstacle_face_node"
+    }
+    #[inline(always)]
+    fn energy<T: Real>(&self, x: &SVector<T, 9>, r: &MeshContactRest) -> T {
+        let (t0, t1, t2) = (node(x, 0), node(x, 1), node(x, 2));
+        gap_barrier(point_triangle_squared(&point::<T>(r.points[0]), [&t0, &t1, &t2]), r)
+    }
+}
+
+/// A sheet edge (6 unknowns) against an obstacle edge, with the mollifier.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct EdgeEdgeObstacleBarrier;
+
+impl Stencil<6> for EdgeEdgeObstacleBarrier {
+    type Rest = MeshContactRest;
+    fn name(&self) -> &'static str {
+        "obstacle_edge_edge"
+    }
+    #[inline(always)]
+    fn energy<T: Real>(&self, x: &SVector<T, 6>, r: &MeshContactRest) -> T {
+        let (a0, a1) = (node(x, 0), node(x, 1));
+        let (b0, b1) = (point::<T>(r.points[0]), point::<T>(r.points[1]));
+        let e = gap_barrier(segment_segment_squared([&a0, &a1], [&b0, &b1]), r);
+        if e.re() == 0.0 || !e.re().is_finite() {
+            return e;
+        }
+        e * edge_edge_mollifier([&a0, &a1], [&b0, &b1], r.eps_x)
+    }
+}
+
+/// A rigid triangle mesh with its edges (m, at rest).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObstacleMesh {
+    /// Vertices (m).
+    pub vertices: Vec<[f64; 3]>,
+    /// Triangles (0-based vertex indices).
+    pub triangles: Vec<[usize; 3]>,
+    /// Unique edges.
+    pub edges: Vec<[usize; 2]>,
+    /// True if every edge has two triangles (the mesh bounds a solid).
+    pub closed: bool,
+}
+
+impl ObstacleMesh {
+    /// From a validated triangle mesh (consistent orientation is not needed).
+    pub fn new(mesh: &TriMesh) -> Result<Self, EnergyError> {
+        let topo = Topology::new(mesh).map_err(|e| EnergyError::Input {
+            what: "shape.file".into(),
+            message: format!("the obstacle mesh is not usable: {}", e.one_based()),
+        })?;
+        let closed = topo.edge_triangles.iter().all(|t| t.len() == 2);
+        Ok(Self {
+            vertices: mesh.positions.iter().map(|p| [p.x, p.y, p.z]).collect(),
+            triangles: mesh.triangles.clone(),
+            edges: topo.edges,
+            closed,
+        })
+    }
+
+    /// The generalized winding number of the point `p` (m) about the mesh shifted by
+    /// `shift` (m): +-1 inside a closed, consistently oriented mesh, 0 outside.
+    pub fn winding_number(&self, p: [f64; 3], shift: [f64; 3]) -> f64 {
+        let p = Vector3::from(p);
+        let mut w = 0.0;
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|v| Vector3::from(self.vertices[v]) + Vector3::from(shift) - p);
+            let (la, lb, lc) = (a.norm(), b.norm(), c.norm());
+            let num = a.dot(&b.cross(&c));
+            let den = la * lb * lc + a.dot(&b) * lc + b.dot(&c) * la + c.dot(&a) * lb;
+            w += 2.0 * num.atan2(den);
+        }
+        w / (4.0 * std::f64::consts::PI)
+    }
+}
+
+/// The settings of a mesh obstacle shared with the analytic shapes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MeshObstacleSettings {
+    /// The motion (`None`: static).
+    pub motion: Option<Motion>,
+    /// Subtracted from the distance (m).
+    pub offset: f64,
+    /// Barrier activation distance (m).
+    pub d_hat: f64,
+    /// Barrier stiffness rule.
+    pub stiffness: Stiffness,
+}
+
+/// The candidate pairs and the region they are valid in.
+#[derive(Default)]
+struct Pairs {
+    q_ref: Vec<f64>,
+    shift_ref: [f64; 3],
+    margin: f64,
+    /// `[sheet node, obstacle triangle]`.
+    nf: Vec<[usize; 2]>,
+    /// `[obstacle vertex, sheet triangle]`.
+    fv: Vec<[usize; 2]>,
+    /// `[sheet edge, obstacle edge]`.
+    ee: Vec<[usize; 2]>,
+    /// Mollifier threshold of each edge-edge pair (m^4).
+    ee_eps: Vec<f64>,
+}
+
+/// Which pair a stencil is.
+#[derive(Clone, Copy)]
+enum Pair {
+    NodeFace(usize, usize),
+    FaceNode(usize, usize),
+    EdgeEdge(usize, usize, f64),
+}
+
+impl Pairs {
+    fn len(&self) -> usize {
+        self.nf.len() + self.fv.len() + self.ee.len()
+    }
+    #[inline]
+    fn get(&self, k: usize) -> Pair {
+        let (a, b) = (self.nf.len(), self.nf.len() + self.fv.len());
+        if k < a {
+            Pair::NodeFace(self.nf[k][0], self.nf[k][1])
+        } else if k < b {
+            Pair::FaceNode(self.fv[k - a][0], self.fv[k - a][1])
+        } else {
+            let j = k - b;
+            Pair::EdgeEdge(self.ee[j][0], self.ee[j][1], self.ee_eps[j])
+        }
+    }
+}
+
+/// The mesh-obstacle term (module docs).
+pub struct MeshObstacleTerm {
+    name: String,
+    backend: Backend,
+    hessian_mode: HessianMode,
+    obstacle: ObstacleMesh,
+    settings: MeshObstacleSettings,
+    /// Sheet rest positions (m), for the mollifier thresholds.
+    rest: Vec<f64>,
+    nodes: Vec<usize>,
+    edges: Vec<[usize; 2]>,
+    triangles: Vec<[usize; 3]>,
+    step: StepHandle,
+    pairs: RwLock<Pairs>,
+    version: AtomicU64,
+    refreshes: AtomicUsize,
+}
+
+#[inline]
+fn p3(q: &[f64], n: usize) -> [f64; 3] {
+    [q[3 * n], q[3 * n + 1], q[3 * n + 2]]
+}
+
+#[inline]
+fn add3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+/// Scatter local derivatives of `N` coordinates (the first `N / 3` of the 3 slots) into the
+/// 9-coordinate layout.
+#[inline]
+fn embed<const N: usize>(d: &Derivs<N>, g: &mut [f64; 9], h: &mut [f64; 81]) {
+    for a in 0..N {
+        g[a] = d.grad[a];
+        for b in 0..N {
+            h[b * 9 + a] = d.hess[(a, b)];
+        }
+    }
+}
+
+impl MeshObstacleTerm {
+    /// The term between the sheet (rest positions `rest`, m; its `edges` and `triangles`)
+    /// and `obstacle`, reading the solve's time and dt from `step`.
+    pub fn new(
+        obstacle: ObstacleMesh,
+        settings: MeshObstacleSettings,
+        rest: Vec<f64>,
+        edges: Vec<[usize; 2]>,
+        triangles: Vec<[usize; 3]>,
+        step: &StepHandle,
+    ) -> Self {
+        let mut used = vec![false; rest.len() / 3];
+        for t in &triangles {
+            for &v in t {
+                used[v] = true;
+            }
+        }
+        let nodes = (0..used.len()).filter(|&i| used[i]).collect();
+        let term = Self {
+            name: "obstacle".into(),
+            backend: Backend::Ad,
+            hessian_mode: HessianMode::Exact,
+            obstacle,
+            settings,
+            nodes,
+            edges,
+            triangles,
+            step: step.clone(),
+            pairs: RwLock::new(Pairs::default()),
+            version: AtomicU64::new(0),
+            refreshes: AtomicUsize::new(0),
+            rest,
+        };
+        let q = term.rest.clone();
+        term.refresh(&q, term.settings.d_hat, term.shift(0.0));
+        term
+    }
+
+    /// The obstacle mesh (at rest).
+    pub fn obstacle(&self) -> &ObstacleMesh {
+        &self.obstacle
+    }
+
+    /// The settings (motion, offset, d_hat, stiffness).
+    pub fn settings(&self) -> &MeshObstacleSettings {
+        &self.settings
+    }
+
+    /// The obstacle's displacement (m) at time `t` (s).
+    pub fn shift(&self, t: f64) -> [f64; 3] {
+        self.settings.motion.as_ref().map_or([0.0; 3], |m| m.shift(t))
+    }
+
+    /// The obstacle's vertices (m) at time `t` (s), 3 per vertex.
+    pub fn vertices_at(&self, t: f64) -> Vec<f64> {
+        let s = self.shift(t);
+        self.obstacle.vertices.iter().flat_map(|v| add3(*v, s)).collect()
+    }
+
+    /// How often the candidates were searched and how often the stencil list changed.
+    pub fn refresh_counts(&self) -> (usize, u64) {
+        (self.refreshes.load(Ordering::Relaxed), self.version.load(Ordering::Relaxed))
+    }
+
+    /// The number of node-face, face-node and edge-edge candidates now.
+    pub fn candidate_counts(&self) -> [usize; 3] {
+        let p = self.read();
+        [p.nf.len(), p.fv.len(), p.ee.len()]
+    }
+
+    /// The smallest gap (m, distance minus offset) over every pair of sheet and obstacle
+    /// primitives within `d_hat` at sheet positions `q` and time `t` (s), `None` if no pair
+    /// is that close: the barrier's argument, > 0 at every admissible state.
+    pub fn smallest_gap(&self, q: &[f64], t: f64) -> Option<f64> {
+        let shift = self.shift(t);
+        let c = self.search(q, shift, self.settings.d_hat + self.settings.offset);
+        let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
+        let s = |n: usize| Vector3::from(p3(q, n));
+        let mut d2 = f64::INFINITY;
+        for [p, t] in &c.nf {
+            let tri = self.obstacle.triangles[*t];
+            d2 = d2.min(point_triangle_squared(&s(*p), [&o(tri[0]), &o(tri[1]), &o(tri[2])]));
+        }
+        for [v, t] in &c.fv {
+            let tri = self.triangles[*t];
+            d2 = d2.min(point_triangle_squared(&o(*v), [&s(tri[0]), &s(tri[1]), &s(tri[2])]));
+        }
+        for [a, b] in &c.ee {
+            let (ea, eb) = (self.edges[*a], self.obstacle.edges[*b]);
+            d2 = d2.min(segment_segment_squared([&s(ea[0]), &s(ea[1])], [&o(eb[0]), &o(eb[1])]));
+        }
+        let g = d2.sqrt() - self.settings.offset;
+        (g < self.settings.d_hat).then_some(g)
+    }
+
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, Pairs> {
+        self.pairs.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The boxes (m) of the sheet's nodes, edges and triangles at `q` and of the obstacle's
+    /// vertices, edges and triangles shifted by `shift`, inflated by `r`.
+    fn boxes(&self, q: &[f64], shift: [f64; 3], r: f64) -> [Vec<Aabb>; 6] {
+        let obox = |vs: &[usize]| {
+            let mut b = Aabb::EMPTY;
+            for &v in vs {
+                b.grow(&add3(self.obstacle.vertices[v], shift));
+            }
+            b.inflated(r)
+        };
+        let sbox = |ns: &[usize]| Aabb::of_nodes(ns, q, None, r);
+        [
+            self.nodes.iter().map(|&n| sbox(&[n])).collect(),
+            self.edges.iter().map(|e| sbox(e)).collect(),
+            self.triangles.iter().map(|t| sbox(t)).collect(),
+            (0..self.obstacle.vertices.len()).map(|v| obox(&[v])).collect(),
+            self.obstacle.edges.iter().map(|e| obox(e)).collect(),
+            self.obstacle.triangles.iter().map(|t| obox(t)).collect(),
+        ]
+    }
+
+    /// Every pair whose boxes (sheet at `q`, obstacle shifted by `shift`) come within
+    /// `radius` (m).
+    fn search(&self, q: &[f64], shift: [f64; 3], radius: f64) -> Pairs {
+        let [nodes, edges, tris, overts, oedges, otris] = self.boxes(q, shift, 0.5 * radius);
+        let min_cell = radius.max(f64::MIN_POSITIVE);
+        let nf = box_pairs(&nodes, &otris, min_cell).into_iter().map(|[i, t]| [self.nodes[i], t]).collect();
+        Pairs {
+            nf,
+            fv: box_pairs(&overts, &tris, min_cell),
+            ee: box_pairs(&edges, &oedges, min_cell),
+            ..Default::default()
+        }
+    }
+
+    /// Find the candidates valid within `margin` (m) of `q` and `shift`; the list (and the
+    /// version) changes only if the candidates did.
+    fn refresh(&self, q: &[f64], margin: f64, shift: [f64; 3]) {
+        let s = &self.settings;
+        let c = self.search(q, shift, s.d_hat + s.offset + 2.0 * margin);
+        self.refreshes.fetch_add(1, Ordering::Relaxed);
+        let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
+        if c.nf != p.nf || c.fv != p.fv || c.ee != p.ee {
+            let r = &self.rest;
+            let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
+            let o = |n: usize| Vector3::from(self.obstacle.vertices[n]);
+            p.ee_eps = c
+                .ee
+                .iter()
+                .map(|[a, b]| {
+                    let (ea, eb) = (self.edges[*a], self.obstacle.edges[*b]);
+                    mollifier_threshold([&v(ea[0]), &v(ea[1])], [&o(eb[0]), &o(eb[1])])
+                })
+                .collect();
+            p.nf = c.nf;
+            p.fv = c.fv;
+            p.ee = c.ee;
+            self.version.fetch_add(1, Ordering::Relaxed);
+        }
+        p.q_ref.clear();
+        p.q_ref.extend_from_slice(q);
+        p.shift_ref = shift;
+        p.margin = margin;
+    }
+
+    fn covered(p: &Pairs, q: &[f64], shift: [f64; 3], extra: f64) -> bool {
+        if p.q_ref.len() != q.len() {
+            return false;
+        }
+        let mut m = 0.0f64;
+        for (a, b) in q.chunks_exact(3).zip(p.q_ref.chunks_exact(3)) {
+            m = m.max((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2));
+        }
+        let ds = (Vector3::from(shift) - Vector3::from(p.shift_ref)).norm();
+        m.sqrt() + ds + extra <= p.margin
+    }
+
+    /// The solve's obstacle shift (m) and kappa (N/m).
+    fn solve_data(&self) -> ([f64; 3], f64) {
+        let st = self.step.read();
+        (self.shift(st.time), self.settings.stiffness.kappa(self.settings.d_hat, st.dt))
+    }
+
+    fn rest_of(&self, pair: Pair, shift: [f64; 3], kappa: f64) -> MeshContactRest {
+        let o = |v: usize| add3(self.obstacle.vertices[v], shift);
+        let (points, eps_x) = match pair {
+            Pair::NodeFace(_, t) => (self.obstacle.triangles[t].map(o), 0.0),
+            Pair::FaceNode(v, _) => ([o(v), [0.0; 3], [0.0; 3]], 0.0),
+            Pair::EdgeEdge(_, e, eps) => {
+                let e = self.obstacle.edges[e];
+                ([o(e[0]), o(e[1]), [0.0; 3]], eps)
+            }
+        };
+        MeshContactRest { points, kappa, d_hat: self.settings.d_hat, offset: self.settings.offset, eps_x }
+    }
+
+    fn nodes_of(&self, pair: Pair) -> [usize; 3] {
+        match pair {
+            Pair::NodeFace(p, _) => [p; 3],
+            Pair::FaceNode(_, t) => self.triangles[t],
+            Pair::EdgeEdge(a, _, _) => {
+                let e = self.edges[a];
+                [e[0], e[1], e[1]]
+            }
+        }
+    }
+
+    fn value(&self, pair: Pair, q: &[f64], r: &MeshContactRest) -> f64 {
+        let n = self.nodes_of(pair);
+        match pair {
+            Pair::NodeFace(..) => NodeFaceBarrier.energy(&SVector::from(p3(q, n[0])), r),
+            Pair::FaceNode(..) => {
+                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                FaceNodeBarrier.energy(&x, r)
+            }
+            Pair::EdgeEdge(..) => {
+                let x = SVector::<f64, 6>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                EdgeEdgeObstacleBarrier.energy(&x, r)
+            }
+        }
+    }
+
+    /// The pair's squared distance (m^2) at `q`.
+    fn squared_distance(&self, pair: Pair, q: &[f64], r: &MeshContactRest) -> f64 {
+        let s = |n: usize| Vector3::from(p3(q, n));
+        let o = |k: usize| Vector3::from(r.points[k]);
+        match pair {
+            Pair::NodeFace(p, _) => point_triangle_squared(&s(p), [&o(0), &o(1), &o(2)]),
+            Pair::FaceNode(_, t) => {
+                let t = self.triangles[t];
+                point_triangle_squared(&o(0), [&s(t[0]), &s(t[1]), &s(t[2])])
+            }
+            Pair::EdgeEdge(a, _, _) => {
+                let e = self.edges[a];
+                segment_segment_squared([&s(e[0]), &s(e[1])], [&o(0), &o(1)])
+            }
+        }
+    }
+
+    /// Energy, gradient and Hessian of a pair in the 9-coordinate layout; `None` if beyond
+    /// `d_hat`.
+    fn derivs(
+        &self,
+        pair: Pair,
+        q: &[f64],
+        r: &MeshContactRest,
+        mode: HessianMode,
+        g: &mut [f64; 9],
+        h: &mut [f64; 81],
+    ) -> Option<f64> {
+        let reach = r.d_hat + r.offset;
+        if self.squared_distance(pair, q, r) >= reach * reach {
+            return None;
+        }
+        let n = self.nodes_of(pair);
+        *g = [0.0; 9];
+        *h = [0.0; 81];
+        Some(match pair {
+            Pair::NodeFace(..) => {
+                let d = diff::evaluate(&NodeFaceBarrier, &SVector::from(p3(q, n[0])), r, self.backend, mode);
+                embed(&d, g, h);
+                d.value
+            }
+            Pair::FaceNode(..) => {
+                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                let d = diff::evaluate(&FaceNodeBarrier, &x, r, self.backend, mode);
+                embed(&d, g, h);
+                d.value
+            }
+            Pair::EdgeEdge(..) => {
+                let x = SVector::<f64, 6>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                let d = diff::evaluate(&EdgeEdgeObstacleBarrier, &x, r, self.backend, mode);
+                embed(&d, g, h);
+                d.value
+            }
+        })
+    }
+
+    /// The pair's 4 points at `q` and the sheet's motion `dq` (the obstacle's zero), in
+    /// the CCD's order (point-triangle `[p, t0, t1, t2]`, edge-edge `[a0, a1, b0, b1]`).
+    fn ccd_points(&self, pair: Pair, q: &[f64], dq: &[f64], shift: [f64; 3]) -> (PairKind, [Vector3<f64>; 4], [Vector3<f64>; 4]) {
+        let s = |n: usize| Vector3::from(p3(q, n));
+        let d = |n: usize| Vector3::from(p3(dq, n));
+        let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
+        let z = Vector3::zeros();
+        match pair {
+            Pair::NodeFace(p, t) => {
+                let t = self.obstacle.triangles[t];
+                (PairKind::PointTriangle, [s(p), o(t[0]), o(t[1]), o(t[2])], [d(p), z, z, z])
+            }
+            Pair::FaceNode(v, t) => {
+                let t = self.triangles[t];
+                (PairKind::PointTriangle, [o(v), s(t[0]), s(t[1]), s(t[2])], [z, d(t[0]), d(t[1]), d(t[2])])
+            }
+            Pair::EdgeEdge(a, b, _) => {
+                let (a, b) = (self.edges[a], self.obstacle.edges[b]);
+                (PairKind::EdgeEdge, [s(a[0]), s(a[1]), o(b[0]), o(b[1])], [d(a[0]), d(a[1]), z, z])
+            }
+        }
+    }
+
+    /// Check that the sheet at `q` is admissible against the obstacle at time `t` (s):
+    /// every gap > 0, no sheet edge through an obstacle triangle or obstacle edge through a
+    /// sheet triangle, no sheet node inside a closed obstacle. `Err` names the primitives
+    /// (nodes, edges, triangles 0-based in the sheet, 1-based in the obstacle file).
+    pub fn check_admissible(&self, q: &[f64], t: f64) -> Result<(), EnergyError> {
+        let shift = self.shift(t);
+        let bad = |what: String, value: f64, expected: &str| EnergyError::InvalidParameter {
+            what,
+            value,
+            expected: expected.into(),
+        };
+        let c = self.search(q, shift, self.settings.d_hat + self.settings.offset);
+        for k in 0..c.len() {
+            let pair = c.get(k);
+            let r = self.rest_of(pair, shift, 0.0);
+            let gap = self.squared_distance(pair, q, &r).sqrt() - self.settings.offset;
+            if gap.is_nan() || gap <= 0.0 {
+                let what = match pair {
+                    Pair::NodeFace(p, tri) => format!("gap (m) of sheet node {p} to obstacle triangle {}", tri + 1),
+                    Pair::FaceNode(v, tri) => {
+                        format!("gap (m) of obstacle vertex {} to sheet triangle {tri} {:?}", v + 1, self.triangles[tri])
+                    }
+                    Pair::EdgeEdge(a, b, _) => format!(
+                        "gap (m) of sheet edge {:?} to obstacle edge ({}, {})",
+                        self.edges[a],
+                        self.obstacle.edges[b][0] + 1,
+                        self.obstacle.edges[b][1] + 1
+                    ),
+                };
+                return Err(bad(
+                    format!("{what} at t = {t} s"),
+                    gap,
+                    &format!("> 0: the sheet must start outside the obstacle (offset {} m included)", self.settings.offset),
+                ));
+            }
+        }
+        // Crossings without a close pair: an edge through a triangle's interior.
+        let [_, edges, tris, _, oedges, otris] = self.boxes(q, shift, 0.0);
+        let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
+        let s = |n: usize| Vector3::from(p3(q, n));
+        for [e, tri] in box_pairs(&oedges, &tris, f64::MIN_POSITIVE) {
+            let (e, st) = (self.obstacle.edges[e], self.triangles[tri]);
+            if segment_crosses_triangle(&o(e[0]), &o(e[1]), [&s(st[0]), &s(st[1]), &s(st[2])]) {
+                return Err(bad(
+                    format!(
+                        "obstacle edge ({}, {}) through sheet triangle {tri} {st:?} at t = {t} s: crossing",
+                        e[0] + 1,
+                        e[1] + 1
+                    ),
+                    0.0,
+                    "an intersection-free start",
+                ));
+            }
+        }
+        for [e, tri] in box_pairs(&edges, &otris, f64::MIN_POSITIVE) {
+            let (e, ot) = (self.edges[e], self.obstacle.triangles[tri]);
+            if segment_crosses_triangle(&s(e[0]), &s(e[1]), [&o(ot[0]), &o(ot[1]), &o(ot[2])]) {
+                return Err(bad(
+                    format!("sheet edge {e:?} through obstacle triangle {} at t = {t} s: crossing", tri + 1),
+                    0.0,
+                    "an intersection-free start",
+                ));
+            }
+        }
+        if self.obstacle.closed {
+            for &n in &self.nodes {
+                let w = self.obstacle.winding_number(p3(q, n), shift);
+                if w.abs() > 0.5 {
+                    let x = p3(q, n);
+                    return Err(bad(
+                        format!("winding number of sheet node {n} at ({}, {}, {}) m about the closed obstacle at t = {t} s", x[0], x[1], x[2]),
+                        w,
+                        "0: the sheet must start outside the obstacle",
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The mesh obstacle in `file` against the sheet of `ctx` (the obstacle kind's builder
+/// for `shape.kind = "mesh"`): reads the mesh ([`crate::io::mesh_files::read_mesh`]: OBJ
+/// or DisMech text, every mesh error located in the file) and checks that the rest sheet
+/// is admissible at t = 0 ([`MeshObstacleTerm::check_admissible`]).
+pub fn build(
+    file: &std::path::Path,
+    settings: MeshObstacleSettings,
+    ctx: &crate::energy::TermContext<'_>,
+) -> Result<MeshObstacleTerm, EnergyError> {
+    let mesh = crate::io::mesh_files::read_mesh(file)
+        .map_err(|e| EnergyError::Input { what: "shape.file".into(), message: e.to_string() })?;
+    let obstacle = ObstacleMesh::new(&mesh)?;
+    let term = MeshObstacleTerm::new(
+        obstacle,
+        settings,
+        ctx.mesh.dofs(),
+        ctx.topology.edges.clone(),
+        ctx.mesh.triangles.clone(),
+        ctx.step,
+    );
+    term.check_admissible(&ctx.mesh.dofs(), 0.0)?;
+    Ok(term)
+}
+
+/// True if the segment `p q` meets the triangle `t` (m), touching included: the segment's
+/// ends on opposite sides of (or on) the triangle's plane and the crossing point inside the
+/// triangle (signed volumes).
+pub fn segment_crosses_triangle(p: &Vector3<f64>, q: &Vector3<f64>, t: [&Vector3<f64>; 3]) -> bool {
+    let vol = |a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>| (b - a).dot(&(c - a).cross(&(d - a)));
+    let (sp, sq) = (vol(t[0], t[1], t[2], p), vol(t[0], t[1], t[2], q));
+    if (sp > 0.0 && sq > 0.0) || (sp < 0.0 && sq < 0.0) || (sp == 0.0 && sq == 0.0) {
+        return false;
+    }
+    let s = [vol(p, q, t[0], t[1]), vol(p, q, t[1], t[2]), vol(p, q, t[2], t[0])];
+    s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0)
+}
+
+/// Every pair `[i, j]` of a box `a[i]` overlapping a box `b[j]`, sorted: a hash grid
+/// ([`HashGrid`], cells at least `min_cell`) over the set with the larger boxes, so that
+/// each query of the other set covers at most 2 cells per axis.
+pub fn box_pairs(a: &[Aabb], b: &[Aabb], min_cell: f64) -> Vec<[usize; 2]> {
+    let extent = |s: &[Aabb]| {
+        s.iter().map(|x| (0..3).map(|c| x.max[c] - x.min[c]).fold(0.0, f64::max)).fold(0.0, f64::max)
+    };
+    let swap = extent(a) > extent(b);
+    let (grid_set, queries) = if swap { (a, b) } else { (b, a) };
+    let grid = HashGrid::new(grid_set, min_cell);
+    let (mut out, mut seen) = (Vec::new(), Vec::new());
+    for (i, bi) in queries.iter().enumerate() {
+        seen.clear();
+        grid.query(bi, |j| seen.push(j));
+        seen.sort_unstable();
+        seen.dedup();
+        for &j in seen.iter().filter(|&&j| bi.overlaps(&grid_set[j])) {
+            out.push(if swap { [j, i] } else { [i, j] });
+        }
+    }
+    if swap {
+        out.sort_unstable();
+    }
+    out
+}
+
+const ZERO_G: [f64; 9] = [0.0; 9];
+const ZERO_H: [f64; 81] = [0.0; 81];
+
+impl ElasticTerm for MeshObstacleTerm {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn set_name(&mut self, name: &str) {
+        self.name = name.to_string();
+    }
+    fn backend(&self) -> Backend {
+        self.backend
+    }
+    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError> {
+        if backend == Backend::Analytic {
+            return Err(EnergyError::NoAnalytic { term: self.name.clone() });
+        }
+        self.backend = backend;
+        Ok(())
+    }
+    fn hessian_mode(&self) -> HessianMode {
+        self.hessian_mode
+    }
+    fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
+        if mode == HessianMode::GaussNewton {
+            return Err(EnergyError::NoStrainForm { term: self.name.clone() });
+        }
+        self.hessian_mode = mode;
+        Ok(())
+    }
+    fn len(&self) -> usize {
+        self.read().len()
+    }
+    fn nodes_per_stencil(&self) -> usize {
+        3
+    }
+    fn stencil_nodes(&self, k: usize) -> StencilNodes {
+        StencilNodes::new(&self.nodes_of(self.read().get(k)))
+    }
+    fn pattern_version(&self) -> u64 {
+        self.version.load(Ordering::Relaxed)
+    }
+    fn prepare(&self, q: &[f64]) {
+        let (shift, _) = self.solve_data();
+        if Self::covered(&self.read(), q, shift, 0.0) {
+            return;
+        }
+        self.refresh(q, self.settings.d_hat, shift);
+    }
+    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
+        let (shift, kappa) = self.solve_data();
+        let pair = self.read().get(k);
+        self.value(pair, q, &self.rest_of(pair, shift, kappa))
+    }
+    fn energy(&self, q: &[f64]) -> f64 {
+        self.prepare(q);
+        let (shift, kappa) = self.solve_data();
+        let p = self.read();
+        (0..p.len())
+            .map(|k| {
+                let pair = p.get(k);
+                self.value(pair, q, &self.rest_of(pair, shift, kappa))
+            })
+            .sum()
+    }
+    fn depends_on_step(&self) -> bool {
+        true
+    }
+    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
+        self.prepare(q);
+        let (shift, kappa) = self.solve_data();
+        let p = self.read();
+        let mut total = 0.0;
+        for k in 0..p.len() {
+            let pair = p.get(k);
+            let r = self.rest_of(pair, shift, kappa);
+            let n = self.nodes_of(pair);
+            let (e, g): (f64, [f64; 9]) = match pair {
+                Pair::NodeFace(..) => {
+                    let (e, g) = diff::gradient(&NodeFaceBarrier, &SVector::from(p3(q, n[0])), &r, self.backend);
+                    (e, std::array::from_fn(|i| if i < 3 { g[i] } else { 0.0 }))
+                }
+                Pair::FaceNode(..) => {
+                    let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                    let (e, g) = diff::gradient(&FaceNodeBarrier, &x, &r, self.backend);
+                    (e, std::array::from_fn(|i| g[i]))
+                }
+                Pair::EdgeEdge(..) => {
+                    let x = SVector::<f64, 6>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                    let (e, g) = diff::gradient(&EdgeEdgeObstacleBarrier, &x, &r, self.backend);
+                    (e, std::array::from_fn(|i| if i < 6 { g[i] } else { 0.0 }))
+                }
+            };
+            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
+                return Err(k);
+            }
+            total += e;
+            for i in 0..9 {
+                grad[3 * n[i / 3] + i % 3] += g[i];
+            }
+        }
+        Ok(total)
+    }
+    fn visit_derivatives(
+        &self,
+        q: &[f64],
+        stencils: Range<usize>,
+        projection: Projection,
+        visit: &mut StencilVisitor<'_>,
+    ) -> Result<(), usize> {
+        let mode = projection.mode_for(self.hessian_mode);
+        let (shift, kappa) = self.solve_data();
+        let p = self.read();
+        let (mut g, mut h) = ([0.0; 9], [0.0; 81]);
+        for k in stencils {
+            let pair = p.get(k);
+            let r = self.rest_of(pair, shift, kappa);
+            match self.derivs(pair, q, &r, mode, &mut g, &mut h) {
+                None => visit(k, 0.0, &ZERO_G, &ZERO_H),
+                Some(e) => {
+                    if !(e.is_finite() && g.iter().all(|v| v.is_finite()) && h.iter().all(|v| v.is_finite())) {
+                        return Err(k);
+                    }
+                    visit(k, e, &g, &h);
+                }
+            }
+        }
+        Ok(())
+    }
+    fn limits_steps(&self) -> bool {
+        true
+    }
+    /// The smallest conservative time of impact of the candidates along `dq` (the obstacle
+    /// at its solve-time position), to a gap of [`SAFETY`]` min(gap_0, d_hat)`; the
+    /// candidates are first refreshed to cover the whole update.
+    fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
+        let (shift, _) = self.solve_data();
+        let m = max_motion(dq);
+        if !Self::covered(&self.read(), q, shift, m) {
+            self.refresh(q, m, shift);
+        }
+        let p = self.read();
+        let (offset, d_hat) = (self.settings.offset, self.settings.d_hat);
+        let mut t = 1.0f64;
+        for k in 0..p.len() {
+            let (kind, x, dx) = self.ccd_points(p.get(k), q, dq, shift);
+            let d0 = match kind {
+                PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
+                PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
+            }
+            .sqrt();
+            let gap0 = d0 - offset;
+            if gap0.is_nan() || gap0 <= 0.0 {
+                continue; // not admissible already: the energy says so
+            }
+            t = t.min(additive_toi_to(kind, &x, &dx, t, offset, SAFETY * gap0.min(d_hat)));
+        }
+        t.max(f64::MIN_POSITIVE)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diff::Backend;
+
+    fn ground() -> ObstacleMesh {
+        let mesh = TriMesh::new(
+            vec![
+                Vector3::new(-1.0, -1.0, 0.0),
+                Vector3::new(1.0, -1.0, 0.0),
+                Vector3::new(1.0, 1.0, 0.0),
+                Vector3::new(-1.0, 1.0, 0.0),
+            ],
+            vec![[0, 1, 2], [0, 2, 3]],
+        )
+        .unwrap();
+        ObstacleMesh::new(&mesh).unwrap()
+    }
+
+    /// Over a triangle's interior the node-face barrier is the plane's, `kappa b(z - offset)`,
+    /// and its AD gradient matches central differences; an obstacle vertex under a sheet
+    /// triangle and two crossing edges give the same value at the same gap.
+    #[test]
+    fn barriers_are_the_closed_form_at_known_gaps() {
+        let (kappa, d_hat, offset, z) = (10.0, 1e-3, 2e-4, 2e-4 + 4e-4);
+        let want = kappa * barrier(z - offset, d_hat);
+        let tri = [[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]];
+        let r = MeshContactRest { points: tri, kappa, d_hat, offset, eps_x: 0.0 };
+        let x = SVector::from([0.1, 0.0, z]);
+        assert!((NodeFaceBarrier.energy(&x, &r) / want - 1.0).abs() < 1e-12);
+        let d = diff::evaluate(&NodeFaceBarrier, &x, &r, Backend::Ad, HessianMode::Exact);
+        let h = 1e-8;
+        let (mut a, mut b) = (x, x);
+        a[2] += h;
+        b[2] -= h;
+        let fd = (NodeFaceBarrier.energy(&a, &r) - NodeFaceBarrier.energy(&b, &r)) / (2.0 * h);
+        assert!((d.grad[2] / fd - 1.0).abs() < 1e-6, "{} vs {fd}", d.grad[2]);
+        let r = MeshContactRest { points: [[0.0, 0.0, -z], [0.0; 3], [0.0; 3]], ..r };
+        let t = SVector::<f64, 9>::from_column_slice(&[-1.0, -1.0, 0.0, 1.0, -1.0, 0.0, 0.0, 1.0, 0.0]);
+        assert!((FaceNodeBarrier.energy(&t, &r) / want - 1.0).abs() < 1e-12);
+        let r = MeshContactRest { points: [[0.0, -1.0, 0.0], [0.0, 1.0, 0.0], [0.0; 3]], eps_x: 1e-6, ..r };
+        let e = SVector::<f64, 6>::from_column_slice(&[-1.0, 0.0, z, 1.0, 0.0, z]);
+        assert!((EdgeEdgeObstacleBarrier.energy(&e, &r) / want - 1.0).abs() < 1e-12);
+    }
+
+    /// A node falling onto the ground plane by 1 cm from 2 mm: the step limit leaves it at a
+    /// gap in [0.2, 0.4] of its starting gap (ACCD stops within a factor 2 of its target
+    /// 0.2 gap_0 when gap_0 < d_hat ... here gap_0 > d_hat: target 0.2 d_hat).
+    #[test]
+    fn the_step_limit_stops_a_falling_sheet_above_the_ground() {
+        let sheet = TriMesh::new(
+            vec![Vector3::new(0.1, 0.1, 2e-3), Vector3::new(0.2, 0.1, 2e-3), Vector3::new(0.1, 0.2, 2e-3)],
+            vec![[0, 1, 2]],
+        )
+        .unwrap();
+        let topo = Topology::new(&sheet).unwrap();
+        let settings = MeshObstacleSettings { motion: None, offset: 0.0, d_hat: 1e-3, stiffness: Stiffness::Fixed(1.0) };
+        let term =
+            MeshObstacleTerm::new(ground(), settings, sheet.dofs(), topo.edges, sheet.triangles.clone(), &StepHandle::default());
+        term.check_admissible(&sheet.dofs(), 0.0).unwrap();
+        let q = sheet.dofs();
+        let dq: Vec<f64> = (0..9).map(|i| if i % 3 == 2 { -1e-2 } else { 0.0 }).collect();
+        let s = term.step_limit(&q, &dq);
+        let gap = 2e-3 - 1e-2 * s;
+        assert!((0.2e-3 * (1.0 - 1e-9)..0.4e-3).contains(&gap), "limit {s}, gap {gap}");
+        // Through the ground is inadmissible, and named.
+        let below: Vec<f64> = q.iter().zip(&dq).map(|(x, d)| x + 0.5 * d).collect();
+        let e = term.check_admissible(&below, 0.0);
+        assert!(e.is_err());
+        // A winding number of 1 inside a closed tetrahedron, 0 outside.
+        let tet = TriMesh::new(
+            vec![Vector3::zeros(), Vector3::x(), Vector3::y(), Vector3::z()],
+            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+        )
+        .unwrap();
+        let tet = ObstacleMesh::new(&tet).unwrap();
+        assert!(tet.closed);
+        assert!((tet.winding_number([0.1, 0.1, 0.1], [0.0; 3]).abs() - 1.0).abs() < 1e-12);
+        assert!(tet.winding_number([1.0, 1.0, 1.0], [0.0; 3]).abs() < 1e-12);
+    }
+}
