@@ -411,12 +411,18 @@ impl MeshObstacleTerm {
         let [nodes, edges, tris, overts, oedges, otris] = self.boxes(q, shift, 0.5 * radius);
         let min_cell = radius.max(f64::MIN_POSITIVE);
         let nf = box_pairs(&nodes, &otris, min_cell).into_iter().map(|[i, t]| [self.nodes[i], t]).collect();
-        Pairs {
-            nf,
-            fv: box_pairs(&overts, &tris, min_cell),
-            ee: box_pairs(&edges, &oedges, min_cell),
-            ..Default::default()
-        }
+        let ee = box_pairs(&edges, &oedges, min_cell);
+        let r = &self.rest;
+        let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
+        let o = |n: usize| Vector3::from(self.obstacle.vertices[n]);
+        let ee_eps = ee
+            .iter()
+            .map(|[a, b]| {
+                let (ea, eb) = (self.edges[*a], self.obstacle.edges[*b]);
+                mollifier_threshold([&v(ea[0]), &v(ea[1])], [&o(eb[0]), &o(eb[1])])
+            })
+            .collect();
+        Pairs { nf, fv: box_pairs(&overts, &tris, min_cell), ee, ee_eps, ..Default::default() }
     }
 
     /// Find the candidates valid within `margin` (m) of `q` and `shift`; the list (and the
@@ -427,20 +433,10 @@ impl MeshObstacleTerm {
         self.refreshes.fetch_add(1, Ordering::Relaxed);
         let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
         if c.nf != p.nf || c.fv != p.fv || c.ee != p.ee {
-            let r = &self.rest;
-            let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
-            let o = |n: usize| Vector3::from(self.obstacle.vertices[n]);
-            p.ee_eps = c
-                .ee
-                .iter()
-                .map(|[a, b]| {
-                    let (ea, eb) = (self.edges[*a], self.obstacle.edges[*b]);
-                    mollifier_threshold([&v(ea[0]), &v(ea[1])], [&o(eb[0]), &o(eb[1])])
-                })
-                .collect();
             p.nf = c.nf;
             p.fv = c.fv;
             p.ee = c.ee;
+            p.ee_eps = c.ee_eps;
             self.version.fetch_add(1, Ordering::Relaxed);
         }
         p.q_ref.clear();
@@ -628,25 +624,19 @@ impl MeshObstacleTerm {
         for [e, tri] in box_pairs(&oedges, &tris, f64::MIN_POSITIVE) {
             let (e, st) = (self.obstacle.edges[e], self.triangles[tri]);
             if segment_crosses_triangle(&o(e[0]), &o(e[1]), [&s(st[0]), &s(st[1]), &s(st[2])]) {
-                return Err(bad(
-                    format!(
-                        "obstacle edge ({}, {}) through sheet triangle {tri} {st:?} at t = {t} s: crossing",
-                        e[0] + 1,
-                        e[1] + 1
-                    ),
-                    0.0,
-                    "an intersection-free start",
-                ));
+                return Err(EnergyError::Input {
+                    what: format!("obstacle edge ({}, {}) through sheet triangle {tri} {st:?} at t = {t} s", e[0] + 1, e[1] + 1),
+                    message: CROSSING.into(),
+                });
             }
         }
         for [e, tri] in box_pairs(&edges, &otris, f64::MIN_POSITIVE) {
             let (e, ot) = (self.edges[e], self.obstacle.triangles[tri]);
             if segment_crosses_triangle(&s(e[0]), &s(e[1]), [&o(ot[0]), &o(ot[1]), &o(ot[2])]) {
-                return Err(bad(
-                    format!("sheet edge {e:?} through obstacle triangle {} at t = {t} s: crossing", tri + 1),
-                    0.0,
-                    "an intersection-free start",
-                ));
+                return Err(EnergyError::Input {
+                    what: format!("sheet edge {e:?} through obstacle triangle {} at t = {t} s", tri + 1),
+                    message: CROSSING.into(),
+                });
             }
         }
         if self.obstacle.closed {
@@ -675,8 +665,13 @@ pub fn build(
     settings: MeshObstacleSettings,
     ctx: &crate::energy::TermContext<'_>,
 ) -> Result<MeshObstacleTerm, EnergyError> {
-    let mesh = crate::io::mesh_files::read_mesh(file)
+    let mut mesh = crate::io::mesh_files::read_mesh(file)
         .map_err(|e| EnergyError::Input { what: "shape.file".into(), message: e.to_string() })?;
+    // A closed obstacle's inside test (the winding number) needs one orientation.
+    mesh.orient_consistently().map_err(|e| EnergyError::Input {
+        what: "shape.file".into(),
+        message: format!("{}: {}", file.display(), e.one_based()),
+    })?;
     let obstacle = ObstacleMesh::new(&mesh)?;
     let term = MeshObstacleTerm::new(
         obstacle,
@@ -728,6 +723,8 @@ pub fn box_pairs(a: &[Aabb], b: &[Aabb], min_cell: f64) -> Vec<[usize; 2]> {
     }
     out
 }
+
+const CROSSING: &str = "a crossing: the sheet must start intersection-free";
 
 const ZERO_G: [f64; 9] = [0.0; 9];
 const ZERO_H: [f64; 81] = [0.0; 81];
@@ -955,10 +952,14 @@ mod tests {
         let s = term.step_limit(&q, &dq);
         let gap = 2e-3 - 1e-2 * s;
         assert!((0.2e-3 * (1.0 - 1e-9)..0.4e-3).contains(&gap), "limit {s}, gap {gap}");
-        // Through the ground is inadmissible, and named.
+        // A sheet all below the (two-sided, open) ground is admissible; one node through it
+        // is a crossing, named.
         let below: Vec<f64> = q.iter().zip(&dq).map(|(x, d)| x + 0.5 * d).collect();
-        let e = term.check_admissible(&below, 0.0);
-        assert!(e.is_err());
+        term.check_admissible(&below, 0.0).unwrap();
+        let mut through = q.clone();
+        through[2] = -1e-3;
+        let e = term.check_admissible(&through, 0.0).unwrap_err().to_string();
+        assert!(e.contains(" through ") && e.contains("a crossing: the sheet must start intersection-free"), "{e}");
         // A winding number of 1 inside a closed tetrahedron, 0 outside.
         let tet = TriMesh::new(
             vec![Vector3::zeros(), Vector3::x(), Vector3::y(), Vector3::z()],
