@@ -163,6 +163,31 @@ fn fold_strip_lands_on_its_fixed_half_within_d_hat() {
     assert!(p[0] < 0.05 && p[2] > 0.0 && p[2] < 5e-4, "tip at {p:?}");
 }
 
+/// scenes/drape_mesh_obstacle.toml: the sheet hangs over the OBJ pyramid: node 119, the
+/// nearest to the apex (4.7 mm off its axis), ends just below the apex (the sheet's
+/// triangles over it hold it: -2.28e-3 m measured), the corner node 0 below the base
+/// (z < -0.03 m; -5.02e-2 m measured). tests/mesh_obstacle.rs checks every step for
+/// crossings. A missing obstacle file is a located error.
+#[test]
+fn drape_mesh_obstacle_hangs_over_the_pyramid_apex() {
+    let (_d, s, _) = run_scene("scenes/drape_mesh_obstacle.toml", &[]);
+    let t = tracked(&s);
+    let (corner, near) = (t[0], t[1]);
+    assert_eq!((corner.0, near.0), (0, 119));
+    let off_axis = (near.1[0].powi(2) + near.1[1].powi(2)).sqrt();
+    assert!(near.1[2] < 0.0 && near.1[2] > -5e-3 && off_axis > 3e-3, "node 119 at {:?}", near.1);
+    assert!(corner.1[2] < -0.03, "corner at {:?}", corner.1);
+    let (code, _, err) =
+        lamina(&["check", "scenes/drape_mesh_obstacle.toml", "--set", "terms.2.shape.file=\"meshes/none.obj\""]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("scenes/drape_mesh_obstacle.toml")
+            && err.contains("terms.2: term 2 (obstacle): shape.file:")
+            && err.contains("meshes/none.obj"),
+        "{err}"
+    );
+}
+
 #[test]
 fn cantilever_is_about_1_12_times_euler_bernoulli() {
     let (_d, s, _) = run_scene("scenes/cantilever.toml", &[]);

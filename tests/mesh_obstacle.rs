@@ -100,7 +100,8 @@ fn sheet(n: usize, a: f64, z: f64) -> TriMesh {
 }
 
 fn model(mesh: TriMesh, youngs: f64, obstacles: &[TermSpec], gravity: [f64; 3]) -> Model {
-    let mut b = Model::builder(mesh, Material::new(youngs, H)).term(TermSpec::new("stretch")).term(TermSpec::new("bend"));
+    let mut b =
+        Model::builder(mesh, Material::new(youngs, H)).term(TermSpec::new("stretch")).term(TermSpec::new("bend"));
     for o in obstacles {
         b = b.term(o.clone());
     }
@@ -324,7 +325,8 @@ fn bad_mesh_obstacles_are_located_errors() {
             .unwrap_or_default()
     };
     let spec = |file: &str, extra: &str| -> TermSpec {
-        toml::from_str(&format!("kind = \"obstacle\"\nshape = {{ kind = \"mesh\", file = {file:?} }}\n{extra}")).unwrap()
+        toml::from_str(&format!("kind = \"obstacle\"\nshape = {{ kind = \"mesh\", file = {file:?} }}\n{extra}"))
+            .unwrap()
     };
     let missing = dir.path().join("missing.obj");
     let e = build(spec(missing.to_str().unwrap(), ""), 0.01);

@@ -560,7 +560,13 @@ impl MeshObstacleTerm {
 
     /// The pair's 4 points at `q` and the sheet's motion `dq` (the obstacle's zero), in
     /// the CCD's order (point-triangle `[p, t0, t1, t2]`, edge-edge `[a0, a1, b0, b1]`).
-    fn ccd_points(&self, pair: Pair, q: &[f64], dq: &[f64], shift: [f64; 3]) -> (PairKind, [Vector3<f64>; 4], [Vector3<f64>; 4]) {
+    fn ccd_points(
+        &self,
+        pair: Pair,
+        q: &[f64],
+        dq: &[f64],
+        shift: [f64; 3],
+    ) -> (PairKind, [Vector3<f64>; 4], [Vector3<f64>; 4]) {
         let s = |n: usize| Vector3::from(p3(q, n));
         let d = |n: usize| Vector3::from(p3(dq, n));
         let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
@@ -601,7 +607,11 @@ impl MeshObstacleTerm {
                 let what = match pair {
                     Pair::NodeFace(p, tri) => format!("gap (m) of sheet node {p} to obstacle triangle {}", tri + 1),
                     Pair::FaceNode(v, tri) => {
-                        format!("gap (m) of obstacle vertex {} to sheet triangle {tri} {:?}", v + 1, self.triangles[tri])
+                        format!(
+                            "gap (m) of obstacle vertex {} to sheet triangle {tri} {:?}",
+                            v + 1,
+                            self.triangles[tri]
+                        )
                     }
                     Pair::EdgeEdge(a, b, _) => format!(
                         "gap (m) of sheet edge {:?} to obstacle edge ({}, {})",
@@ -613,7 +623,10 @@ impl MeshObstacleTerm {
                 return Err(bad(
                     format!("{what} at t = {t} s"),
                     gap,
-                    &format!("> 0: the sheet must start outside the obstacle (offset {} m included)", self.settings.offset),
+                    &format!(
+                        "> 0: the sheet must start outside the obstacle (offset {} m included)",
+                        self.settings.offset
+                    ),
                 ));
             }
         }
@@ -625,7 +638,11 @@ impl MeshObstacleTerm {
             let (e, st) = (self.obstacle.edges[e], self.triangles[tri]);
             if segment_crosses_triangle(&o(e[0]), &o(e[1]), [&s(st[0]), &s(st[1]), &s(st[2])]) {
                 return Err(EnergyError::Input {
-                    what: format!("obstacle edge ({}, {}) through sheet triangle {tri} {st:?} at t = {t} s", e[0] + 1, e[1] + 1),
+                    what: format!(
+                        "obstacle edge ({}, {}) through sheet triangle {tri} {st:?} at t = {t} s",
+                        e[0] + 1,
+                        e[1] + 1
+                    ),
                     message: CROSSING.into(),
                 });
             }
@@ -645,7 +662,10 @@ impl MeshObstacleTerm {
                 if w.abs() > 0.5 {
                     let x = p3(q, n);
                     return Err(bad(
-                        format!("winding number of sheet node {n} at ({}, {}, {}) m about the closed obstacle at t = {t} s", x[0], x[1], x[2]),
+                        format!(
+                            "winding number of sheet node {n} at ({}, {}, {}) m about the closed obstacle at t = {t} s",
+                            x[0], x[1], x[2]
+                        ),
                         w,
                         "0: the sheet must start outside the obstacle",
                     ));
@@ -689,7 +709,8 @@ pub fn build(
 /// ends on opposite sides of (or on) the triangle's plane and the crossing point inside the
 /// triangle (signed volumes).
 pub fn segment_crosses_triangle(p: &Vector3<f64>, q: &Vector3<f64>, t: [&Vector3<f64>; 3]) -> bool {
-    let vol = |a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>| (b - a).dot(&(c - a).cross(&(d - a)));
+    let vol =
+        |a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>| (b - a).dot(&(c - a).cross(&(d - a)));
     let (sp, sq) = (vol(t[0], t[1], t[2], p), vol(t[0], t[1], t[2], q));
     if (sp > 0.0 && sq > 0.0) || (sp < 0.0 && sq < 0.0) || (sp == 0.0 && sq == 0.0) {
         return false;
@@ -702,9 +723,8 @@ pub fn segment_crosses_triangle(p: &Vector3<f64>, q: &Vector3<f64>, t: [&Vector3
 /// ([`HashGrid`], cells at least `min_cell`) over the set with the larger boxes, so that
 /// each query of the other set covers at most 2 cells per axis.
 pub fn box_pairs(a: &[Aabb], b: &[Aabb], min_cell: f64) -> Vec<[usize; 2]> {
-    let extent = |s: &[Aabb]| {
-        s.iter().map(|x| (0..3).map(|c| x.max[c] - x.min[c]).fold(0.0, f64::max)).fold(0.0, f64::max)
-    };
+    let extent =
+        |s: &[Aabb]| s.iter().map(|x| (0..3).map(|c| x.max[c] - x.min[c]).fold(0.0, f64::max)).fold(0.0, f64::max);
     let swap = extent(a) > extent(b);
     let (grid_set, queries) = if swap { (a, b) } else { (b, a) };
     let grid = HashGrid::new(grid_set, min_cell);
@@ -943,9 +963,16 @@ mod tests {
         )
         .unwrap();
         let topo = Topology::new(&sheet).unwrap();
-        let settings = MeshObstacleSettings { motion: None, offset: 0.0, d_hat: 1e-3, stiffness: Stiffness::Fixed(1.0) };
-        let term =
-            MeshObstacleTerm::new(ground(), settings, sheet.dofs(), topo.edges, sheet.triangles.clone(), &StepHandle::default());
+        let settings =
+            MeshObstacleSettings { motion: None, offset: 0.0, d_hat: 1e-3, stiffness: Stiffness::Fixed(1.0) };
+        let term = MeshObstacleTerm::new(
+            ground(),
+            settings,
+            sheet.dofs(),
+            topo.edges,
+            sheet.triangles.clone(),
+            &StepHandle::default(),
+        );
         term.check_admissible(&sheet.dofs(), 0.0).unwrap();
         let q = sheet.dofs();
         let dq: Vec<f64> = (0..9).map(|i| if i % 3 == 2 { -1e-2 } else { 0.0 }).collect();

@@ -74,4 +74,3 @@ pub fn triangles_intersect(a: [&V; 3], b: [&V; 3]) -> bool {
     (0..3).any(|k| segment_hits_triangle(a[k], a[(k + 1) % 3], b))
         || (0..3).any(|k| segment_hits_triangle(b[k], b[(k + 1) % 3], a))
 }
-
