@@ -158,7 +158,7 @@ fn a_plate_dropped_on_a_two_triangle_ground_rests_as_on_the_half_space() {
     let d_hat = 1e-3 * 0.04 * 2f64.sqrt(); // the default: 1e-3 x the plate's box diagonal
     let half = spec_half_space();
     let mh = model(plate(), 1e7, &[half], [0.0, 0.0, -G]);
-    let (sh, _) = run(&mh, settings.clone(), 300, |_| {});
+    let (sh, _) = run(&mh, settings, 300, |_| {});
     let tris = plate().triangles;
     let weight: f64 = mh.masses().iter().sum::<f64>() * G;
     for (name, v, t) in [
@@ -176,7 +176,7 @@ fn a_plate_dropped_on_a_two_triangle_ground_rests_as_on_the_half_space() {
         let ground = Obstacle::new(dir.path(), &format!("{name}.obj"), v, t);
         let m = model(plate(), 1e7, &[ground.spec("")], [0.0, 0.0, -G]);
         let mut smallest = f64::INFINITY;
-        let (st, limited) = run(&m, settings.clone(), 300, |s| {
+        let (st, limited) = run(&m, settings, 300, |s| {
             let (crossings, gap) = inspect(&s.q, &tris, &ground, V::zeros());
             assert!(crossings == 0 && gap > 0.0, "{name}, step {}: {crossings} crossings, gap {gap} m", s.step);
             smallest = smallest.min(gap);

@@ -907,6 +907,73 @@ impl ElasticTerm for MeshObstacleTerm {
     }
 }
 
+#[cfg(all(test, feature = "testing"))]
+mod props {
+    use super::*;
+    use crate::testing::proptest::prelude::*;
+
+    /// Random sheet coordinates and obstacle points of cm size, the offset 0.3 of the
+    /// pair's distance and `d_hat` such that the gap is 0.1 ... 0.9 `d_hat` (the barrier
+    /// active), kappa log-uniform in [1e-2, 1e4] N/m. `dist` is the pair's distance.
+    fn cases<const N: usize>(
+        dist: fn(&SVector<f64, N>, &[[f64; 3]; 3]) -> f64,
+    ) -> impl Strategy<Value = (SVector<f64, N>, MeshContactRest)> {
+        (
+            prop::collection::vec(-1e-2..1e-2f64, N),
+            prop::array::uniform9(-1e-2..1e-2f64),
+            0.1..0.9f64,
+            crate::testing::log_uniform(1e-2, 1e4),
+        )
+            .prop_map(move |(x, o, frac, kappa)| {
+                let x = SVector::<f64, N>::from_column_slice(&x);
+                let points = [[o[0], o[1], o[2]], [o[3], o[4], o[5]], [o[6], o[7], o[8]]];
+                let d = dist(&x, &points);
+                let rest = MeshContactRest { points, kappa, d_hat: 0.7 * d / frac, offset: 0.3 * d, eps_x: 0.0 };
+                (x, rest)
+            })
+    }
+
+    fn v(x: &[f64], k: usize) -> Vector3<f64> {
+        Vector3::new(x[3 * k], x[3 * k + 1], x[3 * k + 2])
+    }
+    fn nf(x: &SVector<f64, 3>, o: &[[f64; 3]; 3]) -> f64 {
+        let o = o.map(Vector3::from);
+        point_triangle_squared(&v(x.as_slice(), 0), [&o[0], &o[1], &o[2]]).sqrt()
+    }
+    fn fv(x: &SVector<f64, 9>, o: &[[f64; 3]; 3]) -> f64 {
+        let x = x.as_slice();
+        point_triangle_squared(&Vector3::from(o[0]), [&v(x, 0), &v(x, 1), &v(x, 2)]).sqrt()
+    }
+    fn ee(x: &SVector<f64, 6>, o: &[[f64; 3]; 3]) -> f64 {
+        let x = x.as_slice();
+        segment_segment_squared([&v(x, 0), &v(x, 1)], [&Vector3::from(o[0]), &Vector3::from(o[1])]).sqrt()
+    }
+    /// Edge-edge cases with the mollifier active on some (eps_x of the current edges x 2).
+    fn ee_cases() -> impl Strategy<Value = (SVector<f64, 6>, MeshContactRest)> {
+        (cases::<6>(ee), any::<bool>()).prop_map(|((x, mut r), mollified)| {
+            if mollified {
+                let xs = x.as_slice();
+                let (a, b) = ([v(xs, 0), v(xs, 1)], [Vector3::from(r.points[0]), Vector3::from(r.points[1])]);
+                r.eps_x = 2.0 * (a[1] - a[0]).cross(&(b[1] - b[0])).norm_squared();
+            }
+            (x, r)
+        })
+    }
+
+    // The barrier varies on the scale of the gap (>= 1e-4 of a cm): finite differences need
+    // a small step; the distance's derivatives grow near the closest-feature boundaries.
+    crate::stencil_property_tests!(node_face_props, NodeFaceBarrier, 3, cases::<3>(nf), fd_step = 1e-7, tol_fd = 1e-4);
+    crate::stencil_property_tests!(face_node_props, FaceNodeBarrier, 9, cases::<9>(fv), fd_step = 1e-7, tol_fd = 1e-4);
+    crate::stencil_property_tests!(
+        edge_edge_props,
+        EdgeEdgeObstacleBarrier,
+        6,
+        ee_cases(),
+        fd_step = 1e-7,
+        tol_fd = 1e-4
+    );
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
