@@ -1019,9 +1019,11 @@ mod tests {
         assert!((EdgeEdgeObstacleBarrier.energy(&e, &r) / want - 1.0).abs() < 1e-12);
     }
 
-    /// A node falling onto the ground plane by 1 cm from 2 mm: the step limit leaves it at a
-    /// gap in [0.2, 0.4] of its starting gap (ACCD stops within a factor 2 of its target
-    /// 0.2 gap_0 when gap_0 < d_hat ... here gap_0 > d_hat: target 0.2 d_hat).
+    /// A sheet triangle falling by 1 cm onto the ground plane from 2 mm (d_hat = 1 mm, no
+    /// offset): the step limit's target gap is 0.2 min(gap_0, d_hat) = 0.2 mm, and ACCD's
+    /// last accepted advance stops short of it by less than a factor 2 (each advance covers
+    /// at most 0.9 of the gap left): the gap reached is in [0.2, 0.4) mm. Also: the
+    /// admissibility check and the winding number of a closed mesh.
     #[test]
     fn the_step_limit_stops_a_falling_sheet_above_the_ground() {
         let sheet = TriMesh::new(
