@@ -41,15 +41,17 @@
 //! less than the gap per step (a start iterate at gap <= 0 makes the energy infinite: the
 //! solve fails naming the stencil and the stepper halves dt).
 
+use super::adaptive::AdaptiveStiffness;
 use super::barrier::barrier;
 use super::broad_phase::{Aabb, HashGrid, max_motion};
 use super::ccd::{PairKind, additive_toi_to};
 use super::distance::{edge_edge_mollifier, mollifier_threshold, point_triangle_squared, segment_segment_squared};
-use super::obstacle::{Motion, SAFETY, Stiffness};
+use super::obstacle::{Motion, SAFETY, Stiffness, minus_gradient};
 use crate::diff::real::{Real, node};
 use crate::diff::{self, Stencil};
 use crate::energy::{
-    Backend, Derivs, ElasticTerm, EnergyError, HessianMode, Projection, StencilNodes, StencilVisitor, StepHandle,
+    Backend, Derivs, ElasticTerm, EnergyError, Field, FieldLocation, HessianMode, Merge, Projection, StencilNodes,
+    StencilVisitor, StepHandle,
 };
 use crate::mesh::{Topology, TriMesh};
 use nalgebra::{SVector, Vector3};
@@ -191,7 +193,7 @@ impl ObstacleMesh {
 }
 
 /// The settings of a mesh obstacle shared with the analytic shapes.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct MeshObstacleSettings {
     /// The motion (`None`: static).
     pub motion: Option<Motion>,
@@ -201,6 +203,8 @@ pub struct MeshObstacleSettings {
     pub d_hat: f64,
     /// Barrier stiffness rule.
     pub stiffness: Stiffness,
+    /// The adaptive factor on kappa ([`super::adaptive`]), raised between solves.
+    pub adaptive: AdaptiveStiffness,
 }
 
 /// The candidate pairs and the region they are valid in.
@@ -460,7 +464,8 @@ impl MeshObstacleTerm {
     /// The solve's obstacle shift (m) and kappa (N/m).
     fn solve_data(&self) -> ([f64; 3], f64) {
         let st = self.step.read();
-        (self.shift(st.time), self.settings.stiffness.kappa(self.settings.d_hat, st.dt))
+        let kappa = self.settings.stiffness.kappa(self.settings.d_hat, st.dt) * self.settings.adaptive.factor();
+        (self.shift(st.time), kappa)
     }
 
     fn rest_of(&self, pair: Pair, shift: [f64; 3], kappa: f64) -> MeshContactRest {
@@ -878,6 +883,62 @@ impl ElasticTerm for MeshObstacleTerm {
     fn limits_steps(&self) -> bool {
         true
     }
+    /// The adaptive stiffness ([`super::adaptive`]) on the smallest gap at the solve's start.
+    fn begin_solve(&self, q: &[f64]) -> bool {
+        let gap = self.smallest_gap(q, self.step.read().time).unwrap_or(f64::INFINITY);
+        self.settings.adaptive.begin_solve(gap, self.settings.d_hat)
+    }
+    /// `contact_force` (N, point data: minus the barriers' gradient) and `min_gap` (m, cell
+    /// data: the smallest gap of the pairs of the triangle itself, its edges and its nodes,
+    /// capped at `d_hat`).
+    fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
+        self.prepare(q);
+        let force = minus_gradient(self, q);
+        let (shift, kappa) = self.solve_data();
+        let d_hat = self.settings.d_hat;
+        let mut node_gap = vec![d_hat; q.len() / 3];
+        let mut tri_gap = vec![d_hat; self.triangles.len()];
+        let p = self.read();
+        for k in 0..p.len() {
+            let pair = p.get(k);
+            let r = self.rest_of(pair, shift, kappa);
+            let g = (self.squared_distance(pair, q, &r).sqrt() - self.settings.offset).min(d_hat);
+            match pair {
+                Pair::NodeFace(n, _) => node_gap[n] = node_gap[n].min(g),
+                Pair::FaceNode(_, t) => tri_gap[t] = tri_gap[t].min(g),
+                Pair::EdgeEdge(e, _, _) => {
+                    for n in self.edges[e] {
+                        node_gap[n] = node_gap[n].min(g);
+                    }
+                }
+            }
+        }
+        // The sheet's own triangles carry the face-node gaps; `triangles` are the mesh's.
+        let own = triangles.len() == tri_gap.len();
+        let min_gap = triangles.iter().enumerate().map(|(i, t)| {
+            let g = t.iter().map(|&v| node_gap.get(v).copied().unwrap_or(d_hat)).fold(d_hat, f64::min);
+            let g = if own { g.min(tri_gap[i]) } else { g };
+            if g.is_nan() { 0.0 } else { g }
+        });
+        vec![
+            Field {
+                name: "contact_force".into(),
+                unit: "N",
+                location: FieldLocation::Point,
+                components: 3,
+                merge: Merge::Sum,
+                values: force,
+            },
+            Field {
+                name: "min_gap".into(),
+                unit: "m",
+                location: FieldLocation::Cell,
+                components: 1,
+                merge: Merge::Min,
+                values: min_gap.collect(),
+            },
+        ]
+    }
     /// The smallest conservative time of impact of the candidates along `dq` (the obstacle
     /// at its solve-time position), to a gap of [`SAFETY`]` min(gap_0, d_hat)`; the
     /// candidates are first refreshed to cover the whole update.
@@ -1032,8 +1093,13 @@ mod tests {
         )
         .unwrap();
         let topo = Topology::new(&sheet).unwrap();
-        let settings =
-            MeshObstacleSettings { motion: None, offset: 0.0, d_hat: 1e-3, stiffness: Stiffness::Fixed(1.0) };
+        let settings = MeshObstacleSettings {
+            motion: None,
+            offset: 0.0,
+            d_hat: 1e-3,
+            stiffness: Stiffness::Fixed(1.0),
+            adaptive: AdaptiveStiffness::new(Default::default()),
+        };
         let term = MeshObstacleTerm::new(
             ground(),
             settings,

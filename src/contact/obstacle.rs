@@ -20,8 +20,17 @@
 //! Defaults: `d_hat` = 1e-3 of the rest mesh's bounding-box diagonal (IPC's default);
 //! `stiffness` (kappa, N/m) from [`super::barrier::initial_stiffness`] with the mean node
 //! mass, the step's `dt` and the membrane stiffness `Y h` (N/m) of the material: kappa
-//! `b''(d_hat/2)` matches the larger of `m/dt^2` and `Y h` (recomputed when `dt` changes;
-//! no adaptive raising of kappa during a solve).
+//! `b''(d_hat/2)` matches the larger of `m/dt^2` and `Y h` (recomputed when `dt` changes).
+//! Between solves kappa is doubled while the smallest node gap is squeezed below
+//! `adaptive_gap d_hat` (default 0.01) and does not recover, up to `max_stiffness_factor`
+//! (default 100) times its start ([`super::adaptive`]; `adaptive_stiffness = false` turns it
+//! off); never inside a solve.
+//!
+//! Output fields ([`ElasticTerm::output_fields`]): point data `contact_force` (N, minus the
+//! barrier's gradient on each node: the normal contact force), `friction_force` (N, minus
+//! the friction potential's gradient; only with friction), cell data `min_gap` (m, the
+//! smallest gap of the triangle's three nodes, capped at `d_hat`: `d_hat` means no node of
+//! the triangle within the barrier's reach).
 //!
 //! Never through: the term limits Newton's updates ([`crate::energy::ElasticTerm::step_limit`])
 //! by a conservative continuous collision query of each node's straight motion `x -> x + dx`
@@ -40,13 +49,15 @@
 //!
 //! Scene: `{ kind = "obstacle", shape = { kind = "sphere", center = [0, 0, 0], radius = 0.05 } }`.
 
+use super::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use super::barrier::{barrier, barrier_slope, initial_stiffness};
 use super::friction::{FrictionRest, ObstacleFriction};
 use super::mesh_obstacle::{self, MeshObstacleSettings};
 use crate::diff::real::{Real, node, norm};
 use crate::energy::registry::{TermContext, TermKind};
 use crate::energy::{
-    Backend, ElasticTerm, EnergyError, HessianMode, NodeTerm, Projection, Stencil, StencilVisitor, StepData, StepHandle,
+    Backend, ElasticTerm, EnergyError, Field, FieldLocation, HessianMode, Merge, NodeTerm, Projection, Stencil,
+    StencilVisitor, StepData, StepHandle,
 };
 use crate::profile::Profile;
 use nalgebra::{SVector, Vector3};
@@ -326,6 +337,9 @@ pub struct ObstacleGeometry {
     pub d_hat: f64,
     /// Barrier stiffness rule.
     pub stiffness: Stiffness,
+    /// The adaptive factor on the rule's kappa (shared by the barrier and friction
+    /// stencils; [`super::adaptive`]).
+    pub adaptive: AdaptiveStiffness,
 }
 
 impl ObstacleGeometry {
@@ -341,10 +355,11 @@ impl ObstacleGeometry {
         self.motion.as_ref().map_or([0.0; 3], |m| m.velocity(t))
     }
 
-    /// kappa (N/m) in steps of `dt` (s; 0 for statics).
+    /// kappa (N/m) in steps of `dt` (s; 0 for statics): the rule's value times the
+    /// adaptive factor.
     #[inline]
     pub fn kappa(&self, dt: f64) -> f64 {
-        self.stiffness.kappa(self.d_hat, dt)
+        self.stiffness.kappa(self.d_hat, dt) * self.adaptive.factor()
     }
 
     /// The gap `d` (m) of a point `x` from the obstacle displaced by `shift`, and the
@@ -442,6 +457,16 @@ pub struct ObstacleParams {
     /// than this is resisted by a force proportional to the speed (the "stick" regime).
     #[serde(default = "default_friction_velocity")]
     pub friction_velocity: f64,
+    /// Raise kappa between solves when the gap is squeezed ([`super::adaptive`]); default
+    /// true.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_stiffness: Option<bool>,
+    /// The adaptive threshold as a fraction of `d_hat` (1), in (0, 1); default 0.01.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptive_gap: Option<f64>,
+    /// The bound on kappa over its start value (1), >= 1; default 100.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_stiffness_factor: Option<f64>,
 }
 
 /// The `obstacle` kind.
@@ -460,7 +485,7 @@ impl TermKind for Obstacle {
     const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box | mesh file, static or moving): kappa b(d) per node (mesh: per \
          node-face, face-node and edge-edge pair), \
          IPC log barrier of the gap d (m), never passed through; d_hat (m), stiffness (N/m), offset (m, default h/2), \
-         friction (mu), friction_velocity (m/s)";
+         friction (mu), friction_velocity (m/s), adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
     type Params = ObstacleParams;
 
     fn build(p: &ObstacleParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -523,6 +548,11 @@ impl TermKind for Obstacle {
             });
         }
         positive("friction_velocity (m/s)", p.friction_velocity)?;
+        let adaptive = AdaptiveStiffness::new(AdaptiveSettings::from_keys(
+            p.adaptive_stiffness,
+            p.adaptive_gap,
+            p.max_stiffness_factor,
+        )?);
         let shape = match &p.shape {
             ShapeSpec::Analytic(shape) => shape.validated()?,
             ShapeSpec::Mesh(MeshShape::Mesh { file }) => {
@@ -533,11 +563,11 @@ impl TermKind for Obstacle {
                         expected: "0: friction is available for half_space, sphere and box obstacles only".into(),
                     });
                 }
-                let settings = MeshObstacleSettings { motion: p.motion.clone(), offset, d_hat, stiffness };
+                let settings = MeshObstacleSettings { motion: p.motion.clone(), offset, d_hat, stiffness, adaptive };
                 return Ok(Box::new(mesh_obstacle::build(&ctx.dir.join(file), settings, ctx)?));
             }
         };
-        let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness };
+        let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness, adaptive };
         // The rest mesh must be admissible at t = 0.
         let shift = geometry.shift(0.0);
         for (i, x) in mesh.positions.iter().enumerate() {
@@ -551,6 +581,16 @@ impl TermKind for Obstacle {
             }
         }
         Ok(Box::new(ObstacleTerm::new(geometry, p.friction, p.friction_velocity, n, ctx.step)?))
+    }
+}
+
+/// Minus the gradient (N) of `term` at `q`; zeros where the energy is not finite (a state
+/// with no force to show).
+pub(crate) fn minus_gradient(term: &dyn ElasticTerm, q: &[f64]) -> Vec<f64> {
+    let mut g = vec![0.0; q.len()];
+    match term.add_gradient(q, &mut g) {
+        Ok(_) => g.iter().map(|v| -v).collect(),
+        Err(_) => vec![0.0; q.len()],
     }
 }
 
@@ -599,6 +639,14 @@ impl ObstacleTerm {
 
     fn n(&self) -> usize {
         self.barrier.len()
+    }
+
+    /// The smallest node gap (m) at `q` against the obstacle at time `t` (s).
+    pub fn min_gap(&self, q: &[f64], t: f64) -> f64 {
+        let shift = self.geometry.shift(t);
+        q.chunks_exact(3)
+            .map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0)
+            .fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -683,6 +731,40 @@ impl ElasticTerm for ObstacleTerm {
     fn depends_on_step(&self) -> bool {
         true
     }
+    /// The adaptive stiffness rule ([`super::adaptive`]) with the smallest node gap at `q`
+    /// against the obstacle at the solve's time.
+    fn begin_solve(&self, q: &[f64]) -> bool {
+        let gap = self.min_gap(q, self.step.read().time);
+        self.geometry.adaptive.begin_solve(gap, self.geometry.d_hat)
+    }
+    /// `contact_force`, `friction_force` (with friction) and `min_gap` (module docs).
+    fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
+        let point = |name: &str, values: Vec<f64>| Field {
+            name: name.into(),
+            unit: "N",
+            location: FieldLocation::Point,
+            components: 3,
+            merge: Merge::Sum,
+            values,
+        };
+        let mut fields = vec![point("contact_force", minus_gradient(&self.barrier, q))];
+        if let Some(f) = &self.friction {
+            fields.push(point("friction_force", minus_gradient(f, q)));
+        }
+        let d_hat = self.geometry.d_hat;
+        let gaps: Vec<f64> = self.gaps(q, self.step.read().time).into_iter().map(|d| d.min(d_hat)).collect();
+        let min_gap =
+            triangles.iter().map(|t| t.iter().map(|&v| gaps.get(v).copied().unwrap_or(d_hat)).fold(d_hat, f64::min));
+        fields.push(Field {
+            name: "min_gap".into(),
+            unit: "m",
+            location: FieldLocation::Cell,
+            components: 1,
+            merge: Merge::Min,
+            values: min_gap.map(|d| if d.is_nan() { 0.0 } else { d }).collect(),
+        });
+        fields
+    }
     fn limits_steps(&self) -> bool {
         true
     }
@@ -714,7 +796,14 @@ mod tests {
     const D_HAT: f64 = 1e-3;
 
     fn geometry(shape: Shape) -> ObstacleGeometry {
-        ObstacleGeometry { shape, motion: None, offset: 2e-4, d_hat: D_HAT, stiffness: Stiffness::Fixed(1.0) }
+        ObstacleGeometry {
+            shape,
+            motion: None,
+            offset: 2e-4,
+            d_hat: D_HAT,
+            stiffness: Stiffness::Fixed(1.0),
+            adaptive: Default::default(),
+        }
     }
     fn half_space() -> ObstacleBarrier {
         ObstacleBarrier(geometry(Shape::HalfSpace { point: [0.0, 0.0, 0.01], normal: [0.6, 0.0, 0.8] }))
@@ -793,6 +882,36 @@ mod tests {
         // Diagonally at the face z = 1: reaches z = 1.1 at t = (3 - 1.1) / 4.
         let t = b.time_to_level([0.2, 0.0, 3.0], [0.5, 0.0, -4.0], 0.1);
         assert!(t <= 0.475 && t > 0.475 - 1e-6, "{t}");
+    }
+
+    /// The output fields of a term with friction: node 0 and 1 at gap 5e-4 m (d_hat 1e-3,
+    /// kappa 1 N/m) sliding at 1 m/s along x (1000 eps_v: Coulomb), node 2 far above:
+    /// `contact_force` = -kappa b'(d) along the normal on nodes 0 and 1, 0 on node 2;
+    /// `friction_force` = -mu lambda along x; `min_gap` of the triangle = 5e-4 m, exactly.
+    #[test]
+    fn output_fields_show_contact_friction_and_gaps() {
+        let g = geometry(Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] });
+        let z = 2e-4 + 5e-4;
+        let q = [0.0, 0.0, z, 0.01, 0.0, z, 0.0, 0.01, 0.5];
+        let alpha = 100.0;
+        let mut origin = q.to_vec();
+        origin[0] -= 1.0 / alpha;
+        origin[3] -= 1.0 / alpha;
+        let data = StepData { dt: 0.01, alpha, velocity_origin: origin, start: q.to_vec(), ..StepData::default() };
+        let term = ObstacleTerm::new(g.clone(), 0.5, 1e-3, 3, &StepHandle::new(data)).unwrap();
+        let fields = term.output_fields(&q, &[[0, 1, 2]]);
+        let names: Vec<&str> = fields.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["contact_force", "friction_force", "min_gap"]);
+        let lambda = g.normal_force(5e-4, 1.0);
+        assert!(lambda > 0.0);
+        let (fc, ff) = (&fields[0].values, &fields[1].values);
+        for n in 0..2 {
+            assert!((fc[3 * n + 2] / lambda - 1.0).abs() < 1e-9, "{fc:?}");
+            assert!((ff[3 * n] / (-0.5 * lambda) - 1.0).abs() < 1e-9, "{ff:?}");
+            assert!(fc[3 * n].abs() + fc[3 * n + 1].abs() + ff[3 * n + 1].abs() + ff[3 * n + 2].abs() < 1e-12 * lambda);
+        }
+        assert!(fc[6..].iter().chain(&ff[6..]).all(|&v| v == 0.0));
+        assert!((fields[2].values[0] - 5e-4).abs() < 1e-15, "{:?}", fields[2].values);
     }
 
     /// The query over a term: no node's gap falls below 0.2 min(d0, d_hat) at the limited
