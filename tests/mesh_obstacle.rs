@@ -195,6 +195,14 @@ fn a_plate_dropped_on_a_two_triangle_ground_rests_as_on_the_half_space() {
         if name == "interior" {
             assert!(off < 1e-9, "interior: off the half-space run by {off} m");
         }
+        // The frame fields: contact_force sums to the contact force, and the smallest
+        // min_gap is the smallest triangle-triangle gap.
+        let fields = term(&m, "obstacle").output_fields(&st.q, &tris);
+        assert_eq!(fields.iter().map(|f| f.name.as_str()).collect::<Vec<_>>(), ["contact_force", "min_gap"]);
+        let fz: f64 = fields[0].values.chunks(3).map(|f| f[2]).sum();
+        let min_gap = fields[1].values.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!((fz / contact - 1.0).abs() < 1e-12, "{name}: field {fz} N vs {contact} N");
+        assert!((min_gap - end_gap).abs() < 1e-15, "{name}: min_gap {min_gap} m vs {end_gap} m");
     }
 }
 
