@@ -15,7 +15,11 @@
 //! - `half_space`: `point` (m) on the plane and outward `normal` (any length): the solid is
 //!   the side the normal points away from, `sd = n . (x - point)`;
 //! - `sphere`: `center` (m), `radius` (m): `sd = |x - center| - radius`;
-//! - `box`: axis-aligned, corners `min` and `max` (m): the exact box signed distance.
+//! - `box`: axis-aligned, corners `min` and `max` (m): the exact box signed distance;
+//! - `mesh`: `file` (a triangle mesh, relative to the scene file): built as a
+//!   [`super::mesh_obstacle::MeshObstacleTerm`] (node-face, face-node and edge-edge
+//!   barriers) with the same `motion`, `d_hat`, `stiffness`, `offset` and adaptive keys; no
+//!   friction.
 //!
 //! Defaults: `d_hat` = 1e-3 of the rest mesh's bounding-box diagonal (IPC's default);
 //! `stiffness` (kappa, N/m) from [`super::barrier::initial_stiffness`] with the mean node
