@@ -203,10 +203,13 @@ fn ninety_degree_fold_on_grid_coordinates_has_finite_exact_derivatives() {
 
 #[test]
 fn theta_within_1e8_of_zero_is_smooth_and_accurate() {
-    // Tip raised by 1e-10 m on a 1 cm hinge: theta = -1e-8 rad. Both backends evaluate the
-    // same floating-point expression for theta, so they agree to 1e-12 here; theta itself
-    // is accurate to an absolute ~1e-16 rad (relative 1e-8 for rotated coordinates, where the
-    // cross products cancel), checked at 1e-14 rad (a few ulps of the O(1) normals).
+    // Tip raised by 1e-10 m on a 1 cm hinge: theta = -1e-8 rad. The generic energy evaluates
+    // theta as atan2(-(e2 . n0)|e0|, n0 . n1), the analytic kernel as atan2((n0 x n1) . e0,
+    // (n0 . n1)|e0|): the same angle, each accurate to an absolute ~1e-16 rad (relative 1e-8
+    // for rotated coordinates, where the products cancel), checked at 1e-14 rad (a few ulps
+    // of the O(1) normals). So the backends agree to 1e-12 on the axis-aligned hinge and, for
+    // theta_bar = 0 where E ~ theta^2 doubles theta's relative error, to ~2e-8 once rotated
+    // (measured 1.9e-8; checked at 1e-7).
     let motion = testing::RigidMotion {
         rotation: nalgebra::Rotation3::from_euler_angles(0.3, -1.1, 2.0),
         translation: Vector3::new(0.01, -0.02, 0.03),
@@ -219,7 +222,7 @@ fn theta_within_1e8_of_zero_is_smooth_and_accurate() {
         for angle in [0.0, 0.5] {
             let r = HingeRest { angle, stiffness: 2.0 };
             agree_h(&x, &r, 1e-12);
-            agree_h(&motion.apply(&x), &r, 1e-9);
+            agree_h(&motion.apply(&x), &r, 1e-7);
         }
     }
     // Smooth through 0: with theta_bar = 0.5 the gradient is k (theta - 0.5) grad theta and

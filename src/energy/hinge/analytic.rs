@@ -83,8 +83,7 @@ pub fn derivs(x: &SVector<f64, 12>, rest: &HingeRest) -> Derivs<12> {
         return Derivs { value: f64::NAN, grad: SVector::repeat(f64::NAN), hess: nalgebra::SMatrix::repeat(f64::NAN) };
     }
     let l = e0.norm();
-    // The generic energy's expression ([`super::dihedral_angle`]), so both agree to round-off.
-    let theta = (-(e2.dot(&n0)) * l).atan2(n0.dot(&n1));
+    let theta = n0.cross(&n1).dot(&e0).atan2(n0.dot(&n1) * l);
     let delta = wrap_angle(theta - rest.angle);
     let k = rest.stiffness;
 

@@ -4,8 +4,10 @@
 //! `x3` that of the second. `e0 = x1 - x0`, `e1 = x2 - x0`, `e2 = x3 - x0`,
 //! `n0 = e0 x e1`, `n1 = e2 x e0`; `theta` is the signed angle from `n0` to `n1` about `e0`,
 //! `theta = atan2((n0 x n1) . e0 / |e0|, n0 . n1)` in (-pi, pi] rad, 0 for a flat,
-//! consistently oriented pair; evaluated as `atan2(-(e2 . n0) |e0|, n0 . n1)`, the same
-//! angle (`(n0 x n1) . e0 = -(e2 . n0) |e0|^2`) with fewer operations. `theta_bar` (rad) is the rest angle: 0 for a plate, the rest
+//! consistently oriented pair. The generic energy evaluates it as
+//! `atan2(-(e2 . n0) |e0|, n0 . n1)`, the same angle (`(n0 x n1) . e0 = -(e2 . n0) |e0|^2`)
+//! with fewer operations (12 % off the AD hinge); the analytic kernel keeps the first form
+//! (the second made its compiled code 3.4x slower, measured with `cargo bench --bench kernels`). `theta_bar` (rad) is the rest angle: 0 for a plate, the rest
 //! mesh's angle for a shell.
 //!
 //! The energy uses `delta = theta - theta_bar` wrapped into (-pi, pi], so it is continuous
