@@ -7,8 +7,9 @@
 //! consistently oriented pair. The generic energy evaluates it as
 //! `atan2(-(e2 . n0) |e0|, n0 . n1)`, the same angle (`(n0 x n1) . e0 = -(e2 . n0) |e0|^2`)
 //! with fewer operations (12 % off the AD hinge); the analytic kernel keeps the first form
-//! (the second made the kernel benchmark's compiled loop 3.4x slower, `cargo bench --bench kernels`). `theta_bar` (rad) is the rest angle: 0 for a plate, the rest
-//! mesh's angle for a shell.
+//! (the second made the kernel benchmark's compiled loop 3.4x slower, `cargo bench --bench
+//! kernels`). `theta_bar` (rad) is the rest angle: 0 for a plate, the rest mesh's angle for
+//! a shell.
 //!
 //! The energy uses `delta = theta - theta_bar` wrapped into (-pi, pi], so it is continuous
 //! when a hinge folds through `theta = pi` (its gradient flips there: a fold that far has
