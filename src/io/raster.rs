@@ -1,10 +1,17 @@
 //! A small software rasterizer for the PNG outputs: an RGB canvas with lines, filled
-//! depth-buffered triangles and text in an embedded 8x8 bitmap font (font8x8, public-domain
-//! glyphs), encoded with the pure-Rust `png` crate. No system fonts, no GPU.
+//! depth-buffered triangles and anti-aliased text, encoded with the pure-Rust `png` crate. No
+//! system fonts, no GPU: the text is DejaVu Sans (the `dejavu` crate's embedded TTF, Bitstream
+//! Vera licence) rasterized by `ab_glyph`.
+//!
+//! Why not a plotting crate: plotters 0.3.7 (evaluated with an embedded font) anti-aliases its
+//! text but not its data lines, draws thick curves segment by segment with visible joints, and
+//! has no depth-buffered triangles for [`super::render`]; it adds 10 crates against 5 for
+//! `ab_glyph` + `dejavu`, which give the same text quality (numbers in README, "Plots").
 //!
 //! Pixel coordinates: `(0, 0)` is the top-left corner, x to the right, y down.
 
 use super::{IoError, write_atomic};
+use ab_glyph::{Font, ScaleFont};
 use std::path::Path;
 
 /// An sRGB colour, 8 bits per channel.
@@ -143,44 +150,57 @@ impl Canvas {
         }
     }
 
-    /// Width in pixels of `text` at `scale` (8 x scale per character).
+    /// Width in pixels of `text` at `scale` (DejaVu Sans at [`TEXT_PX`]` x scale` pixels per em).
     pub fn text_width(text: &str, scale: usize) -> usize {
-        text.chars().count() * 8 * scale
+        let Some(font) = font() else { return text.chars().count() * 8 * scale };
+        let f = font.as_scaled(TEXT_PX * scale as f32);
+        text.chars().map(|ch| f.h_advance(f.glyph_id(ch))).sum::<f32>().ceil() as usize
     }
 
-    /// Draw `text` (ASCII; other characters as '?') with its top-left corner at `(x, y)`,
-    /// each font pixel `scale` x `scale` screen pixels.
+    /// Draw `text` with its top-left corner at `(x, y)` (a line `8 x scale` pixels tall, as the
+    /// layout assumes), anti-aliased.
     pub fn text(&mut self, x: i64, y: i64, text: &str, scale: usize, c: Rgb) {
-        let s = scale as i64;
-        for (k, ch) in text.chars().enumerate() {
-            let glyph = glyph(ch);
-            for (row, bits) in glyph.iter().enumerate() {
-                for col in 0..8 {
-                    if bits & (1 << col) != 0 {
-                        let gx = x + (8 * k as i64 + col) * s;
-                        let gy = y + row as i64 * s;
-                        self.rect(gx, gy, gx + s, gy + s, c);
-                    }
-                }
-            }
-        }
+        self.glyphs(text, scale, c, |u, v| (x + u, y + v));
     }
 
     /// Draw `text` rotated 90 degrees counter-clockwise (reading upwards), its glyphs'
     /// top edge at column `x`, the text ending at row `y` (its last character nearest the top).
     pub fn text_vertical(&mut self, x: i64, y: i64, text: &str, scale: usize, c: Rgb) {
-        let s = scale as i64;
-        for (k, ch) in text.chars().enumerate() {
-            let glyph = glyph(ch);
-            for (row, bits) in glyph.iter().enumerate() {
-                for col in 0..8 {
-                    if bits & (1 << col) != 0 {
-                        let gx = x + row as i64 * s;
-                        let gy = y - (8 * k as i64 + col) * s;
-                        self.rect(gx, gy - s, gx + s, gy, c);
-                    }
-                }
+        self.glyphs(text, scale, c, |u, v| (x + v, y - u));
+    }
+
+    /// Blend colour `c` over pixel `(x, y)` with coverage `a` in [0, 1] (outside: ignored).
+    fn blend(&mut self, x: i64, y: i64, c: Rgb, a: f32) {
+        if x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height {
+            let i = 3 * (y as usize * self.width + x as usize);
+            let a = a.clamp(0.0, 1.0);
+            for k in 0..3 {
+                let v = self.pixels[i + k] as f32 * (1.0 - a) + c[k] as f32 * a;
+                self.pixels[i + k] = v.round() as u8;
             }
+        }
+    }
+
+    /// Rasterize `text` in text coordinates `(u, v)` (u along the line, v down from its top),
+    /// mapped to pixels by `to`.
+    fn glyphs(&mut self, text: &str, scale: usize, c: Rgb, to: impl Fn(i64, i64) -> (i64, i64)) {
+        let Some(font) = font() else { return };
+        let px = TEXT_PX * scale as f32;
+        let f = font.as_scaled(px);
+        let baseline = 0.8 * f.ascent();
+        let mut pen = 0.0f32;
+        for ch in text.chars() {
+            let id = f.glyph_id(ch);
+            let glyph = id.with_scale_and_position(px, ab_glyph::point(pen, baseline));
+            if let Some(outline) = font.outline_glyph(glyph) {
+                let bounds = outline.px_bounds();
+                let (u0, v0) = (bounds.min.x as i64, bounds.min.y as i64);
+                outline.draw(|gx, gy, a| {
+                    let (sx, sy) = to(u0 + gx as i64, v0 + gy as i64);
+                    self.blend(sx, sy, c, a);
+                });
+            }
+            pen += f.h_advance(id);
         }
     }
 
@@ -204,9 +224,14 @@ impl Canvas {
     }
 }
 
-fn glyph(ch: char) -> [u8; 8] {
-    let i = ch as usize;
-    if i < 128 { font8x8::legacy::BASIC_LEGACY[i] } else { font8x8::legacy::BASIC_LEGACY[b'?' as usize] }
+/// Pixels per em of text at scale 1 (DejaVu's capitals are then about 7 pixels tall, as the
+/// 8-pixel lines of the layout expect).
+pub const TEXT_PX: f32 = 10.0;
+
+/// The embedded font (`None` only if its bytes failed to parse: no text is drawn then).
+fn font() -> Option<&'static ab_glyph::FontRef<'static>> {
+    static FONT: std::sync::OnceLock<Option<ab_glyph::FontRef<'static>>> = std::sync::OnceLock::new();
+    FONT.get_or_init(|| ab_glyph::FontRef::try_from_slice(dejavu::sans::regular()).ok()).as_ref()
 }
 
 /// A perceptually ordered colour map (viridis-like) for `t` in [0, 1].
@@ -241,10 +266,14 @@ mod tests {
         c.triangle([[0.0, 0.0, 2.0], [20.0, 0.0, 2.0], [0.0, 20.0, 2.0]], [0, 0, 255]);
         assert_eq!(c.get(2, 2), [255, 0, 0], "the farther triangle is hidden");
         assert_eq!(c.get(18, 18), [255, 255, 255]);
-        let mut t = Canvas::new(16, 8, [0; 3]);
-        t.text(0, 0, "I", 1, [255; 3]);
-        let lit = (0..8).flat_map(|y| (0..8).map(move |x| (x, y))).filter(|&(x, y)| t.get(x, y) == [255; 3]).count();
-        assert!(lit > 8, "{lit}");
+        // Anti-aliased text: an "I" at scale 2 (20 px per em) is a stem about 14 pixels tall and
+        // 1-2 wide, most of it fully covered (measured: 13 pixels above half, 11 full).
+        let mut t = Canvas::new(24, 24, [0; 3]);
+        t.text(0, 0, "I", 2, [255; 3]);
+        let pixels = (0..24).flat_map(|y| (0..24).map(move |x| (x, y)));
+        let lit = pixels.clone().filter(|&(x, y)| t.get(x, y)[0] > 128).count();
+        let full = pixels.filter(|&(x, y)| t.get(x, y) == [255; 3]).count();
+        assert!((10..=60).contains(&lit) && full >= 8, "{lit} lit, {full} full");
         let png = t.png_bytes().unwrap();
         assert_eq!(&png[1..4], b"PNG");
     }
