@@ -59,8 +59,17 @@
 //! assert!(outcomes.iter().all(|(_, o)| *o == PropertyOutcome::Passed));
 //! assert_eq!(outcomes.len(), Property::ALL.len());
 //! ```
+//!
+//! # Contact tests
+//!
+//! [`triangles_intersect`] decides exactly (orientation predicates in adaptive precision)
+//! whether two triangles meet; [`mesh_self_intersections`] lists a mesh state's intersecting
+//! pairs of triangles that share no node ("no accepted state intersects").
 
 pub use proptest;
+
+mod intersect;
+pub use intersect::{mesh_self_intersections, orient2d_sign, orient3d_sign, segment_meets_triangle, triangles_intersect};
 
 use crate::diff::{StencilDim, forward as ad, numdual};
 use crate::energy::hinge::{HingeRest, dihedral_angle, wrap_angle};
