@@ -1,120 +1,24 @@
 //! Self-contact (`self_contact` term): sheets never pass through each other.
 //!
 //! Every accepted state of every run here is checked for triangle-triangle intersections
-//! (`intersections`: segment-plane crossings tested in the plane, orientations snapped to 0
-//! within round-off,
-//! where touching counts as intersecting, over every pair of triangles sharing no node) and for a finite energy.
+//! (`intersections`: [`lamina::testing::mesh_self_intersections`], exact orientation
+//! predicates, touching counts as intersecting, over every pair of triangles sharing no
+//! node) and for a finite energy.
 
 use lamina::energy::{ElasticTerm, TermSpec};
 use lamina::mesh::TriMesh;
 use lamina::mesh::generate::{self, Diagonal};
 use lamina::model::{MassSpec, Material, Model};
+use lamina::motion::{Motion, MotionKind};
+use lamina::profile::Profile;
 use lamina::time::{StaticSettings, StaticSolver, StepSettings, Stepper};
 use nalgebra::Vector3;
 
 type V = Vector3<f64>;
 
-/// Relative size below which an orientation is taken as 0 (collinear, coplanar): round-off
-/// of the determinant of coordinates on a grid, which would otherwise give random signs.
-const SNAP: f64 = 1e-12;
-
-/// The 2-D orientation of `abc`, 0 within round-off.
-fn orient2(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
-    let (t1, t2) = ((b[0] - a[0]) * (c[1] - a[1]), (b[1] - a[1]) * (c[0] - a[0]));
-    if (t1 - t2).abs() <= SNAP * (t1.abs() + t2.abs()) { 0.0 } else { t1 - t2 }
-}
-
-/// 2-D segment `pq` against triangle `t` (touching counts).
-fn segment_hits_triangle_2d(p: [f64; 2], q: [f64; 2], t: [[f64; 2]; 3]) -> bool {
-    let inside = |x: [f64; 2]| {
-        let s = [orient2(t[0], t[1], x), orient2(t[1], t[2], x), orient2(t[2], t[0], x)];
-        s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0)
-    };
-    if inside(p) || inside(q) {
-        return true;
-    }
-    (0..3).any(|k| {
-        let (a, b) = (t[k], t[(k + 1) % 3]);
-        let (d1, d2) = (orient2(a, b, p), orient2(a, b, q));
-        let (d3, d4) = (orient2(p, q, a), orient2(p, q, b));
-        if d1 == 0.0 && d2 == 0.0 {
-            // Collinear: the segments meet if their extents overlap on both axes.
-            let overlap = |c: usize| p[c].min(q[c]) <= a[c].max(b[c]) && a[c].min(b[c]) <= p[c].max(q[c]);
-            return overlap(0) && overlap(1);
-        }
-        d1 * d2 <= 0.0 && d3 * d4 <= 0.0
-    })
-}
-
-/// Segment `pq` against triangle `t` in 3-D (touching counts): from the endpoints' heights
-/// over `t`'s plane, the point where the segment meets the plane is tested against `t` in
-/// the plane; a segment within round-off of the plane is tested in 2-D. (Orientation
-/// determinants of four points would be ill-conditioned for nearly coplanar triangles, as
-/// in a sheet's flat parts.)
-fn segment_hits_triangle(p: &V, q: &V, t: [&V; 3]) -> bool {
-    let n = (t[1] - t[0]).cross(&(t[2] - t[0]));
-    let nn = n.norm();
-    let scale = (q - p).norm().max((t[1] - t[0]).norm()).max((t[2] - t[0]).norm());
-    let tol = SNAP * scale;
-    let (hp, hq) = (n.dot(&(p - t[0])) / nn, n.dot(&(q - t[0])) / nn);
-    let ax = n.iamax();
-    let (i, j) = ((ax + 1) % 3, (ax + 2) % 3);
-    let f = |v: &V| [v[i], v[j]];
-    let tri = [f(t[0]), f(t[1]), f(t[2])];
-    if hp.abs() <= tol && hq.abs() <= tol {
-        return segment_hits_triangle_2d(f(p), f(q), tri);
-    }
-    let x = if hp.abs() <= tol {
-        *p
-    } else if hq.abs() <= tol {
-        *q
-    } else if hp * hq > 0.0 {
-        return false;
-    } else {
-        p + (q - p) * (hp / (hp - hq))
-    };
-    segment_hits_triangle_2d(f(&x), f(&x), tri)
-}
-
-/// Whether triangles `a` and `b` intersect: an edge of one meets the other.
-fn triangles_intersect(a: [&V; 3], b: [&V; 3]) -> bool {
-    (0..3).any(|k| segment_hits_triangle(a[k], a[(k + 1) % 3], b))
-        || (0..3).any(|k| segment_hits_triangle(b[k], b[(k + 1) % 3], a))
-}
-
-/// The pairs of triangles sharing no node that intersect at `q`.
+/// The pairs of triangles sharing no node that intersect at `q` (exact predicates).
 fn intersections(q: &[f64], triangles: &[[usize; 3]]) -> Vec<(usize, usize)> {
-    let v = |n: usize| V::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
-    let mut out = Vec::new();
-    for (i, a) in triangles.iter().enumerate() {
-        for (j, b) in triangles.iter().enumerate().skip(i + 1) {
-            if a.iter().any(|n| b.contains(n)) {
-                continue;
-            }
-            if triangles_intersect([&v(a[0]), &v(a[1]), &v(a[2])], [&v(b[0]), &v(b[1]), &v(b[2])]) {
-                out.push((i, j));
-            }
-        }
-    }
-    out
-}
-
-/// The helper itself: crossing, touching, separated, coplanar-overlapping and
-/// coplanar-disjoint triangles.
-#[test]
-fn the_intersection_test_finds_crossing_and_touching_triangles() {
-    let t = [V::new(0.0, 0.0, 0.0), V::new(1.0, 0.0, 0.0), V::new(0.0, 1.0, 0.0)];
-    let tr = [&t[0], &t[1], &t[2]];
-    let cross = [V::new(0.2, 0.2, -1.0), V::new(0.2, 0.2, 1.0), V::new(0.3, 0.25, 1.0)];
-    let above = cross.map(|v| v + V::new(0.0, 0.0, 1.5));
-    let touch = [V::new(0.2, 0.2, 0.0), V::new(0.2, 0.2, 1.0), V::new(0.3, 0.25, 1.0)];
-    let flat_in = [V::new(0.1, 0.1, 0.0), V::new(0.3, 0.1, 0.0), V::new(0.1, 0.3, 0.0)];
-    let flat_out = flat_in.map(|v| v + V::new(2.0, 0.0, 0.0));
-    // Coplanar, with edges on the same lines as t's but disjoint from it.
-    let flat_line = [V::new(2.0, 0.0, 0.0), V::new(3.0, 0.0, 0.0), V::new(2.0, 1.0, 0.0)];
-    let r = |a: &[V; 3]| triangles_intersect(tr, [&a[0], &a[1], &a[2]]);
-    assert_eq!((r(&cross), r(&above), r(&touch), r(&flat_in)), (true, false, true, true));
-    assert_eq!((r(&flat_out), r(&flat_line)), (false, false));
+    lamina::testing::mesh_self_intersections(q, triangles)
 }
 
 /// A mesh of two `n x n`-node squares of side `a` (m), the second `gap` (m) above the
@@ -273,4 +177,80 @@ fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
     let tip_z = state.q[3 * tip + 2];
     assert!(tip_z > 0.0 && tip_z < D_HAT, "tip height {tip_z}");
     assert!(min_gap > 0.0 && min_gap < f64::INFINITY, "{min_gap}");
+}
+
+/// Two 5 x 5-node sheets 2 mm apart; the upper sheet's nodes `moved` are driven down by
+/// 4 mm within the first 1 ms step (`[[boundary.move]]` translation, ramp over one step),
+/// no gravity.
+fn driven_sheets(moved: impl Fn(usize, usize) -> bool, lower_fixed: bool) -> (Model, Vec<[usize; 3]>, usize) {
+    let (mesh, k) = two_sheets(5, 0.02, 2e-3);
+    let triangles = mesh.triangles.clone();
+    let nodes: Vec<usize> = (k..2 * k).filter(|&n| moved(n - k, k)).collect();
+    let motion = Motion::new(
+        &mesh,
+        nodes,
+        MotionKind::Translation(V::new(0.0, 0.0, -4e-3)),
+        Profile::Ramp { start: 0.0, end: 1e-3, from: 0.0, to: 1.0 },
+    );
+    let fixed = if lower_fixed { 0..3 * k } else { 0..0 };
+    let m = Model::builder(mesh, Material::new(1e6, 1e-3))
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        .mass(MassSpec::Density(1000.0))
+        .fix_dofs(fixed)
+        .motion(motion)
+        .build()
+        .unwrap();
+    (m, triangles, k)
+}
+
+/// Regression (issue 14): the prescribed displacement of a step is no Newton update, so
+/// contact's CCD never saw it and a moved sheet jumped through a free one in one step (the
+/// sheets' order swapped, no intersection left to see). Now the stepper checks the jump:
+/// the step is split into sub-steps small enough for the barrier to push the free sheet
+/// ahead. At every accepted state the moved sheet stays above the free one (a positive gap
+/// between the lowest moved node and the highest free node, as both stay flat) and no
+/// triangles intersect; the free sheet is carried at least 4 - 2 = 2 mm down.
+#[test]
+fn a_sheet_driven_onto_a_free_sheet_pushes_it_instead_of_passing_through() {
+    let (m, triangles, k) = driven_sheets(|_, _| true, false);
+    let mut state = m.initial_state();
+    let mut stepper = Stepper::new(&m, StepSettings { dt: 1e-3, ..StepSettings::default() }).unwrap();
+    let mut halvings = 0;
+    for step in 0..4 {
+        let stats = stepper.step(&m, &mut state).unwrap_or_else(|e| panic!("step {step}: {e}"));
+        halvings += stats.dt_halvings;
+        assert!(m.elastic_energy(&state.q).is_finite(), "step {step}");
+        assert_eq!(intersections(&state.q, &triangles), vec![], "step {step}");
+        let upper = (k..2 * k).map(|n| state.q[3 * n + 2]).fold(f64::INFINITY, f64::min);
+        let lower = (0..k).map(|n| state.q[3 * n + 2]).fold(f64::NEG_INFINITY, f64::max);
+        assert!(upper - lower > 0.0, "step {step}: moved sheet at z = {upper} m, free sheet at {lower} m");
+        if step == 0 {
+            assert!((upper + 2e-3).abs() < 1e-15, "the motion's end position: {upper}");
+            assert!(lower < -2e-3, "carried down: {lower}");
+        }
+    }
+    assert!(halvings > 0, "the first step should have been split");
+    eprintln!("driven sheet: {halvings} dt halvings");
+}
+
+/// Regression (issue 14): a sheet whose rim is driven through a fixed sheet cannot be
+/// stopped by the barrier (the moved DOFs are prescribed): the step fails, after the dt
+/// halvings, with an error naming the motion, and the state is left unchanged.
+#[test]
+fn a_rim_driven_through_a_fixed_sheet_is_a_located_error() {
+    let rim = |i: usize, k: usize| {
+        let n = (k as f64).sqrt() as usize;
+        let (x, y) = (i % n, i / n);
+        x == 0 || y == 0 || x == n - 1 || y == n - 1
+    };
+    let (m, _, _) = driven_sheets(rim, true);
+    let mut state = m.initial_state();
+    let before = state.q.clone();
+    let mut stepper = Stepper::new(&m, StepSettings { dt: 1e-3, ..StepSettings::default() }).unwrap();
+    let e = stepper.step(&m, &mut state).unwrap_err().to_string();
+    assert!(e.contains("prescribed motion boundary.move.0 (16 nodes"), "{e}");
+    assert!(e.contains("would move its nodes into contact") && e.contains("after 8 dt halvings"), "{e}");
+    assert!(e.contains("a slower motion"), "{e}");
+    assert_eq!(state.q, before);
+    eprintln!("rim driven through: {e}");
 }

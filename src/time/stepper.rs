@@ -21,6 +21,18 @@
 //! move), and after the solve the state gets the end positions and the motion's end
 //! velocities ([`crate::profile::Profile::rate`]).
 //!
+//! **Prescribed motion and contact.** The jump of the moved DOFs to their prescribed values
+//! is no Newton update, so Newton's step limit (contact's continuous collision detection)
+//! never sees it. Before each solve the stepper checks the change from the sub-step's start
+//! (all DOFs) to Newton's first iterate (moved DOFs prescribed, free DOFs predicted) with
+//! every step-limiting term's [`crate::energy::ElasticTerm::step_limit`], along the
+//! straight path (a rotation's chord over the sub-step). A predictor that would enter
+//! contact falls back to the start positions; a motion that would is a failure of the
+//! sub-step naming the motion, so the sub-step is halved like any other failure: the free
+//! DOFs that the motion pushes are then carried by the barriers over smaller increments, and
+//! a motion that drives nodes into something that cannot give way (a fixed sheet, an
+//! obstacle) ends, at `max_dt_halvings`, in [`SolveError::Step`] with that message.
+//!
 //! **Recovery.** A sub-step whose Newton solve fails is retried at half the size, down to
 //! `dt / 2^max_dt_halvings` ([`StepSettings::max_dt_halvings`], default 8); after two
 //! successes in a row the size doubles again where that lands on the coarser grid, so output
@@ -221,6 +233,8 @@ pub struct Stepper {
     force: Vec<f64>,
     /// The moved DOFs of the current solve.
     moved: Moved,
+    /// The change checked by [`Stepper::check_start`] (full DOF vector, m).
+    start_dq: Vec<f64>,
 }
 
 impl Stepper {
@@ -255,6 +269,7 @@ impl Stepper {
             elastic: 0.0,
             force: Vec::new(),
             moved: Moved::default(),
+            start_dq: Vec::new(),
             asm,
         })
     }
@@ -542,6 +557,81 @@ impl Stepper {
         Ok(())
     }
 
+    /// The largest fraction (in (0, 1]) of the change `self.start_dq` from `q` that every
+    /// step-limiting term admits (1 without such terms).
+    fn start_limit(&self, model: &Model, q: &[f64]) -> f64 {
+        model
+            .terms()
+            .iter()
+            .filter(|t| t.limits_steps())
+            .map(|t| t.step_limit(q, &self.start_dq))
+            .fold(1.0, f64::min)
+    }
+
+    /// Continuous collision detection of the jump to Newton's first iterate (see the module
+    /// docs, *Prescribed motion and contact*): the change from the sub-step's start `q` (all
+    /// DOFs) to the moved DOFs' prescribed values (in `self.q`) and the predicted free DOFs
+    /// (in `self.x`), checked by every step-limiting term along the straight path. A
+    /// predictor that would pass through contact falls back to the start positions; a
+    /// prescribed motion that would is an error naming it (the sub-step is then retried at
+    /// half the size).
+    fn check_start(&mut self, model: &Model, q: &[f64], t: f64, dt: f64) -> Result<(), NewtonError> {
+        if !model.terms().iter().any(|t| t.limits_steps()) {
+            return Ok(());
+        }
+        self.start_dq.clear();
+        self.start_dq.resize(q.len(), 0.0);
+        for d in moved_dofs(model) {
+            self.start_dq[d] = self.q[d] - q[d];
+        }
+        let free = self.asm.free_dofs();
+        for (i, &d) in free.iter().enumerate() {
+            self.start_dq[d] = self.x[i] - q[d];
+        }
+        if self.start_limit(model, q) >= 1.0 {
+            return Ok(());
+        }
+        // The predictor's share: start the free DOFs where they are.
+        if free.iter().any(|&d| self.start_dq[d] != 0.0) {
+            for (i, &d) in free.iter().enumerate() {
+                self.x[i] = q[d];
+                self.start_dq[d] = 0.0;
+            }
+            if self.start_limit(model, q) >= 1.0 {
+                return Ok(());
+            }
+        }
+        // Name the motion (the first that is inadmissible on its own, else all together).
+        let all = std::mem::take(&mut self.start_dq);
+        self.start_dq.resize(all.len(), 0.0);
+        let mut culprit = None;
+        for (k, m) in model.motions().iter().enumerate() {
+            self.start_dq.iter_mut().for_each(|x| *x = 0.0);
+            for d in m.nodes.iter().flat_map(|&i| 3 * i..3 * i + 3) {
+                self.start_dq[d] = all[d];
+            }
+            let s = self.start_limit(model, q);
+            if s < 1.0 {
+                culprit = Some((k, m.nodes.len(), s));
+                break;
+            }
+        }
+        self.start_dq = all;
+        let limit = self.start_limit(model, q);
+        let which = match culprit {
+            Some((k, n, s)) => format!("prescribed motion boundary.move.{k} ({n} nodes; {s:.3} of its displacement admitted)"),
+            None => format!("the prescribed motions together ({limit:.3} of their displacement admitted)"),
+        };
+        Err(evaluation_error(format!(
+            "{which} would move its nodes into contact between t = {} s and {} s (continuous collision \
+             detection of the step-limiting terms: a moved node pushed into or through another primitive \
+             or an obstacle); to try: a slower motion (a longer profile ramp) or a motion that keeps the \
+             moved nodes clear of the obstacle",
+            super::format_time(t),
+            super::format_time(t + dt)
+        )))
+    }
+
     /// One solve of the scheme, of size `dt` from `(q, v)` at time `t`, written back on
     /// success.
     fn solve_one(
@@ -637,6 +727,9 @@ impl Stepper {
                 Predictor::Previous => q[d],
                 Predictor::Velocity => q[d] + form.guess_dt * v[d],
             };
+        }
+        if moving || self.settings.predictor == Predictor::Velocity {
+            self.check_start(model, q, t, dt)?;
         }
         let inertia =
             Inertia { target: if c > 0.0 { &self.combined_target } else { &self.target }, h: h_eff, dt, masses: None };
