@@ -11,7 +11,9 @@
 //! The moved DOFs are fixed (eliminated) DOFs of the model; the dynamic stepper sets them to
 //! the motion at the end of each step (implicit midpoint: its unknown, the midpoint, gets the
 //! mean of the start and end positions), with the motion's velocity in the step's velocity
-//! form; a static solve places them at `s = lambda s(static.time)` in load step `lambda`.
+//! form, after checking the jump with the contact terms' collision detection
+//! ([`crate::time::Stepper`], *Prescribed motion and contact*); a static solve places them at
+//! `s = lambda s(static.time)` in load step `lambda`.
 
 use crate::bc::{MoveSpec, SelectorError};
 use crate::mesh::TriMesh;

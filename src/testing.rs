@@ -69,7 +69,9 @@
 pub use proptest;
 
 mod intersect;
-pub use intersect::{mesh_self_intersections, orient2d_sign, orient3d_sign, segment_meets_triangle, triangles_intersect};
+pub use intersect::{
+    mesh_self_intersections, orient2d_sign, orient3d_sign, segment_meets_triangle, triangles_intersect,
+};
 
 use crate::diff::{StencilDim, forward as ad, numdual};
 use crate::energy::hinge::{HingeRest, dihedral_angle, wrap_angle};

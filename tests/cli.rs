@@ -163,6 +163,19 @@ fn fold_strip_lands_on_its_fixed_half_within_d_hat() {
     assert!(p[0] < 0.05 && p[2] > 0.0 && p[2] < 5e-4, "tip at {p:?}");
 }
 
+/// scenes/twisted_ribbon.toml on a coarse mesh (41 x 3 nodes) through its twist phase
+/// (3 turns in 2 s): it runs, and the tracked corner of the turned end is back where it
+/// started after three whole turns (the motion's Rodrigues rotation by 6 pi: to round-off);
+/// tests/twisted_ribbon.rs checks every step for crossings and measures the contact.
+#[test]
+fn twisted_ribbon_turns_its_end_by_three_whole_turns() {
+    let set = ["mesh.rectangle.nx=41", "mesh.rectangle.ny=3", "stepper.end_time=2.0"];
+    let (_d, s, _) = run_scene("scenes/twisted_ribbon.toml", &set);
+    let (node, p) = tracked(&s)[0];
+    assert_eq!(node, 40);
+    assert!((p[0] - 0.25).abs() < 1e-12 && p[1].abs() < 1e-12 && p[2].abs() < 1e-12, "corner at {p:?}");
+}
+
 #[test]
 fn cantilever_is_about_1_12_times_euler_bernoulli() {
     let (_d, s, _) = run_scene("scenes/cantilever.toml", &[]);

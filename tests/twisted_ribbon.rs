@@ -82,7 +82,7 @@ fn run(nx: usize, ny: usize) -> Measured {
     let cols = [nx / 4, nx / 2, 3 * nx / 4, nx - 1];
     let mut phi = [0.0f64; 4]; // unwrapped over the steps
     let mut state = loaded.initial.clone();
-    let mut stepper = Stepper::new(m, loaded.stepper.clone()).unwrap();
+    let mut stepper = Stepper::new(m, loaded.stepper).unwrap();
     let (mut twist_contact, mut slack_contact, mut min_dist) = (0, 0, f64::INFINITY);
     let (mut worst_twist_error, mut halvings) = (0.0f64, 0);
     for step in 0..loaded.steps {

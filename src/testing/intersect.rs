@@ -90,11 +90,7 @@ pub fn segment_meets_triangle(p: &Vector3<f64>, q: &Vector3<f64>, t: [&Vector3<f
         }
         return false; // degenerate triangle: outside this test's contract
     }
-    let s = [
-        orient3d_sign(p, q, t[0], t[1]),
-        orient3d_sign(p, q, t[1], t[2]),
-        orient3d_sign(p, q, t[2], t[0]),
-    ];
+    let s = [orient3d_sign(p, q, t[0], t[1]), orient3d_sign(p, q, t[1], t[2]), orient3d_sign(p, q, t[2], t[0])];
     !(s.contains(&1) && s.contains(&-1))
 }
 
@@ -111,10 +107,8 @@ pub fn triangles_intersect(a: [&Vector3<f64>; 3], b: [&Vector3<f64>; 3]) -> bool
 pub fn mesh_self_intersections(q: &[f64], triangles: &[[usize; 3]]) -> Vec<(usize, usize)> {
     let v = |n: usize| Vector3::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
     let corners: Vec<[Vector3<f64>; 3]> = triangles.iter().map(|t| t.map(v)).collect();
-    let boxes: Vec<(Vector3<f64>, Vector3<f64>)> = corners
-        .iter()
-        .map(|c| (c[0].inf(&c[1]).inf(&c[2]), c[0].sup(&c[1]).sup(&c[2])))
-        .collect();
+    let boxes: Vec<(Vector3<f64>, Vector3<f64>)> =
+        corners.iter().map(|c| (c[0].inf(&c[1]).inf(&c[2]), c[0].sup(&c[1]).sup(&c[2]))).collect();
     let mut out = Vec::new();
     for (i, a) in triangles.iter().enumerate() {
         for (j, b) in triangles.iter().enumerate().skip(i + 1) {
@@ -330,7 +324,8 @@ mod tests {
     #[test]
     fn mesh_pairs_skip_neighbours_and_find_a_crossing() {
         // Two triangles sharing an edge (skipped) and a third crossing the first.
-        let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.2, 0.2, -1.0, 0.2, 0.2, 1.0, 0.3, 0.25, 1.0];
+        let q =
+            [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.2, 0.2, -1.0, 0.2, 0.2, 1.0, 0.3, 0.25, 1.0];
         let tris = [[0, 1, 2], [1, 3, 2], [4, 5, 6]];
         assert_eq!(mesh_self_intersections(&q, &tris), vec![(0, 2)]);
     }

@@ -560,12 +560,7 @@ impl Stepper {
     /// The largest fraction (in (0, 1]) of the change `self.start_dq` from `q` that every
     /// step-limiting term admits (1 without such terms).
     fn start_limit(&self, model: &Model, q: &[f64]) -> f64 {
-        model
-            .terms()
-            .iter()
-            .filter(|t| t.limits_steps())
-            .map(|t| t.step_limit(q, &self.start_dq))
-            .fold(1.0, f64::min)
+        model.terms().iter().filter(|t| t.limits_steps()).map(|t| t.step_limit(q, &self.start_dq)).fold(1.0, f64::min)
     }
 
     /// Continuous collision detection of the jump to Newton's first iterate (see the module
@@ -619,7 +614,9 @@ impl Stepper {
         self.start_dq = all;
         let limit = self.start_limit(model, q);
         let which = match culprit {
-            Some((k, n, s)) => format!("prescribed motion boundary.move.{k} ({n} nodes; {s:.3} of its displacement admitted)"),
+            Some((k, n, s)) => {
+                format!("prescribed motion boundary.move.{k} ({n} nodes; {s:.3} of its displacement admitted)")
+            }
             None => format!("the prescribed motions together ({limit:.3} of their displacement admitted)"),
         };
         Err(evaluation_error(format!(
