@@ -131,7 +131,8 @@ fn a_twisted_ribbon_self_contacts_without_crossing() {
     // Contact happens (measured 10 and 48 pairs, smallest distance 8.34e-4 m).
     assert!(twist_contact > 0 && slack_contact > 0, "no self-contact: {twist_contact}, {slack_contact}");
     assert!(min_dist > 0.0 && min_dist < d_hat, "smallest distance {min_dist}");
-    // Measured 9e-4 (the damped run's quasi-static lag and the clamps' boundary layers).
+    // Measured 8.8e-4 (1.4e-3 on the scene's mesh): the damped run's quasi-static lag and the
+    // clamps' boundary layers.
     assert!(worst_twist_error < 2e-3, "twist not uniform: {worst_twist_error}");
 }
 
