@@ -12,9 +12,9 @@ use lamina::model::{MassSpec, Material, Model};
 use lamina::motion::{Motion, MotionKind};
 use lamina::profile::Profile;
 use lamina::time::{StaticSettings, StaticSolver, StepSettings, Stepper};
-use nalgebra::Vector3;
 
-type V = Vector3<f64>;
+mod common;
+use common::V;
 
 /// The pairs of triangles sharing no node that intersect at `q` (exact predicates).
 fn intersections(q: &[f64], triangles: &[[usize; 3]]) -> Vec<(usize, usize)> {
