@@ -114,7 +114,8 @@ pub const CONTENTION_CHECK: Duration = Duration::from_millis(10);
 /// Whether another process is ready to run on this machine right now, so that a helper
 /// thread could only run by taking a core from it or by waiting for one: the kernel's count
 /// of runnable tasks (`procs_running` in `/proc/stat`, Linux) less this process's runnable
-/// threads is at least 1 (the parallel sections use every core). Re-read at most every
+/// threads is at least 1 (the parallel sections use every core), at two readings in a row.
+/// Re-read at most every
 /// [`CONTENTION_CHECK`] (a read costs some microseconds per thread); `false` where `/proc/stat` cannot
 /// be read. On a contended machine the parallel sections run serially and the helpers do
 /// not spin ([`keep_awake`]): beside a busy process, a spinning helper takes a third of each
@@ -123,6 +124,7 @@ pub fn contended() -> bool {
     static START: OnceLock<Instant> = OnceLock::new();
     static NEXT_CHECK: AtomicU64 = AtomicU64::new(0);
     static CONTENDED: AtomicBool = AtomicBool::new(false);
+    static BUSY_BEFORE: AtomicBool = AtomicBool::new(false);
     let now = START.get_or_init(Instant::now).elapsed().as_nanos() as u64;
     if now >= NEXT_CHECK.load(Ordering::Relaxed) {
         NEXT_CHECK.store(now + CONTENTION_CHECK.as_nanos() as u64, Ordering::Relaxed);
@@ -133,7 +135,11 @@ pub fn contended() -> bool {
             (Some(running), Some(ours)) => running.saturating_sub(ours.max(1)) > 0,
             _ => false,
         };
-        CONTENDED.store(busy, Ordering::Relaxed);
+        // Two busy readings in a row: a kernel thread waking for a moment is not a competitor.
+        CONTENDED.store(busy && BUSY_BEFORE.swap(busy, Ordering::Relaxed), Ordering::Relaxed);
+        if !busy {
+            BUSY_BEFORE.store(false, Ordering::Relaxed);
+        }
     }
     CONTENDED.load(Ordering::Relaxed)
 }
