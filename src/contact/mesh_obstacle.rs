@@ -755,32 +755,7 @@ const ZERO_G: [f64; 9] = [0.0; 9];
 const ZERO_H: [f64; 81] = [0.0; 81];
 
 impl ElasticTerm for MeshObstacleTerm {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn set_name(&mut self, name: &str) {
-        self.name = name.to_string();
-    }
-    fn backend(&self) -> Backend {
-        self.backend
-    }
-    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError> {
-        if backend == Backend::Analytic {
-            return Err(EnergyError::NoAnalytic { term: self.name.clone() });
-        }
-        self.backend = backend;
-        Ok(())
-    }
-    fn hessian_mode(&self) -> HessianMode {
-        self.hessian_mode
-    }
-    fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
-        if mode == HessianMode::GaussNewton {
-            return Err(EnergyError::NoStrainForm { term: self.name.clone() });
-        }
-        self.hessian_mode = mode;
-        Ok(())
-    }
+    crate::energy::ad_only_term_settings!();
     fn len(&self) -> usize {
         self.read().len()
     }

@@ -11,6 +11,42 @@
 //! in the order of the node list (for a hinge: x0, x1 on the shared edge, x2 on the first
 //! triangle, x3 on the second).
 
+/// The six [`ElasticTerm`] settings methods of a hand-written term with fields `name`
+/// (`String`), `backend` and `hessian_mode` that has no analytic kernel and no strain form
+/// (contact terms): `analytic` and `gauss_newton` are refused with the usual errors. Used
+/// inside `impl ElasticTerm for ..`.
+macro_rules! ad_only_term_settings {
+    () => {
+        fn name(&self) -> &str {
+            &self.name
+        }
+        fn set_name(&mut self, name: &str) {
+            self.name = name.to_string();
+        }
+        fn backend(&self) -> $crate::energy::Backend {
+            self.backend
+        }
+        fn set_backend(&mut self, backend: $crate::energy::Backend) -> Result<(), $crate::energy::EnergyError> {
+            if backend == $crate::energy::Backend::Analytic {
+                return Err($crate::energy::EnergyError::NoAnalytic { term: self.name.clone() });
+            }
+            self.backend = backend;
+            Ok(())
+        }
+        fn hessian_mode(&self) -> $crate::energy::HessianMode {
+            self.hessian_mode
+        }
+        fn set_hessian_mode(&mut self, mode: $crate::energy::HessianMode) -> Result<(), $crate::energy::EnergyError> {
+            if mode == $crate::energy::HessianMode::GaussNewton {
+                return Err($crate::energy::EnergyError::NoStrainForm { term: self.name.clone() });
+            }
+            self.hessian_mode = mode;
+            Ok(())
+        }
+    };
+}
+pub(crate) use ad_only_term_settings;
+
 pub mod actuated_bend;
 pub mod buoyancy;
 pub mod discrete_shell;

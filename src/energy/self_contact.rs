@@ -314,32 +314,7 @@ impl SelfContact {
 }
 
 impl ElasticTerm for SelfContact {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn set_name(&mut self, name: &str) {
-        self.name = name.to_string();
-    }
-    fn backend(&self) -> Backend {
-        self.backend
-    }
-    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError> {
-        if backend == Backend::Analytic {
-            return Err(EnergyError::NoAnalytic { term: self.name.clone() });
-        }
-        self.backend = backend;
-        Ok(())
-    }
-    fn hessian_mode(&self) -> HessianMode {
-        self.hessian_mode
-    }
-    fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
-        if mode == HessianMode::GaussNewton {
-            return Err(EnergyError::NoStrainForm { term: self.name.clone() });
-        }
-        self.hessian_mode = mode;
-        Ok(())
-    }
+    super::ad_only_term_settings!();
     fn len(&self) -> usize {
         let p = self.read();
         p.pt.len() + p.ee.len()
