@@ -287,17 +287,21 @@ fn row_floors(h: &SparseColMat<usize, f64>, size: f64, floors: &mut [f64]) {
     floors.fill(0.0);
     let sym = h.symbolic();
     let (ptr, rows, vals) = (sym.col_ptr(), sym.row_idx(), h.val());
+    let n = floors.len();
     for c in 0..h.ncols() {
+        // Column c's off-diagonal entries also count in row c: summed here, added once.
+        let mut column = 0.0;
         for k in ptr[c]..ptr[c + 1] {
             let (r, v) = (rows[k], vals[k].abs());
-            if let Some(f) = floors.get_mut(r) {
-                *f += v;
+            if r < n {
+                floors[r] += v;
             }
-            if r != c
-                && let Some(f) = floors.get_mut(c)
-            {
-                *f += v;
+            if r != c {
+                column += v;
             }
+        }
+        if c < n {
+            floors[c] += column;
         }
     }
     let unit = f64::EPSILON * size;
@@ -667,6 +671,29 @@ impl Newton {
 mod tests {
     use super::*;
     use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+
+    /// The floors are eps x size x the absolute row sums of the symmetric matrix whose lower
+    /// triangle is stored (by hand: rows 2 + 1, 1 + 3 + 4, 4 + 5), and rows beyond `floors` are
+    /// ignored (a floor vector shorter than the matrix).
+    #[test]
+    fn row_floors_are_absolute_row_sums_of_the_symmetric_matrix() {
+        use faer::sparse::Triplet;
+        let t = [
+            Triplet::new(0, 0, 2.0),
+            Triplet::new(1, 0, -1.0),
+            Triplet::new(1, 1, 3.0),
+            Triplet::new(2, 1, 4.0),
+            Triplet::new(2, 2, -5.0),
+        ];
+        let h = SparseColMat::<usize, f64>::try_new_from_triplets(3, 3, &t).unwrap();
+        let mut floors = vec![f64::NAN; 3];
+        row_floors(&h, 2.0, &mut floors);
+        let unit = 2.0 * f64::EPSILON;
+        assert_eq!(floors, vec![3.0 * unit, 8.0 * unit, 9.0 * unit]);
+        let mut short = vec![0.0; 2];
+        row_floors(&h, 2.0, &mut short);
+        assert_eq!(short, vec![3.0 * unit, 8.0 * unit]);
+    }
 
     /// A separable objective `phi(x) = sum_i k_i p(x_i - c_i)` with `p` giving (value, first,
     /// second derivative) of one coordinate and stiffness weights `k_i` (default 1).
