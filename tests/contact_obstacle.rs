@@ -3,8 +3,10 @@
 //! Every accepted state of every run is checked: every node's gap to the obstacle > 0 and
 //! the energy finite.
 
+mod common;
+use common::sheet;
 use lamina::energy::{ElasticTerm, TermSpec};
-use lamina::mesh::{TriMesh, generate};
+use lamina::mesh::TriMesh;
 use lamina::model::{MassSpec, Material, Model, State};
 use lamina::solve::NewtonSettings;
 use lamina::time::{StepSettings, Stepper};
@@ -15,17 +17,6 @@ const G: f64 = 9.81; // m/s^2
 
 fn spec(toml_text: &str) -> TermSpec {
     toml::from_str(&format!("kind = \"obstacle\"\n{toml_text}")).unwrap()
-}
-
-/// A square sheet of `n x n` nodes, side `a` (m), centred on (0, 0) at height `z` (m).
-fn sheet(n: usize, a: f64, z: f64) -> TriMesh {
-    let mut mesh = generate::rectangle(n, n, a, a, generate::Diagonal::Alternating).unwrap();
-    for x in &mut mesh.positions {
-        x.x -= 0.5 * a;
-        x.y -= 0.5 * a;
-        x.z = z;
-    }
-    mesh
 }
 
 fn model(mesh: TriMesh, youngs: f64, obstacle: TermSpec, gravity: [f64; 3]) -> Model {

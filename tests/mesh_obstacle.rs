@@ -6,7 +6,7 @@
 //! distance minus the offset (brute force over all pairs) is > 0, the energy is finite.
 
 mod common;
-use common::{V, triangles_intersect};
+use common::{V, sheet, triangles_intersect};
 
 use lamina::contact::distance::{point_triangle_squared, segment_segment_squared};
 use lamina::energy::{ElasticTerm, TermSpec};
@@ -86,17 +86,6 @@ fn inspect(q: &[f64], tris: &[[usize; 3]], obs: &Obstacle, s: V) -> (usize, f64)
         }
     }
     (crossings, gap)
-}
-
-/// A square sheet of `n x n` nodes, side `a` (m), centred on (0, 0) at height `z` (m).
-fn sheet(n: usize, a: f64, z: f64) -> TriMesh {
-    let mut mesh = generate::rectangle(n, n, a, a, generate::Diagonal::Alternating).unwrap();
-    for x in &mut mesh.positions {
-        x.x -= 0.5 * a;
-        x.y -= 0.5 * a;
-        x.z = z;
-    }
-    mesh
 }
 
 fn model(mesh: TriMesh, youngs: f64, obstacles: &[TermSpec], gravity: [f64; 3]) -> Model {
