@@ -132,6 +132,23 @@ pub struct FixSelector {
     /// Tolerance of the bounds (m, >= 0); default 1e-12 x the mesh's bounding-box diagonal.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tol: Option<f64>,
+    /// What the edge DOFs ([`crate::dofs`], e.g. the mid-edge normals' rotations of the
+    /// `midedge` term) of the edges with both ends selected do: `"free"` (default; a
+    /// simply supported edge: the mid-edge normal turns freely, no moment) or `"fixed"`
+    /// (held at their initial value 0: the mid-edge normal follows the averaged face normal,
+    /// the boundary face's on a boundary edge). `"fixed"` needs a term with edge DOFs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub edge_dofs: Option<EdgeDofs>,
+}
+
+/// `edge_dofs = "free" | "fixed"` of a [`FixSelector`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EdgeDofs {
+    /// Free (the default).
+    Free,
+    /// Held at their initial value.
+    Fixed,
 }
 
 /// A boundary selector that cannot be resolved: the scene key and what is wrong.
@@ -252,7 +269,11 @@ impl BoundarySpec {
     /// node is an error.
     pub fn resolve(&self, mesh: &TriMesh) -> Result<(Boundary, Vec<Vec<usize>>), SelectorError> {
         let spec = self;
-        let mut b = Boundary { fixed_nodes: spec.fixed_nodes.clone(), fixed_dofs: spec.fixed_dofs.clone() };
+        let mut b = Boundary {
+            fixed_nodes: spec.fixed_nodes.clone(),
+            fixed_dofs: spec.fixed_dofs.clone(),
+            fixed_edges: Vec::new(),
+        };
         let mut picked = Vec::new();
         for (k, sel) in spec.fix.iter().enumerate() {
             let key = format!("boundary.fix.{k}");
@@ -271,8 +292,31 @@ impl BoundarySpec {
                     }
                 }
             }
+            if sel.edge_dofs == Some(EdgeDofs::Fixed) {
+                let mut inside = vec![false; mesh.n_nodes()];
+                for &i in &chosen {
+                    inside[i] = true;
+                }
+                let before = b.fixed_edges.len();
+                for t in &mesh.triangles {
+                    for j in 0..3 {
+                        let (a, c) = (t[j], t[(j + 1) % 3]);
+                        if inside[a] && inside[c] {
+                            b.fixed_edges.push([a.min(c), a.max(c)]);
+                        }
+                    }
+                }
+                if b.fixed_edges.len() == before {
+                    return Err(invalid(
+                        &format!("{key}.edge_dofs"),
+                        format!("\"fixed\", but no mesh edge has both ends among the {} selected nodes", chosen.len()),
+                    ));
+                }
+            }
             picked.push(chosen);
         }
+        b.fixed_edges.sort_unstable();
+        b.fixed_edges.dedup();
         b.fixed_nodes.sort_unstable();
         b.fixed_nodes.dedup();
         b.fixed_dofs.sort_unstable();
@@ -302,6 +346,22 @@ pub enum BoundaryError {
         /// DOF count.
         n_dofs: usize,
     },
+    /// Edge DOFs are fixed but no term of the model has any.
+    #[error(
+        "edge_dofs = \"fixed\" on {edges} edges, but the model has no edge DOFs: only terms such as midedge have them"
+    )]
+    NoEdgeDofs {
+        /// How many edges were to be fixed.
+        edges: usize,
+    },
+    /// A fixed edge that is not an edge of the mesh.
+    #[error("fixed edge ({a}, {b}) is not an edge of the mesh")]
+    NotAnEdge {
+        /// One end (0-based).
+        a: usize,
+        /// The other end (0-based).
+        b: usize,
+    },
     /// Every DOF is fixed: there is nothing to solve for.
     #[error("no free DOF: all {n_dofs} DOFs are fixed, nothing to solve for")]
     NoFreeDof {
@@ -316,6 +376,7 @@ impl BoundaryError {
         match self {
             BoundaryError::FixedNodeOutOfRange { .. } => "boundary.fixed_nodes",
             BoundaryError::FixedDofOutOfRange { .. } => "boundary.fixed_dofs",
+            BoundaryError::NoEdgeDofs { .. } | BoundaryError::NotAnEdge { .. } => "boundary.fix.edge_dofs",
             BoundaryError::NoFreeDof { .. } => "boundary",
         }
     }
@@ -329,9 +390,12 @@ impl BoundaryError {
 pub struct Boundary {
     /// Nodes (0-based) whose three coordinates are fixed.
     pub fixed_nodes: Vec<usize>,
-    /// Single DOFs fixed, by global DOF index `3 i + c` (node `i`, coordinate `c` = 0, 1, 2 for
-    /// x, y, z; 0-based).
+    /// Single DOFs fixed, by global DOF index: `3 i + c` (node `i`, coordinate `c` = 0, 1, 2
+    /// for x, y, z; 0-based), or an index of another DOF group ([`crate::dofs`]).
     pub fixed_dofs: Vec<usize>,
+    /// Edges (node pairs, 0-based) whose edge DOFs (every edge group's) are fixed.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub fixed_edges: Vec<[usize; 2]>,
 }
 
 impl Boundary {
@@ -370,8 +434,29 @@ impl Boundary {
     /// The free-DOF mask over `n_nodes` nodes (`3 n_nodes` entries, `true` = free), checking
     /// that every index is in range and that at least one DOF is free.
     pub fn free_mask(&self, n_nodes: usize) -> Result<Vec<bool>, BoundaryError> {
-        let n_dofs = 3 * n_nodes;
+        self.free_mask_over(&crate::dofs::DofLayout::positions(n_nodes, 0), |_| None)
+    }
+
+    /// The free-DOF mask over the DOF groups of `layout` (`true` = free): fixed nodes and DOFs
+    /// as in [`Boundary::free_mask`], and every edge group's entry of each fixed edge
+    /// (`edge_index` gives an edge's index in the mesh's edge list from its sorted ends).
+    pub fn free_mask_over(
+        &self,
+        layout: &crate::dofs::DofLayout,
+        edge_index: impl Fn([usize; 2]) -> Option<usize>,
+    ) -> Result<Vec<bool>, BoundaryError> {
+        let n_nodes = layout.n_position_dofs() / 3;
+        let n_dofs = layout.n_dofs();
         let mut free = vec![true; n_dofs];
+        if !self.fixed_edges.is_empty() && layout.edge_groups().next().is_none() {
+            return Err(BoundaryError::NoEdgeDofs { edges: self.fixed_edges.len() });
+        }
+        for &[a, b] in &self.fixed_edges {
+            let e = edge_index([a.min(b), a.max(b)]).ok_or(BoundaryError::NotAnEdge { a, b })?;
+            for g in layout.edge_groups() {
+                free[g.dof(e, 0)] = false;
+            }
+        }
         for &n in &self.fixed_nodes {
             if n >= n_nodes {
                 return Err(BoundaryError::FixedNodeOutOfRange { node: n, n_nodes });

@@ -141,6 +141,7 @@ pub mod assembly;
 pub mod bc;
 pub mod contact;
 pub mod diff;
+pub mod dofs;
 pub mod energy;
 pub mod io;
 pub mod loads;

@@ -41,7 +41,9 @@ pub struct LoadParts {
 impl LoadParts {
     /// `f_ext(t)` (N) into `out` (3N entries).
     pub fn force_at(&self, t: f64, out: &mut [f64]) {
-        out.copy_from_slice(&self.constant);
+        let n = self.constant.len();
+        out[..n].copy_from_slice(&self.constant);
+        out[n..].fill(0.0); // DOF groups other than positions carry no load
         for (p, entries) in &self.varying {
             let s = p.value(t);
             for &(d, f) in entries {

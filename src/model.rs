@@ -32,6 +32,7 @@
 
 use crate::assembly::{Assembler, NonFiniteError};
 use crate::bc::{Boundary, BoundaryError};
+use crate::dofs::DofLayout;
 use crate::energy::{
     Backend, ElasticTerm, EnergyError, HessianMode, MaterialError, Registry, StepData, StepHandle, TermContext,
     TermSpec,
@@ -71,6 +72,13 @@ pub struct TermRecord {
     pub kind: Option<String>,
     /// The kind's parameters with defaults filled in (JSON; `null` for a prebuilt term).
     pub params: serde_json::Value,
+}
+
+/// The mass (kg) of DOF `d` from node masses `masses` (kg, one per node): `masses[d / 3]` for
+/// a position DOF, 0 past the position block (the other DOF groups are massless).
+#[inline]
+pub fn dof_mass(masses: &[f64], d: usize) -> f64 {
+    masses.get(d / 3).copied().unwrap_or(0.0)
 }
 
 /// Invalid model input; every message names the offending value, every variant the setting.
@@ -369,6 +377,7 @@ impl ModelBuilder {
             }
         };
         let step = StepHandle::new(StepData::at_rest(&mesh.dofs()));
+        let dofs = std::cell::RefCell::new(DofLayout::positions(n, topology.edges.len()));
         let mut terms: Vec<Box<dyn ElasticTerm>> = Vec::new();
         let mut records = Vec::new();
         let ctx = TermContext {
@@ -379,6 +388,7 @@ impl ModelBuilder {
             step: &step,
             kind: "",
             dir: &self.dir,
+            dofs: &dofs,
         };
         for (index, spec) in self.terms.iter().enumerate() {
             let built = self.registry.build(spec, &ctx).map_err(|source| ModelError::Term {
@@ -401,9 +411,22 @@ impl ModelBuilder {
                     .into());
                 }
             }
+            let n_dofs = dofs.borrow().n_dofs();
+            for s in 0..t.len() {
+                if let Some(&bad) = t.stencil_dofs(s).iter().find(|&&d| d >= n_dofs) {
+                    return Err(EnergyError::InvalidParameter {
+                        what: format!("{} (user term {k}): stencil {s} DOF", t.name()),
+                        value: bad as f64,
+                        expected: format!("a DOF index below {n_dofs}"),
+                    }
+                    .into());
+                }
+            }
             terms.push(t);
             records.push(TermRecord { kind: None, params: serde_json::Value::Null });
         }
+        let layout = dofs.into_inner();
+        let n_dofs = layout.n_dofs();
         let mut boundary = self.boundary.clone();
         let mut mover = vec![usize::MAX; n];
         for (k, m) in self.motions.iter().enumerate() {
@@ -424,15 +447,18 @@ impl ModelBuilder {
             }
             boundary.fixed_nodes.extend_from_slice(&m.nodes);
         }
-        let free = boundary.free_mask(n)?;
+        let edge_of: std::collections::HashMap<[usize; 2], usize> =
+            topology.edges.iter().enumerate().map(|(e, &[a, b])| ([a.min(b), a.max(b)], e)).collect();
+        let free = boundary.free_mask_over(&layout, |pair| edge_of.get(&pair).copied())?;
         self.loads.validate(n)?;
         if self.loads.gravity.is_some_and(|g| g.iter().any(|&c| c != 0.0)) && masses.iter().all(|&m| m == 0.0) {
             return Err(ModelError::GravityWithoutMass);
         }
         let load_parts = self.loads.parts(&rest_mesh, &masses);
-        let mut f_ext = vec![0.0; 3 * n];
+        let mut f_ext = vec![0.0; n_dofs];
         load_parts.force_at(0.0, &mut f_ext);
-        let q0 = mesh.dofs();
+        let mut q0 = mesh.dofs();
+        q0.resize(n_dofs, 0.0); // other DOF groups start at 0
         let (lo, hi) = mesh.bounding_box();
         let length_scale = (hi - lo).norm();
         Ok(Model {
@@ -452,6 +478,7 @@ impl ModelBuilder {
             q0,
             length_scale,
             step,
+            layout,
         })
     }
 }
@@ -474,6 +501,7 @@ pub struct Model {
     q0: Vec<f64>,
     length_scale: f64,
     step: StepHandle,
+    layout: DofLayout,
 }
 
 impl std::fmt::Debug for Model {
@@ -566,11 +594,21 @@ impl Model {
     pub fn n_nodes(&self) -> usize {
         self.mesh.n_nodes()
     }
-    /// Number of DOFs (3 per node).
+    /// Number of DOFs: 3 per node, then the other DOF groups ([`Model::dof_layout`]).
     pub fn n_dofs(&self) -> usize {
         self.free.len()
     }
-    /// Free-DOF mask (3N entries, `true` = free).
+    /// The DOF groups: what each entry of `q` is ([`crate::dofs`]).
+    pub fn dof_layout(&self) -> &DofLayout {
+        &self.layout
+    }
+    /// The mass (kg) that DOF `d` carries: its node's for a position DOF, 0 for the other DOF
+    /// groups (massless: the steppers solve their equilibrium at every step).
+    #[inline]
+    pub fn dof_mass(&self, d: usize) -> f64 {
+        dof_mass(&self.masses, d)
+    }
+    /// Free-DOF mask ([`Model::n_dofs`] entries, `true` = free).
     pub fn free_mask(&self) -> &[bool] {
         &self.free
     }
@@ -732,7 +770,7 @@ impl Model {
 
     /// Kinetic energy (J) `1/2 sum m_i |v_i|^2` at velocities `v` (m/s).
     pub fn kinetic_energy(&self, v: &[f64]) -> f64 {
-        v.iter().enumerate().map(|(d, v)| 0.5 * self.masses[d / 3] * v * v).sum()
+        v.iter().enumerate().map(|(d, v)| 0.5 * self.dof_mass(d) * v * v).sum()
     }
 }
 

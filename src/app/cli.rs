@@ -505,7 +505,10 @@ fn export_obj(registry: &Registry, scene: &Path, set: &[String], from: Option<Pa
     let q = if from.extension().is_some_and(|e| e.eq_ignore_ascii_case("vtu")) {
         crate::io::vtu_read::read_vtu_positions(&from)
     } else {
-        crate::io::state_file::read_state(&from, n).map(|st| st.q)
+        crate::io::state_file::read_state(&from, n, s.model.n_dofs()).map(|mut st| {
+            st.q.truncate(3 * n);
+            st.q
+        })
     };
     let q = match q {
         Ok(q) if q.len() == 3 * n => q,

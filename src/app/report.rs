@@ -148,7 +148,7 @@ pub fn check_report(s: &LoadedScene) -> String {
     );
     let hess = c.hessian_nonzeros * (8 + 8) + (c.free_dofs + 1) * 8;
     let stencil_mem: usize =
-        m.terms().iter().map(|t| t.len() * (t.nodes_per_stencil() * 8 + 16 + t.nodes_per_stencil().pow(2) * 36)).sum();
+        m.terms().iter().map(|t| t.len() * (t.dofs_per_stencil() * 8 / 3 + 16 + t.dofs_per_stencil().pow(2) * 4)).sum();
     let _ = writeln!(
         r,
         "memory: Hessian {} non-zeros (lower triangle) = {}; terms and scatter maps ~{}; the Cholesky factor typically needs 2-10x the Hessian",

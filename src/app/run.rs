@@ -563,7 +563,7 @@ impl<'a> Outputs<'a> {
             let u: Vec<[f64; 3]> =
                 self.scene.track.iter().map(|&i| [0, 1, 2].map(|c| state.q[3 * i + c] - q0[3 * i + c])).collect();
             self.history.push((state.time, u));
-            let max_u = max_displacement(&state.q, q0);
+            let max_u = max_displacement(&state.q[..3 * model.n_nodes()], q0);
             self.max_u_history.push((state.time, max_u));
         }
         if let Some(pvd) = &mut self.pvd
@@ -574,7 +574,8 @@ impl<'a> Outputs<'a> {
                 self.density.field_names().into_iter().zip(self.density.densities(model.terms(), &state.q)).collect();
             let triangles = &model.mesh().triangles;
             let extra = term_fields(model.terms(), &state.q, triangles);
-            let text = vtu_frame(triangles, q0, &state.q, &state.v, &fields, &extra, out.vtu_format);
+            let np = 3 * model.n_nodes();
+            let text = vtu_frame(triangles, &q0[..np], &state.q[..np], &state.v[..np], &fields, &extra, out.vtu_format);
             pvd.add_frame(state.time, &text)?;
             self.last_frame_step = Some(state.step);
         }
@@ -647,6 +648,7 @@ impl<'a> Outputs<'a> {
         let s = out.displacement_scale;
         let drawn: Vec<f64> =
             if s == 1.0 { state.q.clone() } else { state.q.iter().zip(q0).map(|(x, x0)| x0 + s * (x - x0)).collect() };
+        let drawn = &drawn[..3 * model.n_nodes()];
         let subtitle = if s == 1.0 {
             String::new()
         } else {
@@ -661,7 +663,7 @@ impl<'a> Outputs<'a> {
             markers: track,
             subtitle: &subtitle,
         };
-        render_mesh(&model.mesh().triangles, &drawn, &opts).save(&self.dir.join("final.png"))?;
+        render_mesh(&model.mesh().triangles, drawn, &opts).save(&self.dir.join("final.png"))?;
         self.pictures_written = true;
         if self.step_history.iter().any(|&(_, n, r, f)| n > 1 || r > 0 || f > 0) {
             let series = |label: &str, pick: fn(&(f64, usize, u32, u32)) -> f64| Series {
@@ -942,7 +944,7 @@ pub fn run_scene(
         (None, true) => ("interrupted", None),
         (None, false) => ("completed", None),
     };
-    crate::io::state_file::write_state(&out.dir.join("state.json"), &state)?;
+    crate::io::state_file::write_state(&out.dir.join("state.json"), &state, scene.model.n_nodes())?;
     let mut summary = make_summary(scene, &out, &stats, &wall, &state, status, err, nnz);
     summary.interrupted = interrupted;
     write_summary(&summary_path, &summary)?;
@@ -996,7 +998,7 @@ fn make_summary(
                     NodePosition { node: i, x: p.x, y: p.y, z: p.z }
                 })
                 .collect(),
-            max_displacement: max_displacement(&state.q, q0),
+            max_displacement: max_displacement(&state.q[..3 * model.n_nodes()], q0),
             reactions: {
                 let (lt, lf) = out.load_time(state);
                 out.groups.evaluate(model, &state.q, lt, lf)
@@ -1215,7 +1217,7 @@ mod tests {
     }
 
     fn final_bits(dir: &Path, out: &str) -> (usize, Vec<u64>) {
-        let s = crate::io::state_file::read_state(&dir.join(out).join("state.json"), 4).unwrap();
+        let s = crate::io::state_file::read_state(&dir.join(out).join("state.json"), 4, 12).unwrap();
         (s.step, s.q.iter().chain(&s.v).map(|x| x.to_bits()).collect())
     }
 
@@ -1267,7 +1269,7 @@ mod tests {
         // Positions from the last frame of a run (binary VTU) are that run's final positions.
         run_scene(&s, &AtomicBool::new(false), &mut Silent).unwrap();
         let s2 = loaded_into(d, "p", &["initial.vtu=\"o/frames/frame_00005.vtu\""]);
-        let end = crate::io::state_file::read_state(&d.join("o/state.json"), 4).unwrap();
+        let end = crate::io::state_file::read_state(&d.join("o/state.json"), 4, 12).unwrap();
         assert_eq!(s2.initial.q, end.q);
         assert_eq!((s2.initial.step, s2.initial.v.iter().all(|&v| v == 0.0)), (0, true));
     }

@@ -149,7 +149,7 @@ impl CantileverStrip {
         // A = M^-1/2 K M^-1/2 over the free DOFs (the Hessian is stored as its lower triangle).
         let h = asm.hessian();
         let (ptr, rows, vals) = (h.symbolic().col_ptr(), h.symbolic().row_idx(), h.val());
-        let inv_sqrt_m: Vec<f64> = free.iter().map(|&d| 1.0 / model.masses()[d / 3].sqrt()).collect();
+        let inv_sqrt_m: Vec<f64> = free.iter().map(|&d| 1.0 / model.dof_mass(d).sqrt()).collect();
         let mut a = nalgebra::DMatrix::<f64>::zeros(n, n);
         for c in 0..n {
             for k in ptr[c]..ptr[c + 1] {

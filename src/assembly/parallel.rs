@@ -208,7 +208,7 @@ impl ParallelPlan {
             .map(|j| RangeWork { first: j == 0, done: false, pieces: Vec::with_capacity(terms.len()) })
             .collect();
         for (term, map) in terms.iter().zip(scatter) {
-            let (len, n) = (term.len(), 3 * term.nodes_per_stencil());
+            let (len, n) = (term.len(), term.dofs_per_stencil());
             for (j, range) in ranges.iter_mut().enumerate() {
                 let stencils = j * len / threads..(j + 1) * len / threads;
                 let mut maps = [(); 4].map(|_| ScatterMap { offsets: vec![0], ..Default::default() });
@@ -218,10 +218,9 @@ impl ParallelPlan {
                     for (&l, &slot) in local.iter().zip(slots) {
                         split(&mut slot_owner[slot as usize], j as u32, l, slot, hess_direct, hess_deferred);
                     }
-                    let nodes = term.stencil_nodes(k);
-                    let nodes = nodes.as_slice();
+                    let dofs = term.stencil_dofs(k);
                     for a in 0..n {
-                        let dof = 3 * nodes[a / 3] + a % 3;
+                        let dof = dofs[a];
                         split(&mut dof_owner[dof], j as u32, a as u16, dof as u32, grad_direct, grad_deferred);
                     }
                     for m in &mut maps {

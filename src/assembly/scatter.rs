@@ -84,17 +84,12 @@ impl Pattern {
         };
         for term in terms {
             for k in 0..term.len() {
-                let nodes = term.stencil_nodes(k);
-                let nodes = nodes.as_slice();
-                for &a in nodes {
-                    for &b in nodes {
-                        for ca in 0..3 {
-                            for cb in 0..3 {
-                                let (r, c) = (free_index[3 * a + ca], free_index[3 * b + cb]);
-                                if r != FIXED && c != FIXED && r >= c {
-                                    cols[c].push(r);
-                                }
-                            }
+                let dofs = term.stencil_dofs(k);
+                for &a in dofs.as_slice() {
+                    for &b in dofs.as_slice() {
+                        let (r, c) = (free_index[a], free_index[b]);
+                        if r != FIXED && c != FIXED && r >= c {
+                            cols[c].push(r);
                         }
                     }
                 }
@@ -138,15 +133,14 @@ pub(super) fn term_maps(
     col_ptr: &[usize],
     row_idx: &[usize],
 ) -> Option<(ScatterMap, ScatterMap)> {
-    let n = 3 * term.nodes_per_stencil();
+    let n = term.dofs_per_stencil();
     let new_map = || ScatterMap { offsets: Vec::with_capacity(term.len() + 1), ..Default::default() };
     let (mut h, mut g) = (new_map(), new_map());
     h.offsets.push(0);
     g.offsets.push(0);
     for k in 0..term.len() {
-        let nodes = term.stencil_nodes(k);
-        let nodes = nodes.as_slice();
-        let dof = |a: usize| 3 * nodes[a / 3] + a % 3;
+        let dofs = term.stencil_dofs(k);
+        let dof = |a: usize| dofs[a];
         for a in 0..n {
             g.local.push(a as u16);
             g.slot.push(dof(a) as u32);

@@ -868,10 +868,10 @@ impl ElasticTerm for MeshObstacleTerm {
     /// capped at `d_hat`).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         self.prepare(q);
-        let force = minus_gradient(self, q);
+        let force = minus_gradient(self, q, self.rest.len() / 3);
         let (shift, kappa) = self.solve_data();
         let d_hat = self.settings.d_hat;
-        let mut node_gap = vec![d_hat; q.len() / 3];
+        let mut node_gap = vec![d_hat; self.rest.len() / 3];
         let mut tri_gap = vec![d_hat; self.triangles.len()];
         let p = self.read();
         for k in 0..p.len() {

@@ -590,11 +590,13 @@ impl TermKind for Obstacle {
 
 /// Minus the gradient (N) of `term` at `q`; zeros where the energy is not finite (a state
 /// with no force to show).
-pub(crate) fn minus_gradient(term: &dyn ElasticTerm, q: &[f64]) -> Vec<f64> {
+/// Minus the gradient of `term` at `q` on the first `n_nodes` nodes (3 per node; the other
+/// DOF groups left out), zeros where it is not finite: a term's nodal force.
+pub(crate) fn minus_gradient(term: &dyn ElasticTerm, q: &[f64], n_nodes: usize) -> Vec<f64> {
     let mut g = vec![0.0; q.len()];
     match term.add_gradient(q, &mut g) {
-        Ok(_) => g.iter().map(|v| -v).collect(),
-        Err(_) => vec![0.0; q.len()],
+        Ok(_) => g[..3 * n_nodes].iter().map(|v| -v).collect(),
+        Err(_) => vec![0.0; 3 * n_nodes],
     }
 }
 
@@ -638,7 +640,7 @@ impl ObstacleTerm {
     /// The gap (m) of every node at `q` against the obstacle at time `t` (s).
     pub fn gaps(&self, q: &[f64], t: f64) -> Vec<f64> {
         let shift = self.geometry.shift(t);
-        q.chunks_exact(3).map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0).collect()
+        q[..3 * self.n()].chunks_exact(3).map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0).collect()
     }
 
     fn n(&self) -> usize {
@@ -648,7 +650,8 @@ impl ObstacleTerm {
     /// The smallest node gap (m) at `q` against the obstacle at time `t` (s).
     pub fn min_gap(&self, q: &[f64], t: f64) -> f64 {
         let shift = self.geometry.shift(t);
-        q.chunks_exact(3)
+        q[..3 * self.n()]
+            .chunks_exact(3)
             .map(|x| self.geometry.gap_and_normal([x[0], x[1], x[2]], shift).0)
             .fold(f64::INFINITY, f64::min)
     }
@@ -751,9 +754,9 @@ impl ElasticTerm for ObstacleTerm {
             merge: Merge::Sum,
             values,
         };
-        let mut fields = vec![point("contact_force", minus_gradient(&self.barrier, q))];
+        let mut fields = vec![point("contact_force", minus_gradient(&self.barrier, q, self.n()))];
         if let Some(f) = &self.friction {
-            fields.push(point("friction_force", minus_gradient(f, q)));
+            fields.push(point("friction_force", minus_gradient(f, q, self.n())));
         }
         let d_hat = self.geometry.d_hat;
         let gaps: Vec<f64> = self.gaps(q, self.step.read().time).into_iter().map(|d| d.min(d_hat)).collect();
@@ -778,7 +781,8 @@ impl ElasticTerm for ObstacleTerm {
         let shift = self.geometry.shift(self.step.read().time);
         let g = &self.geometry;
         let mut s = 1.0f64;
-        for (x, dx) in q.chunks_exact(3).zip(dq.chunks_exact(3)) {
+        let np = 3 * self.n(); // node coordinates only: other DOF groups are not positions
+        for (x, dx) in q[..np].chunks_exact(3).zip(dq[..np].chunks_exact(3)) {
             let x = [x[0] - shift[0], x[1] - shift[1], x[2] - shift[2]];
             let d0 = g.shape.distance::<f64>(&Vector3::from(x)) - g.offset;
             if d0.is_nan() || d0 <= 0.0 {

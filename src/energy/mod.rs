@@ -50,6 +50,7 @@ pub(crate) use ad_only_term_settings;
 pub mod actuated_bend;
 pub mod buoyancy;
 pub mod discrete_shell;
+pub mod dof_term;
 pub mod drag;
 pub mod field;
 pub mod hinge;
@@ -65,12 +66,14 @@ pub mod tether;
 pub mod viscous_damping;
 
 pub use crate::diff::{Backend, Derivs, HessianMode, Stencil, StencilDim};
+pub use dof_term::DofTerm;
 pub use field::{Field, FieldLocation, Merge};
 pub use material::{Material, MaterialError, MaterialField};
 pub use registry::{BuiltTerm, NoParams, Registry, TermContext, TermKind, TermSpec};
 pub use step::{StepData, StepHandle};
 pub use term::{
-    EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, Projection, StencilNodes, StencilTerm, StencilVisitor, TriangleTerm,
+    EdgeTerm, ElasticTerm, HingeTerm, NodeTerm, Projection, StencilDofs, StencilNodes, StencilTerm, StencilVisitor,
+    TriangleTerm,
 };
 
 /// Errors of energy set-up.

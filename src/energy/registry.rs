@@ -38,6 +38,9 @@ pub struct TermContext<'a> {
     /// The folder relative file paths in parameters are relative to: the scene file's
     /// folder (the current folder, `""`, for a model built in code).
     pub dir: &'a std::path::Path,
+    /// The model's DOF groups so far ([`crate::dofs`]); a term that gathers DOFs other than
+    /// node coordinates asks for its group with [`TermContext::edge_dofs`].
+    pub dofs: &'a std::cell::RefCell<crate::dofs::DofLayout>,
 }
 
 impl TermContext<'_> {
@@ -50,6 +53,19 @@ impl TermContext<'_> {
     /// material, or a material without `poisson_ratio`).
     pub fn poisson_ratio(&self) -> Result<f64, EnergyError> {
         self.material()?.require_poisson_ratio(self.kind)
+    }
+
+    /// The offset in `q` of the one-scalar-per-edge DOF group `name` (unit `unit`), created
+    /// after the existing groups the first time it is asked for and shared by every term that
+    /// asks for the same name: entry `offset + e` belongs to edge `e` of
+    /// [`Topology::edges`].
+    pub fn edge_dofs(&self, name: &str, unit: &'static str) -> usize {
+        self.dofs.borrow_mut().edge_scalars(name, unit)
+    }
+
+    /// The number of DOFs of the model's groups so far.
+    pub fn n_dofs(&self) -> usize {
+        self.dofs.borrow().n_dofs()
     }
 }
 
@@ -247,6 +263,7 @@ mod tests {
     fn builds_builtin_kinds_with_backend_hessian_and_name() {
         let (mesh, topology, m) = ctx_parts();
         let (masses, step) = (vec![0.0; mesh.n_nodes()], StepHandle::default());
+        let dofs = std::cell::RefCell::new(crate::dofs::DofLayout::positions(mesh.n_nodes(), topology.edges.len()));
         let ctx = TermContext {
             mesh: &mesh,
             topology: &topology,
@@ -255,6 +272,7 @@ mod tests {
             step: &step,
             kind: "",
             dir: std::path::Path::new(""),
+            dofs: &dofs,
         };
         let r = Registry::builtin();
         assert_eq!(
@@ -288,6 +306,7 @@ mod tests {
     fn unknown_kinds_keys_and_missing_material_are_typed_errors() {
         let (mesh, topology, m) = ctx_parts();
         let (masses, step) = (vec![0.0; mesh.n_nodes()], StepHandle::default());
+        let dofs = std::cell::RefCell::new(crate::dofs::DofLayout::positions(mesh.n_nodes(), topology.edges.len()));
         let ctx = TermContext {
             mesh: &mesh,
             topology: &topology,
@@ -296,6 +315,7 @@ mod tests {
             step: &step,
             kind: "",
             dir: std::path::Path::new(""),
+            dofs: &dofs,
         };
         let r = Registry::builtin();
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();

@@ -397,11 +397,12 @@ impl ElasticTerm for SelfContact {
     /// `contact_force` and `min_gap` (module docs).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         let mut g = vec![0.0; q.len()];
+        let np = self.rest.len(); // node coordinates only: other DOF groups are not positions
         let force = match self.add_gradient(q, &mut g) {
-            Ok(_) => g.iter().map(|v| -v).collect(),
-            Err(_) => vec![0.0; q.len()],
+            Ok(_) => g[..np].iter().map(|v| -v).collect(),
+            Err(_) => vec![0.0; np],
         };
-        let mut node_tris: Vec<Vec<usize>> = vec![Vec::new(); q.len() / 3];
+        let mut node_tris: Vec<Vec<usize>> = vec![Vec::new(); np / 3];
         for (t, tri) in triangles.iter().enumerate() {
             for &v in tri {
                 if let Some(l) = node_tris.get_mut(v) {

@@ -8,7 +8,7 @@ use std::ops::Range;
 /// True if every entry is finite; branch-free and vectorizable (`x * 0` is 0 for finite `x`,
 /// NaN otherwise, and NaN survives the sums).
 #[inline(always)]
-fn all_finite(v: &[f64]) -> bool {
+pub(crate) fn all_finite(v: &[f64]) -> bool {
     let mut acc = [0.0f64; 8];
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();
@@ -25,7 +25,7 @@ fn all_finite(v: &[f64]) -> bool {
 
 /// True if the energy, gradient and Hessian of `d` are all finite.
 #[inline(always)]
-fn derivs_finite<const N: usize>(d: &Derivs<N>) -> bool {
+pub(crate) fn derivs_finite<const N: usize>(d: &Derivs<N>) -> bool {
     d.value.is_finite() && all_finite(d.grad.as_slice()) && all_finite(d.hess.as_slice())
 }
 
@@ -85,6 +85,55 @@ impl StencilNodes {
     }
 }
 
+/// The global DOF indices (0-based) of one stencil in local DOF order, by value (at most
+/// [`StencilDofs::MAX`]): what [`ElasticTerm::stencil_dofs`] returns. For a stencil of
+/// nodes only, local DOF `3a + c` is global DOF `3 nodes[a] + c`; a stencil that gathers
+/// other DOF groups ([`crate::dofs`]) lists them after its nodes' coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StencilDofs {
+    dofs: [usize; StencilDofs::MAX],
+    len: usize,
+}
+
+impl StencilDofs {
+    /// The most DOFs of a stencil.
+    pub const MAX: usize = 24;
+
+    /// The DOFs `dofs` (at most [`StencilDofs::MAX`]).
+    #[inline]
+    pub fn new(dofs: &[usize]) -> Self {
+        let mut s = Self { dofs: [0; Self::MAX], len: dofs.len() };
+        s.dofs[..dofs.len()].copy_from_slice(dofs);
+        s
+    }
+
+    /// The coordinates of `nodes`: `3 nodes[a] + c` at local DOF `3a + c`.
+    #[inline]
+    pub fn of_nodes(nodes: &[usize]) -> Self {
+        let mut s = Self { dofs: [0; Self::MAX], len: 3 * nodes.len() };
+        for (a, &n) in nodes.iter().enumerate() {
+            for c in 0..3 {
+                s.dofs[3 * a + c] = 3 * n + c;
+            }
+        }
+        s
+    }
+
+    /// The DOFs as a slice.
+    #[inline]
+    pub fn as_slice(&self) -> &[usize] {
+        &self.dofs[..self.len]
+    }
+}
+
+impl std::ops::Deref for StencilDofs {
+    type Target = [usize];
+    #[inline]
+    fn deref(&self) -> &[usize] {
+        self.as_slice()
+    }
+}
+
 impl std::ops::Deref for StencilNodes {
     type Target = [usize];
     #[inline]
@@ -119,8 +168,19 @@ pub trait ElasticTerm: Send + Sync {
     }
     /// Nodes per stencil (2 for an edge, 4 for a hinge, ...).
     fn nodes_per_stencil(&self) -> usize;
-    /// The node indices (0-based) of stencil `k`.
+    /// The node indices (0-based) of stencil `k` (for a stencil that gathers DOFs other than
+    /// node coordinates, the nodes it involves: used for messages and output shares).
     fn stencil_nodes(&self, k: usize) -> StencilNodes;
+    /// Local DOFs per stencil (the length of the local gradient): `3 x nodes_per_stencil` by
+    /// default.
+    fn dofs_per_stencil(&self) -> usize {
+        3 * self.nodes_per_stencil()
+    }
+    /// The global DOF of each local DOF of stencil `k` (where the assembler scatters its
+    /// gradient and Hessian): by default the coordinates of [`ElasticTerm::stencil_nodes`].
+    fn stencil_dofs(&self, k: usize) -> StencilDofs {
+        StencilDofs::of_nodes(&self.stencil_nodes(k))
+    }
     /// A counter that changes whenever the term's stencil list changes (a term whose
     /// stencils depend on the state, e.g. contact pairs, [`ElasticTerm::prepare`]); the
     /// assembler rebuilds its scatter maps, and the sparsity pattern if it must, when it

@@ -3,8 +3,9 @@
 //! interrupted), and read back by `initial.state` to continue from it.
 //!
 //! Format (JSON, one object): `{"format": "lamina-state", "version": 1, "step": k, "time": t,
-//! "nodes": N, "q": [3N positions, m], "v": [3N velocities, m/s]}`, `q[3i + c]` = coordinate c
-//! of node i (0-based). Numbers are written in shortest round-trip form and read back
+//! "nodes": N, "q": [every DOF], "v": [their rates]}`: `q[3i + c]` = coordinate c of node i
+//! (0-based, m; velocities m/s), then the model's other DOF groups ([`crate::dofs`], e.g. one
+//! edge rotation per edge, rad). Numbers are written in shortest round-trip form and read back
 //! exactly, so a state read back is the written one bit for bit.
 
 use super::{IoError, read_text, write_atomic};
@@ -31,13 +32,13 @@ struct StateFile {
 }
 
 /// Write `state` to `path` (atomically).
-pub fn write_state(path: &Path, state: &State) -> Result<(), IoError> {
+pub fn write_state(path: &Path, state: &State, n_nodes: usize) -> Result<(), IoError> {
     let f = StateFile {
         format: FORMAT.into(),
         version: VERSION,
         step: state.step,
         time: state.time,
-        nodes: state.q.len() / 3,
+        nodes: n_nodes,
         q: state.q.clone(),
         v: state.v.clone(),
     };
@@ -48,8 +49,8 @@ pub fn write_state(path: &Path, state: &State) -> Result<(), IoError> {
 }
 
 /// Read a state file written by [`write_state`], checking its format, version and that it
-/// holds `n_nodes` nodes (3 positions and 3 velocities each).
-pub fn read_state(path: &Path, n_nodes: usize) -> Result<State, IoError> {
+/// holds `n_nodes` nodes and `n_dofs` DOFs in all (positions and velocities).
+pub fn read_state(path: &Path, n_nodes: usize, n_dofs: usize) -> Result<State, IoError> {
     let text = read_text(path)?;
     let bad = |message: String| IoError::Read { path: path.to_path_buf(), message };
     let f: StateFile = serde_json::from_str(&text)
@@ -57,9 +58,9 @@ pub fn read_state(path: &Path, n_nodes: usize) -> Result<State, IoError> {
     if f.format != FORMAT || f.version != VERSION {
         return Err(bad(format!("format {:?} version {}: expected {FORMAT:?} version {VERSION}", f.format, f.version)));
     }
-    if f.nodes != n_nodes || f.q.len() != 3 * n_nodes || f.v.len() != 3 * n_nodes {
+    if f.nodes != n_nodes || f.q.len() != n_dofs || f.v.len() != n_dofs {
         return Err(bad(format!(
-            "{} nodes ({} positions, {} velocities), but the scene's mesh has {n_nodes} nodes",
+            "{} nodes ({} DOFs, {} rates), but the scene's model has {n_nodes} nodes and {n_dofs} DOFs",
             f.nodes,
             f.q.len(),
             f.v.len()
@@ -80,13 +81,16 @@ mod tests {
         let s = State { time: 0.07, step: 7, q, v };
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("state.json");
-        write_state(&p, &s).unwrap();
-        let back = read_state(&p, 2).unwrap();
+        write_state(&p, &s, 2).unwrap();
+        let back = read_state(&p, 2, 6).unwrap();
         let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!((back.step, back.time.to_bits()), (7, 0.07f64.to_bits()));
         assert_eq!(bits(&back.q), bits(&s.q));
         assert_eq!(bits(&back.v), bits(&s.v));
-        let e = read_state(&p, 3).unwrap_err().to_string();
+        let e = read_state(&p, 3, 9).unwrap_err().to_string();
         assert!(e.contains("state.json") && e.contains("2 nodes") && e.contains("has 3 nodes"), "{e}");
+        // A model with one extra DOF group (2 nodes, 6 positions, no room for more): refused.
+        let e = read_state(&p, 2, 7).unwrap_err().to_string();
+        assert!(e.contains("6 DOFs") && e.contains("7 DOFs"), "{e}");
     }
 }

@@ -73,7 +73,8 @@ pub(super) fn resolve_initial(
             return Err(loc.invalid("initial", "both state and vtu are given: expected at most one of them"));
         }
         (Some(p), None) => {
-            let s = read_state(&dir.join(p), n).map_err(|e| loc.invalid("initial.state", e.to_string()))?;
+            let s =
+                read_state(&dir.join(p), n, model.n_dofs()).map_err(|e| loc.invalid("initial.state", e.to_string()))?;
             match dt {
                 Some(dt) if (s.time - s.step as f64 * dt).abs() > 1e-9 * dt.max(s.time.abs()) => {
                     return Err(loc.invalid(
@@ -96,7 +97,10 @@ pub(super) fn resolve_initial(
                     format!("the frame has {} points, the scene's mesh {n} nodes", q.len() / 3),
                 ));
             }
-            State { time: 0.0, step: 0, q, v: vec![0.0; 3 * n] }
+            // A frame holds positions only: the other DOF groups start at 0.
+            let mut q = q;
+            q.resize(model.n_dofs(), 0.0);
+            State { time: 0.0, step: 0, q, v: vec![0.0; model.n_dofs()] }
         }
         (None, None) => model.initial_state(),
     };

@@ -95,7 +95,7 @@ impl FemObjective<'_> {
             work += self.lambda * f[d] * (self.q[d] - self.q_ref[d]);
             if let Some(i) = &self.inertia {
                 let r = self.q[d] - i.target[d];
-                kin += 0.5 * m[d / 3] / (i.h * i.h) * r * r;
+                kin += 0.5 * crate::model::dof_mass(m, d) / (i.h * i.h) * r * r;
             }
         }
         (kin, work)
@@ -114,7 +114,7 @@ impl FemObjective<'_> {
             let mut gi = self.grad[d] - fe;
             let mut s = self.grad[d].abs().max(fe.abs());
             if let Some(inr) = &self.inertia {
-                let a = m[d / 3] / (inr.h * inr.h) * (self.q[d] - inr.target[d]);
+                let a = crate::model::dof_mass(m, d) / (inr.h * inr.h) * (self.q[d] - inr.target[d]);
                 gi += a;
                 s = s.max(a.abs());
             }
@@ -143,7 +143,7 @@ impl FemObjective<'_> {
             for i in 0..n {
                 let d = self.asm.free_dofs()[i];
                 let slot = self.asm.diagonal_slots()[i];
-                self.asm.hessian_mut().val_mut()[slot] += m[d / 3] * inv;
+                self.asm.hessian_mut().val_mut()[slot] += crate::model::dof_mass(m, d) * inv;
             }
         }
         let (kin, work) = self.extra();

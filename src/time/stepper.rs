@@ -489,7 +489,7 @@ impl Stepper {
                     .map_err(|e| evaluation_error(format!("error estimate: {e}")))?;
                 let (f, m) = (force_at(model, &mut self.force, t), model.masses());
                 for &d in self.asm.free_dofs() {
-                    let mass = m[d / 3];
+                    let mass = crate::model::dof_mass(m, d);
                     self.accel[d] =
                         if mass > 0.0 { (f[d] - self.grad_aux[d]) / mass - self.settings.damping * v[d] } else { 0.0 };
                 }
@@ -550,7 +550,7 @@ impl Stepper {
             self.warm = None;
             let (f, m) = (force_at(model, &mut self.force, t), model.masses());
             for &d in self.asm.free_dofs() {
-                let mass = m[d / 3];
+                let mass = crate::model::dof_mass(m, d);
                 hist.a[d] = if mass > 0.0 { (f[d] - self.grad[d]) / mass - self.settings.damping * v[d] } else { 0.0 };
             }
         }
