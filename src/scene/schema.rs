@@ -220,7 +220,7 @@ pub enum NodeRef {
     /// A node id (0-based).
     Id(usize),
     /// The nodes a selector picks.
-    Select(FixSelector),
+    Select(Box<FixSelector>),
 }
 
 impl From<usize> for NodeRef {
@@ -247,7 +247,8 @@ impl<'de> Deserialize<'de> for NodeRef {
                 }
             }
             fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<NodeRef, A::Error> {
-                FixSelector::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(NodeRef::Select)
+                FixSelector::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+                    .map(|s| NodeRef::Select(Box::new(s)))
             }
         }
         d.deserialize_any(V)
