@@ -11,7 +11,9 @@
 //! reports the wall time per step (median, min-max), the ratio to Py-DiSMech's figure, Newton
 //! iterations and the tip z (mean of the 5 nodes with the largest x) at t = 0.07 s and 0.8 s.
 //! Py-DiSMech's figures were measured side by side on this machine class (Intel Xeon, Sapphire
-//! Rapids, 2 cores, idle, one thread each). Each configuration is run `LAMINA_REPEATS` times
+//! Rapids, 2 cores, idle, one thread each); `PY_DISMECH_DEFAULT_MS=26.09 PY_DISMECH_TIGHT_MS=45.79`
+//! replaces them by a measurement on the machine at hand (those two: Py-DiSMech on the AMD EPYC VM,
+//! README "Peer benchmark"). Each configuration is run `LAMINA_REPEATS` times
 //! (default 5); `LAMINA_BACKENDS=analytic,ad` and `LAMINA_RULES=dismech,loose,tight` choose the
 //! configurations, `LAMINA_PARALLEL=1` assembles and factorizes on all cores (`=assembly`, `=factorization`: one of them), `LAMINA_REUSE=0.1` sets
 //! `newton.reuse_factorization` (modified Newton), `LAMINA_FACTOR=band|supernodal` forces the Cholesky variant (default auto),
@@ -36,6 +38,12 @@ use std::time::Instant;
 /// Py-DiSMech on this machine class, ms per step: its default rule, and tight tolerances.
 const PY_DISMECH_DEFAULT_MS: f64 = 30.4;
 const PY_DISMECH_TIGHT_MS: f64 = 67.8;
+
+/// The Py-DiSMech reference (ms per step) from the environment variable `var` (a same-machine
+/// measurement), else `default` (the Intel Xeon figure).
+fn peer_ms(var: &str, default: f64) -> f64 {
+    std::env::var(var).ok().and_then(|v| v.parse().ok()).filter(|v: &f64| *v > 0.0).unwrap_or(default)
+}
 
 /// CPU time of this thread (ns) from `/proc/thread-self/schedstat` (Linux), if available: on
 /// a shared machine it excludes the time spent waiting for a core.
@@ -202,10 +210,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let (lo, hi) = (times[0], times[repeats - 1]);
             let cpu = cpu_times.get(cpu_times.len() / 2).map_or("n/a".to_string(), |c| format!("{c:.2}"));
             let (its, z) = result.expect("ran");
-            let (peer, label) = match rule.as_str() {
-                "dismech" => (PY_DISMECH_DEFAULT_MS, "rule-matched, vs 30.4 ms"),
-                _ => (PY_DISMECH_TIGHT_MS, "accuracy-matched, vs 67.8 ms"),
+            let (peer, kind) = match rule.as_str() {
+                "dismech" => (peer_ms("PY_DISMECH_DEFAULT_MS", PY_DISMECH_DEFAULT_MS), "rule-matched"),
+                _ => (peer_ms("PY_DISMECH_TIGHT_MS", PY_DISMECH_TIGHT_MS), "accuracy-matched"),
             };
+            let label = format!("{kind}, vs {peer} ms");
             println!(
                 "| {backend} | {rule} | {ms:.2} ({lo:.2}-{hi:.2}) | {cpu} | {:.1}x ({label}) | {its} | {:.6e} | {:.6e} |",
                 peer / ms,
