@@ -55,6 +55,7 @@ pub mod field;
 pub mod hinge;
 pub mod material;
 pub mod membrane;
+pub mod midedge;
 pub mod pressure;
 pub mod registry;
 pub mod self_contact;
