@@ -66,10 +66,14 @@
 //!
 //! Boundary edges: `nbar_i = n`, and their theta belongs to one triangle only, so a boundary
 //! triangle can relax the bending across its boundary edge. On a 12 x 10-row equilateral
-//! lattice (l/R = 0.01) rolled onto a cylinder, the triangles near the centre are within
-//! 4e-4 of `1/2 D A / R^2` at the minimum over the thetas, the whole lattice 6 - 10 % (theta = 0)
-//! and 10 - 14 % (minimum) below it (axis at 45 - 0 deg): a boundary layer one triangle wide, which vanishes in
-//! the total as the mesh is refined (O(l / L)).
+//! lattice (l/R = 0.01) rolled onto a cylinder (unit test), the triangles near the centre are
+//! within 4e-4 of `1/2 D A / R^2` at the minimum over the thetas (interior thetas 4e-6 rad,
+//! 2e-3 rad at the rim), the whole lattice 6 - 10 % (theta = 0) and 10 - 14 % (minimum)
+//! below it (axis at 45 - 0 deg to the lattice). On the 24 x 20 lattice (measured once, not a
+//! test) the whole-lattice deficits halve (3 - 5 %, 5 - 7 %) and the centre thetas drop to
+//! 2e-11 rad: a boundary layer whose share of the total is O(l / L); in an infinite
+//! equilateral lattice the minimum is theta = 0 (a half-turn about an edge midpoint's normal
+//! maps the lattice onto itself and every theta to minus itself).
 
 use super::EnergyError;
 use crate::diff::Stencil;
