@@ -11,7 +11,10 @@
 //! `theta_0, theta_1, theta_2` (rad). Edge `i` is the edge opposite `v_i`, `(v_{i+1}, v_{i+2})`
 //! (indices mod 3). On a boundary edge there is no `o_i`: [`layouts`] puts `v_i`'s node there
 //! (a dummy) and the rest data flag the edge; the energy never reads those 3 coordinates.
-//! Not translation invariant for the AD (the trailing scalars are no node).
+//! Not translation invariant for the AD (the trailing scalars are no node). A degenerate
+//! current triangle or neighbour, or a neighbour folded back onto the triangle (`n' = -n`),
+//! has no averaged normal: the energy is NaN there (value and derivatives), so the assembly
+//! reports the stencil as not finite instead of using a made-up normal.
 //!
 //! # Geometry (units: m, rad)
 //!
@@ -90,7 +93,7 @@ pub struct MidEdge;
 pub struct TriangleLayout {
     /// Node indices (0-based) `[v0, v1, v2, o0, o1, o2]`; `o_i = v_i` (a dummy) on a boundary
     /// edge.
-    pub nodes: [usize; 3 + 3],
+    pub nodes: [usize; 6],
     /// `edges[i]`: the index into [`Topology::edges`] of edge `i` = `(v_{i+1}, v_{i+2})`.
     pub edges: [usize; 3],
     /// `boundary[i]`: edge `i` has one triangle only.
