@@ -731,6 +731,21 @@ mod tests {
     }
 
     #[test]
+    fn degenerate_current_states_are_nan() {
+        let x0 = patch(0.01);
+        let r = MidEdgeRest::new(&x0, &layout([false; 3], [1.0; 3]), 1e-3, 0.3).unwrap();
+        let mut flat_tri = x0;
+        set_node(&mut flat_tri, 2, (node(&x0, 0) + node(&x0, 1)) * 0.5);
+        let mut folded = x0;
+        set_node(&mut folded, 3, node(&x0, 0));
+        for x in [flat_tri, folded] {
+            assert!(MidEdge.energy(&x, &r).is_nan());
+            let d = ad(&x, &r);
+            assert!(d.value.is_nan() && d.grad.iter().any(|g| g.is_nan()));
+        }
+    }
+
+    #[test]
     fn bad_rest_data_are_located_errors() {
         let mut x = patch(0.01);
         let lay = TriangleLayout { nodes: [7, 8, 9, 1, 2, 3], ..layout([false; 3], [1.0; 3]) };
