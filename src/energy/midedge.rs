@@ -103,6 +103,15 @@ pub struct TriangleLayout {
     pub sign: [f64; 3],
 }
 
+impl TriangleLayout {
+    /// The global DOF of each local DOF when node `k`'s coordinates are DOFs `3k..3k+3` and
+    /// edge `e`'s theta is DOF `edge_offset + e`. A boundary edge's dummy repeats `v_i`'s
+    /// DOFs; the energy's derivatives there are exactly 0.
+    pub fn dofs(&self, edge_offset: usize) -> [usize; 21] {
+        std::array::from_fn(|k| if k < 18 { 3 * self.nodes[k / 3] + k % 3 } else { edge_offset + self.edges[k - 18] })
+    }
+}
+
 /// One [`TriangleLayout`] per triangle of `mesh`, in triangle order; `topology` must be the
 /// mesh's (`Topology::new(mesh)`, which also rejects non-manifold edges and inconsistent
 /// orientations). An error (naming the triangle) if an edge of `mesh` is missing from it.
@@ -424,6 +433,8 @@ mod tests {
         let x = stencil_coordinates(&q, &[0.1, 0.2, 0.3, 0.4, 0.5], &l[1]);
         assert_eq!((x[18], x[19], x[20]), (0.3, 0.5, 0.1));
         assert_eq!((x[15], x[16], x[17]), (q[6], q[7], q[8]));
+        let d = l[1].dofs(12);
+        assert_eq!((d[0], d[5], d[15], d[18], d[19], d[20]), (3, 2, 6, 14, 16, 12));
         let other = Topology::new(&crate::mesh::generate::zigzag_lattice(3, 1, 1.0).unwrap()).unwrap();
         let e = layouts(&m, &other).unwrap_err();
         assert!(e.to_string().starts_with("midedge: triangle 0 [0, 1, 2]: edge (1, 2) is not in the topology"), "{e}");
