@@ -13,6 +13,7 @@
 use criterion::{BenchmarkId, Criterion, Throughput, black_box, criterion_group, criterion_main};
 use lamina::diff::{Backend, HessianMode, Stencil, derivs, evaluate, forward as ad, psd};
 use lamina::energy::hinge::{Hinge, HingeRest, dihedral_angle};
+use lamina::energy::midedge::{self, MidEdge, MidEdgeRest};
 use lamina::energy::stretch::{Stretch, StretchRest};
 use nalgebra::SVector;
 use std::time::Duration;
@@ -153,7 +154,32 @@ fn bench_projection<S: Stencil<N>, const N: usize, const P: usize>(
     g.finish();
 }
 
+/// 64 mid-edge stencils (triangle, 3 neighbours, 3 edge rotations) of a 1 cm-cell sheet,
+/// bent by up to ~2 mm out of plane, rotations up to 0.05 rad.
+fn midedges() -> Vec<(SVector<f64, 21>, MidEdgeRest)> {
+    let mut s = 3;
+    let mesh =
+        lamina::mesh::generate::rectangle(9, 9, 0.08, 0.08, lamina::mesh::generate::Diagonal::Alternating).unwrap();
+    let topo = lamina::mesh::Topology::new(&mesh).unwrap();
+    let layouts = midedge::layouts(&mesh, &topo).unwrap();
+    let rest_q = mesh.dofs();
+    let q: Vec<f64> =
+        rest_q.iter().enumerate().map(|(i, &v)| if i % 3 == 2 { 2e-3 * rand(&mut s) } else { v }).collect();
+    let zero = vec![0.0; topo.edges.len()];
+    let thetas: Vec<f64> = zero.iter().map(|_| 0.05 * rand(&mut s)).collect();
+    layouts
+        .iter()
+        .filter(|l| !l.boundary.iter().any(|&b| b))
+        .take(BATCH)
+        .map(|l| {
+            let rest = MidEdgeRest::new(&midedge::stencil_coordinates(&rest_q, &zero, l), l, 0.01, 0.3).unwrap();
+            (midedge::stencil_coordinates(&q, &thetas, l), rest)
+        })
+        .collect()
+}
+
 fn kernels(c: &mut Criterion) {
+    bench_kernel::<MidEdge, 21>(c, "midedge", &MidEdge, &midedges());
     bench_kernel::<Stretch, 6>(c, "edge", &Stretch, &edges());
     bench_kernel::<Hinge, 12>(c, "hinge", &Hinge, &hinges());
     bench_projection::<Stretch, 6, 3>(c, "edge", &Stretch, &edges());

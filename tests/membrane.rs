@@ -249,7 +249,10 @@ fn a_membrane_without_poisson_ratio_is_a_located_error() {
     let mesh = generate::rectangle(3, 3, 0.02, 0.02, generate::Diagonal::Alternating).unwrap();
     let e = Model::builder(mesh.clone(), Material::new(Y, H)).term(TermSpec::new("membrane")).build().unwrap_err();
     assert_eq!(e.key(), "material.poisson_ratio");
-    assert_eq!(e.to_string(), "term 0 (membrane): term kind \"membrane\" needs material.poisson_ratio (-1 < nu < 0.5)");
+    assert_eq!(
+        e.to_string(),
+        "term 0 (membrane): term kind \"membrane\" needs material.poisson_ratio (-1 < nu <= 0.5)"
+    );
     let e = Model::builder(mesh.clone(), material(0.5)).term(TermSpec::new("membrane")).build().unwrap_err();
     assert_eq!(e.key(), "material.poisson_ratio");
     let e = Model::builder(mesh, material(0.3))

@@ -1,6 +1,7 @@
 //! The simply supported square plate under a uniform load (Kirchhoff: w_c = 0.00406235 q a^4 / D,
 //! D = Y h^3 / (12 (1 - nu^2)), nu = 0.3) with each membrane + bending pair on two mesh families
-//! (near-equilateral and right-triangle) at two resolutions.
+//! (near-equilateral and right-triangle) at two resolutions, and DisMech's random mesh when
+//! it is there; `midedge` also with its boundary edge rotations fixed.
 //!
 //! `cargo test --release --test plate -- --nocapture` prints the table (tagged `[plate]`) that
 //! README's "Continuum terms" section quotes.
@@ -20,8 +21,29 @@ const NU: f64 = 0.3;
 
 /// Centre deflection over Kirchhoff's for the terms `membrane` + `bending` on `plate`.
 fn centre_ratio(plate: &SimplySupportedPlate, membrane: &str, bending: &str) -> f64 {
+    centre_ratio_with(plate, membrane, bending, false)
+}
+
+/// As [`centre_ratio`]; with `fix_edge_dofs`, the edge DOFs of the boundary edges (midedge's
+/// rotations) are fixed too (`edge_dofs = "fixed"` on the boundary selector).
+fn centre_ratio_with(plate: &SimplySupportedPlate, membrane: &str, bending: &str, fix_edge_dofs: bool) -> f64 {
     let (q, material) = (0.02, Material::new(1e7, 1e-3).with_poisson_ratio(NU));
-    let model = plate.model(membrane, bending, material, q).unwrap();
+    let mut model = plate.model(membrane, bending, material, q).unwrap();
+    if fix_edge_dofs {
+        let topo = lamina::mesh::Topology::new(&plate.mesh).unwrap();
+        let boundary = lamina::bc::Boundary {
+            fixed_nodes: Vec::new(),
+            fixed_dofs: plate.fixed_dofs.clone(),
+            fixed_edges: topo.boundary_edges().collect(),
+        };
+        model = lamina::model::Model::builder(plate.mesh.clone(), material)
+            .term(lamina::energy::TermSpec::new(membrane))
+            .term(lamina::energy::TermSpec::new(bending))
+            .surface_load([0.0, 0.0, -q])
+            .boundary(boundary)
+            .build()
+            .unwrap();
+    }
     let mut x = model.initial_positions().to_vec();
     StaticSolver::new(&model, Default::default()).unwrap().solve(&model, &mut x).unwrap();
     let p = plate.mesh.positions[plate.centre];
@@ -48,8 +70,14 @@ fn meshes() -> Vec<(String, SimplySupportedPlate)> {
 
 #[test]
 fn simply_supported_plate_against_kirchhoff() {
-    let pairs =
-        [("stretch", "bend"), ("membrane", "bend"), ("membrane", "discrete_shell"), ("stretch", "discrete_shell")];
+    let pairs = [
+        ("stretch", "bend"),
+        ("membrane", "bend"),
+        ("membrane", "discrete_shell"),
+        ("stretch", "discrete_shell"),
+        ("membrane", "midedge"),
+        ("stretch", "midedge"),
+    ];
     println!("[plate] w_c / Kirchhoff (nu = 0.3), simply supported square, uniform load");
     let mut best = (f64::INFINITY, String::new());
     for (name, plate) in meshes() {
@@ -67,6 +95,30 @@ fn simply_supported_plate_against_kirchhoff() {
     for (name, plate) in meshes().into_iter().take(2) {
         let r = centre_ratio(&plate, "membrane", "discrete_shell");
         assert!((r - 1.0).abs() < 1e-2, "{name}: membrane + discrete_shell w_c / Kirchhoff = {r}");
+    }
+    // membrane + midedge: within 1 % of Kirchhoff at 20 cells on both mesh families and on
+    // the random mesh (measured +0.44 % equilateral, +0.80 % union jack, +0.23 % random;
+    // +2.5 % and +3.2 % at 10 cells: second order). Py-DiSMech's mid-edge model on the random
+    // mesh: 1.002x with the boundary edge scalars free (the measurement).
+    for (name, plate) in meshes() {
+        if name.ends_with("20") || name.starts_with("random") {
+            let r = centre_ratio(&plate, "membrane", "midedge");
+            assert!((r - 1.0).abs() < 1e-2, "{name}: membrane + midedge w_c / Kirchhoff = {r}");
+        }
+    }
+    // The boundary edges' rotations fixed (the mid-edge normal then follows the boundary
+    // triangle's normal, which takes away the boundary triangles' bending across the edge):
+    // a stiffer support. Measured 0.9896 (equilateral 20), 0.9729 (union jack 20), 1.0016
+    // (random) against 1.0044, 1.0080, 1.0023 free. (Py-DiSMech's 1.051x with its boundary
+    // scalars fixed is another constraint: its scalar is measured against a reference
+    // direction lagged by a step, not against the current face normal.)
+    for (name, plate) in meshes() {
+        if name.ends_with("20") || name.starts_with("random") {
+            let (free, fixed) =
+                (centre_ratio(&plate, "membrane", "midedge"), centre_ratio_with(&plate, "membrane", "midedge", true));
+            println!("[plate] {name:>16} | membrane + midedge, boundary edge DOFs free {free:.4}, fixed {fixed:.4}");
+            assert!(fixed < free - 5e-4, "{name}: fixing the boundary rotations must stiffen: {fixed} vs {free}");
+        }
     }
     // The seed's model for contrast: its cylindrical rigidity is Y h^3/12 = (1 - nu^2) D, so on
     // the equilateral mesh it tends to 1 / (1 - nu^2) = 1.0989 x Kirchhoff (1.1044 at 20 cells).

@@ -28,8 +28,13 @@ use std::time::Instant;
 pub const NU: f64 = 0.3;
 
 /// The membrane + bending pairs compared (the seed's first).
-pub const PAIRS: [(&str, &str); 4] =
-    [("stretch", "bend"), ("membrane", "bend"), ("stretch", "discrete_shell"), ("membrane", "discrete_shell")];
+pub const PAIRS: [(&str, &str); 5] = [
+    ("stretch", "bend"),
+    ("membrane", "bend"),
+    ("stretch", "discrete_shell"),
+    ("membrane", "discrete_shell"),
+    ("membrane", "midedge"),
+];
 
 /// A simply supported square plate of side `side` (m) in the plane z = 0, corner at the
 /// origin: z fixed on every boundary node; in plane only the rigid motions removed (the node
@@ -284,7 +289,7 @@ mod tests {
     #[test]
     fn the_quick_model_table_against_theory() {
         let rows = model_table(true).unwrap();
-        assert_eq!(rows.len(), 2 * 4 + 2 * 4);
+        assert_eq!(rows.len(), 2 * PAIRS.len() + 2 * PAIRS.len());
         assert!(rows.iter().all(|r| r.failure.is_none() && r.ratio.is_finite()), "{rows:?}");
         let find = |problem: &str, mesh: &str, m: &str, b: &str| {
             rows.iter()
@@ -300,5 +305,11 @@ mod tests {
         assert!((1.10..=1.125).contains(&tip), "seed strip: {tip}");
         let shell = find("cantilever", "equilateral 8 rows", "membrane", "discrete_shell");
         assert!((shell - 1.0).abs() < 0.03, "discrete_shell strip: {shell}");
+        // midedge: a consistent plate energy, second order in the mesh: +2.5 % at 10 cells on
+        // the plate (tests/plate.rs); the strip within 3 % of the narrow beam.
+        let mid = find("plate", "equilateral 10", "membrane", "midedge");
+        assert!((mid - 1.0).abs() < 0.03, "membrane + midedge plate: {mid}");
+        let mid = find("cantilever", "equilateral 8 rows", "membrane", "midedge");
+        assert!((mid - 1.0).abs() < 0.03, "midedge strip: {mid}");
     }
 }

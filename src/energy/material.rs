@@ -23,7 +23,7 @@ pub struct Material {
     pub youngs_modulus: f64,
     /// Thickness `h` (m), finite and > 0.
     pub thickness: f64,
-    /// Poisson ratio `nu` (dimensionless), `-1 < nu < 0.5`; default none. The seed's terms
+    /// Poisson ratio `nu` (dimensionless), `-1 < nu <= 0.5`; default none. The seed's terms
     /// (`stretch`, `bend`) ignore it (their lattice fixes their own ratio); `membrane` and
     /// `discrete_shell` require it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -68,7 +68,7 @@ impl MaterialField {
     /// What a valid value is, e.g. `a finite value > 0`.
     pub fn expected(self) -> &'static str {
         match self {
-            MaterialField::PoissonRatio => "a finite value with -1 < nu < 0.5",
+            MaterialField::PoissonRatio => "a finite value with -1 < nu <= 0.5",
             _ => "a finite value > 0",
         }
     }
@@ -95,7 +95,8 @@ impl Material {
         Self { poisson_ratio: Some(nu), ..self }
     }
 
-    /// Check that `Y` and `h` are finite and positive and `nu`, if given, in (-1, 0.5).
+    /// Check that `Y` and `h` are finite and positive and `nu`, if given, in (-1, 0.5] (plane stress: every constant is finite at 0.5, the incompressible sheet
+    /// of DisMech's shell examples).
     pub fn validate(&self) -> Result<(), MaterialError> {
         for (field, value) in
             [(MaterialField::YoungsModulus, self.youngs_modulus), (MaterialField::Thickness, self.thickness)]
@@ -105,7 +106,7 @@ impl Material {
             }
         }
         if let Some(nu) = self.poisson_ratio
-            && !(nu > -1.0 && nu < 0.5)
+            && !(nu > -1.0 && nu <= 0.5)
         {
             return Err(MaterialError { field: MaterialField::PoissonRatio, value: nu });
         }
@@ -180,8 +181,8 @@ mod tests {
             let e = Material::new(1.0, 1.0).with_poisson_ratio(nu).validate().unwrap_err();
             assert_eq!((e.field.key(), e.field.unit()), ("material.poisson_ratio", ""));
         }
-        let e = Material::new(1.0, 1.0).with_poisson_ratio(0.5).validate().unwrap_err();
-        assert_eq!(e.to_string(), "poisson_ratio = 0.5 is invalid: expected a finite value with -1 < nu < 0.5");
+        let e = Material::new(1.0, 1.0).with_poisson_ratio(0.6).validate().unwrap_err();
+        assert_eq!(e.to_string(), "poisson_ratio = 0.6 is invalid: expected a finite value with -1 < nu <= 0.5");
         assert!(Material::new(1.0, 1.0).with_poisson_ratio(-0.99).validate().is_ok());
     }
 
@@ -194,6 +195,6 @@ mod tests {
         assert!((m.plate_rigidity(0.3) - 1e-2 / (12.0 * 0.91)).abs() < 1e-17);
         assert!((m.discrete_shell_constant(0.3) - 1e-2 / (72.0 * 0.91)).abs() < 1e-18);
         let e = Material::new(1e7, 1e-3).require_poisson_ratio("membrane").unwrap_err();
-        assert_eq!(e.to_string(), "term kind \"membrane\" needs material.poisson_ratio (-1 < nu < 0.5)");
+        assert_eq!(e.to_string(), "term kind \"membrane\" needs material.poisson_ratio (-1 < nu <= 0.5)");
     }
 }

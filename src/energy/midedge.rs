@@ -78,7 +78,9 @@
 //! equilateral lattice the minimum is theta = 0 (a half-turn about an edge midpoint's normal
 //! maps the lattice onto itself and every theta to minus itself).
 
-use super::EnergyError;
+use super::material::Material;
+use super::registry::{NoParams, TermContext, TermKind};
+use super::{DofTerm, ElasticTerm, EnergyError, Field, FieldLocation, Merge};
 use crate::diff::Stencil;
 use crate::diff::real::{Real, dot, node, norm};
 use crate::mesh::{Topology, TriMesh};
@@ -338,6 +340,80 @@ impl Stencil<21> for MidEdge {
         let tr = m00 + m11;
         let tr_mm = m00 * m00 + m01 * m10 * 2.0 + m11 * m11;
         (tr_mm * (1.0 - rest.nu) + tr * tr * rest.nu) * (0.5 * rest.area * rest.d)
+    }
+}
+
+/// The name of the edge DOF group the term gathers (one rotation per edge, rad).
+pub const EDGE_GROUP: &str = "edge_rotation";
+
+/// The `midedge` term of a mesh: one stencil per triangle over its nodes, its neighbours
+/// across its edges and the three edge rotations at `offset + e` of `q` (edge `e` of
+/// `topology.edges`); `n_dofs` the model's DOF count. Rest data from the mesh's positions
+/// (`theta = 0`), plate rigidity from `material` with Poisson ratio `nu`. Writes the cell
+/// fields `mean_curvature` (1/m) and `edge_rotation` (rad, the three edges of each triangle).
+pub fn term(
+    mesh: &TriMesh,
+    topology: &Topology,
+    material: &Material,
+    nu: f64,
+    offset: usize,
+    n_dofs: usize,
+) -> Result<DofTerm<MidEdge, 21>, EnergyError> {
+    material.validate()?;
+    let d = material.plate_rigidity(nu);
+    let layouts = layouts(mesh, topology)?;
+    let q = mesh.dofs();
+    let thetas = vec![0.0; topology.edges.len()];
+    let (mut dofs, mut nodes, mut rest) =
+        (Vec::with_capacity(21 * layouts.len()), Vec::with_capacity(3 * layouts.len()), Vec::new());
+    for l in &layouts {
+        dofs.extend_from_slice(&l.dofs(offset));
+        nodes.extend_from_slice(&l.nodes[..3]);
+        rest.push(MidEdgeRest::new(&stencil_coordinates(&q, &thetas, l), l, d, nu)?);
+    }
+    let n_nodes = mesh.n_nodes();
+    let fields = move |q: &[f64], triangles: &[[usize; 3]]| {
+        if triangles.len() != layouts.len() || q.len() < offset + thetas.len() {
+            return Vec::new();
+        }
+        let (pos, th) = (&q[..3 * n_nodes], &q[offset..offset + thetas.len()]);
+        let mut h = Vec::with_capacity(layouts.len());
+        let mut rot = Vec::with_capacity(3 * layouts.len());
+        for l in &layouts {
+            h.push(mean_curvature(&stencil_coordinates(pos, th, l), &l.boundary, &l.sign));
+            rot.extend(l.edges.iter().map(|&e| th[e]));
+        }
+        vec![
+            Field {
+                name: "mean_curvature".into(),
+                unit: "1/m",
+                location: FieldLocation::Cell,
+                components: 1,
+                merge: Merge::Sum,
+                values: h,
+            },
+            Field {
+                name: EDGE_GROUP.into(),
+                unit: "rad",
+                location: FieldLocation::Cell,
+                components: 3,
+                merge: Merge::Sum,
+                values: rot,
+            },
+        ]
+    };
+    Ok(DofTerm::new(MidEdge, dofs, nodes, 3, rest, n_dofs)?.with_fields(Box::new(fields)))
+}
+
+impl TermKind for MidEdge {
+    const KIND: &'static str = "midedge";
+    const SUMMARY: &'static str = "mid-edge shell bending E = A_bar D/2 [(1-nu) tr M^2 + nu (tr M)^2] per triangle, \
+         one rotation DOF per edge, D = Y h^3/(12(1-nu^2)) (material, needs poisson_ratio); no parameters";
+    type Params = NoParams;
+    fn build(_: &NoParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
+        let nu = ctx.poisson_ratio()?;
+        let offset = ctx.edge_dofs(EDGE_GROUP, "rad");
+        Ok(Box::new(term(ctx.mesh, ctx.topology, ctx.material()?, nu, offset, ctx.n_dofs())?))
     }
 }
 

@@ -139,7 +139,7 @@ pub enum EnergyError {
         kind: String,
     },
     /// A kind that needs the Poisson ratio was built with a material without one.
-    #[error("term kind \"{kind}\" needs material.poisson_ratio (-1 < nu < 0.5)")]
+    #[error("term kind \"{kind}\" needs material.poisson_ratio (-1 < nu <= 0.5)")]
     NeedsPoissonRatio {
         /// The kind.
         kind: String,

@@ -187,6 +187,7 @@ impl Registry {
         r.add::<super::tether::Tether>();
         r.add::<super::membrane::Membrane>();
         r.add::<super::discrete_shell::DiscreteShell>();
+        r.add::<super::midedge::MidEdge>();
         r.add::<super::pressure::Pressure>();
         r.add::<super::actuated_bend::ActuatedHinge>();
         r.add::<super::self_contact::SelfContact>();
@@ -284,6 +285,7 @@ mod tests {
                 "discrete_shell",
                 "drag",
                 "membrane",
+                "midedge",
                 "obstacle",
                 "pressure",
                 "self_contact",
@@ -321,7 +323,7 @@ mod tests {
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
         assert_eq!(
             e.to_string(),
-            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, membrane, obstacle, pressure, self_contact, stretch, tether, viscous_damping"
+            "unknown term kind \"spring\"; registered kinds: actuated_bend, bend, buoyancy, discrete_shell, drag, membrane, midedge, obstacle, pressure, self_contact, stretch, tether, viscous_damping"
         );
         let e = r.build(&TermSpec::new("stretch").param("stiffnes", 1.0), &ctx).err().unwrap();
         assert!(matches!(&e, EnergyError::Params { field: Some(f), .. } if f == "stiffnes"), "{e}");

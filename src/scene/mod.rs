@@ -634,9 +634,9 @@ mod tests {
 
     #[test]
     fn invalid_values_name_the_key_and_its_line() {
-        let e = load(PLATE, &["material.poisson_ratio=0.5"]).err().unwrap().to_string();
+        let e = load(PLATE, &["material.poisson_ratio=0.6"]).err().unwrap().to_string();
         assert!(
-            e.contains("material.poisson_ratio: 0.5 is invalid: expected a finite value with -1 < nu < 0.5"),
+            e.contains("material.poisson_ratio: 0.6 is invalid: expected a finite value with -1 < nu <= 0.5"),
             "{e}"
         );
         let e = load(PLATE, &["material.youngs_modulus=-1"]).err().unwrap().to_string();
