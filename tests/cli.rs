@@ -279,6 +279,38 @@ fn dismech_shell_cantilever_matches_the_stepper_reference() {
 }
 
 #[test]
+fn dismech_midedge_cantilever_with_its_edge_rotations() {
+    let mesh = repo().join("../shared/meshes/equilateral_mesh_40.txt");
+    if !mesh.exists() {
+        eprintln!("skipping: {} not found (the shared meshes are not in the repository)", mesh.display());
+        return;
+    }
+    let (dir, s, _) = run_scene("scenes/dismech_midedge_cantilever.toml", &[]);
+    // 1353 position DOFs + one rotation per edge (1259 edges), 150 fixed (the clamped nodes).
+    assert_eq!((s["counts"]["dofs"].as_u64(), s["counts"]["edges"].as_u64()), (Some(2612), Some(1259)));
+    assert_eq!(s["counts"]["fixed_dofs"], 150);
+    assert_eq!(s["statistics"]["steps"], 80);
+    // Exact AD Hessians, the rotations solved with the positions: at most 4 Newton updates a
+    // step at tol 1e-10 N (measured 195 in all, 4 at most).
+    assert!(s["statistics"]["max_newton_iterations"].as_u64().unwrap() <= 4, "{}", s["statistics"]);
+    let mean_z = tracked(&s).iter().map(|p| p.1[2]).sum::<f64>() / 5.0;
+    // Regression value (this scene's own run, -5.992942e-3 m); the independent checks are the
+    // static equilibrium below and tests/midedge.rs (this strip's aspect gives 0.98 x
+    // Euler-Bernoulli at nu = 0.5). Py-DiSMech's mid-edge model gives -5.8815e-3 m here (1.9 %
+    // stiffer: its curvature is linearized about a reference lagged by a step).
+    assert!((mean_z - -5.992942e-3).abs() < 1e-8, "tip z(0.8 s) = {mean_z}");
+    let (_, st, _) = run_scene("scenes/dismech_midedge_cantilever.toml", &["integrator.kind=static"]);
+    let static_z = tracked(&st).iter().map(|p| p.1[2]).sum::<f64>() / 5.0;
+    // Implicit Euler has damped the motion to within 2e-4 of the static tip by 0.8 s.
+    assert!((mean_z / static_z - 1.0).abs() < 2e-4, "dynamic {mean_z}, static {static_z}");
+    // The frames carry the rotations (3 per triangle) and the mean curvature per triangle.
+    let frame = std::fs::read_to_string(dir.path().join("frames/frame_00080.vtu")).unwrap();
+    for name in ["Name=\"edge_rotation\" NumberOfComponents=\"3\"", "Name=\"mean_curvature\""] {
+        assert!(frame.contains(name), "{name} missing");
+    }
+}
+
+#[test]
 fn check_and_info_summarise_without_running() {
     let (code, stdout, _) = lamina(&["check", "scenes/plate_4node.toml"]);
     assert_eq!(code, 0);

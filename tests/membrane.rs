@@ -253,7 +253,7 @@ fn a_membrane_without_poisson_ratio_is_a_located_error() {
         e.to_string(),
         "term 0 (membrane): term kind \"membrane\" needs material.poisson_ratio (-1 < nu <= 0.5)"
     );
-    let e = Model::builder(mesh.clone(), material(0.5)).term(TermSpec::new("membrane")).build().unwrap_err();
+    let e = Model::builder(mesh.clone(), material(0.7)).term(TermSpec::new("membrane")).build().unwrap_err();
     assert_eq!(e.key(), "material.poisson_ratio");
     let e = Model::builder(mesh, material(0.3))
         .term(TermSpec::new("membrane").param("model", "mooney"))

@@ -200,3 +200,43 @@ fn implicit_euler_settles_on_the_static_equilibrium_with_quadratic_newton() {
     let max_rot = state.q[g.range()].iter().fold(0.0f64, |m, v| m.max(v.abs()));
     assert!(max_rot > 1e-6 && max_rot.is_finite(), "{max_rot}");
 }
+
+#[test]
+fn second_order_schemes_carry_the_massless_rotations() {
+    // The 4-row strip (nu = 0.3) released flat under gravity, undamped: the linear response
+    // swings between 0 and twice the static tip. Newmark (1/4, 1/2) and implicit midpoint
+    // conserve the energy of a linear system, so over the first period (omega_1 ~ 124 rad/s, ~0.05 s; dt = 2 ms,
+    // 40 steps, 1.6 periods) the deepest tip is 2 x static to the nonlinearity, the higher modes and the sampling (5 %); BDF2
+    // damps mildly (1.8 to 2.05 x); implicit Euler, the reference of the test above,
+    // damps strongly. The rotations are massless in every scheme.
+    use lamina::time::Scheme;
+    let strip = lamina::app::tradeoff::CantileverStrip::new(0.1, 0.01, 4).unwrap();
+    let mat = Material::new(1.5e9, 1e-3).with_poisson_ratio(NU);
+    let model = Model::builder(strip.mesh.clone(), mat)
+        .term(TermSpec::new("membrane"))
+        .term(TermSpec::new("midedge"))
+        .mass(lamina::model::MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_nodes(strip.clamped.clone())
+        .build()
+        .unwrap();
+    let tip = |q: &[f64]| -strip.tip.iter().map(|&i| q[3 * i + 2]).sum::<f64>() / strip.tip.len() as f64;
+    let mut q = model.initial_positions().to_vec();
+    StaticSolver::new(&model, Default::default()).unwrap().solve(&model, &mut q).unwrap();
+    let static_tip = tip(&q);
+    for (scheme, lo, hi) in
+        [(Scheme::NEWMARK, 1.95, 2.05), (Scheme::ImplicitMidpoint, 1.95, 2.05), (Scheme::Bdf2, 1.8, 2.05)]
+    {
+        let mut stepper = Stepper::new(&model, StepSettings { dt: 2e-3, scheme, ..Default::default() }).unwrap();
+        let mut state = model.initial_state();
+        let mut deepest = 0.0f64;
+        for _ in 0..40 {
+            stepper.step(&model, &mut state).unwrap();
+            deepest = deepest.max(tip(&state.q));
+        }
+        let r = deepest / static_tip;
+        println!("[midedge] {scheme:?}: deepest tip over the first period {r:.4} x static");
+        assert!((lo..=hi).contains(&r), "{scheme:?}: {r} x static");
+        assert!(state.q.iter().all(|v| v.is_finite()));
+    }
+}

@@ -57,6 +57,19 @@ pub fn check_report(s: &LoadedScene) -> String {
         "  {} nodes, {} triangles, {} edges, {} hinges; {} DOFs, {} fixed, {} free",
         c.nodes, c.triangles, c.edges, c.hinges, c.dofs, c.fixed_dofs, c.free_dofs
     );
+    let layout = m.dof_layout();
+    if layout.has_extra() {
+        let free = m.free_mask();
+        let groups: Vec<String> = layout
+            .groups()
+            .iter()
+            .map(|g| {
+                let fixed = g.range().filter(|&d| !free[d]).count();
+                format!("{} {} ({}, {fixed} fixed)", g.len(), g.name, g.unit)
+            })
+            .collect();
+        let _ = writeln!(r, "  DOF groups: {}", groups.join(", "));
+    }
     let mat = &s.scene.material;
     let _ = writeln!(
         r,

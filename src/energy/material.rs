@@ -177,13 +177,14 @@ mod tests {
         assert_eq!(e.to_string(), "youngs_modulus (Pa) = -1 is invalid: expected a finite value > 0");
         let e = Material::new(1.0, f64::NAN).validate().unwrap_err();
         assert_eq!(e.field.key(), "material.thickness");
-        for nu in [-1.0, 0.5, f64::NAN] {
+        for nu in [-1.0, 0.500001, f64::NAN] {
             let e = Material::new(1.0, 1.0).with_poisson_ratio(nu).validate().unwrap_err();
             assert_eq!((e.field.key(), e.field.unit()), ("material.poisson_ratio", ""));
         }
         let e = Material::new(1.0, 1.0).with_poisson_ratio(0.6).validate().unwrap_err();
         assert_eq!(e.to_string(), "poisson_ratio = 0.6 is invalid: expected a finite value with -1 < nu <= 0.5");
         assert!(Material::new(1.0, 1.0).with_poisson_ratio(-0.99).validate().is_ok());
+        assert!(Material::new(1.0, 1.0).with_poisson_ratio(0.5).validate().is_ok(), "plane stress at nu = 0.5");
     }
 
     #[test]
