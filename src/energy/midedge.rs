@@ -77,11 +77,28 @@
 //! 2e-11 rad: a boundary layer whose share of the total is O(l / L); in an infinite
 //! equilateral lattice the minimum is theta = 0 (a half-turn about an edge midpoint's normal
 //! maps the lattice onto itself and every theta to minus itself).
+//!
+//! # Fast derivatives (the `analytic` backend)
+//!
+//! `E` depends on the state only through `u_i = 4 A b_i / l_i` (m, `i = 0, 1, 2`;
+//! `II = [[u0 + u1, u0], [u0, u0 + u2]]`) and is exactly quadratic in `u`. Each `u_i`
+//! depends on 13 of the 21 DOFs (`v0, v1, v2, o_i, theta_i`; 10 on a boundary edge, no
+//! `o_i`) and is invariant under translations of its nodes: a function of the 10 (7)
+//! relative variables `v_{i+1} - v_i, v_{i+2} - v_i, o_i - v_i, theta_i`. The `analytic`
+//! backend evaluates each `u_i` with its gradient and Hessian by lamina's forward
+//! second-order duals over those variables (private sub-stencils over the same `face` and
+//! `edge` code the energy is built from), `f_i = dE/du_i` and the constant `f_ij` by
+//! second-order duals over `(u0, u1, u2)` on the same `energy_of_ii`, and assembles by the
+//! chain rule `grad E = sum_i f_i grad u_i`,
+//! `Hess E = sum_ij f_ij grad u_i grad u_j^T + sum_i f_i Hess u_i`. "Analytic" means this
+//! hand-derived chain rule over AD'd pieces: the energy is still written once and nothing is
+//! differentiated by hand. It equals the `ad` backend to round-off (unit test, PERF_TOL) and
+//! is PERF_SPEED (kernel bench `cargo bench --bench kernels -- midedge`).
 
 use super::material::Material;
 use super::registry::{NoParams, TermContext, TermKind};
 use super::{DofTerm, ElasticTerm, EnergyError, Field, FieldLocation, Merge};
-use crate::diff::Stencil;
+use crate::diff::{Derivs, Stencil};
 use crate::diff::real::{Real, dot, node, norm};
 use crate::mesh::{Topology, TriMesh};
 use nalgebra::{SVector, Vector3};
@@ -177,33 +194,84 @@ struct EdgeGeometry<T: Real> {
     area: T,
 }
 
+/// The unit normal `n` and `|Nf|` (m^2, twice the area) of the face with edge vectors
+/// `e1 = v1 - v0`, `e2 = v2 - v0` (any cyclic relabelling gives the same `Nf`).
+#[inline(always)]
+fn face<T: Real>(e1: Vector3<T>, e2: Vector3<T>) -> (Vector3<T>, T) {
+    let nf = e1.cross(&e2);
+    let an = norm(&nf);
+    (nf / an, an)
+}
+
+/// Edge `(p, q)` of a face with unit normal `n`: its mid-edge normal `m`, `b = m . that` and
+/// `l = |q - p|` (m); `o` the neighbour's tip (`None` on a boundary edge), `th` its theta
+/// (rad), `sign` its `s` (module docs). Translation invariant in `(p, q, o)`.
+#[inline(always)]
+fn edge<T: Real>(
+    n: Vector3<T>,
+    p: Vector3<T>,
+    q: Vector3<T>,
+    o: Option<Vector3<T>>,
+    th: T,
+    sign: f64,
+) -> (Vector3<T>, T, T) {
+    let e = q - p;
+    let li = norm(&e);
+    let that = e.cross(&n) / li;
+    let nbar = match o {
+        None => n,
+        Some(o) => {
+            let np = (p - q).cross(&(o - q));
+            let s = n + np / norm(&np);
+            s / norm(&s)
+        }
+    };
+    let g = e * (li.recip() * sign);
+    let m = nbar * th.cos() + g.cross(&nbar) * th.sin();
+    let b = dot(&m, &that);
+    (m, b, li)
+}
+
+/// `u = 4 A b / l = 2 |Nf| b / l` (m) of one edge: `II` depends on the state only through
+/// the three `u_i` ([`ii_of_u`]).
+#[inline(always)]
+fn edge_u<T: Real>(an: T, b: T, l: T) -> T {
+    an * 2.0 * (b / l)
+}
+
+/// `II = [[u0 + u1, u0], [u0, u0 + u2]]` (m) from the three edges' `u_i` ([`edge_u`]).
+#[inline(always)]
+fn ii_of_u<T: Real>(u: [T; 3]) -> [[T; 2]; 2] {
+    [[u[0] + u[1], u[0]], [u[0], u[0] + u[2]]]
+}
+
+/// The energy (J) of a triangle with second fundamental form `ii` (m):
+/// `A_bar D/2 [(1 - nu) tr(M M) + nu (tr M)^2]`, `M = abar^-1 (II - IIbar)`.
+#[inline(always)]
+fn energy_of_ii<T: Real>(ii: [[T; 2]; 2], rest: &MidEdgeRest) -> T {
+    let dii = [
+        [ii[0][0] - rest.ii_bar[0][0], ii[0][1] - rest.ii_bar[0][1]],
+        [ii[1][0] - rest.ii_bar[1][0], ii[1][1] - rest.ii_bar[1][1]],
+    ];
+    let a = &rest.abar_inv;
+    let m = |r: usize, c: usize| dii[0][c] * a[r][0] + dii[1][c] * a[r][1];
+    let (m00, m01, m10, m11) = (m(0, 0), m(0, 1), m(1, 0), m(1, 1));
+    let tr = m00 + m11;
+    let tr_mm = m00 * m00 + m01 * m10 * 2.0 + m11 * m11;
+    (tr_mm * (1.0 - rest.nu) + tr * tr * rest.nu) * (0.5 * rest.area * rest.d)
+}
+
 /// The three mid-edge normals `m_i` and the per-edge geometry of stencil `x`.
 #[inline(always)]
 fn geometry<T: Real>(x: &SVector<T, 21>, boundary: &[bool; 3], sign: &[f64; 3]) -> ([Vector3<T>; 3], EdgeGeometry<T>) {
     let v = [node(x, 0), node(x, 1), node(x, 2)];
-    let nf = (v[1] - v[0]).cross(&(v[2] - v[0]));
-    let an = norm(&nf);
-    let n = nf / an;
+    let (n, an) = face(v[1] - v[0], v[2] - v[0]);
     let mut m = [n; 3];
     let mut b = [T::zero(); 3];
     let mut l = [T::zero(); 3];
     for i in 0..3 {
-        let (p, q) = (v[(i + 1) % 3], v[(i + 2) % 3]);
-        let e = q - p;
-        let li = norm(&e);
-        let that = e.cross(&n) / li;
-        let nbar = if boundary[i] {
-            n
-        } else {
-            let np = (p - q).cross(&(node(x, 3 + i) - q));
-            let s = n + np / norm(&np);
-            s / norm(&s)
-        };
-        let g = e * (li.recip() * sign[i]);
-        let th = x[18 + i];
-        m[i] = nbar * th.cos() + g.cross(&nbar) * th.sin();
-        b[i] = dot(&m[i], &that);
-        l[i] = li;
+        let o = if boundary[i] { None } else { Some(node(x, 3 + i)) };
+        (m[i], b[i], l[i]) = edge(n, v[(i + 1) % 3], v[(i + 2) % 3], o, x[18 + i], sign[i]);
     }
     (m, EdgeGeometry { b, l, area: an * 0.5 })
 }
@@ -220,10 +288,8 @@ pub fn mid_edge_normals<T: Real>(x: &SVector<T, 21>, boundary: &[bool; 3], sign:
 #[inline(always)]
 pub fn second_fundamental_form<T: Real>(x: &SVector<T, 21>, boundary: &[bool; 3], sign: &[f64; 3]) -> [[T; 2]; 2] {
     let (_, g) = geometry(x, boundary, sign);
-    let w = [g.b[0] / g.l[0], g.b[1] / g.l[1], g.b[2] / g.l[2]];
-    let a4 = g.area * 4.0;
-    let off = a4 * w[0];
-    [[a4 * (w[0] + w[1]), off], [off, a4 * (w[0] + w[2])]]
+    let an = g.area * 2.0;
+    ii_of_u([edge_u(an, g.b[0], g.l[0]), edge_u(an, g.b[1], g.l[1]), edge_u(an, g.b[2], g.l[2])])
 }
 
 /// The mean curvature `H = tr(S) / 2 = sum_i b_i l_i / (2 A)` (1/m) of stencil `x`:
@@ -329,17 +395,16 @@ impl Stencil<21> for MidEdge {
     /// `A_bar D/2 [(1 - nu) tr(M M) + nu (tr M)^2]`, `M = abar^-1 (II - IIbar)` (J).
     #[inline(always)]
     fn energy<T: Real>(&self, x: &SVector<T, 21>, rest: &MidEdgeRest) -> T {
-        let ii = second_fundamental_form(x, &rest.boundary, &rest.sign);
-        let dii = [
-            [ii[0][0] - rest.ii_bar[0][0], ii[0][1] - rest.ii_bar[0][1]],
-            [ii[1][0] - rest.ii_bar[1][0], ii[1][1] - rest.ii_bar[1][1]],
-        ];
-        let a = &rest.abar_inv;
-        let m = |r: usize, c: usize| dii[0][c] * a[r][0] + dii[1][c] * a[r][1];
-        let (m00, m01, m10, m11) = (m(0, 0), m(0, 1), m(1, 0), m(1, 1));
-        let tr = m00 + m11;
-        let tr_mm = m00 * m00 + m01 * m10 * 2.0 + m11 * m11;
-        (tr_mm * (1.0 - rest.nu) + tr * tr * rest.nu) * (0.5 * rest.area * rest.d)
+        energy_of_ii(second_fundamental_form(x, &rest.boundary, &rest.sign), rest)
+    }
+
+    /// The chain rule over AD'd pieces (module docs, "Fast derivatives").
+    fn analytic(&self, x: &SVector<f64, 21>, rest: &MidEdgeRest) -> Option<Derivs<21>> {
+        Some(fast::derivs(x, rest))
+    }
+
+    fn has_analytic(&self) -> bool {
+        true
     }
 }
 
@@ -417,6 +482,127 @@ impl TermKind for MidEdge {
     }
 }
 
+/// The `analytic` backend: the chain rule over the three edges' `u_i` (module docs, "Fast
+/// derivatives"), each differentiated by lamina's forward duals on its own small stencil.
+mod fast {
+    use super::{MidEdgeRest, edge, edge_u, energy_of_ii, face, ii_of_u};
+    use crate::diff::forward::{self, D2, Hess2};
+    use crate::diff::real::{Real, node};
+    use crate::diff::{Derivs, Stencil};
+    use nalgebra::{SMatrix, SVector};
+
+    /// `u` of an interior edge over its 10 relative variables `p - a, q - a, o - a` (m) and
+    /// `theta` (rad), `a = v_i, p = v_{i+1}, q = v_{i+2}, o = o_i`; rest: the edge's sign.
+    struct InteriorU;
+
+    impl Stencil<10> for InteriorU {
+        type Rest = f64;
+        fn name(&self) -> &'static str {
+            "midedge_u_interior"
+        }
+        #[inline(always)]
+        fn energy<T: Real>(&self, x: &SVector<T, 10>, sign: &f64) -> T {
+            let (p, q) = (node(x, 0), node(x, 1));
+            let (n, an) = face(p, q);
+            let (_, b, l) = edge(n, p, q, Some(node(x, 2)), x[9], *sign);
+            edge_u(an, b, l)
+        }
+    }
+
+    /// `u` of a boundary edge over its 7 relative variables `p - a, q - a` (m), `theta` (rad).
+    struct BoundaryU;
+
+    impl Stencil<7> for BoundaryU {
+        type Rest = f64;
+        fn name(&self) -> &'static str {
+            "midedge_u_boundary"
+        }
+        #[inline(always)]
+        fn energy<T: Real>(&self, x: &SVector<T, 7>, sign: &f64) -> T {
+            let (p, q) = (node(x, 0), node(x, 1));
+            let (n, an) = face(p, q);
+            let (_, b, l) = edge(n, p, q, None, x[6], *sign);
+            edge_u(an, b, l)
+        }
+    }
+
+    /// Value, gradient and Hessian of [`super::MidEdge`] at `x`: `E(u)` is quadratic, so
+    /// `grad E = sum_i f_i grad u_i`, `Hess E = sum_ij f_ij grad u_i grad u_j^T +
+    /// sum_i f_i Hess u_i`, with `f_i, f_ij` from second-order duals over `(u0, u1, u2)` on
+    /// the same [`energy_of_ii`]. No heap allocation.
+    pub(super) fn derivs(x: &SVector<f64, 21>, rest: &MidEdgeRest) -> Derivs<21> {
+        // Per edge: relative gradient and Hessian in the interior layout (10 variables;
+        // a boundary edge's o-block stays 0 and is skipped below).
+        let mut u = [0.0; 3];
+        let mut gr = [[0.0; 10]; 3];
+        let mut hr = [SMatrix::<f64, 10, 10>::zeros(); 3];
+        for i in 0..3 {
+            let (a, p, q) = (node(x, i), node(x, (i + 1) % 3), node(x, (i + 2) % 3));
+            let (dp, dq) = (p - a, q - a);
+            if rest.boundary[i] {
+                let y = SVector::<f64, 7>::from_fn(|k, _| if k < 3 { dp[k] } else if k < 6 { dq[k - 3] } else { x[18 + i] });
+                let d = forward::derivs::<BoundaryU, 7>(&BoundaryU, &y, &rest.sign[i]);
+                let at = |k: usize| if k < 6 { k } else { 9 };
+                u[i] = d.value;
+                for k in 0..7 {
+                    gr[i][at(k)] = d.grad[k];
+                    for l in 0..7 {
+                        hr[i][(at(k), at(l))] = d.hess[(k, l)];
+                    }
+                }
+            } else {
+                let dob = node(x, 3 + i) - a;
+                let y = SVector::<f64, 10>::from_fn(|k, _| match k {
+                    0..3 => dp[k],
+                    3..6 => dq[k - 3],
+                    6..9 => dob[k - 6],
+                    _ => x[18 + i],
+                });
+                let d = forward::derivs::<InteriorU, 10>(&InteriorU, &y, &rest.sign[i]);
+                u[i] = d.value;
+                gr[i] = d.grad.into();
+                hr[i] = d.hess;
+            }
+        }
+        // E as a function of u: value, f_i, f_ij (exact: E is quadratic in u).
+        let ud: [D2<3>; 3] = std::array::from_fn(|i| D2::<3>::variable(u[i], i));
+        let e = energy_of_ii(ii_of_u(ud), rest);
+        let (f, fij) = (e.gradient(), e.full_hessian());
+        let mut out = Derivs::<21> { value: e.value(), ..Derivs::zeros() };
+        // Scatter: relative variable r of edge i is `x[node] - x[a]` (r < 9) or theta_i.
+        let mut gu = [SVector::<f64, 21>::zeros(); 3];
+        for i in 0..3 {
+            let nodes = [(i + 1) % 3, (i + 2) % 3, 3 + i];
+            let vars: &[usize] = if rest.boundary[i] { &[0, 1, 2, 3, 4, 5, 9] } else { &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9] };
+            // Each relative variable's local DOFs with coefficients +1 / -1.
+            let target = |r: usize| -> ([usize; 2], [f64; 2], usize) {
+                if r == 9 { ([18 + i, 0], [1.0, 0.0], 1) } else { ([3 * nodes[r / 3] + r % 3, 3 * i + r % 3], [1.0, -1.0], 2) }
+            };
+            for &r in vars {
+                let (t, c, n) = target(r);
+                for k in 0..n {
+                    gu[i][t[k]] += c[k] * gr[i][r];
+                }
+                for &s in vars {
+                    let h = f[i] * hr[i][(r, s)];
+                    let (ts, cs, ns) = target(s);
+                    for k in 0..n {
+                        for l in 0..ns {
+                            out.hess[(t[k], ts[l])] += c[k] * cs[l] * h;
+                        }
+                    }
+                }
+            }
+        }
+        for i in 0..3 {
+            out.grad += gu[i] * f[i];
+            let w = gu[0] * fij[(i, 0)] + gu[1] * fij[(i, 1)] + gu[2] * fij[(i, 2)];
+            out.hess.ger(1.0, &gu[i], &w, 1.0);
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -484,6 +670,53 @@ mod tests {
 
     fn ad(x: &SVector<f64, 21>, r: &MidEdgeRest) -> Derivs<21> {
         evaluate(&MidEdge, x, r, Backend::Ad, HessianMode::Exact)
+    }
+
+    /// Max relative differences (value, gradient, Hessian) of two triples, scaled by
+    /// `max|H| s^2`, `max|H| s` and `max|H|` where those exceed the entries (a rest state).
+    fn scaled_errs(a: &Derivs<21>, b: &Derivs<21>, s: f64) -> [f64; 3] {
+        let hs = max_abs(a.hess.as_slice());
+        let ev = (a.value - b.value).abs() / a.value.abs().max(hs * s * s);
+        let eg = max_abs((a.grad - b.grad).as_slice()) / max_abs(a.grad.as_slice()).max(hs * s);
+        [ev, eg, max_abs((a.hess - b.hess).as_slice()) / hs]
+    }
+
+    #[test]
+    fn analytic_chain_rule_equals_the_generic_ad() {
+        // Random bent states (folds +-0.6 rad, nodes jittered by 20 % of the edge, thetas
+        // +-0.3 rad), curved rest, 0 to 3 boundary edges, both signs; and the rest state.
+        // Value, gradient and Hessian of the analytic backend equal Backend::Ad to 1e-10.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let rest_x = bent_patch([0.3, -0.2, 0.5], [0.0; 3]);
+        let mut worst = [0.0f64; 3];
+        for boundary in [[false; 3], [false, true, false], [true, false, true], [true; 3]] {
+            for sign in [[1.0, -1.0, 1.0], [-1.0, 1.0, -1.0]] {
+                let r = MidEdgeRest::new(&rest_x, &layout(boundary, sign), 1e-3, 0.3).unwrap();
+                for case in 0..12 {
+                    let mut x = if case == 0 {
+                        rest_x
+                    } else {
+                        bent_patch([rnd() * 0.6, rnd() * 0.6, rnd() * 0.6], [rnd() * 0.3, rnd() * 0.3, rnd() * 0.3])
+                    };
+                    if case > 1 {
+                        for k in 0..18 {
+                            x[k] += 0.002 * rnd();
+                        }
+                    }
+                    let (a, f) = (ad(&x, &r), MidEdge.analytic(&x, &r).unwrap());
+                    let e = scaled_errs(&a, &f, stencil_size(&x));
+                    for k in 0..3 {
+                        worst[k] = worst[k].max(e[k]);
+                    }
+                    assert!(e.iter().all(|&v| v <= 1e-10), "{boundary:?} {sign:?} case {case}: {e:?}");
+                }
+            }
+        }
+        eprintln!("analytic vs ad: max relative error value {:e}, gradient {:e}, Hessian {:e}", worst[0], worst[1], worst[2]);
     }
 
     #[test]
