@@ -486,7 +486,7 @@ impl TermKind for MidEdge {
 /// derivatives"), each differentiated by lamina's forward duals on its own small stencil.
 mod fast {
     use super::{MidEdgeRest, edge, edge_u, energy_of_ii, face, ii_of_u};
-    use crate::diff::forward::{self, D2, Hess2};
+    use crate::diff::forward::{D2, Hess2};
     use crate::diff::real::{Real, node};
     use crate::diff::{Derivs, Stencil};
     use nalgebra::{SMatrix, SVector};
@@ -541,7 +541,7 @@ mod fast {
             let (dp, dq) = (p - a, q - a);
             if rest.boundary[i] {
                 let y = SVector::<f64, 7>::from_fn(|k, _| if k < 3 { dp[k] } else if k < 6 { dq[k - 3] } else { x[18 + i] });
-                let d = forward::derivs::<BoundaryU, 7>(&BoundaryU, &y, &rest.sign[i]);
+                let d = crate::diff::ad::<BoundaryU, 7>(&BoundaryU, &y, &rest.sign[i]);
                 let at = |k: usize| if k < 6 { k } else { 9 };
                 u[i] = d.value;
                 for k in 0..7 {
@@ -558,7 +558,7 @@ mod fast {
                     6..9 => dob[k - 6],
                     _ => x[18 + i],
                 });
-                let d = forward::derivs::<InteriorU, 10>(&InteriorU, &y, &rest.sign[i]);
+                let d = crate::diff::ad::<InteriorU, 10>(&InteriorU, &y, &rest.sign[i]);
                 u[i] = d.value;
                 gr[i] = d.grad.into();
                 hr[i] = d.hess;
