@@ -85,21 +85,27 @@
 //! depends on 13 of the 21 DOFs (`v0, v1, v2, o_i, theta_i`; 10 on a boundary edge, no
 //! `o_i`) and is invariant under translations of its nodes: a function of the 10 (7)
 //! relative variables `v_{i+1} - v_i, v_{i+2} - v_i, o_i - v_i, theta_i`. The `analytic`
-//! backend evaluates each `u_i` with its gradient and Hessian by lamina's forward
-//! second-order duals over those variables (private sub-stencils over the same `face` and
-//! `edge` code the energy is built from), `f_i = dE/du_i` and the constant `f_ij` by
-//! second-order duals over `(u0, u1, u2)` on the same `energy_of_ii`, and assembles by the
-//! chain rule `grad E = sum_i f_i grad u_i`,
+//! backend evaluates each `u_i` with its gradient and Hessian by [`crate::diff::ad`] on a
+//! private sub-stencil over those variables, built from the same `face` and `edge` code as
+//! the energy (the tape for an interior edge's 10 variables, forward duals for a boundary
+//! edge's 7), `f_i = dE/du_i` and the constant `f_ij` by second-order duals over
+//! `(u0, u1, u2)` on the same `energy_of_ii`, and assembles by the chain rule
+//! `grad E = sum_i f_i grad u_i`,
 //! `Hess E = sum_ij f_ij grad u_i grad u_j^T + sum_i f_i Hess u_i`. "Analytic" means this
 //! hand-derived chain rule over AD'd pieces: the energy is still written once and nothing is
-//! differentiated by hand. It equals the `ad` backend to round-off (unit test, PERF_TOL) and
-//! is PERF_SPEED (kernel bench `cargo bench --bench kernels -- midedge`).
+//! differentiated by hand. It equals the `ad` backend to round-off (unit test, random bent
+//! states with 0 to 3 boundary edges and the rest state: measured 3e-14 of max |H| for the
+//! Hessian, 1e-15 for the gradient). Cost per interior triangle, value + gradient + Hessian
+//! (`cargo bench --bench kernels -- midedge`, 2 cores, measured once): 5.3 us, against 44 us
+//! by `ad` (which takes the tape for 21 variables), 39 us by forward duals alone and 10.3 us
+//! for this chain rule with forward duals on the interior sub-stencils. The value + gradient
+//! path of `analytic` is this same kernel (1.3 us by `ad`'s first-order duals).
 
 use super::material::Material;
 use super::registry::{NoParams, TermContext, TermKind};
 use super::{DofTerm, ElasticTerm, EnergyError, Field, FieldLocation, Merge};
-use crate::diff::{Derivs, Stencil};
 use crate::diff::real::{Real, dot, node, norm};
+use crate::diff::{Derivs, Stencil};
 use crate::mesh::{Topology, TriMesh};
 use nalgebra::{SVector, Vector3};
 
@@ -483,7 +489,7 @@ impl TermKind for MidEdge {
 }
 
 /// The `analytic` backend: the chain rule over the three edges' `u_i` (module docs, "Fast
-/// derivatives"), each differentiated by lamina's forward duals on its own small stencil.
+/// derivatives"), each differentiated by [`crate::diff::ad`] on its own small stencil.
 mod fast {
     use super::{MidEdgeRest, edge, edge_u, energy_of_ii, face, ii_of_u};
     use crate::diff::forward::{D2, Hess2};
@@ -540,7 +546,15 @@ mod fast {
             let (a, p, q) = (node(x, i), node(x, (i + 1) % 3), node(x, (i + 2) % 3));
             let (dp, dq) = (p - a, q - a);
             if rest.boundary[i] {
-                let y = SVector::<f64, 7>::from_fn(|k, _| if k < 3 { dp[k] } else if k < 6 { dq[k - 3] } else { x[18 + i] });
+                let y = SVector::<f64, 7>::from_fn(|k, _| {
+                    if k < 3 {
+                        dp[k]
+                    } else if k < 6 {
+                        dq[k - 3]
+                    } else {
+                        x[18 + i]
+                    }
+                });
                 let d = crate::diff::ad::<BoundaryU, 7>(&BoundaryU, &y, &rest.sign[i]);
                 let at = |k: usize| if k < 6 { k } else { 9 };
                 u[i] = d.value;
@@ -573,10 +587,15 @@ mod fast {
         let mut gu = [SVector::<f64, 21>::zeros(); 3];
         for i in 0..3 {
             let nodes = [(i + 1) % 3, (i + 2) % 3, 3 + i];
-            let vars: &[usize] = if rest.boundary[i] { &[0, 1, 2, 3, 4, 5, 9] } else { &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9] };
+            let vars: &[usize] =
+                if rest.boundary[i] { &[0, 1, 2, 3, 4, 5, 9] } else { &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9] };
             // Each relative variable's local DOFs with coefficients +1 / -1.
             let target = |r: usize| -> ([usize; 2], [f64; 2], usize) {
-                if r == 9 { ([18 + i, 0], [1.0, 0.0], 1) } else { ([3 * nodes[r / 3] + r % 3, 3 * i + r % 3], [1.0, -1.0], 2) }
+                if r == 9 {
+                    ([18 + i, 0], [1.0, 0.0], 1)
+                } else {
+                    ([3 * nodes[r / 3] + r % 3, 3 * i + r % 3], [1.0, -1.0], 2)
+                }
             };
             for &r in vars {
                 let (t, c, n) = target(r);
@@ -716,7 +735,10 @@ mod tests {
                 }
             }
         }
-        eprintln!("analytic vs ad: max relative error value {:e}, gradient {:e}, Hessian {:e}", worst[0], worst[1], worst[2]);
+        eprintln!(
+            "analytic vs ad: max relative error value {:e}, gradient {:e}, Hessian {:e}",
+            worst[0], worst[1], worst[2]
+        );
     }
 
     #[test]
