@@ -155,8 +155,9 @@ fn bench_projection<S: Stencil<N>, const N: usize, const P: usize>(
 }
 
 /// 64 mid-edge stencils (triangle, 3 neighbours, 3 edge rotations) of a 1 cm-cell sheet,
-/// bent by up to ~2 mm out of plane, rotations up to 0.05 rad.
-fn midedges() -> Vec<(SVector<f64, 21>, MidEdgeRest)> {
+/// bent by up to ~2 mm out of plane, rotations up to 0.05 rad: interior triangles, or
+/// (`rim`) the 30 triangles with a boundary edge.
+fn midedges(rim: bool) -> Vec<(SVector<f64, 21>, MidEdgeRest)> {
     let mut s = 3;
     let mesh =
         lamina::mesh::generate::rectangle(9, 9, 0.08, 0.08, lamina::mesh::generate::Diagonal::Alternating).unwrap();
@@ -169,7 +170,7 @@ fn midedges() -> Vec<(SVector<f64, 21>, MidEdgeRest)> {
     let thetas: Vec<f64> = zero.iter().map(|_| 0.05 * rand(&mut s)).collect();
     layouts
         .iter()
-        .filter(|l| !l.boundary.iter().any(|&b| b))
+        .filter(|l| l.boundary.iter().any(|&b| b) == rim)
         .take(BATCH)
         .map(|l| {
             let rest = MidEdgeRest::new(&midedge::stencil_coordinates(&rest_q, &zero, l), l, 0.01, 0.3).unwrap();
@@ -179,7 +180,8 @@ fn midedges() -> Vec<(SVector<f64, 21>, MidEdgeRest)> {
 }
 
 fn kernels(c: &mut Criterion) {
-    bench_kernel::<MidEdge, 21>(c, "midedge", &MidEdge, &midedges());
+    bench_kernel::<MidEdge, 21>(c, "midedge", &MidEdge, &midedges(false));
+    bench_kernel::<MidEdge, 21>(c, "midedge_rim", &MidEdge, &midedges(true));
     bench_kernel::<Stretch, 6>(c, "edge", &Stretch, &edges());
     bench_kernel::<Hinge, 12>(c, "hinge", &Hinge, &hinges());
     bench_projection::<Stretch, 6, 3>(c, "edge", &Stretch, &edges());

@@ -85,21 +85,25 @@
 //! depends on 13 of the 21 DOFs (`v0, v1, v2, o_i, theta_i`; 10 on a boundary edge, no
 //! `o_i`) and is invariant under translations of its nodes: a function of the 10 (7)
 //! relative variables `v_{i+1} - v_i, v_{i+2} - v_i, o_i - v_i, theta_i`. The `analytic`
-//! backend evaluates each `u_i` with its gradient and Hessian by [`crate::diff::ad`] on a
-//! private sub-stencil over those variables, built from the same `face` and `edge` code as
-//! the energy (the tape for an interior edge's 10 variables, forward duals for a boundary
-//! edge's 7), `f_i = dE/du_i` and the constant `f_ij` by second-order duals over
-//! `(u0, u1, u2)` on the same `energy_of_ii`, and assembles by the chain rule
-//! `grad E = sum_i f_i grad u_i`,
+//! backend evaluates each `u_i` with its gradient and Hessian by forward-over-reverse on the
+//! stack tape ([`crate::diff::tape`]) on a private sub-stencil over those variables, built
+//! from the same `face` and `edge` code as the energy, `f_i = dE/du_i` and the constant
+//! `f_ij` by second-order duals over `(u0, u1, u2)` on the same `energy_of_ii`, and assembles
+//! by the chain rule `grad E = sum_i f_i grad u_i`,
 //! `Hess E = sum_ij f_ij grad u_i grad u_j^T + sum_i f_i Hess u_i`. "Analytic" means this
 //! hand-derived chain rule over AD'd pieces: the energy is still written once and nothing is
 //! differentiated by hand. It equals the `ad` backend to round-off (unit test, random bent
 //! states with 0 to 3 boundary edges and the rest state: measured 3e-14 of max |H| for the
-//! Hessian, 1e-15 for the gradient). Cost per interior triangle, value + gradient + Hessian
-//! (`cargo bench --bench kernels -- midedge`, 2 cores, measured once): 5.3 us, against 44 us
-//! by `ad` (which takes the tape for 21 variables), 39 us by forward duals alone and 10.3 us
-//! for this chain rule with forward duals on the interior sub-stencils. The value + gradient
-//! path of `analytic` is this same kernel (1.3 us by `ad`'s first-order duals).
+//! Hessian, 1e-15 for the gradient).
+//!
+//! Cost per triangle, value + gradient + Hessian (`cargo bench --bench kernels -- midedge`,
+//! 2 cores, three runs; `midedge` 64 interior triangles, `midedge_rim` 30 with a boundary
+//! edge): `analytic` 5.0 - 5.2 us (rim 4.4 us), against 44 - 46 us (38 us) by `ad`, which takes
+//! the tape for 21 variables, and 39 - 41 us (35 us) by forward duals alone: `ad`'s tape is
+//! the slower driver for this stencil (by 10 %), but the global rule (tape from 9 variables) is
+//! kept. Forward duals instead of the tape on the sub-stencils: 10.3 us (interior; rim
+//! 4.7 us with forward duals on the 7-variable boundary edge only). A value + gradient
+//! evaluation by `analytic` runs this same kernel (5 us; `ad`'s first-order duals: 1.3 us).
 
 use super::material::Material;
 use super::registry::{NoParams, TermContext, TermKind};
@@ -489,7 +493,7 @@ impl TermKind for MidEdge {
 }
 
 /// The `analytic` backend: the chain rule over the three edges' `u_i` (module docs, "Fast
-/// derivatives"), each differentiated by [`crate::diff::ad`] on its own small stencil.
+/// derivatives"), each differentiated on the tape on its own small stencil.
 mod fast {
     use super::{MidEdgeRest, edge, edge_u, energy_of_ii, face, ii_of_u};
     use crate::diff::forward::{D2, Hess2};
@@ -555,7 +559,7 @@ mod fast {
                         x[18 + i]
                     }
                 });
-                let d = crate::diff::ad::<BoundaryU, 7>(&BoundaryU, &y, &rest.sign[i]);
+                let d = crate::diff::tape::derivs::<BoundaryU, 7>(&BoundaryU, &y, &rest.sign[i]);
                 let at = |k: usize| if k < 6 { k } else { 9 };
                 u[i] = d.value;
                 for k in 0..7 {
@@ -572,7 +576,7 @@ mod fast {
                     6..9 => dob[k - 6],
                     _ => x[18 + i],
                 });
-                let d = crate::diff::ad::<InteriorU, 10>(&InteriorU, &y, &rest.sign[i]);
+                let d = crate::diff::tape::derivs::<InteriorU, 10>(&InteriorU, &y, &rest.sign[i]);
                 u[i] = d.value;
                 gr[i] = d.grad.into();
                 hr[i] = d.hess;
