@@ -19,6 +19,9 @@ use lamina::model::{Material, Model};
 use lamina::time::{StaticSolver, StepSettings, Stepper};
 use nalgebra::Vector3;
 
+mod common;
+use common::swap_xy;
+
 const Y: f64 = 1e7;
 const H: f64 = 1e-3;
 const NU: f64 = 0.3;
@@ -29,12 +32,6 @@ fn material() -> Material {
 
 fn plate_d() -> f64 {
     Y * H.powi(3) / (12.0 * (1.0 - NU * NU))
-}
-
-/// Swap x and y of a flat mesh (triangles re-ordered to stay counter-clockwise).
-fn swap_xy(m: &TriMesh) -> TriMesh {
-    let p = m.positions.iter().map(|p| Vector3::new(p.y, p.x, p.z)).collect();
-    TriMesh::new(p, m.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect()).unwrap()
 }
 
 /// The midedge energy of the triangles whose rest centroid satisfies `keep`, over the
@@ -67,6 +64,18 @@ fn relaxed_ratio(
     }
     let w = 0.5 * plate_d() * (k.0 * k.0 + k.1 * k.1 + 2.0 * NU * k.0 * k.1);
     (e / (w * a), iterations)
+}
+
+/// The clamped strip with `membrane` + `midedge` of `mat`, rho = 1000 kg/m^3, under gravity.
+fn strip_model(strip: &lamina::app::tradeoff::CantileverStrip, mat: Material) -> Model {
+    Model::builder(strip.mesh.clone(), mat)
+        .term(TermSpec::new("membrane"))
+        .term(TermSpec::new("midedge"))
+        .mass(lamina::model::MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_nodes(strip.clamped.clone())
+        .build()
+        .unwrap()
 }
 
 #[test]
@@ -140,14 +149,7 @@ fn cantilever_strip_against_euler_bernoulli() {
     for nu in [0.0, 0.3, 0.5] {
         let mat = Material::new(1.5e9, 1e-3).with_poisson_ratio(nu);
         let eb = strip.euler_bernoulli_tip(mat, 1000.0, 9.81);
-        let model = Model::builder(strip.mesh.clone(), mat)
-            .term(TermSpec::new("membrane"))
-            .term(TermSpec::new("midedge"))
-            .mass(lamina::model::MassSpec::Density(1000.0))
-            .gravity([0.0, 0.0, -9.81])
-            .fix_nodes(strip.clamped.clone())
-            .build()
-            .unwrap();
+        let model = strip_model(&strip, mat);
         let mut q = model.initial_positions().to_vec();
         let r = StaticSolver::new(&model, Default::default()).unwrap().solve(&model, &mut q).unwrap();
         let tip = -strip.tip.iter().map(|&i| q[3 * i + 2]).sum::<f64>() / strip.tip.len() as f64;
@@ -167,15 +169,7 @@ fn implicit_euler_settles_on_the_static_equilibrium_with_quadratic_newton() {
     // 1e-3 of the static tip, every step converging in few Newton iterations (exact AD
     // Hessians, the edge rotations massless and solved for at every step).
     let strip = lamina::app::tradeoff::CantileverStrip::new(0.1, 0.01, 8).unwrap();
-    let mat = Material::new(1.5e9, 1e-3).with_poisson_ratio(NU);
-    let model = Model::builder(strip.mesh.clone(), mat)
-        .term(TermSpec::new("membrane"))
-        .term(TermSpec::new("midedge"))
-        .mass(lamina::model::MassSpec::Density(1000.0))
-        .gravity([0.0, 0.0, -9.81])
-        .fix_nodes(strip.clamped.clone())
-        .build()
-        .unwrap();
+    let model = strip_model(&strip, Material::new(1.5e9, 1e-3).with_poisson_ratio(NU));
     let tip = |q: &[f64]| -strip.tip.iter().map(|&i| q[3 * i + 2]).sum::<f64>() / strip.tip.len() as f64;
     let mut q = model.initial_positions().to_vec();
     StaticSolver::new(&model, Default::default()).unwrap().solve(&model, &mut q).unwrap();
@@ -211,15 +205,7 @@ fn second_order_schemes_carry_the_massless_rotations() {
     // damps strongly. The rotations are massless in every scheme.
     use lamina::time::Scheme;
     let strip = lamina::app::tradeoff::CantileverStrip::new(0.1, 0.01, 4).unwrap();
-    let mat = Material::new(1.5e9, 1e-3).with_poisson_ratio(NU);
-    let model = Model::builder(strip.mesh.clone(), mat)
-        .term(TermSpec::new("membrane"))
-        .term(TermSpec::new("midedge"))
-        .mass(lamina::model::MassSpec::Density(1000.0))
-        .gravity([0.0, 0.0, -9.81])
-        .fix_nodes(strip.clamped.clone())
-        .build()
-        .unwrap();
+    let model = strip_model(&strip, Material::new(1.5e9, 1e-3).with_poisson_ratio(NU));
     let tip = |q: &[f64]| -strip.tip.iter().map(|&i| q[3 * i + 2]).sum::<f64>() / strip.tip.len() as f64;
     let mut q = model.initial_positions().to_vec();
     StaticSolver::new(&model, Default::default()).unwrap().solve(&model, &mut q).unwrap();

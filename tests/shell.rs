@@ -24,6 +24,9 @@ use lamina::mesh::{Topology, TriMesh, generate};
 use lamina::model::{Material, Model};
 use nalgebra::Vector3;
 
+mod common;
+use common::swap_xy;
+
 const Y: f64 = 1e7;
 const H: f64 = 1e-3;
 const NU: f64 = 0.3;
@@ -35,12 +38,6 @@ fn material() -> Material {
 /// The continuum plate rigidity `D = Y h^3 / (12 (1 - nu^2))` (N m).
 fn plate_d() -> f64 {
     Y * H.powi(3) / (12.0 * (1.0 - NU * NU))
-}
-
-/// Swap x and y of a flat mesh (triangles re-ordered to stay counter-clockwise).
-fn swap_xy(m: &TriMesh) -> TriMesh {
-    let p = m.positions.iter().map(|p| Vector3::new(p.y, p.x, p.z)).collect();
-    TriMesh::new(p, m.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect()).unwrap()
 }
 
 /// Per-hinge energies (J) of `kind` built on the flat `rest` mesh and evaluated at the

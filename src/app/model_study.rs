@@ -271,8 +271,11 @@ pub fn markdown(rows: &[ModelRow], s: &mut String) {
         "\nThe seed's pair (stretch + bend) has rigidity Y h^3/12 whatever nu and bending Poisson ratio -1/3 on \
          equilateral meshes, so it is ~1/(1 - nu^2) = 1.10 x Kirchhoff on the plate and ~1.12 x the narrow beam; \
          `discrete_shell` carries D with nu and is within about 1-2 % on equilateral meshes, but not on union-jack \
-         meshes (-25 %: the hinge sum is mesh dependent). The membrane kind changes the in-plane response only, \
-         which these small-deflection problems barely load: same results, at a cost within the timing noise here.\n"
+         meshes (-25 %: the hinge sum is mesh dependent). `midedge` (one rotation DOF per edge, counted in the free \
+         DOFs) converges at second order on both mesh families (+0.44 % and +0.80 % at 20 cells, the strip +0.25 % \
+         at 16 rows) at several times the cost per solve with the `ad` backend used here (its `analytic` backend \
+         is 9x cheaper per triangle). The membrane kind changes the in-plane response only, which these \
+         small-deflection problems barely load: same results, at a cost within the timing noise here.\n"
     );
 }
 

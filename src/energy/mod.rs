@@ -47,6 +47,35 @@ macro_rules! ad_only_term_settings {
 }
 pub(crate) use ad_only_term_settings;
 
+/// The `ElasticTerm` methods `name`, `set_name`, `backend`, `set_backend` and `hessian_mode`
+/// of a term over one stencil type (fields `name: String`, `backend`, `hessian_mode` and
+/// `stencil: S`): `analytic` is refused where the stencil has no kernel. Used inside
+/// `impl ElasticTerm for ..` by [`StencilTerm`] and [`DofTerm`].
+macro_rules! stencil_term_settings {
+    () => {
+        fn name(&self) -> &str {
+            &self.name
+        }
+        fn set_name(&mut self, name: &str) {
+            self.name = name.to_string();
+        }
+        fn backend(&self) -> $crate::energy::Backend {
+            self.backend
+        }
+        fn set_backend(&mut self, backend: $crate::energy::Backend) -> Result<(), $crate::energy::EnergyError> {
+            if backend == $crate::energy::Backend::Analytic && !self.stencil.has_analytic() {
+                return Err($crate::energy::EnergyError::NoAnalytic { term: self.name.clone() });
+            }
+            self.backend = backend;
+            Ok(())
+        }
+        fn hessian_mode(&self) -> $crate::energy::HessianMode {
+            self.hessian_mode
+        }
+    };
+}
+pub(crate) use stencil_term_settings;
+
 pub mod actuated_bend;
 pub mod buoyancy;
 pub mod discrete_shell;

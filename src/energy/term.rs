@@ -422,25 +422,7 @@ impl<S: Stencil<N>, const N: usize> ElasticTerm for StencilTerm<S, N>
 where
     Const<N>: StencilDim<N>,
 {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn set_name(&mut self, name: &str) {
-        self.name = name.to_string();
-    }
-    fn backend(&self) -> Backend {
-        self.backend
-    }
-    fn set_backend(&mut self, backend: Backend) -> Result<(), EnergyError> {
-        if backend == Backend::Analytic && !self.stencil.has_analytic() {
-            return Err(EnergyError::NoAnalytic { term: self.name.clone() });
-        }
-        self.backend = backend;
-        Ok(())
-    }
-    fn hessian_mode(&self) -> HessianMode {
-        self.hessian_mode
-    }
+    super::stencil_term_settings!();
     fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
         if mode == HessianMode::GaussNewton && !self.rest.is_empty() {
             let x = self.gather_first();
