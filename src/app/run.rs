@@ -196,16 +196,19 @@ impl ReactionGroups {
             groups.push((format!("boundary.move.{k}"), m.nodes.iter().flat_map(|&i| 3 * i..3 * i + 3).collect()));
         }
         let free = scene.model.free_mask();
-        groups.push(("total".to_string(), (0..free.len()).filter(|&d| !free[d]).collect()));
+        // Forces only: the position DOFs (a fixed edge rotation's reaction is a moment, N m).
+        let n_pos = scene.model.dof_layout().n_position_dofs();
+        groups.push(("total".to_string(), (0..n_pos).filter(|&d| !free[d]).collect()));
         for (_, d) in &mut groups {
-            d.retain(|&d| d < free.len());
+            d.retain(|&d| d < n_pos);
             d.sort_unstable();
             d.dedup();
         }
         Self { groups }
     }
 
-    /// Sum the reaction vector `r` (N, 3N entries) over each group, the total last.
+    /// Sum the reaction vector `r` (N, [`Model::n_dofs`] entries; the groups hold position
+    /// DOFs only) over each group, the total last.
     pub fn sums(&self, r: &[f64]) -> Vec<GroupReaction> {
         self.groups
             .iter()
@@ -1149,6 +1152,26 @@ mod tests {
         assert_eq!(f(1), [12.0, 15.0, 18.0]);
         assert_eq!(f(2), f(1));
         assert_eq!((sums[0].dofs, sums[1].dofs, sums[2].dofs), (6, 9, 9));
+    }
+
+    /// With edge DOFs fixed (midedge, `edge_dofs = "fixed"`), the groups sum forces over
+    /// position DOFs only: the fixed rotations' moments never land in fx, fy, fz.
+    #[test]
+    fn reaction_groups_leave_out_fixed_edge_rotations() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = loaded(
+            dir.path(),
+            &[
+                "terms=[{ kind = \"stretch\" }, { kind = \"midedge\" }]",
+                "material.poisson_ratio=0.3",
+                "boundary.fix=[{ nodes = [0, 1, 2], edge_dofs = \"fixed\" }]",
+            ],
+        );
+        let (layout, free) = (scene.model.dof_layout(), scene.model.free_mask());
+        assert!(layout.has_extra() && (12..free.len()).any(|d| !free[d]), "some rotation fixed");
+        let g = ReactionGroups::new(&scene);
+        assert!(g.groups.iter().all(|(_, d)| d.iter().all(|&d| d < 12)), "{:?}", g.groups);
+        assert_eq!(g.groups.last().unwrap().1, (0..9).collect::<Vec<_>>());
     }
 
     #[test]
