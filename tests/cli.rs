@@ -279,6 +279,41 @@ fn dismech_shell_cantilever_matches_the_stepper_reference() {
 }
 
 #[test]
+fn plate_midedge_scene_against_kirchhoff_with_its_edge_rotations() {
+    let (dir, s, _) = run_scene("scenes/plate_midedge.toml", &[]);
+    // 441 nodes x 3 + 1240 edge rotations; 83 position DOFs fixed, no rotation.
+    assert_eq!((s["counts"]["dofs"].as_u64(), s["counts"]["fixed_dofs"].as_u64()), (Some(2563), Some(83)));
+    let w = -tracked(&s)[0].1[2];
+    // Kirchhoff: w_c = 0.00406235 q a^4 / D, D = Y h^3 / (12 (1 - nu^2)); the union-jack
+    // 20 x 20 mesh is +0.80 % above it (tests/plate.rs, second order): within 1 %.
+    let d = 1e7 * 1e-9 / (12.0 * (1.0 - 0.09));
+    let kirchhoff = 0.00406235 * 0.02 * 0.1f64.powi(4) / d;
+    assert!((w / kirchhoff - 1.0).abs() < 1e-2, "w_c = {w} = {} x Kirchhoff", w / kirchhoff);
+    let last = std::fs::read_dir(dir.path().join("frames")).unwrap().filter_map(|e| e.ok()).map(|e| e.path()).max();
+    let frame = std::fs::read_to_string(last.unwrap()).unwrap();
+    assert!(frame.contains("Name=\"edge_rotation\" NumberOfComponents=\"3\""), "no edge_rotation cell data");
+    let state = std::fs::read_to_string(dir.path().join("state.json")).unwrap();
+    let st: serde_json::Value = serde_json::from_str(&state).unwrap();
+    assert_eq!(st["q"].as_array().unwrap().len(), 2563, "state.json holds every DOF");
+    let (code, stdout, _) = lamina(&["check", "scenes/plate_midedge.toml"]);
+    assert_eq!(code, 0);
+    assert!(stdout.contains("DOF groups: 1323 position (m, 83 fixed), 1240 edge_rotation (rad, 0 fixed)"), "{stdout}");
+    // edge_dofs = "fixed" on the supports: every boundary edge's rotation fixed (80 edges).
+    let (_, s2, _) = run_scene(
+        "scenes/plate_midedge.toml",
+        &[
+            "boundary.fix.0.edge_dofs=\"fixed\"",
+            "boundary.fix.1.edge_dofs=\"fixed\"",
+            "boundary.fix.2.edge_dofs=\"fixed\"",
+            "boundary.fix.3.edge_dofs=\"fixed\"",
+        ],
+    );
+    assert_eq!(s2["counts"]["fixed_dofs"].as_u64(), Some(83 + 80));
+    let w2 = -tracked(&s2)[0].1[2];
+    assert!(w2 < w, "fixed rotations stiffen the support: {w2} vs {w}");
+}
+
+#[test]
 fn dismech_midedge_cantilever_with_its_edge_rotations() {
     let mesh = repo().join("../shared/meshes/equilateral_mesh_40.txt");
     if !mesh.exists() {
