@@ -755,7 +755,7 @@ const ZERO_G: [f64; 9] = [0.0; 9];
 const ZERO_H: [f64; 81] = [0.0; 81];
 
 impl ElasticTerm for MeshObstacleTerm {
-    crate::energy::ad_only_term_settings!();
+    crate::energy::term_settings!(ad_only);
     fn len(&self) -> usize {
         self.read().len()
     }

@@ -113,7 +113,7 @@ impl<S: Stencil<N>, const N: usize> ElasticTerm for DofTerm<S, N>
 where
     Const<N>: StencilDim<N>,
 {
-    super::stencil_term_settings!();
+    super::term_settings!(stencil);
     fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
         if mode == HessianMode::GaussNewton
             && let Some(r) = self.rest.first()

@@ -11,12 +11,16 @@
 //! in the order of the node list (for a hinge: x0, x1 on the shared edge, x2 on the first
 //! triangle, x3 on the second).
 
-/// The six [`ElasticTerm`] settings methods of a hand-written term with fields `name`
-/// (`String`), `backend` and `hessian_mode` that has no analytic kernel and no strain form
-/// (contact terms): `analytic` and `gauss_newton` are refused with the usual errors. Used
-/// inside `impl ElasticTerm for ..`.
-macro_rules! ad_only_term_settings {
-    () => {
+/// The [`ElasticTerm`] settings methods of a term with fields `name` (`String`), `backend` and
+/// `hessian_mode`, used inside `impl ElasticTerm for ..`:
+/// - `term_settings!(stencil)`: `name`, `set_name`, `backend`, `set_backend` and
+///   `hessian_mode` of a term over one stencil type (field `stencil: S`; `analytic` refused
+///   where the stencil has no kernel): [`StencilTerm`], [`DofTerm`];
+/// - `term_settings!(ad_only)`: the same and `set_hessian_mode`, for a hand-written term with
+///   no analytic kernel and no strain form (contact terms: `analytic` and `gauss_newton`
+///   refused with the usual errors).
+macro_rules! term_settings {
+    (@accessors) => {
         fn name(&self) -> &str {
             &self.name
         }
@@ -26,15 +30,28 @@ macro_rules! ad_only_term_settings {
         fn backend(&self) -> $crate::energy::Backend {
             self.backend
         }
+        fn hessian_mode(&self) -> $crate::energy::HessianMode {
+            self.hessian_mode
+        }
+    };
+    (stencil) => {
+        $crate::energy::term_settings!(@accessors);
+        fn set_backend(&mut self, backend: $crate::energy::Backend) -> Result<(), $crate::energy::EnergyError> {
+            if backend == $crate::energy::Backend::Analytic && !self.stencil.has_analytic() {
+                return Err($crate::energy::EnergyError::NoAnalytic { term: self.name.clone() });
+            }
+            self.backend = backend;
+            Ok(())
+        }
+    };
+    (ad_only) => {
+        $crate::energy::term_settings!(@accessors);
         fn set_backend(&mut self, backend: $crate::energy::Backend) -> Result<(), $crate::energy::EnergyError> {
             if backend == $crate::energy::Backend::Analytic {
                 return Err($crate::energy::EnergyError::NoAnalytic { term: self.name.clone() });
             }
             self.backend = backend;
             Ok(())
-        }
-        fn hessian_mode(&self) -> $crate::energy::HessianMode {
-            self.hessian_mode
         }
         fn set_hessian_mode(&mut self, mode: $crate::energy::HessianMode) -> Result<(), $crate::energy::EnergyError> {
             if mode == $crate::energy::HessianMode::GaussNewton {
@@ -45,36 +62,7 @@ macro_rules! ad_only_term_settings {
         }
     };
 }
-pub(crate) use ad_only_term_settings;
-
-/// The `ElasticTerm` methods `name`, `set_name`, `backend`, `set_backend` and `hessian_mode`
-/// of a term over one stencil type (fields `name: String`, `backend`, `hessian_mode` and
-/// `stencil: S`): `analytic` is refused where the stencil has no kernel. Used inside
-/// `impl ElasticTerm for ..` by [`StencilTerm`] and [`DofTerm`].
-macro_rules! stencil_term_settings {
-    () => {
-        fn name(&self) -> &str {
-            &self.name
-        }
-        fn set_name(&mut self, name: &str) {
-            self.name = name.to_string();
-        }
-        fn backend(&self) -> $crate::energy::Backend {
-            self.backend
-        }
-        fn set_backend(&mut self, backend: $crate::energy::Backend) -> Result<(), $crate::energy::EnergyError> {
-            if backend == $crate::energy::Backend::Analytic && !self.stencil.has_analytic() {
-                return Err($crate::energy::EnergyError::NoAnalytic { term: self.name.clone() });
-            }
-            self.backend = backend;
-            Ok(())
-        }
-        fn hessian_mode(&self) -> $crate::energy::HessianMode {
-            self.hessian_mode
-        }
-    };
-}
-pub(crate) use stencil_term_settings;
+pub(crate) use term_settings;
 
 pub mod actuated_bend;
 pub mod buoyancy;

@@ -314,7 +314,7 @@ impl SelfContact {
 }
 
 impl ElasticTerm for SelfContact {
-    super::ad_only_term_settings!();
+    super::term_settings!(ad_only);
     fn len(&self) -> usize {
         let p = self.read();
         p.pt.len() + p.ee.len()

@@ -422,7 +422,7 @@ impl<S: Stencil<N>, const N: usize> ElasticTerm for StencilTerm<S, N>
 where
     Const<N>: StencilDim<N>,
 {
-    super::stencil_term_settings!();
+    super::term_settings!(stencil);
     fn set_hessian_mode(&mut self, mode: HessianMode) -> Result<(), EnergyError> {
         if mode == HessianMode::GaussNewton && !self.rest.is_empty() {
             let x = self.gather_first();
