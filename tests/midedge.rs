@@ -226,3 +226,35 @@ fn second_order_schemes_carry_the_massless_rotations() {
         assert!(state.q.iter().all(|v| v.is_finite()));
     }
 }
+
+#[test]
+fn contact_terms_read_the_positions_only_beside_edge_rotations() {
+    // A flat sheet 1 mm above a half-space obstacle, with midedge's rotations after the
+    // positions. The obstacle's fields have one entry per node (3 per node for the force), and
+    // its step limit never reads a rotation as a node: rotations set so that, read as a fake
+    // node's coordinates, they would sit above the ground and fall through it under `dq`.
+    let mut mesh = generate::rectangle(4, 4, 0.03, 0.03, generate::Diagonal::Alternating).unwrap();
+    for p in &mut mesh.positions {
+        p.z = 1e-3;
+    }
+    let obstacle: TermSpec = toml::from_str(
+        "kind = \"obstacle\"\nshape = { kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }",
+    )
+    .unwrap();
+    let model = Model::builder(mesh.clone(), material()).term(TermSpec::new("midedge")).term(obstacle).build().unwrap();
+    let (n, n_dofs) = (mesh.n_nodes(), model.n_dofs());
+    assert!(n_dofs > 3 * n + 3);
+    let mut q = model.initial_positions().to_vec();
+    let mut dq = vec![0.0; n_dofs];
+    for d in 3 * n..n_dofs {
+        q[d] = 0.01; // a fake node at z = 0.01 m
+        dq[d] = -1.0; // moved to z = -0.99 m
+    }
+    let term = model.terms().iter().find(|t| t.name() == "obstacle").unwrap();
+    assert_eq!(term.step_limit(&q, &dq), 1.0, "no sheet node moves");
+    let fields = term.output_fields(&q, &mesh.triangles);
+    let force = fields.iter().find(|f| f.name == "contact_force").unwrap();
+    assert_eq!(force.values.len(), 3 * n);
+    let gap = fields.iter().find(|f| f.name == "min_gap").unwrap();
+    assert_eq!(gap.values.len(), mesh.triangles.len());
+}
