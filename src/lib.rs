@@ -1,7 +1,8 @@
 //! # lamina: Discrete Elastic Plates and Shells
 //!
-//! A plate or shell is a triangle mesh ([`mesh::TriMesh`]); the unknowns are the 3N node
-//! coordinates `q` (m), DOF `3i + c` being coordinate `c` of node `i` (0-based).
+//! A plate or shell is a triangle mesh ([`mesh::TriMesh`]); the unknowns `q` are the 3N node
+//! coordinates (m), DOF `3i + c` being coordinate `c` of node `i` (0-based), followed by the
+//! DOF groups terms ask for ([`dofs`]: one rotation per edge for the `midedge` bending term).
 //! The elastic energy is a sum of terms, each a [`energy::Stencil`] written once over a
 //! generic scalar ([`Real`]):
 //!
