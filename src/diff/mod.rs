@@ -97,6 +97,13 @@ pub trait Stencil<const N: usize>: Send + Sync + 'static {
         None
     }
 
+    /// A hand-derived value and gradient, where one is cheaper than [`Stencil::analytic`]'s
+    /// full triple: what the `analytic` backend uses when only the gradient is asked for
+    /// ([`gradient`]; line-search trials, reactions). Default `None`: the full kernel.
+    fn analytic_gradient(&self, _x: &SVector<f64, N>, _rest: &Self::Rest) -> Option<(f64, SVector<f64, N>)> {
+        None
+    }
+
     /// For energies of the form `E = 1/2 k s(x)^2`: the strain `s` (dimensionless, or rad
     /// for angles) and the stiffness `k` (J). Enables [`HessianMode::GaussNewton`]; the
     /// property suite checks that it agrees with [`Stencil::energy`].
@@ -323,9 +330,12 @@ where
 {
     match backend {
         Backend::Ad => <Const<N> as StencilDim<N>>::gradient(stencil, x, rest),
-        Backend::Analytic => match stencil.analytic(x, rest) {
-            Some(d) => (d.value, d.grad),
-            None => <Const<N> as StencilDim<N>>::gradient(stencil, x, rest),
+        Backend::Analytic => match stencil.analytic_gradient(x, rest) {
+            Some(g) => g,
+            None => match stencil.analytic(x, rest) {
+                Some(d) => (d.value, d.grad),
+                None => <Const<N> as StencilDim<N>>::gradient(stencil, x, rest),
+            },
         },
         Backend::NumDual => {
             let d = numdual::derivs(stencil, x, rest);

@@ -413,6 +413,11 @@ impl Stencil<21> for MidEdge {
         Some(fast::derivs(x, rest))
     }
 
+    /// The same chain rule, gradient only (module docs, "Fast derivatives").
+    fn analytic_gradient(&self, x: &SVector<f64, 21>, rest: &MidEdgeRest) -> Option<(f64, SVector<f64, 21>)> {
+        Some(fast::gradient(x, rest))
+    }
+
     fn has_analytic(&self) -> bool {
         true
     }
@@ -624,6 +629,54 @@ mod fast {
         }
         out
     }
+
+    /// Value and gradient of [`super::MidEdge`] at `x` by the same chain rule, `grad E =
+    /// sum_i f_i grad u_i`, each `grad u_i` by first-order forward duals on its sub-stencil (the
+    /// `analytic` backend's gradient-only path). No heap allocation.
+    pub(super) fn gradient(x: &SVector<f64, 21>, rest: &MidEdgeRest) -> (f64, SVector<f64, 21>) {
+        let mut u = [0.0; 3];
+        let mut gr = [[0.0; 10]; 3];
+        for i in 0..3 {
+            let (a, p, q) = (node(x, i), node(x, (i + 1) % 3), node(x, (i + 2) % 3));
+            let (dp, dq) = (p - a, q - a);
+            if rest.boundary[i] {
+                let y = SVector::<f64, 7>::from_fn(|k, _| match k {
+                    0..3 => dp[k],
+                    3..6 => dq[k - 3],
+                    _ => x[18 + i],
+                });
+                let (v, g) = crate::diff::forward::gradient::<BoundaryU, 7>(&BoundaryU, &y, &rest.sign[i]);
+                u[i] = v;
+                gr[i][..6].copy_from_slice(&g.as_slice()[..6]);
+                gr[i][9] = g[6];
+            } else {
+                let dob = node(x, 3 + i) - a;
+                let y = SVector::<f64, 10>::from_fn(|k, _| match k {
+                    0..3 => dp[k],
+                    3..6 => dq[k - 3],
+                    6..9 => dob[k - 6],
+                    _ => x[18 + i],
+                });
+                let (v, g) = crate::diff::forward::gradient::<InteriorU, 10>(&InteriorU, &y, &rest.sign[i]);
+                u[i] = v;
+                gr[i] = g.into();
+            }
+        }
+        let ud: [D2<3>; 3] = std::array::from_fn(|i| D2::<3>::variable(u[i], i));
+        let e = energy_of_ii(ii_of_u(ud), rest);
+        let f = e.gradient();
+        let mut grad = SVector::<f64, 21>::zeros();
+        for i in 0..3 {
+            let nodes = [(i + 1) % 3, (i + 2) % 3, 3 + i];
+            for r in 0..9 {
+                let c = f[i] * gr[i][r]; // 0 for a boundary edge's o-block
+                grad[3 * nodes[r / 3] + r % 3] += c;
+                grad[3 * i + r % 3] -= c;
+            }
+            grad[18 + i] += f[i] * gr[i][9];
+        }
+        (e.value(), grad)
+    }
 }
 
 #[cfg(test)]
@@ -732,6 +785,12 @@ mod tests {
                     }
                     let (a, f) = (ad(&x, &r), MidEdge.analytic(&x, &r).unwrap());
                     let e = scaled_errs(&a, &f, stencil_size(&x));
+                    // The gradient-only path: the same value bit for bit, the same gradient
+                    // to round-off.
+                    let (v, g) = MidEdge.analytic_gradient(&x, &r).unwrap();
+                    let gmax = max_abs(a.hess.as_slice()) * stencil_size(&x);
+                    assert_eq!(v, f.value, "{boundary:?} {sign:?} case {case}");
+                    assert!((g - f.grad).amax() <= 1e-12 * gmax.max(f.grad.amax()), "case {case}: gradient path");
                     for k in 0..3 {
                         worst[k] = worst[k].max(e[k]);
                     }
