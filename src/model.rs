@@ -72,6 +72,9 @@ pub struct TermRecord {
     pub kind: Option<String>,
     /// The kind's parameters with defaults filled in (JSON; `null` for a prebuilt term).
     pub params: serde_json::Value,
+    /// Whether the term's constants depend on the material's Poisson ratio (false for a
+    /// prebuilt term: unknown).
+    pub reads_poisson_ratio: bool,
 }
 
 /// The mass (kg) of DOF `d` from node masses `masses` (kg, one per node): `masses[d / 3]` for
@@ -134,6 +137,18 @@ pub enum ModelError {
     /// A term handed over already built is inconsistent with the mesh.
     #[error("term: {0}")]
     Energy(#[from] EnergyError),
+    /// Two terms with the same name (their energy.csv columns and VTU fields would merge).
+    #[error(
+        "terms {first} and {second} are both named \"{name}\": outputs are keyed by the name (energy.csv column, VTU field); give terms.{second}.name a name of its own (e.g. name = \"{name}_2\")"
+    )]
+    DuplicateName {
+        /// The first term with the name (0-based position in the term list).
+        first: usize,
+        /// The later one.
+        second: usize,
+        /// The shared name.
+        name: String,
+    },
     /// A node moved by two prescribed motions, or a moved node that does not exist.
     #[error("boundary.move.{motion}: {message}")]
     Motion {
@@ -172,6 +187,7 @@ impl ModelError {
             },
             ModelError::Energy(_) => "terms".into(),
             ModelError::Motion { motion, .. } => format!("boundary.move.{motion}"),
+            ModelError::DuplicateName { second, .. } => format!("terms.{second}"),
         }
     }
 }
@@ -397,7 +413,11 @@ impl ModelBuilder {
                 source,
             })?;
             terms.push(built.term);
-            records.push(TermRecord { kind: Some(spec.kind.clone()), params: built.params });
+            records.push(TermRecord {
+                kind: Some(spec.kind.clone()),
+                params: built.params,
+                reads_poisson_ratio: built.reads_poisson_ratio,
+            });
         }
         for (k, t) in self.user_terms.into_iter().enumerate() {
             for s in 0..t.len() {
@@ -423,7 +443,13 @@ impl ModelBuilder {
                 }
             }
             terms.push(t);
-            records.push(TermRecord { kind: None, params: serde_json::Value::Null });
+            records.push(TermRecord { kind: None, params: serde_json::Value::Null, reads_poisson_ratio: false });
+        }
+        // Names key the outputs (energy.csv columns, VTU fields): two terms may not share one.
+        for (second, t) in terms.iter().enumerate() {
+            if let Some(first) = terms[..second].iter().position(|u| u.name() == t.name()) {
+                return Err(ModelError::DuplicateName { first, second, name: t.name().to_string() });
+            }
         }
         let layout = dofs.into_inner();
         let n_dofs = layout.n_dofs();
@@ -444,6 +470,22 @@ impl ModelBuilder {
                     });
                 }
                 mover[i] = k;
+            }
+        }
+        // A moved node is held on its path already: also fixing it is a contradiction (which
+        // one wins would be arbitrary, and a reaction would be reported for a fix that is not).
+        for (k, m) in self.motions.iter().enumerate() {
+            let fixed = |i: usize| {
+                self.boundary.fixed_nodes.contains(&i)
+                    || (0..3).any(|c| self.boundary.fixed_dofs.contains(&(3 * i + c)))
+            };
+            if let Some(&i) = m.nodes.iter().find(|&&i| fixed(i)) {
+                return Err(ModelError::Motion {
+                    motion: k,
+                    message: format!(
+                        "node {i} is moved by boundary.move.{k} and also fixed by the boundary: a moved node is held on its path; remove it from one of them"
+                    ),
+                });
             }
             boundary.fixed_nodes.extend_from_slice(&m.nodes);
         }

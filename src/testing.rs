@@ -84,6 +84,22 @@ use std::cell::RefCell;
 use std::f64::consts::PI;
 use std::fmt;
 
+/// The path of a mesh of another simulator kept beside the repository, in
+/// `../shared/meshes/NAME` (Py-DiSMech's, GPL-3.0: not lamina's to ship; see that folder's
+/// README), or `None` after saying on stderr `skipped: mesh not present: PATH` so that a test
+/// needing it tells that it skipped rather than passing silently.
+pub fn shared_mesh(name: &str) -> Option<std::path::PathBuf> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes").join(name);
+    if path.exists() {
+        return Some(path);
+    }
+    eprintln!(
+        "skipped: mesh not present: {} (Py-DiSMech's tests/resources, GPL-3.0, kept outside the repository)",
+        path.display()
+    );
+    None
+}
+
 // ---------------------------------------------------------------------------------------
 // Error measures
 // ---------------------------------------------------------------------------------------

@@ -252,9 +252,7 @@ const STIFFENING: f64 = 16.539;
 
 #[test]
 fn dismech_shell_cantilever_matches_the_stepper_reference() {
-    let mesh = repo().join("../shared/meshes/equilateral_mesh_40.txt");
-    if !mesh.exists() {
-        eprintln!("skipping: {} not found (the shared meshes are not in the repository)", mesh.display());
+    if lamina::testing::shared_mesh("equilateral_mesh_40.txt").is_none() {
         return;
     }
     let (dir, s, stdout) = run_scene("scenes/dismech_shell_cantilever.toml", &[]);
@@ -315,9 +313,7 @@ fn plate_midedge_scene_against_kirchhoff_with_its_edge_rotations() {
 
 #[test]
 fn dismech_midedge_cantilever_with_its_edge_rotations() {
-    let mesh = repo().join("../shared/meshes/equilateral_mesh_40.txt");
-    if !mesh.exists() {
-        eprintln!("skipping: {} not found (the shared meshes are not in the repository)", mesh.display());
+    if lamina::testing::shared_mesh("equilateral_mesh_40.txt").is_none() {
         return;
     }
     let (dir, s, _) = run_scene("scenes/dismech_midedge_cantilever.toml", &[]);

@@ -10,11 +10,7 @@ use lamina::time::{StepSettings, Stepper};
 /// The DisMech shell cantilever (`scenes/dismech_shell_cantilever.toml`): 451 nodes, x <= 0.01 m
 /// fixed, Y = 2e8 Pa, h = 1 mm, rho = 1200 kg/m^3, gravity, dt = 0.01 s, 80 steps.
 fn cantilever() -> Option<Model> {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes/equilateral_mesh_40.txt");
-    if !path.exists() {
-        println!("[dismech rule] SKIPPED: {} not found", path.display());
-        return None;
-    }
+    let path = lamina::testing::shared_mesh("equilateral_mesh_40.txt")?;
     let mut mesh = lamina::io::read_mesh(&path).unwrap();
     mesh.orient_consistently().unwrap();
     let fixed: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x <= 0.01).collect();

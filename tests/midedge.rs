@@ -116,7 +116,8 @@ fn cylinders_and_spheres_against_the_continuum_energy() {
         ("alternating 40x40".into(), generate::rectangle(41, 41, 0.1, 0.1, generate::Diagonal::Alternating).unwrap()),
         ("equilateral l = 2.5 mm".into(), generate::equilateral_strip(0.1, 0.1, 2.5e-3).unwrap()),
     ];
-    if let Ok(m) = lamina::io::read_mesh(std::path::Path::new("../shared/meshes/random_mesh_30.txt")) {
+    if let Some(path) = lamina::testing::shared_mesh("random_mesh_30.txt") {
+        let m = lamina::io::read_mesh(&path).unwrap();
         meshes.push(("random_mesh_30".into(), m));
     }
     for (name, rest) in &meshes {

@@ -467,11 +467,7 @@ fn cylindrical_shell_rests_and_is_stiffer_than_flat() {
 /// gravity -9.81 z, dt = 0.01 s, 80 steps, max |f| < 1e-10 N.
 #[test]
 fn dismech_shell_cantilever() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/meshes/equilateral_mesh_40.txt");
-    if !path.exists() {
-        println!("[dismech] SKIPPED: {} not found", path.display());
-        return;
-    }
+    let Some(path) = lamina::testing::shared_mesh("equilateral_mesh_40.txt") else { return };
     let mut mesh = lamina::io::read_mesh(&path).unwrap();
     assert_eq!((mesh.n_nodes(), mesh.triangles.len()), (451, 809));
     let flipped = mesh.orient_consistently().unwrap();

@@ -62,7 +62,8 @@ fn meshes() -> Vec<(String, SimplySupportedPlate)> {
         v.push((format!("union jack {n}x{n}"), SimplySupportedPlate::union_jack(A, n).unwrap()));
     }
     // DisMech's random square mesh (0.1 x 0.1 m) when it is there (../shared/meshes/).
-    if let Ok(m) = lamina::io::read_mesh(std::path::Path::new("../shared/meshes/random_mesh_30.txt")) {
+    if let Some(path) = lamina::testing::shared_mesh("random_mesh_30.txt") {
+        let m = lamina::io::read_mesh(&path).unwrap();
         v.push(("random_mesh_30".into(), SimplySupportedPlate::on(m, A)));
     }
     v

@@ -152,15 +152,15 @@ fn discrete_shell_calibration_on_equilateral_cylinders_and_spheres() {
 }
 
 /// The DisMech random square mesh (0.1 x 0.1 m), flat.
-fn random_mesh() -> TriMesh {
-    lamina::io::read_mesh(std::path::Path::new("../shared/meshes/random_mesh_30.txt")).unwrap()
+fn random_mesh() -> Option<TriMesh> {
+    Some(lamina::io::read_mesh(&lamina::testing::shared_mesh("random_mesh_30.txt")?).unwrap())
 }
 
 #[test]
 fn irregular_mesh_cylinder_and_sphere_for_both_terms() {
     // Measured values (a regression: no closed form on an irregular mesh), hinges away from
     // the boundary (midpoint within 0.03 m of the centre), cylinder R = 0.1 m, sphere R = 0.5 m.
-    let rest = random_mesh();
+    let Some(rest) = random_mesh() else { return };
     let c = Vector3::new(0.05, 0.05, 0.0);
     let near = |p: &Vector3<f64>| (p - c).norm() < 0.03;
     let cyl = generate::bend_onto_cylinder(&rest, 0.1).unwrap();

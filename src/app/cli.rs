@@ -225,6 +225,7 @@ where
         Command::Run { scene, out, set, quiet } => run(&registry, scene, out, set, quiet),
         Command::Check { scene, set } => match load_scene(&scene, &set, None, &registry) {
             Ok(s) => {
+                s.warnings.iter().for_each(|w| warn(&format!("warning: {w}")));
                 let text = format!("{}ok: the scene is valid\n", super::report::check_report(&s));
                 finish(ExitCode::SUCCESS, say(&text))
             }
@@ -315,10 +316,10 @@ fn nodes(
     let text = nodes_report(mesh, &query);
     if text.is_empty() {
         let (lo, hi) = mesh.bounding_box();
-        eprintln!(
+        warn(&format!(
             "note: no node in the box; the mesh spans x [{:e}, {:e}], y [{:e}, {:e}], z [{:e}, {:e}] m",
             lo.x, hi.x, lo.y, hi.y, lo.z, hi.z
-        );
+        ));
         return ExitCode::SUCCESS;
     }
     finish(ExitCode::SUCCESS, say(&text))
@@ -430,7 +431,7 @@ fn sweep(
     let _ = ctrlc::set_handler(|| {
         if CTRL_C.fetch_add(1, Ordering::SeqCst) == 0 {
             CANCEL.store(true, Ordering::SeqCst);
-            eprintln!("\ninterrupt: starting no new case (Ctrl-C again to quit at once)");
+            warn("\ninterrupt: starting no new case (Ctrl-C again to quit at once)");
         } else {
             std::process::exit(130);
         }
@@ -488,8 +489,16 @@ fn finish(code: ExitCode, printed: std::io::Result<()>) -> ExitCode {
 }
 
 fn fail(code: u8, message: &str) -> ExitCode {
-    eprintln!("error: {message}");
+    warn(&format!("error: {message}"));
     ExitCode::from(code)
+}
+
+/// Write a line to stderr, ignoring a failure (a closed pipe, a full disk): `eprintln!`
+/// would panic there, and nothing is left to tell the user with.
+fn warn(line: &str) {
+    let mut err = std::io::stderr().lock();
+    let _ = writeln!(err, "{line}");
+    let _ = err.flush();
 }
 
 /// `lamina export-obj`: the positions of `from` (a state.json or a VTU frame; default the
@@ -530,11 +539,15 @@ fn run(registry: &Registry, scene_path: PathBuf, out: Option<PathBuf>, set: Vec<
         Ok(s) => s,
         Err(e) => return fail(2, &e.to_string()),
     };
+    scene.warnings.iter().for_each(|w| warn(&format!("warning: {w}")));
+    if !quiet && scene.plan.is_large() {
+        warn(&format!("note: this run writes {}", scene.plan.describe()));
+    }
     // First Ctrl-C: stop after the current step; second: exit at once.
     let _ = ctrlc::set_handler(|| {
         if CTRL_C.fetch_add(1, Ordering::SeqCst) == 0 {
             CANCEL.store(true, Ordering::SeqCst);
-            eprintln!("\ninterrupt: stopping after the current step (Ctrl-C again to quit at once)");
+            warn("\ninterrupt: stopping after the current step (Ctrl-C again to quit at once)");
         } else {
             std::process::exit(130);
         }
@@ -580,9 +593,9 @@ fn run(registry: &Registry, scene_path: PathBuf, out: Option<PathBuf>, set: Vec<
         }
         Err(e) => {
             let code = e.exit_code();
-            eprintln!("error: {e}");
+            warn(&format!("error: {e}"));
             if code != 2 {
-                eprintln!("outputs up to the last completed step are in {dir}/ (summary.json has the status)");
+                warn(&format!("outputs up to the last completed step are in {dir}/ (summary.json has the status)"));
             }
             ExitCode::from(code as u8)
         }

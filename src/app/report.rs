@@ -71,14 +71,38 @@ pub fn check_report(s: &LoadedScene) -> String {
         let _ = writeln!(r, "  DOF groups: {}", groups.join(", "));
     }
     let mat = &s.scene.material;
-    let _ = writeln!(
-        r,
-        "material: Y = {:e} Pa, h = {:e} m (D = Y h^3/12 = {:.6e} N m, k_b = {:.6e} J)",
-        mat.youngs_modulus,
-        mat.thickness,
-        mat.bending_rigidity(),
-        mat.hinge_stiffness()
-    );
+    let nu = mat.poisson_ratio.map(|nu| format!(", nu = {nu}")).unwrap_or_default();
+    let _ = writeln!(r, "material: Y = {:e} Pa, h = {:e} m{nu}", mat.youngs_modulus, mat.thickness);
+    // Each term's rigidity as that term uses it: with nu (plate rigidity) or the seed's hinge.
+    let records = m.term_records();
+    let names = |with_nu: bool| -> Vec<&str> {
+        m.terms()
+            .iter()
+            .zip(records)
+            .filter(|(_, rec)| rec.reads_poisson_ratio == with_nu)
+            .map(|(t, _)| t.name())
+            .collect()
+    };
+    if let (Some(nu), with) = (mat.poisson_ratio, names(true))
+        && !with.is_empty()
+    {
+        let _ = writeln!(
+            r,
+            "  D = Y h^3/(12 (1 - nu^2)) = {:.6e} N m: the constants of {} (they read nu)",
+            mat.plate_rigidity(nu),
+            with.join(", ")
+        );
+    }
+    let without = names(false);
+    if !without.is_empty() {
+        let _ = writeln!(
+            r,
+            "  D = Y h^3/12 = {:.6e} N m, k_b = {:.6e} J (the seed's hinge constants): for terms without nu ({})",
+            mat.bending_rigidity(),
+            mat.hinge_stiffness(),
+            without.join(", ")
+        );
+    }
     let json = |v: &dyn erased::Json| v.json();
     let _ = writeln!(r, "mass: {}, total {:.6e} kg", json(&s.scene.mass), c.total_mass);
     let _ = writeln!(r, "terms:");
@@ -99,6 +123,21 @@ pub fn check_report(s: &LoadedScene) -> String {
     for (k, sel) in s.selected.iter().enumerate() {
         let _ = writeln!(r, "  boundary.fix.{k} selects {} nodes", sel.len());
     }
+    for (k, (spec, motion)) in s.scene.boundary.moves.iter().zip(m.motions()).enumerate() {
+        let what = match (&spec.translation, &spec.rotation) {
+            (Some(d), _) => format!("translation {} m", json(d)),
+            (None, Some(rot)) => {
+                format!("rotation {} rad about axis {} through {} m", rot.angle, json(&rot.axis), json(&rot.point))
+            }
+            (None, None) => "no motion".to_string(),
+        };
+        let _ = writeln!(
+            r,
+            "  boundary.move.{k} moves {} nodes: {what} x profile {}",
+            motion.nodes.len(),
+            json(&spec.profile)
+        );
+    }
     let l = m.loads();
     let _ = writeln!(
         r,
@@ -107,6 +146,33 @@ pub fn check_report(s: &LoadedScene) -> String {
         l.point_forces.len(),
         json(&l.surface_load)
     );
+    for (key, p) in
+        [("loads.gravity_profile", &l.gravity_profile), ("loads.surface_load_profile", &l.surface_load_profile)]
+    {
+        if let Some(p) = p {
+            let _ = writeln!(r, "  {key}: {}", json(p));
+        }
+    }
+    for (k, pf) in s.scene.loads.point_forces.iter().enumerate() {
+        if let Some(p) = &pf.profile {
+            let _ = writeln!(r, "  loads.point_forces.{k}.profile: {}", json(p));
+        }
+    }
+    let init = &s.scene.initial;
+    let from = match (&init.state, &init.vtu) {
+        (Some(p), _) => format!(
+            "state file {} (step {}, t = {} s)",
+            p.display(),
+            s.initial.step,
+            crate::time::format_time(s.initial.time)
+        ),
+        (None, Some(p)) => format!("positions of VTU frame {}", p.display()),
+        (None, None) => "the mesh at rest".to_string(),
+    };
+    let _ = writeln!(r, "initial: {from}");
+    for (k, v) in init.velocities.iter().enumerate() {
+        let _ = writeln!(r, "  initial.velocities.{k}: {}", json(v));
+    }
     let newton = match s.scene.integrator.kind {
         IntegratorKind::Static => {
             let _ = writeln!(r, "integrator: static, {} load steps", s.scene.statics.load_steps);
@@ -122,9 +188,9 @@ pub fn check_report(s: &LoadedScene) -> String {
                 r,
                 "integrator: {}{params}, dt = {} s, {} steps, end_time = {} s, at most {} dt halvings",
                 st.scheme.name(),
-                st.dt,
+                crate::time::format_number(st.dt),
                 s.steps,
-                st.end_time,
+                crate::time::format_number(st.end_time),
                 st.max_dt_halvings
             );
             st.newton
@@ -158,6 +224,13 @@ pub fn check_report(s: &LoadedScene) -> String {
         o.every,
         o.frame_every,
         s.track
+    );
+    let _ = writeln!(
+        r,
+        "writes: {} (at most output.max_frames = {} frames, output.max_bytes = {:e} bytes)",
+        s.plan.describe(),
+        o.max_frames,
+        o.max_bytes
     );
     let hess = c.hessian_nonzeros * (8 + 8) + (c.free_dofs + 1) * 8;
     let stencil_mem: usize =

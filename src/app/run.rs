@@ -418,6 +418,53 @@ pub fn term_infos(model: &Model) -> Vec<TermInfo> {
         .collect()
 }
 
+/// The most points a plotted history keeps: past it, neighbouring points are merged in
+/// pairs (the resolution halves), so a run's memory stays bounded by what it writes to disk
+/// whatever its number of steps (a plot is some 2000 pixels wide).
+const PLOT_POINTS: usize = 1 << 14;
+
+/// A history for plots of at most [`PLOT_POINTS`] points (plus the latest): every
+/// `stride`-th pushed point, pairs merged by `merge` when full.
+struct PlotHistory<T> {
+    kept: Vec<T>,
+    /// The point pushed last, if not kept (so the plot ends at the run's last state).
+    latest: Option<T>,
+    stride: usize,
+    pushed: usize,
+    merge: fn(T, T) -> T,
+}
+
+impl<T: Clone> PlotHistory<T> {
+    fn new(merge: fn(T, T) -> T) -> Self {
+        Self { kept: Vec::new(), latest: None, stride: 1, pushed: 0, merge }
+    }
+
+    fn push(&mut self, p: T) {
+        if self.pushed.is_multiple_of(self.stride) {
+            if self.kept.len() == PLOT_POINTS {
+                let old = std::mem::take(&mut self.kept);
+                let mut it = old.into_iter();
+                while let Some(a) = it.next() {
+                    self.kept.push(match it.next() {
+                        Some(b) => (self.merge)(a, b),
+                        None => a,
+                    });
+                }
+                self.stride *= 2;
+            }
+            self.kept.push(p);
+            self.latest = None;
+        } else {
+            self.latest = Some(p);
+        }
+        self.pushed += 1;
+    }
+
+    fn iter(&self) -> impl Iterator<Item = &T> {
+        self.kept.iter().chain(&self.latest)
+    }
+}
+
 /// Writes the outputs of one run.
 struct Outputs<'a> {
     scene: &'a LoadedScene,
@@ -431,10 +478,10 @@ struct Outputs<'a> {
     /// Whether `t` is the static load factor (which scales the loads in the reactions).
     load_factor_is_t: bool,
     /// (t, displacement of each tracked node) per output step, or (t, max |u|) if none tracked.
-    history: Vec<(f64, Vec<[f64; 3]>)>,
-    max_u_history: Vec<(f64, f64)>,
+    history: PlotHistory<(f64, Vec<[f64; 3]>)>,
+    max_u_history: PlotHistory<(f64, f64)>,
     /// Per dynamic step: (end time s, sub-steps, rejected sub-steps, failed solves).
-    step_history: Vec<(f64, usize, u32, u32)>,
+    step_history: PlotHistory<(f64, usize, u32, u32)>,
     /// Whether steps.png was written.
     steps_plot_written: bool,
     last_frame_step: Option<usize>,
@@ -481,9 +528,11 @@ impl<'a> Outputs<'a> {
             load_factor_is_t: scene.scene.integrator.kind == IntegratorKind::Static,
             dir,
             scene,
-            history: Vec::new(),
-            max_u_history: Vec::new(),
-            step_history: Vec::new(),
+            // Merged pairs keep the first point (a sample of the curve), the larger
+            // displacement, and the larger counts (a spike stays visible).
+            history: PlotHistory::new(|a, _| a),
+            max_u_history: PlotHistory::new(|a, b| (a.0, a.1.max(b.1))),
+            step_history: PlotHistory::new(|a, b| (a.0, a.1.max(b.1), a.2.max(b.2), a.3.max(b.3))),
             steps_plot_written: false,
             last_frame_step: None,
             last_row_step: None,
@@ -615,7 +664,7 @@ impl<'a> Outputs<'a> {
             };
             (vec![s], format!("max displacement ({unit})"))
         } else {
-            let component = plot_component(out.plot_component, &self.history);
+            let component = plot_component(out.plot_component, self.history.iter());
             let value = |d: &[f64; 3]| match component {
                 Some(c) => d[c],
                 None => (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
@@ -743,7 +792,7 @@ impl<'a> Outputs<'a> {
 
 /// The component index (0, 1, 2) `plot.png` shows for `choice`, `None` for the magnitude;
 /// `auto`: the one with the largest excursion in `history` (x if all are zero).
-fn plot_component(choice: PlotComponent, history: &[(f64, Vec<[f64; 3]>)]) -> Option<usize> {
+fn plot_component<'h>(choice: PlotComponent, history: impl Iterator<Item = &'h (f64, Vec<[f64; 3]>)>) -> Option<usize> {
     match choice {
         PlotComponent::X => Some(0),
         PlotComponent::Y => Some(1),
@@ -751,7 +800,7 @@ fn plot_component(choice: PlotComponent, history: &[(f64, Vec<[f64; 3]>)]) -> Op
         PlotComponent::Magnitude => None,
         PlotComponent::Auto => {
             let mut best = (0usize, 0.0f64);
-            for d in history.iter().flat_map(|(_, u)| u) {
+            for d in history.flat_map(|(_, u)| u) {
                 for (c, x) in d.iter().enumerate() {
                     if x.abs() > best.1 {
                         best = (c, x.abs());
@@ -1219,11 +1268,11 @@ mod tests {
 
     #[test]
     fn the_plotted_component_is_the_chosen_one_and_titles_say_how_the_run_ended() {
-        let h = vec![(0.0, vec![[0.0, 0.0, 0.0]]), (1.0, vec![[3e-3, -4e-3, 1e-3]])];
-        assert_eq!(plot_component(PlotComponent::Auto, &h), Some(1));
-        assert_eq!(plot_component(PlotComponent::X, &h), Some(0));
-        assert_eq!(plot_component(PlotComponent::Z, &h), Some(2));
-        assert_eq!(plot_component(PlotComponent::Magnitude, &h), None);
+        let h = [(0.0, vec![[0.0, 0.0, 0.0]]), (1.0, vec![[3e-3, -4e-3, 1e-3]])];
+        assert_eq!(plot_component(PlotComponent::Auto, h.iter()), Some(1));
+        assert_eq!(plot_component(PlotComponent::X, h.iter()), Some(0));
+        assert_eq!(plot_component(PlotComponent::Z, h.iter()), Some(2));
+        assert_eq!(plot_component(PlotComponent::Magnitude, h.iter()), None);
         let s = State { time: 0.07, step: 7, q: Vec::new(), v: Vec::new() };
         assert_eq!(run_title("p", "failed", &s), "p - FAILED after step 7");
         assert_eq!(run_title("p", "interrupted", &s), "p - INTERRUPTED after step 7");

@@ -20,6 +20,12 @@ use crate::mesh::{Topology, TriMesh};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+std::thread_local! {
+    /// Set by [`TermContext::poisson_ratio`] while [`Registry::build`] builds a term, so that
+    /// the model summary can say which terms' constants depend on `nu`.
+    static READS_POISSON_RATIO: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
 /// What a term's constructor gets: the rest state of the model.
 pub struct TermContext<'a> {
     /// The rest mesh (m): rest lengths, angles and areas are measured on it.
@@ -52,6 +58,7 @@ impl TermContext<'_> {
     /// The material's Poisson ratio `nu`, or an error naming the term that needs it (no
     /// material, or a material without `poisson_ratio`).
     pub fn poisson_ratio(&self) -> Result<f64, EnergyError> {
+        READS_POISSON_RATIO.with(|r| r.set(true));
         self.material()?.require_poisson_ratio(self.kind)
     }
 
@@ -139,6 +146,10 @@ pub struct BuiltTerm {
     pub term: Box<dyn ElasticTerm>,
     /// The kind's parameters with defaults filled in (JSON).
     pub params: serde_json::Value,
+    /// Whether the constructor read the material's Poisson ratio
+    /// ([`TermContext::poisson_ratio`]): its constants (e.g. `D = Y h^3/(12 (1 - nu^2))`)
+    /// depend on `nu`.
+    pub reads_poisson_ratio: bool,
 }
 
 type BuildFn = fn(&toml::Table, &TermContext<'_>) -> Result<BuiltTerm, EnergyError>;
@@ -158,7 +169,7 @@ fn build_kind<K: TermKind>(params: &toml::Table, ctx: &TermContext<'_>) -> Resul
     })?;
     let term = K::build(&p, ctx)?;
     let params = serde_json::to_value(&p).unwrap_or(serde_json::Value::Null);
-    Ok(BuiltTerm { term, params })
+    Ok(BuiltTerm { term, params, reads_poisson_ratio: false })
 }
 
 /// The kinds a scene can name. Cheap to clone.
@@ -234,7 +245,9 @@ impl Registry {
             .find(|e| e.kind == spec.kind)
             .ok_or_else(|| EnergyError::UnknownKind { kind: spec.kind.clone(), known: self.kinds().join(", ") })?;
         let ctx = TermContext { kind: entry.kind, ..*ctx };
+        READS_POISSON_RATIO.with(|r| r.set(false));
         let mut built = (entry.build)(&spec.params, &ctx)?;
+        built.reads_poisson_ratio = READS_POISSON_RATIO.with(|r| r.replace(false));
         built.term.set_backend(spec.backend)?;
         built.term.set_hessian_mode(spec.hessian)?;
         if let Some(name) = &spec.name {

@@ -403,7 +403,7 @@ mod tests {
         if p.exists() {
             Some(p)
         } else {
-            eprintln!("skipping: {} not found (the shared meshes are not in the repository)", p.display());
+            eprintln!("skipped: mesh not present: {} (kept outside the repository)", p.display());
             None
         }
     }

@@ -140,13 +140,66 @@ pub struct LoadedScene {
     pub steps: usize,
     /// The output folder.
     pub out_dir: PathBuf,
+    /// Parameters that are legal but implausible for this model (a thickness or barrier
+    /// distance beyond the model's size): `lamina check` and `lamina run` print them on
+    /// stderr, the run goes ahead.
+    pub warnings: Vec<String>,
+    /// What the run will write (steps, rows, frames, bytes), estimated before it runs.
+    pub plan: OutputPlan,
 }
 
 impl LoadedScene {
-    /// The scene's title: `title`, or the file stem.
+    /// The scene's title as run: `title` (or the file stem) with a solver it names replaced
+    /// by the one that runs (`--set integrator.kind=bdf2` turns "vibration, Newmark" into
+    /// "vibration, BDF2"; a title naming none gets the solver appended when an override
+    /// chose it).
     pub fn title(&self) -> String {
-        self.scene.title.clone().unwrap_or_else(|| stem(&self.path))
+        let base = self.scene.title.clone().unwrap_or_else(|| stem(&self.path));
+        as_run_title(&base, self.scene.integrator.kind, self.overrides.iter().any(|o| o.starts_with("integrator.")))
     }
+}
+
+/// The names titles use for the solvers, lower case, longest first within a kind.
+const SOLVER_WORDS: [(&str, IntegratorKind); 7] = [
+    ("implicit euler", IntegratorKind::ImplicitEuler),
+    ("implicit_euler", IntegratorKind::ImplicitEuler),
+    ("newmark", IntegratorKind::Newmark),
+    ("implicit midpoint", IntegratorKind::ImplicitMidpoint),
+    ("implicit_midpoint", IntegratorKind::ImplicitMidpoint),
+    ("bdf2", IntegratorKind::Bdf2),
+    ("static", IntegratorKind::Static),
+];
+
+/// How titles name a solver.
+fn solver_title(kind: IntegratorKind) -> &'static str {
+    match kind {
+        IntegratorKind::ImplicitEuler => "implicit Euler",
+        IntegratorKind::Newmark => "Newmark",
+        IntegratorKind::ImplicitMidpoint => "implicit midpoint",
+        IntegratorKind::Bdf2 => "BDF2",
+        IntegratorKind::Static => "static",
+    }
+}
+
+/// `title` with any solver it names (as a whole word) replaced by `kind`'s name; with none
+/// named and `chosen` (an override set the integrator), `kind`'s name appended.
+fn as_run_title(title: &str, kind: IntegratorKind, chosen: bool) -> String {
+    let lower = title.to_ascii_lowercase();
+    let is_word = |i: usize, len: usize| {
+        let before = lower[..i].chars().next_back().is_none_or(|c| !c.is_alphanumeric());
+        let after = lower[i + len..].chars().next().is_none_or(|c| !c.is_alphanumeric());
+        before && after
+    };
+    for (word, named) in SOLVER_WORDS {
+        if let Some(i) = lower.match_indices(word).map(|(i, _)| i).find(|&i| is_word(i, word.len())) {
+            if named == kind {
+                return title.to_string();
+            }
+            // ASCII lower-casing keeps the byte offsets.
+            return format!("{}{}{}", &title[..i], solver_title(kind), &title[i + word.len()..]);
+        }
+    }
+    if chosen { format!("{title}, {}", solver_title(kind)) } else { title.to_string() }
 }
 
 fn stem(path: &Path) -> String {
@@ -169,14 +222,32 @@ pub fn parse_scene(text: &str, path: &Path, overrides: &[String]) -> Result<Scen
             {
                 return Err(parse_error(text, path, &orig));
             }
+            let message = e.message().trim().to_string();
+            // Name the override that causes it (the first that gives the same error alone),
+            // and its key where serde's message does not.
+            let culprit = overrides.iter().find(|o| {
+                let mut alone: toml::Table = toml::from_str(text).unwrap_or_default();
+                apply_overrides(&mut alone, std::slice::from_ref(o)).is_ok()
+                    && Scene::deserialize(toml::Value::Table(alone)).is_err_and(|e2| e2.message().trim() == message)
+            });
+            let (set, message) = match culprit {
+                Some(o) => {
+                    let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k.trim());
+                    let hint = match (message.contains("wanted exactly 1 element"), key.starts_with("mass")) {
+                        (true, true) => {
+                            " (expected exactly one of mass.total (kg), mass.density (kg/m^3), mass.nodal (kg per node))"
+                        }
+                        (true, false) => " (expected a table with exactly one of its alternatives)",
+                        _ => "",
+                    };
+                    let message = if message.contains(key) { message } else { format!("{key}: {message}{hint}") };
+                    (o.clone(), message)
+                }
+                None => (overrides.join(" --set "), message),
+            };
             Err(SceneError::Parse {
-                location: Box::new(Location {
-                    file: path.to_path_buf(),
-                    line: None,
-                    column: None,
-                    set: Some(overrides.join(" --set ")),
-                }),
-                message: e.message().trim().to_string(),
+                location: Box::new(Location { file: path.to_path_buf(), line: None, column: None, set: Some(set) }),
+                message,
             })
         }
     }
@@ -190,6 +261,26 @@ fn finite_positive(loc: &KeyLocator<'_>, key: &str, v: f64, unit: &str) -> Resul
     }
 }
 
+/// The number of steps of a dynamic run: `end_time / dt`, which must be a whole number (to
+/// 1e-9 of a step) so that the run ends at `end_time` exactly; otherwise a message with the
+/// neighbouring end times (a run never stops short of, or past, the end time it was given).
+fn whole_steps(s: &StepSettings) -> Result<usize, String> {
+    let n = s.end_time / s.dt;
+    let k = n.round();
+    if (n - k).abs() <= 1e-9 * k.max(1.0) {
+        return Ok(k as usize);
+    }
+    let (lo, hi) = (n.floor(), n.ceil());
+    let lower =
+        if lo >= 1.0 { format!("{} s ({lo} steps) or ", crate::time::format_number(lo * s.dt)) } else { String::new() };
+    Err(format!(
+        "{} s is not a whole number of steps of dt = {} s ({n:.6} steps): expected end_time = k dt, e.g. {lower}{} s ({hi} steps), or integrator.steps = k",
+        crate::time::format_number(s.end_time),
+        crate::time::format_number(s.dt),
+        crate::time::format_number(hi * s.dt)
+    ))
+}
+
 /// Build the mesh of a scene (`dir`: the scene's folder, for relative paths). Returns the
 /// mesh and the file read, if any.
 fn build_mesh(spec: &MeshSpec, dir: &Path, loc: &KeyLocator<'_>) -> Result<(TriMesh, Option<PathBuf>), SceneError> {
@@ -198,8 +289,12 @@ fn build_mesh(spec: &MeshSpec, dir: &Path, loc: &KeyLocator<'_>) -> Result<(TriM
         (Some(mesh), _) => (mesh, None),
         (None, Some(p)) => {
             let full = dir.join(p);
-            let mesh =
-                io::read_mesh(&full).map_err(|source| SceneError::Mesh { scene: loc.path.to_path_buf(), source })?;
+            let mesh = io::read_mesh(&full).map_err(|source| match (&source, external_mesh(&full)) {
+                (IoError::NotFound { .. }, Some(hint)) => {
+                    loc.invalid("mesh.path", format!("{}: file not found; {hint}", full.display()))
+                }
+                _ => SceneError::Mesh { scene: loc.path.to_path_buf(), source },
+            })?;
             (mesh, Some(full))
         }
         (None, None) => return Err(loc.invalid("mesh", "no mesh source given")),
@@ -208,12 +303,189 @@ fn build_mesh(spec: &MeshSpec, dir: &Path, loc: &KeyLocator<'_>) -> Result<(TriM
     Ok((mesh, file))
 }
 
+/// Meshes of other simulators that lamina's scenes use but do not ship (their licence is not
+/// lamina's): file name, where it comes from, its licence.
+const EXTERNAL_MESHES: [(&str, &str, &str); 2] = [
+    (
+        "equilateral_mesh_40.txt",
+        "tests/resources/shell_cantilever/equilateral_mesh_40.txt of Py-DiSMech (https://github.com/StructuresComp/dismech-python)",
+        "GPL-3.0",
+    ),
+    (
+        "random_mesh_30.txt",
+        "tests/resources/square_plate/random_mesh_30.txt of Py-DiSMech (https://github.com/StructuresComp/dismech-python)",
+        "GPL-3.0",
+    ),
+];
+
+/// For a missing mesh file that is one of [`EXTERNAL_MESHES`]: where to get it and what to do.
+fn external_mesh(path: &Path) -> Option<String> {
+    let name = path.file_name()?.to_str()?;
+    let (_, origin, licence) = EXTERNAL_MESHES.iter().find(|(n, _, _)| *n == name)?;
+    Some(format!(
+        "this mesh is not part of lamina: it is {origin}, under {licence}, and so is not copied into lamina's repository; download that file to {} (the repository's ../shared/meshes/ folder), or point mesh.path at your copy",
+        path.display()
+    ))
+}
+
 /// A selector used outside `boundary.fix` must not have `axes`.
 fn no_axes(sel: &FixSelector, key: &str, loc: &KeyLocator<'_>) -> Result<(), SceneError> {
     match sel.axes {
         Some(_) => Err(loc.invalid(&format!("{key}.axes"), "`axes` applies to boundary.fix only")),
         None => Ok(()),
     }
+}
+
+/// What a run of a scene will write, estimated before it runs (`lamina check` prints it; a
+/// plan past `output.max_frames` or `output.max_bytes` is refused).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OutputPlan {
+    /// Time steps (1 load solve for `static`).
+    pub steps: usize,
+    /// Rows of each CSV table (trajectory, energy, reactions): the initial state, every
+    /// `output.every`-th step and the last.
+    pub rows: usize,
+    /// VTU frames (0 without `output.frames`): the initial state, every
+    /// `output.frame_every`-th step and the last.
+    pub frames: usize,
+    /// Bytes of one frame (estimate: the positions, displacements and velocities of every
+    /// node, the connectivity and one cell field per term, base64 or ASCII text).
+    pub frame_bytes: f64,
+    /// Bytes in all (estimate).
+    pub bytes: f64,
+}
+
+impl OutputPlan {
+    /// The plan of a run of `steps` steps of `model` with outputs `out` and `tracked` nodes.
+    pub fn new(out: &OutputSpec, model: &Model, steps: usize, tracked: usize) -> Self {
+        let grid = |every: usize| steps / every.max(1) + 2;
+        let rows = grid(out.every);
+        let frames = if out.frames { grid(out.frame_every) } else { 0 };
+        let (nodes, triangles) = (model.n_nodes() as f64, model.mesh().triangles.len() as f64);
+        let fields = model.terms().len() as f64 + 3.0;
+        // Raw bytes: 9 doubles per node, 3 + 1 ids and a type byte and the fields per triangle.
+        let raw = nodes * 9.0 * 8.0 + triangles * (4.0 * 8.0 + 1.0 + fields * 8.0);
+        let text = match out.vtu_format {
+            crate::io::vtu::VtuFormat::Ascii => 2.5,
+            _ => 4.0 / 3.0,
+        };
+        let frame_bytes = raw * text + 2048.0;
+        // CSV rows: ~25 bytes a number.
+        let row_bytes = 25.0
+            * ((if out.trajectory { 6.0 * tracked as f64 } else { 0.0 })
+                + (if out.energy { model.terms().len() as f64 + 8.0 } else { 0.0 })
+                + 6.0 * 2.0);
+        Self { steps, rows, frames, frame_bytes, bytes: frames as f64 * frame_bytes + rows as f64 * row_bytes }
+    }
+
+    /// One line for `check` (and `run`, for a large plan): steps, rows, frames and the
+    /// estimated bytes.
+    pub fn describe(&self) -> String {
+        let mb = |b: f64| match b {
+            b if b < 1e6 => format!("{:.1} kB", b / 1e3),
+            b if b < 1e9 => format!("{:.1} MB", b / 1e6),
+            b => format!("{:.2} GB", b / 1e9),
+        };
+        format!(
+            "{} steps: {} rows per CSV table, {} VTU frames (~{} each), ~{} in all",
+            self.steps,
+            self.rows,
+            self.frames,
+            mb(self.frame_bytes),
+            mb(self.bytes)
+        )
+    }
+
+    /// Whether a run should say its plan before it starts (more than 10 000 frames or 1 GB).
+    pub fn is_large(&self) -> bool {
+        self.frames > 10_000 || self.bytes > 1e9
+    }
+
+    /// The refusal of a plan past the scene's bounds: `(key, message)`.
+    fn check(&self, out: &OutputSpec) -> Result<(), (&'static str, String)> {
+        let gb = |b: f64| format!("{:.3} GB", b / 1e9);
+        if self.frames > out.max_frames {
+            let every = (self.steps / out.max_frames.max(1)).max(1) + 1;
+            return Err((
+                "output.frame_every",
+                format!(
+                    "{} steps with a frame every {} steps plan {} VTU frames (~{}), more than output.max_frames = {}: expected output.frame_every >= {every}, output.frames = false, or a larger output.max_frames to ask for it",
+                    self.steps,
+                    out.frame_every,
+                    self.frames,
+                    gb(self.frames as f64 * self.frame_bytes),
+                    out.max_frames
+                ),
+            ));
+        }
+        if self.bytes > out.max_bytes {
+            return Err((
+                "output.every",
+                format!(
+                    "{} steps plan {} frames and {} CSV rows, ~{} in all, more than output.max_bytes = {}: expected a larger output.frame_every or output.every (rows every N steps), fewer outputs (output.frames, output.trajectory, output.energy = false), or a larger output.max_bytes to ask for it",
+                    self.steps,
+                    self.frames,
+                    self.rows,
+                    gb(self.bytes),
+                    gb(out.max_bytes)
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Warnings about legal but implausible length parameters of `model` (`thickness` its
+/// material's): a thickness beyond half the model's size (the mesh's largest bounding-box
+/// extent) or a barrier distance `d_hat` beyond a tenth of it.
+fn plausibility_warnings(model: &Model, thickness: f64) -> Vec<String> {
+    let (lo, hi) = model.mesh().bounding_box();
+    let size = (hi - lo).max();
+    let mut w = Vec::new();
+    if size.is_nan() || size <= 0.0 {
+        return w;
+    }
+    let size_text = crate::time::format_number(size);
+    if thickness / size > 0.5 {
+        w.push(format!(
+            "material.thickness = {} m is {:.3} x the model's size ({size_text} m, its largest extent): a plate or shell model wants h much smaller than the size (h / size < 0.5; typical 1e-3 to 1e-1); is it in m?",
+            crate::time::format_number(thickness),
+            thickness / size
+        ));
+    }
+    for (k, (t, rec)) in model.terms().iter().zip(model.term_records()).enumerate() {
+        if let Some(d) = rec.params.get("d_hat").and_then(|v| v.as_f64())
+            && d / size > 0.1
+        {
+            w.push(format!(
+                "terms.{k}.d_hat = {} m ({}) is {:.3} x the model's size ({size_text} m): barriers act across most of the model (d_hat / size < 0.1 expected, IPC's default 1e-3 of the diagonal); is it in m?",
+                crate::time::format_number(d),
+                t.name(),
+                d / size
+            ));
+        }
+    }
+    w
+}
+
+/// The first of `moved` that the boundary also fixes, as a message naming the node and the
+/// fixing key (`boundary.fix.J`, `boundary.fixed_nodes` or `boundary.fixed_dofs`).
+fn fixed_and_moved(spec: &BoundarySpec, selected: &[Vec<usize>], moved: &[usize]) -> Option<String> {
+    for &i in moved {
+        let by = if let Some(j) = selected.iter().position(|s| s.contains(&i)) {
+            format!("boundary.fix.{j}")
+        } else if spec.fixed_nodes.contains(&i) {
+            "boundary.fixed_nodes".to_string()
+        } else if (0..3).any(|c| spec.fixed_dofs.contains(&(3 * i + c))) {
+            "boundary.fixed_dofs".to_string()
+        } else {
+            continue;
+        };
+        return Some(format!(
+            "node {i} is both moved here and fixed by {by}: a moved node is already held on its path (and a fix would report a reaction that is not there); remove the node from one of the two selectors"
+        ));
+    }
+    None
 }
 
 /// `output.track` as node ids, in order (a selector's nodes in its own order).
@@ -368,7 +640,7 @@ pub fn load_scene(
                     format!("{} needs a mass: give [mass] total = .. (kg) or density = .. (kg/m^3)", kind.name()),
                 ));
             }
-            stepper.steps()
+            whole_steps(&stepper).map_err(|m| loc.invalid("stepper.end_time", m))?
         }
     };
     if scene.output.every == 0 {
@@ -403,6 +675,9 @@ pub fn load_scene(
     for (k, spec) in scene.boundary.moves.iter().enumerate() {
         let m = crate::motion::Motion::resolve(spec, &mesh, &format!("boundary.move.{k}"))
             .map_err(|e| loc.invalid(&e.key, e.message))?;
+        if let Some(clash) = fixed_and_moved(&scene.boundary, &selected, &m.nodes) {
+            return Err(loc.invalid(&format!("boundary.move.{k}"), clash));
+        }
         motions.push(m);
     }
 
@@ -423,8 +698,17 @@ pub fn load_scene(
         let key = source.key();
         SceneError::Model { location: Box::new(loc.locate(&key)), key, source: Box::new(source) }
     })?;
+    if !(scene.output.max_bytes.is_finite() && scene.output.max_bytes > 0.0) {
+        return Err(loc.invalid(
+            "output.max_bytes",
+            format!("{} is invalid: expected a finite number of bytes > 0", scene.output.max_bytes),
+        ));
+    }
+    let plan = OutputPlan::new(&scene.output, &model, steps, track.len());
+    plan.check(&scene.output).map_err(|(k, m)| loc.invalid(k, m))?;
     let dt = (scene.integrator.kind == IntegratorKind::ImplicitEuler).then_some(stepper.dt);
     let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, &loc)?;
+    let warnings = plausibility_warnings(&model, scene.material.thickness);
     let out_dir = match (out, &scene.output.dir) {
         (Some(o), _) => o.to_path_buf(),
         (None, Some(d)) => dir.join(d),
@@ -443,6 +727,8 @@ pub fn load_scene(
         stepper,
         steps,
         out_dir,
+        warnings,
+        plan,
     })
 }
 
@@ -482,6 +768,27 @@ mod tests {
 
     fn p() -> &'static Path {
         Path::new("s.toml")
+    }
+
+    /// Issue 21 item 16: titles name the solver that runs.
+    #[test]
+    fn titles_name_the_solver_as_run() {
+        let t = |title: &str, kind, chosen| as_run_title(title, kind, chosen);
+        assert_eq!(t("vibration, Newmark", IntegratorKind::Bdf2, true), "vibration, BDF2");
+        assert_eq!(t("Implicit Euler drop", IntegratorKind::Newmark, true), "Newmark drop");
+        assert_eq!(t("vibration, Newmark", IntegratorKind::Newmark, false), "vibration, Newmark");
+        // Whole words only: "statics lab" names no solver.
+        assert_eq!(t("statics lab", IntegratorKind::Bdf2, true), "statics lab, BDF2");
+        assert_eq!(t("plate", IntegratorKind::Bdf2, false), "plate");
+    }
+
+    #[test]
+    fn whole_steps_refuses_a_remainder_and_accepts_rounding() {
+        let s = |dt: f64, end_time: f64| StepSettings { dt, end_time, ..StepSettings::default() };
+        assert_eq!(whole_steps(&s(0.1, 0.3)), Ok(3));
+        assert_eq!(whole_steps(&s(0.01, 0.0)), Ok(0));
+        let e = whole_steps(&s(0.7, 1.0)).unwrap_err();
+        assert!(e.contains("0.7 s (1 steps) or 1.4 s (2 steps)"), "{e}");
     }
 
     #[test]
@@ -656,5 +963,10 @@ mod tests {
         assert!(e.to_string().contains("give exactly one mesh source"), "{e}");
         let e = load(PLATE, &["mesh.path=nope.txt"]).err().unwrap().to_string();
         assert!(e.contains("nope.txt: file not found"), "{e}");
+        // Issue 21 item 19: a DisMech mesh that is not there says where it comes from.
+        let e = load(PLATE, &["mesh.path=\"elsewhere/equilateral_mesh_40.txt\""]).err().unwrap().to_string();
+        assert!(e.contains("equilateral_mesh_40.txt: file not found"), "{e}");
+        assert!(e.contains("StructuresComp/dismech-python") && e.contains("GPL-3.0"), "{e}");
+        assert!(e.contains("mesh.path"), "{e}");
     }
 }

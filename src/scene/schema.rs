@@ -113,12 +113,23 @@ pub struct IntegratorSpec {
     /// Newmark's `gamma` (default 1/2); only with `kind = "newmark"`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gamma: Option<f64>,
+    /// Accept a conditionally stable Newmark pair (`2 beta < gamma`, stable only for
+    /// `omega dt < 1/sqrt(gamma/2 - beta)` on every mode; default false: such a pair is
+    /// refused, since a sheet's stiff bending and stretching modes break it at any usable dt).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub conditionally_stable: bool,
 }
 
 impl IntegratorSpec {
     /// The dynamic scheme (`None` for `static`), or the key that does not belong.
     pub fn scheme(&self) -> Result<Option<Scheme>, (&'static str, String)> {
         if self.kind != IntegratorKind::Newmark {
+            if self.conditionally_stable {
+                return Err((
+                    "integrator.conditionally_stable",
+                    format!("only `kind = \"newmark\"` takes it (kind is \"{}\")", self.kind.name()),
+                ));
+            }
             for (key, v) in [("integrator.beta", self.beta), ("integrator.gamma", self.gamma)] {
                 if v.is_some() {
                     return Err((
@@ -131,7 +142,18 @@ impl IntegratorSpec {
         Ok(match self.kind {
             IntegratorKind::ImplicitEuler => Some(Scheme::ImplicitEuler),
             IntegratorKind::Newmark => {
-                Some(Scheme::Newmark { beta: self.beta.unwrap_or(0.25), gamma: self.gamma.unwrap_or(0.5) })
+                let (beta, gamma) = (self.beta.unwrap_or(0.25), self.gamma.unwrap_or(0.5));
+                // Only for a valid pair (Scheme::validate reports the others) below 2 beta = gamma.
+                if !self.conditionally_stable && beta > 0.0 && gamma >= 0.5 && 2.0 * beta < gamma {
+                    return Err((
+                        "integrator.beta",
+                        format!(
+                            "beta = {beta}, gamma = {gamma}: 2 beta < gamma, so Newmark is only conditionally stable (every mode needs omega dt < 1/sqrt(gamma/2 - beta) = {:.4}, and a sheet's stiff stretching and bending modes break that at any usable dt); expected 2 beta >= gamma >= 1/2 (e.g. beta = 0.25, gamma = 0.5), or set integrator.conditionally_stable = true to run it anyway",
+                            1.0 / (0.5 * gamma - beta).sqrt()
+                        ),
+                    ));
+                }
+                Some(Scheme::Newmark { beta, gamma })
             }
             IntegratorKind::ImplicitMidpoint => Some(Scheme::ImplicitMidpoint),
             IntegratorKind::Bdf2 => Some(Scheme::Bdf2),
@@ -175,6 +197,12 @@ pub struct OutputSpec {
     /// `{ near = [0.1, 0.005, 0.0] }`), in the order given (a selector's nodes by id, or by
     /// distance for `near`).
     pub track: Vec<NodeRef>,
+    /// The most VTU frames a run may plan (default 100 000): a scene that would write more
+    /// is refused before it runs, with the frame count and size; raise it to ask for more.
+    pub max_frames: usize,
+    /// The most bytes (estimated) a run may plan to write (default 1e10, 10 GB): frames,
+    /// CSV rows and the rest; raise it to ask for more.
+    pub max_bytes: f64,
 }
 
 impl Default for OutputSpec {
@@ -191,6 +219,8 @@ impl Default for OutputSpec {
             plot_component: PlotComponent::default(),
             displacement_scale: 1.0,
             track: Vec::new(),
+            max_frames: 100_000,
+            max_bytes: 1e10,
         }
     }
 }

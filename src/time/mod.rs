@@ -266,6 +266,18 @@ pub fn format_time(t: f64) -> String {
     if trimmed == "0" || trimmed == "-0" { format!("{t:e}") } else { trimmed.to_string() }
 }
 
+/// A number for a message: the shortest decimal of `x` rounded to 12 significant digits, so
+/// that a value computed from short decimals (`327 x 1e-6 s`) prints as the decimal it stands
+/// for (`0.000327`, not `0.00032700000000000003`); values that are short already print as
+/// Rust's shortest round trip, unchanged.
+pub fn format_number(x: f64) -> String {
+    if !x.is_finite() || x == 0.0 {
+        return format!("{x}");
+    }
+    let rounded: f64 = format!("{x:.11e}").parse().unwrap_or(x);
+    format!("{rounded}")
+}
+
 /// A failed solve, with where it happened and Newton's history.
 #[derive(Debug, thiserror::Error)]
 pub enum SolveError {
@@ -319,6 +331,22 @@ pub enum SolveError {
 mod tests {
     use super::*;
     use crate::solve::Criterion;
+
+    /// Issue 21 item 13: `integrator.steps = 109` with `dt = 3e-6` makes `end_time =
+    /// 3.2700000000000003e-4` s (Python: `repr(109 * 3e-6)`), which messages must print as
+    /// 0.000327.
+    #[test]
+    fn numbers_in_messages_print_as_the_decimal_they_stand_for() {
+        let derived = 109.0 * 3e-6;
+        assert_ne!(derived, 3.27e-4, "the product is not the double nearest 3.27e-4");
+        assert_eq!(format_number(derived), "0.000327");
+        assert_eq!(format_number(0.1 + 0.2), "0.3");
+        assert_eq!(format_number(1.0 / 3.0), "0.333333333333");
+        assert_eq!(format_number(2.5e-13), "0.00000000000025");
+        assert_eq!(format_number(1e7), "10000000");
+        assert_eq!(format_number(-0.7), "-0.7");
+        assert_eq!(format_number(f64::NAN), "NaN");
+    }
 
     #[test]
     fn times_print_as_the_decimal_they_stand_for() {
