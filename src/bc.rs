@@ -59,7 +59,10 @@ pub struct BoundarySpec {
 /// Exactly one of `translation` and `rotation`. The nodes' three coordinates are fixed
 /// (eliminated) DOFs whose values the solvers set; their velocities are the motion's
 /// (`s'(t)` from [`Profile::rate`]). A node may be moved by one `[[boundary.move]]` only.
-/// `s(0)` should be 0 for a motion that starts from the mesh (otherwise the first step jumps).
+/// A run starts on the motion: the moved nodes' initial positions are `x(0)` and their
+/// initial velocities `s'(0)` times the motion's (a dynamic run from the mesh or from
+/// `initial.vtu`; `initial.state` keeps the saved state; a static solve ramps from the mesh,
+/// profile value `lambda s(static.time)` at load factor `lambda`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MoveSpec {

@@ -208,7 +208,7 @@ pub struct State {
     pub step: usize,
     /// Positions `q` (m), 3N entries, `q[3i + c]` = coordinate `c` of node `i`.
     pub q: Vec<f64>,
-    /// Velocities `v = dq/dt` (m/s), 3N entries, zero on fixed DOFs.
+    /// Velocities `v = dq/dt` (m/s), 3N entries: zero on fixed DOFs, the motion's on moved ones.
     pub v: Vec<f64>,
 }
 
@@ -671,9 +671,15 @@ impl Model {
     pub fn length_scale(&self) -> f64 {
         self.length_scale
     }
-    /// The initial state: mesh positions, zero velocity, t = 0.
+    /// The initial state at t = 0: the mesh positions at rest, except the nodes of the
+    /// prescribed motions, which start on their motion: at its position and velocity at
+    /// t = 0 ([`Model::prescribed_positions`], [`Model::prescribed_velocities`]).
     pub fn initial_state(&self) -> State {
-        State { time: 0.0, step: 0, q: self.q0.clone(), v: vec![0.0; self.q0.len()] }
+        let mut q = self.q0.clone();
+        let mut v = vec![0.0; q.len()];
+        self.prescribed_positions(0.0, 1.0, &mut q);
+        self.prescribed_velocities(0.0, &mut v);
+        State { time: 0.0, step: 0, q, v }
     }
     /// Elastic energy (J) at `q` (m): the stored energies of the terms (dissipation potentials
     /// left out, [`ElasticTerm::is_dissipative`]).

@@ -8,12 +8,16 @@
 //! - rotation by angle `a` about the unit axis `n` through `p`: `x = p + R(s a) (X - p)`
 //!   (Rodrigues), velocity `s' a n x (x - p)`.
 //!
-//! The moved DOFs are fixed (eliminated) DOFs of the model; the dynamic stepper sets them to
-//! the motion at the end of each step (implicit midpoint: its unknown, the midpoint, gets the
-//! mean of the start and end positions), with the motion's velocity in the step's velocity
-//! form, after checking the jump with the contact terms' collision detection
-//! ([`crate::time::Stepper`], *Prescribed motion and contact*); a static solve places them at
-//! `s = lambda s(static.time)` in load step `lambda`.
+//! The moved DOFs are fixed (eliminated) DOFs of the model. A run starts on the motion:
+//! [`crate::model::Model::initial_state`] places the moved nodes at `s(0)` with the velocity
+//! of `s'(0)` (so a profile with `s(0) != 0`, a `sin` with a phase or offset, a constant or a
+//! table that does not start at 0, gives no jump in the first step; the other nodes start on
+//! the mesh, so such a start is deformed where the motion has moved its nodes). The dynamic
+//! stepper sets them to the motion at the end of each step (implicit midpoint: its unknown,
+//! the midpoint, gets the mean of the start and end positions), with the motion's velocity
+//! in the step's velocity form, after checking the jump with the contact terms' collision
+//! detection ([`crate::time::Stepper`], *Prescribed motion and contact*); a static solve
+//! places them at `s = lambda s(static.time)` in load step `lambda`.
 
 use crate::bc::{MoveSpec, SelectorError};
 use crate::mesh::TriMesh;
@@ -105,9 +109,13 @@ impl Motion {
         Ok(Self::new(mesh, nodes, kind, spec.profile.clone()))
     }
 
-    /// The position (m) of the `k`-th moved node at profile value `s`.
+    /// The position (m) of the `k`-th moved node at profile value `s` (the reference
+    /// position itself, bit for bit, at `s = 0`).
     pub fn position(&self, k: usize, s: f64) -> Vector3<f64> {
         let x = self.reference[k];
+        if s == 0.0 {
+            return x;
+        }
         match self.kind {
             MotionKind::Translation(d) => x + s * d,
             MotionKind::Rotation { axis, point, angle } => {

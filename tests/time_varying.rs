@@ -384,3 +384,203 @@ fn moved_nodes_have_their_prescribed_velocity_in_the_step_data() {
         assert!(v > 0.3 * u);
     }
 }
+
+/// The strip's clamp (two node columns) translated by `d` (m) with `profile`.
+fn moved_strip(d: [f64; 3], profile: Profile, extra: &[TermSpec]) -> (Model, Vec<usize>) {
+    let mesh = strip();
+    let spec = MoveSpec { select: clamp(), translation: Some(d), rotation: None, profile };
+    let motion = Motion::resolve(&spec, &mesh, "boundary.move.0").unwrap();
+    let nodes = motion.nodes.clone();
+    let mut b = builder(mesh).motion(motion);
+    for t in extra {
+        b = b.term(t.clone());
+    }
+    (b.build().unwrap(), nodes)
+}
+
+/// Issue 21, item 2: a run starts on the motion. With `s(t) = 0.3 + sin(4 pi t + 0.5)`
+/// (s(0) = 0.7794, s'(0) = 4 pi cos 0.5 = 11.028 1/s) the clamp's nodes start at `X + s(0) d`
+/// and move at `s'(0) d` (to 1e-18 m and 1e-15 m/s: the closed forms), every other node at
+/// `X`, at rest; the kinetic energy of the start is `1/2 s'(0)^2 |d|^2 sum over the moved
+/// nodes of m_i` (1e-14 relative; the old start had them at `X`, at rest: 0 J). A rotation
+/// by `s(0) a` about z through the origin puts the node at (5 mm, 0, 0) at `5 mm (cos,
+/// sin)(s(0) a)` with velocity `s'(0) a 5 mm (-sin, cos)`.
+#[test]
+fn moved_nodes_start_on_their_motion_with_its_velocity() {
+    let d = [1e-3, -2e-3, 5e-3];
+    let (phase, offset, f) = (0.5, 0.3, 2.0);
+    let profile = Profile::Sin { amplitude: 1.0, frequency: f, phase, offset };
+    let (s0, ds0) = (offset + phase.sin(), 2.0 * PI * f * phase.cos());
+    let (model, moved) = moved_strip(d, profile.clone(), &[]);
+    let st = model.initial_state();
+    let x0 = model.initial_positions();
+    let mut ke = 0.0;
+    for i in 0..model.n_nodes() {
+        let is_moved = moved.contains(&i);
+        for c in 0..3 {
+            let (q, v) = (st.q[3 * i + c], st.v[3 * i + c]);
+            if is_moved {
+                assert!((q - (x0[3 * i + c] + s0 * d[c])).abs() < 1e-18, "node {i}: {q}");
+                assert!((v - ds0 * d[c]).abs() < 1e-15, "node {i}: {v}");
+            } else {
+                assert!(q == x0[3 * i + c] && v == 0.0, "node {i} ({q}, {v})");
+            }
+        }
+        if is_moved {
+            ke += 0.5 * model.masses()[i] * ds0 * ds0 * d.iter().map(|x| x * x).sum::<f64>();
+        }
+    }
+    assert!(
+        ke > 0.0 && (model.kinetic_energy(&st.v) / ke - 1.0).abs() < 1e-14,
+        "{} vs {ke}",
+        model.kinetic_energy(&st.v)
+    );
+    // A rotation about z through the origin by s(0) a, a = 0.4 rad.
+    let mesh = strip();
+    let a = 0.4;
+    let spec = MoveSpec {
+        select: clamp(),
+        translation: None,
+        rotation: Some(RotationSpec { axis: [0.0, 0.0, 1.0], point: [0.0; 3], angle: a }),
+        profile,
+    };
+    let motion = Motion::resolve(&spec, &mesh, "boundary.move.0").unwrap();
+    let model = builder(mesh).motion(motion).build().unwrap();
+    let st = model.initial_state();
+    let (sin, cos) = (s0 * a).sin_cos();
+    let (q, v) = (&st.q[3..6], &st.v[3..6]); // node 1 at (5 mm, 0, 0)
+    assert!((q[0] - 0.005 * cos).abs() < 1e-17 && (q[1] - 0.005 * sin).abs() < 1e-17 && q[2] == 0.0, "{q:?}");
+    let w = ds0 * a * 0.005;
+    assert!((v[0] + w * sin).abs() < 1e-15 && (v[1] - w * cos).abs() < 1e-15 && v[2] == 0.0, "{v:?}");
+}
+
+/// Issue 21, item 2: no jump in the first step. The clamp held at `s = 1` (a constant
+/// profile) 0.1 mm off along x: the run starts with the clamp pulled by d, whose stretch
+/// energy E_0 is that of the positions `X + d` on the clamp, computed here from those
+/// positions (1.7277e-4 J). The state is then continuous at t = 0: the stretch energy after
+/// the first step, E_1, tends to the start's as dt -> 0, at second order (the free nodes
+/// move by `a dt^2`, the axial modes of the 5 mm cells being at omega ~ 2 sqrt(Y/rho)/dx =
+/// 4e4 rad/s). Measured |E_1 - E(step 0)| / E_0 at dt = 2.5 us and 0.625 us: 9.8e-3 and
+/// 6.2e-4 (implicit Euler; each scheme below 1.5e-2, and 8 times smaller at dt/4). The old
+/// start, the clamp at X, had E(step 0) = 0 and the clamp jumping d within the first step:
+/// |E_1 - E(step 0)| / E_0 = 0.990 and 0.9994 (implicit Euler, not tending to 0; its step
+/// itself is the same, as it does not read the moved DOFs' start values: the clamp's strain
+/// released at once, whose step-1 stretch energy at dt = 1 ms and 0.25 ms, 6e-4 and 4.3e-2
+/// of E_0, is the issue's "57x at dt/4", is physical release plus implicit Euler's damping
+/// of the 4e4 rad/s modes, not a start defect).
+#[test]
+fn a_motion_with_nonzero_start_value_does_not_jump_in_the_first_step() {
+    let d = [1e-4, 0.0, 0.0];
+    let (model, moved) = moved_strip(d, Profile::Constant { value: 1.0 }, &[]);
+    let mut start = model.initial_positions().to_vec();
+    for &i in &moved {
+        start[3 * i] += d[0];
+    }
+    let stretch = |q: &[f64]| model.terms()[0].energy(q);
+    let e0 = stretch(&start);
+    assert!(e0 > 1e-4, "{e0}");
+    assert_eq!(model.initial_state().q, start);
+    let schemes =
+        [Scheme::ImplicitEuler, Scheme::Newmark { beta: 0.25, gamma: 0.5 }, Scheme::Bdf2, Scheme::ImplicitMidpoint];
+    for scheme in schemes {
+        let mut jumps = Vec::new();
+        for dt in [2.5e-6, 6.25e-7] {
+            let s = StepSettings { dt, scheme, newton: newton(), ..Default::default() };
+            let mut stepper = Stepper::new(&model, s).unwrap();
+            let mut st = model.initial_state();
+            let row0 = stretch(&st.q);
+            stepper.step(&model, &mut st).unwrap();
+            jumps.push((stretch(&st.q) - row0).abs() / e0);
+        }
+        println!(
+            "[motion start] {scheme:?}: E_0 = {e0:e} J, |E_1 - E(step 0)| / E_0 = {jumps:?} at dt = 2.5, 0.625 us"
+        );
+        assert!(jumps[0] < 1.5e-2 && jumps[1] < jumps[0] / 8.0, "{scheme:?}: {jumps:?}");
+    }
+}
+
+/// Issue 21, item 2: Galilean invariance with a moving clamp. The strip with quadratic drag
+/// (water, C_d = 1.2; no gravity): (a) its clamp moves at U = 0.1 m/s along z (a ramp profile,
+/// s = t) through still water, the strip starting at U with it; (b) the clamp is fixed in a
+/// stream of -U. (a) minus U t is (b): every scheme is exact on uniform motion and the
+/// terms are translation invariant, so the two runs agree to round-off and the Newton
+/// tolerance: asserted 1e-12 m and 1e-11 m/s after 20 steps of 1 ms for each of the four
+/// dynamic schemes (measured 3e-15 to 6e-15 m; 1.4e-13 to 2.4e-13 m/s, implicit midpoint
+/// 1.4e-12 m/s: its `v_{n+1} = 2 (y - q_n)/dt - v_n` carries the round-off on undamped).
+/// Newmark's starting acceleration is where the old start (the clamp's nodes at rest)
+/// differed: 3.5e-7 m and 2.2e-4 m/s here.
+#[test]
+fn a_moving_clamp_in_still_water_is_a_fixed_clamp_in_a_stream() {
+    let u = 0.1;
+    let drag = |flow: f64| {
+        TermSpec::new("drag")
+            .param("fluid_density", 1000.0)
+            .param("drag_coefficient", 1.2)
+            .param("flow_velocity", toml::Value::Array(vec![0.0.into(), 0.0.into(), flow.into()]))
+    };
+    let ramp = Profile::Ramp { start: 0.0, end: 1.0, from: 0.0, to: 1.0 };
+    let (moving, moved) = moved_strip([0.0, 0.0, u], ramp, &[drag(0.0)]);
+    let fixed = builder(strip()).term(drag(-u)).fix_nodes(moved.clone()).build().unwrap();
+    let schemes =
+        [Scheme::ImplicitEuler, Scheme::Newmark { beta: 0.25, gamma: 0.5 }, Scheme::Bdf2, Scheme::ImplicitMidpoint];
+    for scheme in schemes {
+        let s = StepSettings {
+            dt: 1e-3,
+            scheme,
+            newton: NewtonSettings { rtol: 1e-14, ..Default::default() },
+            ..Default::default()
+        };
+        let mut a = moving.initial_state();
+        // The moved nodes move with the motion from the start; the free ones are set to U.
+        assert!(moved.iter().all(|&i| a.v[3 * i..3 * i + 3] == [0.0, 0.0, u]));
+        let free = moving.free_mask();
+        for (d, v) in a.v.iter_mut().enumerate() {
+            if d % 3 == 2 && free[d] {
+                *v = u;
+            }
+        }
+        let mut b = fixed.initial_state();
+        let (mut sa, mut sb) = (Stepper::new(&moving, s).unwrap(), Stepper::new(&fixed, s).unwrap());
+        sa.run(&moving, &mut a, 20, |_, _| {}).unwrap();
+        sb.run(&fixed, &mut b, 20, |_, _| {}).unwrap();
+        let (mut dq, mut dv, mut defl) = (0.0f64, 0.0f64, 0.0f64);
+        for d in 0..a.q.len() {
+            let shift = if d % 3 == 2 { u } else { 0.0 };
+            dq = dq.max((a.q[d] - shift * a.time - b.q[d]).abs());
+            dv = dv.max((a.v[d] - shift - b.v[d]).abs());
+            defl = defl.max((b.q[d] - fixed.initial_positions()[d]).abs());
+        }
+        println!("[galilean] {scheme:?}: |dq| = {dq:e} m, |dv| = {dv:e} m/s (the stream bends the strip {defl:e} m)");
+        assert!(defl > 1e-6, "{defl}");
+        assert!(dq < 1e-12 && dv < 1e-11, "{scheme:?}: {dq:e} m, {dv:e} m/s");
+    }
+}
+
+/// Issue 21, item 2, through the command line: `energy.csv`'s step-0 kinetic energy of
+/// `scenes/shaken_cantilever.toml` (clamp `d = 5e-5 m` along z, `s = sin(2 pi 6.836 t)`) is
+/// that of the clamp moving at `s'(0) d = 2 pi 6.836 x 5e-5 m/s`: `1/2 m_c (s'(0) d)^2` with
+/// `m_c = 1.5 rho h dx b = 7.5e-5 kg`, the lumped mass of the two clamped node columns (the
+/// edge column gets half a cell column's mass, the next a whole one), to 1e-12 relative, for
+/// each dynamic scheme (the old start had 0 J).
+#[test]
+fn the_kinetic_energy_of_step_0_includes_the_moved_nodes() {
+    let v = 2.0 * PI * 6.836 * 5e-5;
+    let expected = 0.5 * (1.5 * 1000.0 * 1e-3 * 0.005 * 0.01) * v * v;
+    for kind in ["implicit_euler", "newmark", "bdf2", "implicit_midpoint"] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_lamina"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["run", "scenes/shaken_cantilever.toml", "--out", dir.path().to_str().unwrap()])
+            .args(["--set", &format!("integrator.kind=\"{kind}\""), "--set", "stepper.end_time=0.00365"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{kind}: {}", String::from_utf8_lossy(&out.stderr));
+        let csv = std::fs::read_to_string(dir.path().join("energy.csv")).unwrap();
+        let mut lines = csv.lines();
+        let col = lines.next().unwrap().split(',').position(|c| c == "kinetic").unwrap();
+        let row0: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(row0[0], "0");
+        let ke: f64 = row0[col].parse().unwrap();
+        assert!((ke / expected - 1.0).abs() < 1e-12, "{kind}: step-0 kinetic energy {ke} J, expected {expected} J");
+    }
+}

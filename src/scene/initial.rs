@@ -1,7 +1,10 @@
 //! `[initial]`: the state a run starts from. By default the mesh at rest (zero velocity,
-//! step 0); or a state file of an earlier run (`initial.state`: positions, velocities, step
-//! and time, to continue that run), or the positions of a VTU frame (`initial.vtu`, velocity
-//! zero, step 0); then velocities set by selector (`initial.velocities`), on free DOFs only.
+//! step 0), the nodes of `[[boundary.move]]` on their motion at t = 0 (position and velocity;
+//! a static run starts from the mesh, its load factor 0); or a state file of an earlier run
+//! (`initial.state`: positions, velocities, step and time, to continue that run, kept as
+//! saved), or the positions of a VTU frame (`initial.vtu`, velocity zero, step 0; in a
+//! dynamic run the moved nodes are then put on their motion at t = 0, whatever the frame
+//! has); then velocities set by selector (`initial.velocities`), on free DOFs only.
 
 use super::SceneError;
 use super::locate::KeyLocator;
@@ -59,12 +62,14 @@ pub struct Spin {
 
 /// The initial state of `model` per `spec` (paths relative to `dir`), checked against the
 /// stepper's time step `dt` (s; `None` for a static run, which starts at step 0 from the
-/// positions).
+/// positions). `dynamic`: a time-stepping run, whose moved nodes start on their motion at
+/// t = 0 (a static run starts from the mesh: load factor 0).
 pub(super) fn resolve_initial(
     spec: &InitialSpec,
     model: &Model,
     dir: &Path,
     dt: Option<f64>,
+    dynamic: bool,
     loc: &KeyLocator<'_>,
 ) -> Result<State, SceneError> {
     let n = model.n_nodes();
@@ -100,7 +105,17 @@ pub(super) fn resolve_initial(
             // A frame holds positions only: the other DOF groups start at 0.
             let mut q = q;
             q.resize(model.n_dofs(), 0.0);
-            State { time: 0.0, step: 0, q, v: vec![0.0; model.n_dofs()] }
+            let mut v = vec![0.0; model.n_dofs()];
+            if dynamic {
+                // A dynamic run from a frame starts at t = 0: the moved nodes on their motion.
+                model.prescribed_positions(0.0, 1.0, &mut q);
+                model.prescribed_velocities(0.0, &mut v);
+            }
+            State { time: 0.0, step: 0, q, v }
+        }
+        // A static solve ramps from the mesh (load factor 0: the motions at profile value 0).
+        (None, None) if !dynamic => {
+            State { time: 0.0, step: 0, q: model.initial_positions().to_vec(), v: vec![0.0; model.n_dofs()] }
         }
         (None, None) => model.initial_state(),
     };

@@ -424,7 +424,7 @@ pub fn load_scene(
         SceneError::Model { location: Box::new(loc.locate(&key)), key, source: Box::new(source) }
     })?;
     let dt = (scene.integrator.kind == IntegratorKind::ImplicitEuler).then_some(stepper.dt);
-    let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, &loc)?;
+    let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, scene.integrator.kind.is_dynamic(), &loc)?;
     let out_dir = match (out, &scene.output.dir) {
         (Some(o), _) => o.to_path_buf(),
         (None, Some(d)) => dir.join(d),
