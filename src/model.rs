@@ -376,6 +376,23 @@ impl ModelBuilder {
                 m.clone()
             }
         };
+        // The nodes whose three coordinates are fixed or moved (for terms whose form depends
+        // on the supports); ids out of range are left to the boundary's own checks below.
+        let mut held = vec![false; n];
+        let mut fixed_coords = vec![0u8; n];
+        for &i in self.boundary.fixed_nodes.iter().chain(self.motions.iter().flat_map(|m| &m.nodes)) {
+            if i < n {
+                held[i] = true;
+            }
+        }
+        for &d in &self.boundary.fixed_dofs {
+            if d < 3 * n {
+                fixed_coords[d / 3] |= 1 << (d % 3);
+            }
+        }
+        for (h, c) in held.iter_mut().zip(&fixed_coords) {
+            *h |= *c == 0b111;
+        }
         let step = StepHandle::new(StepData::at_rest(&mesh.dofs()));
         let dofs = std::cell::RefCell::new(DofLayout::positions(n, topology.edges.len()));
         let mut terms: Vec<Box<dyn ElasticTerm>> = Vec::new();
@@ -389,6 +406,8 @@ impl ModelBuilder {
             kind: "",
             dir: &self.dir,
             dofs: &dofs,
+            loads: &self.loads,
+            held: &held,
         };
         for (index, spec) in self.terms.iter().enumerate() {
             let built = self.registry.build(spec, &ctx).map_err(|source| ModelError::Term {

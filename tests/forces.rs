@@ -482,3 +482,55 @@ fn buoyant_cantilever_scene_mirrors_the_dry_sag() {
     println!("[scene] buoyant_cantilever: tip z {w:.9e} m wet, {d:.9e} m dry");
     assert!(d < -9e-4 && (w + d).abs() < 1e-9 * d.abs(), "{w} vs {d}");
 }
+
+/// Issue 21, item 3: buoyancy follows `loads.gravity_profile`. The free sheet of
+/// [`a_free_sheet_in_a_fluid_accelerates_at_g_times_one_minus_the_density_ratio`], neutrally
+/// buoyant (rho_f = rho = 500 kg/m^3), while gravity ramps in over 0.2 s (`ramp`, end 0.2):
+/// weight and buoyancy cancel at every time, so after 0.1 s (10 implicit Euler steps) it is
+/// at rest, |v| < 1e-12 m/s (measured 0; the old term, at full gravity from t = 0, lifted it
+/// at dt g sum_k (1 - k/20) = 0.711 m/s after these 10 steps, 0.736 m/s in continuous time).
+/// The same sheet clamped along x = 0, solved statically at `static.time = 0.1` (gravity at
+/// half, 4 load steps): every reaction component is 0 to 1e-12 N (measured 0; the old term,
+/// unscaled: sum R_z = -(1 - 0.5) m g = -9.81e-4 N, the clamp holding the buoyancy excess
+/// down).
+#[test]
+fn a_neutrally_buoyant_sheet_stays_at_rest_while_gravity_ramps_in() {
+    use lamina::loads::Loads;
+    use lamina::profile::Profile;
+    use lamina::time::{StaticSettings, StaticSolver};
+    let mesh = generate::rectangle(3, 3, 0.02, 0.02, generate::Diagonal::Alternating).unwrap();
+    let loads = Loads {
+        gravity: Some([0.0, 0.0, -9.81]),
+        gravity_profile: Some(Profile::Ramp { start: 0.0, end: 0.2, from: 0.0, to: 1.0 }),
+        ..Default::default()
+    };
+    let build = |clamp: Vec<usize>| {
+        Model::builder(mesh.clone(), Material::new(1e6, 1e-3))
+            .term(TermSpec::new("stretch"))
+            .term(TermSpec::new("bend"))
+            .term(TermSpec::new("buoyancy").param("fluid_density", 500.0))
+            .mass(MassSpec::Density(500.0))
+            .loads(loads.clone())
+            .fix_nodes(clamp)
+            .build()
+            .unwrap()
+    };
+    let model = build(Vec::new());
+    let settings = StepSettings { dt: 0.01, scheme: Scheme::ImplicitEuler, newton: tight(), ..Default::default() };
+    let mut stepper = Stepper::new(&model, settings).unwrap();
+    let mut state = model.initial_state();
+    stepper.run(&model, &mut state, 10, |_, _| {}).unwrap();
+    let vmax = state.v.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    println!("[buoyancy, ramped gravity] |v| = {vmax:e} m/s after {} s", state.time);
+    assert!((state.time - 0.1).abs() < 1e-12 && vmax < 1e-12, "{vmax} m/s");
+    let clamp: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.positions[i].x == 0.0).collect();
+    let model = build(clamp.clone());
+    let statics = StaticSettings { load_steps: 4, time: 0.1, newton: tight(), ..Default::default() };
+    let mut q = model.initial_positions().to_vec();
+    StaticSolver::new(&model, statics).unwrap().solve(&model, &mut q).unwrap();
+    let r = model.reactions_at(&q, 0.1, 1.0).unwrap();
+    let rz: f64 = clamp.iter().map(|&i| r[3 * i + 2]).sum();
+    let rmax = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    println!("[buoyancy, ramped gravity] static clamp reaction {rz:e} N (max component {rmax:e} N)");
+    assert!(rmax < 1e-12, "{rz} N");
+}

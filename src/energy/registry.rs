@@ -41,6 +41,13 @@ pub struct TermContext<'a> {
     /// The model's DOF groups so far ([`crate::dofs`]); a term that gathers DOFs other than
     /// node coordinates asks for its group with [`TermContext::edge_dofs`].
     pub dofs: &'a std::cell::RefCell<crate::dofs::DofLayout>,
+    /// The model's external loads ([`crate::loads::Loads`]): a term that acts with gravity
+    /// (`buoyancy`) follows `loads.gravity` and `loads.gravity_profile`.
+    pub loads: &'a crate::loads::Loads,
+    /// Per node: all three of its coordinates are fixed or moved ([`crate::bc::Boundary`],
+    /// `[[boundary.move]]`), so the solvers never move it freely (empty: unknown, e.g. a
+    /// term built outside a model). `pressure`'s `form = "auto"` reads it.
+    pub held: &'a [bool],
 }
 
 impl TermContext<'_> {
@@ -274,6 +281,8 @@ mod tests {
             kind: "",
             dir: std::path::Path::new(""),
             dofs: &dofs,
+            loads: &crate::loads::Loads::default(),
+            held: &[],
         };
         let r = Registry::builtin();
         assert_eq!(
@@ -318,6 +327,8 @@ mod tests {
             kind: "",
             dir: std::path::Path::new(""),
             dofs: &dofs,
+            loads: &crate::loads::Loads::default(),
+            held: &[],
         };
         let r = Registry::builtin();
         let e = r.build(&TermSpec::new("spring"), &ctx).err().unwrap();
