@@ -124,3 +124,89 @@ fn the_inflated_sphere_scene_reaches_its_radius() {
     // Theory: 1.1 R, less the mesh's 0.4 %.
     assert!((z / (1.1 * R) - 1.0).abs() < 2e-3, "pole z = {z} m");
 }
+
+/// The stepping schemes of the follower tests.
+fn schemes() -> [lamina::time::Scheme; 4] {
+    use lamina::time::Scheme;
+    [Scheme::ImplicitEuler, Scheme::Newmark { beta: 0.25, gamma: 0.5 }, Scheme::Bdf2, Scheme::ImplicitMidpoint]
+}
+
+/// A free sheet under `pressure` (Pa; `form` auto: a free boundary, so the follower load),
+/// rho = 1000 kg/m^3, h = 1 mm, Y = `y` Pa.
+fn free_sheet(mesh: lamina::mesh::TriMesh, y: f64, pressure: f64) -> Model {
+    Model::builder(mesh, Material::new(y, H))
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
+        .term(TermSpec::new("pressure").param("pressure", pressure))
+        .mass(lamina::model::MassSpec::Density(1000.0))
+        .build()
+        .unwrap()
+}
+
+/// Issue 21, item 4: a free flat sheet (2 cm square, 5 x 5 nodes, h = 1 mm, rho = 1000
+/// kg/m^3) under p = 1 Pa accelerates as a whole at p / (rho h) = 1 m/s^2 (Newton's law for
+/// the sheet: force p A, mass rho h A; the follower load shares each face's p A n equally
+/// among its nodes, as the lumped mass shares rho h A): v_z = 0.01 m/s after 10 ms, every
+/// node, to 1e-12 relative, in-plane velocities below 1e-15 m/s, for each scheme (10 steps
+/// of 1 ms; the sheet stays flat, so the lagged normals are exact). The old volume form gave
+/// the boundary nodes origin-dependent forces (-4.8e-5 m/s in the issue's scene).
+#[test]
+fn a_free_sheet_under_pressure_accelerates_at_p_over_rho_h() {
+    use lamina::time::{StepSettings, Stepper};
+    let mesh = generate::rectangle(5, 5, 0.02, 0.02, generate::Diagonal::Alternating).unwrap();
+    let model = free_sheet(mesh, Y, 1.0);
+    assert!(model.terms()[2].is_dissipative(), "the follower form: no stored energy");
+    for scheme in schemes() {
+        let s = StepSettings { dt: 1e-3, scheme, ..Default::default() };
+        let mut st = model.initial_state();
+        Stepper::new(&model, s).unwrap().run(&model, &mut st, 10, |_, _| {}).unwrap();
+        let expected = 1.0 / (1000.0 * H) * st.time;
+        assert!((st.time - 0.01).abs() < 1e-15);
+        for i in 0..model.n_nodes() {
+            let v = &st.v[3 * i..3 * i + 3];
+            assert!(v[0].abs() < 1e-15 && v[1].abs() < 1e-15, "{scheme:?} node {i}: {v:?}");
+            assert!(
+                (v[2] / expected - 1.0).abs() < 1e-12,
+                "{scheme:?} node {i}: v_z = {} m/s, expected {expected}",
+                v[2]
+            );
+        }
+        println!("[pressure, free sheet] {scheme:?}: v_z = {:.15e} m/s (p t / (rho h) = {expected:e})", st.v[2]);
+    }
+}
+
+/// Issue 21, item 4: the follower load depends on position differences only, so a free
+/// curved sheet (6 x 5 nodes, 5 cm x 4 cm bent onto a sphere of radius 8 cm, Y = 1e5 Pa,
+/// p = 5 Pa) moved 1 m sideways (+x) runs the same: after 20 steps of 5 ms the node
+/// positions (less the shift) agree to 1e-12 m and the velocities to 1e-11 of their largest
+/// (0.49 m/s), for each scheme. The shifted coordinates round differently (an ulp of 1 m is
+/// 2.2e-16 m): measured position differences 7e-16 to 6e-15 m, velocity differences 5e-14
+/// (implicit Euler) to 1.4e-12 m/s (implicit midpoint, whose `v_{n+1} = 2 (y - q_n)/dt - v_n`
+/// carries every step's round-off on undamped). The old
+/// volume potential (`x0 . (x1 x x2) / 6`, origin-dependent at free boundary nodes) changed
+/// the velocities by 0.5 m/s in the issue's scene.
+#[test]
+fn the_follower_pressure_is_translation_invariant() {
+    use lamina::time::{StepSettings, Stepper};
+    let flat = generate::rectangle(6, 5, 0.05, 0.04, generate::Diagonal::Alternating).unwrap();
+    let mesh = generate::bend_onto_sphere(&flat, 0.08, [0.02, 0.02]).unwrap();
+    let mut shifted = mesh.clone();
+    shifted.positions.iter_mut().for_each(|p| p.x += 1.0);
+    let (a, b) = (free_sheet(mesh, 1e5, 5.0), free_sheet(shifted, 1e5, 5.0));
+    for scheme in schemes() {
+        let s = StepSettings { dt: 5e-3, scheme, ..Default::default() };
+        let (mut sa, mut sb) = (a.initial_state(), b.initial_state());
+        Stepper::new(&a, s).unwrap().run(&a, &mut sa, 20, |_, _| {}).unwrap();
+        Stepper::new(&b, s).unwrap().run(&b, &mut sb, 20, |_, _| {}).unwrap();
+        let (mut dq, mut dv, mut vmax) = (0.0f64, 0.0f64, 0.0f64);
+        for d in 0..sa.q.len() {
+            let shift = if d % 3 == 0 { 1.0 } else { 0.0 };
+            dq = dq.max((sb.q[d] - shift - sa.q[d]).abs());
+            dv = dv.max((sb.v[d] - sa.v[d]).abs());
+            vmax = vmax.max(sa.v[d].abs());
+        }
+        println!("[pressure, shifted 1 m] {scheme:?}: |dq| = {dq:e} m, |dv| = {dv:e} m/s (|v| up to {vmax:e} m/s)");
+        assert!(vmax > 1e-3, "{vmax}");
+        assert!(dq < 1e-12 && dv < 1e-11 * vmax, "{scheme:?}: {dq:e} m, {dv:e} m/s");
+    }
+}

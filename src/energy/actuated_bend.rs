@@ -4,8 +4,9 @@
 //! `E = 1/2 k_b (theta - theta_bar(t))^2` per hinge, `k_b` and `theta` exactly as in
 //! [`super::hinge`], with `theta_bar(t) = theta_0 + s(t) wrap(theta_target - theta_0)`:
 //! `theta_0` the rest mesh's dihedral angle, `theta_target` the angle of the same hinge in a
-//! target shape, `s(t)` a [`Profile`] read at the solve's [`StepData::time`] (static solves:
-//! `t = 0`). Only the selected hinges are actuated (both nodes of the shared edge picked by
+//! target shape, `s(t)` a [`Profile`] read at the solve's [`StepData::time`] (a static solve:
+//! at `static.time`, the change scaled by its load factor `lambda`, so its load steps ramp the
+//! actuation with the loads). Only the selected hinges are actuated (both nodes of the shared edge picked by
 //! `select`, a node selector of [`crate::bc::FixSelector`]: box, half-space, nodes, `near`;
 //! default every hinge); the others keep `theta_bar = theta_0`, so the term is the whole
 //! bending energy of the sheet. The hot `bend` kind is untouched (not step-dependent).

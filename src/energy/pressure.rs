@@ -1,46 +1,79 @@
-//! Pressure: a uniform pressure `p(t) = p s(t)` (Pa) on the mesh's surface, through the
-//! potential `E = -p(t) V(x)` (kind `pressure`, N = 9, one stencil per triangle).
+//! Pressure: a uniform pressure `p(t) = p s(t)` (Pa) on the mesh's surface (kind
+//! `pressure`, N = 9, one stencil per triangle), in one of two forms (`form`):
+//!
+//! - `volume`: the potential `E = -p(t) V(x)`, exact and conservative on a closed surface
+//!   and on an open one whose boundary nodes are all held (fixed or moved);
+//! - `follower`: the follower load `p(t) A n` of every face, shared equally by its three
+//!   nodes, with `A n = (x1 - x0) x (x2 - x0) / 2` lagged at the start of the solve; valid on
+//!   every surface;
+//! - `auto` (default): `volume` on a closed surface or an open one whose boundary is held,
+//!   else `follower`. `volume` on an open surface with a free boundary node is refused (the
+//!   error names the free boundary nodes).
+//!
+//! Positive `p` pushes along the triangles' normals `(x1 - x0) x (x2 - x0)` (counter-clockwise
+//! node order).
+//!
+//! # Volume form
 //!
 //! `V = sum over triangles of x0 . (x1 x x2) / 6` (m^3) is the signed volume of the cones
 //! from the origin to the triangles; the stencil of a triangle is `-p x0 . (x1 x x2) / 6`
-//! (J), exact (a cubic in the coordinates) and conservative. Positive `p` pushes along the
-//! triangles' normals `(x1 - x0) x (x2 - x0)` (counter-clockwise node order).
+//! (J), exact (a cubic in the coordinates) and conservative.
 //!
 //! **Closed surface** (no boundary edge in the topology): `V` is the enclosed volume,
 //! independent of the origin, and `E = -p V` is the exact potential of the pressure load.
 //! Its gradient at node `i` is the follower load `-dE/dx_i = p sum_t A_t n_t / 3` over the
-//! triangles `t` around the node (`A_t n_t = (x1 - x0) x (x2 - x0) / 2` at the current
-//! positions): the pressure on each face, shared equally by its three nodes. The total
-//! pressure force and torque vanish identically (`V` is invariant under rigid motions). The
-//! build refuses a closed surface whose rest volume is negative (triangles oriented inward:
-//! positive `p` would deflate it).
+//! triangles `t` around the node (at the current positions): the pressure on each face,
+//! shared equally by its three nodes. The total pressure force and torque vanish identically
+//! (`V` is invariant under rigid motions). The build refuses a closed surface whose rest
+//! volume is negative (triangles oriented inward: positive `p` would deflate it).
 //!
-//! **Open surface**: the same stencils (the volume-potential form; chosen over a
-//! non-conservative follower load, which Newton could only treat with a non-symmetric
-//! Jacobian that the symmetric solvers here do not take). The gradient of one triangle's
-//! term is `-p (x1 x x2, x2 x x0, x0 x x1) / 6`, and `x1 x x2 = (x1 - x0) x (x2 - x0) + x0 x
-//! (x2 - x1)`: node 0 gets `p A n / 3` plus `p x0 x (x2 - x1) / 6`. Summed over the fan of triangles around a node `i` the extra parts
-//! `x_i x (x_next - x_prev) / 6` telescope to zero when the fan is closed (an interior
-//! node), so **every interior node receives exactly the follower load** `p sum_t A_t n_t /
-//! 3`; a boundary node receives in addition `p x_i x (x_last - x_first) / 6` (the first and
-//! last fan neighbours, both on the boundary), which depends on the origin. The term is
-//! therefore exact (follower load, conservative, symmetric Hessian) when the boundary nodes
-//! are fixed (a clamped membrane inflated from one side, the bulge test), and wrong at free
-//! boundary nodes; close the surface (or fix its boundary) to use it.
+//! **Open surface**: the gradient of one triangle's term is `-p (x1 x x2, x2 x x0, x0 x x1) /
+//! 6`, and `x1 x x2 = (x1 - x0) x (x2 - x0) + x0 x (x2 - x1)`: node 0 gets `p A n / 3` plus
+//! `p x0 x (x2 - x1) / 6`. Summed over the fan of triangles around a node `i` the extra parts
+//! `x_i x (x_next - x_prev) / 6` telescope to zero when the fan is closed (an interior node),
+//! so **every interior node receives exactly the follower load** `p sum_t A_t n_t / 3`; a
+//! boundary node receives in addition `p x_i x (x_last - x_first) / 6` (the first and last
+//! fan neighbours, both on the boundary), which depends on the origin. The form is therefore
+//! exact (follower load, conservative, symmetric Hessian) when the boundary nodes are held
+//! (a clamped membrane inflated from one side, the bulge test: the extra only enters their
+//! reactions), and wrong at free boundary nodes, where `auto` takes the follower form.
 //!
 //! Newton: the Hessian `-p d2V/dx2` is symmetric (exact second derivatives of a potential)
 //! but indefinite, and an unstressed membrane under pressure has an indefinite total Hessian
 //! (a sphere inflated from rest: the first iteration falls back to the projected Hessian,
 //! `newton.indefinite`); once the membrane is in tension Newton converges quadratically.
 //!
-//! Time dependence: `s(t)` is a [`Profile`] read at the solve's [`StepData::time`] (static
-//! solves: `t = 0`); the potential of each solve is `-p s(t) V`, so Newton's merit and line
-//! search stay exact in each step. The static solver's load stepping scales the external
-//! loads only, not this term: a static solve applies `p s(0)` at once.
+//! # Follower form
 //!
-//! Scene: `{ kind = "pressure", pressure = 2000.0 }` or with
-//! `profile = { kind = "ramp", end = 0.5 }`. Not translation invariant per stencil (only the
-//! closed sum is): the AD backend differentiates all nine coordinates.
+//! The follower load of an open surface with free edges is not the gradient of any
+//! potential (its Jacobian is not symmetric at the boundary), and the solvers here minimize
+//! a merit with symmetric Cholesky factorizations. As `drag` does with its normals, the form
+//! lags the face vector `A n` at the positions the solve starts from
+//! ([`StepData::start`]): within a solve the face load `F = p(t) A n` is a dead load, the
+//! gradient of the linear potential `-F/3 . sum_a (x_a - x_a^start)` of the step, so Newton's
+//! merit and line search stay exact (zero Hessian; the Jacobian of the stencil is the dual
+//! numbers' one of that potential). The load follows the surface from step to step (first
+//! order in the face rotation per step: a sheet that turns by `theta` in a step sees its
+//! load off by `theta` in direction). It depends on position differences only: exactly
+//! translation invariant, and a free flat sheet of density `rho` and thickness `h` (lumped
+//! mass `rho h A / 3` per face and node) accelerates uniformly at `p(t) / (rho h)`. Its
+//! energy is not a stored one (left out of `energy.csv` and the VTU energy densities, like
+//! the dissipation potentials): a follower load has no potential. A static solve takes the
+//! normals of the positions the solve starts from (a dead load normal to the starting shape;
+//! for a follower equilibrium at large rotation, step in time with damping).
+//!
+//! # Time dependence
+//!
+//! `s(t)` is a [`Profile`] read at the solve's [`StepData::time`] (a static solve: at
+//! `static.time`), and scaled by the solve's [`StepData::load_factor`] (a static solve's
+//! load steps ramp the pressure with the other loads; 1 in a dynamic step); the potential of
+//! each solve is `-lambda p s(t) V` (volume form), so Newton's merit and line search stay
+//! exact in each step.
+//!
+//! Scene: `{ kind = "pressure", pressure = 2000.0 }`, with `form = "follower"` or
+//! `profile = { kind = "ramp", end = 0.5 }`. The volume form is not translation invariant
+//! per stencil (only the closed sum is): the AD backend differentiates all nine
+//! coordinates.
 //!
 //! This file and one line in [`super::Registry::builtin`] are the whole term.
 
@@ -103,7 +136,86 @@ impl Stencil<9> for Pressure {
     }
 }
 
-/// `{ kind = "pressure", pressure = .., profile = { .. } }`.
+/// The follower load of one triangle: `p s(t) A n` with `A n` lagged at the solve's start
+/// positions, a third on each node (module docs, *Follower form*).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PressureFollower {
+    /// `p` (Pa): the pressure at profile value 1.
+    pub pressure: f64,
+    /// `s(t)`, read at the solve's time.
+    pub profile: Profile,
+}
+
+/// Rest data of one triangle's follower load in a solve.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FollowerRest {
+    /// The force on each of the three nodes (N): `lambda p s(t) A n / 3` at the start
+    /// positions (stored: zero, replaced in every solve).
+    pub force: [f64; 3],
+    /// The sum of the three nodes' start positions (m), where the potential is zero.
+    pub start_sum: [f64; 3],
+}
+
+/// `(x1 - x0) x (x2 - x0) / 2` (m^2): the area vector `A n` of the triangle `x0, x1, x2` (m).
+pub fn area_vector(x: [[f64; 3]; 3]) -> [f64; 3] {
+    let [a, b, c] = x.map(nalgebra::Vector3::from);
+    let an = (b - a).cross(&(c - a)) * 0.5;
+    [an.x, an.y, an.z]
+}
+
+impl Stencil<9> for PressureFollower {
+    type Rest = FollowerRest;
+    const STEP_DEPENDENT: bool = true;
+    /// Not a stored energy: a follower load has no potential (the flag keeps the step's
+    /// potential out of the energy outputs, as for the dissipation potentials).
+    const DISSIPATIVE: bool = true;
+
+    fn name(&self) -> &'static str {
+        "pressure"
+    }
+
+    /// The face force at the start positions of the solve, `lambda p s(t) A n / 3` per node.
+    #[inline(always)]
+    fn rest_in_step(&self, _rest: &FollowerRest, nodes: &[usize], step: &StepData) -> FollowerRest {
+        let x = [0, 1, 2].map(|a| step.start_of(nodes[a]));
+        let p = self.pressure * self.profile.value(step.time) * step.load_factor;
+        let an = area_vector(x);
+        let force = an.map(|c| c * p / 3.0);
+        let start_sum = [0, 1, 2].map(|c| x[0][c] + x[1][c] + x[2][c]);
+        if force.iter().chain(&start_sum).all(|v| v.is_finite()) {
+            FollowerRest { force, start_sum }
+        } else {
+            FollowerRest::default()
+        }
+    }
+
+    /// `-F/3 . sum_a (x_a - x_a^start)` (J), `F/3` = [`FollowerRest::force`].
+    #[inline(always)]
+    fn energy<T: Real>(&self, x: &SVector<T, 9>, rest: &FollowerRest) -> T {
+        let mut e = T::from_f64(0.0);
+        for c in 0..3 {
+            let sum = x[c] + x[3 + c] + x[6 + c] - rest.start_sum[c];
+            e = e - sum * rest.force[c];
+        }
+        e
+    }
+}
+
+/// Which form of the pressure load (scene key `form`; module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PressureForm {
+    /// `volume` on a closed surface or an open one whose boundary nodes are all held (fixed
+    /// or moved), else `follower` (default).
+    #[default]
+    Auto,
+    /// The potential `-p V` (closed surfaces and held boundaries only).
+    Volume,
+    /// The face loads `p A n`, lagged at the solve's start positions.
+    Follower,
+}
+
+/// `{ kind = "pressure", pressure = .., profile = { .. }, form = ".." }`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PressureParams {
@@ -113,12 +225,16 @@ pub struct PressureParams {
     /// Its time profile `s(t)` (default constant 1).
     #[serde(default)]
     pub profile: Profile,
+    /// `auto` (default), `volume` or `follower` ([`PressureForm`]).
+    #[serde(default)]
+    pub form: PressureForm,
 }
 
 impl TermKind for Pressure {
     const KIND: &'static str = "pressure";
-    const SUMMARY: &'static str = "uniform pressure E = -p s(t) V, V = sum x0.(x1 x x2)/6 (exact on a closed surface; \
-         follower load at interior nodes of an open one); pressure = p (Pa), profile = s(t) (default 1)";
+    const SUMMARY: &'static str = "uniform pressure p s(t) on the faces: pressure = p (Pa), profile = s(t) (default 1), \
+         form = auto (default: volume on a closed surface or a held boundary, else follower), volume (E = -p s V, \
+         V = sum x0.(x1 x x2)/6) or follower (p s A n per face, lagged at the solve's start)";
     type Params = PressureParams;
 
     fn build(p: &PressureParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -135,6 +251,35 @@ impl TermKind for Pressure {
             message: format!("profile: {message}"),
         })?;
         let closed = ctx.topology.boundary_edges().next().is_none();
+        let n = ctx.mesh.n_nodes();
+        let on_boundary = ctx.topology.boundary_nodes(n);
+        let free_boundary: Vec<usize> =
+            (0..n).filter(|&i| on_boundary[i] && !ctx.held.get(i).copied().unwrap_or(false)).collect();
+        let volume = match p.form {
+            PressureForm::Auto => closed || free_boundary.is_empty(),
+            PressureForm::Volume if !closed && !free_boundary.is_empty() => {
+                let shown: Vec<String> = free_boundary.iter().take(10).map(|i| i.to_string()).collect();
+                let more = if free_boundary.len() > 10 { ", ..." } else { "" };
+                return Err(EnergyError::Params {
+                    kind: Self::KIND.into(),
+                    field: Some("form".into()),
+                    message: format!(
+                        "form = \"volume\" on an open surface needs every boundary node fixed or moved, but {} are \
+                         free (nodes {}{more}): the volume potential is origin-dependent there; use form = \
+                         \"follower\" or \"auto\", or fix the boundary",
+                        free_boundary.len(),
+                        shown.join(", ")
+                    ),
+                });
+            }
+            PressureForm::Volume => true,
+            PressureForm::Follower => false,
+        };
+        if !volume {
+            let stencil = PressureFollower { pressure: p.pressure, profile: p.profile.clone() };
+            let rest = vec![FollowerRest::default(); ctx.mesh.triangles.len()];
+            return Ok(Box::new(TriangleTerm::new(stencil, &ctx.mesh.triangles, rest, n)?.with_step(ctx.step)));
+        }
         if closed {
             let v = enclosed_volume(&ctx.mesh.dofs(), &ctx.mesh.triangles);
             if v <= 0.0 {
@@ -147,7 +292,7 @@ impl TermKind for Pressure {
         }
         let stencil = Pressure { pressure: p.pressure, profile: p.profile.clone() };
         let rest = vec![PressureRest { pressure: p.pressure * p.profile.value(0.0) }; ctx.mesh.triangles.len()];
-        Ok(Box::new(TriangleTerm::new(stencil, &ctx.mesh.triangles, rest, ctx.mesh.n_nodes())?.with_step(ctx.step)))
+        Ok(Box::new(TriangleTerm::new(stencil, &ctx.mesh.triangles, rest, n)?.with_step(ctx.step)))
     }
 }
 
@@ -231,9 +376,10 @@ mod tests {
         assert!((model.terms()[0].energy(&q) / (-p * v) - 1.0).abs() < 1e-13);
     }
 
-    /// Open surface: at every interior node the force is the follower load p sum A n / 3 of
-    /// the surrounding faces (to 1e-12 of it), whatever the origin (the surface translated by
-    /// 1 m changes nothing there); boundary nodes get the origin-dependent extra.
+    /// Open surface, volume form (the boundary held: `auto` takes it): at every interior
+    /// node the force is the follower load p sum A n / 3 of the surrounding faces (to 1e-12
+    /// of it), whatever the origin (the surface translated by 1 m changes nothing there);
+    /// boundary nodes get the origin-dependent extra.
     #[test]
     fn interior_nodes_of_an_open_surface_receive_the_follower_load() {
         let p = 500.0;
@@ -241,7 +387,13 @@ mod tests {
         let mesh = generate::bend_onto_sphere(&flat, 0.08, [0.02, 0.02]).unwrap();
         let topo = crate::mesh::Topology::new(&mesh).unwrap();
         let boundary = topo.boundary_nodes(mesh.n_nodes());
-        let model = pressure_model(mesh.clone(), p);
+        let held: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| boundary[i]).collect();
+        let model = Model::builder_without_material(mesh.clone())
+            .term(TermSpec::new("pressure").param("pressure", p))
+            .fix_nodes(held)
+            .build()
+            .unwrap();
+        assert!(!model.terms()[0].is_dissipative(), "the volume form");
         for shift in [0.0, 1.0] {
             let q: Vec<f64> = mesh.dofs().iter().map(|x| x + shift).collect();
             let g = gradient(&model, &q);
@@ -261,6 +413,47 @@ mod tests {
             }
             assert_eq!(checked, 12);
         }
+    }
+
+    /// The form `auto` takes: follower on an open surface with a free boundary node (and
+    /// `volume` is refused there, naming the free nodes), volume on a closed one; the
+    /// follower force is p A n / 3 per face and node at the solve's start positions, the same
+    /// when the surface is translated (1e-12 of it), and zero at the start itself.
+    #[test]
+    fn the_follower_form_on_a_free_open_surface() {
+        let p = 500.0;
+        let flat = generate::rectangle(6, 5, 0.05, 0.04, generate::Diagonal::Alternating).unwrap();
+        let mesh = generate::bend_onto_sphere(&flat, 0.08, [0.02, 0.02]).unwrap();
+        let model = pressure_model(mesh.clone(), p);
+        assert!(model.terms()[0].is_dissipative(), "the follower form: no stored energy");
+        for shift in [0.0, 1.0] {
+            let q: Vec<f64> = mesh.dofs().iter().map(|x| x + shift).collect();
+            model.step_data().update(|s| s.start.clone_from(&q));
+            let mut follower = vec![Vector3::zeros(); mesh.n_nodes()];
+            for t in &mesh.triangles {
+                let x = |a: usize| Vector3::new(q[3 * t[a]], q[3 * t[a] + 1], q[3 * t[a] + 2]);
+                let an = (x(1) - x(0)).cross(&(x(2) - x(0))) * 0.5;
+                for &i in t {
+                    follower[i] += an * (p / 3.0);
+                }
+            }
+            // Anywhere within the solve (here 1 mm off the start) the force is the start's.
+            let moved: Vec<f64> = q.iter().enumerate().map(|(d, x)| x + 1e-3 * ((d % 7) as f64 - 3.0)).collect();
+            let g = gradient(&model, &moved);
+            for i in 0..mesh.n_nodes() {
+                let f = -Vector3::new(g[3 * i], g[3 * i + 1], g[3 * i + 2]);
+                assert!((f - follower[i]).norm() < 1e-12 * follower[i].norm(), "node {i}: {f} vs {}", follower[i]);
+            }
+            assert!(model.terms()[0].energy(&q).abs() < 1e-18);
+        }
+        let e = Model::builder_without_material(mesh)
+            .term(TermSpec::new("pressure").param("pressure", p).param("form", "volume"))
+            .build()
+            .unwrap_err();
+        assert_eq!(e.key(), "terms.0.form");
+        assert!(e.to_string().contains("but 18 are free (nodes 0, 1, 2, 3, 4, 5, 6, 11, 12, 17, ...)"), "{e}");
+        let closed = pressure_model(generate::icosphere(0.1, 1).unwrap(), p);
+        assert!(!closed.terms()[0].is_dissipative(), "the volume form on a closed surface");
     }
 
     #[test]

@@ -20,8 +20,8 @@ use std::sync::{Arc, RwLock, RwLockReadGuard};
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepData {
     /// The time (s) at which the solve evaluates its forces: the end of the step for
-    /// implicit Euler, BDF2 and Newmark, its middle for implicit midpoint; 0 in a static
-    /// solve.
+    /// implicit Euler, BDF2 and Newmark, its middle for implicit midpoint; `static.time` in a
+    /// static solve.
     pub time: f64,
     /// The step size (s); 0 in a static solve.
     pub dt: f64,
