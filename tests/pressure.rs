@@ -149,7 +149,8 @@ fn free_sheet(mesh: lamina::mesh::TriMesh, y: f64, pressure: f64) -> Model {
 /// among its nodes, as the lumped mass shares rho h A): v_z = 0.01 m/s after 10 ms, every
 /// node, to 1e-12 relative, in-plane velocities below 1e-15 m/s, for each scheme (10 steps
 /// of 1 ms; the sheet stays flat, so the lagged normals are exact). The old volume form gave
-/// the boundary nodes origin-dependent forces (-4.8e-5 m/s in the scene).
+/// the boundary nodes origin-dependent forces: on this sheet (implicit Euler) a corner at
+/// 2.24e-2 m/s, the centre at 2.46e-3 m/s.
 #[test]
 fn a_free_sheet_under_pressure_accelerates_at_p_over_rho_h() {
     use lamina::time::{StepSettings, Stepper};
@@ -182,9 +183,10 @@ fn a_free_sheet_under_pressure_accelerates_at_p_over_rho_h() {
 /// (0.49 m/s), for each scheme. The shifted coordinates round differently (an ulp of 1 m is
 /// 2.2e-16 m): measured position differences 7e-16 to 6e-15 m, velocity differences 5e-14
 /// (implicit Euler) to 1.4e-12 m/s (implicit midpoint, whose `v_{n+1} = 2 (y - q_n)/dt - v_n`
-/// carries every step's round-off on undamped). The old
-/// volume potential (`x0 . (x1 x x2) / 6`, origin-dependent at free boundary nodes) changed
-/// the velocities by 0.5 m/s in the scene.
+/// carries every step's round-off on undamped). The old volume potential (`x0 . (x1 x x2) /
+/// 6`, origin-dependent at free boundary nodes) moved the corner of the flat sheet of
+/// [`a_free_sheet_under_pressure_accelerates_at_p_over_rho_h`] at 0.78 m/s instead of 0.022
+/// m/s when the sheet was 1 m off the origin.
 #[test]
 fn the_follower_pressure_is_translation_invariant() {
     use lamina::time::{StepSettings, Stepper};

@@ -192,12 +192,8 @@ impl Stencil<9> for PressureFollower {
     /// `-F/3 . sum_a (x_a - x_a^start)` (J), `F/3` = [`FollowerRest::force`].
     #[inline(always)]
     fn energy<T: Real>(&self, x: &SVector<T, 9>, rest: &FollowerRest) -> T {
-        let mut e = T::from_f64(0.0);
-        for c in 0..3 {
-            let sum = x[c] + x[3 + c] + x[6 + c] - rest.start_sum[c];
-            e = e - sum * rest.force[c];
-        }
-        e
+        let work = |c: usize| (x[c] + x[3 + c] + x[6 + c] - rest.start_sum[c]) * rest.force[c];
+        -(work(0) + work(1) + work(2))
     }
 }
 
@@ -507,4 +503,23 @@ mod property_tests {
     }
 
     crate::stencil_property_tests!(pressure_props, Pressure { pressure: 1.0, profile: Profile::ONE }, 9, cases());
+
+    /// The follower form's step potential: a triangle within 5 cm of the origin, node forces
+    /// of up to 1 N per component, the start positions' sum within 15 cm (a linear potential
+    /// with a fixed direction: no rest state, no rigid-motion symmetry).
+    fn follower_cases() -> impl Strategy<Value = (SVector<f64, 9>, FollowerRest)> {
+        (
+            prop::array::uniform9(-5e-2..5e-2f64),
+            prop::array::uniform3(-1.0..1.0f64),
+            prop::array::uniform3(-0.15..0.15f64),
+        )
+            .prop_map(|(x, force, start_sum)| (SVector::from(x), FollowerRest { force, start_sum }))
+    }
+
+    crate::stencil_property_tests!(
+        follower_props,
+        PressureFollower { pressure: 1.0, profile: Profile::ONE },
+        9,
+        follower_cases()
+    );
 }
