@@ -584,3 +584,49 @@ fn the_kinetic_energy_of_step_0_includes_the_moved_nodes() {
         assert!((ke / expected - 1.0).abs() < 1e-12, "{kind}: step-0 kinetic energy {ke} J, expected {expected} J");
     }
 }
+
+/// Issue 21, item 2, through the scene loader: `scenes/shaken_cantilever.toml` with the
+/// clamp's profile given a phase (`s = sin(2 pi 6.836 t + 0.7)`, s(0) = sin 0.7) starts with
+/// the clamp at `X + s(0) d` moving at `s'(0) d` for every dynamic scheme, and at `X` at rest
+/// for a static run (load factor 0: the motion at profile value 0). From an `initial.vtu`
+/// frame (here the scene's last frame after 2 steps) the free nodes take the frame's positions
+/// and the clamp is again on its motion at t = 0. Closed forms, to 1e-18 m and 1e-15 m/s.
+#[test]
+fn the_scene_loader_starts_the_moved_nodes_on_their_motion() {
+    use lamina::scene::load_scene;
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/shaken_cantilever.toml");
+    let (d, w, phase) = (5e-5, 2.0 * PI * 6.836, 0.7f64);
+    let (s0, ds0) = (phase.sin(), w * phase.cos());
+    let profile = "boundary.move.0.profile={ kind = \"sin\", amplitude = 1.0, frequency = 6.836, phase = 0.7 }";
+    let registry = lamina::energy::Registry::builtin();
+    let check = |initial: &lamina::model::State, model: &Model, on_motion: bool, free_q: &[f64], what: &str| {
+        let x0 = model.initial_positions();
+        let free = model.free_mask();
+        for dof in 0..model.n_dofs() {
+            let (q, v) = (initial.q[dof], initial.v[dof]);
+            if free[dof] {
+                assert!(q == free_q[dof] && v == 0.0, "{what}: free DOF {dof}: ({q}, {v})");
+            } else {
+                let (sz, vz) = if on_motion && dof % 3 == 2 { (s0 * d, ds0 * d) } else { (0.0, 0.0) };
+                assert!((q - (x0[dof] + sz)).abs() < 1e-18 && (v - vz).abs() < 1e-15, "{what}: DOF {dof}: ({q}, {v})");
+            }
+        }
+    };
+    for kind in ["implicit_euler", "newmark", "bdf2", "implicit_midpoint", "static"] {
+        let set = [profile.to_string(), format!("integrator.kind=\"{kind}\"")];
+        let loaded = load_scene(&path, &set, None, &registry).unwrap();
+        let x0 = loaded.model.initial_positions().to_vec();
+        check(&loaded.initial, &loaded.model, kind != "static", &x0, kind);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let set = [profile.to_string(), "stepper.end_time=0.0073".into(), "output.frames=true".into()];
+    let loaded = load_scene(&path, &set, Some(dir.path()), &registry).unwrap();
+    let mut observer = lamina::app::run::Silent;
+    lamina::app::run::run_scene(&loaded, &std::sync::atomic::AtomicBool::new(false), &mut observer).unwrap();
+    let frame = dir.path().join("frames/frame_00002.vtu");
+    let set = [profile.to_string(), format!("initial.vtu={:?}", frame.to_str().unwrap())];
+    let from_frame = load_scene(&path, &set, None, &registry).unwrap();
+    let end = lamina::io::state_file::read_state(&dir.path().join("state.json"), 33, 99).unwrap();
+    assert_eq!(end.step, 2);
+    check(&from_frame.initial, &from_frame.model, true, &end.q, "initial.vtu");
+}
