@@ -224,7 +224,7 @@ pub struct State {
     pub step: usize,
     /// Positions `q` (m), 3N entries, `q[3i + c]` = coordinate `c` of node `i`.
     pub q: Vec<f64>,
-    /// Velocities `v = dq/dt` (m/s), 3N entries, zero on fixed DOFs.
+    /// Velocities `v = dq/dt` (m/s), 3N entries: zero on fixed DOFs, the motion's on moved ones.
     pub v: Vec<f64>,
 }
 
@@ -392,6 +392,23 @@ impl ModelBuilder {
                 m.clone()
             }
         };
+        // The nodes whose three coordinates are fixed or moved (for terms whose form depends
+        // on the supports); ids out of range are left to the boundary's own checks below.
+        let mut held = vec![false; n];
+        let mut fixed_coords = vec![0u8; n];
+        for &i in self.boundary.fixed_nodes.iter().chain(self.motions.iter().flat_map(|m| &m.nodes)) {
+            if i < n {
+                held[i] = true;
+            }
+        }
+        for &d in &self.boundary.fixed_dofs {
+            if d < 3 * n {
+                fixed_coords[d / 3] |= 1 << (d % 3);
+            }
+        }
+        for (h, c) in held.iter_mut().zip(&fixed_coords) {
+            *h |= *c == 0b111;
+        }
         let step = StepHandle::new(StepData::at_rest(&mesh.dofs()));
         let dofs = std::cell::RefCell::new(DofLayout::positions(n, topology.edges.len()));
         let mut terms: Vec<Box<dyn ElasticTerm>> = Vec::new();
@@ -405,6 +422,8 @@ impl ModelBuilder {
             kind: "",
             dir: &self.dir,
             dofs: &dofs,
+            loads: &self.loads,
+            held: &held,
         };
         for (index, spec) in self.terms.iter().enumerate() {
             let built = self.registry.build(spec, &ctx).map_err(|source| ModelError::Term {
@@ -713,9 +732,15 @@ impl Model {
     pub fn length_scale(&self) -> f64 {
         self.length_scale
     }
-    /// The initial state: mesh positions, zero velocity, t = 0.
+    /// The initial state at t = 0: the mesh positions at rest, except the nodes of the
+    /// prescribed motions, which start on their motion: at its position and velocity at
+    /// t = 0 ([`Model::prescribed_positions`], [`Model::prescribed_velocities`]).
     pub fn initial_state(&self) -> State {
-        State { time: 0.0, step: 0, q: self.q0.clone(), v: vec![0.0; self.q0.len()] }
+        let mut q = self.q0.clone();
+        let mut v = vec![0.0; q.len()];
+        self.prescribed_positions(0.0, 1.0, &mut q);
+        self.prescribed_velocities(0.0, &mut v);
+        State { time: 0.0, step: 0, q, v }
     }
     /// Elastic energy (J) at `q` (m): the stored energies of the terms (dissipation potentials
     /// left out, [`ElasticTerm::is_dissipative`]).

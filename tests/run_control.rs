@@ -149,7 +149,7 @@ fn check_lists_motions_profiles_initial_state_and_rigidities() {
     assert!(out.contains("boundary.move.0 moves"), "{out}");
     assert!(out.contains("translation [0.0,0.0,0.00005] m x profile"), "{out}");
     assert!(out.contains("\"kind\":\"sin\""), "{out}");
-    assert!(out.contains("initial: the mesh at rest"), "{out}");
+    assert!(out.contains("initial: the mesh at rest (the moved nodes on their motion at t = 0"), "{out}");
     let (code, out, err) = check(
         PLATE,
         &["initial.velocities=[{ uniform = [0.0, 0.0, 0.1] }]", "loads.gravity_profile={ kind = \"ramp\", end = 1.0 }"],

@@ -169,7 +169,12 @@ pub fn check_report(s: &LoadedScene) -> String {
         (None, Some(p)) => format!("positions of VTU frame {}", p.display()),
         (None, None) => "the mesh at rest".to_string(),
     };
-    let _ = writeln!(r, "initial: {from}");
+    let on_motion = if m.motions().is_empty() || !s.scene.integrator.kind.is_dynamic() || init.state.is_some() {
+        ""
+    } else {
+        " (the moved nodes on their motion at t = 0: position and velocity)"
+    };
+    let _ = writeln!(r, "initial: {from}{on_motion}");
     for (k, v) in init.velocities.iter().enumerate() {
         let _ = writeln!(r, "  initial.velocities.{k}: {}", json(v));
     }

@@ -707,7 +707,7 @@ pub fn load_scene(
     let plan = OutputPlan::new(&scene.output, &model, steps, track.len());
     plan.check(&scene.output).map_err(|(k, m)| loc.invalid(k, m))?;
     let dt = (scene.integrator.kind == IntegratorKind::ImplicitEuler).then_some(stepper.dt);
-    let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, &loc)?;
+    let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, scene.integrator.kind.is_dynamic(), &loc)?;
     let warnings = plausibility_warnings(&model, scene.material.thickness);
     let out_dir = match (out, &scene.output.dir) {
         (Some(o), _) => o.to_path_buf(),
