@@ -323,7 +323,7 @@ fn external_mesh(path: &Path) -> Option<String> {
     let name = path.file_name()?.to_str()?;
     let (_, origin, licence) = EXTERNAL_MESHES.iter().find(|(n, _, _)| *n == name)?;
     Some(format!(
-        "this mesh is not part of lamina: it is {origin}, under {licence}, and so is not copied into lamina's repository; download that file to {} (the repository's ../shared/meshes/ folder), or point mesh.path at your copy",
+        "this mesh is not part of lamina: it is {origin}, under {licence}, and so is not copied into lamina's repository; download that file to {} (lamina's DisMech scenes look in ../shared/meshes/ beside the repository), or point mesh.path at your copy",
         path.display()
     ))
 }
