@@ -12,7 +12,7 @@
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
 //! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
 //! | `steps.png` | sub-steps, rejected sub-steps and failed solves per step vs time (only when a step needed more than one sub-step) |
-//! | `state.json` | the last state (positions, velocities, step, time; [`crate::io::state_file`]), for `initial.state` |
+//! | `state.json` | the last state (positions, velocities, step, time) and what a continuation needs beyond it (the scheme's history, the dt-halving level, the adaptive contact stiffness; [`crate::io::state_file`]), for `initial.state` |
 //! | `.lamina-outputs` | the manifest of the files above that this run wrote ([`crate::io::manifest`]): a later run into the folder removes those it does not rewrite, and nothing else |
 //!
 //! For a `static` run, step 0 is the initial state and step 1 the equilibrium, with
@@ -33,7 +33,13 @@
 //!
 //! Rows are written every `output.every` steps, and the last state is always written (the
 //! last converged step of a failed or interrupted run too, on the grid or not), with that
-//! step's own Newton counts.
+//! step's own Newton counts. Frame `frame_NNNNN.vtu` is step `NNNNN * output.frame_every`
+//! (the last state off that grid: the next number).
+//!
+//! A run continued from a state file (`initial.state`) starts at the saved step and time:
+//! its rows, frames (numbers and times) and `state.json` are those the uninterrupted run
+//! would write from there (its first row is the saved state; its first frame too, unless it
+//! is off the frame grid: then it is the earlier run's last frame), in its own `series.pvd`.
 //!
 //! A failed step stops the run: everything written up to the last converged step stays valid,
 //! the summary records `"status": "failed"` and the error, and [`run_scene`] returns
@@ -43,6 +49,7 @@
 use crate::io::plot::{Series, length_unit, line_plot};
 use crate::io::render::{RenderOptions, render_mesh};
 use crate::io::table::{Cell, CsvTable};
+use crate::io::state_file::{Resume, adaptive_memories};
 use crate::io::vtu::{EnergyDensityMap, PvdSeries, term_fields, vtu_frame};
 use crate::io::{IoError, manifest, write_atomic};
 use crate::model::{Model, State};
@@ -550,8 +557,12 @@ impl<'a> Outputs<'a> {
         if self.load_factor_is_t { (self.scene.scene.statics.time, state.time) } else { (state.time, 1.0) }
     }
 
-    /// Record an output step; `frame` forces a VTU frame.
-    fn record(&mut self, state: &State, newton: Option<&NewtonReport>, frame: bool) -> Result<(), IoError> {
+    /// Record an output step; `row` forces the rows (trajectory, energy, reactions), `frame`
+    /// a VTU frame. Frame files are numbered by step: `frame_NNNNN.vtu` is the state of step
+    /// `NNNNN * output.frame_every`, and a state off that grid (only ever the last of a run:
+    /// an end that is no multiple of `frame_every`, a failure, an interrupt) has the next
+    /// number, so that a continued run's frames have the numbers the uninterrupted run's have.
+    fn record(&mut self, state: &State, newton: Option<&NewtonReport>, row: bool, frame: bool) -> Result<(), IoError> {
         let t0 = Instant::now();
         let model = &self.scene.model;
         let out = &self.scene.scene.output;
@@ -559,7 +570,7 @@ impl<'a> Outputs<'a> {
         if let Some(n) = newton {
             self.last_newton = Some((state.step, n.iterations, n.final_residual()));
         }
-        if (state.step.is_multiple_of(out.every) || frame) && self.last_row_step != Some(state.step) {
+        if (state.step.is_multiple_of(out.every) || row) && self.last_row_step != Some(state.step) {
             self.last_row_step = Some(state.step);
             if let Some(tr) = &mut self.trajectory {
                 for &i in &self.scene.track {
@@ -628,7 +639,8 @@ impl<'a> Outputs<'a> {
             let extra = term_fields(model.terms(), &state.q, triangles);
             let np = 3 * model.n_nodes();
             let text = vtu_frame(triangles, &q0[..np], &state.q[..np], &state.v[..np], &fields, &extra, out.vtu_format);
-            pvd.add_frame(state.time, &text)?;
+            let fe = out.frame_every;
+            pvd.add_frame_numbered(state.step / fe + usize::from(!state.step.is_multiple_of(fe)), state.time, &text)?;
             self.last_frame_step = Some(state.step);
         }
         self.time += t0.elapsed();
@@ -741,7 +753,7 @@ impl<'a> Outputs<'a> {
         let mut f: BTreeSet<String> = ["reactions.csv", "summary.json", "state.json"].map(String::from).into();
         if let Some(p) = &self.pvd {
             f.insert("series.pvd".into());
-            f.extend((0..p.len()).map(frame_file));
+            f.extend(p.files().map(String::from));
         }
         if out.trajectory {
             f.insert("trajectory.csv".into());
@@ -869,6 +881,8 @@ pub fn run_scene(
     let mut state = scene.initial.clone();
     let mut failure: Option<RunError> = None;
     let mut interrupted = false;
+    // What a run continued from the last state needs beyond it (dynamic runs).
+    let mut resume = None;
     let absorb = |stats: &mut Statistics, wall: &mut WallTimes, n: &NewtonReport| {
         stats.newton_iterations += n.iterations;
         stats.max_newton_iterations = stats.max_newton_iterations.max(n.iterations);
@@ -892,7 +906,12 @@ pub fn run_scene(
             nnz = stepper.assembler().nnz();
             let summary = make_summary(scene, &out, &stats, &wall, &state, "running", None, nnz);
             write_summary(&summary_path, &summary)?;
-            out.record(&state, None, true)?;
+            if let Some(r) = &scene.resume {
+                stepper.resume(&state, &r.stepper).map_err(RunError::Settings)?;
+            }
+            // A continued run's start off the frame grid is the last frame of the run it
+            // continues: no frame here (it would take the number of the next one).
+            out.record(&state, None, true, false)?;
             out.flush()?;
             observer.started(scene.steps);
             for k in state.step..scene.steps {
@@ -910,7 +929,7 @@ pub fn run_scene(
                         absorb(&mut stats, &mut wall, &s.newton);
                         stats.floor_decided += usize::from(s.newton.floor_decided);
                         let last = k + 1 == scene.steps;
-                        out.record(&state, Some(&s.newton), last)?;
+                        out.record(&state, Some(&s.newton), last, last)?;
                         if state.step.is_multiple_of(scene.scene.output.frame_every) || last {
                             out.flush()?;
                         }
@@ -932,6 +951,7 @@ pub fn run_scene(
                     }
                 }
             }
+            resume = Some(Resume { stepper: stepper.continuation(&state), adaptive: adaptive_memories(model) });
         }
         IntegratorKind::Static => {
             time_label = "load factor";
@@ -939,7 +959,7 @@ pub fn run_scene(
             nnz = crate::assembly::Assembler::new(model.terms(), model.n_dofs(), model.free_mask()).nnz();
             let summary = make_summary(scene, &out, &stats, &wall, &state, "running", None, nnz);
             write_summary(&summary_path, &summary)?;
-            out.record(&state, None, true)?;
+            out.record(&state, None, true, true)?;
             observer.started(1);
             let mut q = state.q.clone();
             match solver.solve(model, &mut q) {
@@ -958,7 +978,7 @@ pub fn run_scene(
                     state.step = 1;
                     state.time = 1.0;
                     stats.steps = 1;
-                    out.record(&state, Some(&all), true)?;
+                    out.record(&state, Some(&all), true, true)?;
                     observer.step(&Progress {
                         step: 1,
                         total: 1,
@@ -979,7 +999,7 @@ pub fn run_scene(
     }
     observer.finished();
     // The last converged state is always a frame (an interrupted or failed run too).
-    out.record(&state, None, true)?;
+    out.record(&state, None, true, true)?;
     out.flush()?;
     if scene.scene.output.plots {
         let status = match (&failure, interrupted) {
@@ -996,7 +1016,7 @@ pub fn run_scene(
         (None, true) => ("interrupted", None),
         (None, false) => ("completed", None),
     };
-    crate::io::state_file::write_state(&out.dir.join("state.json"), &state, scene.model.n_nodes())?;
+    crate::io::state_file::write_state(&out.dir.join("state.json"), &state, scene.model.n_nodes(), resume.as_ref())?;
     let mut summary = make_summary(scene, &out, &stats, &wall, &state, status, err, nnz);
     summary.interrupted = interrupted;
     write_summary(&summary_path, &summary)?;

@@ -147,6 +147,35 @@ impl AdaptiveStiffness {
         self.0.doublings.load(Ordering::Relaxed)
     }
 
+    /// What the rule carries between solves.
+    pub fn memory(&self) -> AdaptiveMemory {
+        AdaptiveMemory {
+            factor: self.factor(),
+            previous_gap: f64::from_bits(self.0.previous.load(Ordering::Relaxed)),
+            doublings: self.doublings(),
+        }
+    }
+
+    /// Go on from `m` (a [`AdaptiveStiffness::memory`] of the same term in an earlier run);
+    /// the message says what is wrong with it (a factor outside `[1, max_factor]`, a NaN gap).
+    pub fn restore(&self, m: &AdaptiveMemory) -> Result<(), String> {
+        let max = self.0.settings.max_factor;
+        if !(m.factor >= 1.0 && m.factor <= max) {
+            return Err(format!(
+                "adaptive stiffness factor {} is outside [1, {max}] (max_stiffness_factor)",
+                m.factor
+            ));
+        }
+        if m.previous_gap.is_nan() {
+            return Err("the previous smallest gap is NaN".into());
+        }
+        let s = &self.0;
+        s.factor.store(m.factor.to_bits(), Ordering::Relaxed);
+        s.previous.store(m.previous_gap.to_bits(), Ordering::Relaxed);
+        s.doublings.store(m.doublings, Ordering::Relaxed);
+        Ok(())
+    }
+
     /// The rule at the start of a solve whose start state has smallest gap `gap` (m; `+inf`
     /// or NaN if there is none) with activation distance `d_hat` (m): true if `kappa` changed.
     pub fn begin_solve(&self, gap: f64, d_hat: f64) -> bool {
@@ -165,6 +194,19 @@ impl AdaptiveStiffness {
         s.doublings.fetch_add(1, Ordering::Relaxed);
         true
     }
+}
+
+/// What the rule carries from one solve to the next (module docs): the factor, the smallest
+/// gap at the previous solve's start and the doublings so far; saved in `state.json` so
+/// that a continued run goes on with the stiffness it had ([`crate::io::state_file`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdaptiveMemory {
+    /// `kappa / kappa_0` (1).
+    pub factor: f64,
+    /// The smallest gap (m) at the previous solve's start (`+inf` before the first solve).
+    pub previous_gap: f64,
+    /// How often `kappa` was doubled.
+    pub doublings: u32,
 }
 
 #[cfg(test)]

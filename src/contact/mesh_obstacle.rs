@@ -863,6 +863,9 @@ impl ElasticTerm for MeshObstacleTerm {
         let gap = self.smallest_gap(q, self.step.read().time).unwrap_or(f64::INFINITY);
         self.settings.adaptive.begin_solve(gap, self.settings.d_hat)
     }
+    fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
+        Some(&self.settings.adaptive)
+    }
     /// `contact_force` (N, point data: minus the barriers' gradient) and `min_gap` (m, cell
     /// data: the smallest gap of the pairs of the triangle itself, its edges and its nodes,
     /// capped at `d_hat`).

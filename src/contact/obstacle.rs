@@ -744,6 +744,9 @@ impl ElasticTerm for ObstacleTerm {
         let gap = self.min_gap(q, self.step.read().time);
         self.geometry.adaptive.begin_solve(gap, self.geometry.d_hat)
     }
+    fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
+        Some(&self.geometry.adaptive)
+    }
     /// `contact_force`, `friction_force` (with friction) and `min_gap` (module docs).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         let point = |name: &str, values: Vec<f64>| Field {

@@ -394,6 +394,9 @@ impl ElasticTerm for SelfContact {
     fn begin_solve(&self, q: &[f64]) -> bool {
         self.adaptive.begin_solve(self.min_distance(q), self.d_hat)
     }
+    fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
+        Some(&self.adaptive)
+    }
     /// `contact_force` and `min_gap` (module docs).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         let mut g = vec![0.0; q.len()];

@@ -256,6 +256,12 @@ pub trait ElasticTerm: Send + Sync {
     fn begin_solve(&self, _q: &[f64]) -> bool {
         false
     }
+    /// The term's adaptive barrier stiffness ([`crate::contact::adaptive`]), the state it
+    /// carries between solves, if it has one: saved in `state.json` and restored by
+    /// `initial.state`, so that a continued run is the uninterrupted one. Default: none.
+    fn adaptive_stiffness(&self) -> Option<&crate::contact::adaptive::AdaptiveStiffness> {
+        None
+    }
     /// Named arrays on the nodes or triangles that show the term's state at `q` (m), added
     /// to every output frame ([`crate::energy::field`]; `triangles` the mesh's, for cell
     /// fields). Default: none.

@@ -355,10 +355,21 @@ impl PvdSeries {
         self.frames.is_empty()
     }
 
+    /// The frame files written, relative to the PVD's folder, in order.
+    pub fn files(&self) -> impl Iterator<Item = &str> {
+        self.frames.iter().map(|(_, f)| f.as_str())
+    }
+
     /// Write frame number `self.len()` at time `t` (s) as `frames/frame_NNNNN.vtu` with
     /// the given VTU text, then rewrite the PVD so that it lists it. Both atomically.
     pub fn add_frame(&mut self, t: f64, vtu: &str) -> Result<PathBuf, IoError> {
-        let rel = format!("frames/frame_{:05}.vtu", self.frames.len());
+        self.add_frame_numbered(self.frames.len(), t, vtu)
+    }
+
+    /// [`PvdSeries::add_frame`] as frame number `number` (`frames/frame_NNNNN.vtu`; a
+    /// continued run numbers its frames on from the run it continues).
+    pub fn add_frame_numbered(&mut self, number: usize, t: f64, vtu: &str) -> Result<PathBuf, IoError> {
+        let rel = format!("frames/frame_{number:05}.vtu");
         let dir = self.path.parent().map(Path::to_path_buf).unwrap_or_default();
         let file = dir.join(&rel);
         write_atomic(&file, vtu.as_bytes())?;

@@ -1,17 +1,21 @@
 //! `[initial]`: the state a run starts from. By default the mesh at rest (zero velocity,
+//! `[initial]`: the state a run starts from. By default the mesh at rest (zero velocity,
 //! step 0), the nodes of `[[boundary.move]]` on their motion at t = 0 (position and velocity;
 //! a static run starts from the mesh, its load factor 0); or a state file of an earlier run
 //! (`initial.state`: positions, velocities, step and time, to continue that run, kept as
-//! saved), or the positions of a VTU frame (`initial.vtu`, velocity zero, step 0; in a
-//! dynamic run the moved nodes are then put on their motion at t = 0, whatever the frame
-//! has); then velocities set by selector (`initial.velocities`), on free DOFs only.
+//! saved, with the scheme's history and the adaptive contact stiffness of a version-2 file,
+//! [`resolve_continuation`]), or the positions of a VTU frame (`initial.vtu`, velocity zero,
+//! step 0; in a dynamic run the moved nodes are then put on their motion at t = 0, whatever
+//! the frame has); then velocities set by selector (`initial.velocities`, not with
+//! `initial.state`), on free DOFs only.
 
 use super::SceneError;
 use super::locate::KeyLocator;
 use crate::bc::FixSelector;
-use crate::io::state_file::read_state;
+use crate::io::state_file::{Resume, read_saved, read_state};
 use crate::io::vtu_read::read_vtu_positions;
 use crate::model::{Model, State};
+use crate::time::Scheme;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -20,7 +24,9 @@ use std::path::{Path, PathBuf};
 #[serde(default, deny_unknown_fields)]
 pub struct InitialSpec {
     /// A `state.json` of an earlier run (relative to the scene file's folder): positions (m),
-    /// velocities (m/s), step and time; the run continues from that step to the scene's end.
+    /// velocities (m/s), step and time, and (version 2) the scheme's history, the dt-halving
+    /// level and the adaptive contact stiffness; the run continues from that step to the
+    /// scene's end ([`resolve_continuation`], [`crate::io::state_file`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub state: Option<PathBuf>,
     /// A VTU frame (relative to the scene file's folder): its points are the initial
@@ -177,4 +183,84 @@ pub(super) fn resolve_initial(
         }
     }
     Ok(state)
+}
+
+/// A scheme as a scene writes it: `newmark (beta = 0.25, gamma = 0.5)`, `bdf2`.
+fn scheme_text(s: &Scheme) -> String {
+    match s {
+        Scheme::Newmark { beta, gamma } => format!("newmark (beta = {beta}, gamma = {gamma})"),
+        s => s.name().to_string(),
+    }
+}
+
+/// What a dynamic run of `scheme` with step `dt` (s) continues with beyond the initial state
+/// when `initial.state` is a version-2 file of a dynamic run: the stepper's part (checked:
+/// the same scheme and dt as the run that wrote it) is returned, and the adaptive contact
+/// stiffness is restored into `model`'s terms (checked: the same contact terms). `None`
+/// without `initial.state`, for a static run (`scheme = None`), or for a file without it
+/// (version 1, a static run's): the run continues with what the file has. If the run's
+/// `initial` state is not the file's bit for bit, the scheme's history is dropped (it belongs
+/// to the file's state): the scheme restarts there. `initial.velocities` with
+/// `initial.state` is an error (they would overwrite the saved velocities).
+pub(super) fn resolve_continuation(
+    spec: &InitialSpec,
+    model: &Model,
+    dir: &Path,
+    scheme: Option<(Scheme, f64)>,
+    initial: &State,
+    loc: &KeyLocator<'_>,
+) -> Result<Option<Resume>, SceneError> {
+    let key = "initial.state";
+    if spec.state.is_some() && !spec.velocities.is_empty() {
+        return Err(loc.invalid(
+            "initial.velocities",
+            "given together with initial.state: the state file holds the velocities of the run it continues, and these would overwrite them; for a continuation drop them (--set 'initial.velocities=[]'), or start from that run's positions with initial.vtu",
+        ));
+    }
+    let (Some(p), Some((scheme, dt))) = (&spec.state, scheme) else { return Ok(None) };
+    let (saved, resume) =
+        read_saved(&dir.join(p), model.n_nodes(), model.n_dofs()).map_err(|e| loc.invalid(key, e.to_string()))?;
+    let Some(mut resume) = resume else { return Ok(None) };
+    let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    if bits(&saved.q) != bits(&initial.q) || bits(&saved.v) != bits(&initial.v) {
+        let c = &mut resume.stepper;
+        (c.acceleration, c.previous_q, c.previous_v, c.previous_dt) = (Vec::new(), Vec::new(), Vec::new(), 0.0);
+    }
+    let c = &resume.stepper;
+    if c.scheme != scheme {
+        return Err(loc.invalid(
+            key,
+            format!(
+                "the state holds the history of integrator {} and this scene's integrator is {}: continue with the integrator of the run that wrote it, or start afresh from its positions (initial.vtu = a frame of that run)",
+                scheme_text(&c.scheme),
+                scheme_text(&scheme)
+            ),
+        ));
+    }
+    if c.dt != dt {
+        return Err(loc.invalid(
+            key,
+            format!(
+                "the state was stepped with dt = {} s and this scene's is {dt} s: continue with stepper.dt = {} (the dt of the run that wrote it)",
+                c.dt, c.dt
+            ),
+        ));
+    }
+    let terms: Vec<_> =
+        model.terms().iter().filter_map(|t| t.adaptive_stiffness().map(|a| (t.name().to_string(), a))).collect();
+    let names = |v: Vec<&str>| if v.is_empty() { "none".to_string() } else { v.join(", ") };
+    if terms.len() != resume.adaptive.len() || terms.iter().zip(&resume.adaptive).any(|(t, r)| t.0 != r.0) {
+        return Err(loc.invalid(
+            key,
+            format!(
+                "the state holds the adaptive stiffness of the contact terms [{}] and this scene's model has [{}]: continue with the terms of the run that wrote it",
+                names(resume.adaptive.iter().map(|r| r.0.as_str()).collect()),
+                names(terms.iter().map(|t| t.0.as_str()).collect())
+            ),
+        ));
+    }
+    for ((name, a), (_, m)) in terms.iter().zip(&resume.adaptive) {
+        a.restore(m).map_err(|e| loc.invalid(key, format!("term {name}: {e}")))?;
+    }
+    Ok(Some(resume))
 }

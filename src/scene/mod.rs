@@ -132,6 +132,10 @@ pub struct LoadedScene {
     pub selected: Vec<Vec<usize>>,
     /// The state the run starts from (`[initial]`; default the model's initial state).
     pub initial: crate::model::State,
+    /// What a dynamic run continued from a version-2 `initial.state` goes on with beyond
+    /// `initial` (the stepper's history and dt-halving level; the adaptive contact stiffness
+    /// is already restored into `model`).
+    pub resume: Option<crate::io::state_file::Resume>,
     /// The tracked nodes (0-based): `output.track` resolved, in its order.
     pub track: Vec<usize>,
     /// The effective step settings (`end_time` from `integrator.steps` when given).
@@ -706,8 +710,10 @@ pub fn load_scene(
     }
     let plan = OutputPlan::new(&scene.output, &model, steps, track.len());
     plan.check(&scene.output).map_err(|(k, m)| loc.invalid(k, m))?;
-    let dt = (scene.integrator.kind == IntegratorKind::ImplicitEuler).then_some(stepper.dt);
+    let dt = scene.integrator.kind.is_dynamic().then_some(stepper.dt);
     let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, scene.integrator.kind.is_dynamic(), &loc)?;
+    let dynamic = dt.map(|dt| (stepper.scheme, dt));
+    let resume = initial::resolve_continuation(&scene.initial, &model, &dir, dynamic, &initial, &loc)?;
     let warnings = plausibility_warnings(&model, scene.material.thickness);
     let out_dir = match (out, &scene.output.dir) {
         (Some(o), _) => o.to_path_buf(),
@@ -723,6 +729,7 @@ pub fn load_scene(
         model,
         selected,
         initial,
+        resume,
         track,
         stepper,
         steps,

@@ -41,7 +41,7 @@ pub mod stepper;
 
 pub use scheme::Scheme;
 pub use static_eq::{StaticReport, StaticSolver};
-pub use stepper::{RunReport, StepStats, Stepper};
+pub use stepper::{Continuation, RunReport, StepStats, Stepper};
 
 use crate::parallel::Parallelism;
 use crate::solve::{NewtonError, NewtonSettings};

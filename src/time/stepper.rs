@@ -192,6 +192,32 @@ pub struct RunReport {
     pub wall: Duration,
 }
 
+/// What a run continued from a state needs of the stepper beyond the state itself
+/// (positions, velocities, step, time): the scheme's history and the dt-halving level. Taken
+/// with [`Stepper::continuation`] after a run, saved in `state.json`
+/// ([`crate::io::state_file`]) and given to the next run's stepper with
+/// [`Stepper::resume`], so that the continued run is the uninterrupted one bit for bit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Continuation {
+    /// The scheme the history is of.
+    pub scheme: Scheme,
+    /// The time step (s).
+    pub dt: f64,
+    /// The dt halvings the next step starts with (sub-step `dt / 2^level`; with
+    /// `stepper.adaptive` the error control's current size too).
+    pub level: u32,
+    /// Newmark: the accelerations at the state (m/s^2, every DOF; empty: none, the next
+    /// step computes them from the forces at the state).
+    pub acceleration: Vec<f64>,
+    /// BDF2: positions (m) and velocities (m/s) one sub-step back and that sub-step's size
+    /// (s; empty / 0: none, the next step is an implicit-Euler step).
+    pub previous_q: Vec<f64>,
+    /// See `previous_q`.
+    pub previous_v: Vec<f64>,
+    /// See `previous_q`.
+    pub previous_dt: f64,
+}
+
 /// The dynamic stepper of one model: owns the sparsity pattern, the symbolic factorization
 /// (through [`Newton`]), the scheme's history and the work buffers, all set up once.
 pub struct Stepper {
@@ -288,6 +314,62 @@ impl Stepper {
     /// passage that has not been left yet.
     pub fn next_substep(&self) -> f64 {
         self.settings.dt / (1u64 << self.level) as f64
+    }
+
+    /// What a run continued from `state` (the state this stepper's last step ended in) needs
+    /// of the stepper: its history (if it belongs to `state`, bit for bit) and the
+    /// dt-halving level.
+    pub fn continuation(&self, state: &State) -> Continuation {
+        let h = &self.hist;
+        let own = h.belongs_to(&state.q, &state.v);
+        let bdf = own && h.dt_prev > 0.0 && h.q_prev.len() == state.q.len();
+        Continuation {
+            scheme: self.settings.scheme,
+            dt: self.settings.dt,
+            level: self.level,
+            acceleration: if own && h.a.len() == state.q.len() { h.a.clone() } else { Vec::new() },
+            previous_q: if bdf { h.q_prev.clone() } else { Vec::new() },
+            previous_v: if bdf { h.v_prev.clone() } else { Vec::new() },
+            previous_dt: if bdf { h.dt_prev } else { 0.0 },
+        }
+    }
+
+    /// Go on from `state` with what an earlier run's stepper left ([`Stepper::continuation`]
+    /// at that state): its scheme history and dt-halving level. The scheme and `dt` must be
+    /// this stepper's (the history is that scheme's, of that step size) and the vectors the
+    /// model's size: [`SolveError::Mismatch`] otherwise, naming both.
+    pub fn resume(&mut self, state: &State, c: &Continuation) -> Result<(), SolveError> {
+        let s = &self.settings;
+        if c.scheme != s.scheme {
+            return Err(SolveError::Mismatch(format!(
+                "the saved history is of integrator {:?}, this run's is {:?}",
+                c.scheme, s.scheme
+            )));
+        }
+        if c.dt != s.dt {
+            return Err(SolveError::Mismatch(format!(
+                "the saved state was stepped with dt = {} s, this run's dt is {} s",
+                c.dt, s.dt
+            )));
+        }
+        let n = self.n_dofs;
+        let sizes = [c.acceleration.len(), c.previous_q.len(), c.previous_v.len()];
+        if state.q.len() != n || sizes.iter().any(|&l| l != 0 && l != n) {
+            return Err(SolveError::Mismatch(format!(
+                "the saved history has {sizes:?} entries (acceleration, previous positions, previous velocities), the model {n} DOFs"
+            )));
+        }
+        let bdf = c.previous_dt > 0.0 && c.previous_q.len() == n && c.previous_v.len() == n;
+        self.hist = History {
+            a: c.acceleration.clone(),
+            q_prev: if bdf { c.previous_q.clone() } else { Vec::new() },
+            v_prev: if bdf { c.previous_v.clone() } else { Vec::new() },
+            dt_prev: if bdf { c.previous_dt } else { 0.0 },
+            ..History::default()
+        };
+        self.hist.mark(&state.q, &state.v);
+        self.level = c.level.min(s.max_dt_halvings);
+        Ok(())
     }
 
     /// Advance `state` by one step of `settings.dt`. On error `state` is unchanged.
