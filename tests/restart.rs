@@ -106,7 +106,11 @@ fn floats(v: &serde_json::Value) -> Vec<f64> {
 /// The rows of a CSV output after step `k` (the text after the header, by first field).
 fn rows_after(p: &Path, k: usize) -> Vec<String> {
     let text = std::fs::read_to_string(p).unwrap();
-    text.lines().skip(1).filter(|l| l.split(',').next().unwrap().parse::<usize>().unwrap() > k).map(String::from).collect()
+    text.lines()
+        .skip(1)
+        .filter(|l| l.split(',').next().unwrap().parse::<usize>().unwrap() > k)
+        .map(String::from)
+        .collect()
 }
 
 /// Run `case` with `scheme` straight through (N steps) and as N/2 + N/2 (the second half
@@ -127,7 +131,8 @@ fn check(case_name: &str, scheme: &str) {
     more.push("initial.state=\"part/state.json\"".into());
     let summary = run(d, scene, "more", &more).unwrap();
 
-    let (full, cont, half) = (json(&d.join("full/state.json")), json(&d.join("more/state.json")), json(&d.join("part/state.json")));
+    let (full, cont, half) =
+        (json(&d.join("full/state.json")), json(&d.join("more/state.json")), json(&d.join("part/state.json")));
     let fq = floats(&full["q"]);
     let cq = floats(&cont["q"]);
     let dq = fq.iter().zip(&cq).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
@@ -142,7 +147,9 @@ fn check(case_name: &str, scheme: &str) {
             let f = c["adaptive_stiffness"][0]["factor"].as_f64().unwrap();
             assert!(f > 1.0, "{scheme}: the adaptive stiffness should have grown before step {k}: {c}");
         }
-        ("adaptive_dt", _) => assert!(c["dt_level"].as_u64().unwrap() > 0, "{scheme}: sub-steps below dt at step {k}: {c}"),
+        ("adaptive_dt", _) => {
+            assert!(c["dt_level"].as_u64().unwrap() > 0, "{scheme}: sub-steps below dt at step {k}: {c}")
+        }
         _ => {}
     }
     assert_eq!(summary.statistics.steps, n - k, "{scheme}: the continued run takes the remaining steps");
@@ -256,7 +263,10 @@ fn continuation_outputs_carry_true_steps_and_mismatches_are_exit_2() {
     std::fs::write(d.join("state.json"), &saved).unwrap();
     let cont = "initial.state=\"state.json\"";
     for (extra, want) in [
-        ("integrator.kind=\"bdf2\"", "integrator newmark (beta = 0.25, gamma = 0.5) and this scene's integrator is bdf2"),
+        (
+            "integrator.kind=\"bdf2\"",
+            "integrator newmark (beta = 0.25, gamma = 0.5) and this scene's integrator is bdf2",
+        ),
         ("integrator.beta=0.3", "this scene's integrator is newmark (beta = 0.3, gamma = 0.5)"),
         ("stepper.dt=0.004", "continue with the dt of the run that wrote it"),
         ("stepper.dt=0.005000000001", "continue with stepper.dt = 0.005"),

@@ -48,8 +48,8 @@
 
 use crate::io::plot::{Series, length_unit, line_plot};
 use crate::io::render::{RenderOptions, render_mesh};
-use crate::io::table::{Cell, CsvTable};
 use crate::io::state_file::{Resume, adaptive_memories};
+use crate::io::table::{Cell, CsvTable};
 use crate::io::vtu::{EnergyDensityMap, PvdSeries, term_fields, vtu_frame};
 use crate::io::{IoError, manifest, write_atomic};
 use crate::model::{Model, State};

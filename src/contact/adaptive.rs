@@ -161,10 +161,7 @@ impl AdaptiveStiffness {
     pub fn restore(&self, m: &AdaptiveMemory) -> Result<(), String> {
         let max = self.0.settings.max_factor;
         if !(m.factor >= 1.0 && m.factor <= max) {
-            return Err(format!(
-                "adaptive stiffness factor {} is outside [1, {max}] (max_stiffness_factor)",
-                m.factor
-            ));
+            return Err(format!("adaptive stiffness factor {} is outside [1, {max}] (max_stiffness_factor)", m.factor));
         }
         if m.previous_gap.is_nan() {
             return Err("the previous smallest gap is NaN".into());

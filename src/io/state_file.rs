@@ -25,9 +25,9 @@
 //! **Version 1** (`q`, `v`, `step`, `time` only) is still read: the run continues from that
 //! step and time with what the file has, the scheme restarting its history at the state
 //! (Newmark: the acceleration from the forces there; BDF2: one implicit-Euler step), the
-//! contact stiffness at its start value and no dt halvings; so only implicit Euler without
-//! adaptive contact stiffness and without dt halving at the state is the uninterrupted run
-//! bit for bit.
+//! contact stiffness at its start value and no dt halvings; so only the schemes without
+//! history (implicit Euler, implicit midpoint), without adaptive contact stiffness and
+//! without dt halving at the state, are the uninterrupted run bit for bit.
 //!
 //! Numbers are written in shortest round-trip form and read back exactly, so a state read
 //! back is the written one bit for bit.
