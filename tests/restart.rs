@@ -259,6 +259,24 @@ fn continuation_outputs_carry_true_steps_and_mismatches_are_exit_2() {
     assert!(pvd.contains("timestep=\"0.06\" group=\"\" part=\"0\" file=\"frames/frame_00006.vtu\""), "{pvd}");
     assert!(!pvd.contains("frame_00000"), "{pvd}");
 
+    // A start off the frame grid (step 7, frame_every = 2): the earlier run's last frame
+    // (frame_00004.vtu, step 7) is not written again; the continuation's frames are the
+    // uninterrupted run's, steps 8, 10, 12 as numbers 4, 5, 6; its first row is step 7.
+    let (code, err) = lamina_in(d, &args(&with(&["stepper.end_time=0.035", "output.dir=\"odd\""])));
+    assert_eq!(code, 0, "{err}");
+    let odd = std::fs::read_to_string(d.join("odd/series.pvd")).unwrap();
+    assert!(odd.contains("timestep=\"0.035\" group=\"\" part=\"0\" file=\"frames/frame_00004.vtu\""), "{odd}");
+    let (code, err) = lamina_in(d, &args(&with(&["initial.state=\"odd/state.json\"", "output.dir=\"odd2\""])));
+    assert_eq!(code, 0, "{err}");
+    let times = |pvd: &str| -> Vec<String> {
+        pvd.lines().filter_map(|l| Some(l.split("timestep=\"").nth(1)?.split('"').next()?.to_string())).collect()
+    };
+    let odd2 = std::fs::read_to_string(d.join("odd2/series.pvd")).unwrap();
+    assert_eq!(times(&odd2), ["0.04", "0.05", "0.06"], "{odd2}");
+    assert!(odd2.contains("timestep=\"0.04\" group=\"\" part=\"0\" file=\"frames/frame_00004.vtu\""), "{odd2}");
+    let traj = std::fs::read_to_string(d.join("odd2/trajectory.csv")).unwrap();
+    assert!(traj.lines().nth(1).unwrap().starts_with("7,0.035,14,"), "{traj}");
+
     // Mismatches, from the saved Newmark state at step 6.
     std::fs::write(d.join("state.json"), &saved).unwrap();
     let cont = "initial.state=\"state.json\"";
