@@ -1,5 +1,4 @@
 //! `[initial]`: the state a run starts from. By default the mesh at rest (zero velocity,
-//! `[initial]`: the state a run starts from. By default the mesh at rest (zero velocity,
 //! step 0), the nodes of `[[boundary.move]]` on their motion at t = 0 (position and velocity;
 //! a static run starts from the mesh, its load factor 0); or a state file of an earlier run
 //! (`initial.state`: positions, velocities, step and time, to continue that run, kept as
