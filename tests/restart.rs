@@ -1,7 +1,8 @@
 //! Restart (issue 21, item 1): a run continued from the `state.json` of an earlier run with
 //! `initial.state` is the uninterrupted run bit for bit, for every dynamic scheme (implicit
 //! Euler, Newmark, BDF2, implicit midpoint) on a plain strip, with contact under adaptive
-//! barrier stiffness and with error-controlled sub-steps; its outputs carry the true steps
+//! barrier stiffness, with error-controlled sub-steps and with sub-steps halved by failed
+//! solves; its outputs carry the true steps
 //! and times; a continuation that does not match the saved history is exit 2.
 //!
 //! Expected values: the uninterrupted run itself (the same code, one process, no file in
@@ -84,6 +85,9 @@ fn case(name: &str) -> (&'static str, Vec<&'static str>, usize) {
         "contact" => (DROP, vec![], 12),
         // Error control tight enough that the sub-step is below dt at the restart step.
         "adaptive_dt" => (STRIP, vec!["stepper.adaptive.tol=2e-7"], 12),
+        // Newton capped at 3 iterations: failed solves halve the sub-step, which is still
+        // halved (dt_level 1) at the restart step.
+        "dt_halving" => (STRIP, vec!["stepper.newton.max_iterations=3"], 12),
         _ => unreachable!(),
     }
 }
@@ -147,6 +151,9 @@ fn check(case_name: &str, scheme: &str) {
             let f = c["adaptive_stiffness"][0]["factor"].as_f64().unwrap();
             assert!(f > 1.0, "{scheme}: the adaptive stiffness should have grown before step {k}: {c}");
         }
+        ("dt_halving", _) => {
+            assert!(c["dt_level"].as_u64().unwrap() > 0, "{scheme}: a halved sub-step at step {k}: {c}")
+        }
         ("adaptive_dt", _) => {
             assert!(c["dt_level"].as_u64().unwrap() > 0, "{scheme}: sub-steps below dt at step {k}: {c}")
         }
@@ -182,7 +189,7 @@ fn check(case_name: &str, scheme: &str) {
     }
 }
 
-/// One test per scheme and case (12 in all).
+/// One test per scheme and case (16 in all: the issue's 12 and failure-driven dt halving).
 macro_rules! restart_tests {
     ($($name:ident: $case:literal, $scheme:literal;)*) => {
         $(
@@ -207,6 +214,10 @@ restart_tests! {
     newmark_adaptive_dt: "adaptive_dt", "newmark";
     bdf2_adaptive_dt: "adaptive_dt", "bdf2";
     implicit_midpoint_adaptive_dt: "adaptive_dt", "implicit_midpoint";
+    implicit_euler_dt_halving: "dt_halving", "implicit_euler";
+    newmark_dt_halving: "dt_halving", "newmark";
+    bdf2_dt_halving: "dt_halving", "bdf2";
+    implicit_midpoint_dt_halving: "dt_halving", "implicit_midpoint";
 }
 
 fn args(v: &[String]) -> Vec<&str> {
