@@ -20,7 +20,11 @@
 //!   contact term in the model's order; `previous_gap` in m, `null` before the first solve):
 //!   the adaptive barrier stiffness ([`crate::contact::adaptive`]).
 //!
-//! A history that does not belong to the state (e.g. none yet) is left out.
+//! A history that does not belong to the state (e.g. none yet) is left out. Not saved: the
+//! candidate pairs of `self_contact` and mesh obstacles and the assembly pattern they grew
+//! (the pattern only grows), on which the last bits of their sums and factorizations
+//! depend; a continuation of a scene with them agrees with the uninterrupted run to
+//! round-off only.
 //!
 //! **Version 1** (`q`, `v`, `step`, `time` only) is still read: the run continues from that
 //! step and time with what the file has, the scheme restarting its history at the state
