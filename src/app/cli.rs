@@ -594,7 +594,8 @@ fn run(registry: &Registry, scene_path: PathBuf, out: Option<PathBuf>, set: Vec<
         Err(e) => {
             let code = e.exit_code();
             warn(&format!("error: {e}"));
-            if code != 2 {
+            // Bad input stops before any output, except a singular system (exit 2 too).
+            if code != 2 || matches!(e, super::run::RunError::Solve { .. }) {
                 warn(&format!("outputs up to the last completed step are in {dir}/ (summary.json has the status)"));
             }
             ExitCode::from(code as u8)

@@ -103,11 +103,13 @@ pub enum RunError {
 }
 
 impl RunError {
-    /// Exit code of the CLI: 2 for bad input, 1 for solver or output failure, 130 for an
-    /// interrupt.
+    /// Exit code of the CLI: 2 for bad input (a singular system included: a load that no
+    /// support resists, [`crate::solve::NewtonFailure::SingularStep`]), 1 for solver or output failure, 130
+    /// for an interrupt.
     pub fn exit_code(&self) -> i32 {
         match self {
             RunError::OutputDir { .. } | RunError::Settings(_) => 2,
+            RunError::Solve { source, .. } if source.is_singular() => 2,
             RunError::Solve { .. } | RunError::Output(_) => 1,
             RunError::Interrupted { .. } => 130,
         }
@@ -322,6 +324,9 @@ pub struct Statistics {
     pub max_newton_iterations: usize,
     /// Line-search step halvings.
     pub line_search_cuts: usize,
+    /// Newton updates longer than `newton.max_step` x the model size (along directions the
+    /// system resists) cut to that length ([`NewtonReport::long_steps`]).
+    pub long_steps: usize,
     /// Shifted refactorizations (indefinite Hessians).
     pub factorization_fallbacks: usize,
     /// Hessians re-assembled with PSD-projected stencil blocks after a failed factorization
@@ -668,7 +673,7 @@ impl<'a> Outputs<'a> {
         let out = &scene.scene.output;
         let title = scene.title();
         let (series, ylabel) = if track.is_empty() {
-            let m = self.max_u_history.iter().map(|p| p.1).fold(0.0, f64::max);
+            let m = self.max_u_history.iter().map(|p| p.1).fold(0.0, crate::solve::max_nan);
             let (f, unit) = length_unit(m);
             let s = Series {
                 label: "max displacement".into(),
@@ -681,7 +686,11 @@ impl<'a> Outputs<'a> {
                 Some(c) => d[c],
                 None => (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(),
             };
-            let m = self.history.iter().flat_map(|(_, u)| u.iter().map(|d| value(d).abs())).fold(0.0, f64::max);
+            let m = self
+                .history
+                .iter()
+                .flat_map(|(_, u)| u.iter().map(|d| value(d).abs()))
+                .fold(0.0, crate::solve::max_nan);
             let (f, unit) = length_unit(m);
             let series = track
                 .iter()
@@ -863,7 +872,7 @@ fn max_displacement(q: &[f64], q0: &[f64]) -> f64 {
     q.chunks(3)
         .zip(q0.chunks(3))
         .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
-        .fold(0.0, f64::max)
+        .fold(0.0, crate::solve::max_nan)
 }
 
 /// Run `scene`, writing its outputs into `scene.out_dir`; `cancel` stops the run after the
@@ -887,6 +896,7 @@ pub fn run_scene(
         stats.newton_iterations += n.iterations;
         stats.max_newton_iterations = stats.max_newton_iterations.max(n.iterations);
         stats.line_search_cuts += n.line_search_cuts;
+        stats.long_steps += n.long_steps;
         stats.factorization_fallbacks += n.factorization_fallbacks;
         stats.projection_fallbacks += n.projection_fallbacks;
         wall.assembly += n.time_assembly.as_secs_f64();

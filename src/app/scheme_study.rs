@@ -102,7 +102,11 @@ pub fn scheme_table(quick: bool) -> Result<(Vec<SchemeRow>, f64), TradeoffError>
                     row.steps = n;
                     row.iterations = iterations;
                     let stride = n_ref / n;
-                    let dev = z.iter().enumerate().map(|(k, z)| (z - reference[k * stride]).abs()).fold(0.0, f64::max);
+                    let dev = z
+                        .iter()
+                        .enumerate()
+                        .map(|(k, z)| (z - reference[k * stride]).abs())
+                        .fold(0.0, crate::solve::max_nan);
                     row.error = dev / z_static.abs();
                 }
                 Err(e) => row.failure = Some(e.to_string()),

@@ -9,8 +9,14 @@
 //! Pairs that share a node are excluded.
 //!
 //! The grid: cell size = the largest box extent, so each box covers at most 2 cells per
-//! axis; the cells are hashed into a table of about twice the number of entries and the
-//! entries sorted into it by a counting sort (no per-cell allocation). Building and
+//! axis (at most 8 entries per box, whatever the boxes: the grid's memory is O(n)); the
+//! cells are hashed into a table of about twice the number of entries and the entries
+//! sorted into it by a counting sort (no per-cell allocation). Boxes that are not finite
+//! (a NaN or infinite coordinate) are entered nowhere and find nothing. The pair list is
+//! the one output whose size depends on the geometry (every pair, n^2, when one long swept
+//! box makes the cells as large as the sheet): [`candidates_bounded`] stops at a bound, and
+//! the self-contact term then shortens the update it sweeps
+//! ([`crate::energy::self_contact`]). Building and
 //! querying cost O(n) for a sheet whose primitives are of similar size (n: primitives);
 //! README "Self-contact" has the measurements. A small grid was preferred to a BVH crate:
 //! a sheet's primitives are near-uniform in size (the case a grid is best at), the boxes
@@ -33,12 +39,18 @@ impl Aabb {
     /// The empty box (contains nothing; growing it by a point gives that point).
     pub const EMPTY: Aabb = Aabb { min: [f64::INFINITY; 3], max: [f64::NEG_INFINITY; 3] };
 
-    /// Grow to contain `p`.
+    /// Grow to contain `p`; a NaN coordinate makes the box NaN along that axis for good (not
+    /// finite: it overlaps nothing), where `f64::min` would skip it.
     #[inline]
     pub fn grow(&mut self, p: &[f64]) {
         for c in 0..3 {
-            self.min[c] = self.min[c].min(p[c]);
-            self.max[c] = self.max[c].max(p[c]);
+            let v = p[c];
+            if v < self.min[c] || v.is_nan() {
+                self.min[c] = v;
+            }
+            if v > self.max[c] || v.is_nan() {
+                self.max[c] = v;
+            }
         }
     }
 
@@ -50,6 +62,12 @@ impl Aabb {
             self.max[c] += r;
         }
         self
+    }
+
+    /// True if every bound is finite.
+    #[inline]
+    pub fn is_finite(&self) -> bool {
+        self.min.iter().chain(&self.max).all(|v| v.is_finite())
     }
 
     /// True if the boxes overlap (touching counts).
@@ -110,19 +128,23 @@ fn for_cells(b: &Aabb, cell: f64, mut f: impl FnMut(i64, i64, i64)) {
 }
 
 impl HashGrid {
-    /// A grid over `boxes` (finite); the cell size is their largest extent (at least
-    /// `min_cell`, > 0).
+    /// A grid over `boxes`; the cell size is their largest extent (at least `min_cell`, > 0),
+    /// so each box is entered in at most 8 cells. Boxes that are not finite are not entered.
     pub fn new(boxes: &[Aabb], min_cell: f64) -> HashGrid {
-        let mut cell = min_cell;
-        for b in boxes {
+        let mut cell = if min_cell.is_finite() && min_cell > 0.0 { min_cell } else { f64::MIN_POSITIVE };
+        for b in boxes.iter().filter(|b| b.is_finite()) {
             for c in 0..3 {
                 cell = cell.max(b.max[c] - b.min[c]);
             }
         }
+        // A finite extent can still overflow (1e308 - -1e308): such boxes are not entered.
+        if !cell.is_finite() {
+            cell = f64::MAX;
+        }
         let buckets = (2 * boxes.len()).next_power_of_two().max(16);
         let mask = buckets - 1;
         let mut starts = vec![0u32; buckets + 1];
-        for b in boxes {
+        for b in boxes.iter().filter(|b| b.is_finite()) {
             for_cells(b, cell, |i, j, k| starts[hash(i, j, k, mask) + 1] += 1);
         }
         for h in 0..buckets {
@@ -130,7 +152,7 @@ impl HashGrid {
         }
         let mut fill = starts.clone();
         let mut items = vec![0u32; starts[buckets] as usize];
-        for (id, b) in boxes.iter().enumerate() {
+        for (id, b) in boxes.iter().enumerate().filter(|(_, b)| b.is_finite()) {
             for_cells(b, cell, |i, j, k| {
                 let h = hash(i, j, k, mask);
                 items[fill[h] as usize] = id as u32;
@@ -141,9 +163,19 @@ impl HashGrid {
     }
 
     /// Call `f(id)` for every entered box that may overlap `b` (a superset: with repeats
-    /// and hash collisions; the caller tests the boxes).
+    /// and hash collisions; the caller tests the boxes). A box that is not finite, or that
+    /// spans more than 4 cells along an axis (one larger than every entered box by far),
+    /// is handed every entered box (with repeats) rather than walking its cells.
     #[inline]
     pub fn query(&self, b: &Aabb, mut f: impl FnMut(usize)) {
+        if !b.is_finite() {
+            return;
+        }
+        let (lo, hi) = cell_range(b, self.cell);
+        if (0..3).any(|c| hi[c].saturating_sub(lo[c]) > 3) {
+            self.items.iter().for_each(|&id| f(id as usize));
+            return;
+        }
         for_cells(b, self.cell, |i, j, k| {
             let h = hash(i, j, k, self.mask);
             for &id in &self.items[self.starts[h] as usize..self.starts[h + 1] as usize] {
@@ -174,11 +206,16 @@ impl Candidates {
     }
 }
 
+/// The broad phase found more candidate pairs than its bound ([`candidates_bounded`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the self-contact broad phase found more than {0} candidate pairs")]
+pub struct TooManyPairs(pub usize);
+
 /// Every point-triangle and edge-edge pair of the sheet with `triangles` and `edges` (node
 /// indices) that may come within `radius` (m) of each other at `q` (m, 3 per node) or, with
 /// `dq`, anywhere along the linear motion `q -> q + dq`; pairs sharing a node excluded.
 /// `nodes` lists the nodes that are points of point-triangle pairs (usually every node of
-/// a triangle).
+/// a triangle). Primitives with a non-finite coordinate are in no pair.
 pub fn candidates(
     q: &[f64],
     dq: Option<&[f64]>,
@@ -187,6 +224,24 @@ pub fn candidates(
     triangles: &[[usize; 3]],
     radius: f64,
 ) -> Candidates {
+    match candidates_bounded(q, dq, nodes, edges, triangles, radius, usize::MAX) {
+        Ok(c) => c,
+        Err(TooManyPairs(_)) => unreachable!("no more than usize::MAX pairs fit in memory"),
+    }
+}
+
+/// As [`candidates`], but stops with [`TooManyPairs`] as soon as more than `max_pairs`
+/// pairs are found: the memory is O(n + max_pairs) whatever the motion `dq` (a huge or
+/// absurd update sweeps every box over the whole sheet, and the pairs would be n^2).
+pub fn candidates_bounded(
+    q: &[f64],
+    dq: Option<&[f64]>,
+    nodes: &[usize],
+    edges: &[[usize; 2]],
+    triangles: &[[usize; 3]],
+    radius: f64,
+    max_pairs: usize,
+) -> Result<Candidates, TooManyPairs> {
     let r = 0.5 * radius.max(0.0);
     let min_cell = radius.max(f64::MIN_POSITIVE);
     let mut out = Candidates::default();
@@ -202,6 +257,9 @@ pub fn candidates(
         for &t in &seen {
             let tri = triangles[t];
             if !tri.contains(&p) && b.overlaps(&tri_boxes[t]) {
+                if out.len() >= max_pairs {
+                    return Err(TooManyPairs(max_pairs));
+                }
                 out.point_triangle.push([p, tri[0], tri[1], tri[2]]);
             }
         }
@@ -220,16 +278,20 @@ pub fn candidates(
         for &e in &seen {
             let eb = edges[e];
             if !(ea.contains(&eb[0]) || ea.contains(&eb[1])) && edge_boxes[a].overlaps(&edge_boxes[e]) {
+                if out.len() >= max_pairs {
+                    return Err(TooManyPairs(max_pairs));
+                }
                 out.edge_edge.push([ea[0], ea[1], eb[0], eb[1]]);
             }
         }
     }
-    out
+    Ok(out)
 }
 
-/// The largest node displacement `max_i |dq_i|` (m) of a motion `dq` (3 per node).
+/// The largest node displacement `max_i |dq_i|` (m) of a motion `dq` (3 per node); NaN if
+/// any component is NaN (never hidden, unlike `fold(0.0, crate::solve::max_nan)`).
 pub fn max_motion(dq: &[f64]) -> f64 {
-    dq.chunks_exact(3).map(|d| Vector3::new(d[0], d[1], d[2]).norm()).fold(0.0, f64::max)
+    crate::solve::max_abs(dq.chunks_exact(3).map(|d| Vector3::new(d[0], d[1], d[2]).norm()))
 }
 
 #[cfg(test)]
@@ -316,5 +378,54 @@ mod tests {
             assert!(d > 0.005, "{s:?} at {d}");
         }
         assert!((max_motion(&[3.0, 4.0, 0.0, 0.0, 0.0, 1.0]) - 5.0).abs() < 1e-15);
+    }
+
+    /// Issue 21 item 6: `fold(0.0, f64::max)` dropped NaN (f64::max(0, NaN) = 0), so a NaN
+    /// update had motion 0 and reached the time-of-impact loop; now it is NaN.
+    #[test]
+    fn max_motion_keeps_a_nan() {
+        assert!(max_motion(&[3.0, 4.0, 0.0, f64::NAN, 0.0, 1.0]).is_nan());
+        assert!(max_motion(&[f64::NAN, 0.0, 0.0, 3.0, 4.0, 0.0]).is_nan());
+        assert_eq!(max_motion(&[0.0, 0.0, f64::INFINITY]), f64::INFINITY);
+    }
+
+    /// Every node moved 1e9 m, each its own way (an absurd update): the swept boxes span the
+    /// grid, whose cells become 1e9 m, so every primitive shares one cell, and unbounded the
+    /// pairs are nearly all of them (121 nodes, 200 triangles, 320 edges: over 5e4 pairs,
+    /// against 812 at rest); bounded, the search stops at the bound
+    /// (`TooManyPairs`). One node moved 1e9 m sweeps a thin column: the cell is as large, but
+    /// only the column's neighbours pair (no pair beyond those at rest). A NaN or infinite coordinate puts its
+    /// primitives in no pair and does not hang the grid (a box of infinite extent would walk
+    /// 2^64 cells per axis).
+    #[test]
+    fn huge_swept_boxes_give_bounded_candidates() {
+        let mesh = rectangle(11, 11, 0.1, 0.1, Diagonal::Alternating).unwrap();
+        let topo = crate::mesh::Topology::new(&mesh).unwrap();
+        let nodes: Vec<usize> = (0..mesh.n_nodes()).collect();
+        let q = mesh.dofs();
+        let at_rest = candidates(&q, None, &nodes, &topo.edges, &mesh.triangles, 1e-3).len();
+        let all: Vec<f64> = (0..q.len()).map(|i| 1e9 * ((i as f64) * 0.731).sin()).collect();
+        let r = candidates_bounded(&q, Some(&all), &nodes, &topo.edges, &mesh.triangles, 1e-3, 5000);
+        assert_eq!(r, Err(TooManyPairs(5000)));
+        let unbounded = candidates(&q, Some(&all), &nodes, &topo.edges, &mesh.triangles, 1e-3).len();
+        let mut one = vec![0.0; q.len()];
+        one[3 * 60 + 2] = 1e9;
+        let column = candidates_bounded(&q, Some(&one), &nodes, &topo.edges, &mesh.triangles, 1e-3, 5000).unwrap();
+        println!(
+            "[broad phase] {at_rest} pairs at rest, {} with one node swept 1e9 m, {unbounded} with all",
+            column.len()
+        );
+        assert!(unbounded > 50_000 && at_rest < 1000 && column.len() < 1000, "{unbounded} {at_rest} {}", column.len());
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut q2 = q.clone();
+            q2[3 * 60] = bad;
+            let c = candidates(&q2, None, &nodes, &topo.edges, &mesh.triangles, 1e-3);
+            assert!(c.point_triangle.iter().chain(&c.edge_edge).all(|s| !s.contains(&60)), "{bad}");
+            assert!(!c.is_empty() && c.len() < at_rest, "{bad}: {} pairs", c.len());
+            let mut dq = vec![0.0; q.len()];
+            dq[3 * 40 + 1] = bad;
+            let c = candidates(&q, Some(&dq), &nodes, &topo.edges, &mesh.triangles, 1e-3);
+            assert!(c.point_triangle.iter().chain(&c.edge_edge).all(|s| !s.contains(&40)), "{bad}");
+        }
     }
 }

@@ -50,7 +50,8 @@ pub fn additive_toi(kind: PairKind, x: &[Vector3<f64>; 4], dx: &[Vector3<f64>; 4
 /// ACCD for a pair with a thickness: the gap is the distance minus `offset` (m, >= 0), and
 /// the returned time in `[0, t_max]` keeps the gap positive on `[0, toi]` and at least
 /// `keep` (m, `0 <= keep <` the starting gap) at `toi`; `t_max` if the gap does not fall to
-/// `keep` by `t_max`; 0 if the gap is not above `keep` at the start. [`additive_toi`] is
+/// `keep` by `t_max`; 0 if the gap is not above `keep` at the start or any input is NaN or
+/// infinite. [`additive_toi`] is
 /// the case `offset = 0`, `keep = RESCALE d_0`.
 pub fn additive_toi_to(
     kind: PairKind,
@@ -68,7 +69,9 @@ pub fn additive_toi_to(
         PairKind::EdgeEdge => n[0].max(n[1]) + n[2].max(n[3]),
     };
     let mut gap = distance(kind, x) - offset;
-    if gap <= 0.0 || gap <= keep {
+    // A NaN or infinite motion or position has no safe advance (and would otherwise run
+    // MAX_ITERATIONS advances of NaN): 0 at once.
+    if !(gap > 0.0 && gap > keep && l_p.is_finite()) {
         return 0.0;
     }
     if l_p <= 0.0 {
@@ -119,6 +122,18 @@ mod tests {
         assert_eq!(additive_toi(PairKind::PointTriangle, &x, &away, 1.0), 1.0);
         let short = [v(0.0, 0.0, -0.5), dx[1], dx[2], dx[3]];
         assert_eq!(additive_toi(PairKind::PointTriangle, &x, &short, 1.0), 1.0);
+    }
+
+    /// Issue 21 item 6: a NaN (or infinite) motion has no safe advance and returns 0 at once;
+    /// before, each NaN advance ran the loop to MAX_ITERATIONS (100 000 per pair).
+    #[test]
+    fn a_non_finite_motion_returns_zero_at_once() {
+        let x = [v(0.2, 0.2, 1.0), v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(0.0, 1.0, 0.0)];
+        for bad in [f64::NAN, f64::INFINITY] {
+            let dx = [v(0.0, 0.0, bad), v(0.0, 0.0, 0.0), v(0.0, 0.0, 0.0), v(0.0, 0.0, 0.0)];
+            assert_eq!(additive_toi(PairKind::PointTriangle, &x, &dx, 1.0), 0.0);
+            assert_eq!(additive_toi(PairKind::EdgeEdge, &x, &dx, 1.0), 0.0);
+        }
     }
 
     /// Two crossing edges approaching along z (gap 1, closing speed 4 per unit t: contact at

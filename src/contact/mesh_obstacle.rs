@@ -728,8 +728,11 @@ pub fn segment_crosses_triangle(p: &Vector3<f64>, q: &Vector3<f64>, t: [&Vector3
 /// ([`HashGrid`], cells at least `min_cell`) over the set with the larger boxes, so that
 /// each query of the other set covers at most 2 cells per axis.
 pub fn box_pairs(a: &[Aabb], b: &[Aabb], min_cell: f64) -> Vec<[usize; 2]> {
-    let extent =
-        |s: &[Aabb]| s.iter().map(|x| (0..3).map(|c| x.max[c] - x.min[c]).fold(0.0, f64::max)).fold(0.0, f64::max);
+    let extent = |s: &[Aabb]| {
+        s.iter()
+            .map(|x| (0..3).map(|c| x.max[c] - x.min[c]).fold(0.0, crate::solve::max_nan))
+            .fold(0.0, crate::solve::max_nan)
+    };
     let swap = extent(a) > extent(b);
     let (grid_set, queries) = if swap { (a, b) } else { (b, a) };
     let grid = HashGrid::new(grid_set, min_cell);

@@ -1086,7 +1086,8 @@ mod tests {
                 "  whole lattice ({} triangles): E/(D A/(2R^2)) - 1 = {t0:e} at theta = 0, {t1:e} at the minimum",
                 all.len()
             );
-            let inner: f64 = centre.iter().flat_map(|&t| stencils[t].2).map(|e| th[e].abs()).fold(0.0, f64::max);
+            let inner: f64 =
+                centre.iter().flat_map(|&t| stencils[t].2).map(|e| th[e].abs()).fold(0.0, crate::solve::max_nan);
             eprintln!(
                 "lattice on cylinder, axis {deg} deg: {} centre triangles, E/(D A/(2R^2)) - 1 = {r0:e} at theta = 0, \
                  {r1:e} at the minimum (max|dE/dtheta| {gmax:e} J, max centre |theta| {inner:e} rad, max |theta| {:e})",

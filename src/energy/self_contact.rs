@@ -53,7 +53,7 @@ use super::{
 };
 use crate::contact::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use crate::contact::barrier::{barrier_curvature, barrier_slope};
-use crate::contact::broad_phase::{candidates, max_motion};
+use crate::contact::broad_phase::{Aabb, candidates_bounded, max_motion};
 use crate::contact::ccd::{PairKind, additive_toi};
 use crate::contact::distance::{mollifier_threshold, point_triangle_squared, segment_segment_squared};
 use crate::contact::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarrier, PointTriangleRest};
@@ -63,6 +63,20 @@ use serde::{Deserialize, Serialize};
 use std::ops::Range;
 use std::sync::RwLock;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+/// An update is swept by the broad phase over at most this many sheet sizes (bounding-box
+/// diagonals) of relative node motion; a longer one is cut first ([`ElasticTerm::step_limit`]).
+pub const SWEEP_LIMIT: f64 = 2.0;
+
+/// The swept broad phase's bound on candidate pairs per node and edge of the sheet (with at
+/// least [`MIN_MAX_PAIRS`]); past it the update is halved ([`ElasticTerm::step_limit`]).
+pub const MAX_PAIRS_PER_PRIMITIVE: usize = 64;
+
+/// The least bound on the swept broad phase's pairs.
+pub const MIN_MAX_PAIRS: usize = 100_000;
+
+/// Halvings of an update after which the swept broad phase is run without its bound.
+const MAX_SWEEP_HALVINGS: usize = 40;
 
 /// The candidate pairs and the region they are valid in.
 #[derive(Default)]
@@ -141,7 +155,7 @@ impl SelfContact {
             rest,
         };
         let q = s.rest.clone();
-        s.refresh(&q, None, s.d_hat);
+        s.refresh(&q, None, s.d_hat, usize::MAX);
         s
     }
 
@@ -204,10 +218,55 @@ impl SelfContact {
         self.pairs.read().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// The bound on the swept broad phase's pairs ([`ElasticTerm::step_limit`]):
+    /// [`MAX_PAIRS_PER_PRIMITIVE`] per node and edge, at least [`MIN_MAX_PAIRS`].
+    fn max_pairs(&self) -> usize {
+        (MAX_PAIRS_PER_PRIMITIVE * (self.nodes.len() + self.edges.len())).max(MIN_MAX_PAIRS)
+    }
+
+    /// The sheet's size at `q`: the diagonal of its nodes' bounding box (m).
+    fn extent(&self, q: &[f64]) -> f64 {
+        let mut b = Aabb::EMPTY;
+        for &n in &self.nodes {
+            b.grow(&q[3 * n..3 * n + 3]);
+        }
+        let d = (0..3).map(|c| (b.max[c] - b.min[c]).powi(2)).sum::<f64>().sqrt();
+        if d.is_finite() { d } else { 0.0 }
+    }
+
+    /// `dq` less its common translation (the midpoint of the nodes' motions per axis) and the
+    /// largest node motion left (m): pair distances along `q + s dq` are those along `q + s
+    /// (dq - c)` for any uniform `c`, so the swept boxes need only the relative motion (a
+    /// sheet falling metres in one update sweeps nothing over its neighbours).
+    fn centred(&self, dq: &[f64]) -> (Vec<f64>, f64) {
+        let mut b = Aabb::EMPTY;
+        for &n in &self.nodes {
+            b.grow(&dq[3 * n..3 * n + 3]);
+        }
+        let c: [f64; 3] =
+            std::array::from_fn(|k| if self.nodes.is_empty() { 0.0 } else { 0.5 * (b.min[k] + b.max[k]) });
+        let out: Vec<f64> = dq.iter().enumerate().map(|(i, d)| d - c[i % 3]).collect();
+        let m = crate::solve::max_abs(
+            self.nodes.iter().map(|&n| Vector3::new(out[3 * n], out[3 * n + 1], out[3 * n + 2]).norm()),
+        );
+        (out, m)
+    }
+
     /// Find the candidates along `q + s dq` (at `q` if `dq` is `None`) valid within `margin` of
-    /// that path; the list (and the version) changes only if the candidates did.
-    fn refresh(&self, q: &[f64], dq: Option<&[f64]>, margin: f64) {
-        let mut c = candidates(q, dq, &self.nodes, &self.edges, &self.triangles, self.d_hat + 2.0 * margin);
+    /// that path; the list (and the version) changes only if the candidates did. With more
+    /// than `max_pairs` broad-phase pairs nothing changes and `false` is returned.
+    fn refresh(&self, q: &[f64], dq: Option<&[f64]>, margin: f64, max_pairs: usize) -> bool {
+        let centred = dq.map(|dq| self.centred(dq).0);
+        let found = candidates_bounded(
+            q,
+            centred.as_deref(),
+            &self.nodes,
+            &self.edges,
+            &self.triangles,
+            self.d_hat + 2.0 * margin,
+            max_pairs,
+        );
+        let Ok(mut c) = found else { return false };
         // Narrow phase: keep the pairs that can come within d_hat. Along `q + s dq` a pair's
         // distance falls by at most its largest relative node motion (the primitives move
         // affinely), and within `margin` of the path by at most 2 margin more.
@@ -247,6 +306,7 @@ impl SelfContact {
         p.dq_ref.clear();
         p.dq_ref.extend_from_slice(dq.unwrap_or(&[]));
         p.margin = margin;
+        true
     }
 
     /// The largest node distance (m) between `q` and the point `q_ref + s dq_ref` of the
@@ -332,7 +392,7 @@ impl ElasticTerm for SelfContact {
         if Self::covered(&self.read(), q, 0.0) {
             return;
         }
-        self.refresh(q, None, self.d_hat);
+        self.refresh(q, None, self.d_hat, usize::MAX);
     }
     fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
         self.value(&self.read(), q, k)
@@ -456,11 +516,39 @@ impl ElasticTerm for SelfContact {
         true
     }
     /// The smallest conservative time of impact (ACCD) of the candidate pairs along `dq`;
-    /// the candidates are first refreshed (swept boxes) to cover the whole update.
+    /// the candidates are first refreshed (swept boxes) to cover the update. An update whose
+    /// relative motion exceeds [`SWEEP_LIMIT`] sheet sizes, or whose swept boxes give more
+    /// than [`SelfContact::max_pairs`] pairs, is first cut (halved until they do not): the
+    /// fraction returned is then at most the cut, and the broad phase's memory stays bounded
+    /// whatever the update. A non-finite update gives NaN (not a fraction: Newton fails).
     fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
         let m = max_motion(dq);
+        if !m.is_finite() {
+            return f64::NAN;
+        }
+        let mut cut = 1.0f64;
+        let mut path = Vec::new();
         if !Self::covered(&self.read(), q, m) {
-            self.refresh(q, Some(dq), self.d_hat);
+            let (_, relative) = self.centred(dq);
+            let size = self.extent(q).max(self.d_hat);
+            if relative > SWEEP_LIMIT * size {
+                cut = SWEEP_LIMIT * size / relative;
+            }
+            for halvings in 0.. {
+                // Past MAX_SWEEP_HALVINGS the path is as short as the pairs at q alone allow.
+                let max_pairs = if halvings < MAX_SWEEP_HALVINGS { self.max_pairs() } else { usize::MAX };
+                let motion: &[f64] = if cut < 1.0 {
+                    path.clear();
+                    path.extend(dq.iter().map(|d| cut * d));
+                    &path
+                } else {
+                    dq
+                };
+                if self.refresh(q, Some(motion), self.d_hat, max_pairs) {
+                    break;
+                }
+                cut *= 0.5;
+            }
         }
         let p = self.read();
         let mut t = 1.0f64;
@@ -468,10 +556,10 @@ impl ElasticTerm for SelfContact {
             p.pt.iter().map(|s| (PairKind::PointTriangle, s)).chain(p.ee.iter().map(|s| (PairKind::EdgeEdge, s)));
         for (kind, s) in pairs {
             let x = points(&gather(q, s));
-            let dx = points(&gather(dq, s));
+            let dx = points(&gather(dq, s)).map(|d| cut * d);
             t = t.min(additive_toi(kind, &x, &dx, t));
         }
-        t.max(f64::MIN_POSITIVE)
+        (cut * t).max(f64::MIN_POSITIVE)
     }
 }
 
@@ -575,6 +663,42 @@ mod tests {
     fn term(mesh: &TriMesh, d_hat: f64) -> SelfContact {
         let topo = crate::mesh::Topology::new(mesh).unwrap();
         SelfContact::new(mesh.dofs(), topo.edges.clone(), mesh.triangles.clone(), d_hat, 1e6)
+    }
+
+    /// Issue 21 item 6: an absurd update (1e9 m per node, every node a different way) is cut
+    /// before its boxes are swept: the step limit is at most SWEEP_LIMIT sheet sizes over the
+    /// relative motion, and the candidate list stays within the bound (before, every pair of
+    /// the sheet: n^2). A rigid translation of 1e3 m (a sheet falling far in one update) sweeps
+    /// nothing over a neighbour (the common motion is taken out): fraction 1, no new pair.
+    #[test]
+    fn a_huge_update_is_cut_before_the_sweep_and_a_translation_is_not() {
+        let mesh =
+            crate::mesh::generate::rectangle(21, 21, 0.1, 0.1, crate::mesh::generate::Diagonal::Alternating).unwrap();
+        let t = term(&mesh, 1e-3);
+        let q = mesh.dofs();
+        let at_rest = {
+            let p = t.read();
+            p.pt.len() + p.ee.len()
+        };
+        let dq: Vec<f64> = (0..q.len()).map(|i| 1e9 * ((i as f64) * 0.731).sin()).collect();
+        let relative = t.centred(&dq).1;
+        let size = t.extent(&q);
+        let s = t.step_limit(&q, &dq);
+        let pairs = {
+            let p = t.read();
+            p.pt.len() + p.ee.len()
+        };
+        assert!(s > 0.0 && s <= SWEEP_LIMIT * size / relative, "fraction {s}, bound {}", SWEEP_LIMIT * size / relative);
+        assert!(pairs <= t.max_pairs(), "{pairs} pairs, bound {}", t.max_pairs());
+        let translation: Vec<f64> = (0..q.len()).map(|i| [1e3, -2e3, 5e2][i % 3]).collect();
+        let t2 = term(&mesh, 1e-3);
+        assert_eq!(t2.step_limit(&q, &translation), 1.0);
+        let p = t2.read();
+        assert_eq!(p.pt.len() + p.ee.len(), at_rest, "a rigid translation brought new pairs");
+        // A NaN in the update is not a fraction: Newton's check fails at once (no ACCD loop).
+        let mut nan = translation.clone();
+        nan[7] = f64::NAN;
+        assert!(t2.step_limit(&q, &nan).is_nan());
     }
 
     /// Two squares 2 cm apart with d_hat = 1 mm: no active pair; moved to 0.5 mm apart the

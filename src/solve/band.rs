@@ -603,11 +603,12 @@ mod tests {
                 band.factorize(a.val()).unwrap();
                 let mut x = b.clone();
                 band.solve_in_place(&mut x);
-                let err = x.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                let err = x.iter().zip(&x_true).map(|(a, b)| (a - b).abs()).fold(0.0, crate::solve::max_nan);
                 assert!(err < 1e-12, "{w} x {len}, simd {simd}: max error {err}");
                 solutions.push(x);
             }
-            let diff = solutions[0].iter().zip(&solutions[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let diff =
+                solutions[0].iter().zip(&solutions[1]).map(|(a, b)| (a - b).abs()).fold(0.0, crate::solve::max_nan);
             assert!(diff < 1e-13, "{w} x {len}: SIMD vs portable {diff}");
             // Two threads: the same arithmetic, bit for bit.
             let mut band = BandCholesky::new(a.symbolic());

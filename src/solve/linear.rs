@@ -416,7 +416,7 @@ impl LinearSolver {
             return Err(LinearError::NotPositiveDefinite { n, pivot: pivot0, shift: 0.0, max_diag: 0.0 });
         }
         self.prepare_shift(h)?;
-        let max_diag = self.diagonal.iter().map(|&s| h.val()[s].abs()).fold(0.0, f64::max);
+        let max_diag = self.diagonal.iter().map(|&s| h.val()[s].abs()).fold(0.0, crate::solve::max_nan);
         let base = if max_diag > 0.0 { max_diag } else { 1.0 };
         let mut mu = shift * base;
         let mut last_pivot = pivot0;
@@ -542,7 +542,7 @@ mod tests {
         for k in 0..2 {
             let (a, b) = (&x[k].0, &x[k + 2].0);
             let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let diff = a.iter().zip(b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            let diff = a.iter().zip(b).map(|(p, q)| (p - q).abs()).fold(0.0, crate::solve::max_nan);
             assert!(diff < 1e-12 * scale, "matrix {k}: band vs supernodal differ by {diff} (scale {scale})");
             assert_eq!(x[k].1, x[k + 2].1);
         }
@@ -566,7 +566,7 @@ mod tests {
             out.push((v, s.factor_flops(), s.ordering_in_use()));
         }
         let scale = out[0].0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let diff = out[0].0.iter().zip(&out[1].0).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        let diff = out[0].0.iter().zip(&out[1].0).map(|(p, q)| (p - q).abs()).fold(0.0, crate::solve::max_nan);
         assert!(diff < 1e-12 * scale, "AMD vs ND differ by {diff} (scale {scale})");
         println!("[ordering] 200 x 200 grid: AMD {:.3e}, ND {:.3e} multiply-adds", out[0].1, out[1].1);
         assert!(out[1].1 < out[0].1, "ND {} vs AMD {}", out[1].1, out[0].1);

@@ -14,6 +14,21 @@ pub use linear::{AUTO_BAND_FLOP_RATIO, AUTO_BAND_MAX_FLOPS, FactorKind, LinearEr
 pub use newton::{ConvergedBy, EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, Objective, Start};
 pub use ordering::Ordering;
 
+/// The largest `|v|` over `values` (0 if there is none), NaN if any value is NaN: unlike
+/// `fold(0.0, crate::solve::max_nan)`, which skips NaN (`f64::max(0.0, NaN) = 0.0`), a NaN entry is never
+/// hidden, so a step or residual check on the result fails at once. Infinite entries give
+/// infinity.
+pub fn max_abs(values: impl IntoIterator<Item = f64>) -> f64 {
+    values.into_iter().fold(0.0f64, |m, v| max_nan(m, v.abs()))
+}
+
+/// `max(a, b)`, NaN if either is NaN (`f64::max` returns the other one): the fold function
+/// for a maximum that must not hide a NaN, `iter.fold(0.0, max_nan)`.
+#[inline]
+pub fn max_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
+}
+
 /// What Newton does when the Hessian is not positive definite (scene key
 /// `newton.indefinite`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -218,5 +233,27 @@ impl NewtonSettings {
             "in [0, 1) (0: off)",
         )?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 21 item 6: `fold(0.0, f64::max)` returns the other operand for NaN, so a NaN
+    /// entry vanished from step and residual checks; `max_abs` / `max_nan` keep it, wherever
+    /// it is.
+    #[test]
+    fn max_abs_and_max_nan_keep_a_nan() {
+        assert_eq!([1.0, -3.0, 2.0].into_iter().fold(0.0, f64::max), 2.0);
+        assert_eq!([f64::NAN, 1.0].into_iter().fold(0.0, f64::max), 1.0, "the old fold hides it");
+        assert_eq!(max_abs([1.0, -3.0, 2.0]), 3.0);
+        assert_eq!(max_abs([]), 0.0);
+        assert_eq!(max_abs([1.0, f64::NEG_INFINITY]), f64::INFINITY);
+        for v in [[f64::NAN, 1.0, 2.0], [1.0, f64::NAN, 2.0], [1.0, 2.0, f64::NAN]] {
+            assert!(max_abs(v).is_nan(), "{v:?}");
+            assert!(v.into_iter().fold(0.0, max_nan).is_nan(), "{v:?}");
+        }
+        assert_eq!(max_nan(1.0, 2.0), 2.0);
     }
 }

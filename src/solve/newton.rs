@@ -30,7 +30,7 @@
 //! Nothing here knows about meshes, masses or time: the integrators build the objective.
 
 use super::linear::{LinearError, LinearSolver};
-use super::{Criterion, Indefinite, NewtonSettings};
+use super::{Criterion, Indefinite, NewtonSettings, max_abs};
 use faer::sparse::SparseColMat;
 use std::time::{Duration, Instant};
 
@@ -150,6 +150,9 @@ pub struct NewtonReport {
     pub line_search_cuts: usize,
     /// Updates shortened by the objective's step limit ([`Objective::step_limit`]).
     pub limited_steps: usize,
+    /// Updates longer than `max_step x L` along a direction of nonzero stiffness, cut to that
+    /// length before the step limit and the line search (see [`NewtonFailure::SingularStep`]).
+    pub long_steps: usize,
     /// Symbolic analyses of the linear solver: the first solve's, and one per change of the
     /// Hessian's sparsity pattern (terms with changing stencils, e.g. self-contact).
     pub symbolic_analyses: usize,
@@ -194,6 +197,7 @@ impl NewtonReport {
         self.floor_decided |= other.floor_decided;
         self.line_search_cuts += other.line_search_cuts;
         self.limited_steps += other.limited_steps;
+        self.long_steps += other.long_steps;
         self.symbolic_analyses += other.symbolic_analyses;
         self.factorization_fallbacks += other.factorization_fallbacks;
         self.projection_fallbacks += other.projection_fallbacks;
@@ -238,15 +242,24 @@ pub enum NewtonFailure {
         /// Whether the Hessian had been re-evaluated with projected stencil blocks.
         projected: bool,
     },
-    /// The Newton update was absurdly long: the system is (nearly) singular.
+    /// The Newton update was longer than `max_step x L` and the system matrix has no
+    /// stiffness along it: its curvature `d.H d / d.d` is within round-off of 0 (or, after a
+    /// diagonal shift `mu`, below `1e-2 mu`: the shift, not the matrix, held the update). The
+    /// system is singular, a load drives a motion that nothing resists. (A long update along
+    /// a stiff direction is cut to `max_step x L` instead, [`NewtonReport::long_steps`].)
     #[error(
-        "Newton update of length {step:e} exceeds {limit:e} (max_step x model size): the system is singular or nearly so (a free rigid motion under load? missing boundary conditions?)"
+        "the system is singular: the Newton update of length {step:e} (over max_step x model size = {limit:e}) lies along a direction the system matrix does not resist (curvature {curvature:e}, below {noise:e}: round-off or 1e-2 of the diagonal shift), so a load drives a free motion: missing boundary conditions (fix nodes, [[boundary.fix]]) or a support (a tether term, mass in a dynamic run)?"
     )]
     SingularStep {
-        /// Max-norm of the update.
+        /// Max-norm of the update (units of the unknowns, m).
         step: f64,
-        /// The limit.
+        /// The limit `max_step x L`.
         limit: f64,
+        /// The curvature `d.H d / d.d` of the system matrix along the update (N/m).
+        curvature: f64,
+        /// The bound it is compared with: its round-off, `1e3 x eps x max_i sum_j |H_ij|`, or
+        /// `1e-2` of the diagonal shift if larger (N/m).
+        noise: f64,
     },
     /// The objective could not be evaluated at an accepted iterate.
     #[error("evaluation failed: {0}")]
@@ -278,6 +291,12 @@ pub struct NewtonError {
 /// every row is there, the Newton update is itself of round-off size (`|d_i| ~ |f_i| /
 /// |H_ii|`) and so is the merit change: the line search is skipped.
 const NOISE_REGIME: f64 = 1e3;
+
+/// A long update from a shifted solve `(H + mu I) d = -g` whose curvature `d.H d / d.d` is
+/// below this fraction of `mu` lies where the shift, not `H`, balances the load: singular.
+/// (An indefinite `H` that needed the shift has curvature ~ its negative eigenvalue along
+/// the update, at least `mu / shift_growth` in size.)
+const SHIFT_FRACTION: f64 = 1e-2;
 
 /// The per-row round-off floors (N) of the residual: `floors[i] = eps x size x sum_j |H_ij|`
 /// for the lower-triangular `h` (an off-diagonal entry counts in its row and its column), the
@@ -388,6 +407,38 @@ impl Newton {
         self.linear.set_parallel(parallel);
     }
 
+    /// The curvature `d.H d / d.d` of the lower-triangle-stored symmetric `h` along the update
+    /// `self.dir`, and its round-off bound `NOISE_REGIME x eps x max_i sum_j |H_ij|`: a
+    /// computed `H d` carries an error up to `eps sum_j |H_ij| |d|_inf` per row, so a
+    /// curvature within that bound is indistinguishable from 0 (a null direction of `H`, as a
+    /// free rigid motion of an unsupported structure). Uses `self.trial` as scratch.
+    fn curvature_along_dir(&mut self, h: &SparseColMat<usize, f64>) -> (f64, f64) {
+        let hd = &mut self.trial;
+        hd.iter_mut().for_each(|v| *v = 0.0);
+        let sym = h.symbolic();
+        let (ptr, rows, vals) = (sym.col_ptr(), sym.row_idx(), h.val());
+        let n = self.dir.len().min(h.ncols());
+        let mut row_sum = vec![0.0f64; n];
+        for c in 0..n {
+            for k in ptr[c]..ptr[c + 1] {
+                let (r, v) = (rows[k], vals[k]);
+                if r >= n {
+                    continue;
+                }
+                hd[r] += v * self.dir[c];
+                row_sum[r] += v.abs();
+                if r != c {
+                    hd[c] += v * self.dir[r];
+                    row_sum[c] += v.abs();
+                }
+            }
+        }
+        let dd: f64 = self.dir.iter().map(|d| d * d).sum();
+        let dhd: f64 = self.dir.iter().zip(hd.iter()).map(|(d, v)| d * v).sum();
+        let noise = NOISE_REGIME * f64::EPSILON * row_sum.iter().fold(0.0f64, |m, &v| m.max(v));
+        (dhd / dd, noise)
+    }
+
     /// Solve `grad phi(x) = 0` from the initial guess `x` (overwritten by the solution). On
     /// failure `x` holds the last accepted iterate; callers must not use it as a solution.
     pub fn solve<O: Objective>(&mut self, obj: &mut O, x: &mut [f64]) -> Result<NewtonReport, NewtonError> {
@@ -461,7 +512,7 @@ impl Newton {
                     let r: f64 = self.grad.iter().map(|g| g.abs()).sum();
                     (r, r < s.tol)
                 }
-                Criterion::Relative => (self.grad.iter().fold(0.0f64, |m, g| m.max(g.abs())), rows_converged),
+                Criterion::Relative => (max_abs(self.grad.iter().copied()), rows_converged),
                 Criterion::Dismech => {
                     let r = self.grad.iter().map(|g| g * g).sum::<f64>().sqrt();
                     let r0 = report.residuals.first().copied().unwrap_or(r);
@@ -565,6 +616,31 @@ impl Newton {
                     report.symbolic_analyses += usize::from(lin.analyzed);
                     report.time_factorization += lin.factorization;
                     report.time_solve += lin.solve;
+                    // Finite and not absurdly long before anything (a contact step limit's
+                    // swept boxes) sees the update.
+                    let full = max_abs(self.dir.iter().copied());
+                    if !full.is_finite() {
+                        return Err(fail(NewtonFailure::NonFiniteStep, &report));
+                    }
+                    // Singular: a long update along a direction the matrix does not resist.
+                    let max_len = s.max_step * length;
+                    if full > max_len {
+                        let (curvature, noise) = self.curvature_along_dir(obj.hessian());
+                        // With a diagonal shift mu, a null direction's weight g/mu swamps the
+                        // others' g/lambda, and the curvature is ~ mu^2/lambda, not 0.
+                        let noise = noise.max(SHIFT_FRACTION * lin.shift);
+                        if !curvature.is_finite() || !noise.is_finite() || curvature.abs() <= noise {
+                            return Err(fail(
+                                NewtonFailure::SingularStep { step: full, limit: max_len, curvature, noise },
+                                &report,
+                            ));
+                        }
+                        // A long update the system resists (a far predictor, a large dt, a soft
+                        // structure's linearized deflection): a line search from max_step x L.
+                        let scale = max_len / full;
+                        self.dir.iter_mut().for_each(|d| *d *= scale);
+                        report.long_steps += 1;
+                    }
                     let limit = obj.step_limit(x, &self.dir);
                     if !(limit > 0.0 && limit <= 1.0) {
                         return Err(fail(
@@ -577,13 +653,7 @@ impl Newton {
                         self.dir.iter_mut().for_each(|d| *d *= limit);
                         report.limited_steps += 1;
                     }
-                    let step = self.dir.iter().fold(0.0f64, |m, d| m.max(d.abs()));
-                    if !step.is_finite() {
-                        return Err(fail(NewtonFailure::NonFiniteStep, &report));
-                    }
-                    if step > s.max_step * length {
-                        return Err(fail(NewtonFailure::SingularStep { step, limit: s.max_step * length }, &report));
-                    }
+                    let step = max_abs(self.dir.iter().copied());
                     report.iterations += 1;
                     let small_update =
                         s.criterion == Criterion::Dismech && obj.time_step().is_some_and(|dt| step / dt < s.dtol);
@@ -791,6 +861,114 @@ mod tests {
             assert!((x[0] - root).abs() < 1e-12, "x = {}, root {root}: {r:?}", x[0]);
             assert!(obj.worst < 1.0 && r.limited_steps >= 1, "worst trial {}: {r:?}", obj.worst);
         }
+    }
+
+    /// Issue 21 item 5: phi = (x - 3000)^2 / 2 (1 N/m, L = 1 m, max_step 1e3): the Newton
+    /// update 3000 m is longer than max_step x L but the system resists it (curvature 1 N/m):
+    /// before, "singular" at once; now it is cut to 1000 m twice (Armijo holds) and the third
+    /// update, 1000 m, is the exact remainder: x = 3000 exactly, 3 updates, 2 cut.
+    #[test]
+    fn a_long_update_the_system_resists_is_cut_not_singular() {
+        let mut obj = Separable::new(vec![3000.0], |y| (0.5 * y * y, y, 1.0));
+        let mut x = vec![0.0];
+        let r = Newton::new(NewtonSettings::default()).solve(&mut obj, &mut x).unwrap();
+        assert_eq!((x[0], r.iterations, r.long_steps, r.line_search_cuts), (3000.0, 3, 2, 0), "{r:?}");
+    }
+
+    /// A load along a direction without stiffness (phi = x_0^2 / 2 - x_1: H = diag(1, 0)):
+    /// Cholesky fails at the zero pivot, the shift 1e-8 N/m gives x_1 += 1e8 m along a
+    /// direction of curvature 0: singular, named with the supports; the step limit never
+    /// sees that update.
+    #[test]
+    fn a_load_nothing_resists_is_singular_before_the_step_limit() {
+        /// (x_0 - 1/2)^2 / 2 (k = 1) + 0 x_1^2 (k = 0), loaded by -x_1.
+        struct Loaded {
+            inner: Separable,
+            limited: usize,
+        }
+        impl Objective for Loaded {
+            fn dim(&self) -> usize {
+                2
+            }
+            fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+                Ok(self.inner.value(x)? - x[1])
+            }
+            fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+                let v = self.inner.evaluate(x, g)?;
+                g[1] -= 1.0;
+                Ok(v - x[1])
+            }
+            fn hessian(&self) -> &SparseColMat<usize, f64> {
+                self.inner.hessian()
+            }
+            fn force_scale(&self) -> f64 {
+                1.0
+            }
+            fn length_scale(&self) -> f64 {
+                1.0
+            }
+            fn step_limit(&mut self, _x: &[f64], _dx: &[f64]) -> f64 {
+                self.limited += 1;
+                1.0
+            }
+        }
+        let inner = Separable::weighted(vec![0.5, 0.0], vec![1.0, 0.0], |y| (0.5 * y * y, y, 1.0));
+        let mut obj = Loaded { inner, limited: 0 };
+        let mut x = vec![0.0, 0.0];
+        let e = Newton::new(NewtonSettings::default()).solve(&mut obj, &mut x).unwrap_err();
+        match e.failure {
+            NewtonFailure::SingularStep { step, curvature, .. } => {
+                assert!((step / 1e8 - 1.0).abs() < 1e-6 && curvature.abs() < 1e-15, "{e}");
+            }
+            _ => panic!("{e}"),
+        }
+        assert_eq!(obj.limited, 0, "the step limit saw the singular update");
+        assert!(e.to_string().contains("missing boundary conditions"), "{e}");
+    }
+
+    /// Issue 21 item 6: an update with a NaN (here from 0 x inf in the solve: g_0 = 1e300 N on
+    /// a 1e-300 N/m pivot) is a failure at once, before the step limit sees it (before, the
+    /// step limit ran first, and a contact term's time-of-impact loop ran on NaN).
+    #[test]
+    fn a_non_finite_update_fails_before_the_step_limit() {
+        struct Overflow {
+            h: SparseColMat<usize, f64>,
+            limited: usize,
+        }
+        impl Objective for Overflow {
+            fn dim(&self) -> usize {
+                2
+            }
+            fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
+                Ok(1e300 * x[0] + x[1] * x[1])
+            }
+            fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalError> {
+                g[0] = 1e300;
+                g[1] = 2.0 * x[1] + 1.0;
+                self.value(x)
+            }
+            fn hessian(&self) -> &SparseColMat<usize, f64> {
+                &self.h
+            }
+            fn force_scale(&self) -> f64 {
+                1.0
+            }
+            fn length_scale(&self) -> f64 {
+                1.0
+            }
+            fn step_limit(&mut self, _x: &[f64], _dx: &[f64]) -> f64 {
+                self.limited += 1;
+                1.0
+            }
+        }
+        use faer::sparse::Triplet;
+        let t = [Triplet::new(0, 0, 1e-300), Triplet::new(1, 0, 0.0), Triplet::new(1, 1, 2.0)];
+        let h = SparseColMat::<usize, f64>::try_new_from_triplets(2, 2, &t).unwrap();
+        let mut obj = Overflow { h, limited: 0 };
+        let mut x = vec![0.0, 0.0];
+        let e = Newton::new(NewtonSettings::default()).solve(&mut obj, &mut x).unwrap_err();
+        assert_eq!(e.failure, NewtonFailure::NonFiniteStep, "{e}");
+        assert_eq!((obj.limited, e.iterations), (0, 0), "{e}");
     }
 
     /// phi(x) = sum_i (cosh(x_i - c_i) - 1): convex, Newton converges quadratically; a full

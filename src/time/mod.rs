@@ -44,7 +44,7 @@ pub use static_eq::{StaticReport, StaticSolver};
 pub use stepper::{Continuation, RunReport, StepStats, Stepper};
 
 use crate::parallel::Parallelism;
-use crate::solve::{NewtonError, NewtonSettings};
+use crate::solve::{NewtonError, NewtonFailure, NewtonSettings};
 use serde::{Deserialize, Serialize};
 
 /// The assembler (pattern computed once) and the Newton solver of `model`, with `parallel`
@@ -278,13 +278,40 @@ pub fn format_number(x: f64) -> String {
     format!("{rounded}")
 }
 
+/// What to try after a singular system: no step size or load increment helps.
+const SINGULAR_ADVICE: &str = "to try: support the structure (fix nodes, [[boundary.fix]] or boundary.fixed_nodes, or a tether term) so that no load moves it freely; smaller steps or increments cannot help";
+
+/// The advice of a failed time step: for a singular system the supports, else smaller steps.
+fn step_advice(source: &NewtonError, max_halvings: u32) -> String {
+    if matches!(source.failure, NewtonFailure::SingularStep { .. }) {
+        return SINGULAR_ADVICE.into();
+    }
+    format!(
+        "to try: stepper.max_dt_halvings = {} (now {max_halvings}: smaller sub-steps), a smaller stepper.dt or PSD stencil Hessians (stepper.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
+        max_halvings + 4
+    )
+}
+
+/// The advice of a failed static load step: for a singular system the supports, else
+/// smaller increments.
+fn static_advice(source: &NewtonError, max_cuts: u32, load_steps: usize) -> String {
+    if matches!(source.failure, NewtonFailure::SingularStep { .. }) {
+        return SINGULAR_ADVICE.into();
+    }
+    format!(
+        "to try: static.max_load_cuts = {} (now {max_cuts}: smaller increments), more static.load_steps (e.g. {}), a larger static.newton.max_iterations or static.newton.max_shifts (diagonal-shift retries), or PSD stencil Hessians (static.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
+        max_cuts + 4,
+        4 * load_steps
+    )
+}
+
 /// A failed solve, with where it happened and Newton's history.
 #[derive(Debug, thiserror::Error)]
 pub enum SolveError {
     /// A time step did not converge (after any dt halvings allowed).
     #[error(
-        "time step {step} (from t = {} s, sub-step dt = {dt} s, after {halvings} dt halvings): {source}; to try: stepper.max_dt_halvings = {} (now {max_halvings}: smaller sub-steps), a smaller stepper.dt or PSD stencil Hessians (stepper.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
-        format_time(*time), max_halvings + 4
+        "time step {step} (from t = {} s, sub-step dt = {dt} s, after {halvings} dt halvings): {source}; {}",
+        format_time(*time), step_advice(source, *max_halvings)
     )]
     Step {
         /// Index of the failed step (0-based: the step from `time` to `time + dt`).
@@ -302,8 +329,8 @@ pub enum SolveError {
     },
     /// A static load step did not converge.
     #[error(
-        "static solve, load step {load_step} of {load_steps} (from load factor {load_factor}, after {cuts} load cuts): {source}; to try: static.max_load_cuts = {} (now {max_cuts}: smaller increments), more static.load_steps (e.g. {}), a larger static.newton.max_iterations or static.newton.max_shifts (diagonal-shift retries), or PSD stencil Hessians (static.newton.indefinite = \"project_then_shift\", terms.K.hessian = \"projected\")",
-        max_cuts + 4, 4 * load_steps
+        "static solve, load step {load_step} of {load_steps} (from load factor {load_factor}, after {cuts} load cuts): {source}; {}",
+        static_advice(source, *max_cuts, *load_steps)
     )]
     Static {
         /// Load step (1-based).
@@ -325,6 +352,19 @@ pub enum SolveError {
     /// The solver was built for another model or the state has the wrong size.
     #[error("model mismatch: {0}")]
     Mismatch(String),
+}
+
+impl SolveError {
+    /// Whether Newton found the system singular ([`NewtonFailure::SingularStep`]): a load
+    /// that nothing resists, a fault of the model (its supports), not of the step size.
+    pub fn is_singular(&self) -> bool {
+        match self {
+            SolveError::Step { source, .. } | SolveError::Static { source, .. } => {
+                matches!(source.failure, NewtonFailure::SingularStep { .. })
+            }
+            _ => false,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -263,7 +263,7 @@ impl StaticSolver {
             match self.newton.solve(&mut obj, &mut self.x) {
                 Ok(r) => {
                     report.load_steps.push(r);
-                    let moved = self.x.iter().zip(&before).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                    let moved = self.x.iter().zip(&before).map(|(a, b)| (a - b).abs()).fold(0.0, crate::solve::max_nan);
                     h = (2.0 * h).min(1e6);
                     since_try += 1;
                     if moved < 1e-4 * length || since_try >= 8 {

@@ -509,7 +509,7 @@ impl Stepper {
                     let mut may_grow = true;
                     if let Some(tol) = control {
                         let est = self.error_estimate(q, h);
-                        if est > tol && level < levels {
+                        if (est.is_nan() || est > tol) && level < levels {
                             q.copy_from_slice(&self.q_save);
                             v.copy_from_slice(&self.v_save);
                             hist.clone_from(&self.hist_save);
@@ -534,7 +534,9 @@ impl Stepper {
                 }
                 Err(e) => {
                     stats.newton.absorb(&e.report);
-                    // A singular system (a free rigid motion under load) is so at any size.
+                    // A singular system (a free rigid motion under load: a long update the system
+                    // matrix does not resist) is so at any size; long updates it resists are cut
+                    // in Newton, and their failures retried here with halved sub-steps.
                     if level >= levels || matches!(e.failure, NewtonFailure::SingularStep { .. }) {
                         return Err((e, h));
                     }
@@ -606,7 +608,7 @@ impl Stepper {
             Scheme::Bdf2 => 4.0 / 7.0,
             Scheme::ImplicitEuler => 0.5,
         };
-        c * self.asm.free_dofs().iter().map(|&d| (q[d] - self.predictor[d]).abs()).fold(0.0, f64::max)
+        c * self.asm.free_dofs().iter().map(|&d| (q[d] - self.predictor[d]).abs()).fold(0.0, crate::solve::max_nan)
     }
 
     /// Restart the scheme's history at `(q, v)` at time `t` where it needs it (Newmark: the
@@ -872,8 +874,9 @@ mod tests {
             assert!((st.time - 0.1).abs() < 1e-15);
             finals.push(st.q);
         }
-        let scale = finals[0].iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        let diff = finals[0].iter().zip(&finals[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let scale =
+            finals[0].iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, crate::solve::max_nan);
+        let diff = finals[0].iter().zip(&finals[1]).map(|(a, b)| (a - b).abs()).fold(0.0, crate::solve::max_nan);
         assert!(scale > 1e-4 && diff < 1e-10 * scale, "diff {diff}, scale {scale}");
     }
 
@@ -911,8 +914,13 @@ mod tests {
                 assert_eq!(warm.reused_factorizations, 0);
                 assert_eq!(warm.iterations, cold.iterations);
             }
-            let scale = runs[0].0.iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            let diff = runs[0].0.iter().zip(&runs[1].0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let scale = runs[0]
+                .0
+                .iter()
+                .zip(m.initial_positions())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, crate::solve::max_nan);
+            let diff = runs[0].0.iter().zip(&runs[1].0).map(|(a, b)| (a - b).abs()).fold(0.0, crate::solve::max_nan);
             // Relative: the reused Hessian, gradient and energy are the cold start's, bit for bit.
             let tol = if c == 0 { 0.0 } else { 1e-8 };
             assert!(scale > 1e-4 && diff <= tol * scale, "criterion {c}: diff {diff}, scale {scale}");
@@ -956,7 +964,8 @@ mod tests {
             assert!(stepper.newton.band_is_split(), "the strip's band should be split");
             finals.push(st.q);
         }
-        let moved = finals[0].iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let moved =
+            finals[0].iter().zip(m.initial_positions()).map(|(a, b)| (a - b).abs()).fold(0.0, crate::solve::max_nan);
         assert!(moved > 1e-4, "the strip sags: {moved} m");
         assert!(finals[0].iter().zip(&finals[1]).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
