@@ -392,9 +392,9 @@ mod tests {
     /// Every node moved 1e9 m, each its own way (an absurd update): the swept boxes span the
     /// grid, whose cells become 1e9 m, so every primitive shares one cell, and unbounded the
     /// pairs are nearly all of them (121 nodes, 200 triangles, 320 edges: over 5e4 pairs,
-    /// against 812 at rest); bounded, the search stops at the bound
-    /// (`TooManyPairs`). One node moved 1e9 m sweeps a thin column: the cell is as large, but
-    /// only the column's neighbours pair (no pair beyond those at rest). A NaN or infinite coordinate puts its
+    /// against 812 at rest); bounded, the search stops at the bound (`TooManyPairs`). One
+    /// node moved 1e9 m sweeps a thin column: the cell is as large, but only the column's
+    /// neighbours pair (no pair beyond those at rest). A NaN or infinite coordinate puts its
     /// primitives in no pair and does not hang the grid (a box of infinite extent would walk
     /// 2^64 cells per axis).
     #[test]

@@ -37,6 +37,14 @@
 //! no update passes a primitive through another. The stencil list changes only when the
 //! candidate set does ([`ElasticTerm::pattern_version`]).
 //!
+//! The swept boxes follow the update less its common translation (pair distances do not
+//! change under one, so a sheet falling metres in one update sweeps nothing over its
+//! neighbours). An update whose relative motion exceeds [`SWEEP_LIMIT`] sheet sizes, or
+//! whose swept boxes give more than [`MAX_PAIRS_PER_PRIMITIVE`] pairs per node and edge, is
+//! shortened first (the step limit is then at most that fraction): the broad phase's memory
+//! is bounded whatever the update (issue 21: an unsupported strip's 1e9 m update had put
+//! every primitive in one grid cell, n^2 pairs, gigabytes).
+//!
 //! Measured (`cargo bench --bench contact`, 10 082 triangles draped over a sphere): ball
 //! margins of the update's largest motion made a Newton iteration 75x slower than without
 //! self-contact (hundreds of thousands of pairs in the pattern); swept boxes fixed it (numbers
