@@ -85,6 +85,26 @@ fn a_plate_dropped_on_the_ground_rests_on_it() {
     assert!(end_gap > 0.0 && end_gap < d_hat, "gap {end_gap} m, d_hat {d_hat} m");
 }
 
+/// Issue 22 item 3: the same drop under every dynamic scheme. Implicit midpoint's unknown
+/// is the midpoint y and its step ends at 2 y - q_n; the step limit guarded y only, and
+/// the run accepted end states below the ground, then failed at step 10 with a negative gap.
+/// Now every accepted state of every scheme has every node's gap > 0 (the half-space holds
+/// a triangle iff it holds its nodes) and finite energy, over the landing and the rest.
+#[test]
+fn a_plate_dropped_on_the_ground_stays_clear_under_every_scheme() {
+    use lamina::time::Scheme;
+    let ground = spec("shape = { kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }");
+    let m = model(sheet(5, 0.04, 0.5 * H + 1.5e-3), 1e7, ground, [0.0, 0.0, -G]);
+    let gap = |s: &State| s.q.chunks(3).map(|x| x[2] - 0.5 * H).fold(f64::INFINITY, f64::min);
+    for scheme in [Scheme::ImplicitEuler, Scheme::NEWMARK, Scheme::ImplicitMidpoint, Scheme::Bdf2] {
+        let settings = StepSettings { dt: 2e-3, damping: 40.0, scheme, newton: newton(), ..Default::default() };
+        let (st, smallest, limited) = run(&m, settings, 150, gap);
+        println!("{}: smallest gap {smallest} m, {limited} limited updates", scheme.name());
+        assert!(limited > 0, "{}: the landing exercises the collision query", scheme.name());
+        assert!(st.step == 150 && smallest > 0.0, "{}", scheme.name());
+    }
+}
+
 /// A 10 cm square sheet (11 x 11 nodes, Y = 1e4 Pa, h = 1 mm) released 2 mm above a
 /// sphere of radius 3 cm (friction mu = 0.5: a frictionless sphere lets it slide off)
 /// drapes over it (implicit Euler, dt = 2 ms, damping 20 1/s, 0.8 s):

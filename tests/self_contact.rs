@@ -179,6 +179,72 @@ fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
     assert!(min_gap > 0.0 && min_gap < f64::INFINITY, "{min_gap}");
 }
 
+/// Issue 22 item 3: the fold above under implicit midpoint and BDF2. Implicit midpoint
+/// guarded its midpoint unknown only and finished the fold with crossings (4147 intersecting
+/// pairs in 65 frames, exit 0). Now every accepted state of both schemes has no intersecting
+/// triangle pair (exact test) and finite energy, and the collision query shortened updates.
+/// BDF2 completes the 120 steps; implicit midpoint stops with a Newton failure at the landing (step 56 measured: its
+/// undamped midpoint meets the barrier at 6.5e8 N), a reported failure, not a crossing;
+/// making it complete is left to issue 22. Newmark (beta = 1/4) fails to converge at step 77
+/// the same way.
+#[test]
+fn the_fold_never_crosses_under_midpoint_and_bdf2() {
+    use lamina::time::Scheme;
+    let (l, b) = (0.1, 0.01);
+    let mesh = generate::rectangle(21, 3, l, b, Diagonal::Alternating).unwrap();
+    let triangles = mesh.triangles.clone();
+    let half = 0.5 * l;
+    let x0: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
+    let fixed: Vec<usize> =
+        (0..mesh.n_nodes()).filter(|&n| x0[n] <= half + 1e-12).flat_map(|n| [3 * n, 3 * n + 1, 3 * n + 2]).collect();
+    let m = Model::builder(mesh, Material::new(1e6, 1e-4))
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        .mass(MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_dofs(fixed)
+        .build()
+        .unwrap();
+    let tip = (0..x0.len()).find(|&n| (x0[n] - l).abs() < 1e-12).unwrap();
+    for scheme in [Scheme::Bdf2, Scheme::ImplicitMidpoint] {
+        let mut state = m.initial_state();
+        for (n, &x) in x0.iter().enumerate() {
+            if x > half + 1e-12 {
+                state.v[3 * n + 2] = 60.0 * (x - half);
+            }
+        }
+        let settings = StepSettings { dt: 1e-3, scheme, ..StepSettings::default() };
+        let mut stepper = Stepper::new(&m, settings).unwrap();
+        let (mut accepted, mut limited) = (0, 0);
+        for step in 0..120 {
+            let stats = stepper.step(&m, &mut state);
+            if let Ok(stats) = &stats {
+                limited += stats.newton.limited_steps;
+            }
+            if let Err(e) = stats {
+                assert_eq!(scheme, Scheme::ImplicitMidpoint, "step {step}: {e}");
+                eprintln!("{}: failed at step {step} (reported, nothing accepted past it)", scheme.name());
+                break;
+            }
+            accepted += 1;
+            let e = m.elastic_energy(&state.q);
+            assert!(e.is_finite(), "{} step {step}: energy {e}", scheme.name());
+            assert_eq!(intersections(&state.q, &triangles), vec![], "{} step {step}", scheme.name());
+        }
+        eprintln!(
+            "{}: {accepted} steps, {limited} limited updates, tip at x = {:.4} m",
+            scheme.name(),
+            state.q[3 * tip]
+        );
+        assert!(limited > 0, "{}: the collision query never acted", scheme.name());
+        if scheme == Scheme::Bdf2 {
+            assert_eq!(accepted, 120);
+        } else {
+            // The midpoint run gets past the flip before the landing (measured 56 steps).
+            assert!(accepted >= 40, "{accepted}");
+        }
+    }
+}
+
 /// Two 5 x 5-node sheets 2 mm apart; the upper sheet's nodes `moved` are driven down by
 /// 4 mm within the first 1 ms step (`[[boundary.move]]` translation, ramp over one step),
 /// no gravity.

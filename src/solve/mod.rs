@@ -29,6 +29,13 @@ pub fn max_nan(a: f64, b: f64) -> f64 {
     if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
 }
 
+/// `min(a, b)`, NaN if either is NaN (`f64::min` returns the other one): the fold function
+/// for a step limit that must not hide a NaN, `iter.fold(1.0, min_nan)`.
+#[inline]
+pub fn min_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() { f64::NAN } else { a.min(b) }
+}
+
 /// What Newton does when the Hessian is not positive definite (scene key
 /// `newton.indefinite`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]

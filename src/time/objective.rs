@@ -47,6 +47,13 @@ pub(crate) struct FemObjective<'a> {
     pub elastic_current: bool,
     /// The full update vector of [`Objective::step_limit`] (sized at its first use).
     update: Vec<f64>,
+    /// The unknown is implicit midpoint's `y`, and the step ends at `2 y - q_ref`: the step
+    /// limit guards that end state's path too (issue 22 item 3: guarding the midpoint alone
+    /// accepted end states through an obstacle).
+    pub ends_at_twice: bool,
+    /// The end state `2 q - q_ref` and its update `2 dq` (full vectors, with `ends_at_twice`).
+    end: Vec<f64>,
+    end_update: Vec<f64>,
 }
 
 impl<'a> FemObjective<'a> {
@@ -74,6 +81,9 @@ impl<'a> FemObjective<'a> {
             elastic: 0.0,
             elastic_current: false,
             update: Vec::new(),
+            ends_at_twice: false,
+            end: Vec::new(),
+            end_update: Vec::new(),
         }
     }
 }
@@ -219,6 +229,18 @@ impl Objective for FemObjective<'_> {
         for (&d, &di) in self.asm.free_dofs().iter().zip(dx) {
             self.update[d] = di;
         }
-        terms.iter().filter(|t| t.limits_steps()).map(|t| t.step_limit(self.q, &self.update)).fold(1.0, f64::min)
+        let limit = |q: &[f64], dq: &[f64]| {
+            terms.iter().filter(|t| t.limits_steps()).map(|t| t.step_limit(q, dq)).fold(1.0, crate::solve::min_nan)
+        };
+        let at_unknown = limit(self.q, &self.update);
+        if !self.ends_at_twice {
+            return at_unknown;
+        }
+        // The midpoint scheme's end state 2 y - q_n moves by 2 dy: both paths stay clear.
+        self.end.clear();
+        self.end.extend(self.q.iter().zip(self.q_ref).map(|(y, q0)| 2.0 * y - q0));
+        self.end_update.clear();
+        self.end_update.extend(self.update.iter().map(|d| 2.0 * d));
+        crate::solve::min_nan(at_unknown, limit(&self.end, &self.end_update))
     }
 }

@@ -644,7 +644,12 @@ impl Stepper {
     /// The largest fraction (in (0, 1]) of the change `self.start_dq` from `q` that every
     /// step-limiting term admits (1 without such terms).
     fn start_limit(&self, model: &Model, q: &[f64]) -> f64 {
-        model.terms().iter().filter(|t| t.limits_steps()).map(|t| t.step_limit(q, &self.start_dq)).fold(1.0, f64::min)
+        model
+            .terms()
+            .iter()
+            .filter(|t| t.limits_steps())
+            .map(|t| t.step_limit(q, &self.start_dq))
+            .fold(1.0, crate::solve::min_nan)
     }
 
     /// Continuous collision detection of the jump to Newton's first iterate (see the module
@@ -654,7 +659,17 @@ impl Stepper {
     /// predictor that would pass through contact falls back to the start positions; a
     /// prescribed motion that would is an error naming it (the sub-step is then retried at
     /// half the size).
-    fn check_start(&mut self, model: &Model, q: &[f64], t: f64, dt: f64) -> Result<(), NewtonError> {
+    ///
+    /// `ends_at_twice`: the unknown is implicit midpoint's `y`, whose step ends at `2 y - q`:
+    /// the path checked is then `q -> 2 y - q`, which passes through `y`.
+    fn check_start(
+        &mut self,
+        model: &Model,
+        q: &[f64],
+        t: f64,
+        dt: f64,
+        ends_at_twice: bool,
+    ) -> Result<(), NewtonError> {
         if !model.terms().iter().any(|t| t.limits_steps()) {
             return Ok(());
         }
@@ -666,6 +681,9 @@ impl Stepper {
         let free = self.asm.free_dofs();
         for (i, &d) in free.iter().enumerate() {
             self.start_dq[d] = self.x[i] - q[d];
+        }
+        if ends_at_twice {
+            self.start_dq.iter_mut().for_each(|d| *d *= 2.0);
         }
         if self.start_limit(model, q) >= 1.0 {
             return Ok(());
@@ -813,11 +831,12 @@ impl Stepper {
             };
         }
         if moving || self.settings.predictor == Predictor::Velocity {
-            self.check_start(model, q, t, dt)?;
+            self.check_start(model, q, t, dt, scheme == Scheme::ImplicitMidpoint)?;
         }
         let inertia =
             Inertia { target: if c > 0.0 { &self.combined_target } else { &self.target }, h: h_eff, dt, masses: None };
         let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q, 1.0, Some(inertia));
+        obj.ends_at_twice = scheme == Scheme::ImplicitMidpoint;
         obj.f_ext = force_at(model, &mut self.force, force_time);
         obj.elastic = self.elastic;
         // After a solve that ended at an evaluated iterate, `grad` and `elastic` are that
