@@ -118,6 +118,25 @@ fn a_resting_sheet_is_carried_by_contact_forces_equal_to_its_weight() {
     eprintln!("resting sheet: lift/weight - 1 = {:.2e}, gap {h:.3e} m", lift / weight - 1.0);
 }
 
+/// The fold strip of the two tests below: 0.1 m x 0.01 m, 21 x 3 nodes, h = 0.1 mm,
+/// Y = 1 MPa, rho = 1000 kg/m^3, gravity, the left half (x <= 0.05 m) fixed. Returns the
+/// model, its triangles and the nodes' rest x (m).
+fn fold_strip() -> (Model, Vec<[usize; 3]>, Vec<f64>) {
+    let mesh = generate::rectangle(21, 3, 0.1, 0.01, Diagonal::Alternating).unwrap();
+    let triangles = mesh.triangles.clone();
+    let x0: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
+    let fixed: Vec<usize> =
+        (0..mesh.n_nodes()).filter(|&n| x0[n] <= 0.05 + 1e-12).flat_map(|n| [3 * n, 3 * n + 1, 3 * n + 2]).collect();
+    let m = Model::builder(mesh, Material::new(1e6, 1e-4))
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        .mass(MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_dofs(fixed)
+        .build()
+        .unwrap();
+    (m, triangles, x0)
+}
+
 /// A strip (0.1 m x 0.01 m, 21 x 3 nodes, h = 0.1 mm, Y = 1 MPa) lies flat with its left half
 /// fixed; its right half is flipped over the middle by an initial spin of 60 rad/s about the
 /// y axis through x = 0.05 m (tip speed 3 m/s, 3 mm per 1 ms step against a 5 mm spacing)
@@ -127,20 +146,8 @@ fn a_resting_sheet_is_carried_by_contact_forces_equal_to_its_weight() {
 /// free node over the fixed half stayed above it (z > 0, lowest measured 4.59e-4 m).
 #[test]
 fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
-    let (l, b) = (0.1, 0.01);
-    let mesh = generate::rectangle(21, 3, l, b, Diagonal::Alternating).unwrap();
-    let triangles = mesh.triangles.clone();
-    let half = 0.5 * l;
-    let x0: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
-    let fixed: Vec<usize> =
-        (0..mesh.n_nodes()).filter(|&n| x0[n] <= half + 1e-12).flat_map(|n| [3 * n, 3 * n + 1, 3 * n + 2]).collect();
-    let m = Model::builder(mesh, Material::new(1e6, 1e-4))
-        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
-        .mass(MassSpec::Density(1000.0))
-        .gravity([0.0, 0.0, -9.81])
-        .fix_dofs(fixed)
-        .build()
-        .unwrap();
+    let (l, half) = (0.1, 0.05);
+    let (m, triangles, x0) = fold_strip();
     let mut state = m.initial_state();
     let omega = 60.0;
     for (n, &x) in x0.iter().enumerate() {
@@ -190,20 +197,8 @@ fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
 #[test]
 fn the_fold_never_crosses_under_midpoint_and_bdf2() {
     use lamina::time::Scheme;
-    let (l, b) = (0.1, 0.01);
-    let mesh = generate::rectangle(21, 3, l, b, Diagonal::Alternating).unwrap();
-    let triangles = mesh.triangles.clone();
-    let half = 0.5 * l;
-    let x0: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
-    let fixed: Vec<usize> =
-        (0..mesh.n_nodes()).filter(|&n| x0[n] <= half + 1e-12).flat_map(|n| [3 * n, 3 * n + 1, 3 * n + 2]).collect();
-    let m = Model::builder(mesh, Material::new(1e6, 1e-4))
-        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
-        .mass(MassSpec::Density(1000.0))
-        .gravity([0.0, 0.0, -9.81])
-        .fix_dofs(fixed)
-        .build()
-        .unwrap();
+    let (l, half) = (0.1, 0.05);
+    let (m, triangles, x0) = fold_strip();
     let tip = (0..x0.len()).find(|&n| (x0[n] - l).abs() < 1e-12).unwrap();
     for scheme in [Scheme::Bdf2, Scheme::ImplicitMidpoint] {
         let mut state = m.initial_state();
