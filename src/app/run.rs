@@ -1296,6 +1296,25 @@ mod tests {
         );
     }
 
+    /// Issue 21 item 7: a plot's history stays bounded whatever the number of steps, keeps
+    /// the run's last point and merges pairs as told (here: the larger value).
+    #[test]
+    fn plot_histories_stay_bounded_and_end_at_the_last_point() {
+        let mut h = PlotHistory::new(|a: (f64, f64), b: (f64, f64)| (a.0, a.1.max(b.1)));
+        let n = 4 * PLOT_POINTS + 3;
+        for k in 0..n {
+            h.push((k as f64, if k == 12_345 { 1e9 } else { 0.0 }));
+        }
+        let kept: Vec<(f64, f64)> = h.iter().copied().collect();
+        assert!(kept.len() <= PLOT_POINTS + 1, "{} points", kept.len());
+        assert!(kept.len() > PLOT_POINTS / 2, "{} points", kept.len());
+        assert_eq!(kept.last().unwrap().0, (n - 1) as f64);
+        assert_eq!(kept.first().unwrap().0, 0.0);
+        // The spike survives the merging.
+        assert_eq!(kept.iter().filter(|p| p.1 == 1e9).count(), 1);
+        assert!(kept.windows(2).all(|w| w[0].0 < w[1].0));
+    }
+
     #[test]
     fn the_plotted_component_is_the_chosen_one_and_titles_say_how_the_run_ended() {
         let h = [(0.0, vec![[0.0, 0.0, 0.0]]), (1.0, vec![[3e-3, -4e-3, 1e-3]])];
