@@ -179,6 +179,14 @@ fn a_tiny_dt_is_refused_before_it_plans_more_frames_than_the_bound() {
     let (code, _, err) = check(PLATE, &["stepper.dt=1e-9", "output.frames=false"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("output.every") && err.contains("output.max_bytes"), "{err}");
+    // Asking for it explicitly: raising the bounds lets the scene through (check only: no run).
+    let (code, _, err) = check(PLATE, &["stepper.dt=1e-9", "output.max_frames=1000000000"]);
+    assert_eq!(code, 2, "the frames pass, the bytes (5e8 frames) do not: {err}");
+    assert!(err.contains("output.max_bytes"), "{err}");
+    let (code, out, err) = check(PLATE, &["stepper.dt=1e-9", "output.max_frames=1000000000", "output.max_bytes=1e30"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("writes: 5000000000 steps"), "{out}");
+    assert!(out.contains("500000002 VTU frames"), "{out}");
     // The default run: 500 steps, rows at 0..=500 (501 + the last), frames every 10.
     let (code, out, err) = check(PLATE, &[]);
     assert_eq!(code, 0, "{err}");
