@@ -4,7 +4,7 @@
 //! the energy finite.
 
 mod common;
-use common::sheet;
+use common::{V, sheet, triangle_distance};
 use lamina::energy::{ElasticTerm, TermSpec};
 use lamina::mesh::TriMesh;
 use lamina::model::{MassSpec, Material, Model, State};
@@ -108,19 +108,18 @@ fn a_plate_dropped_on_the_ground_stays_clear_under_every_scheme() {
 /// A 10 cm square sheet (11 x 11 nodes, Y = 1e4 Pa, h = 1 mm) released 2 mm above a
 /// sphere of radius 3 cm (friction mu = 0.5: a frictionless sphere lets it slide off)
 /// drapes over it (implicit Euler, dt = 2 ms, damping 20 1/s, 0.8 s):
-/// no node ever reaches the sphere's surface (gap > 0 with offset h/2) at any accepted
-/// state, the energy stays finite, the corners hang below the sphere's equator and the
-/// sheet has settled (every node slower than 1 cm/s).
+/// no point of any triangle ever reaches the sphere's surface (the exact closest-point
+/// distance of every triangle to the centre, minus R + h/2, > 0; issue 22 item 1: the
+/// node barriers held the nodes only) at any accepted state, the energy stays finite, the
+/// corners hang below the sphere's equator and the sheet has settled (every node slower
+/// than 1 cm/s).
 #[test]
 fn a_sheet_drapes_over_a_sphere_without_penetrating() {
     let r = 0.03;
     let sphere = spec("shape = { kind = \"sphere\", center = [0.0, 0.0, 0.0], radius = 0.03 }\nfriction = 0.5");
     let m = model(sheet(11, 0.1, r + 0.5 * H + 2e-3), 1e4, sphere, [0.0, 0.0, -G]);
-    let gap = |s: &State| {
-        s.q.chunks(3)
-            .map(|x| (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt() - r - 0.5 * H)
-            .fold(f64::INFINITY, f64::min)
-    };
+    let triangles = m.mesh().triangles.clone();
+    let gap = |s: &State| triangle_distance(&s.q, &triangles, V::zeros()) - r - 0.5 * H;
     let settings = StepSettings { dt: 2e-3, damping: 20.0, newton: newton(), ..Default::default() };
     let (st, smallest, limited) = run(&m, settings, 400, gap);
     let corner_z = st.q[2]; // node 0: a corner

@@ -354,8 +354,9 @@ fn bad_mesh_obstacles_are_located_errors() {
     // A small sheet entirely inside the pyramid.
     let e = build(spec(file, "d_hat = 1e-5"), -0.02);
     assert!(e.contains("winding number of sheet node 0") && e.contains("is invalid: expected 0"), "{e}");
-    let e = build(spec(file, "friction = 0.3"), 0.01);
-    assert!(e.contains("friction (mu) with shape.kind = \"mesh\" = 0.3 is invalid"), "{e}");
+    // Mesh obstacles have friction (issue 22 item 5); a negative coefficient is refused.
+    let e = build(spec(file, "friction = -0.3"), 0.01);
+    assert!(e.contains("friction (mu) = -0.3 is invalid"), "{e}");
     let e = build(spec(file, "sideways = 1"), 0.01);
     assert!(e.contains("unknown field `sideways`"), "{e}");
 }

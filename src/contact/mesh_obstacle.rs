@@ -37,16 +37,36 @@
 //! 0 and no crossing. The rest sheet must be outside at `t = 0`: a pair at gap <= 0, a sheet
 //! edge through an obstacle triangle or an obstacle edge through a sheet triangle, or (for a
 //! closed obstacle) a sheet node inside it (winding number) is a build error naming the
-//! primitives. Within a solve the obstacle stands still, so a moving obstacle must move
-//! less than the gap per step (a start iterate at gap <= 0 makes the energy infinite: the
-//! solve fails naming the stencil and the stepper halves dt).
+//! primitives.
+//!
+//! Moving obstacles: the jump between solves is checked by the stepper with
+//! [`ElasticTerm::path_limit`] (the same CCD with the obstacle's vertices moving by the
+//! jump), after [`ElasticTerm::push_guess`] carried the sheet's nodes of every approached
+//! pair within `d_hat` plus the jump along with the obstacle (such a pair keeps its
+//! distance); a jump still not admissible fails the sub-step (it is halved).
+//!
+//! Flat features: an obstacle edge between two coplanar triangles (a face diagonal, a
+//! tessellated plane) and a vertex whose edges are all such have no pairs: a sheet can
+//! first touch a flat region only at one of its own nodes (node-face) or across the
+//! region's boundary edges, so the pairs left are exact and a plane made of triangles
+//! pushes as the analytic half-space does over its triangles' interiors (a node over a
+//! shared edge or vertex is held by each triangle there).
+//!
+//! Spheres ([`ObstacleMesh::sphere`]): one vertex of radius R and no triangles: face-node
+//! pairs only, their gap the distance minus R and the offset.
+//!
+//! Friction (`friction` = mu > 0): one lagged friction stencil per pair within `d_hat` at
+//! the step's start ([`super::pair_friction`]), rebuilt by [`ElasticTerm::begin_solve`].
 
 use super::adaptive::AdaptiveStiffness;
 use super::barrier::barrier;
+use super::barrier::barrier_slope;
 use super::broad_phase::{Aabb, HashGrid, max_motion};
 use super::ccd::{PairKind, additive_toi_to};
 use super::distance::{edge_edge_mollifier, mollifier_threshold, point_triangle_squared, segment_segment_squared};
-use super::obstacle::{Motion, SAFETY, Stiffness, minus_gradient};
+use super::friction::FrictionRest;
+use super::obstacle::{Motion, SAFETY, Stiffness};
+use super::pair_friction::{PairFriction, PairFrictionRest};
 use crate::diff::real::{Real, node};
 use crate::diff::{self, Stencil};
 use crate::energy::{
@@ -147,7 +167,8 @@ impl Stencil<6> for EdgeEdgeObstacleBarrier {
     }
 }
 
-/// A rigid triangle mesh with its edges (m, at rest).
+/// A rigid triangle mesh with its edges (m, at rest), its vertices optionally balls of a
+/// radius (a sphere is one vertex of radius R and no triangles).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObstacleMesh {
     /// Vertices (m).
@@ -158,6 +179,18 @@ pub struct ObstacleMesh {
     pub edges: Vec<[usize; 2]>,
     /// True if every edge has two triangles (the mesh bounds a solid).
     pub closed: bool,
+    /// The radius (m) of every vertex: the obstacle is the set within `radius` of its
+    /// vertices (and of its triangles when `radius` is 0).
+    pub radius: f64,
+    /// Per edge: true if it is interior to a flat region (two coplanar triangles, the same
+    /// way round): a sheet never touches it first, so it has no edge-edge pairs.
+    pub flat_edges: Vec<bool>,
+    /// Per vertex: true if every edge at it is flat (an interior vertex of a flat region):
+    /// no face-node pairs.
+    pub flat_vertices: Vec<bool>,
+    /// What the vertices are called in messages ("obstacle vertex", "box corner", "the
+    /// sphere's center").
+    pub vertex_label: &'static str,
 }
 
 impl ObstacleMesh {
@@ -168,12 +201,72 @@ impl ObstacleMesh {
             message: format!("the obstacle mesh is not usable: {}", e.one_based()),
         })?;
         let closed = topo.edge_triangles.iter().all(|t| t.len() == 2);
+        let normal = |t: usize| {
+            let [a, b, c] = mesh.triangles[t].map(|v| mesh.positions[v]);
+            (b - a).cross(&(c - a)).normalize()
+        };
+        let flat_edges: Vec<bool> = topo
+            .edge_triangles
+            .iter()
+            .map(|ts| {
+                ts.len() == 2 && {
+                    let (n0, n1) = (normal(ts[0]), normal(ts[1]));
+                    n0.dot(&n1) > 1.0 - 1e-12
+                }
+            })
+            .collect();
+        let mut flat_vertices = vec![true; mesh.positions.len()];
+        let mut on_edge = vec![false; mesh.positions.len()];
+        for (e, &flat) in topo.edges.iter().zip(&flat_edges) {
+            for v in *e {
+                on_edge[v] = true;
+                flat_vertices[v] &= flat;
+            }
+        }
+        for (f, e) in flat_vertices.iter_mut().zip(&on_edge) {
+            *f &= *e;
+        }
         Ok(Self {
             vertices: mesh.positions.iter().map(|p| [p.x, p.y, p.z]).collect(),
             triangles: mesh.triangles.clone(),
             edges: topo.edges,
             closed,
+            radius: 0.0,
+            flat_edges,
+            flat_vertices,
+            vertex_label: "obstacle vertex",
         })
+    }
+
+    /// A solid ball: one vertex at `center` (m) of radius `radius` (m), no triangles.
+    pub fn sphere(center: [f64; 3], radius: f64) -> Self {
+        Self {
+            vertices: vec![center],
+            triangles: Vec::new(),
+            edges: Vec::new(),
+            closed: false,
+            radius,
+            flat_edges: Vec::new(),
+            flat_vertices: vec![false],
+            vertex_label: "the sphere's center",
+        }
+    }
+
+    /// The axis-aligned box with corners `min` and `max` (m) as its exact mesh: 8 corners,
+    /// 12 outward triangles (the face diagonals flat).
+    pub fn cuboid(min: [f64; 3], max: [f64; 3]) -> Result<Self, EnergyError> {
+        let corner = |k: usize| {
+            let pick = |c: usize| if k & (1 << c) == 0 { min[c] } else { max[c] };
+            Vector3::new(pick(0), pick(1), pick(2))
+        };
+        // Each face counter-clockwise seen from outside.
+        let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+        let triangles = quads.iter().flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]]).collect();
+        let mesh = TriMesh::new((0..8).map(corner).collect(), triangles)
+            .map_err(|e| EnergyError::Input { what: "shape (box)".into(), message: e.to_string() })?;
+        let mut m = Self::new(&mesh)?;
+        m.vertex_label = "box corner";
+        Ok(m)
     }
 
     /// The generalized winding number of the point `p` (m) about the mesh shifted by
@@ -205,6 +298,10 @@ pub struct MeshObstacleSettings {
     pub stiffness: Stiffness,
     /// The adaptive factor on kappa ([`super::adaptive`]), raised between solves.
     pub adaptive: AdaptiveStiffness,
+    /// Coulomb coefficient mu (1), >= 0 (0: frictionless).
+    pub friction: f64,
+    /// Smoothing velocity eps_v (m/s) of the friction, > 0.
+    pub friction_velocity: f64,
 }
 
 /// The candidate pairs and the region they are valid in.
@@ -263,6 +360,9 @@ pub struct MeshObstacleTerm {
     triangles: Vec<[usize; 3]>,
     step: StepHandle,
     pairs: RwLock<Pairs>,
+    /// The friction stencils of the solve (lagged at its start, [`super::pair_friction`]):
+    /// each pair's three sheet nodes and rest data; stencils `pairs.len()..` of the term.
+    friction: RwLock<Vec<([usize; 3], PairFrictionRest)>>,
     version: AtomicU64,
     refreshes: AtomicUsize,
 }
@@ -318,6 +418,7 @@ impl MeshObstacleTerm {
             triangles,
             step: step.clone(),
             pairs: RwLock::new(Pairs::default()),
+            friction: RwLock::new(Vec::new()),
             version: AtomicU64::new(0),
             refreshes: AtomicUsize::new(0),
             rest,
@@ -364,24 +465,30 @@ impl MeshObstacleTerm {
     /// is that close: the barrier's argument, > 0 at every admissible state.
     pub fn smallest_gap(&self, q: &[f64], t: f64) -> Option<f64> {
         let shift = self.shift(t);
-        let c = self.search(q, shift, self.settings.d_hat + self.settings.offset);
-        let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
-        let s = |n: usize| Vector3::from(p3(q, n));
-        let mut d2 = f64::INFINITY;
-        for [p, t] in &c.nf {
-            let tri = self.obstacle.triangles[*t];
-            d2 = d2.min(point_triangle_squared(&s(*p), [&o(tri[0]), &o(tri[1]), &o(tri[2])]));
+        let c = self.search(q, shift, self.reach());
+        let mut g = f64::INFINITY;
+        for k in 0..c.len() {
+            let pair = c.get(k);
+            let r = self.rest_of(pair, shift, 0.0);
+            g = crate::solve::min_nan(g, self.squared_distance(pair, q, &r).sqrt() - r.offset);
         }
-        for [v, t] in &c.fv {
-            let tri = self.triangles[*t];
-            d2 = d2.min(point_triangle_squared(&o(*v), [&s(tri[0]), &s(tri[1]), &s(tri[2])]));
+        (g < self.settings.d_hat || g.is_nan()).then_some(g)
+    }
+
+    /// The distance (m) below which a pair is within the barrier's reach, plus `d_hat`:
+    /// the offset and the vertices' radius.
+    fn reach(&self) -> f64 {
+        self.settings.d_hat + self.settings.offset
+    }
+
+    /// What is subtracted from the pair's distance (m) for its gap: the offset, plus the
+    /// vertices' radius for a face-node pair.
+    #[inline]
+    fn pair_offset(&self, pair: Pair) -> f64 {
+        match pair {
+            Pair::FaceNode(..) => self.settings.offset + self.obstacle.radius,
+            _ => self.settings.offset,
         }
-        for [a, b] in &c.ee {
-            let (ea, eb) = (self.edges[*a], self.obstacle.edges[*b]);
-            d2 = d2.min(segment_segment_squared([&s(ea[0]), &s(ea[1])], [&o(eb[0]), &o(eb[1])]));
-        }
-        let g = d2.sqrt() - self.settings.offset;
-        (g < self.settings.d_hat).then_some(g)
     }
 
     fn read(&self) -> std::sync::RwLockReadGuard<'_, Pairs> {
@@ -403,7 +510,7 @@ impl MeshObstacleTerm {
             self.nodes.iter().map(|&n| sbox(&[n])).collect(),
             self.edges.iter().map(|e| sbox(e)).collect(),
             self.triangles.iter().map(|t| sbox(t)).collect(),
-            (0..self.obstacle.vertices.len()).map(|v| obox(&[v])).collect(),
+            (0..self.obstacle.vertices.len()).map(|v| obox(&[v]).inflated(self.obstacle.radius)).collect(),
             self.obstacle.edges.iter().map(|e| obox(e)).collect(),
             self.obstacle.triangles.iter().map(|t| obox(t)).collect(),
         ]
@@ -415,7 +522,10 @@ impl MeshObstacleTerm {
         let [nodes, edges, tris, overts, oedges, otris] = self.boxes(q, shift, 0.5 * radius);
         let min_cell = radius.max(f64::MIN_POSITIVE);
         let nf = box_pairs(&nodes, &otris, min_cell).into_iter().map(|[i, t]| [self.nodes[i], t]).collect();
-        let ee = box_pairs(&edges, &oedges, min_cell);
+        let ob = &self.obstacle;
+        let ee: Vec<[usize; 2]> =
+            box_pairs(&edges, &oedges, min_cell).into_iter().filter(|p| !ob.flat_edges[p[1]]).collect();
+        let fv = box_pairs(&overts, &tris, min_cell).into_iter().filter(|p| !ob.flat_vertices[p[0]]).collect();
         let r = &self.rest;
         let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
         let o = |n: usize| Vector3::from(self.obstacle.vertices[n]);
@@ -426,7 +536,7 @@ impl MeshObstacleTerm {
                 mollifier_threshold([&v(ea[0]), &v(ea[1])], [&o(eb[0]), &o(eb[1])])
             })
             .collect();
-        Pairs { nf, fv: box_pairs(&overts, &tris, min_cell), ee, ee_eps, ..Default::default() }
+        Pairs { nf, fv, ee, ee_eps, ..Default::default() }
     }
 
     /// Find the candidates valid within `margin` (m) of `q` and `shift`; the list (and the
@@ -478,7 +588,7 @@ impl MeshObstacleTerm {
                 ([o(e[0]), o(e[1]), [0.0; 3]], eps)
             }
         };
-        MeshContactRest { points, kappa, d_hat: self.settings.d_hat, offset: self.settings.offset, eps_x }
+        MeshContactRest { points, kappa, d_hat: self.settings.d_hat, offset: self.pair_offset(pair), eps_x }
     }
 
     fn nodes_of(&self, pair: Pair) -> [usize; 3] {
@@ -563,19 +673,21 @@ impl MeshObstacleTerm {
         })
     }
 
-    /// The pair's 4 points at `q` and the sheet's motion `dq` (the obstacle's zero), in
-    /// the CCD's order (point-triangle `[p, t0, t1, t2]`, edge-edge `[a0, a1, b0, b1]`).
+    /// The pair's 4 points at `q` and their motions, the sheet's `dq` and the obstacle's
+    /// `obstacle_dx` (m), in the CCD's order (point-triangle `[p, t0, t1, t2]`, edge-edge
+    /// `[a0, a1, b0, b1]`).
     fn ccd_points(
         &self,
         pair: Pair,
         q: &[f64],
         dq: &[f64],
         shift: [f64; 3],
+        obstacle_dx: [f64; 3],
     ) -> (PairKind, [Vector3<f64>; 4], [Vector3<f64>; 4]) {
         let s = |n: usize| Vector3::from(p3(q, n));
         let d = |n: usize| Vector3::from(p3(dq, n));
         let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
-        let z = Vector3::zeros();
+        let z = Vector3::from(obstacle_dx);
         match pair {
             Pair::NodeFace(p, t) => {
                 let t = self.obstacle.triangles[t];
@@ -603,20 +715,21 @@ impl MeshObstacleTerm {
             value,
             expected: expected.into(),
         };
-        let c = self.search(q, shift, self.settings.d_hat + self.settings.offset);
+        let c = self.search(q, shift, self.reach());
         for k in 0..c.len() {
             let pair = c.get(k);
             let r = self.rest_of(pair, shift, 0.0);
-            let gap = self.squared_distance(pair, q, &r).sqrt() - self.settings.offset;
+            let gap = self.squared_distance(pair, q, &r).sqrt() - r.offset;
             if gap.is_nan() || gap <= 0.0 {
                 let what = match pair {
                     Pair::NodeFace(p, tri) => format!("gap (m) of sheet node {p} to obstacle triangle {}", tri + 1),
                     Pair::FaceNode(v, tri) => {
-                        format!(
-                            "gap (m) of obstacle vertex {} to sheet triangle {tri} {:?}",
-                            v + 1,
-                            self.triangles[tri]
-                        )
+                        let which = if self.obstacle.vertices.len() == 1 {
+                            self.obstacle.vertex_label.to_string()
+                        } else {
+                            format!("{} {}", self.obstacle.vertex_label, v + 1)
+                        };
+                        format!("gap (m) of {which} to sheet triangle {tri} {:?}", self.triangles[tri])
                     }
                     Pair::EdgeEdge(a, b, _) => format!(
                         "gap (m) of sheet edge {:?} to obstacle edge ({}, {})",
@@ -697,7 +810,16 @@ pub fn build(
         what: "shape.file".into(),
         message: format!("{}: {}", file.display(), e.one_based()),
     })?;
-    let obstacle = ObstacleMesh::new(&mesh)?;
+    build_from(ObstacleMesh::new(&mesh)?, settings, ctx)
+}
+
+/// The term of `obstacle` (a mesh, a sphere or a box, [`ObstacleMesh`]) against the sheet
+/// of `ctx`, checked admissible at t = 0 ([`MeshObstacleTerm::check_admissible`]).
+pub fn build_from(
+    obstacle: ObstacleMesh,
+    settings: MeshObstacleSettings,
+    ctx: &crate::energy::TermContext<'_>,
+) -> Result<MeshObstacleTerm, EnergyError> {
     let term = MeshObstacleTerm::new(
         obstacle,
         settings,
@@ -757,47 +879,10 @@ const CROSSING: &str = "a crossing: the sheet must start intersection-free";
 const ZERO_G: [f64; 9] = [0.0; 9];
 const ZERO_H: [f64; 81] = [0.0; 81];
 
-impl ElasticTerm for MeshObstacleTerm {
-    crate::energy::term_settings!(ad_only);
-    fn len(&self) -> usize {
-        self.read().len()
-    }
-    fn nodes_per_stencil(&self) -> usize {
-        3
-    }
-    fn stencil_nodes(&self, k: usize) -> StencilNodes {
-        StencilNodes::new(&self.nodes_of(self.read().get(k)))
-    }
-    fn pattern_version(&self) -> u64 {
-        self.version.load(Ordering::Relaxed)
-    }
-    fn prepare(&self, q: &[f64]) {
-        let (shift, _) = self.solve_data();
-        if Self::covered(&self.read(), q, shift, 0.0) {
-            return;
-        }
-        self.refresh(q, self.settings.d_hat, shift);
-    }
-    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
-        let (shift, kappa) = self.solve_data();
-        let pair = self.read().get(k);
-        self.value(pair, q, &self.rest_of(pair, shift, kappa))
-    }
-    fn energy(&self, q: &[f64]) -> f64 {
-        self.prepare(q);
-        let (shift, kappa) = self.solve_data();
-        let p = self.read();
-        (0..p.len())
-            .map(|k| {
-                let pair = p.get(k);
-                self.value(pair, q, &self.rest_of(pair, shift, kappa))
-            })
-            .sum()
-    }
-    fn depends_on_step(&self) -> bool {
-        true
-    }
-    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
+impl MeshObstacleTerm {
+    /// Add the barriers' gradient at `q` to `grad`; their energy (J), or the first
+    /// stencil whose energy or gradient is not finite.
+    fn add_barrier_gradient_or_stencil(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
         self.prepare(q);
         let (shift, kappa) = self.solve_data();
         let p = self.read();
@@ -832,6 +917,185 @@ impl ElasticTerm for MeshObstacleTerm {
         }
         Ok(total)
     }
+
+    /// [`Self::add_barrier_gradient_or_stencil`]: true if every stencil was finite.
+    fn add_barrier_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {
+        self.add_barrier_gradient_or_stencil(q, grad).is_ok()
+    }
+
+    fn read_friction(&self) -> std::sync::RwLockReadGuard<'_, Vec<([usize; 3], PairFrictionRest)>> {
+        self.friction.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The friction potential (J) at `q`.
+    fn friction_energy(&self, q: &[f64]) -> f64 {
+        self.read_friction()
+            .iter()
+            .map(|(n, r)| PairFriction.energy(&SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]), r))
+            .sum()
+    }
+
+    /// The pair's distance (m) at `q`, its closest point's weights on the pair's three node
+    /// slots and the unit normal from the obstacle's closest point to the sheet's, with the
+    /// obstacle shifted by `shift` (m): by forward AD of the squared distance in the sheet's
+    /// coordinates and the obstacle's shift (`d(d^2)/dx_i = 2 w_i d n`, `d(d^2)/ds = -2 d n`).
+    fn closest(&self, pair: Pair, q: &[f64], shift: [f64; 3]) -> (f64, [f64; 3], Vector3<f64>) {
+        use crate::diff::forward::Dual1;
+        type D = Dual1<12>;
+        let nodes = self.nodes_of(pair);
+        let s = |slot: usize| {
+            let x = p3(q, nodes[slot]);
+            Vector3::new(D::variable(x[0], 3 * slot), D::variable(x[1], 3 * slot + 1), D::variable(x[2], 3 * slot + 2))
+        };
+        let var = Vector3::new(D::variable(0.0, 9), D::variable(0.0, 10), D::variable(0.0, 11));
+        let o = |v: usize| point::<D>(add3(self.obstacle.vertices[v], shift)) + var;
+        let d2: D = match pair {
+            Pair::NodeFace(_, t) => {
+                let t = self.obstacle.triangles[t];
+                point_triangle_squared(&s(0), [&o(t[0]), &o(t[1]), &o(t[2])])
+            }
+            Pair::FaceNode(v, _) => point_triangle_squared(&o(v), [&s(0), &s(1), &s(2)]),
+            Pair::EdgeEdge(_, f, _) => {
+                let f = self.obstacle.edges[f];
+                segment_segment_squared([&s(0), &s(1)], [&o(f[0]), &o(f[1])])
+            }
+        };
+        let d = d2.re.sqrt();
+        let n = Vector3::new(d2.g[9], d2.g[10], d2.g[11]) / (-2.0 * d);
+        let mut w = [0.0; 3];
+        for (slot, w) in w.iter_mut().enumerate() {
+            *w = Vector3::new(d2.g[3 * slot], d2.g[3 * slot + 1], d2.g[3 * slot + 2]).dot(&n) / (2.0 * d);
+        }
+        // The padding slots (a node-face pair's [p, p, p], an edge-edge pair's [a0, a1, a1])
+        // repeat a node: its weight is the first slot's.
+        match pair {
+            Pair::NodeFace(..) => w = [1.0, 0.0, 0.0],
+            Pair::EdgeEdge(..) => w[2] = 0.0,
+            Pair::FaceNode(..) => {}
+        }
+        (d, w, n)
+    }
+
+    /// Rebuild the friction stencils from the step's start ([`crate::energy::StepData`]):
+    /// every candidate pair within `d_hat` there, with its weights, normal and normal force
+    /// `-kappa b'(gap)` (the mollifier of edge-edge pairs left out) at the start state, the
+    /// obstacle at the solve's time; the version changes if the stencils' nodes do.
+    fn lag_friction(&self) {
+        let st = self.step.read();
+        let (shift, kappa) = (self.shift(st.time), self.settings.stiffness.kappa(self.settings.d_hat, st.dt));
+        let kappa = kappa * self.settings.adaptive.factor();
+        let start = if st.start.len() == self.rest.len() { &st.start[..] } else { &self.rest[..] };
+        let c = self.search(start, shift, self.reach());
+        let v_obstacle = self.settings.motion.as_ref().map_or([0.0; 3], |m| m.velocity(st.time));
+        let mut list = Vec::new();
+        for k in 0..c.len() {
+            let pair = c.get(k);
+            let (d, w, n) = self.closest(pair, start, shift);
+            let gap = d - self.pair_offset(pair);
+            if !(gap > 0.0 && gap < self.settings.d_hat && n.iter().all(|v| v.is_finite())) {
+                continue;
+            }
+            let lambda = -kappa * barrier_slope(gap, self.settings.d_hat);
+            let nodes = self.nodes_of(pair);
+            let mut origin = [0.0; 3];
+            if st.alpha > 0.0 && st.velocity_origin.len() == self.rest.len() {
+                for (slot, &node) in nodes.iter().enumerate() {
+                    let o = st.velocity_origin_of(node);
+                    for c in 0..3 {
+                        origin[c] += w[slot] * o[c];
+                    }
+                }
+                for c in 0..3 {
+                    origin[c] += v_obstacle[c] / st.alpha;
+                }
+            }
+            let friction = FrictionRest {
+                weight: self.settings.friction * lambda,
+                alpha: st.alpha,
+                origin,
+                normal: [n.x, n.y, n.z],
+                eps_v: self.settings.friction_velocity,
+            };
+            list.push((nodes, PairFrictionRest { weights: w, friction }));
+        }
+        drop(st);
+        let mut f = self.friction.write().unwrap_or_else(|e| e.into_inner());
+        if f.len() != list.len() || f.iter().zip(&list).any(|(a, b)| a.0 != b.0) {
+            self.version.fetch_add(1, Ordering::Relaxed);
+        }
+        *f = list;
+    }
+}
+
+impl ElasticTerm for MeshObstacleTerm {
+    crate::energy::term_settings!(ad_only);
+    fn len(&self) -> usize {
+        self.read().len() + self.read_friction().len()
+    }
+    fn nodes_per_stencil(&self) -> usize {
+        3
+    }
+    fn stencil_nodes(&self, k: usize) -> StencilNodes {
+        let p = self.read();
+        if k >= p.len() {
+            return StencilNodes::new(&self.read_friction()[k - p.len()].0);
+        }
+        StencilNodes::new(&self.nodes_of(p.get(k)))
+    }
+    fn pattern_version(&self) -> u64 {
+        self.version.load(Ordering::Relaxed)
+    }
+    fn prepare(&self, q: &[f64]) {
+        let (shift, _) = self.solve_data();
+        if Self::covered(&self.read(), q, shift, 0.0) {
+            return;
+        }
+        self.refresh(q, self.settings.d_hat, shift);
+    }
+    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
+        let (shift, kappa) = self.solve_data();
+        let p = self.read();
+        if k >= p.len() {
+            let (n, r) = self.read_friction()[k - p.len()];
+            return PairFriction.energy(&SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]), &r);
+        }
+        let pair = p.get(k);
+        self.value(pair, q, &self.rest_of(pair, shift, kappa))
+    }
+    fn energy(&self, q: &[f64]) -> f64 {
+        self.stored_energy(q) + self.friction_energy(q)
+    }
+    fn stored_energy(&self, q: &[f64]) -> f64 {
+        self.prepare(q);
+        let (shift, kappa) = self.solve_data();
+        let p = self.read();
+        (0..p.len())
+            .map(|k| {
+                let pair = p.get(k);
+                self.value(pair, q, &self.rest_of(pair, shift, kappa))
+            })
+            .sum()
+    }
+    fn depends_on_step(&self) -> bool {
+        true
+    }
+    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
+        let barrier = self.add_barrier_gradient_or_stencil(q, grad)?;
+        let n_pairs = self.read().len();
+        let mut total = 0.0;
+        for (j, (n, r)) in self.read_friction().iter().enumerate() {
+            let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+            let (e, g) = diff::gradient(&PairFriction, &x, r, self.backend);
+            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
+                return Err(n_pairs + j);
+            }
+            total += e;
+            for i in 0..9 {
+                grad[3 * n[i / 3] + i % 3] += g[i];
+            }
+        }
+        Ok(barrier + total)
+    }
     fn visit_derivatives(
         &self,
         q: &[f64],
@@ -843,7 +1107,18 @@ impl ElasticTerm for MeshObstacleTerm {
         let (shift, kappa) = self.solve_data();
         let p = self.read();
         let (mut g, mut h) = ([0.0; 9], [0.0; 81]);
+        let friction = self.read_friction();
         for k in stencils {
+            if k >= p.len() {
+                let (n, r) = &friction[k - p.len()];
+                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                let d = diff::evaluate(&PairFriction, &x, r, self.backend, mode);
+                if !(d.value.is_finite() && d.grad.iter().chain(d.hess.iter()).all(|v| v.is_finite())) {
+                    return Err(k);
+                }
+                visit(k, d.value, d.grad.as_slice(), d.hess.as_slice());
+                continue;
+            }
             let pair = p.get(k);
             let r = self.rest_of(pair, shift, kappa);
             match self.derivs(pair, q, &r, mode, &mut g, &mut h) {
@@ -862,9 +1137,14 @@ impl ElasticTerm for MeshObstacleTerm {
         true
     }
     /// The adaptive stiffness ([`super::adaptive`]) on the smallest gap at the solve's start.
+    /// With friction, then the friction stencils lagged at the step's start.
     fn begin_solve(&self, q: &[f64]) -> bool {
         let gap = self.smallest_gap(q, self.step.read().time).unwrap_or(f64::INFINITY);
-        self.settings.adaptive.begin_solve(gap, self.settings.d_hat)
+        let changed = self.settings.adaptive.begin_solve(gap, self.settings.d_hat);
+        if self.settings.friction > 0.0 {
+            self.lag_friction();
+        }
+        changed
     }
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.settings.adaptive)
@@ -874,7 +1154,22 @@ impl ElasticTerm for MeshObstacleTerm {
     /// capped at `d_hat`).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         self.prepare(q);
-        let force = minus_gradient(self, q, self.rest.len() / 3);
+        let n_nodes = self.rest.len() / 3;
+        let mut force = vec![0.0; q.len()];
+        let barrier_ok = self.add_barrier_gradient(q, &mut force);
+        let force: Vec<f64> = force[..3 * n_nodes].iter().map(|g| if barrier_ok { -g } else { 0.0 }).collect();
+        let friction_force = (self.settings.friction > 0.0).then(|| {
+            let mut g = vec![0.0; q.len()];
+            for (n, r) in self.read_friction().iter() {
+                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
+                let (_, gr) = diff::gradient(&PairFriction, &x, r, self.backend);
+                for i in 0..9 {
+                    g[3 * n[i / 3] + i % 3] -= gr[i];
+                }
+            }
+            g.truncate(3 * n_nodes);
+            g
+        });
         let (shift, kappa) = self.solve_data();
         let d_hat = self.settings.d_hat;
         let mut node_gap = vec![d_hat; self.rest.len() / 3];
@@ -883,7 +1178,7 @@ impl ElasticTerm for MeshObstacleTerm {
         for k in 0..p.len() {
             let pair = p.get(k);
             let r = self.rest_of(pair, shift, kappa);
-            let g = (self.squared_distance(pair, q, &r).sqrt() - self.settings.offset).min(d_hat);
+            let g = (self.squared_distance(pair, q, &r).sqrt() - r.offset).min(d_hat);
             match pair {
                 Pair::NodeFace(n, _) => node_gap[n] = node_gap[n].min(g),
                 Pair::FaceNode(_, t) => tri_gap[t] = tri_gap[t].min(g),
@@ -901,39 +1196,91 @@ impl ElasticTerm for MeshObstacleTerm {
             let g = if own { g.min(tri_gap[i]) } else { g };
             if g.is_nan() { 0.0 } else { g }
         });
-        vec![
-            Field {
-                name: "contact_force".into(),
-                unit: "N",
-                location: FieldLocation::Point,
-                components: 3,
-                merge: Merge::Sum,
-                values: force,
-            },
-            Field {
-                name: "min_gap".into(),
-                unit: "m",
-                location: FieldLocation::Cell,
-                components: 1,
-                merge: Merge::Min,
-                values: min_gap.collect(),
-            },
-        ]
+        let point = |name: &str, values: Vec<f64>| Field {
+            name: name.into(),
+            unit: "N",
+            location: FieldLocation::Point,
+            components: 3,
+            merge: Merge::Sum,
+            values,
+        };
+        let mut fields = vec![point("contact_force", force)];
+        if let Some(f) = friction_force {
+            fields.push(point("friction_force", f));
+        }
+        fields.push(Field {
+            name: "min_gap".into(),
+            unit: "m",
+            location: FieldLocation::Cell,
+            components: 1,
+            merge: Merge::Min,
+            values: min_gap.collect(),
+        });
+        fields
     }
     /// The smallest conservative time of impact of the candidates along `dq` (the obstacle
     /// at its solve-time position), to a gap of [`SAFETY`]` min(gap_0, d_hat)`; the
     /// candidates are first refreshed to cover the whole update.
     fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
         let (shift, _) = self.solve_data();
-        let m = max_motion(dq);
+        self.limit_along(q, dq, shift, [0.0; 3])
+    }
+    fn moves_in_time(&self) -> bool {
+        self.settings.motion.is_some()
+    }
+    /// The time of impact on the relative motion: the sheet moves by `dq` while the
+    /// obstacle goes from its place at `t_from` to its place at `t_to` (straight).
+    fn path_limit(&self, q: &[f64], dq: &[f64], t_from: f64, t_to: f64) -> f64 {
+        let (a, b) = (self.shift(t_from), self.shift(t_to));
+        self.limit_along(q, dq, a, [b[0] - a[0], b[1] - a[1], b[2] - a[2]])
+    }
+    /// The sheet's nodes of every pair within `d_hat` plus the obstacle's displacement `D`
+    /// (at `t_from`) that `D` brings closer (`n . D > 0`, `n` the pair's unit direction from
+    /// the obstacle's closest point to the sheet's) are carried by all of `D`: such a pair
+    /// keeps its distance, and a pair beyond that reach cannot come within `d_hat`.
+    fn push_guess(&self, q: &[f64], t_from: f64, t_to: f64, dq: &mut [f64]) {
+        let (a, b) = (self.shift(t_from), self.shift(t_to));
+        let delta = Vector3::new(b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+        let l = delta.norm();
+        if l == 0.0 {
+            return;
+        }
+        let d_hat = self.settings.d_hat;
+        let c = self.search(q, a, self.reach() + 2.0 * l);
+        let mut carried = vec![false; self.rest.len() / 3];
+        for k in 0..c.len() {
+            let pair = c.get(k);
+            let (d, _, n) = self.closest(pair, q, a);
+            if d - self.pair_offset(pair) < d_hat + l && n.dot(&delta) > 0.0 {
+                for node in self.nodes_of(pair) {
+                    carried[node] = true;
+                }
+            }
+        }
+        for (i, _) in carried.iter().enumerate().filter(|(_, c)| **c) {
+            for c in 0..3 {
+                dq[3 * i + c] += delta[c];
+            }
+        }
+    }
+}
+
+impl MeshObstacleTerm {
+    /// The smallest conservative time of impact of the candidates when the sheet moves by
+    /// `dq` (m) from `q` and the obstacle from `shift` (m) by `obstacle_dx` (m), to a gap of
+    /// [`SAFETY`]` min(gap_0, d_hat)`; the candidates are first refreshed to cover the
+    /// whole relative motion.
+    fn limit_along(&self, q: &[f64], dq: &[f64], shift: [f64; 3], obstacle_dx: [f64; 3]) -> f64 {
+        let m = max_motion(dq) + Vector3::from(obstacle_dx).norm();
         if !Self::covered(&self.read(), q, shift, m) {
             self.refresh(q, m, shift);
         }
         let p = self.read();
-        let (offset, d_hat) = (self.settings.offset, self.settings.d_hat);
+        let d_hat = self.settings.d_hat;
         let mut t = 1.0f64;
         for k in 0..p.len() {
-            let (kind, x, dx) = self.ccd_points(p.get(k), q, dq, shift);
+            let offset = self.pair_offset(p.get(k));
+            let (kind, x, dx) = self.ccd_points(p.get(k), q, dq, shift, obstacle_dx);
             let d0 = match kind {
                 PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
                 PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
@@ -1080,6 +1427,8 @@ mod tests {
             d_hat: 1e-3,
             stiffness: Stiffness::Fixed(1.0),
             adaptive: AdaptiveStiffness::new(Default::default()),
+            friction: 0.0,
+            friction_velocity: 1e-3,
         };
         let term = MeshObstacleTerm::new(
             ground(),

@@ -8,7 +8,8 @@
 //! - [`obstacle`]: rigid obstacles (half-space, sphere, box; static or moving), kind `obstacle`.
 //! - [`mesh_obstacle`]: triangle-mesh obstacles read from a file (shape `mesh` of kind
 //!   `obstacle`): node-face, face-node and edge-edge barriers, CCD over all three.
-//! - [`friction`]: lagged smoothed Coulomb friction against an obstacle.
+//! - [`friction`]: lagged smoothed Coulomb friction against an obstacle;
+//!   [`pair_friction`]: the same at a contact pair's closest point (sphere, box, mesh).
 
 pub mod adaptive;
 pub mod barrier;
@@ -18,4 +19,5 @@ pub mod distance;
 pub mod friction;
 pub mod mesh_obstacle;
 pub mod obstacle;
+pub mod pair_friction;
 pub mod stencils;

@@ -1,6 +1,7 @@
 //! Obstacles: rigid shapes a sheet cannot pass through (kind `obstacle`).
 //!
-//! Each sheet node `i` carries one barrier stencil (N = 3, a fixed sparsity pattern):
+//! The half-space holds the sheet's nodes: each node `i` carries one barrier stencil
+//! (N = 3, a fixed sparsity pattern)
 //!
 //! `E_i = kappa b(d_i, d_hat)`, `d_i = sd(x_i - s(t)) - offset`,
 //!
@@ -9,23 +10,33 @@
 //! displacement at the solve's force time ([`crate::energy::StepData::time`]) and `offset`
 //! (m) the half thickness of the sheet by default: `d` is the gap between the obstacle and
 //! the sheet's *surface* (mid-surface node minus `h/2`), so a plate resting on the ground
-//! has its mid-surface about `h/2` above it.
+//! has its mid-surface about `h/2` above it. A plane holds a triangle iff it holds its three
+//! nodes, so node barriers are exact there.
+//!
+//! The sphere and the box hold the sheet's triangles and edges, not only its nodes (a
+//! feature smaller than a mesh cell passes between nodes): they are built as
+//! [`super::mesh_obstacle::MeshObstacleTerm`]s, the sphere as one vertex of radius R (a
+//! barrier of the distance from its centre to each sheet triangle, minus R and the offset),
+//! the box as its exact mesh (8 corners, 12 triangles: sheet node against box face, box
+//! corner against sheet triangle, sheet edge against box edge).
 //!
 //! Shapes (`shape = { kind = .., .. }`):
 //! - `half_space`: `point` (m) on the plane and outward `normal` (any length): the solid is
 //!   the side the normal points away from, `sd = n . (x - point)`;
-//! - `sphere`: `center` (m), `radius` (m): `sd = |x - center| - radius`;
-//! - `box`: axis-aligned, corners `min` and `max` (m): the exact box signed distance;
-//! - `mesh`: `file` (a triangle mesh, relative to the scene file): built as a
+//! - `sphere`: `center` (m), `radius` (m);
+//! - `box`: axis-aligned, corners `min` and `max` (m);
+//! - `mesh`: `file` (a triangle mesh, relative to the scene file): a
 //!   [`super::mesh_obstacle::MeshObstacleTerm`] (node-face, face-node and edge-edge
-//!   barriers) with the same `motion`, `d_hat`, `stiffness`, `offset` and adaptive keys; no
-//!   friction.
+//!   barriers).
+//!
+//! All shapes take the same `motion`, `d_hat`, `stiffness`, `offset`, `friction` and
+//! adaptive keys.
 //!
 //! Defaults: `d_hat` = 1e-3 of the rest mesh's bounding-box diagonal (IPC's default);
 //! `stiffness` (kappa, N/m) from [`super::barrier::initial_stiffness`] with the mean node
 //! mass, the step's `dt` and the membrane stiffness `Y h` (N/m) of the material: kappa
 //! `b''(d_hat/2)` matches the larger of `m/dt^2` and `Y h` (recomputed when `dt` changes).
-//! Between solves kappa is doubled while the smallest node gap is squeezed below
+//! Between solves kappa is doubled while the smallest gap is squeezed below
 //! `adaptive_gap d_hat` (default 0.01) and does not recover, up to `max_stiffness_factor`
 //! (default 100) times its start ([`super::adaptive`]; `adaptive_stiffness = false` turns it
 //! off); never inside a solve.
@@ -40,16 +51,21 @@
 //! by a conservative continuous collision query of each node's straight motion `x -> x + dx`
 //! against the obstacle at the solve's time: the update is cut at the first time the node's
 //! gap would fall to [`SAFETY`]` min(d_0, d_hat)` (`d_0` its gap before the update), so every
-//! accepted state keeps every node at a positive gap. Exact for the half-space and the
-//! sphere (linear / quadratic equation), conservative advancement for the box (the signed
-//! distance is 1-Lipschitz). The rest mesh must be admissible (every gap > 0 at t = 0),
-//! else building the term fails naming the node. Within a solve the obstacle stands at its
-//! position at the solve's time: a moving obstacle must move less than the gap per step
-//! (a start iterate inside it makes the energy infinite and the solve fails, naming the
-//! node).
+//! accepted state keeps every node at a positive gap (exact for the half-space: a linear
+//! equation). The rest mesh must be admissible (every gap > 0 at t = 0), else building the
+//! term fails naming the node.
+//!
+//! Moving obstacles: within a solve the obstacle stands at its place at the solve's time;
+//! its jump over the step is checked by the stepper on the relative motion of sheet and
+//! obstacle ([`crate::energy::ElasticTerm::path_limit`]: each node's straight path in the
+//! obstacle's frame), and the nodes within `d_hat` plus the jump that the obstacle
+//! approaches are carried by its normal motion as Newton's start
+//! ([`crate::energy::ElasticTerm::push_guess`]); a jump that is still not admissible is a
+//! step failure (the sub-step is halved), never a pass-through.
 //!
 //! Friction (`friction` = mu > 0): lagged smoothed Coulomb friction, see
-//! [`super::friction`], one more node stencil per node.
+//! [`super::friction`] (half-space: one more node stencil per node) and
+//! [`super::pair_friction`] (sphere, box, mesh: one stencil per contact pair).
 //!
 //! Scene: `{ kind = "obstacle", shape = { kind = "sphere", center = [0, 0, 0], radius = 0.05 } }`.
 
@@ -486,8 +502,8 @@ fn positive(what: &str, v: f64) -> Result<f64, EnergyError> {
 
 impl TermKind for Obstacle {
     const KIND: &'static str = "obstacle";
-    const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box | mesh file, static or moving): kappa b(d) per node (mesh: per \
-         node-face, face-node and edge-edge pair), \
+    const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box | mesh file, static or moving): kappa b(d) per node \
+         (half_space), per node-face, face-node and edge-edge pair (sphere, box, mesh), \
          IPC log barrier of the gap d (m), never passed through; d_hat (m), stiffness (N/m), offset (m, default h/2), \
          friction (mu), friction_velocity (m/s), adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
     type Params = ObstacleParams;
@@ -557,18 +573,29 @@ impl TermKind for Obstacle {
             p.adaptive_gap,
             p.max_stiffness_factor,
         )?);
+        let settings = || MeshObstacleSettings {
+            motion: p.motion.clone(),
+            offset,
+            d_hat,
+            stiffness,
+            adaptive: adaptive.clone(),
+            friction: p.friction,
+            friction_velocity: p.friction_velocity,
+        };
         let shape = match &p.shape {
-            ShapeSpec::Analytic(shape) => shape.validated()?,
-            ShapeSpec::Mesh(MeshShape::Mesh { file }) => {
-                if p.friction > 0.0 {
-                    return Err(EnergyError::InvalidParameter {
-                        what: "friction (mu) with shape.kind = \"mesh\"".into(),
-                        value: p.friction,
-                        expected: "0: friction is available for half_space, sphere and box obstacles only".into(),
-                    });
+            ShapeSpec::Analytic(shape) => match shape.validated()? {
+                Shape::Sphere { center, radius } => {
+                    let sphere = mesh_obstacle::ObstacleMesh::sphere(center, radius);
+                    return Ok(Box::new(mesh_obstacle::build_from(sphere, settings(), ctx)?));
                 }
-                let settings = MeshObstacleSettings { motion: p.motion.clone(), offset, d_hat, stiffness, adaptive };
-                return Ok(Box::new(mesh_obstacle::build(&ctx.dir.join(file), settings, ctx)?));
+                Shape::Box { min, max } => {
+                    let cuboid = mesh_obstacle::ObstacleMesh::cuboid(min, max)?;
+                    return Ok(Box::new(mesh_obstacle::build_from(cuboid, settings(), ctx)?));
+                }
+                half_space => half_space,
+            },
+            ShapeSpec::Mesh(MeshShape::Mesh { file }) => {
+                return Ok(Box::new(mesh_obstacle::build(&ctx.dir.join(file), settings(), ctx)?));
             }
         };
         let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness, adaptive };
@@ -781,7 +808,45 @@ impl ElasticTerm for ObstacleTerm {
     /// The continuous collision query: the smallest over nodes of the first fraction of
     /// `dq` at which the node's gap reaches [`SAFETY`]` min(d_0, d_hat)`.
     fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
-        let shift = self.geometry.shift(self.step.read().time);
+        self.limit_along(q, dq, self.geometry.shift(self.step.read().time), [0.0; 3])
+    }
+    fn moves_in_time(&self) -> bool {
+        self.geometry.motion.is_some()
+    }
+    /// The query on the relative motion: each node moves by its `dq` while the obstacle
+    /// goes from its place at `t_from` to its place at `t_to` (straight).
+    fn path_limit(&self, q: &[f64], dq: &[f64], t_from: f64, t_to: f64) -> f64 {
+        let (a, b) = (self.geometry.shift(t_from), self.geometry.shift(t_to));
+        self.limit_along(q, dq, a, [b[0] - a[0], b[1] - a[1], b[2] - a[2]])
+    }
+    /// Every node within `d_hat` plus the obstacle's displacement `D` of it (at `t_from`)
+    /// is carried by the normal part `(n . D)^+ n` of `D` (`n` its outward normal there):
+    /// its gap to the moved obstacle is then about what it was.
+    fn push_guess(&self, q: &[f64], t_from: f64, t_to: f64, dq: &mut [f64]) {
+        let g = &self.geometry;
+        let (a, b) = (g.shift(t_from), g.shift(t_to));
+        let delta = Vector3::new(b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+        let reach = g.d_hat + delta.norm();
+        if delta.norm() == 0.0 {
+            return;
+        }
+        for (i, x) in q[..3 * self.n()].chunks_exact(3).enumerate() {
+            let (gap, n) = g.gap_and_normal([x[0], x[1], x[2]], a);
+            let along = Vector3::from(n).dot(&delta);
+            if gap < reach && along > 0.0 {
+                for c in 0..3 {
+                    dq[3 * i + c] += along * n[c];
+                }
+            }
+        }
+    }
+}
+
+impl ObstacleTerm {
+    /// The largest fraction of `dq` (m) from `q` keeping every node's gap above
+    /// [`SAFETY`]` min(d_0, d_hat)` while the obstacle goes from `shift` (m) to
+    /// `shift + obstacle_dx` (m).
+    fn limit_along(&self, q: &[f64], dq: &[f64], shift: [f64; 3], obstacle_dx: [f64; 3]) -> f64 {
         let g = &self.geometry;
         let mut s = 1.0f64;
         let np = 3 * self.n(); // node coordinates only: other DOF groups are not positions
@@ -792,7 +857,8 @@ impl ElasticTerm for ObstacleTerm {
                 continue; // not admissible already: the energy says so
             }
             let level = g.offset + SAFETY * d0.min(g.d_hat);
-            s = s.min(g.shape.time_to_level(x, [dx[0], dx[1], dx[2]], level));
+            let rel = [dx[0] - obstacle_dx[0], dx[1] - obstacle_dx[1], dx[2] - obstacle_dx[2]];
+            s = s.min(g.shape.time_to_level(x, rel, level));
         }
         // A node already at its level cannot move closer at all: keep a tiny step.
         s.max(1e-12)

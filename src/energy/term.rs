@@ -247,6 +247,26 @@ pub trait ElasticTerm: Send + Sync {
     fn step_limit(&self, _q: &[f64], _dq: &[f64]) -> f64 {
         1.0
     }
+    /// True if the term has parts that move with time on their own (a moving obstacle):
+    /// the stepper then checks each step's jump from the start state with
+    /// [`ElasticTerm::path_limit`]. Default false.
+    fn moves_in_time(&self) -> bool {
+        false
+    }
+    /// [`ElasticTerm::step_limit`] of the update `dq` from `q` while the term's own moving
+    /// parts go from where they are at time `t_from` (s) to where they are at `t_to` (s)
+    /// (the relative motion over a step's jump to Newton's first iterate). Default: the
+    /// term does not move, [`ElasticTerm::step_limit`].
+    fn path_limit(&self, q: &[f64], dq: &[f64], _t_from: f64, _t_to: f64) -> f64 {
+        self.step_limit(q, dq)
+    }
+    /// A start guess for a step whose moving parts go from their place at `t_from` (s) to
+    /// their place at `t_to` (s): adds to `dq` (m, full DOF vector, zero on entry where no
+    /// other term pushed) the displacement that carries the sheet's nodes in front of the
+    /// moving part along with it (its normal motion), so that the jump to Newton's first
+    /// iterate keeps contact admissible (checked by [`ElasticTerm::path_limit`]). Default:
+    /// nothing.
+    fn push_guess(&self, _q: &[f64], _t_from: f64, _t_to: f64, _dq: &mut [f64]) {}
     /// Called by the solvers once before each Newton solve (every (sub-)step of the
     /// stepper, every load step of a static solve) with the solve's start positions `q`
     /// (m, 3 per node), after the solve's [`StepData`] is written: the one point where a

@@ -643,12 +643,16 @@ impl Stepper {
 
     /// The largest fraction (in (0, 1]) of the change `self.start_dq` from `q` that every
     /// step-limiting term admits (1 without such terms).
-    fn start_limit(&self, model: &Model, q: &[f64]) -> f64 {
+    ///
+    /// Moving terms (obstacles) are checked on the relative motion: their parts go from
+    /// their place at `t_from` (s) to their place at `t_to` (s) meanwhile
+    /// ([`crate::energy::ElasticTerm::path_limit`]).
+    fn start_limit(&self, model: &Model, q: &[f64], t_from: f64, t_to: f64) -> f64 {
         model
             .terms()
             .iter()
             .filter(|t| t.limits_steps())
-            .map(|t| t.step_limit(q, &self.start_dq))
+            .map(|t| t.path_limit(q, &self.start_dq, t_from, t_to))
             .fold(1.0, crate::solve::min_nan)
     }
 
@@ -668,6 +672,7 @@ impl Stepper {
         q: &[f64],
         t: f64,
         dt: f64,
+        force_time: f64,
         ends_at_twice: bool,
     ) -> Result<(), NewtonError> {
         if !model.terms().iter().any(|t| t.limits_steps()) {
@@ -682,10 +687,9 @@ impl Stepper {
         for (i, &d) in free.iter().enumerate() {
             self.start_dq[d] = self.x[i] - q[d];
         }
-        if ends_at_twice {
-            self.start_dq.iter_mut().for_each(|d| *d *= 2.0);
-        }
-        if self.start_limit(model, q) >= 1.0 {
+        let twice = if ends_at_twice { 2.0 } else { 1.0 };
+        self.start_dq.iter_mut().for_each(|d| *d *= twice);
+        if self.start_limit(model, q, t, force_time) >= 1.0 {
             return Ok(());
         }
         // The predictor's share: start the free DOFs where they are.
@@ -694,8 +698,30 @@ impl Stepper {
                 self.x[i] = q[d];
                 self.start_dq[d] = 0.0;
             }
-            if self.start_limit(model, q) >= 1.0 {
+            if self.start_limit(model, q, t, force_time) >= 1.0 {
                 return Ok(());
+            }
+        }
+        // Moving obstacles: carry the free nodes in front of them along.
+        let movers: Vec<&dyn crate::energy::ElasticTerm> =
+            model.terms().iter().map(|t| t.as_ref()).filter(|t| t.moves_in_time() && t.limits_steps()).collect();
+        if !movers.is_empty() {
+            let mut push = vec![0.0; q.len()];
+            for m in &movers {
+                m.push_guess(q, t, force_time, &mut push);
+            }
+            if free.iter().any(|&d| push[d] != 0.0) {
+                for (i, &d) in free.iter().enumerate() {
+                    self.x[i] = q[d] + push[d];
+                    self.start_dq[d] = twice * push[d];
+                }
+                if self.start_limit(model, q, t, force_time) >= 1.0 {
+                    return Ok(());
+                }
+                for (i, &d) in free.iter().enumerate() {
+                    self.x[i] = q[d];
+                    self.start_dq[d] = 0.0;
+                }
             }
         }
         // Name the motion (the first that is inadmissible on its own, else all together).
@@ -707,25 +733,36 @@ impl Stepper {
             for d in m.nodes.iter().flat_map(|&i| 3 * i..3 * i + 3) {
                 self.start_dq[d] = all[d];
             }
-            let s = self.start_limit(model, q);
+            let s = self.start_limit(model, q, t, force_time);
             if s < 1.0 {
                 culprit = Some((k, m.nodes.len(), s));
                 break;
             }
         }
         self.start_dq = all;
-        let limit = self.start_limit(model, q);
-        let which = match culprit {
-            Some((k, n, s)) => {
-                format!("prescribed motion boundary.move.{k} ({n} nodes; {s:.3} of its displacement admitted)")
-            }
-            None => format!("the prescribed motions together ({limit:.3} of their displacement admitted)"),
+        let limit = self.start_limit(model, q, t, force_time);
+        let mover = movers.iter().find(|m| m.path_limit(q, &self.start_dq, t, force_time) < 1.0);
+        let which = match (culprit, mover) {
+            (Some((k, n, s)), _) => format!(
+                "prescribed motion boundary.move.{k} ({n} nodes; {s:.3} of its displacement admitted) would move \
+                 its nodes into contact"
+            ),
+            (None, Some(m)) => format!(
+                "the motion of obstacle term '{}' ({:.3} of it admitted, the sheet's nodes in front of it carried \
+                 along) would move it into the sheet",
+                m.name(),
+                m.path_limit(q, &self.start_dq, t, force_time)
+            ),
+            (None, None) => format!(
+                "the prescribed motions together ({limit:.3} of their displacement admitted) would move their \
+                 nodes into contact"
+            ),
         };
         Err(evaluation_error(format!(
-            "{which} would move its nodes into contact between t = {} s and {} s (continuous collision \
-             detection of the step-limiting terms: a moved node pushed into or through another primitive \
-             or an obstacle); to try: a slower motion (a longer profile ramp) or a motion that keeps the \
-             moved nodes clear of the obstacle",
+            "{which} between t = {} s and {} s (continuous collision detection of the step-limiting terms: a \
+             moved node or a moving obstacle pushed into or through another primitive); the sub-step is retried \
+             at half the size; to try: a smaller dt, a slower motion (a longer profile ramp) or a motion that \
+             keeps clear of the sheet",
             super::format_time(t),
             super::format_time(t + dt)
         )))
@@ -830,8 +867,8 @@ impl Stepper {
                 Predictor::Velocity => q[d] + form.guess_dt * v[d],
             };
         }
-        if moving || self.settings.predictor == Predictor::Velocity {
-            self.check_start(model, q, t, dt, scheme == Scheme::ImplicitMidpoint)?;
+        if moving || self.settings.predictor == Predictor::Velocity || model.terms().iter().any(|t| t.moves_in_time()) {
+            self.check_start(model, q, t, dt, force_time, scheme == Scheme::ImplicitMidpoint)?;
         }
         let inertia =
             Inertia { target: if c > 0.0 { &self.combined_target } else { &self.target }, h: h_eff, dt, masses: None };

@@ -1,0 +1,117 @@
+//! Moving obstacles never tunnel (issue 22 item 2): the obstacle's jump over a step is part
+//! of the collision check (relative motion of sheet and obstacle), and the sheet in front
+//! of it is carried along as Newton's start. Each run checks every accepted state with an
+//! independent geometric test written here (closest point of a triangle to a sphere's
+//! centre; the side of the obstacle the sheet's centre is on), not with lamina's own
+//! distance code.
+
+mod common;
+use common::{V, sheet, triangle_distance};
+use lamina::energy::TermSpec;
+use lamina::mesh::TriMesh;
+use lamina::model::{MassSpec, Material, Model, State};
+use lamina::time::{StepSettings, Stepper};
+
+const H: f64 = 1e-3; // thickness (m): the default offset is H/2
+const RHO: f64 = 1000.0; // kg/m^3
+
+/// A drum: a 10 cm square sheet (11 x 11 nodes, Y = 1e5 Pa, h = 1 mm) at z = 0, its boundary
+/// clamped, no gravity, and `obstacle`.
+fn drum(obstacle: &str) -> (Model, TriMesh) {
+    let mesh = sheet(11, 0.1, 0.0);
+    let edge: Vec<usize> = (0..mesh.n_nodes())
+        .filter(|&i| {
+            let p = mesh.positions[i];
+            p.x.abs() > 0.0499 || p.y.abs() > 0.0499
+        })
+        .collect();
+    let spec: TermSpec = toml::from_str(&format!("kind = \"obstacle\"\n{obstacle}")).unwrap();
+    let model = Model::builder(mesh.clone(), Material::new(1e5, H))
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
+        .term(spec)
+        .mass(MassSpec::Density(RHO))
+        .fix_nodes(edge)
+        .build()
+        .unwrap();
+    (model, mesh)
+}
+
+/// Runs `steps` steps of `dt` (s), calling `check` on every accepted state; returns the
+/// final state or the error's message.
+fn run(model: &Model, dt: f64, steps: usize, mut check: impl FnMut(&State)) -> Result<State, String> {
+    let mut stepper = Stepper::new(model, StepSettings { dt, ..Default::default() }).unwrap();
+    let mut st = model.initial_state();
+    stepper.run(model, &mut st, steps, |s, _| check(s)).map_err(|e| e.to_string())?;
+    Ok(st)
+}
+
+/// The issue's reproduction: a sphere of radius 5 mm starting 2 cm below a drum's centre
+/// and driven up at 20 m/s (4 cm per 2 ms step; ramp over 3 ms, 6 cm in all) passed clean
+/// through with 0 Newton iterations and exit 0. Now at every accepted state every triangle
+/// of the sheet stays outside the sphere (closest-point distance > R + h/2 - 1e-12 m) and
+/// the sheet's centre stays above the sphere's centre (the sheet was pushed, never crossed):
+/// after the motion the centre node is at least 4 cm - R - h/2 up (the sphere's top).
+#[test]
+fn a_fast_sphere_pushes_a_drum_and_never_passes_through() {
+    let (r, z0, lift) = (5e-3, -0.02, 0.06);
+    let (model, mesh) = drum(&format!(
+        "shape = {{ kind = \"sphere\", center = [0.0, 0.0, {z0}], radius = {r} }}\n\
+         motion = {{ translation = [0.0, 0.0, {lift}], profile = {{ kind = \"ramp\", start = 0.0, end = 0.003 }} }}"
+    ));
+    let centre_node = 60; // (0, 0): row 5, column 5 of 11 x 11
+    assert_eq!(mesh.positions[centre_node].norm(), 0.0);
+    let mut worst = f64::INFINITY;
+    let end = run(&model, 2e-3, 3, |s| {
+        let zc = z0 + lift * (s.time / 0.003).min(1.0);
+        let d = triangle_distance(&s.q, &mesh.triangles, V::new(0.0, 0.0, zc)) - r - 0.5 * H;
+        worst = worst.min(d);
+        assert!(d > -1e-12, "t = {} s: a triangle {d} m inside the sphere", s.time);
+        assert!(s.q[3 * centre_node + 2] > zc, "t = {} s: the sheet's centre is below the sphere's", s.time);
+    });
+    println!("smallest triangle gap {worst} m; end: {:?}", end.as_ref().map(|s| s.q[3 * centre_node + 2]));
+    let st = end.expect("the sheet is pushed: the run completes");
+    assert!(st.q[3 * centre_node + 2] > z0 + lift + r, "the centre node ends above the sphere's top");
+}
+
+/// A closed OBJ plate (2 x 2 cm, 2 mm thick) starting 1 cm below the drum, driven up at 10 m/s
+/// (2 cm per 2 ms step; 3 cm in all): passed through before. Now no sheet node ever gets
+/// above the plate's bottom face while inside its footprint... i.e. the sheet's centre
+/// stays above the plate's top face at every accepted state.
+#[test]
+fn a_fast_mesh_plate_pushes_a_drum_and_never_passes_through() {
+    let dir = std::env::temp_dir().join(format!("lamina-moving-plate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (a, t, z0) = (0.01, 2e-3, -0.01);
+    let mut obj = String::new();
+    for k in 0..8 {
+        let (x, y, z) = (
+            if k & 1 == 0 { -a } else { a },
+            if k & 2 == 0 { -a } else { a },
+            z0 - t * f64::from(u8::from(k & 4 == 0)),
+        );
+        obj += &format!("v {x} {y} {z}\n");
+    }
+    // Faces of the cube's 6 sides (1-based, two triangles each).
+    for f in [[1, 3, 4, 2], [5, 6, 8, 7], [1, 2, 6, 5], [3, 7, 8, 4], [1, 5, 7, 3], [2, 4, 8, 6]] {
+        obj += &format!("f {} {} {}\nf {} {} {}\n", f[0], f[1], f[2], f[0], f[2], f[3]);
+    }
+    let file = dir.join("plate.obj");
+    std::fs::write(&file, obj).unwrap();
+    let lift = 0.03;
+    let (model, mesh) = drum(&format!(
+        "shape = {{ kind = \"mesh\", file = \"{}\" }}\n\
+         motion = {{ translation = [0.0, 0.0, {lift}], profile = {{ kind = \"ramp\", start = 0.0, end = 0.003 }} }}",
+        file.display()
+    ));
+    let centre_node = 60;
+    assert_eq!(mesh.positions[centre_node].norm(), 0.0);
+    let end = run(&model, 2e-3, 3, |s| {
+        let top = z0 + lift * (s.time / 0.003).min(1.0);
+        assert!(s.q[3 * centre_node + 2] > top, "t = {} s: the sheet's centre is below the plate's top", s.time);
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    let st = end.expect("the sheet is pushed: the run completes");
+    println!("centre node ends at z = {} m", st.q[3 * centre_node + 2]);
+    assert!(st.q[3 * centre_node + 2] > z0 + lift);
+}
