@@ -118,6 +118,46 @@ pub fn check_report(s: &LoadedScene) -> String {
             t.name, t.stencils, t.backend, t.hessian
         );
     }
+    let stems = crate::io::obstacles::obstacle_stems(m.terms());
+    if !stems.is_empty() {
+        let _ = writeln!(r, "obstacles:");
+    }
+    let dt = if s.scene.integrator.kind.is_dynamic() { s.stepper.dt } else { 0.0 };
+    for (k, stem) in &stems {
+        let Some(v) = m.terms()[*k].obstacle() else { continue };
+        let file = records
+            .get(*k)
+            .and_then(|rec| rec.params.get("shape")?.get("file")?.as_str().map(|f| format!(" (file {f})")))
+            .unwrap_or_default();
+        let kappa = v.stiffness.kappa(v.d_hat, dt);
+        let rule = match v.stiffness {
+            crate::contact::obstacle::Stiffness::Fixed(_) => "given".to_string(),
+            crate::contact::obstacle::Stiffness::Auto { .. } => {
+                format!(
+                    "default: kappa b''(d_hat/2) = max(mean node mass / dt^2, Y h) at dt = {} s",
+                    crate::io::fmt_real(dt)
+                )
+            }
+        };
+        let friction = match v.friction {
+            Some((mu, eps_v)) => format!("friction mu = {mu} (eps_v = {} m/s)", crate::io::fmt_real(eps_v)),
+            None => "no friction".to_string(),
+        };
+        let series = if !s.scene.output.frames {
+            "not written (output.frames = false)".to_string()
+        } else if v.moves() {
+            format!("{}/{stem}.pvd, a VTU per frame", crate::io::obstacles::OBSTACLE_DIR)
+        } else {
+            format!("{}/{stem}.pvd, one static surface", crate::io::obstacles::OBSTACLE_DIR)
+        };
+        let _ = writeln!(r, "  {}: {}{file}", m.terms()[*k].name(), v.describe_shape());
+        let _ = writeln!(r, "    motion: {}", v.describe_motion());
+        let _ = writeln!(
+            r,
+            "    d_hat = {:e} m, offset = {:e} m, stiffness kappa_0 = {kappa:.6e} N/m ({rule}), {friction}; series {series}",
+            v.d_hat, v.offset
+        );
+    }
     let b = m.boundary();
     let _ = writeln!(r, "boundary: {} fixed nodes, {} single fixed DOFs", b.fixed_nodes.len(), b.fixed_dofs.len());
     for (k, sel) in s.selected.iter().enumerate() {

@@ -46,6 +46,7 @@
 //! [`RunError::Solve`]. Setting the cancel flag stops after the current step with
 //! `"interrupted": true`.
 
+use crate::io::obstacles::{ObstacleSeries, planned_obstacle_files};
 use crate::io::plot::{Series, length_unit, line_plot};
 use crate::io::render::{RenderOptions, render_mesh};
 use crate::io::state_file::{Resume, adaptive_memories};
@@ -483,6 +484,8 @@ struct Outputs<'a> {
     dir: PathBuf,
     density: EnergyDensityMap,
     pvd: Option<PvdSeries>,
+    /// One series per obstacle term (written with the frames; drawn in final.png).
+    obstacles: Vec<ObstacleSeries>,
     trajectory: Option<CsvTable>,
     energy: Option<CsvTable>,
     reactions: CsvTable,
@@ -531,6 +534,11 @@ impl<'a> Outputs<'a> {
         Ok(Self {
             density: EnergyDensityMap::new(model.rest_mesh(), model.terms()),
             pvd: out.frames.then(|| PvdSeries::new(dir.join("series.pvd"))),
+            obstacles: ObstacleSeries::for_terms(
+                model.terms(),
+                &crate::contact::surface::SheetExtent::of_positions(&model.rest_mesh().dofs()),
+                &dir,
+            ),
             trajectory: out
                 .trajectory
                 .then(|| CsvTable::new(dir.join("trajectory.csv"), &["step", "t", "node", "x", "y", "z"])),
@@ -634,6 +642,7 @@ impl<'a> Outputs<'a> {
             let max_u = max_displacement(&state.q[..3 * model.n_nodes()], q0);
             self.max_u_history.push((state.time, max_u));
         }
+        let (obstacle_time, _) = self.load_time(state);
         if let Some(pvd) = &mut self.pvd
             && (state.step.is_multiple_of(out.frame_every) || frame)
             && self.last_frame_step != Some(state.step)
@@ -645,7 +654,12 @@ impl<'a> Outputs<'a> {
             let np = 3 * model.n_nodes();
             let text = vtu_frame(triangles, &q0[..np], &state.q[..np], &state.v[..np], &fields, &extra, out.vtu_format);
             let fe = out.frame_every;
-            pvd.add_frame_numbered(state.step / fe + usize::from(!state.step.is_multiple_of(fe)), state.time, &text)?;
+            let number = state.step / fe + usize::from(!state.step.is_multiple_of(fe));
+            pvd.add_frame_numbered(number, state.time, &text)?;
+            // The obstacles where the solver has them at this state: at the loads' time.
+            for o in &mut self.obstacles {
+                o.add_frame(model.terms(), number, state.time, obstacle_time, out.vtu_format)?;
+            }
             self.last_frame_step = Some(state.step);
         }
         self.time += t0.elapsed();
@@ -730,11 +744,17 @@ impl<'a> Outputs<'a> {
                 crate::io::fmt_real(s)
             )
         };
+        // The obstacles where they are at the loads' time (not scaled).
+        let (lt, _) = self.load_time(state);
+        let placed: Vec<Vec<f64>> = self.obstacles.iter().map(|o| o.vertices_at(model.terms(), lt)).collect();
+        let obstacles: Vec<(&[f64], &[[usize; 3]])> =
+            placed.iter().zip(&self.obstacles).map(|(x, o)| (x.as_slice(), o.rest().triangles.as_slice())).collect();
         let opts = RenderOptions {
             title: &caption,
             node_values: Some((&u, "displacement")),
             markers: track,
             subtitle: &subtitle,
+            obstacles: &obstacles,
         };
         render_mesh(&model.mesh().triangles, drawn, &opts).save(&self.dir.join("final.png"))?;
         self.pictures_written = true;
@@ -764,6 +784,9 @@ impl<'a> Outputs<'a> {
             f.insert("series.pvd".into());
             f.extend(p.files().map(String::from));
         }
+        for o in &self.obstacles {
+            f.extend(o.files());
+        }
         if out.trajectory {
             f.insert("trajectory.csv".into());
         }
@@ -790,6 +813,10 @@ impl<'a> Outputs<'a> {
         if let Some(p) = &self.pvd {
             f.push("series.pvd".into());
             f.push(format!("frames/ ({} frames)", p.len()));
+        }
+        for o in self.obstacles.iter().filter(|o| !o.is_empty()) {
+            let what = if o.moving() { "moving: a VTU per frame" } else { "static: one surface" };
+            f.push(format!("{} ({} entries, {what})", o.pvd_file(), o.len()));
         }
         if out.trajectory {
             f.push("trajectory.csv".into());
@@ -854,7 +881,9 @@ fn planned_files(scene: &LoadedScene) -> BTreeSet<String> {
     let mut f: BTreeSet<String> = ["reactions.csv", "summary.json", "state.json"].map(String::from).into();
     if out.frames {
         f.insert("series.pvd".into());
-        f.extend((0..scene.steps.max(1) / out.frame_every.max(1) + 3).map(frame_file));
+        let frames = scene.steps.max(1) / out.frame_every.max(1) + 3;
+        f.extend((0..frames).map(frame_file));
+        f.extend(planned_obstacle_files(scene.model.terms(), frames));
     }
     if out.trajectory {
         f.insert("trajectory.csv".into());

@@ -872,6 +872,21 @@ impl ElasticTerm for MeshObstacleTerm {
     /// `contact_force` (N, point data: minus the barriers' gradient) and `min_gap` (m, cell
     /// data: the smallest gap of the pairs of the triangle itself, its edges and its nodes,
     /// capped at `d_hat`).
+    fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
+        let (o, s) = (&self.obstacle, &self.settings);
+        Some(super::surface::ObstacleView {
+            shape: super::surface::ObstacleShape::Mesh {
+                vertices: &o.vertices,
+                triangles: &o.triangles,
+                closed: o.closed,
+            },
+            motion: s.motion.as_ref(),
+            d_hat: s.d_hat,
+            offset: s.offset,
+            stiffness: s.stiffness,
+            friction: None,
+        })
+    }
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         self.prepare(q);
         let force = minus_gradient(self, q, self.rest.len() / 3);

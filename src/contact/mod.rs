@@ -9,6 +9,7 @@
 //! - [`mesh_obstacle`]: triangle-mesh obstacles read from a file (shape `mesh` of kind
 //!   `obstacle`): node-face, face-node and edge-edge barriers, CCD over all three.
 //! - [`friction`]: lagged smoothed Coulomb friction against an obstacle.
+//! - [`surface`]: obstacles as triangulated surfaces, for the outputs and `lamina check`.
 
 pub mod adaptive;
 pub mod barrier;
@@ -19,3 +20,4 @@ pub mod friction;
 pub mod mesh_obstacle;
 pub mod obstacle;
 pub mod stencils;
+pub mod surface;

@@ -748,6 +748,17 @@ impl ElasticTerm for ObstacleTerm {
         Some(&self.geometry.adaptive)
     }
     /// `contact_force`, `friction_force` (with friction) and `min_gap` (module docs).
+    fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
+        let g = &self.geometry;
+        Some(super::surface::ObstacleView {
+            shape: super::surface::ObstacleShape::Analytic(g.shape),
+            motion: g.motion.as_ref(),
+            d_hat: g.d_hat,
+            offset: g.offset,
+            stiffness: g.stiffness,
+            friction: self.friction.as_ref().map(|f| (f.stencil().mu, f.stencil().eps_v)),
+        })
+    }
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         let point = |name: &str, values: Vec<f64>| Field {
             name: name.into(),

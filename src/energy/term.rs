@@ -268,6 +268,12 @@ pub trait ElasticTerm: Send + Sync {
     fn output_fields(&self, _q: &[f64], _triangles: &[[usize; 3]]) -> Vec<Field> {
         Vec::new()
     }
+    /// If the term is a rigid obstacle: its shape, motion and contact settings, from which
+    /// the outputs draw and write its surface ([`crate::contact::surface`]: a PVD series per
+    /// obstacle, `final.png`) and `lamina check` lists it. Default: none.
+    fn obstacle(&self) -> Option<crate::contact::surface::ObstacleView<'_>> {
+        None
+    }
 }
 
 /// A [`Stencil`] with `N` coordinates applied to a list of node tuples with per-stencil rest

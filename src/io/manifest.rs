@@ -6,7 +6,7 @@
 //! one path per line, relative to the folder, `/`-separated. Only plain relative paths
 //! without `..` are honoured (a hand-edited manifest cannot make lamina delete outside the
 //! folder), and only regular files are removed (never folders or symlinks; an emptied
-//! `frames/` folder is removed only when it is empty).
+//! `frames/` folder, or any folder above an emptied one, is removed only when it is empty).
 //!
 //! A run lists, before writing anything, every file it may write together with the previous
 //! manifest's files ([`begin`]), so that a run killed half-way still leaves a manifest that
@@ -57,11 +57,14 @@ pub fn remove(dir: &Path, remove: &BTreeSet<String>) -> Vec<String> {
         let is_file = std::fs::symlink_metadata(&p).map(|m| m.file_type().is_file()).unwrap_or(false);
         if is_file && std::fs::remove_file(&p).is_ok() {
             removed.push(rel.clone());
-            if let Some((parent, _)) = rel.rsplit_once('/') {
+            let mut rest = rel.as_str();
+            while let Some((parent, _)) = rest.rsplit_once('/') {
                 parents.insert(parent.to_string());
+                rest = parent;
             }
         }
     }
+    // Deeper folders first (`a/b` sorts after `a`).
     for parent in parents.iter().rev() {
         // Fails (and keeps the folder) unless it is empty.
         let _ = std::fs::remove_dir(dir.join(parent));

@@ -10,6 +10,7 @@
 
 pub mod manifest;
 pub mod mesh_files;
+pub mod obstacles;
 pub mod plot;
 pub mod raster;
 pub mod render;

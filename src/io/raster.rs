@@ -93,15 +93,25 @@ impl Canvas {
     /// As [`Canvas::triangle`], the colour of each pixel given by `shader` from the pixel's
     /// barycentric weights of the three corners.
     pub fn triangle_with(&mut self, p: [[f64; 3]; 3], shader: impl Fn([f64; 3]) -> Rgb) {
+        let all = [0, 0, self.width as i64 - 1, self.height as i64 - 1];
+        self.triangle_clipped(p, all, shader);
+    }
+
+    /// As [`Canvas::triangle_with`], drawing only the pixels `(x, y)` with `clip[0] <= x <=
+    /// clip[2]` and `clip[1] <= y <= clip[3]`.
+    pub fn triangle_clipped(&mut self, p: [[f64; 3]; 3], clip: [i64; 4], shader: impl Fn([f64; 3]) -> Rgb) {
         let [a, b, d] = p;
         let area = (b[0] - a[0]) * (d[1] - a[1]) - (b[1] - a[1]) * (d[0] - a[0]);
         if !area.is_finite() || area.abs() < 1e-12 {
             return;
         }
-        let xmin = a[0].min(b[0]).min(d[0]).floor().max(0.0) as i64;
-        let xmax = a[0].max(b[0]).max(d[0]).ceil().min(self.width as f64 - 1.0) as i64;
-        let ymin = a[1].min(b[1]).min(d[1]).floor().max(0.0) as i64;
-        let ymax = a[1].max(b[1]).max(d[1]).ceil().min(self.height as f64 - 1.0) as i64;
+        let (cx0, cy0) = (clip[0].max(0) as f64, clip[1].max(0) as f64);
+        let cx1 = (clip[2] as f64).min(self.width as f64 - 1.0);
+        let cy1 = (clip[3] as f64).min(self.height as f64 - 1.0);
+        let xmin = a[0].min(b[0]).min(d[0]).floor().max(cx0) as i64;
+        let xmax = a[0].max(b[0]).max(d[0]).ceil().min(cx1) as i64;
+        let ymin = a[1].min(b[1]).min(d[1]).floor().max(cy0) as i64;
+        let ymax = a[1].max(b[1]).max(d[1]).ceil().min(cy1) as i64;
         for y in ymin..=ymax {
             for x in xmin..=xmax {
                 let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);

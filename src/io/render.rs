@@ -6,6 +6,14 @@
 //! displacement magnitude) exactly as the colour bar shows it (no lighting on the colours,
 //! so a colour reads the same value on every face; the shape shows through the edges), or,
 //! without values, a uniform colour with flat two-sided Lambert shading.
+//!
+//! Rigid obstacles ([`RenderOptions::obstacles`]: triangulated surfaces, m) are drawn in
+//! [`OBSTACLE_COLOUR`] with the same shading, hidden by and hiding the sheet through the one
+//! depth buffer (a surface within one pixel of depth behind the sheet, as a plate resting on
+//! the ground, loses to it), and clipped to the drawing area. The view is fitted to the
+//! sheet and the obstacles, each obstacle's extent cut to the sheet's widened by half its
+//! size on every side, so that a large obstacle (a half-space's patch) does not shrink the
+//! sheet.
 
 use super::plot::length_unit;
 use super::raster::{Canvas, colormap, rgb};
@@ -23,7 +31,13 @@ pub struct RenderOptions<'a> {
     pub markers: &'a [usize],
     /// A second line under the title (e.g. the displacement scale); empty: none.
     pub subtitle: &'a str,
+    /// Rigid obstacles: `(vertices (m, 3 per vertex), triangles (0-based))` each.
+    pub obstacles: &'a [(&'a [f64], &'a [[usize; 3]])],
 }
+
+/// The colour (components in [0, 1]) of the obstacles, before shading (x 0.45 to 1): an
+/// orange no colour of the colour bar has.
+pub const OBSTACLE_COLOUR: [f64; 3] = [0.90, 0.55, 0.25];
 
 /// Render the mesh `triangles` (0-based) at positions `q` (m, 3 per node) on a 1200 x 900
 /// canvas.
@@ -56,16 +70,29 @@ pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>
     if x0 > x1 {
         return c;
     }
+    let project = |x: &[f64]| {
+        let p = Vector3::new(x[0], x[1], x[2]);
+        [p.dot(&right), p.dot(&up), -p.dot(&eye)]
+    };
+    let pad = 0.5 * (x1 - x0).max(y1 - y0);
+    let (bx0, bx1, by0, by1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+    for (verts, _) in opts.obstacles {
+        for p in verts.chunks_exact(3).map(project).filter(|p| ok(p)) {
+            x0 = x0.min(p[0].max(bx0));
+            x1 = x1.max(p[0].min(bx1));
+            y0 = y0.min(p[1].max(by0));
+            y1 = y1.max(p[1].min(by1));
+        }
+    }
     let bar = opts.node_values.is_some();
     let (left, right_m, top, bottom) = (40.0, if bar { 260.0 } else { 40.0 }, 70.0, 40.0);
     let (aw, ah) = (w as f64 - left - right_m, h as f64 - top - bottom);
     let extent = (x1 - x0).max(y1 - y0).max(1e-300);
     let scale = (aw / (x1 - x0).max(1e-9 * extent)).min(ah / (y1 - y0).max(1e-9 * extent));
     let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-    let screen: Vec<[f64; 3]> = proj
-        .iter()
-        .map(|p| [left + aw / 2.0 + (p[0] - cx) * scale, top + ah / 2.0 - (p[1] - cy) * scale, p[2] * scale])
-        .collect();
+    let to_screen =
+        |p: [f64; 3]| [left + aw / 2.0 + (p[0] - cx) * scale, top + ah / 2.0 - (p[1] - cy) * scale, p[2] * scale];
+    let screen: Vec<[f64; 3]> = proj.iter().map(|&p| to_screen(p)).collect();
     let (vmin, vmax) = match opts.node_values {
         Some((v, _)) => {
             let f = v.iter().copied().filter(|x| x.is_finite());
@@ -73,6 +100,30 @@ pub fn render_mesh(triangles: &[[usize; 3]], q: &[f64], opts: &RenderOptions<'_>
         }
         None => (0.0, 0.0),
     };
+    let clip = [left as i64, top as i64, (w as f64 - right_m) as i64, (h as f64 - bottom) as i64];
+    for (verts, tris) in opts.obstacles {
+        let nv = verts.len() / 3;
+        let at = |i: usize| Vector3::new(verts[3 * i], verts[3 * i + 1], verts[3 * i + 2]);
+        // One pixel of depth behind: a sheet resting on the obstacle stays in front.
+        let sc: Vec<[f64; 3]> = verts
+            .chunks_exact(3)
+            .map(|x| {
+                let s = to_screen(project(x));
+                [s[0], s[1], s[2] + 1.0]
+            })
+            .collect();
+        for t in tris.iter().filter(|t| t.iter().all(|&i| i < nv)) {
+            let [a, b, d] = *t;
+            if !(ok(&sc[a]) && ok(&sc[b]) && ok(&sc[d])) {
+                continue;
+            }
+            let normal = (at(b) - at(a)).cross(&(at(d) - at(a)));
+            let len = normal.norm();
+            let lambert = if len > 0.0 { (normal.dot(&light) / len).abs() } else { 0.0 };
+            let col = rgb(OBSTACLE_COLOUR.map(|x| x * (0.45 + 0.55 * lambert)));
+            c.triangle_clipped([sc[a], sc[b], sc[d]], clip, |_| col);
+        }
+    }
     let base = [0.55, 0.70, 0.90];
     for t in triangles {
         let [a, b, d] = *t;
@@ -152,7 +203,13 @@ mod tests {
     fn a_square_covers_the_middle_of_the_picture() {
         let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0];
         let v = [0.0, 1.0, 2.0, 3.0];
-        let opts = RenderOptions { title: "square", node_values: Some((&v, "|u|")), markers: &[2], subtitle: "" };
+        let opts = RenderOptions {
+            title: "square",
+            node_values: Some((&v, "|u|")),
+            markers: &[2],
+            subtitle: "",
+            obstacles: &[],
+        };
         let c = render_mesh(&[[0, 1, 2], [0, 2, 3]], &q, &opts);
         let bg = [250, 250, 250];
         let covered = (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).filter(|&(x, y)| c.get(x, y) != bg);
@@ -170,7 +227,8 @@ mod tests {
             let (cz, sz) = (tilt.cos(), tilt.sin());
             let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, cz, sz, 0.0, cz, sz];
             let v = [0.0, 1.0, 2.0, 3.0];
-            let opts = RenderOptions { title: "", node_values: Some((&v, "|u|")), markers: &[], subtitle: "" };
+            let opts =
+                RenderOptions { title: "", node_values: Some((&v, "|u|")), markers: &[], subtitle: "", obstacles: &[] };
             let c = render_mesh(&[[0, 1, 2], [0, 2, 3]], &q, &opts);
             let mut checked = 0;
             for y in 80..c.height - 50 {

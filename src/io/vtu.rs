@@ -336,13 +336,26 @@ pub fn vtu_frame(
 #[derive(Clone, Debug)]
 pub struct PvdSeries {
     path: PathBuf,
+    /// Frame `k` is `{prefix}{k:05}.vtu`, relative to the PVD's folder.
+    prefix: String,
     frames: Vec<(f64, String)>,
 }
 
 impl PvdSeries {
     /// A series written to `path` (e.g. `out/series.pvd`); frames go under `frames/` next to it.
     pub fn new(path: impl Into<PathBuf>) -> Self {
-        Self { path: path.into(), frames: Vec::new() }
+        Self::with_prefix(path, "frames/frame_")
+    }
+
+    /// A series written to `path` whose frame `k` is `{prefix}{k:05}.vtu` (relative to the
+    /// PVD's folder, `/`-separated).
+    pub fn with_prefix(path: impl Into<PathBuf>, prefix: &str) -> Self {
+        Self { path: path.into(), prefix: prefix.into(), frames: Vec::new() }
+    }
+
+    /// The file of frame `number`, relative to the PVD's folder.
+    pub fn frame_file(&self, number: usize) -> String {
+        format!("{}{number:05}.vtu", self.prefix)
     }
 
     /// Number of frames written.
@@ -369,13 +382,31 @@ impl PvdSeries {
     /// [`PvdSeries::add_frame`] as frame number `number` (`frames/frame_NNNNN.vtu`; a
     /// continued run numbers its frames on from the run it continues).
     pub fn add_frame_numbered(&mut self, number: usize, t: f64, vtu: &str) -> Result<PathBuf, IoError> {
-        let rel = format!("frames/frame_{number:05}.vtu");
-        let dir = self.path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let file = dir.join(&rel);
+        let rel = self.frame_file(number);
+        let file = self.dir().join(&rel);
         write_atomic(&file, vtu.as_bytes())?;
-        self.frames.push((t, rel));
-        write_atomic(&self.path, self.pvd_string().as_bytes())?;
+        self.list(t, rel)?;
         Ok(file)
+    }
+
+    /// The PVD's folder.
+    fn dir(&self) -> PathBuf {
+        self.path.parent().map(Path::to_path_buf).unwrap_or_default()
+    }
+
+    /// Write `vtu` as the file `rel` (relative to the PVD's folder) if `vtu` is given, list
+    /// it at time `t` (s) and rewrite the PVD, atomically: an entry for a file that several
+    /// times share (a static obstacle's surface, written once).
+    pub fn add_file(&mut self, t: f64, rel: &str, vtu: Option<&str>) -> Result<(), IoError> {
+        if let Some(text) = vtu {
+            write_atomic(&self.dir().join(rel), text.as_bytes())?;
+        }
+        self.list(t, rel.to_string())
+    }
+
+    fn list(&mut self, t: f64, rel: String) -> Result<(), IoError> {
+        self.frames.push((t, rel));
+        write_atomic(&self.path, self.pvd_string().as_bytes())
     }
 
     /// The PVD text.

@@ -355,6 +355,10 @@ pub struct OutputPlan {
     /// Bytes of one frame (estimate: the positions, displacements and velocities of every
     /// node, the connectivity and one cell field per term, base64 or ASCII text).
     pub frame_bytes: f64,
+    /// Bytes of the obstacles' series in all (estimate, [`crate::io::obstacles`]: every
+    /// frame of a moving obstacle, one surface of a static one); 0 without obstacles or
+    /// frames.
+    pub obstacle_bytes: f64,
     /// Bytes in all (estimate).
     pub bytes: f64,
 }
@@ -379,7 +383,9 @@ impl OutputPlan {
             * ((if out.trajectory { 6.0 * tracked as f64 } else { 0.0 })
                 + (if out.energy { model.terms().len() as f64 + 8.0 } else { 0.0 })
                 + 6.0 * 2.0);
-        Self { steps, rows, frames, frame_bytes, bytes: frames as f64 * frame_bytes + rows as f64 * row_bytes }
+        let obstacle_bytes = crate::io::obstacles::planned_obstacle_bytes(model.terms(), frames, out.vtu_format);
+        let bytes = frames as f64 * frame_bytes + obstacle_bytes + rows as f64 * row_bytes;
+        Self { steps, rows, frames, frame_bytes, obstacle_bytes, bytes }
     }
 
     /// One line for `check` (and `run`, for a large plan): steps, rows, frames and the
@@ -390,8 +396,10 @@ impl OutputPlan {
             b if b < 1e9 => format!("{:.1} MB", b / 1e6),
             b => format!("{:.2} GB", b / 1e9),
         };
+        let obstacles =
+            if self.obstacle_bytes > 0.0 { format!(", obstacles ~{}", mb(self.obstacle_bytes)) } else { String::new() };
         format!(
-            "{} steps: {} rows per CSV table, {} VTU frames (~{} each), ~{} in all",
+            "{} steps: {} rows per CSV table, {} VTU frames (~{} each){obstacles}, ~{} in all",
             self.steps,
             self.rows,
             self.frames,
@@ -426,9 +434,14 @@ impl OutputPlan {
             return Err((
                 "output.every",
                 format!(
-                    "{} steps plan {} frames and {} CSV rows, ~{} in all, more than output.max_bytes = {}: expected a larger output.frame_every or output.every (rows every N steps), fewer outputs (output.frames, output.trajectory, output.energy = false), or a larger output.max_bytes to ask for it",
+                    "{} steps plan {} frames{} and {} CSV rows, ~{} in all, more than output.max_bytes = {}: expected a larger output.frame_every or output.every (rows every N steps), fewer outputs (output.frames, output.trajectory, output.energy = false), or a larger output.max_bytes to ask for it",
                     self.steps,
                     self.frames,
+                    if self.obstacle_bytes > 0.0 {
+                        format!(" (and the obstacles' series, ~{})", gb(self.obstacle_bytes))
+                    } else {
+                        String::new()
+                    },
                     self.rows,
                     gb(self.bytes),
                     gb(out.max_bytes)
