@@ -274,3 +274,54 @@ fn check_lists_the_obstacles() {
         assert!(text.contains(want), "missing {want:?} in:\n{text}");
     }
 }
+
+/// A mesh obstacle (an OBJ square 1 cm below the sheet) moving by a ramp: its frame-k
+/// vertices are the file's plus `[0, 0, -0.005] * ramp(t_k)` (ramp 0 to 1 over 10 ms:
+/// t_k / 0.01), to 1e-12 m. In a static run (`static.time = 0.01`, where the sine of the
+/// ball is at its crest, sin(2 pi 25 0.01) = 1) both entries (load factor 0 and 1) show the
+/// obstacles at `static.time`: the ball's centre at C + [A, 0, 0].
+#[test]
+fn mesh_obstacles_move_and_a_static_run_shows_the_obstacles_at_its_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let obj = "v -0.01 -0.01 -0.01\nv 0.03 -0.01 -0.01\nv 0.03 0.03 -0.01\nv -0.01 0.03 -0.01\nf 1 2 3\nf 1 3 4\n";
+    std::fs::write(d.join("floor.obj"), obj).unwrap();
+    let file: Vec<[f64; 3]> = obj
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let scene = SCENE.replace(
+        "]\n\n[mesh.rectangle]",
+        "  { kind = \"obstacle\", name = \"floor\", shape = { kind = \"mesh\", file = \"floor.obj\" }, motion = { translation = [0.0, 0.0, -0.005], profile = { kind = \"ramp\", start = 0.0, end = 0.01 } } },\n]\n\n[mesh.rectangle]",
+    );
+    assert!(scene.contains("floor.obj"));
+    run(d, &scene, "out", &[]);
+    let floor = pvd(&d.join("out/obstacles/floor.pvd"));
+    assert_eq!(floor.len(), 5);
+    let mut worst = 0.0f64;
+    for (t, f) in &floor {
+        let s = -0.005 * t.parse::<f64>().unwrap() / 0.01;
+        let x = points(&d.join("out/obstacles").join(f));
+        assert_eq!(x.len(), 4);
+        for (p, v) in x.iter().zip(&file) {
+            worst = worst.max(dist(*p, [v[0], v[1], v[2] + s]));
+        }
+    }
+    assert!(worst < 1e-12, "{worst}");
+
+    run(d, SCENE, "static", &["integrator.kind=\"static\"", "static.time=0.01"]);
+    let ball = pvd(&d.join("static/obstacles/ball.pvd"));
+    let times: Vec<&str> = ball.iter().map(|(t, _)| t.as_str()).collect();
+    assert_eq!(times, ["0", "1"], "the load factors");
+    let centre = [C[0] + A * (2.0 * std::f64::consts::PI * F * 0.01).sin(), C[1], C[2]];
+    assert!((centre[0] - (C[0] + A)).abs() < 1e-15);
+    for (_, f) in &ball {
+        let x = points(&d.join("static/obstacles").join(f));
+        let off = x.iter().map(|p| (dist(*p, centre) - R).abs()).fold(0.0, f64::max);
+        assert!(off < 1e-12, "{f}: {off}");
+    }
+}

@@ -6,11 +6,12 @@
 //! | file | content |
 //! |---|---|
 //! | `series.pvd`, `frames/frame_NNNNN.vtu` | mesh, point data `displacement` (m), `velocity` (m/s), cell data `<term>_energy_density` (J/m^2) per stored energy, and every term's output fields (contact: point `contact_force`, `friction_force` (N), cell `min_gap` (m)) |
+//! | `obstacles/<name>.pvd`, `obstacles/<name>/frame_NNNNN.vtu` or `surface.vtu` | per obstacle term, its surface at each frame's time: a VTU per frame when it moves, one when static ([`crate::io::obstacles`]) |
 //! | `trajectory.csv` | `step,t,node,x,y,z`: tracked nodes' positions (m), node ids 0-based |
 //! | `energy.csv` | `step,t,<term>...,kinetic,gravity_potential,load_potential,total,newton_iterations,residual` (J, N), one `<term>` column per stored energy (dissipation potentials such as `viscous_damping` and `drag` have none: `total` then falls by the energy they dissipate); the last two are the step's Newton iterations and final residual, an empty field for a row without a Newton solve (step 0, the initial state) |
 //! | `reactions.csv` | `step,t,group,fx,fy,fz`: support reactions (N) per boundary group and in total, see below |
 //! | `summary.json` | version, scene, effective settings, counts, backends, statistics, wall times, final positions and reactions |
-//! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape |
+//! | `plot.png`, `final.png` | tracked displacement vs time; a shaded picture of the final shape and the obstacles |
 //! | `steps.png` | sub-steps, rejected sub-steps and failed solves per step vs time (only when a step needed more than one sub-step) |
 //! | `state.json` | the last state (positions, velocities, step, time) and what a continuation needs beyond it (the scheme's history, the dt-halving level, the adaptive contact stiffness; [`crate::io::state_file`]), for `initial.state` |
 //! | `.lamina-outputs` | the manifest of the files above that this run wrote ([`crate::io::manifest`]): a later run into the folder removes those it does not rewrite, and nothing else |
