@@ -217,6 +217,34 @@ mod tests {
         assert!(frac > 0.1 && frac < 0.9, "covered fraction {frac}");
     }
 
+    /// An obstacle square 1e-3 of the sheet's size above it (a fraction of a pixel in depth:
+    /// a sheet resting on the ground) shows only around it (the sheet hides it in the middle
+    /// of the picture: the depth bias of one pixel), well above it hides
+    /// the sheet; its pixels are the obstacle colour's shades (g / r = 0.55 / 0.90).
+    #[test]
+    fn obstacles_share_the_depth_buffer_with_the_sheet() {
+        let q = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0];
+        let tris = [[0, 1, 2], [0, 2, 3]];
+        let is_obstacle = |p: [u8; 3]| p[0] > 60 && (p[1] as f64 / p[0] as f64 - 0.55 / 0.90).abs() < 0.02;
+        for (z, in_front) in [(1e-3, false), (0.3, true)] {
+            let big: Vec<f64> =
+                [-1.0, -1.0, 2.0, -1.0, 2.0, 2.0, -1.0, 2.0].chunks(2).flat_map(|p| [p[0], p[1], z]).collect();
+            let obstacles = [(big.as_slice(), tris.as_slice())];
+            let opts = RenderOptions { title: "", obstacles: &obstacles, ..Default::default() };
+            let c = render_mesh(&tris, &q, &opts);
+            // A window about the centre of the drawing area, inside the sheet's picture.
+            let (x0, y0) = (40 + (1200 - 80) / 2 - 50, 70 + (900 - 110) / 2 - 50);
+            let window = (0..100).flat_map(|y| (0..100).map(move |x| (x0 + x, y0 + y)));
+            let share = window.filter(|&(x, y)| is_obstacle(c.get(x, y))).count() as f64 / 1e4;
+            assert!(if in_front { share > 0.9 } else { share == 0.0 }, "z = {z}: obstacle share {share}");
+            let count = (0..c.height)
+                .flat_map(|y| (0..c.width).map(move |x| (x, y)))
+                .filter(|&(x, y)| is_obstacle(c.get(x, y)))
+                .count();
+            assert!(count > 10_000, "z = {z}: {count} obstacle pixels");
+        }
+    }
+
     #[test]
     fn face_colours_are_colour_bar_colours_whatever_the_tilt() {
         // A square tilted steeply away from the light, coloured by a value ramp: every pixel
