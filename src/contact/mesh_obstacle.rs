@@ -191,6 +191,9 @@ pub struct ObstacleMesh {
     /// What the vertices are called in messages ("obstacle vertex", "box corner", "the
     /// sphere's center").
     pub vertex_label: &'static str,
+    /// The analytic shape this mesh stands for (a sphere, a box), if any: what outputs
+    /// draw and reports name.
+    pub analytic: Option<super::obstacle::Shape>,
 }
 
 impl ObstacleMesh {
@@ -235,6 +238,7 @@ impl ObstacleMesh {
             flat_edges,
             flat_vertices,
             vertex_label: "obstacle vertex",
+            analytic: None,
         })
     }
 
@@ -249,6 +253,7 @@ impl ObstacleMesh {
             flat_edges: Vec::new(),
             flat_vertices: vec![false],
             vertex_label: "the sphere's center",
+            analytic: Some(super::obstacle::Shape::Sphere { center, radius }),
         }
     }
 
@@ -266,6 +271,7 @@ impl ObstacleMesh {
             .map_err(|e| EnergyError::Input { what: "shape (box)".into(), message: e.to_string() })?;
         let mut m = Self::new(&mesh)?;
         m.vertex_label = "box corner";
+        m.analytic = Some(super::obstacle::Shape::Box { min, max });
         Ok(m)
     }
 
@@ -1149,9 +1155,26 @@ impl ElasticTerm for MeshObstacleTerm {
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.settings.adaptive)
     }
-    /// `contact_force` (N, point data: minus the barriers' gradient) and `min_gap` (m, cell
-    /// data: the smallest gap of the pairs of the triangle itself, its edges and its nodes,
-    /// capped at `d_hat`).
+    fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
+        let (o, s) = (&self.obstacle, &self.settings);
+        let shape = match o.analytic {
+            Some(shape) => super::surface::ObstacleShape::Analytic(shape),
+            None => {
+                super::surface::ObstacleShape::Mesh { vertices: &o.vertices, triangles: &o.triangles, closed: o.closed }
+            }
+        };
+        Some(super::surface::ObstacleView {
+            shape,
+            motion: s.motion.as_ref(),
+            d_hat: s.d_hat,
+            offset: s.offset,
+            stiffness: s.stiffness,
+            friction: (s.friction > 0.0).then_some((s.friction, s.friction_velocity)),
+        })
+    }
+    /// `contact_force` (N, point data: minus the barriers' gradient), `friction_force` (N,
+    /// with friction) and `min_gap` (m, cell data: the smallest gap of the pairs of the
+    /// triangle itself, its edges and its nodes, capped at `d_hat`).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         self.prepare(q);
         let n_nodes = self.rest.len() / 3;

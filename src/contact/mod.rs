@@ -10,6 +10,7 @@
 //!   `obstacle`): node-face, face-node and edge-edge barriers, CCD over all three.
 //! - [`friction`]: lagged smoothed Coulomb friction against an obstacle;
 //!   [`pair_friction`]: the same at a contact pair's closest point (sphere, box, mesh).
+//! - [`surface`]: obstacles as triangulated surfaces, for the outputs and `lamina check`.
 
 pub mod adaptive;
 pub mod barrier;
@@ -21,3 +22,4 @@ pub mod mesh_obstacle;
 pub mod obstacle;
 pub mod pair_friction;
 pub mod stencils;
+pub mod surface;
