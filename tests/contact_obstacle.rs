@@ -233,3 +233,44 @@ fn obstacle_scenes_check_and_bad_starts_are_located() {
         "{err}"
     );
 }
+
+/// Issue 22 item 5: friction against a mesh obstacle (lagged per pair at its closest point,
+/// `src/contact/pair_friction.rs`) is the analytic half-space's (per node) when the mesh is
+/// a plane: the slope test above on a plane of two triangles read from an OBJ file (the
+/// plate far from their shared diagonal, which is flat and has no pairs) follows the
+/// half-space run to 1e-9 of the distance slid, sliding (tan theta = 0.7) and sticking
+/// (0.3), over all 200 steps (positions and velocities).
+#[test]
+fn friction_on_a_mesh_plane_is_the_half_spaces() {
+    let (mu, eps_v, d_hat) = (0.5, 1e-4, 1e-4);
+    let dir = std::env::temp_dir().join(format!("lamina-mesh-plane-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("plane.obj");
+    std::fs::write(&file, "v -0.2 -0.2 0\nv 0.4 -0.2 0\nv 0.4 0.4 0\nv -0.2 0.4 0\nf 1 2 4\nf 2 3 4\n").unwrap();
+    let keys = format!("d_hat = {d_hat}\nfriction = {mu}\nfriction_velocity = {eps_v}");
+    for tan in [0.7, 0.3] {
+        let theta: f64 = f64::atan(tan);
+        let g = [G * theta.sin(), 0.0, -G * theta.cos()];
+        let mut runs = Vec::new();
+        for shape in [
+            "shape = { kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }".to_string(),
+            format!("shape = {{ kind = \"mesh\", file = \"{}\" }}", file.display()),
+        ] {
+            let m = model(sheet(3, 0.02, 0.5 * H + 0.7 * d_hat), 1e7, spec(&format!("{shape}\n{keys}")), g);
+            let mut stepper = Stepper::new(&m, StepSettings { dt: 1e-3, newton: newton(), ..Default::default() }).unwrap();
+            let mut st = m.initial_state();
+            let mut states = Vec::new();
+            stepper.run(&m, &mut st, 200, |s, _| states.push((s.q.clone(), s.v.clone()))).unwrap();
+            runs.push(states);
+        }
+        let slid = (runs[0][199].0[0] - runs[0][0].0[0]).abs().max(1e-6);
+        let (mut dq, mut dv) = (0.0f64, 0.0f64);
+        for (a, b) in runs[0].iter().zip(&runs[1]) {
+            dq = dq.max(a.0.iter().zip(&b.0).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
+            dv = dv.max(a.1.iter().zip(&b.1).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
+        }
+        println!("tan {tan}: slid {slid} m, max |dq| {dq} m, max |dv| {dv} m/s");
+        assert!(dq < 1e-9 * slid && dv < 1e-9 * slid / 1e-3, "tan {tan}: |dq| {dq} m, |dv| {dv} m/s (slid {slid} m)");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
