@@ -257,7 +257,8 @@ fn friction_on_a_mesh_plane_is_the_half_spaces() {
             format!("shape = {{ kind = \"mesh\", file = \"{}\" }}", file.display()),
         ] {
             let m = model(sheet(3, 0.02, 0.5 * H + 0.7 * d_hat), 1e7, spec(&format!("{shape}\n{keys}")), g);
-            let mut stepper = Stepper::new(&m, StepSettings { dt: 1e-3, newton: newton(), ..Default::default() }).unwrap();
+            let mut stepper =
+                Stepper::new(&m, StepSettings { dt: 1e-3, newton: newton(), ..Default::default() }).unwrap();
             let mut st = m.initial_state();
             let mut states = Vec::new();
             stepper.run(&m, &mut st, 200, |s, _| states.push((s.q.clone(), s.v.clone()))).unwrap();

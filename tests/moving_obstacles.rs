@@ -115,3 +115,41 @@ fn a_fast_mesh_plate_pushes_a_drum_and_never_passes_through() {
     println!("centre node ends at z = {} m", st.q[3 * centre_node + 2]);
     assert!(st.q[3 * centre_node + 2] > z0 + lift);
 }
+
+/// Issue 22 item 3, static load steps: the drum's centre node driven 3 cm down by a
+/// prescribed motion (`boundary.move`, ramped with the load factor) onto a 2 mm plate
+/// (a box 1 cm below, wider than a cell) in one load step used to jump to the plate's far
+/// side (a finite energy there: the solve converged with the node through the plate). Now
+/// the jump of every load step is checked by continuous collision detection: the load
+/// step is cut down to the limit and the solve fails with a message naming the motion, and
+/// the state handed back is never through the plate (the node stays above its top).
+#[test]
+fn a_static_load_step_never_jumps_a_moved_node_through_an_obstacle() {
+    use lamina::motion::{Motion, MotionKind};
+    use lamina::profile::Profile;
+    use lamina::time::{StaticSettings, StaticSolver};
+    let mesh = sheet(11, 0.1, 0.0);
+    let edge: Vec<usize> = (0..mesh.n_nodes())
+        .filter(|&i| mesh.positions[i].x.abs() > 0.0499 || mesh.positions[i].y.abs() > 0.0499)
+        .collect();
+    let spec: TermSpec = toml::from_str(
+        "kind = \"obstacle\"\nshape = { kind = \"box\", min = [-0.02, -0.02, -0.012], max = [0.02, 0.02, -0.01] }",
+    )
+    .unwrap();
+    let motion = Motion::new(&mesh, vec![60], MotionKind::Translation(V::new(0.0, 0.0, -0.03)), Profile::default());
+    let model = Model::builder(mesh, Material::new(1e5, H))
+        .term(TermSpec::new("stretch"))
+        .term(TermSpec::new("bend"))
+        .term(spec)
+        .mass(MassSpec::Density(RHO))
+        .fix_nodes(edge)
+        .motion(motion)
+        .build()
+        .unwrap();
+    let mut q = model.initial_positions().to_vec();
+    let settings = StaticSettings { load_steps: 1, max_load_cuts: 4, ..Default::default() };
+    let e = StaticSolver::new(&model, settings).unwrap().solve(&model, &mut q).unwrap_err().to_string();
+    println!("{e}");
+    assert!(e.contains("would move their nodes into contact") && e.contains("the load step is cut"), "{e}");
+    assert!(q[3 * 60 + 2] > -0.01, "the node is above the plate: z = {} m", q[3 * 60 + 2]);
+}

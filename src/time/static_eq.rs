@@ -67,6 +67,8 @@ pub struct StaticSolver {
     x: Vec<f64>,
     /// The last converged free positions (restored when an increment fails).
     x_save: Vec<f64>,
+    /// The positions of the last converged load step (m), for the jump check.
+    q_prev: Vec<f64>,
     /// `f_ext(time)` when loads vary in time.
     force: Vec<f64>,
 }
@@ -82,11 +84,32 @@ impl StaticSolver {
             newton,
             n_terms: model.terms().len(),
             q: vec![0.0; n],
+            q_prev: Vec::new(),
             grad: vec![0.0; n],
             x: vec![0.0; asm.n_free()],
             x_save: vec![0.0; asm.n_free()],
             force: Vec::new(),
             asm,
+        })
+    }
+
+    /// `Some(error)` if the jump of the moved DOFs from the last converged load step
+    /// (`self.q_prev`) to their values at load factor `lambda` (in `self.q`) is not admitted
+    /// by every step-limiting term along the straight path (it would push a moved node into
+    /// or through another primitive or an obstacle).
+    fn jump_error(&self, model: &Model, lambda: f64) -> Option<crate::solve::NewtonError> {
+        let limiting: Vec<_> = model.terms().iter().filter(|t| t.limits_steps()).collect();
+        if limiting.is_empty() || self.q_prev.len() != self.q.len() {
+            return None;
+        }
+        let dq: Vec<f64> = self.q.iter().zip(&self.q_prev).map(|(a, b)| a - b).collect();
+        let s = limiting.iter().map(|t| t.step_limit(&self.q_prev, &dq)).fold(1.0, crate::solve::min_nan);
+        (s < 1.0).then(|| {
+            super::stepper::evaluation_error(format!(
+                "the prescribed motions' step to load factor {lambda} would move their nodes into contact \
+                 ({s:.3} of it admitted by continuous collision detection); the load step is cut; to try: more \
+                 static.load_steps or a motion that keeps the moved nodes clear"
+            ))
         })
     }
 
@@ -147,6 +170,12 @@ impl StaticSolver {
             let lambda = next as f64 / (n as u64 * per_step) as f64;
             if moving {
                 // The moved DOFs change with the load factor: no Hessian carries over.
+                for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+                    self.q[d] = self.x[i];
+                }
+                self.q_prev.clone_from(&self.q);
+                let reached = done as f64 / (n as u64 * per_step) as f64;
+                model.prescribed_positions(time, reached, &mut self.q_prev);
                 model.prescribed_positions(time, lambda, &mut self.q);
                 start = Start::Cold;
             }
@@ -162,6 +191,11 @@ impl StaticSolver {
             if model.begin_solve(&self.q) {
                 start = Start::Cold;
             }
+            // The moved nodes' jump to this load level, checked by continuous collision
+            // detection of every step-limiting term: a jump into contact is a failed load
+            // step (cut, never relaxed through).
+            let jump = if moving { self.jump_error(model, lambda) } else { None };
+            let blocked = jump.is_some();
             let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, &q_start, lambda, None);
             if model.loads_vary() {
                 obj.f_ext = &self.force;
@@ -169,7 +203,10 @@ impl StaticSolver {
             obj.elastic = elastic;
             obj.elastic_current = start == Start::HessianCurrent;
             self.x_save.clone_from(&self.x);
-            let result = self.newton.solve_from(&mut obj, &mut self.x, start);
+            let result = match jump {
+                Some(e) => Err(e),
+                None => self.newton.solve_from(&mut obj, &mut self.x, start),
+            };
             elastic = obj.elastic;
             match result {
                 Ok(r) => {
@@ -184,7 +221,7 @@ impl StaticSolver {
                 }
                 Err(source) => {
                     let singular = matches!(source.failure, NewtonFailure::SingularStep { .. });
-                    if level >= levels && !singular && self.settings.relaxation {
+                    if level >= levels && !singular && !blocked && self.settings.relaxation {
                         // The requested load step by proximal relaxation.
                         let target = done - done % per_step + per_step;
                         let lambda = target as f64 / (n as u64 * per_step) as f64;

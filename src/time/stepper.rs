@@ -50,7 +50,7 @@ use crate::solve::{EvalError, Newton, NewtonError, NewtonFailure, NewtonReport, 
 use std::time::{Duration, Instant};
 
 /// A failure to evaluate the model outside a Newton solve, as Newton's error.
-fn evaluation_error(message: String) -> NewtonError {
+pub(super) fn evaluation_error(message: String) -> NewtonError {
     NewtonError {
         failure: NewtonFailure::Eval(EvalError(message)),
         iterations: 0,
