@@ -186,21 +186,21 @@ fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
     assert!(min_gap > 0.0 && min_gap < f64::INFINITY, "{min_gap}");
 }
 
-/// Issue 22 item 3: the fold above under implicit midpoint and BDF2. Implicit midpoint
-/// guarded its midpoint unknown only and finished the fold with crossings (4147 intersecting
-/// pairs in 65 frames, exit 0). Now every accepted state of both schemes has no intersecting
+/// Issue 22 item 3: the fold above under every dynamic scheme. Implicit midpoint guarded
+/// its midpoint unknown only and finished the fold with crossings (4147 intersecting pairs
+/// in 65 frames, exit 0). Now every accepted state of every scheme has no intersecting
 /// triangle pair (exact test) and finite energy, and the collision query shortened updates.
-/// BDF2 completes the 120 steps; implicit midpoint stops with a Newton failure at the landing (step 56 measured: its
-/// undamped midpoint meets the barrier at 6.5e8 N), a reported failure, not a crossing;
-/// making it complete is left to issue 22. Newmark (beta = 1/4) fails to converge at step 77
-/// the same way.
+/// Implicit Euler and BDF2 complete the 120 steps; implicit midpoint and Newmark (beta =
+/// 1/4, no numerical damping) stop with a reported Newton failure at the landing (midpoint
+/// at step 56: its undamped midpoint meets the barrier at 6.5e8 N; Newmark at step 102), a
+/// failure, not a crossing; making them complete is left open in issue 22.
 #[test]
-fn the_fold_never_crosses_under_midpoint_and_bdf2() {
+fn the_fold_never_crosses_under_any_scheme() {
     use lamina::time::Scheme;
     let (l, half) = (0.1, 0.05);
     let (m, triangles, x0) = fold_strip();
     let tip = (0..x0.len()).find(|&n| (x0[n] - l).abs() < 1e-12).unwrap();
-    for scheme in [Scheme::Bdf2, Scheme::ImplicitMidpoint] {
+    for scheme in [Scheme::ImplicitEuler, Scheme::Bdf2, Scheme::ImplicitMidpoint, Scheme::NEWMARK] {
         let mut state = m.initial_state();
         for (n, &x) in x0.iter().enumerate() {
             if x > half + 1e-12 {
@@ -216,7 +216,8 @@ fn the_fold_never_crosses_under_midpoint_and_bdf2() {
                 limited += stats.newton.limited_steps;
             }
             if let Err(e) = stats {
-                assert_eq!(scheme, Scheme::ImplicitMidpoint, "step {step}: {e}");
+                let may_fail = matches!(scheme, Scheme::ImplicitMidpoint | Scheme::Newmark { .. });
+                assert!(may_fail, "{} step {step}: {e}", scheme.name());
                 eprintln!("{}: failed at step {step} (reported, nothing accepted past it)", scheme.name());
                 break;
             }
@@ -231,10 +232,10 @@ fn the_fold_never_crosses_under_midpoint_and_bdf2() {
             state.q[3 * tip]
         );
         assert!(limited > 0, "{}: the collision query never acted", scheme.name());
-        if scheme == Scheme::Bdf2 {
+        if matches!(scheme, Scheme::Bdf2 | Scheme::ImplicitEuler) {
             assert_eq!(accepted, 120);
         } else {
-            // The midpoint run gets past the flip before the landing (measured 56 steps).
+            // Midpoint and Newmark get past the flip before the landing (measured 56 and 102 steps).
             assert!(accepted >= 40, "{accepted}");
         }
     }
