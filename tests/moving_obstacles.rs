@@ -153,3 +153,77 @@ fn a_static_load_step_never_jumps_a_moved_node_through_an_obstacle() {
     assert!(e.contains("would move their nodes into contact") && e.contains("the load step is cut"), "{e}");
     assert!(q[3 * 60 + 2] > -0.01, "the node is above the plate: z = {} m", q[3 * 60 + 2]);
 }
+
+/// The box's 12 face triangles (outward) from its 8 corners `c` (corner `k` has bit 0 for
+/// x, bit 1 for y, bit 2 for z of the rest box).
+fn box_faces(c: &[V; 8]) -> Vec<[V; 3]> {
+    let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+    quads.iter().flat_map(|f| [[c[f[0]], c[f[1]], c[f[2]]], [c[f[0]], c[f[2]], c[f[3]]]]).collect()
+}
+
+/// Sheet-box crossings at `q` (exact predicates): box edges through sheet triangles, sheet
+/// edges through box faces, sheet nodes strictly inside (behind all six face planes).
+fn crossings(q: &[f64], triangles: &[[usize; 3]], corners: &[V; 8]) -> usize {
+    let x = |n: usize| V::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
+    let faces = box_faces(corners);
+    let mut n = 0;
+    for t in triangles {
+        let p = t.map(x);
+        for f in &faces {
+            for k in 0..3 {
+                n +=
+                    usize::from(lamina::testing::segment_meets_triangle(&f[k], &f[(k + 1) % 3], [&p[0], &p[1], &p[2]]));
+                n +=
+                    usize::from(lamina::testing::segment_meets_triangle(&p[k], &p[(k + 1) % 3], [&f[0], &f[1], &f[2]]));
+            }
+        }
+    }
+    for i in 0..q.len() / 3 {
+        let p = x(i);
+        n += usize::from(faces.iter().all(|f| (f[1] - f[0]).cross(&(f[2] - f[0])).dot(&(p - f[0])) < 0.0));
+    }
+    n
+}
+
+/// Rotation (issue 22 item 2): a paddle (a 4 x 1 cm box, 2 mm thick, 1 cm below a clamped
+/// drum) hinged at its left end turns up by 1 rad in 3 ms (its tip at 13 m/s: 2.7 cm per
+/// 2 ms step), its tip rising from -1.1 cm to +2.3 cm, through the drum's plane. Every
+/// accepted state has 0 crossings of sheet and paddle (the paddle's corners placed here by
+/// Rodrigues' formula, exact predicates), and the sheet is pushed: its node above the
+/// paddle's tip ends above the tip's final height... at least above z = 0.
+#[test]
+fn a_turning_paddle_pushes_a_drum_and_never_passes_through() {
+    let (min, max) = (V::new(-0.02, -0.005, -0.012), V::new(0.02, 0.005, -0.010));
+    let centre = V::new(-0.02, 0.0, -0.011);
+    let angle = -1.0; // about +y: negative lifts +x
+    let (model, mesh) = drum(&format!(
+        "shape = {{ kind = \"box\", min = [{}, {}, {}], max = [{}, {}, {}] }}\n\
+         motion = {{ translation = [0.0, 0.0, 0.0], rotation = {{ axis = [0.0, 1.0, 0.0], angle = {angle}, center = [{}, {}, {}] }}, \
+         profile = {{ kind = \"ramp\", start = 0.0, end = 0.003 }} }}",
+        min.x, min.y, min.z, max.x, max.y, max.z, centre.x, centre.y, centre.z
+    ));
+    let corners_at = |t: f64| -> [V; 8] {
+        let a = angle * (t / 0.003).min(1.0);
+        let (s, c) = (f64::sin(a), f64::cos(a));
+        std::array::from_fn(|k| {
+            let p = V::new(
+                if k & 1 == 0 { min.x } else { max.x },
+                if k & 2 == 0 { min.y } else { max.y },
+                if k & 4 == 0 { min.z } else { max.z },
+            ) - centre;
+            // Rotation about +y by a: x' = c x + s z, z' = -s x + c z.
+            centre + V::new(c * p.x + s * p.z, p.y, -s * p.x + c * p.z)
+        })
+    };
+    let mut worst = 0;
+    let end = run(&model, 2e-3, 3, |st| {
+        let n = crossings(&st.q, &mesh.triangles, &corners_at(st.time));
+        worst = worst.max(n);
+        assert_eq!(n, 0, "t = {} s: the sheet crosses the paddle", st.time);
+    });
+    let st = end.expect("the sheet is pushed: the run completes");
+    let top = corners_at(1.0).iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
+    let highest = st.q.chunks(3).map(|p| p[2]).fold(f64::NEG_INFINITY, f64::max);
+    println!("paddle top {top} m, sheet's highest node {highest} m, crossings {worst}");
+    assert!(top > 0.02 && highest > 0.0, "the paddle lifted the sheet: top {top} m, sheet {highest} m");
+}

@@ -26,7 +26,7 @@
 //!
 //! Candidates: pairs whose boxes come within `d_hat + offset + 2 m` (a uniform hash grid,
 //! [`super::broad_phase::HashGrid`]) at the sheet's positions `q_ref` and the obstacle's
-//! shift `s_ref`, valid while `|q - q_ref|_max + |s - s_ref| <= m`; refreshed by
+//! pose `s_ref`, valid while `|q - q_ref|_max + |s - s_ref| <= m`; refreshed by
 //! [`ElasticTerm::prepare`] (margin `d_hat`) and by [`ElasticTerm::step_limit`] (margin the
 //! update's largest node motion), exactly as for self-contact.
 //!
@@ -65,7 +65,7 @@ use super::broad_phase::{Aabb, HashGrid, max_motion};
 use super::ccd::{PairKind, additive_toi_to};
 use super::distance::{edge_edge_mollifier, mollifier_threshold, point_triangle_squared, segment_segment_squared};
 use super::friction::FrictionRest;
-use super::obstacle::{Motion, SAFETY, Stiffness};
+use super::obstacle::{Motion, Pose, SAFETY, Stiffness};
 use super::pair_friction::{PairFriction, PairFrictionRest};
 use crate::diff::real::{Real, node};
 use crate::diff::{self, Stencil};
@@ -275,13 +275,13 @@ impl ObstacleMesh {
         Ok(m)
     }
 
-    /// The generalized winding number of the point `p` (m) about the mesh shifted by
-    /// `shift` (m): +-1 inside a closed, consistently oriented mesh, 0 outside.
-    pub fn winding_number(&self, p: [f64; 3], shift: [f64; 3]) -> f64 {
-        let p = Vector3::from(p);
+    /// The generalized winding number of the point `p` (m) about the mesh placed by
+    /// `pose`: +-1 inside a closed, consistently oriented mesh, 0 outside.
+    pub fn winding_number(&self, p: [f64; 3], pose: &Pose) -> f64 {
+        let p = Vector3::from(pose.inverse_apply(p));
         let mut w = 0.0;
         for t in &self.triangles {
-            let [a, b, c] = t.map(|v| Vector3::from(self.vertices[v]) + Vector3::from(shift) - p);
+            let [a, b, c] = t.map(|v| Vector3::from(self.vertices[v]) - p);
             let (la, lb, lc) = (a.norm(), b.norm(), c.norm());
             let num = a.dot(&b.cross(&c));
             let den = la * lb * lc + a.dot(&b) * lc + b.dot(&c) * la + c.dot(&a) * lb;
@@ -311,10 +311,9 @@ pub struct MeshObstacleSettings {
 }
 
 /// The candidate pairs and the region they are valid in.
-#[derive(Default)]
 struct Pairs {
     q_ref: Vec<f64>,
-    shift_ref: [f64; 3],
+    pose_ref: Pose,
     margin: f64,
     /// `[sheet node, obstacle triangle]`.
     nf: Vec<[usize; 2]>,
@@ -324,6 +323,20 @@ struct Pairs {
     ee: Vec<[usize; 2]>,
     /// Mollifier threshold of each edge-edge pair (m^4).
     ee_eps: Vec<f64>,
+}
+
+impl Default for Pairs {
+    fn default() -> Self {
+        Self {
+            q_ref: Vec::new(),
+            pose_ref: Pose::identity(),
+            margin: 0.0,
+            nf: Vec::new(),
+            fv: Vec::new(),
+            ee: Vec::new(),
+            ee_eps: Vec::new(),
+        }
+    }
 }
 
 /// Which pair a stencil is.
@@ -378,11 +391,6 @@ fn p3(q: &[f64], n: usize) -> [f64; 3] {
     [q[3 * n], q[3 * n + 1], q[3 * n + 2]]
 }
 
-#[inline]
-fn add3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
 /// Scatter local derivatives of `N` coordinates (the first `N / 3` of the 3 slots) into the
 /// 9-coordinate layout.
 #[inline]
@@ -430,7 +438,7 @@ impl MeshObstacleTerm {
             rest,
         };
         let q = term.rest.clone();
-        term.refresh(&q, term.settings.d_hat, term.shift(0.0));
+        term.refresh(&q, term.settings.d_hat, term.pose(0.0));
         term
     }
 
@@ -444,15 +452,15 @@ impl MeshObstacleTerm {
         &self.settings
     }
 
-    /// The obstacle's displacement (m) at time `t` (s).
-    pub fn shift(&self, t: f64) -> [f64; 3] {
-        self.settings.motion.as_ref().map_or([0.0; 3], |m| m.shift(t))
+    /// The obstacle's placement at time `t` (s).
+    pub fn pose(&self, t: f64) -> Pose {
+        self.settings.motion.as_ref().map_or(Pose::identity(), |m| m.pose(t))
     }
 
     /// The obstacle's vertices (m) at time `t` (s), 3 per vertex.
     pub fn vertices_at(&self, t: f64) -> Vec<f64> {
-        let s = self.shift(t);
-        self.obstacle.vertices.iter().flat_map(|v| add3(*v, s)).collect()
+        let pose = self.pose(t);
+        self.obstacle.vertices.iter().flat_map(|v| pose.apply(*v)).collect()
     }
 
     /// How often the candidates were searched and how often the stencil list changed.
@@ -470,12 +478,12 @@ impl MeshObstacleTerm {
     /// primitives within `d_hat` at sheet positions `q` and time `t` (s), `None` if no pair
     /// is that close: the barrier's argument, > 0 at every admissible state.
     pub fn smallest_gap(&self, q: &[f64], t: f64) -> Option<f64> {
-        let shift = self.shift(t);
-        let c = self.search(q, shift, self.reach());
+        let pose = self.pose(t);
+        let c = self.search(q, pose, self.reach());
         let mut g = f64::INFINITY;
         for k in 0..c.len() {
             let pair = c.get(k);
-            let r = self.rest_of(pair, shift, 0.0);
+            let r = self.rest_of(pair, pose, 0.0);
             g = crate::solve::min_nan(g, self.squared_distance(pair, q, &r).sqrt() - r.offset);
         }
         (g < self.settings.d_hat || g.is_nan()).then_some(g)
@@ -502,12 +510,12 @@ impl MeshObstacleTerm {
     }
 
     /// The boxes (m) of the sheet's nodes, edges and triangles at `q` and of the obstacle's
-    /// vertices, edges and triangles shifted by `shift`, inflated by `r`.
-    fn boxes(&self, q: &[f64], shift: [f64; 3], r: f64) -> [Vec<Aabb>; 6] {
+    /// vertices, edges and triangles placed by `pose`, inflated by `r`.
+    fn boxes(&self, q: &[f64], pose: Pose, r: f64) -> [Vec<Aabb>; 6] {
         let obox = |vs: &[usize]| {
             let mut b = Aabb::EMPTY;
             for &v in vs {
-                b.grow(&add3(self.obstacle.vertices[v], shift));
+                b.grow(&pose.apply(self.obstacle.vertices[v]));
             }
             b.inflated(r)
         };
@@ -522,10 +530,10 @@ impl MeshObstacleTerm {
         ]
     }
 
-    /// Every pair whose boxes (sheet at `q`, obstacle shifted by `shift`) come within
+    /// Every pair whose boxes (sheet at `q`, obstacle placed by `pose`) come within
     /// `radius` (m).
-    fn search(&self, q: &[f64], shift: [f64; 3], radius: f64) -> Pairs {
-        let [nodes, edges, tris, overts, oedges, otris] = self.boxes(q, shift, 0.5 * radius);
+    fn search(&self, q: &[f64], pose: Pose, radius: f64) -> Pairs {
+        let [nodes, edges, tris, overts, oedges, otris] = self.boxes(q, pose, 0.5 * radius);
         let min_cell = radius.max(f64::MIN_POSITIVE);
         let nf = box_pairs(&nodes, &otris, min_cell).into_iter().map(|[i, t]| [self.nodes[i], t]).collect();
         let ob = &self.obstacle;
@@ -545,11 +553,11 @@ impl MeshObstacleTerm {
         Pairs { nf, fv, ee, ee_eps, ..Default::default() }
     }
 
-    /// Find the candidates valid within `margin` (m) of `q` and `shift`; the list (and the
+    /// Find the candidates valid within `margin` (m) of `q` and `pose`; the list (and the
     /// version) changes only if the candidates did.
-    fn refresh(&self, q: &[f64], margin: f64, shift: [f64; 3]) {
+    fn refresh(&self, q: &[f64], margin: f64, pose: Pose) {
         let s = &self.settings;
-        let c = self.search(q, shift, s.d_hat + s.offset + 2.0 * margin);
+        let c = self.search(q, pose, s.d_hat + s.offset + 2.0 * margin);
         self.refreshes.fetch_add(1, Ordering::Relaxed);
         let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
         if c.nf != p.nf || c.fv != p.fv || c.ee != p.ee {
@@ -561,11 +569,11 @@ impl MeshObstacleTerm {
         }
         p.q_ref.clear();
         p.q_ref.extend_from_slice(q);
-        p.shift_ref = shift;
+        p.pose_ref = pose;
         p.margin = margin;
     }
 
-    fn covered(p: &Pairs, q: &[f64], shift: [f64; 3], extra: f64) -> bool {
+    fn covered(&self, p: &Pairs, q: &[f64], pose: Pose, extra: f64) -> bool {
         if p.q_ref.len() != q.len() {
             return false;
         }
@@ -573,19 +581,19 @@ impl MeshObstacleTerm {
         for (a, b) in q.chunks_exact(3).zip(p.q_ref.chunks_exact(3)) {
             m = m.max((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2));
         }
-        let ds = (Vector3::from(shift) - Vector3::from(p.shift_ref)).norm();
+        let ds = pose.largest_move(&p.pose_ref, &self.obstacle.vertices);
         m.sqrt() + ds + extra <= p.margin
     }
 
-    /// The solve's obstacle shift (m) and kappa (N/m).
-    fn solve_data(&self) -> ([f64; 3], f64) {
+    /// The solve's obstacle pose (m) and kappa (N/m).
+    fn solve_data(&self) -> (Pose, f64) {
         let st = self.step.read();
         let kappa = self.settings.stiffness.kappa(self.settings.d_hat, st.dt) * self.settings.adaptive.factor();
-        (self.shift(st.time), kappa)
+        (self.pose(st.time), kappa)
     }
 
-    fn rest_of(&self, pair: Pair, shift: [f64; 3], kappa: f64) -> MeshContactRest {
-        let o = |v: usize| add3(self.obstacle.vertices[v], shift);
+    fn rest_of(&self, pair: Pair, pose: Pose, kappa: f64) -> MeshContactRest {
+        let o = |v: usize| pose.apply(self.obstacle.vertices[v]);
         let (points, eps_x) = match pair {
             Pair::NodeFace(_, t) => (self.obstacle.triangles[t].map(o), 0.0),
             Pair::FaceNode(v, _) => ([o(v), [0.0; 3], [0.0; 3]], 0.0),
@@ -680,32 +688,32 @@ impl MeshObstacleTerm {
     }
 
     /// The pair's 4 points at `q` and their motions, the sheet's `dq` and the obstacle's
-    /// `obstacle_dx` (m), in the CCD's order (point-triangle `[p, t0, t1, t2]`, edge-edge
+    /// from `pose` to `to` (straight), in the CCD's order (point-triangle `[p, t0, t1, t2]`, edge-edge
     /// `[a0, a1, b0, b1]`).
     fn ccd_points(
         &self,
         pair: Pair,
         q: &[f64],
         dq: &[f64],
-        shift: [f64; 3],
-        obstacle_dx: [f64; 3],
+        pose: Pose,
+        to: Pose,
     ) -> (PairKind, [Vector3<f64>; 4], [Vector3<f64>; 4]) {
         let s = |n: usize| Vector3::from(p3(q, n));
         let d = |n: usize| Vector3::from(p3(dq, n));
-        let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
-        let z = Vector3::from(obstacle_dx);
+        let o = |v: usize| Vector3::from(pose.apply(self.obstacle.vertices[v]));
+        let z = |v: usize| Vector3::from(to.apply(self.obstacle.vertices[v])) - o(v);
         match pair {
             Pair::NodeFace(p, t) => {
                 let t = self.obstacle.triangles[t];
-                (PairKind::PointTriangle, [s(p), o(t[0]), o(t[1]), o(t[2])], [d(p), z, z, z])
+                (PairKind::PointTriangle, [s(p), o(t[0]), o(t[1]), o(t[2])], [d(p), z(t[0]), z(t[1]), z(t[2])])
             }
             Pair::FaceNode(v, t) => {
                 let t = self.triangles[t];
-                (PairKind::PointTriangle, [o(v), s(t[0]), s(t[1]), s(t[2])], [z, d(t[0]), d(t[1]), d(t[2])])
+                (PairKind::PointTriangle, [o(v), s(t[0]), s(t[1]), s(t[2])], [z(v), d(t[0]), d(t[1]), d(t[2])])
             }
             Pair::EdgeEdge(a, b, _) => {
                 let (a, b) = (self.edges[a], self.obstacle.edges[b]);
-                (PairKind::EdgeEdge, [s(a[0]), s(a[1]), o(b[0]), o(b[1])], [d(a[0]), d(a[1]), z, z])
+                (PairKind::EdgeEdge, [s(a[0]), s(a[1]), o(b[0]), o(b[1])], [d(a[0]), d(a[1]), z(b[0]), z(b[1])])
             }
         }
     }
@@ -715,16 +723,16 @@ impl MeshObstacleTerm {
     /// sheet triangle, no sheet node inside a closed obstacle. `Err` names the primitives
     /// (nodes, edges, triangles 0-based in the sheet, 1-based in the obstacle file).
     pub fn check_admissible(&self, q: &[f64], t: f64) -> Result<(), EnergyError> {
-        let shift = self.shift(t);
+        let pose = self.pose(t);
         let bad = |what: String, value: f64, expected: &str| EnergyError::InvalidParameter {
             what,
             value,
             expected: expected.into(),
         };
-        let c = self.search(q, shift, self.reach());
+        let c = self.search(q, pose, self.reach());
         for k in 0..c.len() {
             let pair = c.get(k);
-            let r = self.rest_of(pair, shift, 0.0);
+            let r = self.rest_of(pair, pose, 0.0);
             let gap = self.squared_distance(pair, q, &r).sqrt() - r.offset;
             if gap.is_nan() || gap <= 0.0 {
                 let what = match pair {
@@ -755,8 +763,8 @@ impl MeshObstacleTerm {
             }
         }
         // Crossings without a close pair: an edge through a triangle's interior.
-        let [_, edges, tris, _, oedges, otris] = self.boxes(q, shift, 0.0);
-        let o = |v: usize| Vector3::from(add3(self.obstacle.vertices[v], shift));
+        let [_, edges, tris, _, oedges, otris] = self.boxes(q, pose, 0.0);
+        let o = |v: usize| Vector3::from(pose.apply(self.obstacle.vertices[v]));
         let s = |n: usize| Vector3::from(p3(q, n));
         for [e, tri] in box_pairs(&oedges, &tris, f64::MIN_POSITIVE) {
             let (e, st) = (self.obstacle.edges[e], self.triangles[tri]);
@@ -782,7 +790,7 @@ impl MeshObstacleTerm {
         }
         if self.obstacle.closed {
             for &n in &self.nodes {
-                let w = self.obstacle.winding_number(p3(q, n), shift);
+                let w = self.obstacle.winding_number(p3(q, n), &pose);
                 if w.abs() > 0.5 {
                     let x = p3(q, n);
                     return Err(bad(
@@ -890,12 +898,12 @@ impl MeshObstacleTerm {
     /// stencil whose energy or gradient is not finite.
     fn add_barrier_gradient_or_stencil(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
         self.prepare(q);
-        let (shift, kappa) = self.solve_data();
+        let (pose, kappa) = self.solve_data();
         let p = self.read();
         let mut total = 0.0;
         for k in 0..p.len() {
             let pair = p.get(k);
-            let r = self.rest_of(pair, shift, kappa);
+            let r = self.rest_of(pair, pose, kappa);
             let n = self.nodes_of(pair);
             let (e, g): (f64, [f64; 9]) = match pair {
                 Pair::NodeFace(..) => {
@@ -943,9 +951,9 @@ impl MeshObstacleTerm {
 
     /// The pair's distance (m) at `q`, its closest point's weights on the pair's three node
     /// slots and the unit normal from the obstacle's closest point to the sheet's, with the
-    /// obstacle shifted by `shift` (m): by forward AD of the squared distance in the sheet's
-    /// coordinates and the obstacle's shift (`d(d^2)/dx_i = 2 w_i d n`, `d(d^2)/ds = -2 d n`).
-    fn closest(&self, pair: Pair, q: &[f64], shift: [f64; 3]) -> (f64, [f64; 3], Vector3<f64>) {
+    /// obstacle shifted by `pose` (m): by forward AD of the squared distance in the sheet's
+    /// coordinates and the obstacle's pose (`d(d^2)/dx_i = 2 w_i d n`, `d(d^2)/ds = -2 d n`).
+    fn closest(&self, pair: Pair, q: &[f64], pose: Pose) -> (f64, [f64; 3], Vector3<f64>) {
         use crate::diff::forward::Dual1;
         type D = Dual1<12>;
         let nodes = self.nodes_of(pair);
@@ -954,7 +962,7 @@ impl MeshObstacleTerm {
             Vector3::new(D::variable(x[0], 3 * slot), D::variable(x[1], 3 * slot + 1), D::variable(x[2], 3 * slot + 2))
         };
         let var = Vector3::new(D::variable(0.0, 9), D::variable(0.0, 10), D::variable(0.0, 11));
-        let o = |v: usize| point::<D>(add3(self.obstacle.vertices[v], shift)) + var;
+        let o = |v: usize| point::<D>(pose.apply(self.obstacle.vertices[v])) + var;
         let d2: D = match pair {
             Pair::NodeFace(_, t) => {
                 let t = self.obstacle.triangles[t];
@@ -988,15 +996,15 @@ impl MeshObstacleTerm {
     /// obstacle at the solve's time; the version changes if the stencils' nodes do.
     fn lag_friction(&self) {
         let st = self.step.read();
-        let (shift, kappa) = (self.shift(st.time), self.settings.stiffness.kappa(self.settings.d_hat, st.dt));
+        let (pose, kappa) = (self.pose(st.time), self.settings.stiffness.kappa(self.settings.d_hat, st.dt));
         let kappa = kappa * self.settings.adaptive.factor();
         let start = if st.start.len() == self.rest.len() { &st.start[..] } else { &self.rest[..] };
-        let c = self.search(start, shift, self.reach());
-        let v_obstacle = self.settings.motion.as_ref().map_or([0.0; 3], |m| m.velocity(st.time));
+        let c = self.search(start, pose, self.reach());
+
         let mut list = Vec::new();
         for k in 0..c.len() {
             let pair = c.get(k);
-            let (d, w, n) = self.closest(pair, start, shift);
+            let (d, w, n) = self.closest(pair, start, pose);
             let gap = d - self.pair_offset(pair);
             if !(gap > 0.0 && gap < self.settings.d_hat && n.iter().all(|v| v.is_finite())) {
                 continue;
@@ -1011,6 +1019,15 @@ impl MeshObstacleTerm {
                         origin[c] += w[slot] * o[c];
                     }
                 }
+                // The obstacle's velocity at the contact point (the sheet's closest point).
+                let mut p = [0.0; 3];
+                for (slot, &node) in nodes.iter().enumerate() {
+                    let x = p3(start, node);
+                    for c in 0..3 {
+                        p[c] += w[slot] * x[c];
+                    }
+                }
+                let v_obstacle = self.settings.motion.as_ref().map_or([0.0; 3], |m| m.point_velocity(p, st.time));
                 for c in 0..3 {
                     origin[c] += v_obstacle[c] / st.alpha;
                 }
@@ -1052,33 +1069,33 @@ impl ElasticTerm for MeshObstacleTerm {
         self.version.load(Ordering::Relaxed)
     }
     fn prepare(&self, q: &[f64]) {
-        let (shift, _) = self.solve_data();
-        if Self::covered(&self.read(), q, shift, 0.0) {
+        let (pose, _) = self.solve_data();
+        if self.covered(&self.read(), q, pose, 0.0) {
             return;
         }
-        self.refresh(q, self.settings.d_hat, shift);
+        self.refresh(q, self.settings.d_hat, pose);
     }
     fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
-        let (shift, kappa) = self.solve_data();
+        let (pose, kappa) = self.solve_data();
         let p = self.read();
         if k >= p.len() {
             let (n, r) = self.read_friction()[k - p.len()];
             return PairFriction.energy(&SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]), &r);
         }
         let pair = p.get(k);
-        self.value(pair, q, &self.rest_of(pair, shift, kappa))
+        self.value(pair, q, &self.rest_of(pair, pose, kappa))
     }
     fn energy(&self, q: &[f64]) -> f64 {
         self.stored_energy(q) + self.friction_energy(q)
     }
     fn stored_energy(&self, q: &[f64]) -> f64 {
         self.prepare(q);
-        let (shift, kappa) = self.solve_data();
+        let (pose, kappa) = self.solve_data();
         let p = self.read();
         (0..p.len())
             .map(|k| {
                 let pair = p.get(k);
-                self.value(pair, q, &self.rest_of(pair, shift, kappa))
+                self.value(pair, q, &self.rest_of(pair, pose, kappa))
             })
             .sum()
     }
@@ -1110,7 +1127,7 @@ impl ElasticTerm for MeshObstacleTerm {
         visit: &mut StencilVisitor<'_>,
     ) -> Result<(), usize> {
         let mode = projection.mode_for(self.hessian_mode);
-        let (shift, kappa) = self.solve_data();
+        let (pose, kappa) = self.solve_data();
         let p = self.read();
         let (mut g, mut h) = ([0.0; 9], [0.0; 81]);
         let friction = self.read_friction();
@@ -1126,7 +1143,7 @@ impl ElasticTerm for MeshObstacleTerm {
                 continue;
             }
             let pair = p.get(k);
-            let r = self.rest_of(pair, shift, kappa);
+            let r = self.rest_of(pair, pose, kappa);
             match self.derivs(pair, q, &r, mode, &mut g, &mut h) {
                 None => visit(k, 0.0, &ZERO_G, &ZERO_H),
                 Some(e) => {
@@ -1193,14 +1210,14 @@ impl ElasticTerm for MeshObstacleTerm {
             g.truncate(3 * n_nodes);
             g
         });
-        let (shift, kappa) = self.solve_data();
+        let (pose, kappa) = self.solve_data();
         let d_hat = self.settings.d_hat;
         let mut node_gap = vec![d_hat; self.rest.len() / 3];
         let mut tri_gap = vec![d_hat; self.triangles.len()];
         let p = self.read();
         for k in 0..p.len() {
             let pair = p.get(k);
-            let r = self.rest_of(pair, shift, kappa);
+            let r = self.rest_of(pair, pose, kappa);
             let g = (self.squared_distance(pair, q, &r).sqrt() - r.offset).min(d_hat);
             match pair {
                 Pair::NodeFace(n, _) => node_gap[n] = node_gap[n].min(g),
@@ -1245,26 +1262,26 @@ impl ElasticTerm for MeshObstacleTerm {
     /// at its solve-time position), to a gap of [`SAFETY`]` min(gap_0, d_hat)`; the
     /// candidates are first refreshed to cover the whole update.
     fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
-        let (shift, _) = self.solve_data();
-        self.limit_along(q, dq, shift, [0.0; 3])
+        let (pose, _) = self.solve_data();
+        self.limit_along(q, dq, pose, pose)
     }
     fn moves_in_time(&self) -> bool {
         self.settings.motion.is_some()
     }
     /// The time of impact on the relative motion: the sheet moves by `dq` while the
-    /// obstacle goes from its place at `t_from` to its place at `t_to` (straight).
+    /// obstacle's vertices go from their places at `t_from` to their places at `t_to`
+    /// (straight: a rotation's chord).
     fn path_limit(&self, q: &[f64], dq: &[f64], t_from: f64, t_to: f64) -> f64 {
-        let (a, b) = (self.shift(t_from), self.shift(t_to));
-        self.limit_along(q, dq, a, [b[0] - a[0], b[1] - a[1], b[2] - a[2]])
+        self.limit_along(q, dq, self.pose(t_from), self.pose(t_to))
     }
-    /// The sheet's nodes of every pair within `d_hat` plus the obstacle's displacement `D`
-    /// (at `t_from`) that `D` brings closer (`n . D > 0`, `n` the pair's unit direction from
-    /// the obstacle's closest point to the sheet's) are carried by all of `D`: such a pair
-    /// keeps its distance, and a pair beyond that reach cannot come within `d_hat`.
+    /// The sheet's nodes of every pair within `d_hat` plus the obstacle's largest vertex
+    /// move `l` (at `t_from`) that the move brings closer (`n . u > 0`, `n` the pair's unit
+    /// direction from the obstacle's closest point to the sheet's, `u` that point's move)
+    /// are carried rigidly with the obstacle (`x -> P_to(P_from^-1(x))`): such a pair keeps
+    /// its distance, and a pair beyond that reach cannot come within `d_hat`.
     fn push_guess(&self, q: &[f64], t_from: f64, t_to: f64, dq: &mut [f64]) {
-        let (a, b) = (self.shift(t_from), self.shift(t_to));
-        let delta = Vector3::new(b[0] - a[0], b[1] - a[1], b[2] - a[2]);
-        let l = delta.norm();
+        let (a, b) = (self.pose(t_from), self.pose(t_to));
+        let l = a.largest_move(&b, &self.obstacle.vertices);
         if l == 0.0 {
             return;
         }
@@ -1273,16 +1290,29 @@ impl ElasticTerm for MeshObstacleTerm {
         let mut carried = vec![false; self.rest.len() / 3];
         for k in 0..c.len() {
             let pair = c.get(k);
-            let (d, _, n) = self.closest(pair, q, a);
-            if d - self.pair_offset(pair) < d_hat + l && n.dot(&delta) > 0.0 {
-                for node in self.nodes_of(pair) {
+            let (d, w, n) = self.closest(pair, q, a);
+            if d - self.pair_offset(pair) >= d_hat + l {
+                continue;
+            }
+            // The obstacle's closest point: the sheet's minus d n.
+            let nodes = self.nodes_of(pair);
+            let mut p = Vector3::zeros();
+            for (slot, &node) in nodes.iter().enumerate() {
+                p += Vector3::from(p3(q, node)) * w[slot];
+            }
+            let o = p - n * d;
+            let u = Vector3::from(b.apply(a.inverse_apply([o.x, o.y, o.z]))) - o;
+            if n.dot(&u) > 0.0 {
+                for node in nodes {
                     carried[node] = true;
                 }
             }
         }
         for (i, _) in carried.iter().enumerate().filter(|(_, c)| **c) {
+            let x = p3(q, i);
+            let y = b.apply(a.inverse_apply(x));
             for c in 0..3 {
-                dq[3 * i + c] += delta[c];
+                dq[3 * i + c] += y[c] - x[c];
             }
         }
     }
@@ -1290,20 +1320,20 @@ impl ElasticTerm for MeshObstacleTerm {
 
 impl MeshObstacleTerm {
     /// The smallest conservative time of impact of the candidates when the sheet moves by
-    /// `dq` (m) from `q` and the obstacle from `shift` (m) by `obstacle_dx` (m), to a gap of
-    /// [`SAFETY`]` min(gap_0, d_hat)`; the candidates are first refreshed to cover the
-    /// whole relative motion.
-    fn limit_along(&self, q: &[f64], dq: &[f64], shift: [f64; 3], obstacle_dx: [f64; 3]) -> f64 {
-        let m = max_motion(dq) + Vector3::from(obstacle_dx).norm();
-        if !Self::covered(&self.read(), q, shift, m) {
-            self.refresh(q, m, shift);
+    /// `dq` (m) from `q` and the obstacle's vertices go from their places by `pose` to
+    /// those by `to` (straight), to a gap of [`SAFETY`]` min(gap_0, d_hat)`; the candidates
+    /// are first refreshed to cover the whole relative motion.
+    fn limit_along(&self, q: &[f64], dq: &[f64], pose: Pose, to: Pose) -> f64 {
+        let m = max_motion(dq) + pose.largest_move(&to, &self.obstacle.vertices);
+        if !self.covered(&self.read(), q, pose, m) {
+            self.refresh(q, m, pose);
         }
         let p = self.read();
         let d_hat = self.settings.d_hat;
         let mut t = 1.0f64;
         for k in 0..p.len() {
             let offset = self.pair_offset(p.get(k));
-            let (kind, x, dx) = self.ccd_points(p.get(k), q, dq, shift, obstacle_dx);
+            let (kind, x, dx) = self.ccd_points(p.get(k), q, dq, pose, to);
             let d0 = match kind {
                 PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
                 PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
@@ -1483,7 +1513,7 @@ mod tests {
         .unwrap();
         let tet = ObstacleMesh::new(&tet).unwrap();
         assert!(tet.closed);
-        assert!((tet.winding_number([0.1, 0.1, 0.1], [0.0; 3]).abs() - 1.0).abs() < 1e-12);
-        assert!(tet.winding_number([1.0, 1.0, 1.0], [0.0; 3]).abs() < 1e-12);
+        assert!((tet.winding_number([0.1, 0.1, 0.1], &Pose::identity()).abs() - 1.0).abs() < 1e-12);
+        assert!(tet.winding_number([1.0, 1.0, 1.0], &Pose::identity()).abs() < 1e-12);
     }
 }

@@ -302,31 +302,145 @@ impl Shape {
     }
 }
 
-/// `motion = { translation = [..], profile = {..} }`: the obstacle is displaced by
-/// `translation * profile(t)` (m).
+/// `motion = { translation = [..], rotation = {..}, profile = {..} }`: at profile value
+/// `p = profile(t)` the obstacle is turned by `rotation.angle p` (rad) about the axis
+/// `rotation.axis` through `rotation.center` (m, at rest) and displaced by `translation p`
+/// (m): `x -> c + R(angle p) (x - c) + translation p`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Motion {
     /// The displacement (m) at profile value 1.
     pub translation: [f64; 3],
+    /// The rotation at profile value 1 (default none; not for `half_space` shapes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation: Option<Rotation>,
     /// The profile of time (default the constant 1).
     #[serde(default)]
     pub profile: Profile,
 }
 
+/// `rotation = { axis = [..], angle = .., center = [..] }`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rotation {
+    /// The axis (any non-zero length; right-handed).
+    pub axis: [f64; 3],
+    /// The angle (rad) at profile value 1.
+    pub angle: f64,
+    /// A point of the axis (m), at rest (default the origin).
+    #[serde(default)]
+    pub center: [f64; 3],
+}
+
+/// A rigid placement `x -> R x + t` (R a rotation, t in m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    /// The rotation.
+    pub rotation: nalgebra::Matrix3<f64>,
+    /// The translation (m).
+    pub translation: Vector3<f64>,
+}
+
+impl Pose {
+    /// No motion.
+    pub fn identity() -> Self {
+        Self { rotation: nalgebra::Matrix3::identity(), translation: Vector3::zeros() }
+    }
+
+    /// A pure translation by `t` (m).
+    pub fn translation(t: [f64; 3]) -> Self {
+        Self { rotation: nalgebra::Matrix3::identity(), translation: Vector3::from(t) }
+    }
+
+    /// The placed point (m) of the rest point `x` (m).
+    #[inline]
+    pub fn apply(&self, x: [f64; 3]) -> [f64; 3] {
+        let y = self.rotation * Vector3::from(x) + self.translation;
+        [y.x, y.y, y.z]
+    }
+
+    /// The rest point (m) placed at `y` (m).
+    #[inline]
+    pub fn inverse_apply(&self, y: [f64; 3]) -> [f64; 3] {
+        let x = self.rotation.transpose() * (Vector3::from(y) - self.translation);
+        [x.x, x.y, x.z]
+    }
+
+    /// The largest distance (m) any of `points` (at rest) moves between `self` and `other`.
+    pub fn largest_move(&self, other: &Pose, points: &[[f64; 3]]) -> f64 {
+        if self.rotation == other.rotation {
+            return (self.translation - other.translation).norm();
+        }
+        points
+            .iter()
+            .map(|&p| (Vector3::from(self.apply(p)) - Vector3::from(other.apply(p))).norm())
+            .fold(0.0, crate::solve::max_nan)
+    }
+}
+
 impl Motion {
-    /// The displacement (m) at time `t` (s).
+    /// The displacement (m) at time `t` (s) (the translation part).
     #[inline]
     pub fn shift(&self, t: f64) -> [f64; 3] {
         let s = self.profile.value(t);
         self.translation.map(|c| c * s)
     }
 
-    /// The velocity (m/s) at time `t` (s).
+    /// The velocity (m/s) at time `t` (s) (the translation part).
     #[inline]
     pub fn velocity(&self, t: f64) -> [f64; 3] {
         let s = self.profile.rate(t);
         self.translation.map(|c| c * s)
+    }
+
+    /// The placement at time `t` (s).
+    pub fn pose(&self, t: f64) -> Pose {
+        let p = self.profile.value(t);
+        let shift = Vector3::from(self.translation) * p;
+        match &self.rotation {
+            None => Pose { rotation: nalgebra::Matrix3::identity(), translation: shift },
+            Some(r) => {
+                let c = Vector3::from(r.center);
+                let axis = nalgebra::Unit::new_normalize(Vector3::from(r.axis));
+                let rot = *nalgebra::Rotation3::from_axis_angle(&axis, r.angle * p).matrix();
+                Pose { rotation: rot, translation: c + shift - rot * c }
+            }
+        }
+    }
+
+    /// The velocity (m/s) at time `t` (s) of the obstacle's point now at `x` (m).
+    pub fn point_velocity(&self, x: [f64; 3], t: f64) -> [f64; 3] {
+        let rate = self.profile.rate(t);
+        let mut v = Vector3::from(self.translation) * rate;
+        if let Some(r) = &self.rotation {
+            let omega = Vector3::from(r.axis).normalize() * (r.angle * rate);
+            let centre = Vector3::from(r.center) + Vector3::from(self.translation) * self.profile.value(t);
+            v += omega.cross(&(Vector3::from(x) - centre));
+        }
+        [v.x, v.y, v.z]
+    }
+
+    /// Check the rotation's numbers (the profile and translation are checked by the
+    /// builder).
+    fn validate_rotation(&self) -> Result<(), EnergyError> {
+        if let Some(r) = &self.rotation {
+            let l = Vector3::from(r.axis).norm();
+            if !(l.is_finite() && l > 0.0) {
+                return Err(EnergyError::InvalidParameter {
+                    what: "motion.rotation.axis (length)".into(),
+                    value: l,
+                    expected: "a finite non-zero axis".into(),
+                });
+            }
+            if !(r.angle.is_finite() && r.center.iter().all(|c| c.is_finite())) {
+                return Err(EnergyError::InvalidParameter {
+                    what: "motion.rotation.angle (rad)".into(),
+                    value: r.angle,
+                    expected: "finite (and a finite center)".into(),
+                });
+            }
+        }
+        Ok(())
     }
 }
 
@@ -515,6 +629,14 @@ impl TermKind for Obstacle {
                 value: f64::NAN,
                 expected: "a valid profile".into(),
             })?;
+            m.validate_rotation()?;
+            if m.rotation.is_some() && matches!(p.shape, ShapeSpec::Analytic(Shape::HalfSpace { .. })) {
+                return Err(EnergyError::InvalidParameter {
+                    what: "motion.rotation with shape.kind = \"half_space\"".into(),
+                    value: f64::NAN,
+                    expected: "no rotation: a turning plane is a mesh plane (shape.kind = \"mesh\")".into(),
+                });
+            }
             if !m.translation.iter().all(|v| v.is_finite()) {
                 return Err(EnergyError::InvalidParameter {
                     what: "motion.translation (m)".into(),

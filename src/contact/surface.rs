@@ -13,7 +13,7 @@
 //! - `mesh`: the obstacle's own vertices and triangles.
 //!
 //! At time `t` (s) every vertex is moved by the obstacle's motion ([`ObstacleView::place`]:
-//! `x + translation * profile(t)`), its velocity [`ObstacleView::velocity`]; the one place
+//! `x -> Motion::pose(t)`), its velocity [`ObstacleView::velocity`]; the one place
 //! that knows how an obstacle moves.
 
 use super::obstacle::{Motion, Shape, Stiffness};
@@ -182,24 +182,25 @@ impl ObstacleView<'_> {
         }
     }
 
-    /// True if the obstacle moves: a motion with a non-zero translation and a profile that
-    /// is not constant (a constant profile only displaces it).
+    /// True if the obstacle moves: a motion with a non-zero translation or rotation and a
+    /// profile that is not constant (a constant profile only displaces it).
     pub fn moves(&self) -> bool {
-        self.motion
-            .is_some_and(|m| m.translation.iter().any(|&c| c != 0.0) && !matches!(m.profile, Profile::Constant { .. }))
+        self.motion.is_some_and(|m| {
+            (m.translation.iter().any(|&c| c != 0.0) || m.rotation.is_some_and(|r| r.angle != 0.0))
+                && !matches!(m.profile, Profile::Constant { .. })
+        })
     }
 
     /// The point `x` (m) of the obstacle at rest, at time `t` (s).
     #[inline]
     pub fn place(&self, t: f64, x: [f64; 3]) -> [f64; 3] {
-        let s = self.motion.map_or([0.0; 3], |m| m.shift(t));
-        [x[0] + s[0], x[1] + s[1], x[2] + s[2]]
+        self.motion.map_or(x, |m| m.pose(t).apply(x))
     }
 
     /// The velocity (m/s) at time `t` (s) of the obstacle's point that is `x` (m) at rest.
     #[inline]
-    pub fn velocity(&self, t: f64, _x: [f64; 3]) -> [f64; 3] {
-        self.motion.map_or([0.0; 3], |m| m.velocity(t))
+    pub fn velocity(&self, t: f64, x: [f64; 3]) -> [f64; 3] {
+        self.motion.map_or([0.0; 3], |m| m.point_velocity(m.pose(t).apply(x), t))
     }
 
     /// The vertices (m, 3 per vertex) of `rest` (the obstacle's surface at rest) at time `t`
@@ -236,15 +237,25 @@ impl ObstacleView<'_> {
         }
     }
 
-    /// The motion in one line: `static`, or `translation [..] m x profile {..}`.
+    /// The motion in one line: `static`, or `translation [..] m[, rotation ..] x profile {..}`.
     pub fn describe_motion(&self) -> String {
         match self.motion {
             None => "static".into(),
             Some(m) => format!(
-                "translation [{}, {}, {}] m x profile {}{}",
+                "translation [{}, {}, {}] m{} x profile {}{}",
                 fmt(m.translation[0]),
                 fmt(m.translation[1]),
                 fmt(m.translation[2]),
+                m.rotation.map_or(String::new(), |r| format!(
+                    ", rotation {} rad about [{}, {}, {}] through [{}, {}, {}] m",
+                    fmt(r.angle),
+                    fmt(r.axis[0]),
+                    fmt(r.axis[1]),
+                    fmt(r.axis[2]),
+                    fmt(r.center[0]),
+                    fmt(r.center[1]),
+                    fmt(r.center[2])
+                )),
                 serde_json::to_string(&m.profile).unwrap_or_default(),
                 if self.moves() { "" } else { " (does not move)" }
             ),
