@@ -215,6 +215,18 @@ pub enum ReactionError {
     NonFinite(#[from] NonFiniteError),
 }
 
+/// A start state that a term refuses ([`Model::check_start`]).
+#[derive(Debug, thiserror::Error)]
+#[error("term {index} ('{name}'): {error}")]
+pub struct StartError {
+    /// The term's index in [`Model::terms`] (0-based: `terms.K` of a scene).
+    pub index: usize,
+    /// The term's name.
+    pub name: String,
+    /// What the term refuses ([`EnergyError::Inadmissible`] for the contact terms).
+    pub error: EnergyError,
+}
+
 /// The evolving state: positions and velocities of all DOFs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct State {
@@ -741,6 +753,19 @@ impl Model {
         self.prescribed_positions(0.0, 1.0, &mut q);
         self.prescribed_velocities(0.0, &mut v);
         State { time: 0.0, step: 0, q, v }
+    }
+    /// Check that every term admits a run starting at `q` (m, the full DOF vector) at time
+    /// `t` (s) ([`ElasticTerm::check_start`]: the contact terms refuse intersecting
+    /// triangles and gaps at or below 0, obstacles at their position at `t`); the first term
+    /// that refuses, with its reason. The scene loader calls it on every start (the rest
+    /// mesh, `initial.vtu`, `initial.state`) before the first step; a program building its
+    /// own start state should call it too (a start the barriers cannot hold otherwise fails
+    /// in the first solve, or runs on with the crossing).
+    pub fn check_start(&self, q: &[f64], t: f64) -> Result<(), StartError> {
+        for (index, term) in self.terms.iter().enumerate() {
+            term.check_start(q, t).map_err(|error| StartError { index, name: term.name().to_string(), error })?;
+        }
+        Ok(())
     }
     /// Elastic energy (J) at `q` (m): the stored energies of the terms (dissipation potentials
     /// left out, [`ElasticTerm::is_dissipative`]).

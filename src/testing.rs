@@ -68,8 +68,7 @@
 
 pub use proptest;
 
-mod intersect;
-pub use intersect::{
+pub use crate::contact::intersect::{
     mesh_self_intersections, orient2d_sign, orient3d_sign, segment_meets_triangle, triangles_intersect,
 };
 

@@ -157,7 +157,9 @@ fn discrete_shell_cantilever_scene_is_near_its_strip_limit() {
 /// z = 4.96e-4 m; tests/self_contact.rs checks every step for crossings).
 #[test]
 fn fold_strip_lands_on_its_fixed_half_within_d_hat() {
-    let (_d, s, _) = run_scene("scenes/fold_strip.toml", &[]);
+    // offset = 0: the tip height is asserted against d_hat as a mid-surface distance (the
+    // scene's default offset, the thickness 0.1 mm, lifts it by about that much).
+    let (_d, s, _) = run_scene("scenes/fold_strip.toml", &["terms.2.offset=0.0"]);
     let (node, p) = tracked(&s)[0];
     assert_eq!(node, 20);
     assert!(p[0] < 0.05 && p[2] > 0.0 && p[2] < 5e-4, "tip at {p:?}");

@@ -139,7 +139,13 @@ fn self_contact_frames_show_the_contact_forces_and_gaps() {
     let triangles = mesh.triangles.clone();
     let in_plane = (k..2 * k).flat_map(|n| [3 * n, 3 * n + 1]);
     let m = Model::builder(mesh, Material::new(1e6, 1e-3))
-        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        // offset = 0 (mid-surface contact, as before issue 22 item 7): the sheet is solved from
+        // 0.3 mm, less than its 1 mm thickness, and min_gap is compared with the heights.
+        .terms(&[
+            TermSpec::new("stretch"),
+            TermSpec::new("bend"),
+            TermSpec::new("self_contact").param("d_hat", D_HAT).param("offset", 0.0),
+        ])
         .mass(MassSpec::Density(1000.0))
         .gravity([0.0, 0.0, -G])
         .fix_dofs((0..3 * k).chain(in_plane))
@@ -331,7 +337,9 @@ fn adaptive_stiffness_lifts_a_squeezed_self_contact() {
         let mut p = triangle(0.02, 0.0);
         p.extend(triangle(0.002, 2e-3));
         let mesh = TriMesh::new(p, vec![[0, 1, 2], [3, 4, 5]]).unwrap();
-        let text = format!("kind = \"self_contact\"\nd_hat = {D_HAT:e}\nstiffness = {KAPPA:e}\n{extra}");
+        // offset = 0 (mid-surface contact, as before issue 22 item 7): the balance below is
+        // of the mid-surface distance d, the triangle started at d_hat / 2 < h.
+        let text = format!("kind = \"self_contact\"\nd_hat = {D_HAT:e}\nstiffness = {KAPPA:e}\noffset = 0.0\n{extra}");
         let m = Model::builder(mesh, Material::new(1e7, H))
             .term(TermSpec::new("stretch"))
             .term(toml::from_str(&text).unwrap())

@@ -35,9 +35,17 @@ fn two_sheets(n: usize, a: f64, gap: f64) -> (TriMesh, usize) {
 
 const D_HAT: f64 = 5e-4;
 
+/// The self-contact term of the tests below that measure mid-surface heights against d_hat:
+/// `offset = 0` (contact of the mid-surfaces, the behaviour before issue 22 item 7; the
+/// default offset, the thickness, is tested in `tests/contact_starts.rs`), their gaps and
+/// heights asserted in (0, d_hat) are the mid-surface distances.
+fn mid_surface_contact() -> TermSpec {
+    TermSpec::new("self_contact").param("d_hat", D_HAT).param("offset", 0.0)
+}
+
 fn model(mesh: TriMesh, fixed: impl IntoIterator<Item = usize>) -> Model {
     Model::builder(mesh, Material::new(1e6, 1e-3))
-        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), mid_surface_contact()])
         .mass(MassSpec::Density(1000.0))
         .gravity([0.0, 0.0, -9.81])
         .fix_dofs(fixed)
@@ -127,8 +135,9 @@ fn fold_strip() -> (Model, Vec<[usize; 3]>, Vec<f64>) {
     let x0: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
     let fixed: Vec<usize> =
         (0..mesh.n_nodes()).filter(|&n| x0[n] <= 0.05 + 1e-12).flat_map(|n| [3 * n, 3 * n + 1, 3 * n + 2]).collect();
+    // offset = 0: the tip height is asserted in (0, d_hat) (mid-surface contact).
     let m = Model::builder(mesh, Material::new(1e6, 1e-4))
-        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact").param("d_hat", D_HAT)])
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), mid_surface_contact()])
         .mass(MassSpec::Density(1000.0))
         .gravity([0.0, 0.0, -9.81])
         .fix_dofs(fixed)
@@ -315,4 +324,72 @@ fn a_rim_driven_through_a_fixed_sheet_is_a_located_error() {
     assert!(e.contains("a slower motion"), "{e}");
     assert_eq!(state.q, before);
     eprintln!("rim driven through: {e}");
+}
+
+/// Issue 22 item 7: self-contact honours the thickness. Two 1 mm sheets (5 x 5 nodes, 2 cm,
+/// the lower fixed) with the default offset (the thickness h: h/2 per side): the upper one,
+/// dropped from its rest 2 mm above (mid-surface to mid-surface) under gravity (implicit
+/// Euler, 150 steps of 1 ms), and, in statics (in-plane DOFs fixed), solved from 1.3 mm,
+/// rests with its mid-surface at least h above the lower one's and less than h + d_hat:
+/// the barrier is infinite at a gap (distance less h) <= 0 and 0 at a gap >= d_hat, so a
+/// carried sheet's gap lies in (0, d_hat); the contact forces carry its weight (statics,
+/// 1e-6 relative, Newton's tolerance); measured 1.498e-3 m (gap 0.498 mm: the default
+/// stiffness carries the light sheet near d_hat). Before, the sheets' 1 mm thickness was
+/// ignored (the issue: mid-surfaces 0.47 mm apart); `offset = 0` keeps that behaviour: the
+/// drop ends with the mid-surfaces below d_hat = 0.5 mm apart (measured 4.97e-4 m).
+#[test]
+fn resting_sheets_stay_a_thickness_apart() {
+    let h = 1e-3;
+    let build = |offset: Option<f64>, fixed: &mut dyn Iterator<Item = usize>| {
+        let (mesh, k) = two_sheets(5, 0.02, 2e-3);
+        let mut contact = TermSpec::new("self_contact").param("d_hat", D_HAT);
+        if let Some(o) = offset {
+            contact = contact.param("offset", o);
+        }
+        let m = Model::builder(mesh, Material::new(1e6, h))
+            .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), contact])
+            .mass(MassSpec::Density(1000.0))
+            .gravity([0.0, 0.0, -9.81])
+            .fix_dofs(fixed.collect::<Vec<_>>())
+            .build()
+            .unwrap();
+        (m, k)
+    };
+    let drop = |offset: Option<f64>| {
+        let (m, k) = build(offset, &mut (0..75));
+        let triangles = m.mesh().triangles.clone();
+        let mut state = m.initial_state();
+        let mut stepper = Stepper::new(&m, StepSettings { dt: 1e-3, ..StepSettings::default() }).unwrap();
+        for step in 0..150 {
+            stepper.step(&m, &mut state).unwrap_or_else(|e| panic!("step {step}: {e}"));
+            assert_eq!(intersections(&state.q, &triangles), vec![], "step {step}");
+        }
+        let top = (k..2 * k).map(|n| state.q[3 * n + 2]).fold(f64::NEG_INFINITY, f64::max);
+        let speed = (k..2 * k).map(|n| state.v[3 * n + 2].abs()).fold(0.0, f64::max);
+        (min_height(&state.q, k), top, speed)
+    };
+    let (low, top, speed) = drop(None);
+    eprintln!("dropped 1 mm sheet, default offset: mid-surfaces {low:.4e} to {top:.4e} m apart, |v_z| <= {speed:.1e} m/s");
+    assert!(low > h && top < h + D_HAT, "mid-surface separation {low} to {top} m, h = {h} m");
+    assert!(speed < 1e-3, "not at rest: {speed} m/s");
+    let (low0, top0, _) = drop(Some(0.0));
+    eprintln!("dropped 1 mm sheet, offset = 0: mid-surfaces {low0:.4e} to {top0:.4e} m apart");
+    assert!(low0 > 0.0 && top0 < D_HAT, "offset 0: {low0} to {top0} m");
+
+    let k = 25;
+    let (m, _) = build(None, &mut (0..3 * k).chain((k..2 * k).flat_map(|n| [3 * n, 3 * n + 1])));
+    let mut q = m.initial_positions().to_vec();
+    for n in k..2 * k {
+        q[3 * n + 2] = 1.3e-3;
+    }
+    StaticSolver::new(&m, StaticSettings::default()).unwrap().solve(&m, &mut q).unwrap();
+    let contact = m.terms().iter().find(|t| t.name() == "self_contact").unwrap();
+    let mut g = vec![0.0; q.len()];
+    contact.add_gradient(&q, &mut g).unwrap();
+    let lift: f64 = (k..2 * k).map(|n| -g[3 * n + 2]).sum();
+    let weight: f64 = (k..2 * k).map(|n| m.masses()[n] * 9.81).sum();
+    let sep = min_height(&q, k);
+    eprintln!("resting 1 mm sheet (statics): mid-surfaces {sep:.4e} m apart, lift/weight - 1 = {:.2e}", lift / weight - 1.0);
+    assert!((lift / weight - 1.0).abs() < 1e-6, "lift {lift} N, weight {weight} N");
+    assert!(sep > h && sep < h + D_HAT, "mid-surface separation {sep} m");
 }

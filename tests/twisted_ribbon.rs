@@ -66,7 +66,10 @@ struct Measured {
 /// Run the scene on an `nx x ny` mesh, checking every accepted state (module docs).
 fn run(nx: usize, ny: usize) -> Measured {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/twisted_ribbon.toml");
-    let overrides = [format!("mesh.rectangle.nx={nx}"), format!("mesh.rectangle.ny={ny}")];
+    // offset = 0: the contact measured below is of mid-surface distances against d_hat (the
+    // scene's default offset, the thickness, would hold the ribbon 0.5 mm further apart).
+    let overrides =
+        [format!("mesh.rectangle.nx={nx}"), format!("mesh.rectangle.ny={ny}"), "terms.2.offset=0.0".to_string()];
     let loaded = load_scene(&path, &overrides, None, &Registry::builtin()).unwrap();
     let m = &loaded.model;
     let triangles = m.mesh().triangles.clone();

@@ -1172,6 +1172,10 @@ impl ElasticTerm for MeshObstacleTerm {
             friction: (s.friction > 0.0).then_some((s.friction, s.friction_velocity)),
         })
     }
+    /// [`MeshObstacleTerm::check_admissible`] at the start's time `t` (issue 22 item 4).
+    fn check_start(&self, q: &[f64], t: f64) -> Result<(), EnergyError> {
+        self.check_admissible(q, t)
+    }
     /// `contact_force` (N, point data: minus the barriers' gradient), `friction_force` (N,
     /// with friction) and `min_gap` (m, cell data: the smallest gap of the pairs of the
     /// triangle itself, its edges and its nodes, capped at `d_hat`).

@@ -11,6 +11,8 @@
 //! - [`friction`]: lagged smoothed Coulomb friction against an obstacle;
 //!   [`pair_friction`]: the same at a contact pair's closest point (sphere, box, mesh).
 //! - [`surface`]: obstacles as triangulated surfaces, for the outputs and `lamina check`.
+//! - [`intersect`]: an exact triangle-triangle intersection test and a mesh's intersecting
+//!   triangle pairs (the start checks, [`crate::energy::ElasticTerm::check_start`]).
 
 pub mod adaptive;
 pub mod barrier;
@@ -18,6 +20,7 @@ pub mod broad_phase;
 pub mod ccd;
 pub mod distance;
 pub mod friction;
+pub mod intersect;
 pub mod mesh_obstacle;
 pub mod obstacle;
 pub mod pair_friction;

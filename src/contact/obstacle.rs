@@ -774,6 +774,22 @@ impl ElasticTerm for ObstacleTerm {
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.geometry.adaptive)
     }
+    /// Every node's gap > 0 against the obstacle at time `t` (issue 22 item 4).
+    fn check_start(&self, q: &[f64], t: f64) -> Result<(), EnergyError> {
+        let Some((i, gap)) = self.gaps(q, t).into_iter().enumerate().find(|(_, g)| g.is_nan() || *g <= 0.0) else {
+            return Ok(());
+        };
+        let offset = self.geometry.offset;
+        Err(EnergyError::Inadmissible {
+            what: format!(
+                "node {i} at ({}, {}, {}) m is inside the obstacle at t = {t} s (gap {gap:e} m, offset {offset:e} m included)",
+                q[3 * i],
+                q[3 * i + 1],
+                q[3 * i + 2]
+            ),
+            advice: "the sheet must start outside every obstacle: move the start's nodes out, or the obstacle (its shape, or its motion at the start time), or lower offset".into(),
+        })
+    }
     /// `contact_force`, `friction_force` (with friction) and `min_gap` (module docs).
     fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
         let g = &self.geometry;

@@ -172,6 +172,17 @@ pub enum EnergyError {
         /// What is wrong (the file's own error, with its path and line).
         message: String,
     },
+    /// A start state (the rest mesh, an `initial.vtu` frame, an `initial.state`) that a
+    /// contact term cannot hold ([`ElasticTerm::check_start`]): two triangles that intersect,
+    /// a gap at or below 0.
+    #[error("{what}; {advice}")]
+    Inadmissible {
+        /// What is wrong, naming the primitives (triangles and their nodes, nodes, 0-based)
+        /// and the distances (m).
+        what: String,
+        /// What to do.
+        advice: String,
+    },
     /// A rest or stencil value is not acceptable.
     #[error("{what} = {value} is invalid: expected {expected}")]
     InvalidParameter {

@@ -62,7 +62,7 @@ use super::{
 use crate::contact::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use crate::contact::barrier::{barrier_curvature, barrier_slope};
 use crate::contact::broad_phase::{Aabb, candidates_bounded, max_motion};
-use crate::contact::ccd::{PairKind, additive_toi};
+use crate::contact::ccd::{PairKind, RESCALE, additive_toi_to};
 use crate::contact::distance::{mollifier_threshold, point_triangle_squared, segment_segment_squared};
 use crate::contact::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarrier, PointTriangleRest};
 use crate::diff::{self, Stencil};
@@ -109,6 +109,8 @@ pub struct SelfContact {
     hessian_mode: HessianMode,
     /// `d_hat` (m).
     d_hat: f64,
+    /// Subtracted from the pair distances (m): the gap is `d - offset`.
+    offset: f64,
     /// `kappa_0` (J/m^4): the stiffness before adaptation.
     stiffness: f64,
     /// The adaptive factor on `kappa_0`.
@@ -152,6 +154,7 @@ impl SelfContact {
             backend: Backend::Ad,
             hessian_mode: HessianMode::Exact,
             d_hat,
+            offset: 0.0,
             stiffness,
             adaptive: AdaptiveStiffness::default(),
             nodes,
@@ -170,6 +173,38 @@ impl SelfContact {
     /// `d_hat` (m).
     pub fn d_hat(&self) -> f64 {
         self.d_hat
+    }
+
+    /// The gap of a pair is its distance less `offset` (m, finite, >= 0; default 0 here, the
+    /// scene kind's default is the thickness): the barrier acts on the gap, the candidates
+    /// reach `d_hat + offset`. The candidates are searched again at the rest positions.
+    pub fn with_offset(mut self, offset: f64) -> Self {
+        self.offset = offset;
+        let q = self.rest.clone();
+        self.refresh(&q, None, self.d_hat, usize::MAX);
+        self
+    }
+
+    /// The offset (m) subtracted from the pair distances ([`SelfContact::with_offset`]).
+    pub fn offset(&self) -> f64 {
+        self.offset
+    }
+
+    #[inline]
+    fn pt_rest(&self) -> PointTriangleRest {
+        PointTriangleRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat, offset: self.offset }
+    }
+
+    #[inline]
+    fn ee_rest(&self, eps_x: f64) -> EdgeEdgeRest {
+        EdgeEdgeRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat, offset: self.offset, eps_x }
+    }
+
+    /// The squared distance (m^2) below which a pair's barrier is active: `(d_hat +
+    /// offset)^2` (`d_hat^2` exactly for offset 0).
+    #[inline]
+    fn s_reach(&self) -> f64 {
+        if self.offset == 0.0 { self.d_hat * self.d_hat } else { (self.d_hat + self.offset).powi(2) }
     }
 
     /// The barrier stiffness `kappa` (J/m^4) in use: `kappa_0` times the adaptive factor.
@@ -201,11 +236,17 @@ impl SelfContact {
     }
 
     /// The smallest distance (m) over the candidate pairs at `q` (`+inf` if none), after
-    /// [`ElasticTerm::prepare`]: every pair closer than `d_hat` is among them.
+    /// [`ElasticTerm::prepare`]: every pair closer than `d_hat + offset` is among them.
     pub fn min_distance(&self, q: &[f64]) -> f64 {
         self.prepare(q);
         let p = self.read();
         (0..p.pt.len() + p.ee.len()).map(|k| Self::pair_distance(&p, q, k)).fold(f64::INFINITY, f64::min)
+    }
+
+    /// The smallest gap (m: distance less the offset) over the candidate pairs at `q`
+    /// (`+inf` if none): what the barrier and the adaptive stiffness see.
+    pub fn min_gap(&self, q: &[f64]) -> f64 {
+        self.min_distance(q) - self.offset
     }
 
     /// How often the candidate pairs were searched (broad-phase runs) and how often the
@@ -271,14 +312,14 @@ impl SelfContact {
             &self.nodes,
             &self.edges,
             &self.triangles,
-            self.d_hat + 2.0 * margin,
+            self.d_hat + self.offset + 2.0 * margin,
             max_pairs,
         );
         let Ok(mut c) = found else { return false };
-        // Narrow phase: keep the pairs that can come within d_hat. Along `q + s dq` a pair's
-        // distance falls by at most its largest relative node motion (the primitives move
-        // affinely), and within `margin` of the path by at most 2 margin more.
-        let reach = self.d_hat + 2.0 * margin;
+        // Narrow phase: keep the pairs that can come within d_hat + offset. Along `q + s dq` a
+        // pair's distance falls by at most its largest relative node motion (the primitives
+        // move affinely), and within `margin` of the path by at most 2 margin more.
+        let reach = self.d_hat + self.offset + 2.0 * margin;
         let relative = |s: &[usize; 4], split: usize| -> f64 {
             let Some(dq) = dq else { return 0.0 };
             let d = |n: usize| Vector3::new(dq[3 * n], dq[3 * n + 1], dq[3 * n + 2]);
@@ -343,37 +384,75 @@ impl SelfContact {
     /// Value, gradient and Hessian of stencil `k` (0 if the pair is beyond `d_hat`).
     #[inline]
     fn derivs(&self, p: &Pairs, q: &[f64], k: usize, mode: HessianMode) -> Option<Derivs<12>> {
-        let s_hat = self.d_hat * self.d_hat;
+        let s_reach = self.s_reach();
         if k < p.pt.len() {
             let x = gather(q, &p.pt[k]);
             let v = points(&x);
-            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]) >= s_hat {
+            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]) >= s_reach {
                 return None;
             }
-            let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat };
-            Some(diff::evaluate(&PointTriangleBarrier, &x, &rest, self.backend, mode))
+            Some(diff::evaluate(&PointTriangleBarrier, &x, &self.pt_rest(), self.backend, mode))
         } else {
             let j = k - p.pt.len();
             let x = gather(q, &p.ee[j]);
             let v = points(&x);
-            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]) >= s_hat {
+            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]) >= s_reach {
                 return None;
             }
-            let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat, eps_x: p.ee_eps[j] };
-            Some(diff::evaluate(&EdgeEdgeBarrier, &x, &rest, self.backend, mode))
+            Some(diff::evaluate(&EdgeEdgeBarrier, &x, &self.ee_rest(p.ee_eps[j]), self.backend, mode))
         }
     }
 
     fn value(&self, p: &Pairs, q: &[f64], k: usize) -> f64 {
-        let s_hat = self.d_hat * self.d_hat;
         if k < p.pt.len() {
-            let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat };
-            PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &rest)
+            PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &self.pt_rest())
         } else {
             let j = k - p.pt.len();
-            let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat, eps_x: p.ee_eps[j] };
-            EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &rest)
+            EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &self.ee_rest(p.ee_eps[j]))
         }
+    }
+
+    /// The first reason the sheet at `q` cannot start with this term (issue 22 items 4 and
+    /// 7): two triangles that share no node intersect (exact predicates,
+    /// [`crate::contact::intersect`], behind a hash-grid broad phase), or a pair's gap
+    /// (distance less the offset) is at or below 0 (searched afresh at `q` within the
+    /// offset). `where_` prefixes the message ("the rest mesh: ", or nothing).
+    fn check_state(&self, q: &[f64], where_: &str) -> Result<(), EnergyError> {
+        if let Some((i, j)) = crate::contact::intersect::first_self_intersection(q, &self.triangles) {
+            let (a, b) = (self.triangles[i], self.triangles[j]);
+            return Err(EnergyError::Inadmissible {
+                what: format!("{where_}triangles {i} (nodes {a:?}) and {j} (nodes {b:?}) intersect (they share no node)"),
+                advice: "self-contact keeps the sheet from crossing itself but never undoes a crossing: start from positions without crossings (untangle or move apart the triangles named)".into(),
+            });
+        }
+        let c = candidates_bounded(q, None, &self.nodes, &self.edges, &self.triangles, self.offset, usize::MAX)
+            .unwrap_or_default();
+        let pairs = c.point_triangle.iter().map(|s| (true, s)).chain(c.edge_edge.iter().map(|s| (false, s)));
+        for (pt, s) in pairs {
+            let x = points(&gather(q, s));
+            let d = if pt {
+                point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]])
+            } else {
+                segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]])
+            }
+            .sqrt();
+            let gap = d - self.offset;
+            if gap.is_nan() || gap <= 0.0 {
+                let pair = if pt {
+                    format!("node {} and triangle (nodes {:?})", s[0], [s[1], s[2], s[3]])
+                } else {
+                    format!("edges ({}, {}) and ({}, {})", s[0], s[1], s[2], s[3])
+                };
+                return Err(EnergyError::Inadmissible {
+                    what: format!(
+                        "{where_}{pair} are {d:e} m apart, not more than the offset {:e} m (gap {gap:e} m <= 0: the sheets' surfaces overlap)",
+                        self.offset
+                    ),
+                    advice: "lower the term's offset (m; default the thickness: h/2 per side) or material.thickness, or move the sheets apart".into(),
+                });
+            }
+        }
+        Ok(())
     }
 
     fn nodes_of(p: &Pairs, k: usize) -> [usize; 4] {
@@ -417,11 +496,9 @@ impl ElasticTerm for SelfContact {
         for k in 0..p.pt.len() + p.ee.len() {
             let nodes = Self::nodes_of(&p, k);
             let (e, g) = if k < p.pt.len() {
-                let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat };
-                diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &rest, self.backend)
+                diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &self.pt_rest(), self.backend)
             } else {
-                let eps_x = p.ee_eps[k - p.pt.len()];
-                let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat, eps_x };
+                let rest = self.ee_rest(p.ee_eps[k - p.pt.len()]);
                 diff::gradient(&EdgeEdgeBarrier, &gather(q, &nodes), &rest, self.backend)
             };
             if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
@@ -460,10 +537,14 @@ impl ElasticTerm for SelfContact {
         Ok(())
     }
     fn begin_solve(&self, q: &[f64]) -> bool {
-        self.adaptive.begin_solve(self.min_distance(q), self.d_hat)
+        self.adaptive.begin_solve(self.min_gap(q), self.d_hat)
     }
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.adaptive)
+    }
+    /// No two triangles sharing no node intersect, every gap > 0 ([`SelfContact::check_state`]).
+    fn check_start(&self, q: &[f64], _t: f64) -> Result<(), EnergyError> {
+        self.check_state(&q[..self.rest.len()], "")
     }
     /// `contact_force` and `min_gap` (module docs).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
@@ -485,7 +566,7 @@ impl ElasticTerm for SelfContact {
         let mut gap = vec![self.d_hat; triangles.len()];
         let p = self.read();
         for k in 0..p.pt.len() + p.ee.len() {
-            let d = Self::pair_distance(&p, q, k);
+            let d = Self::pair_distance(&p, q, k) - self.offset;
             if d.is_nan() || d >= self.d_hat {
                 continue;
             }
@@ -565,7 +646,14 @@ impl ElasticTerm for SelfContact {
         for (kind, s) in pairs {
             let x = points(&gather(q, s));
             let dx = points(&gather(dq, s)).map(|d| cut * d);
-            t = t.min(additive_toi(kind, &x, &dx, t));
+            // ACCD on the gap: it keeps RESCALE of the starting gap (additive_toi for offset 0).
+            let gap0 = match kind {
+                PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
+                PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
+            }
+            .sqrt()
+                - self.offset;
+            t = t.min(additive_toi_to(kind, &x, &dx, t, self.offset, RESCALE * gap0));
         }
         (cut * t).max(f64::MIN_POSITIVE)
     }
@@ -581,6 +669,11 @@ pub struct SelfContactParams {
     /// Barrier stiffness `kappa` (J/m^4), > 0; default from the material (module docs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stiffness: Option<f64>,
+    /// Subtracted from every pair distance (m), >= 0: the barrier acts on the gap `d -
+    /// offset`; default the thickness `h` (`h/2` per side: the sheets' surfaces, not their
+    /// mid-surfaces, touch), 0 without a material.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
     /// Raise kappa between solves when a pair is squeezed ([`crate::contact::adaptive`]);
     /// default true.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -595,7 +688,7 @@ pub struct SelfContactParams {
 
 impl TermKind for SelfContact {
     const KIND: &'static str = "self_contact";
-    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) within d_hat (m, default 0.1 x mean edge); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
+    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
     type Params = SelfContactParams;
 
     fn build(p: &SelfContactParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -626,19 +719,34 @@ impl TermKind for SelfContact {
         if !(stiffness.is_finite() && stiffness > 0.0) {
             return Err(bad("stiffness (J/m^4)", stiffness));
         }
+        let offset = p.offset.unwrap_or(ctx.material.map(|m| m.thickness).unwrap_or(0.0));
+        if !(offset.is_finite() && offset >= 0.0) {
+            return Err(EnergyError::InvalidParameter {
+                what: "offset (m)".into(),
+                value: offset,
+                expected: "a finite value >= 0".into(),
+            });
+        }
         let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?;
-        let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness).with_adaptive(adaptive);
-        // The rest state must be free of contact: a pair within d_hat there would start with
-        // a contact force, one at distance 0 with an infinite energy.
+        let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness)
+            .with_offset(offset)
+            .with_adaptive(adaptive);
+        // The rest state must be free of crossings and of overlapping surfaces (a gap <= 0,
+        // an infinite energy), and free of contact: a pair with a gap below d_hat there would
+        // start with a contact force.
         let q = ctx.mesh.dofs();
+        term.check_state(&q, "the rest mesh: ")?;
         let pairs = term.read();
         for k in 0..pairs.pt.len() + pairs.ee.len() {
             if term.value(&pairs, &q, k) != 0.0 {
                 let nodes = SelfContact::nodes_of(&pairs, k);
+                let gap = SelfContact::pair_distance(&pairs, &q, k) - offset;
                 return Err(EnergyError::InvalidParameter {
-                    what: format!("d_hat (m): the rest mesh has nodes {nodes:?} closer than d_hat; d_hat"),
+                    what: format!(
+                        "d_hat (m): the rest mesh has nodes {nodes:?} at a gap of {gap:e} m (distance less the offset {offset:e} m), closer than d_hat; d_hat"
+                    ),
                     value: d_hat,
-                    expected: "a d_hat below every non-adjacent primitive distance of the rest mesh".into(),
+                    expected: "a d_hat below every non-adjacent primitive gap of the rest mesh".into(),
                 });
             }
         }

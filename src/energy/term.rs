@@ -276,6 +276,16 @@ pub trait ElasticTerm: Send + Sync {
     fn begin_solve(&self, _q: &[f64]) -> bool {
         false
     }
+    /// Check that the term admits a run starting at `q` (m, the full DOF vector) at time
+    /// `t` (s): the start state of every run (the rest mesh, `initial.vtu`, `initial.state`)
+    /// passes through it once before the first step or load step
+    /// ([`crate::model::Model::check_start`]). A contact term refuses a start its barrier
+    /// cannot hold: two of the sheet's triangles intersecting, a gap at or below 0 (a node
+    /// inside an obstacle at its position at `t`, sheets closer than their offset), with
+    /// [`EnergyError::Inadmissible`] naming the primitives. Default: every start admitted.
+    fn check_start(&self, _q: &[f64], _t: f64) -> Result<(), EnergyError> {
+        Ok(())
+    }
     /// The term's adaptive barrier stiffness ([`crate::contact::adaptive`]), the state it
     /// carries between solves, if it has one: saved in `state.json` and restored by
     /// `initial.state`, so that a continued run is the uninterrupted one. Default: none.

@@ -725,6 +725,7 @@ pub fn load_scene(
     plan.check(&scene.output).map_err(|(k, m)| loc.invalid(k, m))?;
     let dt = scene.integrator.kind.is_dynamic().then_some(stepper.dt);
     let initial = initial::resolve_initial(&scene.initial, &model, &dir, dt, scene.integrator.kind.is_dynamic(), &loc)?;
+    check_start(&scene, &model, &initial, dt.is_some(), &loc)?;
     let dynamic = dt.map(|dt| (stepper.scheme, dt));
     let resume = initial::resolve_continuation(&scene.initial, &model, &dir, dynamic, &initial, &loc)?;
     let warnings = plausibility_warnings(&model, scene.material.thickness);
@@ -750,6 +751,29 @@ pub fn load_scene(
         warnings,
         plan,
     })
+}
+
+/// Every start is checked once before the first step (issue 22 item 4): the terms' start
+/// checks ([`Model::check_start`]: intersecting triangles, gaps at or below 0, obstacles
+/// at their start time: `initial.time` for a dynamic run, `static.time` for a static one)
+/// at the initial state, reported as a scene error (exit 2) under the key of where the start
+/// came from: `initial.state`, `initial.vtu`, or `mesh` (the mesh at rest, moved nodes at
+/// t = 0).
+fn check_start(
+    scene: &Scene,
+    model: &Model,
+    initial: &crate::model::State,
+    dynamic: bool,
+    loc: &KeyLocator<'_>,
+) -> Result<(), SceneError> {
+    let t = if dynamic { initial.time } else { scene.statics.time };
+    let Err(e) = model.check_start(&initial.q, t) else { return Ok(()) };
+    let (key, what) = match (&scene.initial.state, &scene.initial.vtu) {
+        (Some(p), _) => ("initial.state", format!("the state {}", p.display())),
+        (None, Some(p)) => ("initial.vtu", format!("the frame {}", p.display())),
+        (None, None) => ("mesh", "the mesh".to_string()),
+    };
+    Err(loc.invalid(key, format!("{what} is not an admissible start at t = {t} s: {e}")))
 }
 
 /// The seed's 4-node plate as a scene (5 s of implicit Euler, node 3 tracked): the fixture

@@ -1,5 +1,7 @@
-//! An exact triangle-triangle intersection test, for contact tests ("no accepted state has
-//! two intersecting triangles").
+//! An exact triangle-triangle intersection test: the contact terms' start checks ("no start
+//! has two intersecting triangles", [`crate::energy::ElasticTerm::check_start`]) and the
+//! contact tests ("no accepted state has two intersecting triangles"; re-exported by
+//! `lamina::testing`).
 //!
 //! Every decision is the sign of an orientation determinant of input points, evaluated
 //! exactly by adaptive-precision arithmetic (Shewchuk's predicates, the `robust` crate):
@@ -102,31 +104,63 @@ pub fn triangles_intersect(a: [&Vector3<f64>; 3], b: [&Vector3<f64>; 3]) -> bool
 }
 
 /// The pairs `(i, j)`, `i < j`, of triangles of `triangles` (node indices into the
-/// positions `q`, 3 per node, m) that share no node and intersect ([`triangles_intersect`]);
-/// all pairs are tested (`O(T^2)`: for test meshes).
+/// positions `q`, 3 per node, m) that share no node and intersect ([`triangles_intersect`]),
+/// sorted. A hash grid over the triangles' boxes ([`crate::contact::broad_phase::HashGrid`])
+/// finds the pairs whose closed boxes overlap (`O(T)` for a mesh of even triangle sizes: an
+/// 80 000-triangle sheet in well under a second); only those are tested exactly. A triangle
+/// with a coordinate that is not finite meets nothing.
 pub fn mesh_self_intersections(q: &[f64], triangles: &[[usize; 3]]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    for_each_intersection(q, triangles, |i, j| {
+        out.push((i, j));
+        true
+    });
+    out.sort_unstable();
+    out
+}
+
+/// The first pair `(i, j)`, `i < j`, of [`mesh_self_intersections`] in the order the grid
+/// finds them (the smallest `i` first): `None` if the mesh at `q` has no intersecting pair of
+/// triangles that share no node. Stops at the first one found.
+pub fn first_self_intersection(q: &[f64], triangles: &[[usize; 3]]) -> Option<(usize, usize)> {
+    let mut found = None;
+    for_each_intersection(q, triangles, |i, j| {
+        found = Some((i, j));
+        false
+    });
+    found
+}
+
+/// Calls `f(i, j)` (`i < j`, ascending `i`) for every intersecting pair of triangles sharing
+/// no node, while `f` returns true.
+fn for_each_intersection(q: &[f64], triangles: &[[usize; 3]], mut f: impl FnMut(usize, usize) -> bool) {
+    use crate::contact::broad_phase::{Aabb, HashGrid};
     let v = |n: usize| Vector3::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
     let corners: Vec<[Vector3<f64>; 3]> = triangles.iter().map(|t| t.map(v)).collect();
-    let boxes: Vec<(Vector3<f64>, Vector3<f64>)> =
-        corners.iter().map(|c| (c[0].inf(&c[1]).inf(&c[2]), c[0].sup(&c[1]).sup(&c[2]))).collect();
-    let mut out = Vec::new();
+    let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::of_nodes(t, q, None, 0.0)).collect();
+    let grid = HashGrid::new(&boxes, f64::MIN_POSITIVE);
+    let mut seen = Vec::new();
     for (i, a) in triangles.iter().enumerate() {
-        for (j, b) in triangles.iter().enumerate().skip(i + 1) {
-            if a.iter().any(|n| b.contains(n)) {
-                continue;
+        seen.clear();
+        grid.query(&boxes[i], |j| {
+            if j > i {
+                seen.push(j)
             }
+        });
+        seen.sort_unstable();
+        seen.dedup();
+        for &j in &seen {
+            let b = &triangles[j];
             // Closed boxes that do not overlap: the triangles cannot meet (exact comparisons).
-            let ((lo_a, hi_a), (lo_b, hi_b)) = (boxes[i], boxes[j]);
-            if (0..3).any(|k| hi_a[k] < lo_b[k] || hi_b[k] < lo_a[k]) {
+            if a.iter().any(|n| b.contains(n)) || !boxes[i].overlaps(&boxes[j]) {
                 continue;
             }
             let (ca, cb) = (&corners[i], &corners[j]);
-            if triangles_intersect([&ca[0], &ca[1], &ca[2]], [&cb[0], &cb[1], &cb[2]]) {
-                out.push((i, j));
+            if triangles_intersect([&ca[0], &ca[1], &ca[2]], [&cb[0], &cb[1], &cb[2]]) && !f(i, j) {
+                return;
             }
         }
     }
-    out
 }
 
 #[cfg(test)]
