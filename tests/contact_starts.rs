@@ -270,3 +270,38 @@ fn a_rest_mesh_closer_than_the_thickness_is_refused_naming_the_pair() {
     let (code, _, err) = lamina(dir.path(), &["check", "scene.toml"]);
     assert_eq!(code, 0, "{err}");
 }
+
+/// Item 7, a folded rest mesh: a strip (21 x 3 nodes, 5 mm spacing) folded over at x = 5 cm,
+/// its two layers 0.5 mm apart, with h = 1 mm: the layers' surfaces overlap away from the
+/// fold (the pairs there are joined along the strip only around the fold, so they are not
+/// left out as neighbours of one layer): refused naming a pair and the offset; the flat strip
+/// is accepted.
+#[test]
+fn a_folded_rest_mesh_closer_than_the_thickness_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let flat = generate::rectangle(21, 3, 0.1, 0.01, Diagonal::Alternating).unwrap();
+    let positions = flat
+        .positions
+        .iter()
+        .map(|p| if p.x > 0.05 + 1e-12 { Vector3::new(0.1 - p.x, p.y, 5e-4) } else { *p })
+        .collect();
+    let folded = TriMesh::new(positions, flat.triangles.clone()).unwrap();
+    let scene = |file: &str| {
+        format!(
+            "terms = [{{ kind = \"stretch\" }}, {{ kind = \"bend\" }}, {{ kind = \"self_contact\", d_hat = 5e-4 }}]\n\
+             [mesh]\npath = \"{file}\"\n[material]\nyoungs_modulus = 1e6\nthickness = 1e-3\n[mass]\ndensity = 1000.0\n\
+             [boundary]\nfixed_nodes = [0]\n[integrator]\nsteps = 1\n"
+        )
+    };
+    write_obj(&dir.path().join("folded.obj"), &folded);
+    std::fs::write(dir.path().join("scene.toml"), scene("folded.obj")).unwrap();
+    let (code, _, err) = lamina(dir.path(), &["check", "scene.toml"]);
+    eprintln!("exit {code}: {err}");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("terms.2") && err.contains("the rest mesh: "), "{err}");
+    assert!(err.contains("not more than the offset 1e-3 m") && err.contains("lower the term's offset"), "{err}");
+    write_obj(&dir.path().join("flat.obj"), &flat);
+    std::fs::write(dir.path().join("scene.toml"), scene("flat.obj")).unwrap();
+    let (code, _, err) = lamina(dir.path(), &["check", "scene.toml"]);
+    assert_eq!(code, 0, "{err}");
+}

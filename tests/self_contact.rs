@@ -393,3 +393,53 @@ fn resting_sheets_stay_a_thickness_apart() {
     assert!((lift / weight - 1.0).abs() < 1e-6, "lift {lift} N, weight {weight} N");
     assert!(sep > h && sep < h + D_HAT, "mid-surface separation {sep} m");
 }
+
+/// Issue 22 item 7 on a mesh finer than the thickness: two 11 x 11-node sheets of 5 mm
+/// (edges 0.5 mm, diagonals 0.71 mm) with h = 1 mm, 3 mm apart, default offset (h) and
+/// d_hat (0.1 x the mean edge). In one flat sheet, non-adjacent primitives are 0.35 - 0.5 mm
+/// apart, less than the offset: those pairs are the sheet's own neighbours (joined along it)
+/// and are left out (`excluded_counts`), so the rest mesh is accepted (a gap <= 0 would be
+/// refused otherwise). Across the two sheets nothing is left out: the upper sheet, dropped
+/// (implicit Euler, 150 steps of 1 ms), rests with its mid-surface at least h and at most
+/// h + d_hat above the lower one (the barrier's reach), without any crossing.
+#[test]
+fn a_sheet_finer_than_its_thickness_rests_a_thickness_above_another() {
+    let h = 1e-3;
+    let (mesh, k) = two_sheets(11, 0.005, 3e-3);
+    let triangles = mesh.triangles.clone();
+    let m = Model::builder(mesh, Material::new(1e6, h))
+        .terms(&[TermSpec::new("stretch"), TermSpec::new("bend"), TermSpec::new("self_contact")])
+        .mass(MassSpec::Density(1000.0))
+        .gravity([0.0, 0.0, -9.81])
+        .fix_dofs(0..3 * k)
+        .build()
+        .unwrap();
+    let term = m.terms().iter().find(|t| t.name() == "self_contact").unwrap();
+    // Independently (every pair): the flat lower sheet's closest non-adjacent point-triangle
+    // pair is closer than h, so the model was built only because its neighbours are left out.
+    let q0 = m.initial_positions();
+    let v = |n: usize| V::new(q0[3 * n], q0[3 * n + 1], q0[3 * n + 2]);
+    let closest = (0..k)
+        .flat_map(|p| triangles[..triangles.len() / 2].iter().filter(move |t| !t.contains(&p)).map(move |t| (p, t)))
+        .map(|(p, t)| lamina::contact::distance::point_triangle_squared(&v(p), [&v(t[0]), &v(t[1]), &v(t[2])]).sqrt())
+        .fold(f64::INFINITY, f64::min);
+    assert!(closest < 0.5 * h, "closest non-adjacent pair in one sheet {closest} m");
+    let mut state = m.initial_state();
+    // d_hat: 0.1 x the mean rest edge length (220 edges of 0.5 mm, 100 diagonals of 0.71 mm
+    // per sheet: 5.647e-5 m).
+    let edges = &m.topology().edges;
+    let d_hat = 0.1 * edges.iter().map(|e| (v(e[0]) - v(e[1])).norm()).sum::<f64>() / edges.len() as f64;
+    assert!((d_hat - 0.1 * (220.0 * 0.5e-3 + 100.0 * 0.5e-3 * 2f64.sqrt()) / 320.0).abs() < 1e-15, "{d_hat}");
+    let mut stepper = Stepper::new(&m, StepSettings { dt: 1e-3, ..StepSettings::default() }).unwrap();
+    for step in 0..150 {
+        stepper.step(&m, &mut state).unwrap_or_else(|e| panic!("step {step}: {e}"));
+        assert_eq!(intersections(&state.q, &triangles), vec![], "step {step}");
+    }
+    let (low, top) = (
+        min_height(&state.q, k),
+        (k..2 * k).map(|n| state.q[3 * n + 2]).fold(f64::NEG_INFINITY, f64::max),
+    );
+    eprintln!("fine sheets: {} candidate pairs, mid-surfaces {low:.5e} to {top:.5e} m apart (d_hat {d_hat:.3e} m)", term.len());
+    // Measured 1.05642e-3 m: the light sheet (2.5e-6 N per node) is carried near d_hat.
+    assert!(low > h && top < h + d_hat, "mid-surface separation {low} to {top} m");
+}

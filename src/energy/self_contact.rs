@@ -68,6 +68,8 @@ use crate::contact::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarri
 use crate::diff::{self, Stencil};
 use nalgebra::{SVector, Vector3};
 use serde::{Deserialize, Serialize};
+use std::cmp::Reverse;
+use std::collections::{BinaryHeap, HashSet};
 use std::ops::Range;
 use std::sync::RwLock;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -102,6 +104,56 @@ struct Pairs {
     ee_eps: Vec<f64>,
 }
 
+/// Shortest paths along the sheet's edges from a set of nodes, bounded by a length
+/// (Dijkstra, stopped at the bound), with scratch reused between searches.
+struct BoundedPaths {
+    dist: Vec<f64>,
+    touched: Vec<usize>,
+    heap: BinaryHeap<Reverse<(u64, usize)>>,
+}
+
+impl BoundedPaths {
+    fn new(n: usize) -> Self {
+        Self { dist: vec![f64::INFINITY; n], touched: Vec::new(), heap: BinaryHeap::new() }
+    }
+
+    /// True if a node of `to` is reached from a node of `from` by a path of edges (rest
+    /// lengths in `adj`, m) no longer than `radius` (m).
+    fn joined(&mut self, adj: &[Vec<(usize, f64)>], from: &[usize], to: &[usize], radius: f64) -> bool {
+        for &i in &self.touched {
+            self.dist[i] = f64::INFINITY;
+        }
+        self.touched.clear();
+        self.heap.clear();
+        for &f in from {
+            self.dist[f] = 0.0;
+            self.touched.push(f);
+            self.heap.push(Reverse((0, f)));
+        }
+        // Non-negative f64 order as their bits.
+        while let Some(Reverse((bits, i))) = self.heap.pop() {
+            let d = f64::from_bits(bits);
+            if d > self.dist[i] {
+                continue;
+            }
+            if to.contains(&i) {
+                return true;
+            }
+            for &(j, l) in &adj[i] {
+                let dj = d + l;
+                if dj <= radius && dj < self.dist[j] {
+                    if self.dist[j].is_infinite() {
+                        self.touched.push(j);
+                    }
+                    self.dist[j] = dj;
+                    self.heap.push(Reverse((dj.to_bits(), j)));
+                }
+            }
+        }
+        false
+    }
+}
+
 /// The self-contact term of a sheet.
 pub struct SelfContact {
     name: String,
@@ -121,6 +173,11 @@ pub struct SelfContact {
     edges: Vec<[usize; 2]>,
     triangles: Vec<[usize; 3]>,
     pairs: RwLock<Pairs>,
+    /// Pairs of one layer of the sheet, never candidates ([`SelfContact::with_offset`]):
+    /// point-triangle `[p, t0, t1, t2]` and edge-edge `[a0, a1, b0, b1]` as the broad phase
+    /// lists them.
+    excluded_pt: HashSet<[usize; 4]>,
+    excluded_ee: HashSet<[usize; 4]>,
     version: AtomicU64,
     refreshes: AtomicUsize,
 }
@@ -161,6 +218,8 @@ impl SelfContact {
             edges,
             triangles,
             pairs: RwLock::new(Pairs::default()),
+            excluded_pt: HashSet::new(),
+            excluded_ee: HashSet::new(),
             version: AtomicU64::new(0),
             refreshes: AtomicUsize::new(0),
             rest,
@@ -177,12 +236,76 @@ impl SelfContact {
 
     /// The gap of a pair is its distance less `offset` (m, finite, >= 0; default 0 here, the
     /// scene kind's default is the thickness): the barrier acts on the gap, the candidates
-    /// reach `d_hat + offset`. The candidates are searched again at the rest positions.
+    /// reach `d_hat + offset`.
+    ///
+    /// With `offset > 0`, neighbours within one layer are left out: a pair closer than `2 r`
+    /// (`r = d_hat + offset`, the barrier's reach) in the rest mesh whose primitives are also
+    /// near *along the sheet* (joined by a path of rest edges no longer than `2 (2 r + l)`, `l`
+    /// the sum of the pair's edge lengths: a flat or gently curved triangulation joins nodes a
+    /// distance `D` apart by a path shorter than about `2 D`) is never a candidate. On a mesh
+    /// finer than the thickness (edges below about 1.7 h) these are the sheet's own
+    /// neighbours, closer than the offset in the flat rest state: a barrier on them would
+    /// push the sheet apart within itself (or, within `2 r`, as soon as it is compressed or
+    /// bent), and a gap <= 0 would refuse every such mesh; they can meet only through a fold
+    /// of radius about `r`, which the bending energy resists. Two layers of a folded rest
+    /// mesh are joined only around the fold: their pairs stay (away from the fold) and a rest
+    /// gap <= 0 there is refused. On a mesh coarser than `2 r / 0.7` nothing is left out.
+    /// With `offset = 0` nothing is left out (the behaviour before offsets, bit for bit).
+    /// The candidates are searched again at the rest positions.
     pub fn with_offset(mut self, offset: f64) -> Self {
         self.offset = offset;
+        self.exclude_rest_neighbours();
         let q = self.rest.clone();
         self.refresh(&q, None, self.d_hat, usize::MAX);
         self
+    }
+
+    /// The pairs left out ([`SelfContact::with_offset`]): point-triangle and edge-edge.
+    pub fn excluded_counts(&self) -> (usize, usize) {
+        (self.excluded_pt.len(), self.excluded_ee.len())
+    }
+
+    /// Fill the excluded pairs (module docs of [`SelfContact::with_offset`]).
+    fn exclude_rest_neighbours(&mut self) {
+        self.excluded_pt.clear();
+        self.excluded_ee.clear();
+        if self.offset == 0.0 {
+            return;
+        }
+        let q = &self.rest;
+        let reach = 2.0 * (self.d_hat + self.offset);
+        let c = candidates_bounded(q, None, &self.nodes, &self.edges, &self.triangles, reach, usize::MAX)
+            .unwrap_or_default();
+        let n = q.len() / 3;
+        let x = |i: usize| Vector3::new(q[3 * i], q[3 * i + 1], q[3 * i + 2]);
+        let mut adj: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+        for e in &self.edges {
+            let l = (x(e[0]) - x(e[1])).norm();
+            adj[e[0]].push((e[1], l));
+            adj[e[1]].push((e[0], l));
+        }
+        let mut search = BoundedPaths::new(n);
+        let len = |a: usize, b: usize| (x(a) - x(b)).norm();
+        for s in &c.point_triangle {
+            let v = points(&gather(q, s));
+            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]).sqrt() >= reach {
+                continue;
+            }
+            let l = len(s[1], s[2]).max(len(s[2], s[3])).max(len(s[3], s[1]));
+            if search.joined(&adj, &s[..1], &s[1..], 2.0 * (reach + l)) {
+                self.excluded_pt.insert(*s);
+            }
+        }
+        for s in &c.edge_edge {
+            let v = points(&gather(q, s));
+            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]).sqrt() >= reach {
+                continue;
+            }
+            let l = len(s[0], s[1]) + len(s[2], s[3]);
+            if search.joined(&adj, &s[..2], &s[2..], 2.0 * (reach + l)) {
+                self.excluded_ee.insert(*s);
+            }
+        }
     }
 
     /// The offset (m) subtracted from the pair distances ([`SelfContact::with_offset`]).
@@ -331,6 +454,8 @@ impl SelfContact {
             }
             m
         };
+        c.point_triangle.retain(|s| !self.excluded_pt.contains(s));
+        c.edge_edge.retain(|s| !self.excluded_ee.contains(s));
         c.point_triangle.retain(|s| {
             let x = points(&gather(q, s));
             point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]).sqrt() - relative(s, 1) < reach
@@ -429,6 +554,9 @@ impl SelfContact {
             .unwrap_or_default();
         let pairs = c.point_triangle.iter().map(|s| (true, s)).chain(c.edge_edge.iter().map(|s| (false, s)));
         for (pt, s) in pairs {
+            if if pt { self.excluded_pt.contains(s) } else { self.excluded_ee.contains(s) } {
+                continue;
+            }
             let x = points(&gather(q, s));
             let d = if pt {
                 point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]])
