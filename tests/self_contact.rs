@@ -397,8 +397,8 @@ fn resting_sheets_stay_a_thickness_apart() {
 /// Issue 22 item 7 on a mesh finer than the thickness: two 11 x 11-node sheets of 5 mm
 /// (edges 0.5 mm, diagonals 0.71 mm) with h = 1 mm, 3 mm apart, default offset (h) and
 /// d_hat (0.1 x the mean edge). In one flat sheet, non-adjacent primitives are 0.35 - 0.5 mm
-/// apart, less than the offset: those pairs are the sheet's own neighbours (joined along it)
-/// and are left out (`excluded_counts`), so the rest mesh is accepted (a gap <= 0 would be
+/// apart, less than the offset: those pairs are the sheet's own neighbours (along the sheet
+/// at rest) and are left out, so the rest mesh is accepted (a gap <= 0 would be
 /// refused otherwise). Across the two sheets nothing is left out: the upper sheet, dropped
 /// (implicit Euler, 150 steps of 1 ms), rests with its mid-surface at least h and at most
 /// h + d_hat above the lower one (the barrier's reach), without any crossing.

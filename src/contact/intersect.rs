@@ -355,6 +355,47 @@ mod tests {
         }
     }
 
+    /// The grid broad phase finds the pairs every-pair testing finds: a crumpled 12 x 12
+    /// sheet (1 cm cells, every coordinate moved by up to 7.5 mm: many crossings) and the same sheet folded through
+    /// itself; the first pair is the smallest.
+    #[test]
+    fn the_grid_finds_every_pair_the_brute_force_finds() {
+        let mesh = crate::mesh::generate::rectangle(12, 12, 0.11, 0.11, crate::mesh::generate::Diagonal::Alternating)
+            .unwrap();
+        let mut s = 0x9e3779b97f4a7c15u64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut q = mesh.dofs();
+        for x in q.iter_mut() {
+            *x += 0.015 * (next() - 0.5);
+        }
+        let mut folded = mesh.dofs();
+        for c in folded.chunks_exact_mut(3) {
+            if c[0] > 0.055 {
+                (c[0], c[2]) = (0.11 - c[0] + 0.003, 0.004 - 0.1 * (c[0] - 0.055));
+            }
+        }
+        for q in [q, folded] {
+            let brute: Vec<(usize, usize)> = (0..mesh.triangles.len())
+                .flat_map(|i| (i + 1..mesh.triangles.len()).map(move |j| (i, j)))
+                .filter(|&(i, j)| {
+                    let (a, b) = (mesh.triangles[i], mesh.triangles[j]);
+                    let v = |n: usize| V::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
+                    !a.iter().any(|n| b.contains(n))
+                        && triangles_intersect([&v(a[0]), &v(a[1]), &v(a[2])], [&v(b[0]), &v(b[1]), &v(b[2])])
+                })
+                .collect();
+            assert!(brute.len() > 10, "{}", brute.len());
+            assert_eq!(mesh_self_intersections(&q, &mesh.triangles), brute);
+            assert_eq!(first_self_intersection(&q, &mesh.triangles), Some(brute[0]));
+        }
+        assert_eq!(first_self_intersection(&mesh.dofs(), &mesh.triangles), None);
+    }
+
     #[test]
     fn mesh_pairs_skip_neighbours_and_find_a_crossing() {
         // Two triangles sharing an edge (skipped) and a third crossing the first.

@@ -68,8 +68,6 @@ use crate::contact::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarri
 use crate::diff::{self, Stencil};
 use nalgebra::{SVector, Vector3};
 use serde::{Deserialize, Serialize};
-use std::cmp::Reverse;
-use std::collections::{BinaryHeap, HashSet};
 use std::ops::Range;
 use std::sync::RwLock;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -104,54 +102,35 @@ struct Pairs {
     ee_eps: Vec<f64>,
 }
 
-/// Shortest paths along the sheet's edges from a set of nodes, bounded by a length
-/// (Dijkstra, stopped at the bound), with scratch reused between searches.
-struct BoundedPaths {
-    dist: Vec<f64>,
-    touched: Vec<usize>,
-    heap: BinaryHeap<Reverse<(u64, usize)>>,
-}
-
-impl BoundedPaths {
-    fn new(n: usize) -> Self {
-        Self { dist: vec![f64::INFINITY; n], touched: Vec::new(), heap: BinaryHeap::new() }
-    }
-
-    /// True if a node of `to` is reached from a node of `from` by a path of edges (rest
-    /// lengths in `adj`, m) no longer than `radius` (m).
-    fn joined(&mut self, adj: &[Vec<(usize, f64)>], from: &[usize], to: &[usize], radius: f64) -> bool {
-        for &i in &self.touched {
-            self.dist[i] = f64::INFINITY;
-        }
-        self.touched.clear();
-        self.heap.clear();
-        for &f in from {
-            self.dist[f] = 0.0;
-            self.touched.push(f);
-            self.heap.push(Reverse((0, f)));
-        }
-        // Non-negative f64 order as their bits.
-        while let Some(Reverse((bits, i))) = self.heap.pop() {
-            let d = f64::from_bits(bits);
-            if d > self.dist[i] {
-                continue;
+/// The closest points (m) of the segments `a` and `b` (Ericson, Real-Time Collision
+/// Detection, 5.1.9; a degenerate segment is a point).
+fn closest_points(a: [&Vector3<f64>; 2], b: [&Vector3<f64>; 2]) -> (Vector3<f64>, Vector3<f64>) {
+    let (d1, d2, r) = (a[1] - a[0], b[1] - b[0], a[0] - b[0]);
+    let (aa, ee, f) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
+    let (s, t) = if aa <= f64::MIN_POSITIVE && ee <= f64::MIN_POSITIVE {
+        (0.0, 0.0)
+    } else if aa <= f64::MIN_POSITIVE {
+        (0.0, (f / ee).clamp(0.0, 1.0))
+    } else {
+        let c = d1.dot(&r);
+        if ee <= f64::MIN_POSITIVE {
+            ((-c / aa).clamp(0.0, 1.0), 0.0)
+        } else {
+            let bb = d1.dot(&d2);
+            let den = aa * ee - bb * bb;
+            let mut s = if den > 0.0 { ((bb * f - c * ee) / den).clamp(0.0, 1.0) } else { 0.0 };
+            let mut t = (bb * s + f) / ee;
+            if t < 0.0 {
+                t = 0.0;
+                s = (-c / aa).clamp(0.0, 1.0);
+            } else if t > 1.0 {
+                t = 1.0;
+                s = ((bb - c) / aa).clamp(0.0, 1.0);
             }
-            if to.contains(&i) {
-                return true;
-            }
-            for &(j, l) in &adj[i] {
-                let dj = d + l;
-                if dj <= radius && dj < self.dist[j] {
-                    if self.dist[j].is_infinite() {
-                        self.touched.push(j);
-                    }
-                    self.dist[j] = dj;
-                    self.heap.push(Reverse((dj.to_bits(), j)));
-                }
-            }
+            (s, t)
         }
-        false
-    }
+    };
+    (a[0] + d1 * s, b[0] + d2 * t)
 }
 
 /// The self-contact term of a sheet.
@@ -173,11 +152,9 @@ pub struct SelfContact {
     edges: Vec<[usize; 2]>,
     triangles: Vec<[usize; 3]>,
     pairs: RwLock<Pairs>,
-    /// Pairs of one layer of the sheet, never candidates ([`SelfContact::with_offset`]):
-    /// point-triangle `[p, t0, t1, t2]` and edge-edge `[a0, a1, b0, b1]` as the broad phase
-    /// lists them.
-    excluded_pt: HashSet<[usize; 4]>,
-    excluded_ee: HashSet<[usize; 4]>,
+    /// The area-weighted normals (m^2) of the rest mesh at its nodes, for
+    /// [`SelfContact::same_layer`].
+    normals: Vec<Vector3<f64>>,
     version: AtomicU64,
     refreshes: AtomicUsize,
 }
@@ -218,8 +195,7 @@ impl SelfContact {
             edges,
             triangles,
             pairs: RwLock::new(Pairs::default()),
-            excluded_pt: HashSet::new(),
-            excluded_ee: HashSet::new(),
+            normals: Vec::new(),
             version: AtomicU64::new(0),
             refreshes: AtomicUsize::new(0),
             rest,
@@ -238,73 +214,58 @@ impl SelfContact {
     /// scene kind's default is the thickness): the barrier acts on the gap, the candidates
     /// reach `d_hat + offset`.
     ///
-    /// With `offset > 0`, neighbours within one layer are left out: a pair closer than `2 r`
-    /// (`r = d_hat + offset`, the barrier's reach) in the rest mesh whose primitives are also
-    /// near *along the sheet* (joined by a path of rest edges no longer than `2 (2 r + l)`, `l`
-    /// the sum of the pair's edge lengths: a flat or gently curved triangulation joins nodes a
-    /// distance `D` apart by a path shorter than about `2 D`) is never a candidate. On a mesh
-    /// finer than the thickness (edges below about 1.7 h) these are the sheet's own
-    /// neighbours, closer than the offset in the flat rest state: a barrier on them would
-    /// push the sheet apart within itself (or, within `2 r`, as soon as it is compressed or
-    /// bent), and a gap <= 0 would refuse every such mesh; they can meet only through a fold
-    /// of radius about `r`, which the bending energy resists. Two layers of a folded rest
-    /// mesh are joined only around the fold: their pairs stay (away from the fold) and a rest
-    /// gap <= 0 there is refused. On a mesh coarser than `2 r / 0.7` nothing is left out.
-    /// With `offset = 0` nothing is left out (the behaviour before offsets, bit for bit).
-    /// The candidates are searched again at the rest positions.
+    /// With `offset > 0`, pairs of one layer of the rest mesh are left out
+    /// ([`SelfContact::same_layer`]): on a mesh finer than the thickness (edges below about
+    /// 1.7 h) a flat sheet's own non-adjacent primitives are closer than the offset; a
+    /// barrier on them would push the sheet apart within itself and a gap <= 0 would refuse
+    /// every such mesh. With `offset = 0` nothing is left out (the behaviour before offsets,
+    /// bit for bit). The candidates are searched again at the rest positions.
     pub fn with_offset(mut self, offset: f64) -> Self {
         self.offset = offset;
-        self.exclude_rest_neighbours();
+        let r = &self.rest;
+        let x = |i: usize| Vector3::new(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
+        let mut normals = vec![Vector3::zeros(); r.len() / 3];
+        for t in &self.triangles {
+            let n = (x(t[1]) - x(t[0])).cross(&(x(t[2]) - x(t[0])));
+            t.iter().for_each(|&v| normals[v] += n);
+        }
+        self.normals = normals;
         let q = self.rest.clone();
         self.refresh(&q, None, self.d_hat, usize::MAX);
         self
     }
 
-    /// The pairs left out ([`SelfContact::with_offset`]): point-triangle and edge-edge.
-    pub fn excluded_counts(&self) -> (usize, usize) {
-        (self.excluded_pt.len(), self.excluded_ee.len())
-    }
-
-    /// Fill the excluded pairs (module docs of [`SelfContact::with_offset`]).
-    fn exclude_rest_neighbours(&mut self) {
-        self.excluded_pt.clear();
-        self.excluded_ee.clear();
-        if self.offset == 0.0 {
-            return;
+    /// True if the pair `s` (point-triangle if `pt`, else edge-edge) lies in one layer of the
+    /// rest mesh, and is never a candidate: with `offset > 0`, closer than `2 (d_hat +
+    /// offset)` (twice the barrier's reach) at rest, along a direction within 45 degrees of
+    /// the sheet there (the closest points' direction `u` has `|n . u| < cos 45` for the
+    /// triangle's normal, for an edge-edge pair for the rest normals of both edges). Two
+    /// layers of a folded or stacked rest mesh face each other along their normals and are
+    /// kept (their rest gap <= 0 is refused); a sheet's own neighbours in its flat or gently
+    /// curved rest state lie along it. They can meet only through a fold of radius about
+    /// `d_hat + offset`, which the bending energy resists. A mesh coarser than `3 (d_hat +
+    /// offset)` (its non-adjacent primitives all farther apart at rest) leaves nothing out.
+    fn same_layer(&self, pt: bool, s: &[usize; 4]) -> bool {
+        if self.offset == 0.0 || self.normals.is_empty() {
+            return false;
         }
-        let q = &self.rest;
+        let x = points(&gather(&self.rest, s));
         let reach = 2.0 * (self.d_hat + self.offset);
-        let c = candidates_bounded(q, None, &self.nodes, &self.edges, &self.triangles, reach, usize::MAX)
-            .unwrap_or_default();
-        let n = q.len() / 3;
-        let x = |i: usize| Vector3::new(q[3 * i], q[3 * i + 1], q[3 * i + 2]);
-        let mut adj: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
-        for e in &self.edges {
-            let l = (x(e[0]) - x(e[1])).norm();
-            adj[e[0]].push((e[1], l));
-            adj[e[1]].push((e[0], l));
-        }
-        let mut search = BoundedPaths::new(n);
-        let len = |a: usize, b: usize| (x(a) - x(b)).norm();
-        for s in &c.point_triangle {
-            let v = points(&gather(q, s));
-            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]).sqrt() >= reach {
-                continue;
-            }
-            let l = len(s[1], s[2]).max(len(s[2], s[3])).max(len(s[3], s[1]));
-            if search.joined(&adj, &s[..1], &s[1..], 2.0 * (reach + l)) {
-                self.excluded_pt.insert(*s);
-            }
-        }
-        for s in &c.edge_edge {
-            let v = points(&gather(q, s));
-            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]).sqrt() >= reach {
-                continue;
-            }
-            let l = len(s[0], s[1]) + len(s[2], s[3]);
-            if search.joined(&adj, &s[..2], &s[2..], 2.0 * (reach + l)) {
-                self.excluded_ee.insert(*s);
-            }
+        let cos = std::f64::consts::FRAC_1_SQRT_2;
+        if pt {
+            let d = point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]).sqrt();
+            let n = (x[2] - x[1]).cross(&(x[3] - x[1]));
+            // The closest point lies in the triangle's plane: n . u = n . (p - t0) / d.
+            d > 0.0 && d < reach && n.dot(&(x[0] - x[1])).abs() < cos * d * n.norm()
+        } else {
+            let (ca, cb) = closest_points([&x[0], &x[1]], [&x[2], &x[3]]);
+            let u = ca - cb;
+            let d = u.norm();
+            let along = |a: usize, b: usize| {
+                let n = self.normals[s[a]] + self.normals[s[b]];
+                n.dot(&u).abs() < cos * d * n.norm()
+            };
+            d > 0.0 && d < reach && along(0, 1) && along(2, 3)
         }
     }
 
@@ -454,8 +415,6 @@ impl SelfContact {
             }
             m
         };
-        c.point_triangle.retain(|s| !self.excluded_pt.contains(s));
-        c.edge_edge.retain(|s| !self.excluded_ee.contains(s));
         c.point_triangle.retain(|s| {
             let x = points(&gather(q, s));
             point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]).sqrt() - relative(s, 1) < reach
@@ -464,6 +423,9 @@ impl SelfContact {
             let x = points(&gather(q, s));
             segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]).sqrt() - relative(s, 2) < reach
         });
+        // Pairs of one layer of the rest mesh are never candidates (with_offset).
+        c.point_triangle.retain(|s| !self.same_layer(true, s));
+        c.edge_edge.retain(|s| !self.same_layer(false, s));
         self.refreshes.fetch_add(1, Ordering::Relaxed);
         let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
         if c.point_triangle != p.pt || c.edge_edge != p.ee {
@@ -554,7 +516,7 @@ impl SelfContact {
             .unwrap_or_default();
         let pairs = c.point_triangle.iter().map(|s| (true, s)).chain(c.edge_edge.iter().map(|s| (false, s)));
         for (pt, s) in pairs {
-            if if pt { self.excluded_pt.contains(s) } else { self.excluded_ee.contains(s) } {
+            if self.same_layer(pt, s) {
                 continue;
             }
             let x = points(&gather(q, s));
@@ -1076,6 +1038,45 @@ mod tests {
         assert!((2e-4 - 1e-15..4e-4).contains(&gap), "limit {s}, gap {gap}");
         let up: Vec<f64> = dq.iter().map(|d| -d).collect();
         assert_eq!(t.step_limit(&q, &up), 1.0);
+    }
+
+    /// Issue 22 item 7: with an offset o the barrier acts on the gap d - o. Two squares
+    /// 1.5 mm apart with o = 1 mm have the energy and forces of the same squares 0.5 mm apart
+    /// without an offset (to round-off: the pairs' distances differ by o exactly in z); at
+    /// 1 mm apart (gap 0) the energy is infinite. The step limit for the upper square falling
+    /// by 1 cm from 3 mm keeps a gap of at least 10 % of the starting gap 2 mm (ACCD's
+    /// separation, on the gap): the squares stay at least o + 0.2 mm apart.
+    #[test]
+    fn the_offset_shifts_the_barrier_and_the_step_limit() {
+        let o = 1e-3;
+        let (near, far) = (two_squares(5e-4), two_squares(1.5e-3));
+        let plain = term(&near, 1e-3);
+        let shifted = term(&far, 1e-3).with_offset(o);
+        assert_eq!(shifted.offset(), o);
+        let (qa, qb) = (near.dofs(), far.dofs());
+        let (ea, eb) = (plain.energy(&qa), shifted.energy(&qb));
+        assert!(ea > 0.0 && (eb / ea - 1.0).abs() < 1e-9, "{ea} vs {eb}");
+        let (mut ga, mut gb) = (vec![0.0; qa.len()], vec![0.0; qb.len()]);
+        plain.add_gradient(&qa, &mut ga).unwrap();
+        shifted.add_gradient(&qb, &mut gb).unwrap();
+        let scale = ga.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(ga.iter().zip(&gb).all(|(a, b)| (a - b).abs() < 1e-8 * scale), "{ga:?} vs {gb:?}");
+        assert!((shifted.min_gap(&qb) - 5e-4).abs() < 1e-15);
+        let mut touching = qb.clone();
+        for n in 4..8 {
+            touching[3 * n + 2] = o;
+        }
+        assert_eq!(shifted.energy(&touching), f64::INFINITY);
+        let start = two_squares(3e-3);
+        let t = term(&start, 1e-3).with_offset(o);
+        let q = start.dofs();
+        let mut dq = vec![0.0; q.len()];
+        for n in 4..8 {
+            dq[3 * n + 2] = -1e-2;
+        }
+        let s = t.step_limit(&q, &dq);
+        let sep = 3e-3 - 1e-2 * s;
+        assert!(sep >= o + 0.1 * 2e-3 - 1e-15 && sep < o + 0.2 * 2e-3, "limit {s}, separation {sep}");
     }
 
     /// The default stiffness makes f''(d_hat/2) kappa = E h.
