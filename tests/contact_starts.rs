@@ -230,7 +230,8 @@ fn an_initial_state_is_checked_against_the_obstacle_at_its_start_time() {
     }
     let state = State { time: 0.01, step: 10, v: vec![0.0; q.len()], q };
     lamina::io::state_file::write_state(&dir.path().join("state.json"), &state, mesh.n_nodes(), None).unwrap();
-    let rising = ", motion = { translation = [0.0, 0.0, 1e-2], profile = { kind = \"ramp\", start = 0.0, end = 0.01 } }";
+    let rising =
+        ", motion = { translation = [0.0, 0.0, 1e-2], profile = { kind = \"ramp\", start = 0.0, end = 0.01 } }";
     let scene = ground_scene(rising, "[initial]\nstate = \"state.json\"").replace("steps = 5", "steps = 15");
     std::fs::write(dir.path().join("scene.toml"), scene).unwrap();
     let (code, _, err) = run(dir.path());

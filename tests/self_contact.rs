@@ -369,7 +369,9 @@ fn resting_sheets_stay_a_thickness_apart() {
         (min_height(&state.q, k), top, speed)
     };
     let (low, top, speed) = drop(None);
-    eprintln!("dropped 1 mm sheet, default offset: mid-surfaces {low:.4e} to {top:.4e} m apart, |v_z| <= {speed:.1e} m/s");
+    eprintln!(
+        "dropped 1 mm sheet, default offset: mid-surfaces {low:.4e} to {top:.4e} m apart, |v_z| <= {speed:.1e} m/s"
+    );
     assert!(low > h && top < h + D_HAT, "mid-surface separation {low} to {top} m, h = {h} m");
     assert!(speed < 1e-3, "not at rest: {speed} m/s");
     let (low0, top0, _) = drop(Some(0.0));
@@ -389,7 +391,10 @@ fn resting_sheets_stay_a_thickness_apart() {
     let lift: f64 = (k..2 * k).map(|n| -g[3 * n + 2]).sum();
     let weight: f64 = (k..2 * k).map(|n| m.masses()[n] * 9.81).sum();
     let sep = min_height(&q, k);
-    eprintln!("resting 1 mm sheet (statics): mid-surfaces {sep:.4e} m apart, lift/weight - 1 = {:.2e}", lift / weight - 1.0);
+    eprintln!(
+        "resting 1 mm sheet (statics): mid-surfaces {sep:.4e} m apart, lift/weight - 1 = {:.2e}",
+        lift / weight - 1.0
+    );
     assert!((lift / weight - 1.0).abs() < 1e-6, "lift {lift} N, weight {weight} N");
     assert!(sep > h && sep < h + D_HAT, "mid-surface separation {sep} m");
 }
@@ -435,11 +440,12 @@ fn a_sheet_finer_than_its_thickness_rests_a_thickness_above_another() {
         stepper.step(&m, &mut state).unwrap_or_else(|e| panic!("step {step}: {e}"));
         assert_eq!(intersections(&state.q, &triangles), vec![], "step {step}");
     }
-    let (low, top) = (
-        min_height(&state.q, k),
-        (k..2 * k).map(|n| state.q[3 * n + 2]).fold(f64::NEG_INFINITY, f64::max),
+    let (low, top) =
+        (min_height(&state.q, k), (k..2 * k).map(|n| state.q[3 * n + 2]).fold(f64::NEG_INFINITY, f64::max));
+    eprintln!(
+        "fine sheets: {} candidate pairs, mid-surfaces {low:.5e} to {top:.5e} m apart (d_hat {d_hat:.3e} m)",
+        term.len()
     );
-    eprintln!("fine sheets: {} candidate pairs, mid-surfaces {low:.5e} to {top:.5e} m apart (d_hat {d_hat:.3e} m)", term.len());
     // Measured 1.05642e-3 m: the light sheet (2.5e-6 N per node) is carried near d_hat.
     assert!(low > h && top < h + d_hat, "mid-surface separation {low} to {top} m");
 }

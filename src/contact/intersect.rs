@@ -360,8 +360,8 @@ mod tests {
     /// itself; the first pair is the smallest.
     #[test]
     fn the_grid_finds_every_pair_the_brute_force_finds() {
-        let mesh = crate::mesh::generate::rectangle(12, 12, 0.11, 0.11, crate::mesh::generate::Diagonal::Alternating)
-            .unwrap();
+        let mesh =
+            crate::mesh::generate::rectangle(12, 12, 0.11, 0.11, crate::mesh::generate::Diagonal::Alternating).unwrap();
         let mut s = 0x9e3779b97f4a7c15u64;
         let mut next = || {
             s ^= s << 13;

@@ -1,13 +1,19 @@
 //! Self-contact: IPC barriers between the sheet's own primitives, a term whose stencil set
 //! changes with the state.
 //!
-//! `E = sum_pt kappa b2(d^2_pt, d_hat^2) + sum_ee e_k kappa b2(d^2_ee, d_hat^2)` over the
-//! point-triangle and edge-edge pairs closer than `d_hat` that share no node
-//! ([`crate::contact::stencils`]; `b2` the squared-distance log barrier, `e_k` IPC's
-//! mollifier of nearly parallel edges). Scene:
-//! `{ kind = "self_contact", d_hat = 1e-3, stiffness = 1e8 }`, both optional:
+//! `E = sum_pt kappa b2(g^2_pt, d_hat^2) + sum_ee e_k kappa b2(g^2_ee, d_hat^2)` over the
+//! point-triangle and edge-edge pairs that share no node and whose gap `g = d - offset` (the
+//! distance less the offset) is below `d_hat` ([`crate::contact::stencils`]; `b2` the
+//! squared-distance log barrier, `e_k` IPC's mollifier of nearly parallel edges). Scene:
+//! `{ kind = "self_contact", d_hat = 1e-3, stiffness = 1e8, offset = 1e-4 }`, all optional:
 //!
-//! - `d_hat` (m, > 0): default 0.1 x the mean rest edge length;
+//! - `offset` (m, >= 0): default the thickness `h` (`h/2` per side, as an obstacle's `h/2`:
+//!   the sheets' surfaces touch, not their mid-surfaces), 0 without a material; `offset = 0`
+//!   is the mid-surface contact of before (issue 22 item 7), bit for bit. Pairs of one layer
+//!   of the rest mesh are left out ([`SelfContact::with_offset`]). The broad phase, the
+//!   time of impact (ACCD on the gap, [`crate::contact::ccd::additive_toi_to`]), the adaptive
+//!   stiffness and `min_gap` all use the gap;
+//! - `d_hat` (m, > 0, of the gap): default 0.1 x the mean rest edge length;
 //! - `stiffness` `kappa` (J/m^4, > 0): default `E h / f''(d_hat / 2)` with `f(d) =
 //!   b2(d^2, d_hat^2)`: the barrier's stiffness at half `d_hat` equals the sheet's in-plane
 //!   stiffness `E h` (N/m); required without a material;
@@ -16,9 +22,15 @@
 //!   pair distance is squeezed below `adaptive_gap d_hat` and does not recover, up to
 //!   `max_stiffness_factor` times `stiffness` ([`crate::contact::adaptive`]).
 //!
+//! Starts (issue 22 item 4): the rest mesh is refused at build, and every start state by
+//! [`ElasticTerm::check_start`], if two triangles sharing no node intersect (exact
+//! predicates, [`crate::contact::intersect`], behind a hash grid: an 80 000-triangle sheet
+//! in 0.6 s with h = 0.1 mm) or a pair's gap is <= 0, naming the triangles and their nodes
+//! or the pair; the rest mesh also if a gap is below `d_hat` (it would start in contact).
+//!
 //! Output fields ([`ElasticTerm::output_fields`]): point data `contact_force` (N, minus the
-//! term's gradient on each node), cell data `min_gap` (m): the smallest distance over the
-//! pairs closer than `d_hat` that involve the triangle (a point-triangle pair involves the
+//! term's gradient on each node), cell data `min_gap` (m): the smallest gap over the
+//! pairs with a gap below `d_hat` that involve the triangle (a point-triangle pair involves the
 //! triangle and every triangle around the point; an edge-edge pair every triangle on either
 //! edge), `d_hat` where there is none.
 //!
