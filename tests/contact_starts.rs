@@ -61,11 +61,15 @@ fn two_sheets() -> (TriMesh, usize) {
 }
 
 /// The two sheets with the upper one bent through the lower: its nodes at x < 1 cm at z =
-/// +1 mm, the others at z = -1 mm (the triangles between cross the lower sheet).
+/// +1 mm, the others at z = -1 mm (the triangles between cross the lower sheet), and moved by
+/// (0.7, 1.3) mm in x, y so that its edges pass through the lower triangles' interiors: no
+/// point-triangle or edge-edge pair is at distance 0, the barrier energy is finite.
 fn crossing(mesh: &TriMesh, k: usize) -> Vec<f64> {
     let mut q = mesh.dofs();
     for n in k..2 * k {
         q[3 * n + 2] = if q[3 * n] < 0.01 - 1e-12 { 1e-3 } else { -1e-3 };
+        q[3 * n] += 7e-4;
+        q[3 * n + 1] += 1.3e-3;
     }
     q
 }
@@ -100,8 +104,10 @@ plots = false
     )
 }
 
-/// A frame whose upper sheet is bent through the lower one (independent check: 22
-/// intersecting pairs of triangles sharing no node) ran with exit 0 and kept its crossings;
+/// A frame whose upper sheet is bent through the lower one (independent check: 15
+/// intersecting pairs of triangles sharing no node; no pair at distance 0, so the barrier
+/// energy is finite) ran with exit 0 and its end state still intersected (measured on the
+/// code before this test);
 /// now exit 2, the message names `initial.vtu`, the term and the first intersecting pair
 /// (triangle indices and nodes), and says what to do. A clean frame (the upper sheet 1 mm
 /// lower than at rest, still 1.9 mm clear of the lower) runs.
@@ -193,7 +199,8 @@ plots = false
 }
 
 /// A frame with node 7 at z = -1 mm (inside the ground; its gap -1.05 mm with the offset
-/// h/2 = 0.05 mm) failed as a solver failure (exit 1, "degenerate element?"); now exit 2
+/// h/2 = 0.05 mm) failed as a solver failure after 8 dt halvings (exit 1, "degenerate
+/// element: zero-length edge or collapsed triangle?"); now exit 2
 /// naming initial.vtu, the node, the term 'ground' and what to do.
 #[test]
 fn an_initial_vtu_with_a_node_inside_the_ground_is_refused_naming_node_and_term() {
@@ -219,7 +226,8 @@ fn an_initial_vtu_with_a_node_inside_the_ground_is_refused_naming_node_and_term(
 /// An `initial.state` at step 10 (t = 10 ms) against a ground rising by 1 cm over the first
 /// 10 ms: at the rest mesh's t = 0 the sheet (5 mm up) is clear, at the state's start time the
 /// ground is at z = 1 cm, above every node: refused with exit 2 naming initial.state, node 0
-/// and the obstacle at t = 0.01 s (the obstacle at its start time, not at 0).
+/// and the obstacle at t = 0.01 s (the obstacle at its start time, not at 0); before: exit 1,
+/// a solver failure at step 10.
 #[test]
 fn an_initial_state_is_checked_against_the_obstacle_at_its_start_time() {
     let dir = tempfile::tempdir().unwrap();
