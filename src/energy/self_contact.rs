@@ -1,13 +1,19 @@
 //! Self-contact: IPC barriers between the sheet's own primitives, a term whose stencil set
 //! changes with the state.
 //!
-//! `E = sum_pt kappa b2(d^2_pt, d_hat^2) + sum_ee e_k kappa b2(d^2_ee, d_hat^2)` over the
-//! point-triangle and edge-edge pairs closer than `d_hat` that share no node
-//! ([`crate::contact::stencils`]; `b2` the squared-distance log barrier, `e_k` IPC's
-//! mollifier of nearly parallel edges). Scene:
-//! `{ kind = "self_contact", d_hat = 1e-3, stiffness = 1e8 }`, both optional:
+//! `E = sum_pt kappa b2(g^2_pt, d_hat^2) + sum_ee e_k kappa b2(g^2_ee, d_hat^2)` over the
+//! point-triangle and edge-edge pairs that share no node and whose gap `g = d - offset` (the
+//! distance less the offset) is below `d_hat` ([`crate::contact::stencils`]; `b2` the
+//! squared-distance log barrier, `e_k` IPC's mollifier of nearly parallel edges). Scene:
+//! `{ kind = "self_contact", d_hat = 1e-3, stiffness = 1e8, offset = 1e-4 }`, all optional:
 //!
-//! - `d_hat` (m, > 0): default 0.1 x the mean rest edge length;
+//! - `offset` (m, >= 0): default the thickness `h` (`h/2` per side, as an obstacle's `h/2`:
+//!   the sheets' surfaces touch, not their mid-surfaces), 0 without a material; `offset = 0`
+//!   is the mid-surface contact of before (issue 22 item 7), bit for bit. Pairs of one layer
+//!   of the rest mesh are left out ([`SelfContact::with_offset`]). The broad phase, the
+//!   time of impact (ACCD on the gap, [`crate::contact::ccd::additive_toi_to`]), the adaptive
+//!   stiffness and `min_gap` all use the gap;
+//! - `d_hat` (m, > 0, of the gap): default 0.1 x the mean rest edge length;
 //! - `stiffness` `kappa` (J/m^4, > 0): default `E h / f''(d_hat / 2)` with `f(d) =
 //!   b2(d^2, d_hat^2)`: the barrier's stiffness at half `d_hat` equals the sheet's in-plane
 //!   stiffness `E h` (N/m); required without a material;
@@ -16,9 +22,15 @@
 //!   pair distance is squeezed below `adaptive_gap d_hat` and does not recover, up to
 //!   `max_stiffness_factor` times `stiffness` ([`crate::contact::adaptive`]).
 //!
+//! Starts (issue 22 item 4): the rest mesh is refused at build, and every start state by
+//! [`ElasticTerm::check_start`], if two triangles sharing no node intersect (exact
+//! predicates, [`crate::contact::intersect`], behind a hash grid: an 80 000-triangle sheet
+//! in 0.6 s with h = 0.1 mm) or a pair's gap is <= 0, naming the triangles and their nodes
+//! or the pair; the rest mesh also if a gap is below `d_hat` (it would start in contact).
+//!
 //! Output fields ([`ElasticTerm::output_fields`]): point data `contact_force` (N, minus the
-//! term's gradient on each node), cell data `min_gap` (m): the smallest distance over the
-//! pairs closer than `d_hat` that involve the triangle (a point-triangle pair involves the
+//! term's gradient on each node), cell data `min_gap` (m): the smallest gap over the
+//! pairs with a gap below `d_hat` that involve the triangle (a point-triangle pair involves the
 //! triangle and every triangle around the point; an edge-edge pair every triangle on either
 //! edge), `d_hat` where there is none.
 //!
@@ -62,7 +74,7 @@ use super::{
 use crate::contact::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use crate::contact::barrier::{barrier_curvature, barrier_slope};
 use crate::contact::broad_phase::{Aabb, candidates_bounded, max_motion};
-use crate::contact::ccd::{PairKind, additive_toi};
+use crate::contact::ccd::{PairKind, RESCALE, additive_toi_to};
 use crate::contact::distance::{mollifier_threshold, point_triangle_squared, segment_segment_squared};
 use crate::contact::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarrier, PointTriangleRest};
 use crate::diff::{self, Stencil};
@@ -102,6 +114,37 @@ struct Pairs {
     ee_eps: Vec<f64>,
 }
 
+/// The closest points (m) of the segments `a` and `b` (Ericson, Real-Time Collision
+/// Detection, 5.1.9; a degenerate segment is a point).
+fn closest_points(a: [&Vector3<f64>; 2], b: [&Vector3<f64>; 2]) -> (Vector3<f64>, Vector3<f64>) {
+    let (d1, d2, r) = (a[1] - a[0], b[1] - b[0], a[0] - b[0]);
+    let (aa, ee, f) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
+    let (s, t) = if aa <= f64::MIN_POSITIVE && ee <= f64::MIN_POSITIVE {
+        (0.0, 0.0)
+    } else if aa <= f64::MIN_POSITIVE {
+        (0.0, (f / ee).clamp(0.0, 1.0))
+    } else {
+        let c = d1.dot(&r);
+        if ee <= f64::MIN_POSITIVE {
+            ((-c / aa).clamp(0.0, 1.0), 0.0)
+        } else {
+            let bb = d1.dot(&d2);
+            let den = aa * ee - bb * bb;
+            let mut s = if den > 0.0 { ((bb * f - c * ee) / den).clamp(0.0, 1.0) } else { 0.0 };
+            let mut t = (bb * s + f) / ee;
+            if t < 0.0 {
+                t = 0.0;
+                s = (-c / aa).clamp(0.0, 1.0);
+            } else if t > 1.0 {
+                t = 1.0;
+                s = ((bb - c) / aa).clamp(0.0, 1.0);
+            }
+            (s, t)
+        }
+    };
+    (a[0] + d1 * s, b[0] + d2 * t)
+}
+
 /// The self-contact term of a sheet.
 pub struct SelfContact {
     name: String,
@@ -109,6 +152,8 @@ pub struct SelfContact {
     hessian_mode: HessianMode,
     /// `d_hat` (m).
     d_hat: f64,
+    /// Subtracted from the pair distances (m): the gap is `d - offset`.
+    offset: f64,
     /// `kappa_0` (J/m^4): the stiffness before adaptation.
     stiffness: f64,
     /// The adaptive factor on `kappa_0`.
@@ -119,6 +164,9 @@ pub struct SelfContact {
     edges: Vec<[usize; 2]>,
     triangles: Vec<[usize; 3]>,
     pairs: RwLock<Pairs>,
+    /// The area-weighted normals (m^2) of the rest mesh at its nodes, for
+    /// [`SelfContact::same_layer`].
+    normals: Vec<Vector3<f64>>,
     version: AtomicU64,
     refreshes: AtomicUsize,
 }
@@ -152,12 +200,14 @@ impl SelfContact {
             backend: Backend::Ad,
             hessian_mode: HessianMode::Exact,
             d_hat,
+            offset: 0.0,
             stiffness,
             adaptive: AdaptiveStiffness::default(),
             nodes,
             edges,
             triangles,
             pairs: RwLock::new(Pairs::default()),
+            normals: Vec::new(),
             version: AtomicU64::new(0),
             refreshes: AtomicUsize::new(0),
             rest,
@@ -170,6 +220,87 @@ impl SelfContact {
     /// `d_hat` (m).
     pub fn d_hat(&self) -> f64 {
         self.d_hat
+    }
+
+    /// The gap of a pair is its distance less `offset` (m, finite, >= 0; default 0 here, the
+    /// scene kind's default is the thickness): the barrier acts on the gap, the candidates
+    /// reach `d_hat + offset`.
+    ///
+    /// With `offset > 0`, pairs of one layer of the rest mesh are left out
+    /// ([`SelfContact::same_layer`]): on a mesh finer than the thickness (edges below about
+    /// 1.7 h) a flat sheet's own non-adjacent primitives are closer than the offset; a
+    /// barrier on them would push the sheet apart within itself and a gap <= 0 would refuse
+    /// every such mesh. With `offset = 0` nothing is left out (the behaviour before offsets,
+    /// bit for bit). The candidates are searched again at the rest positions.
+    pub fn with_offset(mut self, offset: f64) -> Self {
+        self.offset = offset;
+        let r = &self.rest;
+        let x = |i: usize| Vector3::new(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
+        let mut normals = vec![Vector3::zeros(); r.len() / 3];
+        for t in &self.triangles {
+            let n = (x(t[1]) - x(t[0])).cross(&(x(t[2]) - x(t[0])));
+            t.iter().for_each(|&v| normals[v] += n);
+        }
+        self.normals = normals;
+        let q = self.rest.clone();
+        self.refresh(&q, None, self.d_hat, usize::MAX);
+        self
+    }
+
+    /// True if the pair `s` (point-triangle if `pt`, else edge-edge) lies in one layer of the
+    /// rest mesh, and is never a candidate: with `offset > 0`, closer than `2 (d_hat +
+    /// offset)` (twice the barrier's reach) at rest, along a direction within 45 degrees of
+    /// the sheet there (the closest points' direction `u` has `|n . u| < cos 45` for the
+    /// triangle's normal, for an edge-edge pair for the rest normals of both edges). Two
+    /// layers of a folded or stacked rest mesh face each other along their normals and are
+    /// kept (their rest gap <= 0 is refused); a sheet's own neighbours in its flat or gently
+    /// curved rest state lie along it. They can meet only through a fold of radius about
+    /// `d_hat + offset`, which the bending energy resists. A mesh coarser than `3 (d_hat +
+    /// offset)` (its non-adjacent primitives all farther apart at rest) leaves nothing out.
+    fn same_layer(&self, pt: bool, s: &[usize; 4]) -> bool {
+        if self.offset == 0.0 || self.normals.is_empty() {
+            return false;
+        }
+        let x = points(&gather(&self.rest, s));
+        let reach = 2.0 * (self.d_hat + self.offset);
+        let cos = std::f64::consts::FRAC_1_SQRT_2;
+        if pt {
+            let d = point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]).sqrt();
+            let n = (x[2] - x[1]).cross(&(x[3] - x[1]));
+            // The closest point lies in the triangle's plane: n . u = n . (p - t0) / d.
+            d > 0.0 && d < reach && n.dot(&(x[0] - x[1])).abs() < cos * d * n.norm()
+        } else {
+            let (ca, cb) = closest_points([&x[0], &x[1]], [&x[2], &x[3]]);
+            let u = ca - cb;
+            let d = u.norm();
+            let along = |a: usize, b: usize| {
+                let n = self.normals[s[a]] + self.normals[s[b]];
+                n.dot(&u).abs() < cos * d * n.norm()
+            };
+            d > 0.0 && d < reach && along(0, 1) && along(2, 3)
+        }
+    }
+
+    /// The offset (m) subtracted from the pair distances ([`SelfContact::with_offset`]).
+    pub fn offset(&self) -> f64 {
+        self.offset
+    }
+
+    #[inline]
+    fn pt_rest(&self) -> PointTriangleRest {
+        PointTriangleRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat, offset: self.offset }
+    }
+
+    #[inline]
+    fn ee_rest(&self, eps_x: f64) -> EdgeEdgeRest {
+        EdgeEdgeRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat, offset: self.offset, eps_x }
+    }
+
+    /// The squared distance (m^2) below which a pair's barrier is active: `(d_hat +
+    /// offset)^2` (`d_hat^2` exactly for offset 0).
+    #[inline]
+    fn s_reach(&self) -> f64 {
+        if self.offset == 0.0 { self.d_hat * self.d_hat } else { (self.d_hat + self.offset).powi(2) }
     }
 
     /// The barrier stiffness `kappa` (J/m^4) in use: `kappa_0` times the adaptive factor.
@@ -201,11 +332,17 @@ impl SelfContact {
     }
 
     /// The smallest distance (m) over the candidate pairs at `q` (`+inf` if none), after
-    /// [`ElasticTerm::prepare`]: every pair closer than `d_hat` is among them.
+    /// [`ElasticTerm::prepare`]: every pair closer than `d_hat + offset` is among them.
     pub fn min_distance(&self, q: &[f64]) -> f64 {
         self.prepare(q);
         let p = self.read();
         (0..p.pt.len() + p.ee.len()).map(|k| Self::pair_distance(&p, q, k)).fold(f64::INFINITY, f64::min)
+    }
+
+    /// The smallest gap (m: distance less the offset) over the candidate pairs at `q`
+    /// (`+inf` if none): what the barrier and the adaptive stiffness see.
+    pub fn min_gap(&self, q: &[f64]) -> f64 {
+        self.min_distance(q) - self.offset
     }
 
     /// How often the candidate pairs were searched (broad-phase runs) and how often the
@@ -271,14 +408,14 @@ impl SelfContact {
             &self.nodes,
             &self.edges,
             &self.triangles,
-            self.d_hat + 2.0 * margin,
+            self.d_hat + self.offset + 2.0 * margin,
             max_pairs,
         );
         let Ok(mut c) = found else { return false };
-        // Narrow phase: keep the pairs that can come within d_hat. Along `q + s dq` a pair's
-        // distance falls by at most its largest relative node motion (the primitives move
-        // affinely), and within `margin` of the path by at most 2 margin more.
-        let reach = self.d_hat + 2.0 * margin;
+        // Narrow phase: keep the pairs that can come within d_hat + offset. Along `q + s dq` a
+        // pair's distance falls by at most its largest relative node motion (the primitives
+        // move affinely), and within `margin` of the path by at most 2 margin more.
+        let reach = self.d_hat + self.offset + 2.0 * margin;
         let relative = |s: &[usize; 4], split: usize| -> f64 {
             let Some(dq) = dq else { return 0.0 };
             let d = |n: usize| Vector3::new(dq[3 * n], dq[3 * n + 1], dq[3 * n + 2]);
@@ -298,6 +435,9 @@ impl SelfContact {
             let x = points(&gather(q, s));
             segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]).sqrt() - relative(s, 2) < reach
         });
+        // Pairs of one layer of the rest mesh are never candidates (with_offset).
+        c.point_triangle.retain(|s| !self.same_layer(true, s));
+        c.edge_edge.retain(|s| !self.same_layer(false, s));
         self.refreshes.fetch_add(1, Ordering::Relaxed);
         let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
         if c.point_triangle != p.pt || c.edge_edge != p.ee {
@@ -343,37 +483,78 @@ impl SelfContact {
     /// Value, gradient and Hessian of stencil `k` (0 if the pair is beyond `d_hat`).
     #[inline]
     fn derivs(&self, p: &Pairs, q: &[f64], k: usize, mode: HessianMode) -> Option<Derivs<12>> {
-        let s_hat = self.d_hat * self.d_hat;
+        let s_reach = self.s_reach();
         if k < p.pt.len() {
             let x = gather(q, &p.pt[k]);
             let v = points(&x);
-            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]) >= s_hat {
+            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]) >= s_reach {
                 return None;
             }
-            let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat };
-            Some(diff::evaluate(&PointTriangleBarrier, &x, &rest, self.backend, mode))
+            Some(diff::evaluate(&PointTriangleBarrier, &x, &self.pt_rest(), self.backend, mode))
         } else {
             let j = k - p.pt.len();
             let x = gather(q, &p.ee[j]);
             let v = points(&x);
-            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]) >= s_hat {
+            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]) >= s_reach {
                 return None;
             }
-            let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat, eps_x: p.ee_eps[j] };
-            Some(diff::evaluate(&EdgeEdgeBarrier, &x, &rest, self.backend, mode))
+            Some(diff::evaluate(&EdgeEdgeBarrier, &x, &self.ee_rest(p.ee_eps[j]), self.backend, mode))
         }
     }
 
     fn value(&self, p: &Pairs, q: &[f64], k: usize) -> f64 {
-        let s_hat = self.d_hat * self.d_hat;
         if k < p.pt.len() {
-            let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat };
-            PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &rest)
+            PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &self.pt_rest())
         } else {
             let j = k - p.pt.len();
-            let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat, eps_x: p.ee_eps[j] };
-            EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &rest)
+            EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &self.ee_rest(p.ee_eps[j]))
         }
+    }
+
+    /// The first reason the sheet at `q` cannot start with this term (issue 22 items 4 and
+    /// 7): two triangles that share no node intersect (exact predicates,
+    /// [`crate::contact::intersect`], behind a hash-grid broad phase), or a pair's gap
+    /// (distance less the offset) is at or below 0 (searched afresh at `q` within the
+    /// offset). `where_` prefixes the message ("the rest mesh: ", or nothing).
+    fn check_state(&self, q: &[f64], where_: &str) -> Result<(), EnergyError> {
+        if let Some((i, j)) = crate::contact::intersect::first_self_intersection(q, &self.triangles) {
+            let (a, b) = (self.triangles[i], self.triangles[j]);
+            return Err(EnergyError::Inadmissible {
+                what: format!("{where_}triangles {i} (nodes {a:?}) and {j} (nodes {b:?}) intersect (they share no node)"),
+                advice: "self-contact keeps the sheet from crossing itself but never undoes a crossing: start from positions without crossings (untangle or move apart the triangles named)".into(),
+            });
+        }
+        let c = candidates_bounded(q, None, &self.nodes, &self.edges, &self.triangles, self.offset, usize::MAX)
+            .unwrap_or_default();
+        let pairs = c.point_triangle.iter().map(|s| (true, s)).chain(c.edge_edge.iter().map(|s| (false, s)));
+        for (pt, s) in pairs {
+            if self.same_layer(pt, s) {
+                continue;
+            }
+            let x = points(&gather(q, s));
+            let d = if pt {
+                point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]])
+            } else {
+                segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]])
+            }
+            .sqrt();
+            let gap = d - self.offset;
+            if gap.is_nan() || gap <= 0.0 {
+                let pair = if pt {
+                    format!("node {} and triangle (nodes {:?})", s[0], [s[1], s[2], s[3]])
+                } else {
+                    format!("edges ({}, {}) and ({}, {})", s[0], s[1], s[2], s[3])
+                };
+                return Err(EnergyError::Inadmissible {
+                    what: format!(
+                        "{where_}{pair} are {d:e} m apart, not more than the offset {:e} m (gap {gap:e} m <= 0: the sheets' surfaces overlap)",
+                        self.offset
+                    ),
+                    advice: "lower the term's offset (m; default the thickness: h/2 per side) or material.thickness, or move the sheets apart".into(),
+                });
+            }
+        }
+        Ok(())
     }
 
     fn nodes_of(p: &Pairs, k: usize) -> [usize; 4] {
@@ -417,11 +598,9 @@ impl ElasticTerm for SelfContact {
         for k in 0..p.pt.len() + p.ee.len() {
             let nodes = Self::nodes_of(&p, k);
             let (e, g) = if k < p.pt.len() {
-                let rest = PointTriangleRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat };
-                diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &rest, self.backend)
+                diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &self.pt_rest(), self.backend)
             } else {
-                let eps_x = p.ee_eps[k - p.pt.len()];
-                let rest = EdgeEdgeRest { stiffness: self.stiffness(), s_hat: self.d_hat * self.d_hat, eps_x };
+                let rest = self.ee_rest(p.ee_eps[k - p.pt.len()]);
                 diff::gradient(&EdgeEdgeBarrier, &gather(q, &nodes), &rest, self.backend)
             };
             if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
@@ -460,10 +639,14 @@ impl ElasticTerm for SelfContact {
         Ok(())
     }
     fn begin_solve(&self, q: &[f64]) -> bool {
-        self.adaptive.begin_solve(self.min_distance(q), self.d_hat)
+        self.adaptive.begin_solve(self.min_gap(q), self.d_hat)
     }
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.adaptive)
+    }
+    /// No two triangles sharing no node intersect, every gap > 0 ([`SelfContact::check_state`]).
+    fn check_start(&self, q: &[f64], _t: f64) -> Result<(), EnergyError> {
+        self.check_state(&q[..self.rest.len()], "")
     }
     /// `contact_force` and `min_gap` (module docs).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
@@ -485,7 +668,7 @@ impl ElasticTerm for SelfContact {
         let mut gap = vec![self.d_hat; triangles.len()];
         let p = self.read();
         for k in 0..p.pt.len() + p.ee.len() {
-            let d = Self::pair_distance(&p, q, k);
+            let d = Self::pair_distance(&p, q, k) - self.offset;
             if d.is_nan() || d >= self.d_hat {
                 continue;
             }
@@ -565,7 +748,14 @@ impl ElasticTerm for SelfContact {
         for (kind, s) in pairs {
             let x = points(&gather(q, s));
             let dx = points(&gather(dq, s)).map(|d| cut * d);
-            t = t.min(additive_toi(kind, &x, &dx, t));
+            // ACCD on the gap: it keeps RESCALE of the starting gap (additive_toi for offset 0).
+            let gap0 = match kind {
+                PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
+                PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
+            }
+            .sqrt()
+                - self.offset;
+            t = t.min(additive_toi_to(kind, &x, &dx, t, self.offset, RESCALE * gap0));
         }
         (cut * t).max(f64::MIN_POSITIVE)
     }
@@ -581,6 +771,11 @@ pub struct SelfContactParams {
     /// Barrier stiffness `kappa` (J/m^4), > 0; default from the material (module docs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stiffness: Option<f64>,
+    /// Subtracted from every pair distance (m), >= 0: the barrier acts on the gap `d -
+    /// offset`; default the thickness `h` (`h/2` per side: the sheets' surfaces, not their
+    /// mid-surfaces, touch), 0 without a material.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
     /// Raise kappa between solves when a pair is squeezed ([`crate::contact::adaptive`]);
     /// default true.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -595,7 +790,7 @@ pub struct SelfContactParams {
 
 impl TermKind for SelfContact {
     const KIND: &'static str = "self_contact";
-    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) within d_hat (m, default 0.1 x mean edge); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
+    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
     type Params = SelfContactParams;
 
     fn build(p: &SelfContactParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -626,19 +821,34 @@ impl TermKind for SelfContact {
         if !(stiffness.is_finite() && stiffness > 0.0) {
             return Err(bad("stiffness (J/m^4)", stiffness));
         }
+        let offset = p.offset.unwrap_or(ctx.material.map(|m| m.thickness).unwrap_or(0.0));
+        if !(offset.is_finite() && offset >= 0.0) {
+            return Err(EnergyError::InvalidParameter {
+                what: "offset (m)".into(),
+                value: offset,
+                expected: "a finite value >= 0".into(),
+            });
+        }
         let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?;
-        let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness).with_adaptive(adaptive);
-        // The rest state must be free of contact: a pair within d_hat there would start with
-        // a contact force, one at distance 0 with an infinite energy.
+        let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness)
+            .with_offset(offset)
+            .with_adaptive(adaptive);
+        // The rest state must be free of crossings and of overlapping surfaces (a gap <= 0,
+        // an infinite energy), and free of contact: a pair with a gap below d_hat there would
+        // start with a contact force.
         let q = ctx.mesh.dofs();
+        term.check_state(&q, "the rest mesh: ")?;
         let pairs = term.read();
         for k in 0..pairs.pt.len() + pairs.ee.len() {
             if term.value(&pairs, &q, k) != 0.0 {
                 let nodes = SelfContact::nodes_of(&pairs, k);
+                let gap = SelfContact::pair_distance(&pairs, &q, k) - offset;
                 return Err(EnergyError::InvalidParameter {
-                    what: format!("d_hat (m): the rest mesh has nodes {nodes:?} closer than d_hat; d_hat"),
+                    what: format!(
+                        "d_hat (m): the rest mesh has nodes {nodes:?} at a gap of {gap:e} m (distance less the offset {offset:e} m), closer than d_hat; d_hat"
+                    ),
                     value: d_hat,
-                    expected: "a d_hat below every non-adjacent primitive distance of the rest mesh".into(),
+                    expected: "a d_hat below every non-adjacent primitive gap of the rest mesh".into(),
                 });
             }
         }
@@ -840,6 +1050,45 @@ mod tests {
         assert!((2e-4 - 1e-15..4e-4).contains(&gap), "limit {s}, gap {gap}");
         let up: Vec<f64> = dq.iter().map(|d| -d).collect();
         assert_eq!(t.step_limit(&q, &up), 1.0);
+    }
+
+    /// Issue 22 item 7: with an offset o the barrier acts on the gap d - o. Two squares
+    /// 1.5 mm apart with o = 1 mm have the energy and forces of the same squares 0.5 mm apart
+    /// without an offset (to round-off: the pairs' distances differ by o exactly in z); at
+    /// 1 mm apart (gap 0) the energy is infinite. The step limit for the upper square falling
+    /// by 1 cm from 3 mm keeps a gap of at least 10 % of the starting gap 2 mm (ACCD's
+    /// separation, on the gap): the squares stay at least o + 0.2 mm apart.
+    #[test]
+    fn the_offset_shifts_the_barrier_and_the_step_limit() {
+        let o = 1e-3;
+        let (near, far) = (two_squares(5e-4), two_squares(1.5e-3));
+        let plain = term(&near, 1e-3);
+        let shifted = term(&far, 1e-3).with_offset(o);
+        assert_eq!(shifted.offset(), o);
+        let (qa, qb) = (near.dofs(), far.dofs());
+        let (ea, eb) = (plain.energy(&qa), shifted.energy(&qb));
+        assert!(ea > 0.0 && (eb / ea - 1.0).abs() < 1e-9, "{ea} vs {eb}");
+        let (mut ga, mut gb) = (vec![0.0; qa.len()], vec![0.0; qb.len()]);
+        plain.add_gradient(&qa, &mut ga).unwrap();
+        shifted.add_gradient(&qb, &mut gb).unwrap();
+        let scale = ga.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(ga.iter().zip(&gb).all(|(a, b)| (a - b).abs() < 1e-8 * scale), "{ga:?} vs {gb:?}");
+        assert!((shifted.min_gap(&qb) - 5e-4).abs() < 1e-15);
+        let mut touching = qb.clone();
+        for n in 4..8 {
+            touching[3 * n + 2] = o;
+        }
+        assert_eq!(shifted.energy(&touching), f64::INFINITY);
+        let start = two_squares(3e-3);
+        let t = term(&start, 1e-3).with_offset(o);
+        let q = start.dofs();
+        let mut dq = vec![0.0; q.len()];
+        for n in 4..8 {
+            dq[3 * n + 2] = -1e-2;
+        }
+        let s = t.step_limit(&q, &dq);
+        let sep = 3e-3 - 1e-2 * s;
+        assert!(sep >= o + 0.1 * 2e-3 - 1e-15 && sep < o + 0.2 * 2e-3, "limit {s}, separation {sep}");
     }
 
     /// The default stiffness makes f''(d_hat/2) kappa = E h.

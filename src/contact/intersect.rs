@@ -1,5 +1,7 @@
-//! An exact triangle-triangle intersection test, for contact tests ("no accepted state has
-//! two intersecting triangles").
+//! An exact triangle-triangle intersection test: the contact terms' start checks ("no start
+//! has two intersecting triangles", [`crate::energy::ElasticTerm::check_start`]) and the
+//! contact tests ("no accepted state has two intersecting triangles"; re-exported by
+//! `lamina::testing`).
 //!
 //! Every decision is the sign of an orientation determinant of input points, evaluated
 //! exactly by adaptive-precision arithmetic (Shewchuk's predicates, the `robust` crate):
@@ -102,31 +104,63 @@ pub fn triangles_intersect(a: [&Vector3<f64>; 3], b: [&Vector3<f64>; 3]) -> bool
 }
 
 /// The pairs `(i, j)`, `i < j`, of triangles of `triangles` (node indices into the
-/// positions `q`, 3 per node, m) that share no node and intersect ([`triangles_intersect`]);
-/// all pairs are tested (`O(T^2)`: for test meshes).
+/// positions `q`, 3 per node, m) that share no node and intersect ([`triangles_intersect`]),
+/// sorted. A hash grid over the triangles' boxes ([`crate::contact::broad_phase::HashGrid`])
+/// finds the pairs whose closed boxes overlap (`O(T)` for a mesh of even triangle sizes: an
+/// 80 000-triangle sheet in well under a second); only those are tested exactly. A triangle
+/// with a coordinate that is not finite meets nothing.
 pub fn mesh_self_intersections(q: &[f64], triangles: &[[usize; 3]]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    for_each_intersection(q, triangles, |i, j| {
+        out.push((i, j));
+        true
+    });
+    out.sort_unstable();
+    out
+}
+
+/// The first pair `(i, j)`, `i < j`, of [`mesh_self_intersections`] in the order the grid
+/// finds them (the smallest `i` first): `None` if the mesh at `q` has no intersecting pair of
+/// triangles that share no node. Stops at the first one found.
+pub fn first_self_intersection(q: &[f64], triangles: &[[usize; 3]]) -> Option<(usize, usize)> {
+    let mut found = None;
+    for_each_intersection(q, triangles, |i, j| {
+        found = Some((i, j));
+        false
+    });
+    found
+}
+
+/// Calls `f(i, j)` (`i < j`, ascending `i`) for every intersecting pair of triangles sharing
+/// no node, while `f` returns true.
+fn for_each_intersection(q: &[f64], triangles: &[[usize; 3]], mut f: impl FnMut(usize, usize) -> bool) {
+    use crate::contact::broad_phase::{Aabb, HashGrid};
     let v = |n: usize| Vector3::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
     let corners: Vec<[Vector3<f64>; 3]> = triangles.iter().map(|t| t.map(v)).collect();
-    let boxes: Vec<(Vector3<f64>, Vector3<f64>)> =
-        corners.iter().map(|c| (c[0].inf(&c[1]).inf(&c[2]), c[0].sup(&c[1]).sup(&c[2]))).collect();
-    let mut out = Vec::new();
+    let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::of_nodes(t, q, None, 0.0)).collect();
+    let grid = HashGrid::new(&boxes, f64::MIN_POSITIVE);
+    let mut seen = Vec::new();
     for (i, a) in triangles.iter().enumerate() {
-        for (j, b) in triangles.iter().enumerate().skip(i + 1) {
-            if a.iter().any(|n| b.contains(n)) {
-                continue;
+        seen.clear();
+        grid.query(&boxes[i], |j| {
+            if j > i {
+                seen.push(j)
             }
+        });
+        seen.sort_unstable();
+        seen.dedup();
+        for &j in &seen {
+            let b = &triangles[j];
             // Closed boxes that do not overlap: the triangles cannot meet (exact comparisons).
-            let ((lo_a, hi_a), (lo_b, hi_b)) = (boxes[i], boxes[j]);
-            if (0..3).any(|k| hi_a[k] < lo_b[k] || hi_b[k] < lo_a[k]) {
+            if a.iter().any(|n| b.contains(n)) || !boxes[i].overlaps(&boxes[j]) {
                 continue;
             }
             let (ca, cb) = (&corners[i], &corners[j]);
-            if triangles_intersect([&ca[0], &ca[1], &ca[2]], [&cb[0], &cb[1], &cb[2]]) {
-                out.push((i, j));
+            if triangles_intersect([&ca[0], &ca[1], &ca[2]], [&cb[0], &cb[1], &cb[2]]) && !f(i, j) {
+                return;
             }
         }
     }
-    out
 }
 
 #[cfg(test)]
@@ -319,6 +353,47 @@ mod tests {
             let rc = [&c[0], &c[1], &c[2]];
             prop_assert_eq!(triangles_intersect(ra, rc), reference(ra, rc));
         }
+    }
+
+    /// The grid broad phase finds the pairs every-pair testing finds: a crumpled 12 x 12
+    /// sheet (1 cm cells, every coordinate moved by up to 7.5 mm: many crossings) and the same sheet folded through
+    /// itself; the first pair is the smallest.
+    #[test]
+    fn the_grid_finds_every_pair_the_brute_force_finds() {
+        let mesh =
+            crate::mesh::generate::rectangle(12, 12, 0.11, 0.11, crate::mesh::generate::Diagonal::Alternating).unwrap();
+        let mut s = 0x9e3779b97f4a7c15u64;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut q = mesh.dofs();
+        for x in q.iter_mut() {
+            *x += 0.015 * (next() - 0.5);
+        }
+        let mut folded = mesh.dofs();
+        for c in folded.chunks_exact_mut(3) {
+            if c[0] > 0.055 {
+                (c[0], c[2]) = (0.11 - c[0] + 0.003, 0.004 - 0.1 * (c[0] - 0.055));
+            }
+        }
+        for q in [q, folded] {
+            let brute: Vec<(usize, usize)> = (0..mesh.triangles.len())
+                .flat_map(|i| (i + 1..mesh.triangles.len()).map(move |j| (i, j)))
+                .filter(|&(i, j)| {
+                    let (a, b) = (mesh.triangles[i], mesh.triangles[j]);
+                    let v = |n: usize| V::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
+                    !a.iter().any(|n| b.contains(n))
+                        && triangles_intersect([&v(a[0]), &v(a[1]), &v(a[2])], [&v(b[0]), &v(b[1]), &v(b[2])])
+                })
+                .collect();
+            assert!(brute.len() > 10, "{}", brute.len());
+            assert_eq!(mesh_self_intersections(&q, &mesh.triangles), brute);
+            assert_eq!(first_self_intersection(&q, &mesh.triangles), Some(brute[0]));
+        }
+        assert_eq!(first_self_intersection(&mesh.dofs(), &mesh.triangles), None);
     }
 
     #[test]
