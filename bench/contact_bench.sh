@@ -62,8 +62,9 @@ for r in rows:
         i, l = r["ipctk"], r["lamina"]
         print(f"{r['triangles']} triangles: energy {i['energy']:.6e} J (lamina rel. diff {i['energy_rel_diff']:+.1e}), "
               f"|grad| {i['gradient_norm']:.6e} N (|g_lamina - g_ipctk| / |g_ipctk| = {i['gradient_rel_diff']:.1e}); "
-              f"active: lamina {l['active_point_triangle']} point-triangle + {l['active_edge_edge']} edge-edge "
-              f"of {l['candidates']} candidates, ipctk {i['collisions']} collisions {i['by_type']}; "
+              f"within d_hat: lamina {l['active_point_triangle']} point-triangle + {l['active_edge_edge']} edge-edge "
+              f"({l['active_zero_energy']} with energy 0: parallel edges) of {l['candidates']} candidates, "
+              f"ipctk {i['collisions']} collisions {i['by_type']} of multiplicity {i['collision_weights']:.0f}; "
               f"step fraction lamina {l['step_fraction']:.6f}, ipctk {i['step_fraction']:.6f} "
               f"(AdditiveCCD {i['step_fraction_additive']:.6f})")
 PY

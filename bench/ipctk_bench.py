@@ -81,6 +81,7 @@ def main():
             lam = s["lamina"]
             g_lam = np.array(lam["gradient"])
             g_ipc = np.asarray(grad).ravel()
+            # Multiplicity: the point-triangle and edge-edge pairs merged into each collision.
             weights = sum(collisions[i].weight for i in range(len(collisions)))
             counts = {
                 "vv": len(collisions.vv_collisions),

@@ -37,9 +37,11 @@
 
 use lamina::assembly::Assembler;
 use lamina::contact::barrier::{barrier_curvature, barrier_slope};
+use lamina::contact::distance::{point_triangle_squared, segment_segment_squared};
 use lamina::energy::{Material, TermSpec};
 use lamina::mesh::generate::{Diagonal, rectangle};
 use lamina::model::Model;
+use nalgebra::Vector3;
 use serde_json::json;
 use std::collections::HashSet;
 use std::io::Write;
@@ -87,8 +89,7 @@ fn main() {
     let out = std::path::PathBuf::from(args.first().map(String::as_str).unwrap_or("target/contact_bench"));
     let run = args.get(1).cloned().unwrap_or_else(|| "0".into());
     std::fs::create_dir_all(&out).expect("create the output directory");
-    let repeats: usize =
-        std::env::var("LAMINA_BENCH_REPEATS").ok().and_then(|s| s.parse().ok()).unwrap_or(5).max(1);
+    let repeats: usize = std::env::var("LAMINA_BENCH_REPEATS").ok().and_then(|s| s.parse().ok()).unwrap_or(5).max(1);
     let sizes: Vec<usize> = std::env::var("LAMINA_BENCH_SIZES")
         .ok()
         .map(|s| s.split(',').filter_map(|v| v.trim().parse().ok()).collect())
@@ -149,7 +150,8 @@ fn main() {
         let terms = model.terms();
         let term = &terms[0];
         assert_eq!(model.n_dofs(), q.len(), "the model has position DOFs only");
-        let shifted: Vec<f64> = q.iter().enumerate().map(|(i, v)| if i % 3 == 0 { v + 4.0 * d_hat } else { *v }).collect();
+        let shifted: Vec<f64> =
+            q.iter().enumerate().map(|(i, v)| if i % 3 == 0 { v + 4.0 * d_hat } else { *v }).collect();
 
         // broad: full refreshes at q (each after one at the shifted state).
         let mut broad = Vec::new();
@@ -180,21 +182,32 @@ fn main() {
             hessian.push(t.elapsed().as_secs_f64());
         }
         let nnz = assembler.nnz();
-        // Active pairs (energy > 0: closer than d_hat); point-triangle pairs come first.
+        // Active pairs (closer than d_hat); point-triangle pairs come first in the list. Edge
+        // pairs closer than d_hat between exactly parallel edges have a vanishing mollifier:
+        // energy 0 (counted apart).
         let tris: HashSet<[usize; 3]> = mesh.triangles.iter().copied().collect();
         let mut pt_split = candidates;
-        let (mut active_pt, mut active_ee) = (0usize, 0usize);
+        let (mut active_pt, mut active_ee, mut zero_energy) = (0usize, 0usize, 0usize);
         for k in 0..candidates {
             let nodes = term.stencil_nodes(k);
             let nodes = nodes.as_slice();
             if pt_split == candidates && !tris.contains(&[nodes[1], nodes[2], nodes[3]]) {
                 pt_split = k;
             }
-            if term.stencil_energy(&q, k) > 0.0 {
+            let x = |i: usize| Vector3::new(q[3 * nodes[i]], q[3 * nodes[i] + 1], q[3 * nodes[i] + 2]);
+            let d2 = if k < pt_split {
+                point_triangle_squared(&x(0), [&x(1), &x(2), &x(3)])
+            } else {
+                segment_segment_squared([&x(0), &x(1)], [&x(2), &x(3)])
+            };
+            if d2 < d_hat * d_hat {
                 if k < pt_split {
                     active_pt += 1;
                 } else {
                     active_ee += 1;
+                }
+                if term.stencil_energy(&q, k) == 0.0 {
+                    zero_energy += 1;
                 }
             }
         }
@@ -223,7 +236,7 @@ fn main() {
         }
         eprintln!(
             "lamina {ntri} triangles: d_hat {d_hat:.4e} m, kappa {kappa:.4e} J/m^4, {candidates} candidates \
-             ({active_pt} point-triangle + {active_ee} edge-edge active), energy {energy:.6e} J, |grad| {gnorm:.6e} N, \
+             ({active_pt} point-triangle + {active_ee} edge-edge within d_hat, {zero_energy} of them with energy 0), energy {energy:.6e} J, |grad| {gnorm:.6e} N, \
              Hessian nnz {nnz}, step fraction {fraction:.6} ({swept_candidates} swept candidates), ms {medians:?}"
         );
         let state = json!({
@@ -242,6 +255,7 @@ fn main() {
                 "candidates": candidates,
                 "active_point_triangle": active_pt,
                 "active_edge_edge": active_ee,
+                "active_zero_energy": zero_energy,
                 "step_fraction": fraction,
                 "ms": medians,
             },
