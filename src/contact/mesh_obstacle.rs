@@ -904,6 +904,11 @@ impl MeshObstacleTerm {
         for k in 0..p.len() {
             let pair = p.get(k);
             let r = self.rest_of(pair, pose, kappa);
+            // A pair beyond the barrier's reach has energy and gradient 0: skip its AD.
+            let reach = r.d_hat + r.offset;
+            if self.squared_distance(pair, q, &r) >= reach * reach {
+                continue;
+            }
             let n = self.nodes_of(pair);
             let (e, g): (f64, [f64; 9]) = match pair {
                 Pair::NodeFace(..) => {

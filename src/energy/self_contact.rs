@@ -594,9 +594,20 @@ impl ElasticTerm for SelfContact {
     fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
         self.prepare(q);
         let p = self.read();
+        let s_reach = self.s_reach();
         let mut total = 0.0;
         for k in 0..p.pt.len() + p.ee.len() {
             let nodes = Self::nodes_of(&p, k);
+            // A pair beyond the barrier's reach has energy and gradient 0: skip its AD.
+            let v = points(&gather(q, &nodes));
+            let s2 = if k < p.pt.len() {
+                point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]])
+            } else {
+                segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]])
+            };
+            if s2 >= s_reach {
+                continue;
+            }
             let (e, g) = if k < p.pt.len() {
                 diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &self.pt_rest(), self.backend)
             } else {
