@@ -66,10 +66,31 @@ fn model(n: usize, contact: &str) -> (Model, State) {
     }
     let rest = mesh.positions.clone();
     let d_hat = 1e-3 * (2f64.sqrt() * SIDE);
-    let mut draped_mesh = mesh.clone();
-    for p in &mut draped_mesh.positions {
-        let [x, y, z] = draped(p.x, p.y, 0.5 * d_hat);
-        (p.x, p.y, p.z) = (x, y, z);
+    // The sphere holds the triangles (issue 22): the nodes are lifted until every triangle
+    // (not only every node) is at least d_hat / 2 off the sphere's surface.
+    let drape = |lift: f64| {
+        let mut m = mesh.clone();
+        for p in &mut m.positions {
+            let [x, y, z] = draped(p.x, p.y, lift);
+            (p.x, p.y, p.z) = (x, y, z);
+        }
+        m
+    };
+    let triangle_gap = |m: &lamina::mesh::TriMesh| {
+        let o = nalgebra::Vector3::zeros();
+        m.triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|v| m.positions[v]);
+                lamina::contact::distance::point_triangle_squared(&o, [&a, &b, &c]).sqrt() - RADIUS - 0.5 * H
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut lift = 0.5 * d_hat;
+    let mut draped_mesh = drape(lift);
+    while triangle_gap(&draped_mesh) < 0.5 * d_hat {
+        lift += 0.5 * d_hat;
+        draped_mesh = drape(lift);
     }
     let mut builder = Model::builder(draped_mesh, Material::new(1e4, H))
         .rest_positions(rest)
@@ -93,7 +114,7 @@ fn model(n: usize, contact: &str) -> (Model, State) {
     let near = state
         .q
         .chunks(3)
-        .filter(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - RADIUS - 0.5 * H < d_hat)
+        .filter(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - RADIUS - 0.5 * H < lift + 0.5 * d_hat)
         .count();
     eprintln!(
         "{n} x {n} nodes, {} triangles, {near} nodes within d_hat = {d_hat:.3e} m of the sphere",

@@ -133,3 +133,27 @@ fn a_sheet_does_not_fall_through_a_post_thinner_than_a_cell() {
     println!("crossings {worst}, mean z {mean_z} m, lowest node z {lowest} m");
     assert!(mean_z > -0.05, "the sheet is held by the post: mean z {mean_z} m");
 }
+
+/// A start with a triangle through the sphere (the sphere of radius 3 mm inside a cell, the
+/// sheet lowered to the sphere's centre: every node outside, the triangle above the centre
+/// cut through) is refused by `Stepper::run` before any step, naming the term and the sheet
+/// triangle (the contact benchmark's draped start did this, and its first step failed after
+/// 8 dt halvings as "energy not finite ... degenerate element?").
+#[test]
+fn a_start_with_a_triangle_through_the_sphere_is_refused_by_run() {
+    let (h, r) = (1e-3, 3e-3);
+    let m = falling_sheet(
+        h,
+        r + 0.5 * h + 2e-3,
+        &format!("shape = {{ kind = \"sphere\", center = [3.3e-3, 6.6e-3, 0.0], radius = {r} }}"),
+    );
+    let mut st = m.initial_state();
+    for z in st.q.iter_mut().skip(2).step_by(3) {
+        *z = 0.0;
+    }
+    let mut stepper = Stepper::new(&m, StepSettings { dt: 2e-3, ..Default::default() }).unwrap();
+    let e = stepper.run(&m, &mut st, 1, |_, _| {}).unwrap_err().to_string();
+    println!("{e}");
+    assert!(e.contains("the start at t = 0 s is not admissible") && e.contains("'obstacle'"), "{e}");
+    assert!(e.contains("the sphere's center to sheet triangle"), "{e}");
+}

@@ -346,6 +346,15 @@ pub enum SolveError {
         /// Newton's failure.
         source: Box<NewtonError>,
     },
+    /// A start state that a term refuses ([`crate::model::Model::check_start`], checked by
+    /// [`Stepper::run`] before the first step of a trajectory it did not produce).
+    #[error("the start at t = {} s is not admissible: {source}", format_time(*time))]
+    Start {
+        /// The start's time (s).
+        time: f64,
+        /// The refusing term and why.
+        source: crate::model::StartError,
+    },
     /// Invalid settings.
     #[error("invalid settings: {0}")]
     Settings(String),

@@ -428,6 +428,12 @@ impl Stepper {
     ) -> Result<RunReport, SolveError> {
         let t0 = Instant::now();
         let mut r = RunReport::default();
+        // A start that a term refuses (a sheet inside an obstacle, crossing itself) is an
+        // error before any step, not a failed first step.
+        if steps > 0 && !self.hist.belongs_to(&state.q, &state.v) {
+            self.check(model, state)?;
+            model.check_start(&state.q, state.time).map_err(|e| SolveError::Start { time: state.time, source: e })?;
+        }
         for _ in 0..steps {
             let s = self.step(model, state)?;
             r.steps += 1;
