@@ -353,7 +353,7 @@ pub enum SolveError {
         /// The start's time (s).
         time: f64,
         /// The refusing term and why.
-        source: crate::model::StartError,
+        source: Box<crate::model::StartError>,
     },
     /// Invalid settings.
     #[error("invalid settings: {0}")]

@@ -432,7 +432,9 @@ impl Stepper {
         // error before any step, not a failed first step.
         if steps > 0 && !self.hist.belongs_to(&state.q, &state.v) {
             self.check(model, state)?;
-            model.check_start(&state.q, state.time).map_err(|e| SolveError::Start { time: state.time, source: e })?;
+            model
+                .check_start(&state.q, state.time)
+                .map_err(|e| SolveError::Start { time: state.time, source: Box::new(e) })?;
         }
         for _ in 0..steps {
             let s = self.step(model, state)?;
