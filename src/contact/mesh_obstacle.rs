@@ -70,8 +70,7 @@ use super::pair_friction::{PairFriction, PairFrictionRest};
 use crate::diff::real::{Real, node};
 use crate::diff::{self, Stencil};
 use crate::energy::{
-    Backend, Derivs, ElasticTerm, EnergyError, Field, FieldLocation, HessianMode, Merge, Projection, StencilNodes,
-    StencilVisitor, StepHandle,
+    Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, Projection, StencilNodes, StencilVisitor, StepHandle,
 };
 use crate::mesh::{Topology, TriMesh};
 use nalgebra::{SVector, Vector3};
@@ -1245,26 +1244,11 @@ impl ElasticTerm for MeshObstacleTerm {
             let g = if own { g.min(tri_gap[i]) } else { g };
             if g.is_nan() { 0.0 } else { g }
         });
-        let point = |name: &str, values: Vec<f64>| Field {
-            name: name.into(),
-            unit: "N",
-            location: FieldLocation::Point,
-            components: 3,
-            merge: Merge::Sum,
-            values,
-        };
-        let mut fields = vec![point("contact_force", force)];
+        let mut fields = vec![Field::nodal_force("contact_force", force)];
         if let Some(f) = friction_force {
-            fields.push(point("friction_force", f));
+            fields.push(Field::nodal_force("friction_force", f));
         }
-        fields.push(Field {
-            name: "min_gap".into(),
-            unit: "m",
-            location: FieldLocation::Cell,
-            components: 1,
-            merge: Merge::Min,
-            values: min_gap.collect(),
-        });
+        fields.push(Field::min_gap(min_gap.collect()));
         fields
     }
     /// The smallest conservative time of impact of the candidates along `dq` (the obstacle

@@ -76,8 +76,8 @@ use super::mesh_obstacle::{self, MeshObstacleSettings};
 use crate::diff::real::{Real, node, norm};
 use crate::energy::registry::{TermContext, TermKind};
 use crate::energy::{
-    Backend, ElasticTerm, EnergyError, Field, FieldLocation, HessianMode, Merge, NodeTerm, Projection, Stencil,
-    StencilVisitor, StepData, StepHandle,
+    Backend, ElasticTerm, EnergyError, Field, HessianMode, NodeTerm, Projection, Stencil, StencilVisitor, StepData,
+    StepHandle,
 };
 use crate::profile::Profile;
 use nalgebra::{SVector, Vector3};
@@ -925,30 +925,15 @@ impl ElasticTerm for ObstacleTerm {
         })
     }
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
-        let point = |name: &str, values: Vec<f64>| Field {
-            name: name.into(),
-            unit: "N",
-            location: FieldLocation::Point,
-            components: 3,
-            merge: Merge::Sum,
-            values,
-        };
-        let mut fields = vec![point("contact_force", minus_gradient(&self.barrier, q, self.n()))];
+        let mut fields = vec![Field::nodal_force("contact_force", minus_gradient(&self.barrier, q, self.n()))];
         if let Some(f) = &self.friction {
-            fields.push(point("friction_force", minus_gradient(f, q, self.n())));
+            fields.push(Field::nodal_force("friction_force", minus_gradient(f, q, self.n())));
         }
         let d_hat = self.geometry.d_hat;
         let gaps: Vec<f64> = self.gaps(q, self.step.read().time).into_iter().map(|d| d.min(d_hat)).collect();
         let min_gap =
             triangles.iter().map(|t| t.iter().map(|&v| gaps.get(v).copied().unwrap_or(d_hat)).fold(d_hat, f64::min));
-        fields.push(Field {
-            name: "min_gap".into(),
-            unit: "m",
-            location: FieldLocation::Cell,
-            components: 1,
-            merge: Merge::Min,
-            values: min_gap.map(|d| if d.is_nan() { 0.0 } else { d }).collect(),
-        });
+        fields.push(Field::min_gap(min_gap.map(|d| if d.is_nan() { 0.0 } else { d }).collect()));
         fields
     }
     fn limits_steps(&self) -> bool {

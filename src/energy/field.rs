@@ -44,6 +44,24 @@ pub struct Field {
 }
 
 impl Field {
+    /// A nodal force array `name` (N, 3 per node, summed across terms), e.g.
+    /// `contact_force`.
+    pub fn nodal_force(name: &str, values: Vec<f64>) -> Field {
+        Field { name: name.into(), unit: "N", location: FieldLocation::Point, components: 3, merge: Merge::Sum, values }
+    }
+
+    /// The contact terms' `min_gap` (m, one per triangle, the smaller across terms).
+    pub fn min_gap(values: Vec<f64>) -> Field {
+        Field {
+            name: "min_gap".into(),
+            unit: "m",
+            location: FieldLocation::Cell,
+            components: 1,
+            merge: Merge::Min,
+            values,
+        }
+    }
+
     /// True if `other` can be merged into `self` (same name, location, components, unit,
     /// rule and length).
     fn compatible(&self, other: &Field) -> bool {
