@@ -67,10 +67,7 @@
 //! maps when the list changes) and by-value [`super::StencilNodes`] for it.
 
 use super::registry::{TermContext, TermKind};
-use super::{
-    Backend, Derivs, ElasticTerm, EnergyError, Field, FieldLocation, HessianMode, Merge, Projection, StencilNodes,
-    StencilVisitor,
-};
+use super::{Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, Projection, StencilNodes, StencilVisitor};
 use crate::contact::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use crate::contact::barrier::{barrier_curvature, barrier_slope};
 use crate::contact::broad_phase::{Aabb, candidates_bounded, max_motion};
@@ -695,24 +692,7 @@ impl ElasticTerm for SelfContact {
                 around(s[2]).iter().filter(|&&t| has(t, &s[2..4])).for_each(|&t| touch(t));
             }
         }
-        vec![
-            Field {
-                name: "contact_force".into(),
-                unit: "N",
-                location: FieldLocation::Point,
-                components: 3,
-                merge: Merge::Sum,
-                values: force,
-            },
-            Field {
-                name: "min_gap".into(),
-                unit: "m",
-                location: FieldLocation::Cell,
-                components: 1,
-                merge: Merge::Min,
-                values: gap,
-            },
-        ]
+        vec![Field::nodal_force("contact_force", force), Field::min_gap(gap)]
     }
     fn limits_steps(&self) -> bool {
         true
