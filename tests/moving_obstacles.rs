@@ -227,3 +227,79 @@ fn a_turning_paddle_pushes_a_drum_and_never_passes_through() {
     println!("paddle top {top} m, sheet's highest node {highest} m, crossings {worst}");
     assert!(top > 0.02 && highest > 0.0, "the paddle lifted the sheet: top {top} m, sheet {highest} m");
 }
+
+/// Sheet triangles of `q` meeting either triangle of the rectangle `center +- a +- b`
+/// (exact predicates, [`lamina::testing::triangles_intersect`]).
+fn rectangle_crossings(q: &[f64], triangles: &[[usize; 3]], center: V, a: V, b: V) -> usize {
+    let x = |n: usize| V::new(q[3 * n], q[3 * n + 1], q[3 * n + 2]);
+    let c = [center - a - b, center + a - b, center + a + b, center - a + b];
+    let plate = [[c[0], c[1], c[2]], [c[0], c[2], c[3]]];
+    triangles
+        .iter()
+        .map(|t| {
+            let p = t.map(x);
+            plate
+                .iter()
+                .filter(|f| lamina::testing::triangles_intersect([&p[0], &p[1], &p[2]], [&f[0], &f[1], &f[2]]))
+                .count()
+        })
+        .sum()
+}
+
+/// Shape `rectangle` (issue 22 item 9: a new shape is one file): a 4 x 4 mm plate of no
+/// thickness, smaller than the drum's 1 cm cells, centred under a cell's middle 1 cm below
+/// the drum and driven up by 3 cm at 10 m/s (2 cm per 2 ms step). Nodes alone would let it
+/// pass between them; held as its exact primitives, no sheet triangle ever meets it (exact
+/// triangle-triangle test at every accepted state), the sheet ends lifted above the plate's
+/// final height and at least the offset h/2 from its centre (measured 1.9e-3 m).
+#[test]
+fn a_small_rectangle_pushes_a_drum_mid_cell_and_never_passes_through() {
+    let (z0, lift, half) = (-0.01, 0.03, 2e-3);
+    let (model, mesh) = drum(&format!(
+        "shape = {{ kind = \"rectangle\", center = [0.005, 0.005, {z0}], axes = [[{half}, 0.0, 0.0], [0.0, {half}, 0.0]] }}\n\
+         motion = {{ translation = [0.0, 0.0, {lift}], profile = {{ kind = \"ramp\", start = 0.0, end = 0.003 }} }}"
+    ));
+    let (a, b) = (V::new(half, 0.0, 0.0), V::new(0.0, half, 0.0));
+    let mut worst = 0;
+    let end = run(&model, 2e-3, 3, |s| {
+        let c = V::new(0.005, 0.005, z0 + lift * (s.time / 0.003).min(1.0));
+        let n = rectangle_crossings(&s.q, &mesh.triangles, c, a, b);
+        worst = worst.max(n);
+        assert_eq!(n, 0, "t = {} s: the sheet meets the rectangle", s.time);
+    });
+    let st = end.expect("the sheet is pushed: the run completes");
+    let above = triangle_distance(&st.q, &mesh.triangles, V::new(0.005, 0.005, z0 + lift));
+    println!("sheet {above} m from the rectangle's centre at the end; crossings {worst}");
+    assert!(above > 0.5 * H, "the sheet ends {above} m from the plate's centre (offset h/2 = {} m)", 0.5 * H);
+    let top = (0..mesh.n_nodes()).map(|i| st.q[3 * i + 2]).fold(f64::NEG_INFINITY, f64::max);
+    assert!(top > z0 + lift, "the rectangle lifted the sheet: highest node {top} m");
+}
+
+/// A half-space cannot turn (a plane turning about an axis sweeps infinitely fast far from
+/// it); the message names the shapes that can. A rectangle turns.
+#[test]
+fn only_bounded_planes_turn() {
+    let spec = |shape: &str| -> TermSpec {
+        toml::from_str(&format!(
+            "kind = \"obstacle\"\nshape = {shape}\n\
+             motion = {{ translation = [0.0, 0.0, 0.0], rotation = {{ axis = [0.0, 1.0, 0.0], angle = 1.0 }} }}"
+        ))
+        .unwrap()
+    };
+    let build = |shape: &str| {
+        Model::builder(sheet(3, 0.1, 0.05), Material::new(1e5, H))
+            .term(TermSpec::new("stretch"))
+            .term(spec(shape))
+            .mass(MassSpec::Density(RHO))
+            .build()
+    };
+    let e = build("{ kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("motion.rotation") && e.contains("rectangle"), "{e}");
+    assert!(
+        build("{ kind = \"rectangle\", center = [0.0, 0.0, 0.0], axes = [[0.01, 0.0, 0.0], [0.0, 0.01, 0.0]] }")
+            .is_ok()
+    );
+}

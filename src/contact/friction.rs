@@ -109,12 +109,13 @@ impl Stencil<3> for ObstacleFriction {
 #[cfg(all(test, feature = "testing"))]
 mod tests {
     use super::*;
-    use crate::contact::obstacle::{Shape, Stiffness};
+    use crate::contact::obstacle::Stiffness;
+    use crate::contact::shapes::HalfSpace;
     use crate::testing::proptest::prelude::*;
 
     fn stencil() -> ObstacleFriction {
         let geometry = ObstacleGeometry {
-            shape: Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] },
+            shape: HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] },
             motion: None,
             offset: 0.0,
             d_hat: 1e-3,

@@ -168,7 +168,7 @@ impl Stencil<6> for EdgeEdgeObstacleBarrier {
 
 /// A rigid triangle mesh with its edges (m, at rest), its vertices optionally balls of a
 /// radius (a sphere is one vertex of radius R and no triangles).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct ObstacleMesh {
     /// Vertices (m).
     pub vertices: Vec<[f64; 3]>,
@@ -190,9 +190,9 @@ pub struct ObstacleMesh {
     /// What the vertices are called in messages ("obstacle vertex", "box corner", "the
     /// sphere's center").
     pub vertex_label: &'static str,
-    /// The analytic shape this mesh stands for (a sphere, a box), if any: what outputs
+    /// The shape this mesh holds for (a sphere, a box, ...), if any: what outputs
     /// draw and reports name.
-    pub analytic: Option<super::obstacle::Shape>,
+    pub analytic: Option<std::sync::Arc<dyn super::shapes::ObstacleShape>>,
 }
 
 impl ObstacleMesh {
@@ -252,7 +252,7 @@ impl ObstacleMesh {
             flat_edges: Vec::new(),
             flat_vertices: vec![false],
             vertex_label: "the sphere's center",
-            analytic: Some(super::obstacle::Shape::Sphere { center, radius }),
+            analytic: None,
         }
     }
 
@@ -270,7 +270,6 @@ impl ObstacleMesh {
             .map_err(|e| EnergyError::Input { what: "shape (box)".into(), message: e.to_string() })?;
         let mut m = Self::new(&mesh)?;
         m.vertex_label = "box corner";
-        m.analytic = Some(super::obstacle::Shape::Box { min, max });
         Ok(m)
     }
 
@@ -807,25 +806,6 @@ impl MeshObstacleTerm {
     }
 }
 
-/// The mesh obstacle in `file` against the sheet of `ctx` (the obstacle kind's builder
-/// for `shape.kind = "mesh"`): reads the mesh ([`crate::io::mesh_files::read_mesh`]: OBJ
-/// or DisMech text, every mesh error located in the file) and checks that the rest sheet
-/// is admissible at t = 0 ([`MeshObstacleTerm::check_admissible`]).
-pub fn build(
-    file: &std::path::Path,
-    settings: MeshObstacleSettings,
-    ctx: &crate::energy::TermContext<'_>,
-) -> Result<MeshObstacleTerm, EnergyError> {
-    let mut mesh = crate::io::mesh_files::read_mesh(file)
-        .map_err(|e| EnergyError::Input { what: "shape.file".into(), message: e.to_string() })?;
-    // A closed obstacle's inside test (the winding number) needs one orientation.
-    mesh.orient_consistently().map_err(|e| EnergyError::Input {
-        what: "shape.file".into(),
-        message: format!("{}: {}", file.display(), e.one_based()),
-    })?;
-    build_from(ObstacleMesh::new(&mesh)?, settings, ctx)
-}
-
 /// The term of `obstacle` (a mesh, a sphere or a box, [`ObstacleMesh`]) against the sheet
 /// of `ctx`, checked admissible at t = 0 ([`MeshObstacleTerm::check_admissible`]).
 pub fn build_from(
@@ -1178,11 +1158,9 @@ impl ElasticTerm for MeshObstacleTerm {
     }
     fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
         let (o, s) = (&self.obstacle, &self.settings);
-        let shape = match o.analytic {
-            Some(shape) => super::surface::ObstacleShape::Analytic(shape),
-            None => {
-                super::surface::ObstacleShape::Mesh { vertices: &o.vertices, triangles: &o.triangles, closed: o.closed }
-            }
+        let shape: &dyn super::shapes::ObstacleShape = match &o.analytic {
+            Some(shape) => shape.as_ref(),
+            None => o,
         };
         Some(super::surface::ObstacleView {
             shape,

@@ -5,7 +5,8 @@
 //!   starting stiffness; [`adaptive`]: the stiffness raised between solves (Li et al. 2020).
 //! - [`distance`]: point-triangle and edge-edge squared distances (closest-feature cases)
 //!   and the edge-edge mollifier, generic over the scalar.
-//! - [`obstacle`]: rigid obstacles (half-space, sphere, box; static or moving), kind `obstacle`.
+//! - [`obstacle`]: rigid obstacles (static or moving), kind `obstacle`; [`shapes`]: their
+//!   shapes (half-space, sphere, box, rectangle, mesh file), one file each behind a trait.
 //! - [`mesh_obstacle`]: triangle-mesh obstacles read from a file (shape `mesh` of kind
 //!   `obstacle`): node-face, face-node and edge-edge barriers, CCD over all three.
 //! - [`friction`]: lagged smoothed Coulomb friction against an obstacle;
@@ -24,5 +25,6 @@ pub mod intersect;
 pub mod mesh_obstacle;
 pub mod obstacle;
 pub mod pair_friction;
+pub mod shapes;
 pub mod stencils;
 pub mod surface;

@@ -13,21 +13,19 @@
 //! has its mid-surface about `h/2` above it. A plane holds a triangle iff it holds its three
 //! nodes, so node barriers are exact there.
 //!
-//! The sphere and the box hold the sheet's triangles and edges, not only its nodes (a
-//! feature smaller than a mesh cell passes between nodes): they are built as
-//! [`super::mesh_obstacle::MeshObstacleTerm`]s, the sphere as one vertex of radius R (a
-//! barrier of the distance from its centre to each sheet triangle, minus R and the offset),
-//! the box as its exact mesh (8 corners, 12 triangles: sheet node against box face, box
-//! corner against sheet triangle, sheet edge against box edge).
+//! Every other shape holds the sheet's triangles and edges, not only its nodes (a feature
+//! smaller than a mesh cell passes between nodes): it is a set of exact primitives built
+//! as a [`super::mesh_obstacle::MeshObstacleTerm`] ([`super::shapes::Holding`]).
 //!
-//! Shapes (`shape = { kind = .., .. }`):
+//! Shapes (`shape = { kind = .., .. }`, one file each in [`super::shapes`]):
 //! - `half_space`: `point` (m) on the plane and outward `normal` (any length): the solid is
 //!   the side the normal points away from, `sd = n . (x - point)`;
-//! - `sphere`: `center` (m), `radius` (m);
-//! - `box`: axis-aligned, corners `min` and `max` (m);
-//! - `mesh`: `file` (a triangle mesh, relative to the scene file): a
-//!   [`super::mesh_obstacle::MeshObstacleTerm`] (node-face, face-node and edge-edge
-//!   barriers).
+//! - `sphere`: `center` (m), `radius` (m): one vertex of radius R;
+//! - `box`: axis-aligned, corners `min` and `max` (m): its exact mesh;
+//! - `rectangle`: a finite two-sided plate, `center` (m) and `axes` (two orthogonal
+//!   half-edge vectors, m);
+//! - `mesh`: `file` (a triangle mesh, relative to the scene file): node-face, face-node and
+//!   edge-edge barriers.
 //!
 //! All shapes take the same `motion`, `d_hat`, `stiffness`, `offset`, `friction` and
 //! adaptive keys.
@@ -73,7 +71,9 @@ use super::adaptive::{AdaptiveSettings, AdaptiveStiffness};
 use super::barrier::{barrier, barrier_slope, initial_stiffness};
 use super::friction::{FrictionRest, ObstacleFriction};
 use super::mesh_obstacle::{self, MeshObstacleSettings};
-use crate::diff::real::{Real, node, norm};
+use super::shapes::half_space::v3;
+use super::shapes::{HalfSpace, Holding, ShapeSpec};
+use crate::diff::real::{Real, node};
 use crate::energy::registry::{TermContext, TermKind};
 use crate::energy::{
     Backend, ElasticTerm, EnergyError, Field, HessianMode, NodeTerm, Projection, Stencil, StencilVisitor, StepData,
@@ -89,218 +89,6 @@ use std::ops::Range;
 /// (for a straight approach to a plane, 0.8 of the time of first contact when
 /// `d_0 <= d_hat`).
 pub const SAFETY: f64 = 0.2;
-
-/// An obstacle's shape (m), at rest (the motion moves it).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum Shape {
-    /// The solid `n . (x - point) < 0`.
-    HalfSpace {
-        /// A point on the plane (m).
-        point: [f64; 3],
-        /// The outward normal (any non-zero length; normalised when built).
-        normal: [f64; 3],
-    },
-    /// A solid ball.
-    Sphere {
-        /// Center (m).
-        center: [f64; 3],
-        /// Radius (m), > 0.
-        radius: f64,
-    },
-    /// A solid axis-aligned box.
-    Box {
-        /// The lower corner (m).
-        min: [f64; 3],
-        /// The upper corner (m), > `min` in every coordinate.
-        max: [f64; 3],
-    },
-}
-
-/// A shape as a scene gives it: one of the analytic [`Shape`]s, or a triangle mesh read
-/// from a file (`{ kind = "mesh", file = "ground.obj" }`, [`super::mesh_obstacle`]).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-#[serde(untagged)]
-pub enum ShapeSpec {
-    /// `half_space`, `sphere` or `box`.
-    Analytic(Shape),
-    /// `mesh`.
-    Mesh(MeshShape),
-}
-
-/// `{ kind = "mesh", file = ".." }`: a rigid triangle mesh (OBJ or DisMech text, m).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum MeshShape {
-    /// The mesh in `file`.
-    Mesh {
-        /// The mesh file, relative to the scene file's folder ([`TermContext::dir`]).
-        file: std::path::PathBuf,
-    },
-}
-
-impl<'de> Deserialize<'de> for ShapeSpec {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        use serde::de::Error;
-        let v = toml::Value::deserialize(d)?;
-        if v.get("kind").and_then(|k| k.as_str()) == Some("mesh") {
-            MeshShape::deserialize(v).map(ShapeSpec::Mesh).map_err(D::Error::custom)
-        } else {
-            Shape::deserialize(v).map(ShapeSpec::Analytic).map_err(D::Error::custom)
-        }
-    }
-}
-
-fn v3<T: Real>(a: [f64; 3]) -> Vector3<T> {
-    Vector3::new(T::from_f64(a[0]), T::from_f64(a[1]), T::from_f64(a[2]))
-}
-
-impl Shape {
-    /// Check the parameters; the normal is made unit. `Err(what is wrong)`.
-    pub fn validated(self) -> Result<Self, EnergyError> {
-        let bad = |what: &str, value: f64, expected: &str| EnergyError::InvalidParameter {
-            what: format!("shape.{what}"),
-            value,
-            expected: expected.into(),
-        };
-        let finite = |a: &[f64]| a.iter().all(|v| v.is_finite());
-        match self {
-            Shape::HalfSpace { point, normal } => {
-                let l = Vector3::from(normal).norm();
-                if !(finite(&point) && l.is_finite() && l > 0.0) {
-                    return Err(bad("normal (length)", l, "finite point and a finite non-zero normal"));
-                }
-                Ok(Shape::HalfSpace { point, normal: [normal[0] / l, normal[1] / l, normal[2] / l] })
-            }
-            Shape::Sphere { center, radius } => {
-                if !(finite(&center) && radius.is_finite() && radius > 0.0) {
-                    return Err(bad("radius (m)", radius, "a finite value > 0 (and a finite center)"));
-                }
-                Ok(self)
-            }
-            Shape::Box { min, max } => {
-                for c in 0..3 {
-                    if !(min[c].is_finite() && max[c].is_finite() && max[c] > min[c]) {
-                        return Err(bad(
-                            &format!("max[{c}] (m)"),
-                            max[c],
-                            &format!("finite and > min[{c}] = {}", min[c]),
-                        ));
-                    }
-                }
-                Ok(self)
-            }
-        }
-    }
-
-    /// The signed distance (m, positive outside) of the point `x`, generic over the scalar.
-    #[inline(always)]
-    pub fn distance<T: Real>(&self, x: &Vector3<T>) -> T {
-        match *self {
-            Shape::HalfSpace { point, normal } => (x - v3::<T>(point)).dot(&v3::<T>(normal)),
-            Shape::Sphere { center, radius } => norm(&(x - v3::<T>(center))) - T::from_f64(radius),
-            Shape::Box { min, max } => {
-                let mut q = [T::zero(); 3];
-                let mut outside = T::zero();
-                let (mut n_out, mut inside) = (0, T::from_f64(f64::NEG_INFINITY));
-                for c in 0..3 {
-                    let center = 0.5 * (min[c] + max[c]);
-                    let half = 0.5 * (max[c] - min[c]);
-                    q[c] = (x[c] - T::from_f64(center)).abs() - T::from_f64(half);
-                    if q[c].re() > 0.0 {
-                        outside += q[c] * q[c];
-                        n_out += 1;
-                    }
-                    if q[c].re() > inside.re() {
-                        inside = q[c];
-                    }
-                }
-                match n_out {
-                    0 => inside,
-                    1 => q.into_iter().find(|v| v.re() > 0.0).unwrap_or(inside),
-                    _ => outside.sqrt(),
-                }
-            }
-        }
-    }
-
-    /// The signed distance (m) and its gradient (the outward unit normal at the nearest
-    /// surface point) at `x`.
-    pub fn distance_and_normal(&self, x: [f64; 3]) -> (f64, [f64; 3]) {
-        let xv = Vector3::from(x);
-        let n = match *self {
-            Shape::HalfSpace { normal, .. } => Vector3::from(normal),
-            Shape::Sphere { center, .. } => {
-                let r = xv - Vector3::from(center);
-                let l = r.norm();
-                if l > 0.0 { r / l } else { Vector3::z() }
-            }
-            Shape::Box { min, max } => {
-                let mut q = Vector3::zeros();
-                let mut s = Vector3::zeros();
-                for c in 0..3 {
-                    let p = x[c] - 0.5 * (min[c] + max[c]);
-                    q[c] = p.abs() - 0.5 * (max[c] - min[c]);
-                    s[c] = if p < 0.0 { -1.0 } else { 1.0 };
-                }
-                let o = q.map(|v| v.max(0.0));
-                if o.norm() > 0.0 {
-                    o.component_mul(&s) / o.norm()
-                } else {
-                    let c = q.imax();
-                    let mut n = Vector3::zeros();
-                    n[c] = s[c];
-                    n
-                }
-            }
-        };
-        (self.distance::<f64>(&xv), [n.x, n.y, n.z])
-    }
-
-    /// The first `t` in `[0, 1]` at which the point `x + t dx` reaches signed distance
-    /// `level` (m), with `sd(x) > level`; 1 if it does not. Never later than the true first
-    /// time (exact for half-spaces and spheres, conservative advancement for boxes).
-    pub fn time_to_level(&self, x: [f64; 3], dx: [f64; 3], level: f64) -> f64 {
-        let (xv, dv) = (Vector3::from(x), Vector3::from(dx));
-        let len = dv.norm();
-        let d0 = self.distance::<f64>(&xv);
-        if len == 0.0 || d0 - len > level {
-            return 1.0;
-        }
-        match *self {
-            Shape::HalfSpace { normal, .. } => {
-                let rate = dv.dot(&Vector3::from(normal));
-                if rate >= 0.0 { 1.0 } else { ((d0 - level) / -rate).clamp(0.0, 1.0) }
-            }
-            Shape::Sphere { center, radius } => {
-                // |y + t dx|^2 = R^2, first root.
-                let y = xv - Vector3::from(center);
-                let r = radius + level;
-                let (a, b, c) = (len * len, y.dot(&dv), y.dot(&y) - r * r);
-                let disc = b * b - a * c;
-                if b >= 0.0 || disc < 0.0 {
-                    return 1.0;
-                }
-                // The smaller root, in the cancellation-free form c / (-b + sqrt(disc)).
-                (c / (-b + disc.sqrt())).clamp(0.0, 1.0)
-            }
-            Shape::Box { .. } => {
-                let mut t = 0.0;
-                for _ in 0..200 {
-                    let gap = self.distance::<f64>(&(xv + dv * t)) - level;
-                    if gap <= 1e-6 * level.abs().max(1e-300) {
-                        break;
-                    }
-                    t += gap / len;
-                    if t >= 1.0 {
-                        return 1.0;
-                    }
-                }
-                t
-            }
-        }
-    }
-}
 
 /// `motion = { translation = [..], rotation = {..}, profile = {..} }`: at profile value
 /// `p = profile(t)` the obstacle is turned by `rotation.angle p` (rad) about the axis
@@ -461,8 +249,8 @@ pub enum Stiffness {
 /// What both the barrier and the friction stencils of one obstacle know.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObstacleGeometry {
-    /// The shape at rest.
-    pub shape: Shape,
+    /// The plane at rest.
+    pub shape: HalfSpace,
     /// The motion (`None`: static).
     pub motion: Option<Motion>,
     /// Gap subtracted from the signed distance (m): the sheet's half thickness by default.
@@ -567,7 +355,8 @@ fn default_friction_velocity() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct ObstacleParams {
     /// The shape (required): `{ kind = "half_space", point, normal }`, `{ kind = "sphere",
-    /// center, radius }`, `{ kind = "box", min, max }` (m) or `{ kind = "mesh", file }`.
+    /// center, radius }`, `{ kind = "box", min, max }`, `{ kind = "rectangle", center, axes }`
+    /// (m) or `{ kind = "mesh", file }` ([`super::shapes`]).
     pub shape: ShapeSpec,
     /// The motion: `{ translation = [..] (m), profile = {..} }`; default static.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -616,8 +405,8 @@ fn positive(what: &str, v: f64) -> Result<f64, EnergyError> {
 
 impl TermKind for Obstacle {
     const KIND: &'static str = "obstacle";
-    const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box | mesh file, static or moving): kappa b(d) per node \
-         (half_space), per node-face, face-node and edge-edge pair (sphere, box, mesh), \
+    const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box | rectangle | mesh file, static or moving): kappa b(d) \
+         per node (half_space), per node-face, face-node and edge-edge pair (the others), \
          IPC log barrier of the gap d (m), never passed through; d_hat (m), stiffness (N/m), offset (m, default h/2), \
          friction (mu), friction_velocity (m/s), adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
     type Params = ObstacleParams;
@@ -630,13 +419,6 @@ impl TermKind for Obstacle {
                 expected: "a valid profile".into(),
             })?;
             m.validate_rotation()?;
-            if m.rotation.is_some() && matches!(p.shape, ShapeSpec::Analytic(Shape::HalfSpace { .. })) {
-                return Err(EnergyError::InvalidParameter {
-                    what: "motion.rotation with shape.kind = \"half_space\"".into(),
-                    value: f64::NAN,
-                    expected: "no rotation: a turning plane is a mesh plane (shape.kind = \"mesh\")".into(),
-                });
-            }
             if !m.translation.iter().all(|v| v.is_finite()) {
                 return Err(EnergyError::InvalidParameter {
                     what: "motion.translation (m)".into(),
@@ -644,6 +426,15 @@ impl TermKind for Obstacle {
                     expected: "finite".into(),
                 });
             }
+        }
+        let drawn = p.shape.build(ctx)?;
+        if p.motion.as_ref().is_some_and(|m| m.rotation.is_some()) && !drawn.may_turn() {
+            return Err(EnergyError::InvalidParameter {
+                what: format!("motion.rotation with shape.kind = \"{}\"", drawn.kind()),
+                value: f64::NAN,
+                expected: "no rotation: a turning plane is a `rectangle` or a mesh plane (shape.kind = \"mesh\")"
+                    .into(),
+            });
         }
         let mesh = ctx.mesh;
         let n = mesh.n_nodes();
@@ -704,20 +495,11 @@ impl TermKind for Obstacle {
             friction: p.friction,
             friction_velocity: p.friction_velocity,
         };
-        let shape = match &p.shape {
-            ShapeSpec::Analytic(shape) => match shape.validated()? {
-                Shape::Sphere { center, radius } => {
-                    let sphere = mesh_obstacle::ObstacleMesh::sphere(center, radius);
-                    return Ok(Box::new(mesh_obstacle::build_from(sphere, settings(), ctx)?));
-                }
-                Shape::Box { min, max } => {
-                    let cuboid = mesh_obstacle::ObstacleMesh::cuboid(min, max)?;
-                    return Ok(Box::new(mesh_obstacle::build_from(cuboid, settings(), ctx)?));
-                }
-                half_space => half_space,
-            },
-            ShapeSpec::Mesh(MeshShape::Mesh { file }) => {
-                return Ok(Box::new(mesh_obstacle::build(&ctx.dir.join(file), settings(), ctx)?));
+        let shape = match drawn.holding() {
+            Holding::Nodes(plane) => plane,
+            Holding::Primitives(mut primitives) => {
+                primitives.analytic = Some(drawn.clone());
+                return Ok(Box::new(mesh_obstacle::build_from(primitives, settings(), ctx)?));
             }
         };
         let geometry = ObstacleGeometry { shape, motion: p.motion.clone(), offset, d_hat, stiffness, adaptive };
@@ -916,7 +698,7 @@ impl ElasticTerm for ObstacleTerm {
     fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
         let g = &self.geometry;
         Some(super::surface::ObstacleView {
-            shape: super::surface::ObstacleShape::Analytic(g.shape),
+            shape: &g.shape,
             motion: g.motion.as_ref(),
             d_hat: g.d_hat,
             offset: g.offset,
@@ -1006,7 +788,7 @@ mod tests {
 
     const D_HAT: f64 = 1e-3;
 
-    fn geometry(shape: Shape) -> ObstacleGeometry {
+    fn geometry(shape: HalfSpace) -> ObstacleGeometry {
         ObstacleGeometry {
             shape,
             motion: None,
@@ -1017,16 +799,9 @@ mod tests {
         }
     }
     fn half_space() -> ObstacleBarrier {
-        ObstacleBarrier(geometry(Shape::HalfSpace { point: [0.0, 0.0, 0.01], normal: [0.6, 0.0, 0.8] }))
+        ObstacleBarrier(geometry(HalfSpace { point: [0.0, 0.0, 0.01], normal: [0.6, 0.0, 0.8] }))
     }
-    fn sphere() -> ObstacleBarrier {
-        ObstacleBarrier(geometry(Shape::Sphere { center: [0.0, 0.0, -0.02], radius: 0.02 }))
-    }
-    fn cube() -> ObstacleBarrier {
-        ObstacleBarrier(geometry(Shape::Box { min: [-0.01, -0.01, -0.02], max: [0.01, 0.01, 0.0] }))
-    }
-
-    /// A node at a gap in [0.05, 0.95] d_hat (the barrier active) from `shape`: chosen by a
+    /// A node at a gap in [0.05, 0.95] d_hat (the barrier active) from the plane: chosen by a
     /// surface point (through the obstacle's shift) and the normal there.
     fn cases(b: ObstacleBarrier) -> impl Strategy<Value = (SVector<f64, 3>, ObstacleRest)> {
         (
@@ -1059,41 +834,6 @@ mod tests {
         fd_step = 1e-6,
         tol_fd = 1e-5
     );
-    crate::stencil_property_tests!(sphere_props, sphere(), 3, cases(sphere()), fd_step = 1e-6, tol_fd = 1e-5);
-    crate::stencil_property_tests!(box_props, cube(), 3, cases(cube()), fd_step = 1e-6, tol_fd = 1e-5);
-
-    /// Signed distances and normals of the three shapes at known points.
-    #[test]
-    fn signed_distances_and_normals() {
-        let h = Shape::HalfSpace { point: [0.0, 0.0, 1.0], normal: [0.0, 0.0, 2.0] }.validated().unwrap();
-        assert_eq!(h.distance_and_normal([5.0, 1.0, 3.0]), (2.0, [0.0, 0.0, 1.0]));
-        let s = Shape::Sphere { center: [1.0, 0.0, 0.0], radius: 0.5 };
-        assert_eq!(s.distance_and_normal([1.0, 2.0, 0.0]), (1.5, [0.0, 1.0, 0.0]));
-        let b = Shape::Box { min: [0.0; 3], max: [1.0, 2.0, 3.0] };
-        assert_eq!(b.distance_and_normal([0.5, 1.0, 4.0]), (1.0, [0.0, 0.0, 1.0]));
-        assert_eq!(b.distance_and_normal([0.5, 1.8, 1.5]), (-0.19999999999999996, [0.0, 1.0, 0.0]));
-        let (d, n) = b.distance_and_normal([-3.0, 6.0, 1.0]);
-        assert!((d - 5.0).abs() < 1e-15 && (n[0] + 0.6).abs() < 1e-15 && (n[1] - 0.8).abs() < 1e-15);
-        assert!(Shape::Box { min: [0.0; 3], max: [1.0, 0.0, 1.0] }.validated().is_err());
-    }
-
-    /// The collision query: exact first times for the half-space and the sphere, and a
-    /// conservative one (within 1e-6 of the exact, never after) for the box.
-    #[test]
-    fn times_to_level() {
-        let h = Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] };
-        assert!((h.time_to_level([0.0, 0.0, 1.0], [3.0, 0.0, -2.0], 0.2) - 0.4).abs() < 1e-15);
-        assert_eq!(h.time_to_level([0.0, 0.0, 1.0], [3.0, 0.0, 2.0], 0.2), 1.0);
-        let s = Shape::Sphere { center: [0.0; 3], radius: 1.0 };
-        // From (0, 0, 3) straight down by 4: reaches |x| = 1.5 at t = 1.5 / 4.
-        assert!((s.time_to_level([0.0, 0.0, 3.0], [0.0, 0.0, -4.0], 0.5) - 0.375).abs() < 1e-15);
-        // Passing beside it (closest approach 2 > 1.5): never.
-        assert_eq!(s.time_to_level([2.0, 0.0, 3.0], [0.0, 0.0, -6.0], 0.5), 1.0);
-        let b = Shape::Box { min: [-1.0; 3], max: [1.0; 3] };
-        // Diagonally at the face z = 1: reaches z = 1.1 at t = (3 - 1.1) / 4.
-        let t = b.time_to_level([0.2, 0.0, 3.0], [0.5, 0.0, -4.0], 0.1);
-        assert!(t <= 0.475 && t > 0.475 - 1e-6, "{t}");
-    }
 
     /// The output fields of a term with friction: node 0 and 1 at gap 5e-4 m (d_hat 1e-3,
     /// kappa 1 N/m) sliding at 1 m/s along x (1000 eps_v: Coulomb), node 2 far above:
@@ -1101,7 +841,7 @@ mod tests {
     /// `friction_force` = -mu lambda along x; `min_gap` of the triangle = 5e-4 m, exactly.
     #[test]
     fn output_fields_show_contact_friction_and_gaps() {
-        let g = geometry(Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] });
+        let g = geometry(HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] });
         let z = 2e-4 + 5e-4;
         let q = [0.0, 0.0, z, 0.01, 0.0, z, 0.0, 0.01, 0.5];
         let alpha = 100.0;
@@ -1129,7 +869,7 @@ mod tests {
     /// update, and a node already near the surface limits a large step.
     #[test]
     fn step_limit_keeps_the_gap() {
-        let g = geometry(Shape::HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] });
+        let g = geometry(HalfSpace { point: [0.0; 3], normal: [0.0, 0.0, 1.0] });
         let term = ObstacleTerm::new(g, 0.0, 1e-3, 2, &StepHandle::default()).unwrap();
         let q = [0.0, 0.0, 0.5, 0.0, 0.0, 2e-4 + 5e-4];
         let dq = [0.0, 0.0, -0.1, 1.0, 0.0, -1e-3];

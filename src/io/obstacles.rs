@@ -15,7 +15,7 @@
 
 use super::IoError;
 use super::vtu::{PvdSeries, VtuFormat, vtu_frame};
-use crate::contact::surface::{ObstacleView, SheetExtent, Surface, rest_surface, surface_counts};
+use crate::contact::surface::{ObstacleView, SheetExtent, Surface};
 use crate::energy::ElasticTerm;
 use std::path::Path;
 
@@ -69,7 +69,7 @@ pub fn planned_obstacle_bytes(terms: &[Box<dyn ElasticTerm>], frames: usize, for
         .iter()
         .filter_map(|t| t.obstacle())
         .map(|v| {
-            let (nv, nt) = surface_counts(&v.shape);
+            let (nv, nt) = v.shape.surface_counts();
             // Positions, displacement, velocity: 9 doubles per vertex; 3 + 1 ids and a type
             // byte per triangle.
             let one = (nv as f64 * 72.0 + nt as f64 * 33.0) * text + 1024.0;
@@ -99,7 +99,7 @@ impl ObstacleSeries {
                 let v = terms[k].obstacle()?;
                 Some(Self {
                     term: k,
-                    rest: rest_surface(&v.shape, sheet),
+                    rest: v.shape.surface(sheet),
                     moving: v.moves(),
                     pvd: PvdSeries::with_prefix(
                         dir.join(OBSTACLE_DIR).join(format!("{stem}.pvd")),
