@@ -579,6 +579,20 @@ pub fn load_scene(
     registry: &Registry,
 ) -> Result<LoadedScene, SceneError> {
     let text = io::read_text(path).map_err(SceneError::File)?;
+    load_scene_text(&text, path, overrides, out, registry)
+}
+
+/// [`load_scene`] of a scene's `text` (TOML) given in memory: `path` names it in messages
+/// (`path:line:column`) and its folder is where relative files (mesh, initial state,
+/// output folder) are found, as for a file at `path`.
+pub fn load_scene_text(
+    text: &str,
+    path: &Path,
+    overrides: &[String],
+    out: Option<&Path>,
+    registry: &Registry,
+) -> Result<LoadedScene, SceneError> {
+    let text = text.to_string();
     let mut scene = parse_scene(&text, path, overrides)?;
     let loc = KeyLocator::new(path, &text, overrides);
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();

@@ -1,0 +1,149 @@
+"""lamina from Python: scenes, stepping, state arrays and errors (issue 23).
+
+Expected values come from the command line's own run of the same scene (the same code path
+written to a folder), from the seed plate's documented answer, or from finite differences.
+"""
+
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+import lamina
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+PLATE = ROOT / "scenes" / "plate_4node.toml"
+
+# The seed plate's node 3 at t = 5 s (m), as scenes/plate_4node.toml documents it (10 digits).
+NODE3 = np.array([0.005, -9.696584814e-3, -2.446406062e-3])
+
+
+def test_the_seed_plate_ends_where_the_command_line_ends(tmp_path):
+    sim = lamina.Scene.from_toml(PLATE).build()
+    assert sim.end == (500, 5.0)
+    sim.run()
+    assert sim.step_index == 500 and sim.t == pytest.approx(5.0, abs=1e-12)
+    # The documented answer, to its 10 digits (half a unit of the last one: 5e-13 m).
+    assert np.max(np.abs(sim.q[3] - NODE3)) < 1e-12
+    # The command line's run of the same scene (`lamina run`, its output folder): bit for bit.
+    summary = json.loads(lamina.Scene.from_toml(PLATE).run_to_folder(tmp_path / "out"))
+    assert summary["status"] == "completed"
+    state = json.loads((tmp_path / "out" / "state.json").read_text())
+    q_cli = np.array(state["q"]).reshape(-1, 3)
+    assert np.array_equal(sim.q, q_cli)
+
+
+def test_steps_one_by_one_equal_a_run_bit_for_bit():
+    a = lamina.Scene.from_toml(PLATE).build()
+    for _ in range(500):
+        report = a.step()
+    assert report["step"] == 500 and report["newton_iterations"] >= 1
+    b = lamina.Scene.from_toml(PLATE).build()
+    b.run(until=5.0)
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.v, b.v)
+
+
+def test_a_scene_from_a_dict_is_the_scene_from_its_file():
+    d = {
+        "terms": [{"kind": "stretch"}, {"kind": "bend"}],
+        "mesh": {"four_node": {}},
+        "material": {"youngs_modulus": 1e7, "thickness": 1e-3},
+        "mass": {"total": 0.01},
+        "boundary": {"fixed_nodes": [0, 1, 2]},
+        "loads": {"gravity": [0.0, 0.0, -9.81]},
+        "integrator": {"kind": "implicit_euler"},
+        "stepper": {
+            "dt": 0.01,
+            "end_time": 0.5,
+            "newton": {"criterion": "seed", "tol": 9.622504486493763e-5, "line_search": False},
+        },
+    }
+    a = lamina.Scene.from_dict(d).build()
+    a.run()
+    b = lamina.Scene.from_toml(PLATE, set={"stepper.end_time": 0.5}).build()
+    b.run()
+    assert a.step_index == 50 and np.array_equal(a.q, b.q)
+
+
+def test_overrides_and_bad_keys_raise_located_scene_errors():
+    sim = lamina.Scene.from_toml(PLATE, set={"stepper.dt": 0.02, "stepper.end_time": 0.1}).build()
+    assert sim.end == (5, 0.1)
+    with pytest.raises(lamina.SceneError, match="stepper.dtt"):
+        lamina.Scene.from_toml(PLATE, set={"stepper.dtt": 0.02})
+    with pytest.raises(lamina.SceneError, match=r"plate_4node\.toml"):
+        lamina.Scene.from_toml(PLATE, set={"stepper.dt": -1.0})
+    with pytest.raises(lamina.SceneError, match="<dict>"):
+        lamina.Scene.from_dict({"mesh": {"four_node": {}}, "stepper": {"dt": "fast"}})
+    with pytest.raises(lamina.SceneError, match="not a scene value"):
+        lamina.Scene.from_dict({"title": object()})
+
+
+def test_bad_arrays_raise_value_errors():
+    sim = lamina.Scene.from_toml(PLATE).build()
+    with pytest.raises(ValueError, match=r"expected \(4, 3\)"):
+        sim.set_q(np.zeros((3, 3)))
+    q = sim.q
+    q[2, 1] = math.nan
+    with pytest.raises(ValueError, match="node 2 coordinate 1"):
+        sim.set_q(q)
+    v = np.ones((4, 3))
+    sim.set_v(v)
+    assert np.array_equal(sim.v, v)
+
+
+def test_a_controller_moves_the_clamp_between_steps():
+    # Node 0 (fixed) is moved 1 mm along x before step 10; a fixed node stays where it is
+    # put, and the free node follows (its x moves toward the clamp's new place).
+    sim = lamina.Scene.from_toml(PLATE, set={"stepper.end_time": 0.2}).build()
+    moved = []
+
+    def before_step(s):
+        if s.step_index == 10:
+            q = s.q
+            q[0, 0] += 1e-3
+            s.set_q(q)
+            moved.append(s.t)
+
+    sim.run(before_step=before_step)
+    assert moved == [pytest.approx(0.1)]
+    assert sim.q[0, 0] == pytest.approx(1e-3, abs=1e-15)
+    assert sim.q[1, 0] == 0.01
+
+
+def test_the_gradient_is_the_energy_s_derivative():
+    sim = lamina.Scene.from_toml(PLATE, set={"stepper.end_time": 0.1}).build()
+    sim.run()
+    g = sim.gradient()
+    q0 = sim.q
+    h = 1e-7
+    for k in range(12):
+        i, c = divmod(k, 3)
+        qp, qm = q0.copy(), q0.copy()
+        qp[i, c] += h
+        qm[i, c] -= h
+        sim.set_q(qp)
+        ep = sim.energy()
+        sim.set_q(qm)
+        em = sim.energy()
+        fd = (ep - em) / (2 * h)
+        # Central differences: error O(h^2 E''') ~ 1e-9 of the force scale here.
+        assert abs(fd - g[k]) <= 1e-6 * np.max(np.abs(g)) + 1e-12, (k, fd, g[k])
+    sim.set_q(q0)
+    assert sum(sim.term_energies().values()) == pytest.approx(sim.energy(), rel=1e-15)
+
+
+def test_run_many_equals_serial_runs_bit_for_bit():
+    scenes = [lamina.Scene.from_toml(PLATE, set={"stepper.end_time": 0.1 * (k + 1)}) for k in range(4)]
+    parallel = lamina.run_many(scenes, threads=2)
+    for s, q in zip(scenes, parallel):
+        sim = s.build()
+        sim.run()
+        assert np.array_equal(sim.q, q)
+
+
+def test_kinds_lists_the_registered_terms():
+    kinds = dict(lamina.kinds())
+    for k in ["stretch", "bend", "obstacle", "self_contact"]:
+        assert k in kinds and kinds[k]
