@@ -66,6 +66,8 @@ class Sim:
         """Stored energy (J) per term name."""
     def gradient(self) -> npt.NDArray[np.float64]:
         """Gradient of the elastic energy over every DOF (N; node coordinates first)."""
+    def hessian(self) -> tuple[Any, npt.NDArray[np.uintp]]:
+        """Hessian (N/m) of the elastic energy on the free DOFs (scipy.sparse CSR) and the DOF map."""
     def reactions(self) -> npt.NDArray[np.float64]:
         """Reaction forces (N) on the fixed DOFs, (n_nodes, 3)."""
     def write_state(self, path: str | PathLike[str]) -> None:

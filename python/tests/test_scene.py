@@ -147,3 +147,28 @@ def test_kinds_lists_the_registered_terms():
     kinds = dict(lamina.kinds())
     for k in ["stretch", "bend", "obstacle", "self_contact"]:
         assert k in kinds and kinds[k]
+
+
+def test_the_hessian_is_the_gradient_s_jacobian():
+    pytest.importorskip("scipy")
+    sim = lamina.Scene.from_toml(PLATE, set={"stepper.end_time": 0.1}).build()
+    sim.run()
+    h, dofs = sim.hessian()
+    assert list(dofs) == [9, 10, 11]  # node 3 is the only free node
+    q0 = sim.q
+    step = 1e-7
+    fd = np.zeros((3, 3))
+    for j, d in enumerate(dofs):
+        qp, qm = q0.copy(), q0.copy()
+        qp.flat[d] += step
+        qm.flat[d] -= step
+        sim.set_q(qp)
+        gp = sim.gradient()[dofs]
+        sim.set_q(qm)
+        gm = sim.gradient()[dofs]
+        fd[:, j] = (gp - gm) / (2 * step)
+    sim.set_q(q0)
+    dense = h.toarray()
+    # Central differences of the gradient: O(step^2) error, far below 1e-6 of the stiffness.
+    assert np.max(np.abs(dense - fd)) <= 1e-6 * np.max(np.abs(dense))
+    assert np.array_equal(dense, dense.T)

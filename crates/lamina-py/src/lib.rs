@@ -435,6 +435,48 @@ impl Sim {
         Ok(g.to_pyarray(py))
     }
 
+    /// The Hessian (N/m) of the elastic energy on the free DOFs at the current state, each
+    /// term in its Hessian mode (`exact` by default; dissipation potentials left out), as a
+    /// `scipy.sparse` CSR matrix, and the DOF map: `dofs[i]` is the index in the full DOF
+    /// vector (that of [`Sim::gradient`]) of row and column `i`.
+    fn hessian<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyArray1<usize>>)> {
+        let model = &self.scene.model;
+        let q = &self.state.q;
+        let free = model.free_mask();
+        let mut index = vec![usize::MAX; free.len()];
+        let dofs: Vec<usize> = (0..free.len()).filter(|&d| free[d]).collect();
+        for (i, &d) in dofs.iter().enumerate() {
+            index[d] = i;
+        }
+        let (mut rows, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
+        for t in model.terms().iter().filter(|t| !t.is_dissipative()) {
+            t.prepare(q);
+            let mut visit = |k: usize, _e: f64, _g: &[f64], h: &[f64]| {
+                let map = t.stencil_dofs(k);
+                let n = map.len();
+                for (a, &da) in map.iter().enumerate() {
+                    for (b, &db) in map.iter().enumerate() {
+                        let (i, j) = (index[da], index[db]);
+                        if i != usize::MAX && j != usize::MAX && h[a * n + b] != 0.0 {
+                            rows.push(i);
+                            cols.push(j);
+                            vals.push(h[a * n + b]);
+                        }
+                    }
+                }
+            };
+            t.visit_derivatives(q, 0..t.len(), lamina::energy::Projection::AsConfigured, &mut visit).map_err(|k| {
+                PyValueError::new_err(format!("term {}: stencil {k} has no finite energy at this state", t.name()))
+            })?;
+        }
+        let n = dofs.len();
+        let coo = py
+            .import("scipy.sparse")?
+            .getattr("coo_matrix")?
+            .call1(((vals.to_pyarray(py), (rows.to_pyarray(py), cols.to_pyarray(py))), (n, n)))?;
+        Ok((coo.call_method0("tocsr")?, dofs.to_pyarray(py)))
+    }
+
     /// Reaction forces (N) on the fixed DOFs, an `(n_nodes, 3)` array (0 where free).
     fn reactions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let n = self.nodes();
