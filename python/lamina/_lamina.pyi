@@ -54,6 +54,10 @@ class Sim:
         """Set node positions (m): (n_nodes, 3), finite, admitted by every contact term (else ValueError)."""
     def set_v(self, v: npt.ArrayLike) -> None:
         """Set node velocities (m/s): (n_nodes, 3), finite."""
+    def set(self, key: str, value: Any) -> None:
+        """Change a scene key between steps (the model rebuilt, the state and histories kept)."""
+    def set_param(self, term: str, key: str, value: Any) -> None:
+        """Change parameter `key` of the term named (or of kind) `term`."""
     def step(self) -> dict[str, Any]:
         """One step; its report: step, time (s), dt (s), substeps, dt_halvings, newton_iterations, residual (N)."""
     def run(

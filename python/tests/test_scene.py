@@ -172,3 +172,53 @@ def test_the_hessian_is_the_gradient_s_jacobian():
     # Central differences of the gradient: O(step^2) error, far below 1e-6 of the stiffness.
     assert np.max(np.abs(dense - fd)) <= 1e-6 * np.max(np.abs(dense))
     assert np.array_equal(dense, dense.T)
+
+
+@pytest.mark.parametrize("kind", ["implicit_euler", "bdf2", "newmark", "implicit_midpoint"])
+def test_a_set_that_changes_nothing_goes_on_bit_for_bit(kind):
+    # The model is rebuilt by `set`; with the scheme's history (BDF2's previous step,
+    # Newmark's acceleration) carried over, 20 + 20 steps equal 40 straight steps to the
+    # Newton tolerance: the step after `set` starts from a fresh evaluation where the straight
+    # run reuses the last one (warm start), so the bits may differ (measured 5.7e-15 m, BDF2).
+    # Losing BDF2's history (its next step implicit Euler, as from a state file without it)
+    # moves node 3 by 8.6e-5 m at t = 0.4 s (measured), far outside the tolerance.
+    over = {"integrator.kind": kind, "stepper.end_time": 0.4}
+    straight = lamina.Scene.from_toml(PLATE, set=over).build()
+    straight.run()
+    split = lamina.Scene.from_toml(PLATE, set=over).build()
+    split.run(until=0.2)
+    split.set("loads.gravity", [0.0, 0.0, -9.81])
+    split.run()
+    assert split.step_index == 40
+    assert np.max(np.abs(split.q - straight.q)) < 1e-12
+    assert np.max(np.abs(split.v - straight.v)) < 1e-9
+
+
+def test_a_set_on_a_contact_scene_keeps_the_adaptive_stiffness():
+    # drop_on_ground: the plate lands on the half-space; rebuilt mid-contact with nothing
+    # changed, the run equals the straight one (the barrier's adaptive stiffness and the
+    # stepper's state carried over; measured bit for bit, asserted to 1e-12 m as above).
+    scene = ROOT / "scenes" / "drop_on_ground.toml"
+    over = {"stepper.end_time": 0.12}
+    straight = lamina.Scene.from_toml(scene, set=over).build()
+    straight.run()
+    split = lamina.Scene.from_toml(scene, set=over).build()
+    split.run(until=0.06)
+    split.set("stepper.damping", 40.0)
+    split.run()
+    assert np.max(np.abs(split.q - straight.q)) < 1e-12
+
+
+def test_set_param_changes_a_term_s_parameter():
+    scene = ROOT / "scenes" / "inflated_sphere.toml"
+    p = 2 * 2727.2727272727
+    a = lamina.Scene.from_toml(scene).build()
+    a.set_param("pressure", "pressure", p)
+    a.step()
+    b = lamina.Scene.from_toml(scene, set={"terms.1.pressure": p}).build()
+    b.step()
+    assert np.array_equal(a.q, b.q)
+    with pytest.raises(lamina.SceneError, match="the terms are membrane, pressure"):
+        a.set_param("drag", "coefficient", 1.0)
+    with pytest.raises(lamina.SceneError, match="DOFs"):
+        a.set("mesh.icosphere.subdivisions", 2)

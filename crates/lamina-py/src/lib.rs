@@ -11,7 +11,7 @@ use lamina::energy::Registry;
 use lamina::model::State;
 use lamina::scene::IntegratorKind;
 use lamina::scene::{LoadedScene, load_scene_text};
-use lamina::time::{StaticSolver, Stepper};
+use lamina::time::{Continuation, StaticSolver, Stepper};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods, ToPyArray};
 use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
@@ -135,7 +135,7 @@ impl Scene {
 
     /// A new simulation at the scene's start state.
     fn build(&self) -> PyResult<Sim> {
-        Sim::new(self.load()?)
+        Sim::new(self.clone(), self.load()?)
     }
 
     /// Run the scene to its end as `lamina run` does, writing its output folder (`out`, default
@@ -166,6 +166,7 @@ enum Solver {
 /// A simulation: the model of a scene, its solver and its state.
 #[pyclass(module = "lamina")]
 pub struct Sim {
+    source: Scene,
     scene: LoadedScene,
     state: State,
     solver: Solver,
@@ -181,21 +182,27 @@ fn solve_error(e: impl std::fmt::Display) -> PyErr {
 }
 
 impl Sim {
-    fn new(scene: LoadedScene) -> PyResult<Self> {
+    fn new(source: Scene, scene: LoadedScene) -> PyResult<Self> {
         let state = scene.initial.clone();
-        let solver = match scene.scene.integrator.kind {
+        let solver = Self::solver(&scene, &state, scene.resume.as_ref().map(|r| &r.stepper))?;
+        Ok(Self { source, scene, state, solver })
+    }
+
+    /// The scene's solver at `state`, going on with the scheme's history `resume` (that of
+    /// `state`; it must have the stepper's scheme and `dt`).
+    fn solver(scene: &LoadedScene, state: &State, resume: Option<&Continuation>) -> PyResult<Solver> {
+        Ok(match scene.scene.integrator.kind {
             IntegratorKind::Static => {
                 Solver::Static(Box::new(StaticSolver::new(&scene.model, scene.scene.statics).map_err(solve_error)?))
             }
             _ => {
                 let mut s = Stepper::new(&scene.model, scene.stepper).map_err(solve_error)?;
-                if let Some(r) = &scene.resume {
-                    s.resume(&state, &r.stepper).map_err(solve_error)?;
+                if let Some(c) = resume {
+                    s.resume(state, c).map_err(solve_error)?;
                 }
                 Solver::Dynamic(Box::new(s))
             }
-        };
-        Ok(Self { scene, state, solver })
+        })
     }
 
     fn nodes(&self) -> usize {
@@ -204,7 +211,7 @@ impl Sim {
 
     /// One step (dynamic) or the load steps to full load (static), GIL released.
     fn advance(&mut self, py: Python<'_>) -> PyResult<StepReport> {
-        let Self { scene, state, solver } = self;
+        let Self { scene, state, solver, .. } = self;
         let model = &scene.model;
         match solver {
             Solver::Dynamic(stepper) => {
@@ -354,6 +361,66 @@ impl Sim {
         let v = self.nodal(&v, "v")?;
         self.state.v[..v.len()].copy_from_slice(&v);
         Ok(())
+    }
+
+    /// Change a scene key between steps, as `--set key=value` would have set it from the
+    /// start (`sim.set("loads.gravity", [0, 0, -5])`, `sim.set("boundary.fixed_nodes", [0, 1])`,
+    /// `sim.set("terms.2.p", 2e3)`): the model is rebuilt from the scene with the change and
+    /// goes on from the current state (positions, velocities, time, step; the contact terms'
+    /// adaptive stiffness and the scheme's history carried over; a change of scheme or `dt`
+    /// starts the scheme afresh, as a restart with a new `dt` does). The mesh must keep its
+    /// DOFs and the state must be admissible for the new model (else SceneError / ValueError,
+    /// and nothing changes).
+    fn set(&mut self, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
+        let mut source = self.source.clone();
+        source.overrides.push(format!("{key}={}", to_toml(value, key)?));
+        let scene = source.load()?;
+        let (old, new) = (&self.scene.model, &scene.model);
+        if new.n_dofs() != old.n_dofs() {
+            return Err(SceneError::new_err(format!(
+                "{key}: the model would have {} DOFs instead of {}: a running simulation keeps its mesh",
+                new.n_dofs(),
+                old.n_dofs()
+            )));
+        }
+        new.check_start(&self.state.q, self.state.time).map_err(|e| PyValueError::new_err(format!("{key}: {e}")))?;
+        let memories = lamina::io::state_file::adaptive_memories(old);
+        let adaptive = new.terms().iter().filter_map(|t| t.adaptive_stiffness().map(|a| (t.name().to_string(), a)));
+        for ((name, a), (old_name, m)) in adaptive.zip(&memories) {
+            if &name == old_name {
+                a.restore(m).map_err(|e| PyValueError::new_err(format!("{key}: term {name}: {e}")))?;
+            }
+        }
+        let history = match &self.solver {
+            Solver::Dynamic(from) => Some(from.continuation(&self.state)),
+            Solver::Static(_) => None,
+        }
+        .filter(|c| c.scheme == scene.stepper.scheme && c.dt == scene.stepper.dt);
+        let solver = Self::solver(&scene, &self.state, history.as_ref())?;
+        self.source = source;
+        self.scene = scene;
+        self.solver = solver;
+        Ok(())
+    }
+
+    /// Change parameter `key` of the term named `term` (its `name`, or its kind when that is
+    /// unique), e.g. `sim.set_param("pressure", "p", 2e3)`: [`Sim::set`] of `terms.K.key`.
+    fn set_param(&mut self, term: &str, key: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
+        let terms = self.scene.model.terms();
+        let by_name: Vec<usize> = (0..terms.len()).filter(|&k| terms[k].name() == term).collect();
+        let records = self.scene.model.term_records();
+        let by_kind: Vec<usize> = (0..records.len()).filter(|&k| records[k].kind.as_deref() == Some(term)).collect();
+        let k = match (by_name.as_slice(), by_kind.as_slice()) {
+            ([k], _) | ([], [k]) => *k,
+            _ => {
+                let names: Vec<&str> = terms.iter().map(|t| t.name()).collect();
+                return Err(SceneError::new_err(format!(
+                    "set_param: no single term named or of kind \"{term}\"; the terms are {}",
+                    names.join(", ")
+                )));
+            }
+        };
+        self.set(&format!("terms.{k}.{key}"), value)
     }
 
     /// One time step (the whole load path for a static scene); returns its report: `step`,
