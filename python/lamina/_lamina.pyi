@@ -21,6 +21,11 @@ class Scene:
         d: dict[str, Any], set: Optional[dict[str, Any]] = None, dir: Optional[str | PathLike[str]] = None
     ) -> Scene:
         """The scene given as a dict of the scene file's keys; relative files are found in `dir`."""
+    @staticmethod
+    def from_state(
+        path: str | PathLike[str], state: str | PathLike[str], set: Optional[dict[str, Any]] = None
+    ) -> Scene:
+        """The scene in `path` continuing from a state file (``initial.state``)."""
     @property
     def toml(self) -> str:
         """The scene as TOML text."""
@@ -74,6 +79,8 @@ class Sim:
         """Hessian (N/m) of the elastic energy on the free DOFs (scipy.sparse CSR) and the DOF map."""
     def reactions(self) -> npt.NDArray[np.float64]:
         """Reaction forces (N) on the fixed DOFs, (n_nodes, 3)."""
+    def write_vtu(self, path: str | PathLike[str]) -> None:
+        """Write the current state as the VTU frame ``lamina run`` writes, atomically."""
     def write_state(self, path: str | PathLike[str]) -> None:
         """Write the state as a lamina state file (JSON), atomically."""
 

@@ -177,12 +177,14 @@ def test_the_hessian_is_the_gradient_s_jacobian():
 @pytest.mark.parametrize("kind", ["implicit_euler", "bdf2", "newmark", "implicit_midpoint"])
 def test_a_set_that_changes_nothing_goes_on_bit_for_bit(kind):
     # The model is rebuilt by `set`; with the scheme's history (BDF2's previous step,
-    # Newmark's acceleration) carried over, 20 + 20 steps equal 40 straight steps to the
-    # Newton tolerance: the step after `set` starts from a fresh evaluation where the straight
-    # run reuses the last one (warm start), so the bits may differ (measured 5.7e-15 m, BDF2).
-    # Losing BDF2's history (its next step implicit Euler, as from a state file without it)
-    # moves node 3 by 8.6e-5 m at t = 0.4 s (measured), far outside the tolerance.
-    over = {"integrator.kind": kind, "stepper.end_time": 0.4}
+    # Newmark's acceleration) carried over, 20 + 20 steps equal 40 straight steps bit for
+    # bit. The seed plate's Newton criterion `seed` with `stepper.warm_start` (the default)
+    # makes the first update of a step a modified-Newton one from the last step's
+    # factorization, which a rebuilt model does not have: the paths then differ within the
+    # tolerance (measured 5.7e-15 m under BDF2), so warm starts are off here. Losing BDF2's
+    # history (its next step implicit Euler, as from a state file without it) moves node 3
+    # by 8.6e-5 m at t = 0.4 s (measured).
+    over = {"integrator.kind": kind, "stepper.end_time": 0.4, "stepper.warm_start": False}
     straight = lamina.Scene.from_toml(PLATE, set=over).build()
     straight.run()
     split = lamina.Scene.from_toml(PLATE, set=over).build()
@@ -190,14 +192,22 @@ def test_a_set_that_changes_nothing_goes_on_bit_for_bit(kind):
     split.set("loads.gravity", [0.0, 0.0, -9.81])
     split.run()
     assert split.step_index == 40
+    assert np.array_equal(split.q, straight.q) and np.array_equal(split.v, straight.v)
+    # With warm starts (the scene's setting), within the Newton tolerance.
+    over["stepper.warm_start"] = True
+    straight = lamina.Scene.from_toml(PLATE, set=over).build()
+    straight.run()
+    split = lamina.Scene.from_toml(PLATE, set=over).build()
+    split.run(until=0.2)
+    split.set("loads.gravity", [0.0, 0.0, -9.81])
+    split.run()
     assert np.max(np.abs(split.q - straight.q)) < 1e-12
-    assert np.max(np.abs(split.v - straight.v)) < 1e-9
 
 
 def test_a_set_on_a_contact_scene_keeps_the_adaptive_stiffness():
     # drop_on_ground: the plate lands on the half-space; rebuilt mid-contact with nothing
     # changed, the run equals the straight one (the barrier's adaptive stiffness and the
-    # stepper's state carried over; measured bit for bit, asserted to 1e-12 m as above).
+    # stepper's state carried over; its criterion is `relative`, whose warm start is exact).
     scene = ROOT / "scenes" / "drop_on_ground.toml"
     over = {"stepper.end_time": 0.12}
     straight = lamina.Scene.from_toml(scene, set=over).build()
@@ -206,7 +216,7 @@ def test_a_set_on_a_contact_scene_keeps_the_adaptive_stiffness():
     split.run(until=0.06)
     split.set("stepper.damping", 40.0)
     split.run()
-    assert np.max(np.abs(split.q - straight.q)) < 1e-12
+    assert np.array_equal(split.q, straight.q) and np.array_equal(split.v, straight.v)
 
 
 def test_set_param_changes_a_term_s_parameter():
@@ -222,3 +232,81 @@ def test_set_param_changes_a_term_s_parameter():
         a.set_param("drag", "coefficient", 1.0)
     with pytest.raises(lamina.SceneError, match="DOFs"):
         a.set("mesh.icosphere.subdivisions", 2)
+
+
+def test_an_error_in_a_callback_propagates_and_the_state_stays_consistent():
+    sim = lamina.Scene.from_toml(PLATE).build()
+
+    def before_step(s):
+        if s.step_index == 7:
+            raise RuntimeError("controller failed")
+
+    with pytest.raises(RuntimeError, match="controller failed"):
+        sim.run(before_step=before_step)
+    assert sim.step_index == 7
+    sim.step()  # the simulation goes on
+    assert sim.step_index == 8
+
+
+def test_ctrl_c_interrupts_a_run_between_steps():
+    import os
+    import signal
+
+    sim = lamina.Scene.from_toml(PLATE).build()
+
+    def before_step(s):
+        if s.step_index == 10:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        sim.run(before_step=before_step)
+    # Interrupted in the callback or at the check before the next step: never mid-step.
+    assert sim.step_index in (10, 11)
+    q = sim.q
+    sim.run(until=0.5)
+    assert sim.step_index == 50 and np.all(np.isfinite(q))
+
+
+def test_a_state_file_restarts_the_run_bit_for_bit(tmp_path):
+    # Warm starts off: with the seed criterion they make a restart differ within the
+    # tolerance (see the `set` test above; `StepSettings::warm_start` documents it).
+    over = {"integrator.kind": "bdf2", "stepper.end_time": 0.4, "stepper.warm_start": False}
+    straight = lamina.Scene.from_toml(PLATE, set=over).build()
+    straight.run()
+    first = tmp_path / "first"
+    lamina.Scene.from_toml(PLATE, set={**over, "stepper.end_time": 0.2}).run_to_folder(first)
+    # The CLI's state.json carries BDF2's history: the continuation is the straight run.
+    rest = lamina.Scene.from_state(PLATE, first / "state.json", set=over).build()
+    assert rest.step_index == 20
+    rest.run()
+    assert np.array_equal(rest.q, straight.q)
+
+
+def test_write_vtu_and_write_state(tmp_path):
+    sim = lamina.Scene.from_toml(PLATE, set={"stepper.end_time": 0.1}).build()
+    sim.run()
+    sim.write_vtu(tmp_path / "f.vtu")
+    text = (tmp_path / "f.vtu").read_text()
+    assert 'NumberOfPoints="4"' in text and 'Name="displacement"' in text
+    sim.write_state(tmp_path / "s.json")
+    state = json.loads((tmp_path / "s.json").read_text())
+    assert np.array_equal(np.array(state["q"]).reshape(-1, 3), sim.q)
+
+
+def test_sims_stepped_in_threads_equal_serial_runs():
+    import threading
+
+    scenes = [lamina.Scene.from_toml(PLATE, set={"stepper.end_time": 0.5 + 0.1 * k}) for k in range(2)]
+    serial = []
+    for s in scenes:
+        sim = s.build()
+        sim.run()
+        serial.append(sim.q)
+    sims = [s.build() for s in scenes]
+    threads = [threading.Thread(target=lambda s=s: s.run()) for s in sims]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for sim, q in zip(sims, serial):
+        assert np.array_equal(sim.q, q)

@@ -127,6 +127,19 @@ impl Scene {
         Ok(s)
     }
 
+    /// The scene in the TOML file `path` started from the state file `state` (written by
+    /// `Sim.write_state` or `lamina run`): `initial.state` set to it, so a dynamic run goes on
+    /// with the scheme's history the file carries.
+    #[staticmethod]
+    #[pyo3(signature = (path, state, set = None))]
+    fn from_state(path: PathBuf, state: PathBuf, set: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let mut s = Self::from_toml(path, set)?;
+        let state = std::path::absolute(&state).unwrap_or(state);
+        s.overrides.push(format!("initial.state={}", toml::Value::String(state.display().to_string())));
+        s.load()?;
+        Ok(s)
+    }
+
     /// The scene as TOML text (after `from_dict`: what was read).
     #[getter]
     fn toml(&self) -> &str {
@@ -549,6 +562,32 @@ impl Sim {
         let n = self.nodes();
         let r = self.scene.model.reactions(&self.state.q).map_err(|e| PyValueError::new_err(e.to_string()))?;
         nodal_array(py, &r, n)
+    }
+
+    /// Write the current state as a VTU file (ParaView), atomically: the frame `lamina run`
+    /// writes (point data `displacement` (m) from the rest mesh, `velocity` (m/s) and the
+    /// terms' output fields, cell data the energy densities, J/m^2).
+    fn write_vtu(&self, path: PathBuf) -> PyResult<()> {
+        use lamina::io::vtu::{EnergyDensityMap, term_fields, vtu_frame};
+        let model = &self.scene.model;
+        let q = &self.state.q;
+        let density = EnergyDensityMap::new(model.mesh(), model.terms());
+        let cells: Vec<(String, Vec<f64>)> =
+            density.field_names().into_iter().zip(density.densities(model.terms(), q)).collect();
+        let triangles = &model.mesh().triangles;
+        let fields = term_fields(model.terms(), q, triangles);
+        let np = 3 * model.n_nodes();
+        let rest = &model.initial_positions()[..np];
+        let text = vtu_frame(
+            triangles,
+            rest,
+            &q[..np],
+            &self.state.v[..np],
+            &cells,
+            &fields,
+            self.scene.scene.output.vtu_format,
+        );
+        lamina::io::write_atomic(&path, text.as_bytes()).map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     /// Write the state (time, step, q, v) as a lamina state file (JSON), atomically; a
