@@ -169,10 +169,23 @@ fn reverse_cuthill_mckee(pattern: SymbolicSparseColMatRef<'_, usize>) -> Vec<usi
     order
 }
 
-impl BandCholesky {
-    /// Analyse the lower-triangle pattern of an `n x n` matrix (rows sorted or not): choose
-    /// the ordering (identity or reverse Cuthill–McKee, the narrower band), the split, and
-    /// size the storage.
+/// The band's ordering and width for a pattern, before any storage is allocated: what
+/// [`FactorKind::Auto`](super::linear::FactorKind::Auto) compares with the supernodal
+/// factorization ([`BandOrdering::flops`], [`BandOrdering::factor_bytes`]), so that a band
+/// it does not choose is never allocated.
+#[derive(Clone, Debug)]
+pub struct BandOrdering {
+    /// `perm[new] = old`.
+    perm: Vec<usize>,
+    /// `inv[old] = new`.
+    inv: Vec<usize>,
+    /// Half-bandwidth in the new order.
+    bw: usize,
+}
+
+impl BandOrdering {
+    /// The narrower of the identity and reverse Cuthill–McKee orderings of the lower-triangle
+    /// pattern `pattern` (O(n + nnz) time and memory).
     pub fn new(pattern: SymbolicSparseColMatRef<'_, usize>) -> Self {
         let n = pattern.ncols();
         let identity: Vec<usize> = (0..n).collect();
@@ -183,10 +196,72 @@ impl BandCholesky {
         }
         let (bw_id, bw_rcm) = (bandwidth(pattern, &identity), bandwidth(pattern, &inv_rcm));
         let (perm, inv, bw) = if bw_rcm < bw_id { (rcm, inv_rcm, bw_rcm) } else { (identity.clone(), identity, bw_id) };
+        Self { perm, inv, bw }
+    }
+
+    /// Half-bandwidth.
+    pub fn bandwidth(&self) -> usize {
+        self.bw
+    }
+
+    /// Multiply-adds of one factorization ([`BandCholesky::flops`]).
+    pub fn flops(&self) -> f64 {
+        band_flops(self.perm.len(), self.bw)
+    }
+
+    /// Bytes of the factor's storage ([`BandCholesky::len_val`] values of 8 bytes).
+    pub fn factor_bytes(&self) -> f64 {
+        let (n, bw) = (self.perm.len(), self.bw);
+        let split = bw > 0 && n >= SPLIT_MIN * bw;
+        let columns = if split { n + bw } else { n };
+        8.0 * columns as f64 * stride(bw) as f64
+    }
+}
+
+/// Multiply-adds of a band factorization of size `n` and half-bandwidth `bw`.
+fn band_flops(n: usize, bw: usize) -> f64 {
+    (0..n).map(|j| (bw.min(n - 1 - j) + 1) as f64).map(|m| m * (m - 1.0) / 2.0).sum()
+}
+
+/// The band's storage could not be allocated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BandTooLarge {
+    /// Bytes asked for.
+    pub bytes: f64,
+}
+
+impl BandCholesky {
+    /// Analyse the lower-triangle pattern of an `n x n` matrix (rows sorted or not): choose
+    /// the ordering (identity or reverse Cuthill–McKee, the narrower band), the split, and
+    /// size the storage.
+    ///
+    /// # Panics
+    /// If the storage cannot be allocated ([`BandCholesky::try_with_ordering`] says so
+    /// instead).
+    pub fn new(pattern: SymbolicSparseColMatRef<'_, usize>) -> Self {
+        let order = BandOrdering::new(pattern);
+        let bytes = order.factor_bytes();
+        Self::try_with_ordering(pattern, order)
+            .unwrap_or_else(|_| panic!("the band factor's {bytes:e} bytes could not be allocated"))
+    }
+
+    /// [`BandCholesky::new`] with the ordering already chosen; `Err` (nothing kept) if the
+    /// factor's storage cannot be allocated.
+    pub fn try_with_ordering(
+        pattern: SymbolicSparseColMatRef<'_, usize>,
+        order: BandOrdering,
+    ) -> Result<Self, BandTooLarge> {
+        let n = pattern.ncols();
+        let bytes = order.factor_bytes();
+        let BandOrdering { perm, inv, bw } = order;
         let split = bw > 0 && n >= SPLIT_MIN * bw;
         let (s, n1) = if split { ((n - bw) / 2, (n - bw) / 2 + bw) } else { (n, n) };
         let n2 = n - s; // right band columns (0 if not split)
         let ld = stride(bw);
+        let len = (n1 + if split { n2 } else { 0 }) * ld;
+        let mut l: Vec<f64> = Vec::new();
+        l.try_reserve_exact(len).map_err(|_| BandTooLarge { bytes })?;
+        l.resize(len, 0.0);
         let (ptr, rows) = (pattern.col_ptr(), pattern.row_idx());
         let (mut map_left, mut map_right) = (Vec::with_capacity(rows.len()), Vec::new());
         let mut k = 0;
@@ -206,7 +281,7 @@ impl BandCholesky {
         let simd = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
         #[cfg(not(target_arch = "x86_64"))]
         let simd = false;
-        Self {
+        Ok(Self {
             n,
             bw,
             perm,
@@ -215,13 +290,13 @@ impl BandCholesky {
             map_left,
             map_right,
             nnz: rows.len(),
-            l: vec![0.0; (n1 + if split { n2 } else { 0 }) * ld],
+            l,
             work_left: vec![0.0; n1],
             work_right: vec![0.0; if split { n2 } else { 0 }],
             simd,
             parallel: false,
             adaptive: crate::parallel::Adaptive::default(),
-        }
+        })
     }
 
     /// Matrix size.
@@ -245,7 +320,7 @@ impl BandCholesky {
     /// rows of column `j` (of the unsplit band; the split adds the separator's
     /// `b^3 / 6`).
     pub fn flops(&self) -> f64 {
-        (0..self.n).map(|j| (self.bw.min(self.n - 1 - j) + 1) as f64).map(|m| m * (m - 1.0) / 2.0).sum()
+        band_flops(self.n, self.bw)
     }
     /// Stored factor entries, `(n + b) (b + 1 + PAD)` split, `n (b + 1 + PAD)` otherwise.
     pub fn len_val(&self) -> usize {

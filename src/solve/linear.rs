@@ -25,7 +25,7 @@ use faer::{Conj, MatMut, Par, Side};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
-use super::band::BandCholesky;
+use super::band::{BandCholesky, BandOrdering};
 use super::ordering::{ND_MIN_UNKNOWNS, Ordering, nested_dissection};
 
 /// Which Cholesky factorization the linear solver uses.
@@ -105,6 +105,18 @@ pub enum LinearError {
     /// faer failed for a non-numerical reason (out of memory, index overflow).
     #[error("sparse factorization failed: {0}")]
     Faer(String),
+    /// The factor's storage could not be allocated.
+    #[error(
+        "the {what} Cholesky factor needs {:.3} GB ({bytes:e} bytes) and that much memory could not be allocated: {}",
+        bytes / 1e9,
+        if *what == "band" { "set stepper.newton.linear_solver = \"supernodal\" (a far smaller factor on 2-D meshes), or use a coarser mesh" } else { "use a coarser mesh or a machine with more memory" }
+    )]
+    OutOfMemory {
+        /// Which factorization (`band` or `supernodal`).
+        what: &'static str,
+        /// Bytes asked for.
+        bytes: f64,
+    },
 }
 
 /// What one [`LinearSolver::solve`] did.
@@ -234,32 +246,43 @@ impl LinearSolver {
     }
 
     fn analyze(&mut self, h: &SparseColMat<usize, f64>) -> Result<(), LinearError> {
-        let band = match self.kind {
+        // The band's ordering and size first; its storage only once it is chosen (a band
+        // `auto` turns down is never allocated: on a 1M-DOF plate it would be 27.6 GB).
+        let order = match self.kind {
             FactorKind::Supernodal => None,
-            FactorKind::Auto | FactorKind::Band => Some(BandCholesky::new(h.symbolic())),
+            FactorKind::Auto | FactorKind::Band => Some(BandOrdering::new(h.symbolic())),
         };
-        let factor = match band {
-            Some(b) if self.kind == FactorKind::Band => Factor::Band(b),
-            band => {
+        let band = |order: BandOrdering| {
+            BandCholesky::try_with_ordering(h.symbolic(), order)
+                .map_err(|e| LinearError::OutOfMemory { what: "band", bytes: e.bytes })
+        };
+        let factor = match order {
+            Some(o) if self.kind == FactorKind::Band => Factor::Band(band(o)?),
+            order => {
                 let params = CholeskySymbolicParams {
                     supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                     ..Default::default()
                 };
                 let (sym, ordering) = self.supernodal_analysis(h, params)?;
                 self.ordering_in_use = Some(ordering);
-                match band {
-                    Some(b)
-                        if b.flops() <= AUTO_BAND_MAX_FLOPS
-                            && b.flops() <= AUTO_BAND_FLOP_RATIO * supernodal_flops(&sym) =>
+                match order {
+                    Some(o)
+                        if o.flops() <= AUTO_BAND_MAX_FLOPS
+                            && o.flops() <= AUTO_BAND_FLOP_RATIO * supernodal_flops(&sym) =>
                     {
-                        Factor::Band(b)
+                        Factor::Band(band(o)?)
                     }
                     _ => {
+                        let bytes = 8.0 * sym.len_val() as f64;
+                        let too_large = || LinearError::OutOfMemory { what: "supernodal", bytes };
                         let scratch = sym
                             .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
                             .or(sym.solve_in_place_scratch::<f64>(1, Par::Seq));
-                        let work = MemBuffer::try_new(scratch).map_err(|e| LinearError::Faer(format!("{e:?}")))?;
-                        Factor::Supernodal { l_values: vec![0.0; sym.len_val()], symbolic: Box::new(sym), work }
+                        let work = MemBuffer::try_new(scratch).map_err(|_| too_large())?;
+                        let mut l_values: Vec<f64> = Vec::new();
+                        l_values.try_reserve_exact(sym.len_val()).map_err(|_| too_large())?;
+                        l_values.resize(sym.len_val(), 0.0);
+                        Factor::Supernodal { l_values, symbolic: Box::new(sym), work }
                     }
                 }
             }
