@@ -310,3 +310,12 @@ def test_sims_stepped_in_threads_equal_serial_runs():
         t.join()
     for sim, q in zip(sims, serial):
         assert np.array_equal(sim.q, q)
+
+
+def test_dof_groups_beyond_positions_are_arrays_by_name():
+    # plate_midedge: 21 x 21 nodes, union-jack triangles: 1240 edges, one rotation each
+    # (3 x 441 + 1240 = 2563 DOFs, the gradient's length).
+    sim = lamina.Scene.from_toml(ROOT / "scenes" / "plate_midedge.toml").build()
+    dofs = sim.dofs
+    assert list(dofs) == ["edge_rotation"] and dofs["edge_rotation"].shape == (1240,)
+    assert sim.gradient().shape == (3 * 441 + 1240,)
