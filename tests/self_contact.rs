@@ -195,58 +195,57 @@ fn a_strip_flipped_over_folds_onto_itself_without_crossing() {
     assert!(min_gap > 0.0 && min_gap < f64::INFINITY, "{min_gap}");
 }
 
-/// Issue 22 item 3: the fold above under every dynamic scheme. Implicit midpoint guarded
-/// its midpoint unknown only and finished the fold with crossings (4147 intersecting pairs
-/// in 65 frames, exit 0). Now every accepted state of every scheme has no intersecting
-/// triangle pair (exact test) and finite energy, and the collision query shortened updates.
-/// Implicit Euler and BDF2 complete the 120 steps; implicit midpoint and Newmark (beta =
-/// 1/4, no numerical damping) stop with a reported Newton failure at the landing (midpoint
-/// at step 56: its undamped midpoint meets the barrier at 6.5e8 N; Newmark at step 102), a
-/// failure, not a crossing; making them complete is left open in issue 22.
+/// Issue 22 item 3: the fold above under every dynamic scheme (a fresh model each: the
+/// contact term's adaptive stiffness is state). Implicit midpoint guarded its midpoint
+/// unknown only and finished the fold with crossings (4147 intersecting pairs in 65 frames,
+/// exit 0); then, guarded, it failed at the landing (step 56: its contact force, taken at
+/// the undamped midpoint, left an end state at a tiny gap: 6.5e8 N, and a total energy
+/// about 11x the initial at step 55, kinetic 1.3e-5 J + stored 7.9e-4 J against 7.5e-5 J),
+/// and Newmark (beta = 1/4) failed there too (kinetic energy 0.22 J at step 76, 3000x the
+/// initial, no convergence at step 77). Now both hold contact forces constant over
+/// the step at their end-state value (`src/time/scheme.rs`, *Contact*), which for a convex
+/// barrier cannot add energy. Every scheme completes the 120 steps; every accepted state
+/// has no intersecting triangle pair (the exact test) and finite energy, the collision
+/// query shortened updates, and the total energy (kinetic + stored - work of gravity) never
+/// exceeds its initial value by more than 5 % (measured 1.0020x for the midpoint, 1.00002x for Newmark: the midpoint and
+/// trapezoidal rules conserve the energy of the smooth part to O(dt^2), the contact rule
+/// only dissipates).
 #[test]
 fn the_fold_never_crosses_under_any_scheme() {
     use lamina::time::Scheme;
-    let (l, half) = (0.1, 0.05);
-    let (m, triangles, x0) = fold_strip();
-    let tip = (0..x0.len()).find(|&n| (x0[n] - l).abs() < 1e-12).unwrap();
+    let half = 0.05;
     for scheme in [Scheme::ImplicitEuler, Scheme::Bdf2, Scheme::ImplicitMidpoint, Scheme::NEWMARK] {
+        let (m, triangles, x0) = fold_strip();
         let mut state = m.initial_state();
         for (n, &x) in x0.iter().enumerate() {
             if x > half + 1e-12 {
                 state.v[3 * n + 2] = 60.0 * (x - half);
             }
         }
+        let total = |s: &lamina::model::State| {
+            let kinetic: f64 = s.v.iter().enumerate().map(|(d, v)| 0.5 * m.masses()[d / 3] * v * v).sum();
+            kinetic + m.elastic_energy(&s.q) - m.external_work(&s.q)
+        };
+        let e0 = total(&state);
         let settings = StepSettings { dt: 1e-3, scheme, ..StepSettings::default() };
         let mut stepper = Stepper::new(&m, settings).unwrap();
-        let (mut accepted, mut limited) = (0, 0);
+        let (mut accepted, mut limited, mut highest) = (0, 0, 0.0f64);
         for step in 0..120 {
-            let stats = stepper.step(&m, &mut state);
-            if let Ok(stats) = &stats {
-                limited += stats.newton.limited_steps;
-            }
-            if let Err(e) = stats {
-                let may_fail = matches!(scheme, Scheme::ImplicitMidpoint | Scheme::Newmark { .. });
-                assert!(may_fail, "{} step {step}: {e}", scheme.name());
-                eprintln!("{}: failed at step {step} (reported, nothing accepted past it)", scheme.name());
-                break;
-            }
+            let stats = stepper.step(&m, &mut state).unwrap_or_else(|e| panic!("{} step {step}: {e}", scheme.name()));
+            limited += stats.newton.limited_steps;
             accepted += 1;
             let e = m.elastic_energy(&state.q);
             assert!(e.is_finite(), "{} step {step}: energy {e}", scheme.name());
             assert_eq!(intersections(&state.q, &triangles), vec![], "{} step {step}", scheme.name());
+            highest = highest.max(total(&state) / e0);
         }
         eprintln!(
-            "{}: {accepted} steps, {limited} limited updates, tip at x = {:.4} m",
-            scheme.name(),
-            state.q[3 * tip]
+            "{}: {accepted} steps, {limited} limited updates, highest total energy {highest:.5} x the initial",
+            scheme.name()
         );
         assert!(limited > 0, "{}: the collision query never acted", scheme.name());
-        if matches!(scheme, Scheme::Bdf2 | Scheme::ImplicitEuler) {
-            assert_eq!(accepted, 120);
-        } else {
-            // Midpoint and Newmark get past the flip before the landing (measured 56 and 102 steps).
-            assert!(accepted >= 40, "{accepted}");
-        }
+        assert_eq!(accepted, 120, "{}", scheme.name());
+        assert!(highest < 1.05, "{}: total energy {highest} x the initial", scheme.name());
     }
 }
 

@@ -186,6 +186,12 @@ impl Assembler {
         for t in terms {
             t.prepare(q);
         }
+        self.sync_pattern(terms);
+    }
+
+    /// The scatter maps and pattern brought up to date with every term's stencil list as it
+    /// is (after the terms' [`ElasticTerm::prepare`]).
+    fn sync_pattern(&mut self, terms: &[Box<dyn ElasticTerm>]) {
         if terms.iter().zip(&self.versions).all(|(t, &v)| t.pattern_version() == v) {
             return;
         }
@@ -293,6 +299,71 @@ impl Assembler {
         } else {
             self.assemble_serial(terms, q, grad, projection)
         }
+    }
+
+    /// The energy (J), gradient (N, added into `grad`, all DOFs) and free-DOF Hessian (N/m,
+    /// added into [`Assembler::hessian`]) of the terms `select`ed (by index in `terms`, the
+    /// list the assembler was built for) at `q`; `clear`: zero `grad` and the Hessian first.
+    /// With it a solver evaluates parts of the term list at different positions into one
+    /// system (implicit midpoint's contact terms at the step's end state,
+    /// [`crate::time::scheme`]). Only the selected terms are prepared at `q`. Serial (the
+    /// parallel assembly covers whole term lists).
+    #[allow(clippy::too_many_arguments)]
+    pub fn assemble_subset(
+        &mut self,
+        terms: &[Box<dyn ElasticTerm>],
+        select: &[bool],
+        q: &[f64],
+        grad: &mut [f64],
+        projection: Projection,
+        clear: bool,
+    ) -> Result<f64, NonFiniteError> {
+        assert_eq!(terms.len(), self.scatter.len(), "assembler built for another term list");
+        assert_eq!(terms.len(), select.len(), "one selection flag per term");
+        for (t, _) in terms.iter().zip(select).filter(|(_, s)| **s) {
+            t.prepare(q);
+        }
+        self.sync_pattern(terms);
+        if clear {
+            grad.fill(0.0);
+            self.hessian.val_mut().fill(0.0);
+        }
+        let values = self.hessian.val_mut();
+        let mut e = 0.0;
+        for (((term, hess_map), grad_map), _) in
+            terms.iter().zip(&self.scatter).zip(&self.grad_scatter).zip(select).filter(|(_, s)| **s)
+        {
+            let mut total = 0.0;
+            term.visit_derivatives(q, 0..term.len(), projection, &mut |k, energy, g, h| {
+                total += energy;
+                scatter::add_in_place(grad_map, k, g, grad);
+                scatter::add_in_place(hess_map, k, h, values);
+            })
+            .map_err(|k| non_finite(term.as_ref(), k))?;
+            e += total;
+        }
+        Ok(e)
+    }
+
+    /// Energy (J) of the terms `select`ed (by index) at `q`.
+    pub fn energy_subset(terms: &[Box<dyn ElasticTerm>], select: &[bool], q: &[f64]) -> f64 {
+        terms.iter().zip(select).filter(|(_, s)| **s).map(|(t, _)| t.energy(q)).sum()
+    }
+
+    /// Energy (J) of the terms `select`ed (by index) at `q`, their gradient (N) added into
+    /// `grad` (not zeroed first).
+    pub fn gradient_subset(
+        terms: &[Box<dyn ElasticTerm>],
+        select: &[bool],
+        q: &[f64],
+        grad: &mut [f64],
+    ) -> Result<f64, NonFiniteError> {
+        let mut e = 0.0;
+        for (term, _) in terms.iter().zip(select).filter(|(_, s)| **s) {
+            term.prepare(q);
+            e += term.add_gradient(q, grad).map_err(|k| non_finite(term.as_ref(), k))?;
+        }
+        Ok(e)
     }
 
     /// [`Assembler::assemble`] on the calling thread; the Hessian values and `grad` are

@@ -47,13 +47,45 @@ pub(crate) struct FemObjective<'a> {
     pub elastic_current: bool,
     /// The full update vector of [`Objective::step_limit`] (sized at its first use).
     update: Vec<f64>,
-    /// The unknown is implicit midpoint's `y`, and the step ends at `2 y - q_ref`: the step
-    /// limit guards that end state's path too (issue 22 item 3: guarding the midpoint alone
-    /// accepted end states through an obstacle).
-    pub ends_at_twice: bool,
-    /// The end state `2 q - q_ref` and its update `2 dq` (full vectors, with `ends_at_twice`).
+    /// The contact terms of a dynamic step evaluated at the step's end state (see
+    /// [`EndState`]); `None`: every term at the unknown, weight 1.
+    pub end_state: Option<EndState<'a>>,
+    /// The end state `p = c q - (c - 1) q_ref` and its update `c dq` (full vectors).
     end: Vec<f64>,
     end_update: Vec<f64>,
+}
+
+/// The contact terms of a dynamic step at the step's end state (the scheme's rule,
+/// [`super::scheme`]: contact forces held constant over the step at their end-state value).
+///
+/// The unknown `y` ends the step at `p = c y - (c - 1) q_ref` (implicit midpoint: `c = 2`,
+/// `p = 2 y - q_n`; Newmark: `c = 1`, `p = y`); the contact terms enter the merit as
+/// `w B(p)` (gradient `w c dB/dp`, Hessian `w c^2 d2B/dp2`), the other terms as `E(y)`.
+pub(crate) struct EndState<'a> {
+    /// The contact terms (by index in the model's list): the terms that limit Newton's
+    /// updates (barriers, with their friction).
+    pub contact: &'a [bool],
+    /// The other terms (the complement of `contact`).
+    pub others: &'a [bool],
+    /// `c = dp/dy`.
+    pub chain: f64,
+    /// `w`, the contact terms' energy weight.
+    pub weight: f64,
+    /// The step data of the other terms (time of the forces, `alpha`, velocity origin),
+    /// swapped into the model's step data while they are evaluated (the contact terms'
+    /// data stays there otherwise); `None`: both groups read the same data.
+    pub others_step: Option<StepSwap>,
+}
+
+/// The parts of [`crate::energy::StepData`] that differ between the two groups of
+/// [`EndState`].
+pub(crate) struct StepSwap {
+    /// The time (s) of the forces.
+    pub time: f64,
+    /// `alpha` (1/s) of the velocity form.
+    pub alpha: f64,
+    /// `y_v` (m) of the velocity form.
+    pub velocity_origin: Vec<f64>,
 }
 
 impl<'a> FemObjective<'a> {
@@ -81,7 +113,7 @@ impl<'a> FemObjective<'a> {
             elastic: 0.0,
             elastic_current: false,
             update: Vec::new(),
-            ends_at_twice: false,
+            end_state: None,
             end: Vec::new(),
             end_update: Vec::new(),
         }
@@ -93,6 +125,62 @@ impl FemObjective<'_> {
         for (&d, &xi) in self.asm.free_dofs().iter().zip(x) {
             self.q[d] = xi;
         }
+        if let Some(es) = &self.end_state
+            && es.chain != 1.0
+        {
+            let c = es.chain;
+            self.end.clear();
+            self.end.extend(self.q.iter().zip(self.q_ref).map(|(y, q0)| c * y - (c - 1.0) * q0));
+        }
+    }
+
+    /// Exchange the model's step data with the other terms' ([`EndState::others_step`]).
+    fn swap_step(&mut self) {
+        let Some(s) = self.end_state.as_mut().and_then(|e| e.others_step.as_mut()) else { return };
+        self.model.step_data().update(|d| {
+            std::mem::swap(&mut d.time, &mut s.time);
+            std::mem::swap(&mut d.alpha, &mut s.alpha);
+            std::mem::swap(&mut d.velocity_origin, &mut s.velocity_origin);
+        });
+    }
+
+    /// The energy (J) of the terms at the current `q` (the contact terms at the end state,
+    /// weighted, with an [`EndState`]), their gradient into `self.grad` (`gradient`) and
+    /// their Hessian into the assembler (`hessian`, with `projection`).
+    fn terms_at(&mut self, gradient: bool, hessian: Option<Projection>) -> Result<f64, EvalError> {
+        let terms = self.model.terms();
+        let err = |e: crate::assembly::NonFiniteError| EvalError(e.to_string());
+        let Some(es) = &self.end_state else {
+            return match hessian {
+                Some(p) => self.asm.assemble_with(terms, self.q, self.grad, p).map_err(err),
+                None if gradient => Assembler::gradient(terms, self.q, self.grad).map_err(err),
+                None => Ok(Assembler::energy(terms, self.q)),
+            };
+        };
+        let (contact, others, c, w) = (es.contact, es.others, es.chain, es.weight);
+        let p: &[f64] = if c != 1.0 { &self.end } else { self.q };
+        let contact_energy = match hessian {
+            Some(proj) => self.asm.assemble_subset(terms, contact, p, self.grad, proj, true).map_err(err)?,
+            None if gradient => {
+                self.grad.fill(0.0);
+                Assembler::gradient_subset(terms, contact, p, self.grad).map_err(err)?
+            }
+            None => Assembler::energy_subset(terms, contact, p),
+        };
+        if gradient {
+            self.grad.iter_mut().for_each(|g| *g *= w * c);
+        }
+        if hessian.is_some() {
+            self.asm.hessian_mut().val_mut().iter_mut().for_each(|h| *h *= w * c * c);
+        }
+        self.swap_step();
+        let rest = match hessian {
+            Some(proj) => self.asm.assemble_subset(terms, others, self.q, self.grad, proj, false),
+            None if gradient => Assembler::gradient_subset(terms, others, self.q, self.grad),
+            None => Ok(Assembler::energy_subset(terms, others, self.q)),
+        };
+        self.swap_step();
+        Ok(rest.map_err(err)? + w * contact_energy)
     }
 
     /// (inertia potential, work, their magnitudes) at the current `q`.
@@ -139,10 +227,7 @@ impl FemObjective<'_> {
     /// [`Objective::evaluate`] with the stencil Hessians as `projection` asks.
     fn evaluate_as(&mut self, x: &[f64], g: &mut [f64], projection: Projection) -> Result<f64, EvalError> {
         self.scatter(x);
-        let e = self
-            .asm
-            .assemble_with(self.model.terms(), self.q, self.grad, projection)
-            .map_err(|e| EvalError(e.to_string()))?;
+        let e = self.terms_at(true, Some(projection))?;
         self.elastic = e;
         self.elastic_current = false;
         self.scale = self.residual(g);
@@ -170,7 +255,7 @@ impl Objective for FemObjective<'_> {
     fn value(&mut self, x: &[f64]) -> Result<f64, EvalError> {
         self.elastic_current = false;
         self.scatter(x);
-        let e = Assembler::energy(self.model.terms(), self.q);
+        let e = self.terms_at(false, None)?;
         let (kin, work) = self.extra();
         Ok(e + kin - work)
     }
@@ -190,7 +275,7 @@ impl Objective for FemObjective<'_> {
             self.elastic
         } else {
             self.scatter(x);
-            Assembler::gradient(self.model.terms(), self.q, self.grad).map_err(|e| EvalError(e.to_string()))?
+            self.terms_at(true, None)?
         };
         self.elastic = e;
         self.scale = self.residual(g);
@@ -232,15 +317,15 @@ impl Objective for FemObjective<'_> {
         let limit = |q: &[f64], dq: &[f64]| {
             terms.iter().filter(|t| t.limits_steps()).map(|t| t.step_limit(q, dq)).fold(1.0, crate::solve::min_nan)
         };
-        let at_unknown = limit(self.q, &self.update);
-        if !self.ends_at_twice {
-            return at_unknown;
-        }
-        // The midpoint scheme's end state 2 y - q_n moves by 2 dy: both paths stay clear.
-        self.end.clear();
-        self.end.extend(self.q.iter().zip(self.q_ref).map(|(y, q0)| 2.0 * y - q0));
+        let Some(es) = self.end_state.as_ref().filter(|e| e.chain != 1.0) else {
+            return limit(self.q, &self.update);
+        };
+        // The contact terms (every term that limits steps) see the end state p = c y - (c - 1)
+        // q_n only, which moves by c dy: its path stays clear (implicit midpoint: issue 22 item
+        // 3, guarding the midpoint alone accepted end states through an obstacle).
+        let c = es.chain;
         self.end_update.clear();
-        self.end_update.extend(self.update.iter().map(|d| 2.0 * d));
-        crate::solve::min_nan(at_unknown, limit(&self.end, &self.end_update))
+        self.end_update.extend(self.update.iter().map(|d| c * d));
+        limit(&self.end, &self.end_update)
     }
 }

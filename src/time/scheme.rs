@@ -32,6 +32,32 @@
 //!   quadratic energies) energy;
 //! - BDF2: `z = (2 + sqrt(1 + 2 i Omega)) / (3 - 2 i Omega)`: second order, mildly damping.
 //!
+//! **Contact** (the terms that limit Newton's updates: barriers and their friction). Implicit
+//! Euler and BDF2 evaluate every force at the end state. Implicit midpoint and Newmark with
+//! `gamma = 2 beta` (the default `beta = 1/4, gamma = 1/2` among them) instead hold the
+//! contact forces `F_c = -dB/dq` constant over the step at their value in the end state
+//! `q'`, as IPC-style integrators treat non-smooth forces: the contact impulse of a step is
+//! `dt F_c(q')`, its share of `q'` is `dt^2/2 F_c(q')/m` ([`Scheme::contact_at_end`]):
+//! - implicit midpoint: `v' = v + dt/m (F(y) + F_c(q'))` with `q' = 2 y - q`; the merit holds
+//!   the contact terms as `B(2 y - q)/2` (gradient `dB/dq(q')`, Hessian `2 d2B/dq2(q')`), the
+//!   step limit guards the end state's path `q -> 2 y - q`, and they read the end time
+//!   `t + dt` and the end state's velocity form `(q' - q)/dt` (the midpoint's own mean
+//!   velocity);
+//! - Newmark: the merit holds them as `B(q')/gamma`, `v'` gets `dt F_c(q')/m`, and the kept
+//!   acceleration is that of the other forces (`a' - F_c(q')/(gamma m)`; a restart computes it
+//!   without contact).
+//!
+//! Implicit midpoint and the trapezoidal rule (`beta = 1/4`) then satisfy `q' - q = dt (v +
+//! v')/2`, so the contact's work over a step is `F_c(q') . (q' - q) <= B(q) - B(q')` for a
+//! convex barrier: contact never adds energy, where
+//! the midpoint's force at `y` (and the trapezoidal rule's contact acceleration carried into
+//! the next step) let a stiff barrier return more than it took (the fold of
+//! `tests/self_contact.rs` gained 11x, then failed). A state at rest on contact stays at rest
+//! (`F_c = -F`). Without contact terms nothing changes: the order and the amplification
+//! factors below are the schemes'. The rule is first order in the contact forces only.
+//! (Newmark with `gamma != 2 beta` keeps contact in its acceleration: no constant-weight rule
+//! keeps both a state at rest and `v'` affine in `q'` there.)
+//!
 //! Newmark keeps the acceleration between steps, BDF2 the previous state: both are taken from
 //! the stepper's own history, which is restarted (Newmark: `a = (f_ext - dE/dq)/m` at the
 //! state; BDF2: one implicit-Euler step) whenever the state was changed from outside or the
@@ -50,6 +76,8 @@ pub enum Scheme {
     ImplicitEuler,
     /// Newmark-beta: `beta` in (0, 1], `gamma` in [1/2, 1]; `beta = 1/4, gamma = 1/2` (average
     /// acceleration, the default) is second order and conserves the energy of linear systems.
+    /// With `gamma = 2 beta`, contact forces are held at their end-state value over the step
+    /// and left out of the kept acceleration (module docs, *Contact*).
     Newmark {
         /// The displacement weight (default 1/4).
         beta: f64,
@@ -57,7 +85,8 @@ pub enum Scheme {
         /// the scheme first order).
         gamma: f64,
     },
-    /// Implicit midpoint rule (second order, symplectic).
+    /// Implicit midpoint rule (second order, symplectic); contact forces act at the end state
+    /// `2 y - q`, held constant over the step (module docs, *Contact*).
     ImplicitMidpoint,
     /// Second-order backward differentiation (constant step; its first step, and the step
     /// after any change of step size, is implicit Euler).
@@ -147,6 +176,21 @@ impl Scheme {
                 let d = dr * dr + di * di;
                 Some(((nr * dr + ni * di) / d, (ni * dr - nr * di) / d))
             }
+        }
+    }
+
+    /// How the scheme integrates contact (the terms that limit Newton's updates: barriers and
+    /// their friction): `Some((c, w))` if their forces are held constant over the step at
+    /// their value in the end state `p = c y - (c - 1) q_n` of the unknown `y`, entering the
+    /// merit as `w B(p)` (module docs, *Contact*): implicit midpoint `(2, 1/2)`, Newmark with
+    /// `gamma = 2 beta` `(1, 1/gamma)`. `None`: contact is a force like any other (implicit
+    /// Euler and BDF2 evaluate every force at the end state already; Newmark with `gamma !=
+    /// 2 beta` keeps it in its acceleration).
+    pub(crate) fn contact_at_end(&self) -> Option<(f64, f64)> {
+        match *self {
+            Scheme::ImplicitMidpoint => Some((2.0, 0.5)),
+            Scheme::Newmark { beta, gamma } if gamma == 2.0 * beta => Some((1.0, 1.0 / gamma)),
+            _ => None,
         }
     }
 

@@ -12,7 +12,10 @@
 //!
 //! **Time-varying loads** ([`crate::loads`]): `f_ext` is evaluated at the time the scheme
 //! evaluates its forces (the end of the step; implicit midpoint: its middle) and held over
-//! the solve; with constant profiles only, the model's force is used as it is.
+//! the solve; with constant profiles only, the model's force is used as it is. Contact terms
+//! under implicit midpoint are evaluated at the end state and time ([`super::scheme`],
+//! *Contact*): the model's step data holds their end form during the solve, and the other
+//! terms' midpoint form is swapped in while those are evaluated.
 //!
 //! **Prescribed motion** ([`crate::motion`]): the moved (fixed) DOFs are set before each
 //! solve to the motion at the end of the step (implicit midpoint: the unknown is the
@@ -41,7 +44,7 @@
 //! step either converges or fails with [`SolveError::Step`]; the state is never advanced
 //! with an unconverged solution.
 
-use super::objective::{FemObjective, Inertia};
+use super::objective::{EndState, FemObjective, Inertia, StepSwap};
 use super::scheme::{self, History, Scheme};
 use super::{Predictor, SolveError, StepSettings};
 use crate::assembly::Assembler;
@@ -261,6 +264,10 @@ pub struct Stepper {
     moved: Moved,
     /// The change checked by [`Stepper::check_start`] (full DOF vector, m).
     start_dq: Vec<f64>,
+    /// The contact terms (those that limit Newton's updates) and the others, by index: the
+    /// groups of [`Scheme::contact_at_end`].
+    contact: Vec<bool>,
+    others: Vec<bool>,
 }
 
 impl Stepper {
@@ -296,6 +303,8 @@ impl Stepper {
             force: Vec::new(),
             moved: Moved::default(),
             start_dq: Vec::new(),
+            contact: model.terms().iter().map(|t| t.limits_steps()).collect(),
+            others: model.terms().iter().map(|t| !t.limits_steps()).collect(),
             asm,
         })
     }
@@ -558,6 +567,11 @@ impl Stepper {
         Ok(())
     }
 
+    /// The scheme's contact rule ([`Scheme::contact_at_end`]) if the model has contact terms.
+    fn contact_rule(&self) -> Option<(f64, f64)> {
+        self.settings.scheme.contact_at_end().filter(|_| self.contact.iter().any(|&c| c))
+    }
+
     /// The explicit Taylor predictor of a sub-step of size `h` from `(q, v)` (error control):
     /// `q + h v` for first-order steps, `q + h v + h^2/2 a` for second-order ones, with the
     /// accelerations `a = (f_ext - dE/dq)/m` at `q` (Newmark: its own).
@@ -576,6 +590,19 @@ impl Stepper {
             set_state_data(model, q, v, t, h);
             if let Scheme::Newmark { .. } = self.settings.scheme {
                 self.accel.copy_from_slice(&hist.a);
+                if self.contact_rule().is_some() {
+                    // The kept acceleration leaves contact out: add its acceleration at `q`.
+                    self.grad_aux.fill(0.0);
+                    Assembler::gradient_subset(model.terms(), &self.contact, q, &mut self.grad_aux)
+                        .map_err(|e| evaluation_error(format!("error estimate: {e}")))?;
+                    let m = model.masses();
+                    for &d in self.asm.free_dofs() {
+                        let mass = crate::model::dof_mass(m, d);
+                        if mass > 0.0 {
+                            self.accel[d] -= self.grad_aux[d] / mass;
+                        }
+                    }
+                }
             } else {
                 Assembler::gradient(model.terms(), q, &mut self.grad_aux)
                     .map_err(|e| evaluation_error(format!("error estimate: {e}")))?;
@@ -637,8 +664,15 @@ impl Stepper {
             }
             set_state_data(model, q, v, t, dt);
             hist.a = vec![0.0; q.len()];
-            Assembler::gradient(model.terms(), q, &mut self.grad)
-                .map_err(|e| evaluation_error(format!("initial acceleration: {e}")))?;
+            // With contact at the end state, the acceleration kept is that of the other
+            // forces (module docs of `scheme`, *Contact*).
+            let r = if self.contact_rule().is_some() {
+                self.grad.fill(0.0);
+                Assembler::gradient_subset(model.terms(), &self.others, q, &mut self.grad)
+            } else {
+                Assembler::gradient(model.terms(), q, &mut self.grad)
+            };
+            r.map_err(|e| evaluation_error(format!("initial acceleration: {e}")))?;
             self.warm = None;
             let (f, m) = (force_at(model, &mut self.force, t), model.masses());
             for &d in self.asm.free_dofs() {
@@ -815,6 +849,11 @@ impl Stepper {
             0.0
         };
         let force_time = t + if scheme == Scheme::ImplicitMidpoint { 0.5 * dt } else { dt };
+        // Contact at the end state (`Scheme::contact_at_end`): the contact terms read the end
+        // time and, for the midpoint, the velocity form of the end state, v = (p - q)/dt.
+        let rule = self.contact_rule();
+        let end_form = rule.is_some_and(|(c, _)| c != 1.0);
+        let contact_time = if rule.is_some() { t + dt } else { force_time };
         let moving = model.has_motion();
         if moving {
             self.moved.prepare(model, t, dt, force_time);
@@ -834,6 +873,13 @@ impl Stepper {
             model.step_data().update(|s| {
                 (s.time, s.dt, s.alpha, s.load_factor) = (force_time, dt, alpha, 1.0);
                 s.velocity_origin.clone_from(&self.velocity_zero);
+                if end_form {
+                    // The end state's form: p - q over dt on every DOF (the mean velocity, which
+                    // the midpoint's own form gives too, alpha (y - q) = (p - q)/dt).
+                    (s.time, s.alpha) = (contact_time, 1.0 / dt);
+                    s.velocity_origin.clear();
+                    s.velocity_origin.extend_from_slice(q);
+                }
                 s.start.clear();
                 s.start.extend_from_slice(q);
             });
@@ -876,12 +922,24 @@ impl Stepper {
             };
         }
         if moving || self.settings.predictor == Predictor::Velocity || model.terms().iter().any(|t| t.moves_in_time()) {
-            self.check_start(model, q, t, dt, force_time, scheme == Scheme::ImplicitMidpoint)?;
+            self.check_start(model, q, t, dt, contact_time, scheme == Scheme::ImplicitMidpoint)?;
         }
         let inertia =
             Inertia { target: if c > 0.0 { &self.combined_target } else { &self.target }, h: h_eff, dt, masses: None };
+        let others_step = (end_form && stepped).then(|| StepSwap {
+            time: force_time,
+            alpha,
+            velocity_origin: std::mem::take(&mut self.velocity_zero),
+        });
+        let end_state = rule.map(|(chain, weight)| EndState {
+            contact: &self.contact,
+            others: &self.others,
+            chain,
+            weight,
+            others_step,
+        });
         let mut obj = FemObjective::new(model, &mut self.asm, &mut self.q, &mut self.grad, q, 1.0, Some(inertia));
-        obj.ends_at_twice = scheme == Scheme::ImplicitMidpoint;
+        obj.end_state = end_state;
         obj.f_ext = force_at(model, &mut self.force, force_time);
         obj.elastic = self.elastic;
         // After a solve that ended at an evaluated iterate, `grad` and `elastic` are that
@@ -889,13 +947,35 @@ impl Stepper {
         obj.elastic_current = start == Start::HessianCurrent;
         let result = self.newton.solve_from(&mut obj, &mut self.x, start);
         self.elastic = obj.elastic;
+        if let Some(StepSwap { velocity_origin, .. }) = obj.end_state.take().and_then(|e| e.others_step) {
+            self.velocity_zero = velocity_origin;
+        }
         let report = result?;
         if report.hessian_at_solution {
             self.warm = Some((h_eff, Start::HessianCurrent));
         } else if report.factorization_at_solution {
             self.warm = Some((h_eff, Start::FactorizationCurrent));
         }
+        if let (Scheme::Newmark { .. }, Some(_)) = (scheme, rule) {
+            for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+                self.q[d] = self.x[i];
+            }
+            // Newmark keeps the acceleration of the other forces: its `a' = (q' - y_tilde) /
+            // (beta dt^2)` holds `w` times the contact's, taken out after the update.
+            self.grad_aux.fill(0.0);
+            Assembler::gradient_subset(model.terms(), &self.contact, &self.q, &mut self.grad_aux)
+                .map_err(|e| evaluation_error(format!("contact force at the solution: {e}")))?;
+        }
         scheme::update(scheme, hist, bdf, q, v, &self.x, &self.target, dt, self.asm.free_dofs());
+        if let (Scheme::Newmark { .. }, Some((_, w))) = (scheme, rule) {
+            let m = model.masses();
+            for &d in self.asm.free_dofs() {
+                let mass = crate::model::dof_mass(m, d);
+                if mass > 0.0 {
+                    hist.a[d] += w * self.grad_aux[d] / mass;
+                }
+            }
+        }
         for d in moved_dofs(model) {
             (q[d], v[d]) = (self.moved.end_q[d], self.moved.end_v[d]);
         }
