@@ -275,3 +275,45 @@ fn friction_on_a_mesh_plane_is_the_half_spaces() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 22 item 3: implicit midpoint and Newmark (beta = 1/4) hold contact forces at
+/// their end-state value over the step (`src/time/scheme.rs`, *Contact*), so for the convex
+/// barrier the contact's work over a step is at most the drop of its energy: dropped
+/// without damping, the plate's total energy (kinetic + stored - work of gravity) never
+/// rises above its initial value by more than 1e-9 of the fall's energy m g 1.5 mm (measured
+/// 6e-20 J and 9e-20 J, round-off; it may fall: the rule is first order in the contact
+/// forces). Every node stays above the ground. Before, with the contact force at the
+/// midpoint and in Newmark's kept acceleration, the bouncing plate gained 3.3e-2 J
+/// (midpoint, a node 5.7e-15 m off the ground) and 0.48 J (Newmark): 1400x and 20000x the
+/// fall's 2.35e-5 J.
+#[test]
+fn a_plate_dropped_without_damping_never_gains_energy_under_midpoint_and_newmark() {
+    use lamina::time::Scheme;
+    let ground = spec("shape = { kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }");
+    let m = model(sheet(5, 0.04, 0.5 * H + 1.5e-3), 1e7, ground, [0.0, 0.0, -G]);
+    let total = |s: &State| {
+        let kinetic: f64 = s.v.iter().enumerate().map(|(d, v)| 0.5 * m.masses()[d / 3] * v * v).sum();
+        kinetic + m.elastic_energy(&s.q) - m.external_work(&s.q)
+    };
+    for scheme in [Scheme::ImplicitMidpoint, Scheme::NEWMARK] {
+        let settings = StepSettings { dt: 2e-3, scheme, newton: newton(), ..Default::default() };
+        let mut stepper = Stepper::new(&m, settings).unwrap();
+        let mut st = m.initial_state();
+        let e0 = total(&st);
+        let (mut highest, mut lowest_gap) = (f64::NEG_INFINITY, f64::INFINITY);
+        stepper
+            .run(&m, &mut st, 150, |s, _| {
+                highest = highest.max(total(s) - e0);
+                lowest_gap = lowest_gap.min(s.q.chunks(3).map(|x| x[2] - 0.5 * H).fold(f64::INFINITY, f64::min));
+            })
+            .unwrap_or_else(|e| panic!("{}: {e}", scheme.name()));
+        // The scale: the work of gravity over the 1.5 mm fall to the ground.
+        let fall = m.masses().iter().sum::<f64>() * G * 1.5e-3;
+        println!(
+            "{}: largest energy gain {highest:e} J (fall {fall:e} J), smallest gap {lowest_gap:e} m",
+            scheme.name()
+        );
+        assert!(lowest_gap > 0.0, "{}", scheme.name());
+        assert!(highest <= 1e-9 * fall, "{}: energy gain {highest} J", scheme.name());
+    }
+}

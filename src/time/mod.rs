@@ -40,8 +40,8 @@ pub mod static_eq;
 pub mod stepper;
 
 pub use scheme::Scheme;
-pub use static_eq::{StaticReport, StaticSolver};
-pub use stepper::{Continuation, RunReport, StepStats, Stepper};
+pub use static_eq::{LoadStepObserver, StaticReport, StaticSolver};
+pub use stepper::{Continuation, RunReport, StepStats, Stepper, Substep, SubstepObserver};
 
 use crate::parallel::Parallelism;
 use crate::solve::{NewtonError, NewtonFailure, NewtonSettings};

@@ -71,7 +71,13 @@ pub struct StaticSolver {
     q_prev: Vec<f64>,
     /// `f_ext(time)` when loads vary in time.
     force: Vec<f64>,
+    /// Called after every converged load increment ([`StaticSolver::set_load_step_observer`]).
+    observer: Option<LoadStepObserver>,
 }
+
+/// What [`StaticSolver::set_load_step_observer`] calls: with the load factor reached and the
+/// positions (m, every DOF) of the converged increment.
+pub type LoadStepObserver = Box<dyn FnMut(f64, &[f64]) + Send>;
 
 impl StaticSolver {
     /// Set up for `model`; checks the settings.
@@ -89,8 +95,27 @@ impl StaticSolver {
             x: vec![0.0; asm.n_free()],
             x_save: vec![0.0; asm.n_free()],
             force: Vec::new(),
+            observer: None,
             asm,
         })
+    }
+
+    /// Call `observer` after every converged load increment of later solves (the cut ones
+    /// and those of proximal relaxation's final solve too) with its load factor and
+    /// positions; `None` removes it. For checks of every state the solver produced (tests:
+    /// every load step collision-free).
+    pub fn set_load_step_observer(&mut self, observer: Option<LoadStepObserver>) {
+        self.observer = observer;
+    }
+
+    /// Hand the converged increment at load factor `lambda` to the observer.
+    fn observe(&mut self, lambda: f64) {
+        if let Some(observe) = self.observer.as_mut() {
+            for (i, &d) in self.asm.free_dofs().iter().enumerate() {
+                self.q[d] = self.x[i];
+            }
+            observe(lambda, &self.q);
+        }
     }
 
     /// `Some(error)` if the jump of the moved DOFs from the last converged load step
@@ -212,6 +237,7 @@ impl StaticSolver {
                 Ok(r) => {
                     start = if r.hessian_at_solution { Start::HessianCurrent } else { Start::Cold };
                     report.load_steps.push(r);
+                    self.observe(lambda);
                     done = next;
                     streak += 1;
                     if streak >= 2 && level > 0 && done.is_multiple_of(1 << (levels - level + 1)) {
@@ -231,6 +257,7 @@ impl StaticSolver {
                             model.step_data().update(|s| s.load_factor = lambda);
                         }
                         if let Some(steps) = self.relax(model, &q_start, lambda, &mut report) {
+                            self.observe(lambda);
                             report.relaxation_steps += steps;
                             done = target;
                             level = 0;

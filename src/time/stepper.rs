@@ -221,6 +221,25 @@ pub struct Continuation {
     pub previous_dt: f64,
 }
 
+/// A converged sub-step, as [`Stepper::set_substep_observer`] hands it over.
+#[derive(Clone, Copy, Debug)]
+pub struct Substep<'a> {
+    /// The time (s) at the end of the sub-step.
+    pub time: f64,
+    /// The sub-step's size (s).
+    pub dt: f64,
+    /// Whether the state is kept: false for a sub-step that the error control
+    /// ([`super::StepSettings::adaptive`]) rejects (it is retried at half the size).
+    pub accepted: bool,
+    /// Positions (m) at the end of the sub-step (every DOF).
+    pub q: &'a [f64],
+    /// Velocities (m/s) at the end of the sub-step.
+    pub v: &'a [f64],
+}
+
+/// What [`Stepper::set_substep_observer`] calls.
+pub type SubstepObserver = Box<dyn FnMut(&Substep<'_>) + Send>;
+
 /// The dynamic stepper of one model: owns the sparsity pattern, the symbolic factorization
 /// (through [`Newton`]), the scheme's history and the work buffers, all set up once.
 pub struct Stepper {
@@ -268,6 +287,8 @@ pub struct Stepper {
     /// groups of [`Scheme::contact_at_end`].
     contact: Vec<bool>,
     others: Vec<bool>,
+    /// Called after every converged sub-step solve ([`Stepper::set_substep_observer`]).
+    substep_observer: Option<SubstepObserver>,
 }
 
 impl Stepper {
@@ -305,8 +326,18 @@ impl Stepper {
             start_dq: Vec::new(),
             contact: model.terms().iter().map(|t| t.limits_steps()).collect(),
             others: model.terms().iter().map(|t| !t.limits_steps()).collect(),
+            substep_observer: None,
             asm,
         })
+    }
+
+    /// Call `observer` after every converged sub-step solve of every later step: those of
+    /// dt halving and of the error control, the rejected ones too (flagged), with the
+    /// sub-step's end state, before the step is complete (a failed step's earlier sub-steps
+    /// included, though the state handed back is the step's start). `None` removes it. For
+    /// checks of every state the solver produced (tests: every sub-step collision-free).
+    pub fn set_substep_observer(&mut self, observer: Option<SubstepObserver>) {
+        self.substep_observer = observer;
     }
 
     /// The settings.
@@ -524,17 +555,24 @@ impl Stepper {
                 Ok(report) => {
                     stats.newton.absorb(&report);
                     let mut may_grow = true;
-                    if let Some(tol) = control {
-                        let est = self.error_estimate(q, h);
-                        if (est.is_nan() || est > tol) && level < levels {
-                            q.copy_from_slice(&self.q_save);
-                            v.copy_from_slice(&self.v_save);
-                            hist.clone_from(&self.hist_save);
-                            stats.rejected += 1;
-                            level += 1;
-                            streak = 0;
-                            continue;
-                        }
+                    let est = control.map(|_| self.error_estimate(q, h));
+                    let rejected = match (control, est) {
+                        (Some(tol), Some(est)) => (est.is_nan() || est > tol) && level < levels,
+                        _ => false,
+                    };
+                    if let Some(observe) = self.substep_observer.as_mut() {
+                        observe(&Substep { time: t + h, dt: h, accepted: !rejected, q, v });
+                    }
+                    if rejected {
+                        q.copy_from_slice(&self.q_save);
+                        v.copy_from_slice(&self.v_save);
+                        hist.clone_from(&self.hist_save);
+                        stats.rejected += 1;
+                        level += 1;
+                        streak = 0;
+                        continue;
+                    }
+                    if let (Some(tol), Some(est)) = (control, est) {
                         stats.error_estimate = stats.error_estimate.max(est);
                         let p = self.settings.scheme.order() as i32 + 1;
                         may_grow = est * 2f64.powi(p) < 0.5 * tol;
