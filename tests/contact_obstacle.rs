@@ -317,3 +317,40 @@ fn a_plate_dropped_without_damping_never_gains_energy_under_midpoint_and_newmark
         assert!(highest <= 1e-9 * fall, "{}: energy gain {highest} J", scheme.name());
     }
 }
+
+/// The contact rule of implicit midpoint and Newmark keeps a state at rest on contact at
+/// rest (`src/time/scheme.rs`, *Contact*: with the contact force held at its end value the
+/// fixed point of a step is the static equilibrium, contact force = weight; a rule that
+/// kept only Newmark's end-weight gamma of it would need twice the weight). From the static
+/// solution of a plate on the ground, 100 undamped steps of each keep every node within
+/// 1e-12 m of it and slower than 1e-9 m/s, and the contact force equals the weight within
+/// 1e-6 (Newton's tolerance).
+#[test]
+fn a_plate_at_rest_on_the_ground_stays_at_rest_under_midpoint_and_newmark() {
+    use lamina::time::{Scheme, StaticSettings, StaticSolver};
+    let ground = spec("shape = { kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }");
+    let m = model(sheet(5, 0.04, 0.5 * H + 3e-5), 1e7, ground, [0.0, 0.0, -G]);
+    let mut rest = m.initial_positions().to_vec();
+    let statics = StaticSettings { newton: newton(), ..Default::default() };
+    StaticSolver::new(&m, statics).unwrap().solve(&m, &mut rest).unwrap();
+    let weight: f64 = m.masses().iter().sum::<f64>() * G;
+    for scheme in [Scheme::ImplicitMidpoint, Scheme::NEWMARK] {
+        let settings = StepSettings { dt: 2e-3, scheme, newton: newton(), ..Default::default() };
+        let mut stepper = Stepper::new(&m, settings).unwrap();
+        let mut st = m.initial_state();
+        st.q.clone_from(&rest);
+        stepper.run(&m, &mut st, 100, |_, _| {}).unwrap_or_else(|e| panic!("{}: {e}", scheme.name()));
+        let moved = st.q.iter().zip(&rest).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let speed = st.v.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        let mut grad = vec![0.0; st.q.len()];
+        obstacle_term(&m).add_gradient(&st.q, &mut grad).unwrap();
+        let contact: f64 = -grad.chunks(3).map(|g| g[2]).sum::<f64>();
+        println!(
+            "{}: moved {moved:e} m, speed {speed:e} m/s, contact/weight - 1 = {:e}",
+            scheme.name(),
+            contact / weight - 1.0
+        );
+        assert!(moved < 1e-12 && speed < 1e-9, "{}: moved {moved} m, speed {speed} m/s", scheme.name());
+        assert!((contact / weight - 1.0).abs() < 1e-6, "{}: contact {contact} N, weight {weight} N", scheme.name());
+    }
+}
