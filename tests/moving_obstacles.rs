@@ -303,3 +303,52 @@ fn only_bounded_planes_turn() {
             .is_ok()
     );
 }
+
+/// Issue 22 item 3 with a moving obstacle: the fast sphere above under every dynamic scheme.
+/// Implicit midpoint's contact terms saw the sphere where it is at mid-step while the step's
+/// end state was accepted at the end time: the sphere passed through the drum in the first
+/// step (at t = 2 ms the ray below met the sheet 0 times, no triangle inside the sphere at
+/// that frame). Now they are evaluated at the end state and time (`src/time/scheme.rs`,
+/// *Contact*) and Newton's first iterate is carried with the sphere up to that time. At
+/// every accepted state every triangle stays outside the sphere where it
+/// then is (closest-point distance > R + h/2 - 1e-12 m), and the sphere is still below the
+/// sheet: the vertical ray up from its centre crosses the sheet's triangles an odd number
+/// of times (exact segment-triangle predicates; the sheet with its rim fixed at z = 0
+/// separates the sphere's start from the space above it, so an even count means it passed
+/// through). (The undamped schemes bounce the sheet off the frictionless sphere: its centre
+/// node may end beside and below the sphere's centre, so that is not asserted here.)
+#[test]
+fn a_fast_sphere_never_passes_through_under_every_scheme() {
+    use lamina::time::Scheme;
+    let (r, z0, lift) = (5e-3, -0.02, 0.06);
+    for scheme in [Scheme::ImplicitEuler, Scheme::NEWMARK, Scheme::ImplicitMidpoint, Scheme::Bdf2] {
+        let (model, mesh) = drum(&format!(
+            "shape = {{ kind = \"sphere\", center = [0.0, 0.0, {z0}], radius = {r} }}\n\
+             motion = {{ translation = [0.0, 0.0, {lift}], profile = {{ kind = \"ramp\", start = 0.0, end = 0.003 }} }}"
+        ));
+        let mut worst = f64::INFINITY;
+        let mut stepper = Stepper::new(&model, StepSettings { dt: 2e-3, scheme, ..Default::default() }).unwrap();
+        let mut st = model.initial_state();
+        let result = stepper.run(&model, &mut st, 5, |s, _| {
+            let zc = z0 + lift * (s.time / 0.003).min(1.0);
+            let d = triangle_distance(&s.q, &mesh.triangles, V::new(0.0, 0.0, zc)) - r - 0.5 * H;
+            worst = worst.min(d);
+            assert!(d > -1e-12, "{} t = {} s: a triangle {d} m inside the sphere", scheme.name(), s.time);
+            let x = |n: usize| V::new(s.q[3 * n], s.q[3 * n + 1], s.q[3 * n + 2]);
+            let (from, to) = (V::new(0.0, 0.0, zc), V::new(0.0, 0.0, zc + 1.0));
+            let hits = mesh
+                .triangles
+                .iter()
+                .filter(|t| lamina::testing::segment_meets_triangle(&from, &to, [&x(t[0]), &x(t[1]), &x(t[2])]))
+                .count();
+            assert!(
+                hits % 2 == 1,
+                "{} t = {} s: the ray up from the sphere meets the sheet {hits} times",
+                scheme.name(),
+                s.time
+            );
+        });
+        println!("{}: smallest triangle gap {worst} m, {:?}", scheme.name(), result.as_ref().map(|r| r.steps));
+        result.unwrap_or_else(|e| panic!("{}: {e}", scheme.name()));
+    }
+}

@@ -745,14 +745,16 @@ impl Stepper {
     /// half the size).
     ///
     /// `ends_at_twice`: the unknown is implicit midpoint's `y`, whose step ends at `2 y - q`:
-    /// the path checked is then `q -> 2 y - q`, which passes through `y`.
+    /// the path checked is then `q -> 2 y - q`, the one its contact terms see. Moving
+    /// obstacles go from their place at `t` to their place at `contact_time` (s), the time
+    /// the contact terms are evaluated at (the end of the step, [`Scheme::contact_at_end`]).
     fn check_start(
         &mut self,
         model: &Model,
         q: &[f64],
         t: f64,
         dt: f64,
-        force_time: f64,
+        contact_time: f64,
         ends_at_twice: bool,
     ) -> Result<(), NewtonError> {
         if !model.terms().iter().any(|t| t.limits_steps()) {
@@ -769,7 +771,7 @@ impl Stepper {
         }
         let twice = if ends_at_twice { 2.0 } else { 1.0 };
         self.start_dq.iter_mut().for_each(|d| *d *= twice);
-        if self.start_limit(model, q, t, force_time) >= 1.0 {
+        if self.start_limit(model, q, t, contact_time) >= 1.0 {
             return Ok(());
         }
         // The predictor's share: start the free DOFs where they are.
@@ -778,7 +780,7 @@ impl Stepper {
                 self.x[i] = q[d];
                 self.start_dq[d] = 0.0;
             }
-            if self.start_limit(model, q, t, force_time) >= 1.0 {
+            if self.start_limit(model, q, t, contact_time) >= 1.0 {
                 return Ok(());
             }
         }
@@ -788,14 +790,16 @@ impl Stepper {
         if !movers.is_empty() {
             let mut push = vec![0.0; q.len()];
             for m in &movers {
-                m.push_guess(q, t, force_time, &mut push);
+                m.push_guess(q, t, contact_time, &mut push);
             }
             if free.iter().any(|&d| push[d] != 0.0) {
+                // The end state is carried by the push (the obstacle's motion up to the time
+                // of the contact terms, the end of the step): the midpoint unknown by half.
                 for (i, &d) in free.iter().enumerate() {
-                    self.x[i] = q[d] + push[d];
-                    self.start_dq[d] = twice * push[d];
+                    self.x[i] = q[d] + push[d] / twice;
+                    self.start_dq[d] = push[d];
                 }
-                if self.start_limit(model, q, t, force_time) >= 1.0 {
+                if self.start_limit(model, q, t, contact_time) >= 1.0 {
                     return Ok(());
                 }
                 for (i, &d) in free.iter().enumerate() {
@@ -813,15 +817,15 @@ impl Stepper {
             for d in m.nodes.iter().flat_map(|&i| 3 * i..3 * i + 3) {
                 self.start_dq[d] = all[d];
             }
-            let s = self.start_limit(model, q, t, force_time);
+            let s = self.start_limit(model, q, t, contact_time);
             if s < 1.0 {
                 culprit = Some((k, m.nodes.len(), s));
                 break;
             }
         }
         self.start_dq = all;
-        let limit = self.start_limit(model, q, t, force_time);
-        let mover = movers.iter().find(|m| m.path_limit(q, &self.start_dq, t, force_time) < 1.0);
+        let limit = self.start_limit(model, q, t, contact_time);
+        let mover = movers.iter().find(|m| m.path_limit(q, &self.start_dq, t, contact_time) < 1.0);
         let which = match (culprit, mover) {
             (Some((k, n, s)), _) => format!(
                 "prescribed motion boundary.move.{k} ({n} nodes; {s:.3} of its displacement admitted) would move \
@@ -831,7 +835,7 @@ impl Stepper {
                 "the motion of obstacle term '{}' ({:.3} of it admitted, the sheet's nodes in front of it carried \
                  along) would move it into the sheet",
                 m.name(),
-                m.path_limit(q, &self.start_dq, t, force_time)
+                m.path_limit(q, &self.start_dq, t, contact_time)
             ),
             (None, None) => format!(
                 "the prescribed motions together ({limit:.3} of their displacement admitted) would move their \
