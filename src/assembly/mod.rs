@@ -286,7 +286,7 @@ impl Assembler {
             let parallel = !contended && self.adaptive.parallel_next();
             let start = std::time::Instant::now();
             let r = if parallel {
-                self.assemble_parallel(terms, q, grad, projection)
+                self.assemble_parallel(terms, q, grad, projection, None)
             } else {
                 self.assemble_serial(terms, q, grad, projection)
             };
@@ -306,8 +306,10 @@ impl Assembler {
     /// list the assembler was built for) at `q`; `clear`: zero `grad` and the Hessian first.
     /// With it a solver evaluates parts of the term list at different positions into one
     /// system (implicit midpoint's contact terms at the step's end state,
-    /// [`crate::time::scheme`]). Only the selected terms are prepared at `q`. Serial (the
-    /// parallel assembly covers whole term lists).
+    /// [`crate::time::scheme`]). Only the selected terms are prepared at `q`. With
+    /// [`Assembler::set_parallel`] on several threads unless the machine is contended
+    /// (bit-identical to the serial subset; untimed, as the parallel-or-serial measurement is
+    /// of whole assemblies).
     #[allow(clippy::too_many_arguments)]
     pub fn assemble_subset(
         &mut self,
@@ -328,6 +330,25 @@ impl Assembler {
             grad.fill(0.0);
             self.hessian.val_mut().fill(0.0);
         }
+        if self.parallel && self.threads() > 1 {
+            let contended = self.threads == 0 && crate::parallel::contended();
+            if !contended && self.adaptive.parallel_next() {
+                return self.assemble_parallel(terms, q, grad, projection, Some(select));
+            }
+        }
+        self.assemble_subset_serial(terms, select, q, grad, projection)
+    }
+
+    /// [`Assembler::assemble_subset`] on the calling thread, after the pattern update and
+    /// the clearing.
+    fn assemble_subset_serial(
+        &mut self,
+        terms: &[Box<dyn ElasticTerm>],
+        select: &[bool],
+        q: &[f64],
+        grad: &mut [f64],
+        projection: Projection,
+    ) -> Result<f64, NonFiniteError> {
         let values = self.hessian.val_mut();
         let mut e = 0.0;
         for (((term, hess_map), grad_map), _) in
@@ -452,6 +473,54 @@ mod tests {
 
     fn deferred_fraction(asm: &Assembler) -> f64 {
         asm.deferred_fraction().unwrap()
+    }
+
+    /// Subsets assembled in two passes (the second onto the first, as implicit midpoint's
+    /// contact terms and the others are) give the parallel assembly's bits on every thread
+    /// count, and the two passes sum to the whole assembly's energy and gradient.
+    #[test]
+    fn parallel_subset_assembly_is_bit_identical_to_serial() {
+        for shuffled in [false, true] {
+            let mesh = plate(shuffled);
+            let q = perturbed(&mesh);
+            let q2: Vec<f64> = q.iter().map(|x| 1.01 * x).collect();
+            let free: Vec<bool> = (0..mesh.n_dofs()).map(|d| d >= 6).collect();
+            let terms = terms(&mesh, Backend::Analytic);
+            let (first, second) = ([false, true], [true, false]);
+            let two_passes = |asm: &mut Assembler, g: &mut Vec<f64>| {
+                let a = asm.assemble_subset(&terms, &first, &q2, g, Projection::AsConfigured, true).unwrap();
+                let b = asm.assemble_subset(&terms, &second, &q, g, Projection::AsConfigured, false).unwrap();
+                (a, b, asm.hessian().val().to_vec())
+            };
+            let mut serial = Assembler::new(&terms, mesh.n_dofs(), &free);
+            let mut g1 = vec![0.0; q.len()];
+            let (a1, b1, h1) = two_passes(&mut serial, &mut g1);
+            for threads in [2, 3, 7] {
+                let mut parallel = Assembler::new(&terms, mesh.n_dofs(), &free);
+                parallel.set_parallel(true);
+                parallel.set_ranges(threads);
+                for _ in 0..2 {
+                    let mut g2 = vec![f64::NAN; q.len()];
+                    let (a2, b2, h2) = two_passes(&mut parallel, &mut g2);
+                    let what = format!("{threads} threads, shuffled {shuffled}");
+                    assert_eq!((a1.to_bits(), b1.to_bits()), (a2.to_bits(), b2.to_bits()), "{what}: energies");
+                    assert_eq!(bits(&g1), bits(&g2), "{what}: gradient");
+                    assert_eq!(bits(&h1), bits(&h2), "{what}: Hessian");
+                }
+            }
+            // At one position the passes make up the whole assembly (to round-off: the sums'
+            // order differs).
+            let mut whole = Assembler::new(&terms, mesh.n_dofs(), &free);
+            let mut g = vec![0.0; q.len()];
+            let e = whole.assemble(&terms, &q, &mut g).unwrap();
+            let mut parts = Assembler::new(&terms, mesh.n_dofs(), &free);
+            let mut gp = vec![0.0; q.len()];
+            let ep = parts.assemble_subset(&terms, &first, &q, &mut gp, Projection::AsConfigured, true).unwrap()
+                + parts.assemble_subset(&terms, &second, &q, &mut gp, Projection::AsConfigured, false).unwrap();
+            assert!((e - ep).abs() <= 1e-14 * e.abs(), "{e} vs {ep}");
+            let scale = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(g.iter().zip(&gp).all(|(a, b)| (a - b).abs() <= 1e-12 * scale));
+        }
     }
 
     /// Parallel assembly must equal the serial one to the last bit (energy, gradient and

@@ -61,15 +61,26 @@ use std::sync::{Mutex, PoisonError, RwLock, TryLockError};
 impl Assembler {
     /// [`Assembler::assemble`] on [`Assembler::threads`] threads (module docs); the Hessian
     /// values and `grad` are already zeroed.
+    ///
+    /// `select`: only the terms flagged (by index) are assembled, added to what the arrays
+    /// hold ([`Assembler::assemble_subset`]); the others' pieces are skipped with their
+    /// deferred buffers zeroed, so the sums are the serial subset's, bit for bit (a skipped
+    /// piece adds nothing to any slot's sequence of contributions).
     pub(super) fn assemble_parallel(
         &mut self,
         terms: &[Box<dyn ElasticTerm>],
         q: &[f64],
         grad: &mut [f64],
         projection: Projection,
+        select: Option<&[bool]>,
     ) -> Result<f64, NonFiniteError> {
         let threads = self.threads();
-        let Some(helpers) = crate::parallel::pool() else { return self.assemble_serial(terms, q, grad, projection) };
+        let Some(helpers) = crate::parallel::pool() else {
+            return match select {
+                None => self.assemble_serial(terms, q, grad, projection),
+                Some(select) => self.assemble_subset_serial(terms, select, q, grad, projection),
+            };
+        };
         let nnz = self.hessian.val().len();
         let plan = match &mut self.plan {
             Some(plan) if plan.fits(terms, threads) => plan,
@@ -81,12 +92,12 @@ impl Assembler {
             let plan = &*plan;
             helpers.in_place_scope(|scope| {
                 for j in 1..threads {
-                    scope.spawn(move |_| plan.work(j, terms, q, projection, values, grad));
+                    scope.spawn(move |_| plan.work(j, terms, q, projection, values, grad, select));
                 }
                 // End the keep-awake jobs now that ours are queued: the helpers go straight
                 // from spinning to our jobs.
                 crate::parallel::wake();
-                plan.work(0, terms, q, projection, values, grad);
+                plan.work(0, terms, q, projection, values, grad, select);
                 // Spin until the spawned jobs are done too, so that the scope's own wait (which
                 // sleeps, and waking up takes tens of microseconds) finds them finished; end
                 // any keep-awake job another assembler left queued ahead of our jobs.
@@ -305,10 +316,11 @@ impl ParallelPlan {
         projection: Projection,
         values: SharedArray<'_>,
         grad: SharedArray<'_>,
+        select: Option<&[bool]>,
     ) {
         let n = self.ranges.len();
         for i in (0..n).map(|i| (j + i) % n) {
-            run_range(&self.ranges[i], &self.ranges_left, terms, q, projection, values, grad);
+            run_range(&self.ranges[i], &self.ranges_left, terms, q, projection, values, grad, select);
         }
         spin_until_zero(&self.ranges_left);
         for i in (0..n).map(|i| (j + i) % n) {
@@ -415,9 +427,11 @@ fn split(owner: &mut u32, range: u32, local: u16, slot: u32, direct: &mut Scatte
     map.slot.push(slot);
 }
 
-/// Run `range` (its piece of every term, in term order) unless another thread has already
-/// run or is running it, then count it in `left` as finished. A piece stops at its first
-/// non-finite stencil, and the range then stops too.
+/// Run `range` (its piece of every term, in term order; with `select`, of the flagged terms,
+/// the others' pieces zeroed) unless another thread has already run or is running it, then
+/// count it in `left` as finished. A piece stops at its first non-finite stencil, and the
+/// range then stops too.
+#[allow(clippy::too_many_arguments)]
 fn run_range(
     range: &RwLock<RangeWork>,
     left: &AtomicUsize,
@@ -426,6 +440,7 @@ fn run_range(
     projection: Projection,
     values: SharedArray<'_>,
     grad: SharedArray<'_>,
+    select: Option<&[bool]>,
 ) {
     let mut work = match range.try_write() {
         Ok(work) => work,
@@ -437,7 +452,15 @@ fn run_range(
     }
     let done = Finished(left);
     let first = work.first;
-    for (term, piece) in terms.iter().zip(&mut work.pieces) {
+    for (t, (term, piece)) in terms.iter().zip(&mut work.pieces).enumerate() {
+        if select.is_some_and(|s| !s[t]) {
+            piece.hess_buffer.fill(0.0);
+            piece.grad_buffer.fill(0.0);
+            piece.energies.fill(0.0);
+            piece.energy = 0.0;
+            piece.result = Ok(());
+            continue;
+        }
         let start = piece.stencils.start;
         let mut energy = 0.0;
         let Piece {
