@@ -308,6 +308,7 @@ impl ParallelPlan {
     /// Whoever runs what, each range and each task runs exactly once, by one thread; the
     /// calling thread (`j = 0`) never waits for a job that has not started, so the assembly
     /// finishes even if the pool never gets to its jobs.
+    #[allow(clippy::too_many_arguments)]
     fn work(
         &self,
         j: usize,
