@@ -148,10 +148,20 @@ fn a_static_load_step_never_jumps_a_moved_node_through_an_obstacle() {
         .unwrap();
     let mut q = model.initial_positions().to_vec();
     let settings = StaticSettings { load_steps: 1, max_load_cuts: 4, ..Default::default() };
-    let e = StaticSolver::new(&model, settings).unwrap().solve(&model, &mut q).unwrap_err().to_string();
+    let mut solver = StaticSolver::new(&model, settings).unwrap();
+    // Every converged (cut) increment too keeps the node above the plate.
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let record = seen.clone();
+    solver.set_load_step_observer(Some(Box::new(move |lambda, q: &[f64]| {
+        record.lock().unwrap().push((lambda, q[3 * 60 + 2]))
+    })));
+    let e = solver.solve(&model, &mut q).unwrap_err().to_string();
     println!("{e}");
     assert!(e.contains("would move their nodes into contact") && e.contains("the load step is cut"), "{e}");
     assert!(q[3 * 60 + 2] > -0.01, "the node is above the plate: z = {} m", q[3 * 60 + 2]);
+    let seen = seen.lock().unwrap().clone();
+    println!("converged increments (load factor, node z): {seen:?}");
+    assert!(!seen.is_empty() && seen.iter().all(|&(_, z)| z > -0.01), "{seen:?}");
 }
 
 /// The box's 12 face triangles (outward) from its 8 corners `c` (corner `k` has bit 0 for
