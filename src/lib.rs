@@ -145,6 +145,7 @@ pub mod diff;
 pub mod dofs;
 pub mod energy;
 pub mod io;
+pub mod kinds;
 pub mod loads;
 pub mod mesh;
 pub mod model;

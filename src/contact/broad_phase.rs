@@ -16,7 +16,7 @@
 //! the one output whose size depends on the geometry (every pair, n^2, when one long swept
 //! box makes the cells as large as the sheet): [`candidates_bounded`] stops at a bound, and
 //! the self-contact term then shortens the update it sweeps
-//! ([`crate::energy::self_contact`]). Building and
+//! ([`crate::contact::self_contact`]). Building and
 //! querying cost O(n) for a sheet whose primitives are of similar size (n: primitives);
 //! README "Self-contact" has the measurements. A small grid was preferred to a BVH crate:
 //! a sheet's primitives are near-uniform in size (the case a grid is best at), the boxes

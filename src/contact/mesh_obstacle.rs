@@ -28,7 +28,9 @@
 //! [`super::broad_phase::HashGrid`]) at the sheet's positions `q_ref` and the obstacle's
 //! pose `s_ref`, valid while `|q - q_ref|_max + |s - s_ref| <= m`; refreshed by
 //! [`ElasticTerm::prepare`] (margin `d_hat`) and by [`ElasticTerm::step_limit`] (margin the
-//! update's largest node motion), exactly as for self-contact.
+//! update's largest node motion). The pair set, its refresh and coverage, the step limit's
+//! loop, the derivative loops and the lagged friction list are [`super::pairs`]'s, shared
+//! with self-contact; this file says what the obstacle's pairs are ([`PairKinds`]).
 //!
 //! Never through: [`ElasticTerm::step_limit`] is the smallest additive-CCD time of impact
 //! ([`super::ccd::additive_toi_to`]) over the three pair types for the sheet's update, the
@@ -61,22 +63,16 @@
 use super::adaptive::AdaptiveStiffness;
 use super::barrier::barrier;
 use super::barrier::barrier_slope;
-use super::broad_phase::{Aabb, HashGrid, max_motion};
+use super::broad_phase::{Aabb, HashGrid};
 use super::ccd::{PairKind, additive_toi_to};
 use super::distance::{edge_edge_mollifier, mollifier_threshold, point_triangle_squared, segment_segment_squared};
-use super::friction::FrictionRest;
 use super::obstacle::{Motion, Pose, SAFETY, Stiffness};
-use super::pair_friction::{PairFriction, PairFrictionRest};
+use super::pairs::{ContactPoint, PairKinds, PairSet, Sheet};
 use crate::diff::real::{Real, node};
 use crate::diff::{self, Stencil};
-use crate::energy::{
-    Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, Projection, StencilNodes, StencilVisitor, StepHandle,
-};
+use crate::energy::{Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, StepHandle};
 use crate::mesh::{Topology, TriMesh};
 use nalgebra::{SVector, Vector3};
-use std::ops::Range;
-use std::sync::RwLock;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 /// Rest data of a mesh-obstacle barrier: the obstacle's primitive at the solve's time and
 /// the barrier's constants.
@@ -308,11 +304,9 @@ pub struct MeshObstacleSettings {
     pub friction_velocity: f64,
 }
 
-/// The candidate pairs and the region they are valid in.
-struct Pairs {
-    q_ref: Vec<f64>,
-    pose_ref: Pose,
-    margin: f64,
+/// A mesh obstacle's candidate pairs, in stencil order: node-face, face-node, edge-edge.
+#[derive(Default)]
+pub struct MeshPairs {
     /// `[sheet node, obstacle triangle]`.
     nf: Vec<[usize; 2]>,
     /// `[obstacle vertex, sheet triangle]`.
@@ -323,20 +317,6 @@ struct Pairs {
     ee_eps: Vec<f64>,
 }
 
-impl Default for Pairs {
-    fn default() -> Self {
-        Self {
-            q_ref: Vec::new(),
-            pose_ref: Pose::identity(),
-            margin: 0.0,
-            nf: Vec::new(),
-            fv: Vec::new(),
-            ee: Vec::new(),
-            ee_eps: Vec::new(),
-        }
-    }
-}
-
 /// Which pair a stencil is.
 #[derive(Clone, Copy)]
 enum Pair {
@@ -345,7 +325,7 @@ enum Pair {
     EdgeEdge(usize, usize, f64),
 }
 
-impl Pairs {
+impl MeshPairs {
     fn len(&self) -> usize {
         self.nf.len() + self.fv.len() + self.ee.len()
     }
@@ -370,18 +350,12 @@ pub struct MeshObstacleTerm {
     hessian_mode: HessianMode,
     obstacle: ObstacleMesh,
     settings: MeshObstacleSettings,
-    /// Sheet rest positions (m), for the mollifier thresholds.
-    rest: Vec<f64>,
-    nodes: Vec<usize>,
-    edges: Vec<[usize; 2]>,
-    triangles: Vec<[usize; 3]>,
+    /// The sheet: rest positions (m, for the mollifier thresholds), nodes, edges, triangles.
+    sheet: Sheet,
     step: StepHandle,
-    pairs: RwLock<Pairs>,
-    /// The friction stencils of the solve (lagged at its start, [`super::pair_friction`]):
-    /// each pair's three sheet nodes and rest data; stencils `pairs.len()..` of the term.
-    friction: RwLock<Vec<([usize; 3], PairFrictionRest)>>,
-    version: AtomicU64,
-    refreshes: AtomicUsize,
+    /// The candidate pairs and the friction stencils of the solve (lagged at its start,
+    /// [`super::pair_friction`]; stencils `pairs..` of the term).
+    pairs: PairSet<MeshPairs, Pose>,
 }
 
 #[inline]
@@ -389,16 +363,32 @@ fn p3(q: &[f64], n: usize) -> [f64; 3] {
     [q[3 * n], q[3 * n + 1], q[3 * n + 2]]
 }
 
-/// Scatter local derivatives of `N` coordinates (the first `N / 3` of the 3 slots) into the
+/// Local derivatives of `N` coordinates (the first `N / 3` of the 3 slots) in the
 /// 9-coordinate layout.
 #[inline]
-fn embed<const N: usize>(d: &Derivs<N>, g: &mut [f64; 9], h: &mut [f64; 81]) {
+fn embed<const N: usize>(d: &Derivs<N>) -> Derivs<9> {
+    let mut out = Derivs::<9>::zeros();
+    out.value = d.value;
     for a in 0..N {
-        g[a] = d.grad[a];
+        out.grad[a] = d.grad[a];
         for b in 0..N {
-            h[b * 9 + a] = d.hess[(a, b)];
+            out.hess[(a, b)] = d.hess[(a, b)];
         }
     }
+    out
+}
+
+/// A gradient of `N` coordinates (the first `N / 3` of the 3 slots) in the 9-coordinate
+/// layout.
+#[inline]
+fn padded<const N: usize>((e, g): (f64, SVector<f64, N>)) -> (f64, SVector<f64, 9>) {
+    (e, SVector::from_fn(|i, _| if i < N { g[i] } else { 0.0 }))
+}
+
+/// The first `N / 3` nodes of `n` gathered from `q` (m).
+#[inline]
+fn gather<const N: usize>(q: &[f64], n: &[usize; 3]) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| q[3 * n[i / 3] + i % 3])
 }
 
 impl MeshObstacleTerm {
@@ -412,31 +402,18 @@ impl MeshObstacleTerm {
         triangles: Vec<[usize; 3]>,
         step: &StepHandle,
     ) -> Self {
-        let mut used = vec![false; rest.len() / 3];
-        for t in &triangles {
-            for &v in t {
-                used[v] = true;
-            }
-        }
-        let nodes = (0..used.len()).filter(|&i| used[i]).collect();
         let term = Self {
             name: "obstacle".into(),
             backend: Backend::Ad,
             hessian_mode: HessianMode::Exact,
             obstacle,
             settings,
-            nodes,
-            edges,
-            triangles,
+            sheet: Sheet::new(rest, edges, triangles),
             step: step.clone(),
-            pairs: RwLock::new(Pairs::default()),
-            friction: RwLock::new(Vec::new()),
-            version: AtomicU64::new(0),
-            refreshes: AtomicUsize::new(0),
-            rest,
+            pairs: PairSet::new(Pose::identity()),
         };
-        let q = term.rest.clone();
-        term.refresh(&q, term.settings.d_hat, term.pose(0.0));
+        let q = term.sheet.rest.clone();
+        term.pairs.refresh(&term, &q, None, &term.pose(0.0), term.settings.d_hat, usize::MAX);
         term
     }
 
@@ -463,7 +440,7 @@ impl MeshObstacleTerm {
 
     /// How often the candidates were searched and how often the stencil list changed.
     pub fn refresh_counts(&self) -> (usize, u64) {
-        (self.refreshes.load(Ordering::Relaxed), self.version.load(Ordering::Relaxed))
+        self.pairs.refresh_counts()
     }
 
     /// The number of node-face, face-node and edge-edge candidates now.
@@ -503,8 +480,8 @@ impl MeshObstacleTerm {
         }
     }
 
-    fn read(&self) -> std::sync::RwLockReadGuard<'_, Pairs> {
-        self.pairs.read().unwrap_or_else(|e| e.into_inner())
+    fn read(&self) -> super::pairs::Pairs<'_, MeshPairs, Pose> {
+        self.pairs.read()
     }
 
     /// The boxes (m) of the sheet's nodes, edges and triangles at `q` and of the obstacle's
@@ -519,9 +496,9 @@ impl MeshObstacleTerm {
         };
         let sbox = |ns: &[usize]| Aabb::of_nodes(ns, q, None, r);
         [
-            self.nodes.iter().map(|&n| sbox(&[n])).collect(),
-            self.edges.iter().map(|e| sbox(e)).collect(),
-            self.triangles.iter().map(|t| sbox(t)).collect(),
+            self.sheet.nodes.iter().map(|&n| sbox(&[n])).collect(),
+            self.sheet.edges.iter().map(|e| sbox(e)).collect(),
+            self.sheet.triangles.iter().map(|t| sbox(t)).collect(),
             (0..self.obstacle.vertices.len()).map(|v| obox(&[v]).inflated(self.obstacle.radius)).collect(),
             self.obstacle.edges.iter().map(|e| obox(e)).collect(),
             self.obstacle.triangles.iter().map(|t| obox(t)).collect(),
@@ -530,57 +507,25 @@ impl MeshObstacleTerm {
 
     /// Every pair whose boxes (sheet at `q`, obstacle placed by `pose`) come within
     /// `radius` (m).
-    fn search(&self, q: &[f64], pose: Pose, radius: f64) -> Pairs {
+    fn search(&self, q: &[f64], pose: Pose, radius: f64) -> MeshPairs {
         let [nodes, edges, tris, overts, oedges, otris] = self.boxes(q, pose, 0.5 * radius);
         let min_cell = radius.max(f64::MIN_POSITIVE);
-        let nf = box_pairs(&nodes, &otris, min_cell).into_iter().map(|[i, t]| [self.nodes[i], t]).collect();
+        let nf = box_pairs(&nodes, &otris, min_cell).into_iter().map(|[i, t]| [self.sheet.nodes[i], t]).collect();
         let ob = &self.obstacle;
         let ee: Vec<[usize; 2]> =
             box_pairs(&edges, &oedges, min_cell).into_iter().filter(|p| !ob.flat_edges[p[1]]).collect();
         let fv = box_pairs(&overts, &tris, min_cell).into_iter().filter(|p| !ob.flat_vertices[p[0]]).collect();
-        let r = &self.rest;
+        let r = &self.sheet.rest;
         let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
         let o = |n: usize| Vector3::from(self.obstacle.vertices[n]);
         let ee_eps = ee
             .iter()
             .map(|[a, b]| {
-                let (ea, eb) = (self.edges[*a], self.obstacle.edges[*b]);
+                let (ea, eb) = (self.sheet.edges[*a], self.obstacle.edges[*b]);
                 mollifier_threshold([&v(ea[0]), &v(ea[1])], [&o(eb[0]), &o(eb[1])])
             })
             .collect();
-        Pairs { nf, fv, ee, ee_eps, ..Default::default() }
-    }
-
-    /// Find the candidates valid within `margin` (m) of `q` and `pose`; the list (and the
-    /// version) changes only if the candidates did.
-    fn refresh(&self, q: &[f64], margin: f64, pose: Pose) {
-        let s = &self.settings;
-        let c = self.search(q, pose, s.d_hat + s.offset + 2.0 * margin);
-        self.refreshes.fetch_add(1, Ordering::Relaxed);
-        let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
-        if c.nf != p.nf || c.fv != p.fv || c.ee != p.ee {
-            p.nf = c.nf;
-            p.fv = c.fv;
-            p.ee = c.ee;
-            p.ee_eps = c.ee_eps;
-            self.version.fetch_add(1, Ordering::Relaxed);
-        }
-        p.q_ref.clear();
-        p.q_ref.extend_from_slice(q);
-        p.pose_ref = pose;
-        p.margin = margin;
-    }
-
-    fn covered(&self, p: &Pairs, q: &[f64], pose: Pose, extra: f64) -> bool {
-        if p.q_ref.len() != q.len() {
-            return false;
-        }
-        let mut m = 0.0f64;
-        for (a, b) in q.chunks_exact(3).zip(p.q_ref.chunks_exact(3)) {
-            m = m.max((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2));
-        }
-        let ds = pose.largest_move(&p.pose_ref, &self.obstacle.vertices);
-        m.sqrt() + ds + extra <= p.margin
+        MeshPairs { nf, fv, ee, ee_eps }
     }
 
     /// The solve's obstacle pose (m) and kappa (N/m).
@@ -606,9 +551,9 @@ impl MeshObstacleTerm {
     fn nodes_of(&self, pair: Pair) -> [usize; 3] {
         match pair {
             Pair::NodeFace(p, _) => [p; 3],
-            Pair::FaceNode(_, t) => self.triangles[t],
+            Pair::FaceNode(_, t) => self.sheet.triangles[t],
             Pair::EdgeEdge(a, _, _) => {
-                let e = self.edges[a];
+                let e = self.sheet.edges[a];
                 [e[0], e[1], e[1]]
             }
         }
@@ -617,16 +562,16 @@ impl MeshObstacleTerm {
     fn value(&self, pair: Pair, q: &[f64], r: &MeshContactRest) -> f64 {
         let n = self.nodes_of(pair);
         match pair {
-            Pair::NodeFace(..) => NodeFaceBarrier.energy(&SVector::from(p3(q, n[0])), r),
-            Pair::FaceNode(..) => {
-                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                FaceNodeBarrier.energy(&x, r)
-            }
-            Pair::EdgeEdge(..) => {
-                let x = SVector::<f64, 6>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                EdgeEdgeObstacleBarrier.energy(&x, r)
-            }
+            Pair::NodeFace(..) => NodeFaceBarrier.energy(&gather(q, &n), r),
+            Pair::FaceNode(..) => FaceNodeBarrier.energy(&gather(q, &n), r),
+            Pair::EdgeEdge(..) => EdgeEdgeObstacleBarrier.energy(&gather(q, &n), r),
         }
+    }
+
+    /// True if the pair at `q` is within the barrier's reach `d_hat` (of the gap).
+    fn within_reach(&self, pair: Pair, q: &[f64], r: &MeshContactRest) -> bool {
+        let reach = r.d_hat + r.offset;
+        self.squared_distance(pair, q, r) < reach * reach
     }
 
     /// The pair's squared distance (m^2) at `q`.
@@ -636,11 +581,11 @@ impl MeshObstacleTerm {
         match pair {
             Pair::NodeFace(p, _) => point_triangle_squared(&s(p), [&o(0), &o(1), &o(2)]),
             Pair::FaceNode(_, t) => {
-                let t = self.triangles[t];
+                let t = self.sheet.triangles[t];
                 point_triangle_squared(&o(0), [&s(t[0]), &s(t[1]), &s(t[2])])
             }
             Pair::EdgeEdge(a, _, _) => {
-                let e = self.edges[a];
+                let e = self.sheet.edges[a];
                 segment_segment_squared([&s(e[0]), &s(e[1])], [&o(0), &o(1)])
             }
         }
@@ -648,40 +593,22 @@ impl MeshObstacleTerm {
 
     /// Energy, gradient and Hessian of a pair in the 9-coordinate layout; `None` if beyond
     /// `d_hat`.
-    fn derivs(
-        &self,
-        pair: Pair,
-        q: &[f64],
-        r: &MeshContactRest,
-        mode: HessianMode,
-        g: &mut [f64; 9],
-        h: &mut [f64; 81],
-    ) -> Option<f64> {
-        let reach = r.d_hat + r.offset;
-        if self.squared_distance(pair, q, r) >= reach * reach {
-            return None;
-        }
-        let n = self.nodes_of(pair);
-        *g = [0.0; 9];
-        *h = [0.0; 81];
-        Some(match pair {
-            Pair::NodeFace(..) => {
-                let d = diff::evaluate(&NodeFaceBarrier, &SVector::from(p3(q, n[0])), r, self.backend, mode);
-                embed(&d, g, h);
-                d.value
-            }
-            Pair::FaceNode(..) => {
-                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                let d = diff::evaluate(&FaceNodeBarrier, &x, r, self.backend, mode);
-                embed(&d, g, h);
-                d.value
-            }
-            Pair::EdgeEdge(..) => {
-                let x = SVector::<f64, 6>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                let d = diff::evaluate(&EdgeEdgeObstacleBarrier, &x, r, self.backend, mode);
-                embed(&d, g, h);
-                d.value
-            }
+    fn pair_derivs(&self, pair: Pair, q: &[f64], r: &MeshContactRest, mode: HessianMode) -> Option<Derivs<9>> {
+        let (n, b) = (self.nodes_of(pair), self.backend);
+        self.within_reach(pair, q, r).then(|| match pair {
+            Pair::NodeFace(..) => embed(&diff::evaluate(&NodeFaceBarrier, &gather(q, &n), r, b, mode)),
+            Pair::FaceNode(..) => diff::evaluate(&FaceNodeBarrier, &gather(q, &n), r, b, mode),
+            Pair::EdgeEdge(..) => embed(&diff::evaluate(&EdgeEdgeObstacleBarrier, &gather(q, &n), r, b, mode)),
+        })
+    }
+
+    /// Energy and gradient of a pair in the 9-coordinate layout; `None` if beyond `d_hat`.
+    fn pair_gradient(&self, pair: Pair, q: &[f64], r: &MeshContactRest) -> Option<(f64, SVector<f64, 9>)> {
+        let (n, b) = (self.nodes_of(pair), self.backend);
+        self.within_reach(pair, q, r).then(|| match pair {
+            Pair::NodeFace(..) => padded(diff::gradient(&NodeFaceBarrier, &gather(q, &n), r, b)),
+            Pair::FaceNode(..) => diff::gradient(&FaceNodeBarrier, &gather(q, &n), r, b),
+            Pair::EdgeEdge(..) => padded(diff::gradient(&EdgeEdgeObstacleBarrier, &gather(q, &n), r, b)),
         })
     }
 
@@ -706,11 +633,11 @@ impl MeshObstacleTerm {
                 (PairKind::PointTriangle, [s(p), o(t[0]), o(t[1]), o(t[2])], [d(p), z(t[0]), z(t[1]), z(t[2])])
             }
             Pair::FaceNode(v, t) => {
-                let t = self.triangles[t];
+                let t = self.sheet.triangles[t];
                 (PairKind::PointTriangle, [o(v), s(t[0]), s(t[1]), s(t[2])], [z(v), d(t[0]), d(t[1]), d(t[2])])
             }
             Pair::EdgeEdge(a, b, _) => {
-                let (a, b) = (self.edges[a], self.obstacle.edges[b]);
+                let (a, b) = (self.sheet.edges[a], self.obstacle.edges[b]);
                 (PairKind::EdgeEdge, [s(a[0]), s(a[1]), o(b[0]), o(b[1])], [d(a[0]), d(a[1]), z(b[0]), z(b[1])])
             }
         }
@@ -741,11 +668,11 @@ impl MeshObstacleTerm {
                         } else {
                             format!("{} {}", self.obstacle.vertex_label, v + 1)
                         };
-                        format!("gap (m) of {which} to sheet triangle {tri} {:?}", self.triangles[tri])
+                        format!("gap (m) of {which} to sheet triangle {tri} {:?}", self.sheet.triangles[tri])
                     }
                     Pair::EdgeEdge(a, b, _) => format!(
                         "gap (m) of sheet edge {:?} to obstacle edge ({}, {})",
-                        self.edges[a],
+                        self.sheet.edges[a],
                         self.obstacle.edges[b][0] + 1,
                         self.obstacle.edges[b][1] + 1
                     ),
@@ -765,7 +692,7 @@ impl MeshObstacleTerm {
         let o = |v: usize| Vector3::from(pose.apply(self.obstacle.vertices[v]));
         let s = |n: usize| Vector3::from(p3(q, n));
         for [e, tri] in box_pairs(&oedges, &tris, f64::MIN_POSITIVE) {
-            let (e, st) = (self.obstacle.edges[e], self.triangles[tri]);
+            let (e, st) = (self.obstacle.edges[e], self.sheet.triangles[tri]);
             if segment_crosses_triangle(&o(e[0]), &o(e[1]), [&s(st[0]), &s(st[1]), &s(st[2])]) {
                 return Err(EnergyError::Input {
                     what: format!(
@@ -778,7 +705,7 @@ impl MeshObstacleTerm {
             }
         }
         for [e, tri] in box_pairs(&edges, &otris, f64::MIN_POSITIVE) {
-            let (e, ot) = (self.edges[e], self.obstacle.triangles[tri]);
+            let (e, ot) = (self.sheet.edges[e], self.obstacle.triangles[tri]);
             if segment_crosses_triangle(&s(e[0]), &s(e[1]), [&o(ot[0]), &o(ot[1]), &o(ot[2])]) {
                 return Err(EnergyError::Input {
                     what: format!("sheet edge {e:?} through obstacle triangle {} at t = {t} s", tri + 1),
@@ -787,7 +714,7 @@ impl MeshObstacleTerm {
             }
         }
         if self.obstacle.closed {
-            for &n in &self.nodes {
+            for &n in &self.sheet.nodes {
                 let w = self.obstacle.winding_number(p3(q, n), &pose);
                 if w.abs() > 0.5 {
                     let x = p3(q, n);
@@ -869,70 +796,7 @@ pub fn box_pairs(a: &[Aabb], b: &[Aabb], min_cell: f64) -> Vec<[usize; 2]> {
 
 const CROSSING: &str = "a crossing: the sheet must start intersection-free";
 
-const ZERO_G: [f64; 9] = [0.0; 9];
-const ZERO_H: [f64; 81] = [0.0; 81];
-
 impl MeshObstacleTerm {
-    /// Add the barriers' gradient at `q` to `grad`; their energy (J), or the first
-    /// stencil whose energy or gradient is not finite.
-    fn add_barrier_gradient_or_stencil(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
-        self.prepare(q);
-        let (pose, kappa) = self.solve_data();
-        let p = self.read();
-        let mut total = 0.0;
-        for k in 0..p.len() {
-            let pair = p.get(k);
-            let r = self.rest_of(pair, pose, kappa);
-            // A pair beyond the barrier's reach has energy and gradient 0: skip its AD.
-            let reach = r.d_hat + r.offset;
-            if self.squared_distance(pair, q, &r) >= reach * reach {
-                continue;
-            }
-            let n = self.nodes_of(pair);
-            let (e, g): (f64, [f64; 9]) = match pair {
-                Pair::NodeFace(..) => {
-                    let (e, g) = diff::gradient(&NodeFaceBarrier, &SVector::from(p3(q, n[0])), &r, self.backend);
-                    (e, std::array::from_fn(|i| if i < 3 { g[i] } else { 0.0 }))
-                }
-                Pair::FaceNode(..) => {
-                    let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                    let (e, g) = diff::gradient(&FaceNodeBarrier, &x, &r, self.backend);
-                    (e, std::array::from_fn(|i| g[i]))
-                }
-                Pair::EdgeEdge(..) => {
-                    let x = SVector::<f64, 6>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                    let (e, g) = diff::gradient(&EdgeEdgeObstacleBarrier, &x, &r, self.backend);
-                    (e, std::array::from_fn(|i| if i < 6 { g[i] } else { 0.0 }))
-                }
-            };
-            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
-                return Err(k);
-            }
-            total += e;
-            for i in 0..9 {
-                grad[3 * n[i / 3] + i % 3] += g[i];
-            }
-        }
-        Ok(total)
-    }
-
-    /// [`Self::add_barrier_gradient_or_stencil`]: true if every stencil was finite.
-    fn add_barrier_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {
-        self.add_barrier_gradient_or_stencil(q, grad).is_ok()
-    }
-
-    fn read_friction(&self) -> std::sync::RwLockReadGuard<'_, Vec<([usize; 3], PairFrictionRest)>> {
-        self.friction.read().unwrap_or_else(|e| e.into_inner())
-    }
-
-    /// The friction potential (J) at `q`.
-    fn friction_energy(&self, q: &[f64]) -> f64 {
-        self.read_friction()
-            .iter()
-            .map(|(n, r)| PairFriction.energy(&SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]), r))
-            .sum()
-    }
-
     /// The pair's distance (m) at `q`, its closest point's weights on the pair's three node
     /// slots and the unit normal from the obstacle's closest point to the sheet's, with the
     /// obstacle shifted by `pose` (m): by forward AD of the squared distance in the sheet's
@@ -974,173 +838,114 @@ impl MeshObstacleTerm {
         (d, w, n)
     }
 
-    /// Rebuild the friction stencils from the step's start ([`crate::energy::StepData`]):
-    /// every candidate pair within `d_hat` there, with its weights, normal and normal force
-    /// `-kappa b'(gap)` (the mollifier of edge-edge pairs left out) at the start state, the
-    /// obstacle at the solve's time; the version changes if the stencils' nodes do.
+    /// Rebuild the friction stencils from the step's start ([`crate::energy::StepData`]),
+    /// the obstacle at the solve's time ([`PairSet::lag_friction`]).
     fn lag_friction(&self) {
         let st = self.step.read();
         let (pose, kappa) = (self.pose(st.time), self.settings.stiffness.kappa(self.settings.d_hat, st.dt));
         let kappa = kappa * self.settings.adaptive.factor();
-        let start = if st.start.len() == self.rest.len() { &st.start[..] } else { &self.rest[..] };
-        let c = self.search(start, pose, self.reach());
+        let (mu, eps_v) = (self.settings.friction, self.settings.friction_velocity);
+        self.pairs.lag_friction(self, &st, &self.sheet.rest, &pose, kappa, mu, eps_v);
+    }
+}
 
-        let mut list = Vec::new();
-        for k in 0..c.len() {
-            let pair = c.get(k);
-            let (d, w, n) = self.closest(pair, start, pose);
-            let gap = d - self.pair_offset(pair);
-            if !(gap > 0.0 && gap < self.settings.d_hat && n.iter().all(|v| v.is_finite())) {
-                continue;
-            }
-            let lambda = -kappa * barrier_slope(gap, self.settings.d_hat);
-            let nodes = self.nodes_of(pair);
-            let mut origin = [0.0; 3];
-            if st.alpha > 0.0 && st.velocity_origin.len() == self.rest.len() {
-                for (slot, &node) in nodes.iter().enumerate() {
-                    let o = st.velocity_origin_of(node);
-                    for c in 0..3 {
-                        origin[c] += w[slot] * o[c];
-                    }
-                }
-                // The obstacle's velocity at the contact point (the sheet's closest point).
-                let mut p = [0.0; 3];
-                for (slot, &node) in nodes.iter().enumerate() {
-                    let x = p3(start, node);
-                    for c in 0..3 {
-                        p[c] += w[slot] * x[c];
-                    }
-                }
-                let v_obstacle = self.settings.motion.as_ref().map_or([0.0; 3], |m| m.point_velocity(p, st.time));
-                for c in 0..3 {
-                    origin[c] += v_obstacle[c] / st.alpha;
-                }
-            }
-            let friction = FrictionRest {
-                weight: self.settings.friction * lambda,
-                alpha: st.alpha,
-                origin,
-                normal: [n.x, n.y, n.z],
-                eps_v: self.settings.friction_velocity,
-            };
-            list.push((nodes, PairFrictionRest { weights: w, friction }));
+impl PairKinds<9> for MeshObstacleTerm {
+    type List = MeshPairs;
+    type Frame = Pose;
+    type Solve = (Pose, f64);
+    const SWEPT: bool = false;
+
+    fn sheet(&self) -> &Sheet {
+        &self.sheet
+    }
+    fn frame(&self) -> Pose {
+        self.solve_data().0
+    }
+    fn reach_margin(&self) -> f64 {
+        self.settings.d_hat
+    }
+    fn frame_move(&self, a: &Pose, b: &Pose) -> f64 {
+        a.largest_move(b, &self.obstacle.vertices)
+    }
+    fn count(list: &MeshPairs) -> usize {
+        list.len()
+    }
+    fn same(a: &MeshPairs, b: &MeshPairs) -> bool {
+        a.nf == b.nf && a.fv == b.fv && a.ee == b.ee
+    }
+    fn nodes(&self, list: &MeshPairs, k: usize) -> [usize; 4] {
+        let n = self.nodes_of(list.get(k));
+        [n[0], n[1], n[2], n[2]]
+    }
+    /// Every pair whose boxes come within `d_hat + offset + 2 margin` (at `q`: the search is
+    /// not swept).
+    fn search(&self, q: &[f64], _: Option<&[f64]>, pose: &Pose, margin: f64, _: usize) -> Option<MeshPairs> {
+        let s = &self.settings;
+        Some(self.search(q, *pose, s.d_hat + s.offset + 2.0 * margin))
+    }
+    fn solve(&self) -> (Pose, f64) {
+        self.solve_data()
+    }
+    fn value(&self, p: &MeshPairs, &(pose, kappa): &(Pose, f64), q: &[f64], k: usize) -> f64 {
+        let pair = p.get(k);
+        self.value(pair, q, &self.rest_of(pair, pose, kappa))
+    }
+    fn gradient(
+        &self,
+        p: &MeshPairs,
+        &(pose, kappa): &(Pose, f64),
+        q: &[f64],
+        k: usize,
+    ) -> Option<(f64, SVector<f64, 9>)> {
+        let pair = p.get(k);
+        self.pair_gradient(pair, q, &self.rest_of(pair, pose, kappa))
+    }
+    fn derivs(
+        &self,
+        p: &MeshPairs,
+        &(pose, kappa): &(Pose, f64),
+        q: &[f64],
+        k: usize,
+        mode: HessianMode,
+    ) -> Option<Derivs<9>> {
+        let pair = p.get(k);
+        self.pair_derivs(pair, q, &self.rest_of(pair, pose, kappa), mode)
+    }
+    /// Additive CCD to a gap of [`SAFETY`]` min(gap_0, d_hat)`; a pair not admissible
+    /// already is left to the energy.
+    fn toi(&self, p: &MeshPairs, k: usize, q: &[f64], dq: &[f64], cut: f64, pose: &Pose, to: &Pose, t: f64) -> f64 {
+        let pair = p.get(k);
+        let offset = self.pair_offset(pair);
+        let (kind, x, dx) = self.ccd_points(pair, q, dq, *pose, *to);
+        let d0 = match kind {
+            PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
+            PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
         }
-        drop(st);
-        let mut f = self.friction.write().unwrap_or_else(|e| e.into_inner());
-        if f.len() != list.len() || f.iter().zip(&list).any(|(a, b)| a.0 != b.0) {
-            self.version.fetch_add(1, Ordering::Relaxed);
+        .sqrt();
+        let gap0 = d0 - offset;
+        if gap0.is_nan() || gap0 <= 0.0 {
+            return t; // not admissible already: the energy says so
         }
-        *f = list;
+        let dx = dx.map(|d| cut * d);
+        additive_toi_to(kind, &x, &dx, t, offset, SAFETY * gap0.min(self.settings.d_hat))
+    }
+    fn contact_point(&self, p: &MeshPairs, k: usize, q: &[f64], pose: &Pose) -> Option<ContactPoint> {
+        let pair = p.get(k);
+        let (d, w, n) = self.closest(pair, q, *pose);
+        Some(ContactPoint { distance: d, gap: d - self.pair_offset(pair), weights: [w[0], w[1], w[2], 0.0], normal: n })
+    }
+    fn normal_force(&self, gap: f64, kappa: f64) -> f64 {
+        -kappa * barrier_slope(gap, self.settings.d_hat)
+    }
+    /// The obstacle's velocity at the contact point (the sheet's closest point).
+    fn frame_velocity(&self, p: [f64; 3], t: f64) -> [f64; 3] {
+        self.settings.motion.as_ref().map_or([0.0; 3], |m| m.point_velocity(p, t))
     }
 }
 
 impl ElasticTerm for MeshObstacleTerm {
-    crate::energy::term_settings!(ad_only);
-    fn len(&self) -> usize {
-        self.read().len() + self.read_friction().len()
-    }
-    fn nodes_per_stencil(&self) -> usize {
-        3
-    }
-    fn stencil_nodes(&self, k: usize) -> StencilNodes {
-        let p = self.read();
-        if k >= p.len() {
-            return StencilNodes::new(&self.read_friction()[k - p.len()].0);
-        }
-        StencilNodes::new(&self.nodes_of(p.get(k)))
-    }
-    fn pattern_version(&self) -> u64 {
-        self.version.load(Ordering::Relaxed)
-    }
-    fn prepare(&self, q: &[f64]) {
-        let (pose, _) = self.solve_data();
-        if self.covered(&self.read(), q, pose, 0.0) {
-            return;
-        }
-        self.refresh(q, self.settings.d_hat, pose);
-    }
-    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
-        let (pose, kappa) = self.solve_data();
-        let p = self.read();
-        if k >= p.len() {
-            let (n, r) = self.read_friction()[k - p.len()];
-            return PairFriction.energy(&SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]), &r);
-        }
-        let pair = p.get(k);
-        self.value(pair, q, &self.rest_of(pair, pose, kappa))
-    }
-    fn energy(&self, q: &[f64]) -> f64 {
-        self.stored_energy(q) + self.friction_energy(q)
-    }
-    fn stored_energy(&self, q: &[f64]) -> f64 {
-        self.prepare(q);
-        let (pose, kappa) = self.solve_data();
-        let p = self.read();
-        (0..p.len())
-            .map(|k| {
-                let pair = p.get(k);
-                self.value(pair, q, &self.rest_of(pair, pose, kappa))
-            })
-            .sum()
-    }
+    super::pairs::pair_term_methods!(9);
     fn depends_on_step(&self) -> bool {
-        true
-    }
-    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
-        let barrier = self.add_barrier_gradient_or_stencil(q, grad)?;
-        let n_pairs = self.read().len();
-        let mut total = 0.0;
-        for (j, (n, r)) in self.read_friction().iter().enumerate() {
-            let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-            let (e, g) = diff::gradient(&PairFriction, &x, r, self.backend);
-            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
-                return Err(n_pairs + j);
-            }
-            total += e;
-            for i in 0..9 {
-                grad[3 * n[i / 3] + i % 3] += g[i];
-            }
-        }
-        Ok(barrier + total)
-    }
-    fn visit_derivatives(
-        &self,
-        q: &[f64],
-        stencils: Range<usize>,
-        projection: Projection,
-        visit: &mut StencilVisitor<'_>,
-    ) -> Result<(), usize> {
-        let mode = projection.mode_for(self.hessian_mode);
-        let (pose, kappa) = self.solve_data();
-        let p = self.read();
-        let (mut g, mut h) = ([0.0; 9], [0.0; 81]);
-        let friction = self.read_friction();
-        for k in stencils {
-            if k >= p.len() {
-                let (n, r) = &friction[k - p.len()];
-                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                let d = diff::evaluate(&PairFriction, &x, r, self.backend, mode);
-                if !(d.value.is_finite() && d.grad.iter().chain(d.hess.iter()).all(|v| v.is_finite())) {
-                    return Err(k);
-                }
-                visit(k, d.value, d.grad.as_slice(), d.hess.as_slice());
-                continue;
-            }
-            let pair = p.get(k);
-            let r = self.rest_of(pair, pose, kappa);
-            match self.derivs(pair, q, &r, mode, &mut g, &mut h) {
-                None => visit(k, 0.0, &ZERO_G, &ZERO_H),
-                Some(e) => {
-                    if !(e.is_finite() && g.iter().all(|v| v.is_finite()) && h.iter().all(|v| v.is_finite())) {
-                        return Err(k);
-                    }
-                    visit(k, e, &g, &h);
-                }
-            }
-        }
-        Ok(())
-    }
-    fn limits_steps(&self) -> bool {
         true
     }
     /// The adaptive stiffness ([`super::adaptive`]) on the smallest gap at the solve's start.
@@ -1180,26 +985,16 @@ impl ElasticTerm for MeshObstacleTerm {
     /// triangle itself, its edges and its nodes, capped at `d_hat`).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         self.prepare(q);
-        let n_nodes = self.rest.len() / 3;
+        let n_nodes = self.sheet.rest.len() / 3;
         let mut force = vec![0.0; q.len()];
-        let barrier_ok = self.add_barrier_gradient(q, &mut force);
+        let barrier_ok = self.pairs.add_barrier_gradient(self, q, &mut force).is_ok();
         let force: Vec<f64> = force[..3 * n_nodes].iter().map(|g| if barrier_ok { -g } else { 0.0 }).collect();
-        let friction_force = (self.settings.friction > 0.0).then(|| {
-            let mut g = vec![0.0; q.len()];
-            for (n, r) in self.read_friction().iter() {
-                let x = SVector::<f64, 9>::from_fn(|i, _| q[3 * n[i / 3] + i % 3]);
-                let (_, gr) = diff::gradient(&PairFriction, &x, r, self.backend);
-                for i in 0..9 {
-                    g[3 * n[i / 3] + i % 3] -= gr[i];
-                }
-            }
-            g.truncate(3 * n_nodes);
-            g
-        });
+        let friction_force =
+            (self.settings.friction > 0.0).then(|| self.pairs.friction_force::<9>(q, 3 * n_nodes, self.backend));
         let (pose, kappa) = self.solve_data();
         let d_hat = self.settings.d_hat;
-        let mut node_gap = vec![d_hat; self.rest.len() / 3];
-        let mut tri_gap = vec![d_hat; self.triangles.len()];
+        let mut node_gap = vec![d_hat; self.sheet.rest.len() / 3];
+        let mut tri_gap = vec![d_hat; self.sheet.triangles.len()];
         let p = self.read();
         for k in 0..p.len() {
             let pair = p.get(k);
@@ -1209,7 +1004,7 @@ impl ElasticTerm for MeshObstacleTerm {
                 Pair::NodeFace(n, _) => node_gap[n] = node_gap[n].min(g),
                 Pair::FaceNode(_, t) => tri_gap[t] = tri_gap[t].min(g),
                 Pair::EdgeEdge(e, _, _) => {
-                    for n in self.edges[e] {
+                    for n in self.sheet.edges[e] {
                         node_gap[n] = node_gap[n].min(g);
                     }
                 }
@@ -1258,7 +1053,7 @@ impl ElasticTerm for MeshObstacleTerm {
         }
         let d_hat = self.settings.d_hat;
         let c = self.search(q, a, self.reach() + 2.0 * l);
-        let mut carried = vec![false; self.rest.len() / 3];
+        let mut carried = vec![false; self.sheet.rest.len() / 3];
         for k in 0..c.len() {
             let pair = c.get(k);
             let (d, w, n) = self.closest(pair, q, a);
@@ -1293,30 +1088,9 @@ impl MeshObstacleTerm {
     /// The smallest conservative time of impact of the candidates when the sheet moves by
     /// `dq` (m) from `q` and the obstacle's vertices go from their places by `pose` to
     /// those by `to` (straight), to a gap of [`SAFETY`]` min(gap_0, d_hat)`; the candidates
-    /// are first refreshed to cover the whole relative motion.
+    /// are first refreshed to cover the whole relative motion ([`PairSet::step_limit`]).
     fn limit_along(&self, q: &[f64], dq: &[f64], pose: Pose, to: Pose) -> f64 {
-        let m = max_motion(dq) + pose.largest_move(&to, &self.obstacle.vertices);
-        if !self.covered(&self.read(), q, pose, m) {
-            self.refresh(q, m, pose);
-        }
-        let p = self.read();
-        let d_hat = self.settings.d_hat;
-        let mut t = 1.0f64;
-        for k in 0..p.len() {
-            let offset = self.pair_offset(p.get(k));
-            let (kind, x, dx) = self.ccd_points(p.get(k), q, dq, pose, to);
-            let d0 = match kind {
-                PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
-                PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
-            }
-            .sqrt();
-            let gap0 = d0 - offset;
-            if gap0.is_nan() || gap0 <= 0.0 {
-                continue; // not admissible already: the energy says so
-            }
-            t = t.min(additive_toi_to(kind, &x, &dx, t, offset, SAFETY * gap0.min(d_hat)));
-        }
-        t.max(f64::MIN_POSITIVE)
+        self.pairs.step_limit(self, q, dq, &pose, &to)
     }
 }
 

@@ -12,6 +12,9 @@
 //! - [`friction`]: lagged smoothed Coulomb friction against an obstacle;
 //!   [`pair_friction`]: the same at a contact pair's closest point (sphere, box, mesh).
 //! - [`surface`]: obstacles as triangulated surfaces, for the outputs and `lamina check`.
+//! - [`pairs`]: the one pair machinery of the pair-stencil terms (candidates within a
+//!   margin of a path, refresh, CCD step limit, the derivative loops, lagged pair friction);
+//!   [`self_contact`]: the sheet against itself (kind `self_contact`).
 //! - [`intersect`]: an exact triangle-triangle intersection test and a mesh's intersecting
 //!   triangle pairs (the start checks, [`crate::energy::ElasticTerm::check_start`]).
 
@@ -25,6 +28,8 @@ pub mod intersect;
 pub mod mesh_obstacle;
 pub mod obstacle;
 pub mod pair_friction;
+pub mod pairs;
+pub mod self_contact;
 pub mod shapes;
 pub mod stencils;
 pub mod surface;

@@ -22,7 +22,7 @@
 //! thickness). Stencil: one node (N = 3), every node; step-dependent (it reads the solve's
 //! time and load factor); not translation invariant.
 //!
-//! This file and one line in [`super::Registry::builtin`] are the whole term.
+//! This file and one line in [`crate::energy::Registry::builtin`] ([`crate::kinds`]) are the whole term.
 
 use super::registry::{TermContext, TermKind};
 use super::viscous_damping::{node_area_shares, non_negative, param_error};

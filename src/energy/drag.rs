@@ -37,7 +37,7 @@
 //! [5, 0, 0] }` or `{ kind = "drag", law = "linear", linear_coefficient = 0.5 }`. Stencil: one
 //! triangle (N = 9), every triangle of the mesh; not translation invariant.
 //!
-//! This file and one line in [`super::Registry::builtin`] are the whole term.
+//! This file and one line in [`crate::energy::Registry::builtin`] ([`crate::kinds`]) are the whole term.
 
 use super::registry::{TermContext, TermKind};
 use super::viscous_damping::{non_negative, param_error};

@@ -76,7 +76,6 @@ pub mod membrane;
 pub mod midedge;
 pub mod pressure;
 pub mod registry;
-pub mod self_contact;
 pub mod step;
 pub mod stretch;
 mod term;

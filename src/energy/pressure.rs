@@ -75,7 +75,7 @@
 //! per stencil (only the closed sum is): the AD backend differentiates all nine
 //! coordinates.
 //!
-//! This file and one line in [`super::Registry::builtin`] are the whole term.
+//! This file and one line in [`crate::energy::Registry::builtin`] ([`crate::kinds`]) are the whole term.
 
 use super::registry::{TermContext, TermKind};
 use super::{ElasticTerm, EnergyError, Stencil, StepData, TriangleTerm};

@@ -10,7 +10,7 @@
 //! terms = [{ kind = "stretch" }, { kind = "bend", backend = "analytic" }, { kind = "tether", stiffness = 1.0 }]
 //! ```
 //!
-//! [`Registry::builtin`] holds lamina's own kinds, registered exactly as a user's are; a
+//! [`Registry::builtin`] ([`crate::kinds`]) holds lamina's own kinds, registered exactly as a user's are; a
 //! program with kinds of its own adds them ([`Registry::add`]) and hands the registry to
 //! [`crate::app::main_with`] to get the whole command line.
 
@@ -195,25 +195,6 @@ impl Registry {
     /// No kinds at all.
     pub fn empty() -> Self {
         Self::default()
-    }
-
-    /// lamina's own kinds (one line each, the same call a user makes).
-    pub fn builtin() -> Self {
-        let mut r = Self::empty();
-        r.add::<super::stretch::Stretch>();
-        r.add::<super::hinge::Hinge>();
-        r.add::<super::tether::Tether>();
-        r.add::<super::membrane::Membrane>();
-        r.add::<super::discrete_shell::DiscreteShell>();
-        r.add::<super::midedge::MidEdge>();
-        r.add::<super::pressure::Pressure>();
-        r.add::<super::actuated_bend::ActuatedHinge>();
-        r.add::<super::self_contact::SelfContact>();
-        r.add::<crate::contact::obstacle::Obstacle>();
-        r.add::<super::viscous_damping::ViscousDamping>();
-        r.add::<super::drag::Drag>();
-        r.add::<super::buoyancy::Buoyancy>();
-        r
     }
 
     /// Register kind `K`; a kind of the same name registered earlier (a built-in one, say)

@@ -6,7 +6,7 @@
 //! fixing their DOFs. Scene: `{ kind = "tether", stiffness = 10.0, nodes = [0, 4] }`
 //! (`nodes` optional: every node). Stencil: one node (N = 3); not translation invariant.
 //!
-//! This file and one line in [`super::Registry::builtin`] are the whole term.
+//! This file and one line in [`crate::energy::Registry::builtin`] ([`crate::kinds`]) are the whole term.
 
 use super::registry::{TermContext, TermKind};
 use super::{ElasticTerm, EnergyError, NodeTerm, Stencil};

@@ -17,7 +17,7 @@
 //! selector of `boundary.fix` without `axes`: default every node). Stencil: one node (N = 3);
 //! not translation invariant.
 //!
-//! This file and one line in [`super::Registry::builtin`] are the whole term.
+//! This file and one line in [`crate::energy::Registry::builtin`] ([`crate::kinds`]) are the whole term.
 
 use super::registry::{TermContext, TermKind};
 use super::{ElasticTerm, EnergyError, NodeTerm, Stencil, StepData};

@@ -62,53 +62,33 @@
 //! self-contact (hundreds of thousands of pairs in the pattern); swept boxes fixed it (numbers
 //! in README).
 //!
-//! This file and one line in [`super::Registry::builtin`] are the term; the house gained
-//! [`ElasticTerm::prepare`] / [`ElasticTerm::pattern_version`] (the assembler rebuilds its
-//! maps when the list changes) and by-value [`super::StencilNodes`] for it.
+//! The pair machinery (candidates along a path, refresh, coverage, step limit, the
+//! energy and derivative loops) is [`super::pairs`]'s, shared with the mesh obstacles;
+//! this file says what self-contact's pairs are ([`PairKinds`]). The kind is registered in
+//! [`crate::kinds`].
 
-use super::registry::{TermContext, TermKind};
-use super::{Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, Projection, StencilNodes, StencilVisitor};
-use crate::contact::adaptive::{AdaptiveSettings, AdaptiveStiffness};
-use crate::contact::barrier::{barrier_curvature, barrier_slope};
-use crate::contact::broad_phase::{Aabb, candidates_bounded, max_motion};
-use crate::contact::ccd::{PairKind, RESCALE, additive_toi_to};
-use crate::contact::distance::{mollifier_threshold, point_triangle_squared, segment_segment_squared};
-use crate::contact::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarrier, PointTriangleRest};
+use super::adaptive::{AdaptiveSettings, AdaptiveStiffness};
+use super::barrier::{barrier_curvature, barrier_slope};
+use super::broad_phase::candidates_bounded;
+use super::ccd::{PairKind, RESCALE, additive_toi_to};
+use super::distance::{mollifier_threshold, point_triangle_squared, segment_segment_squared};
+use super::pairs::{ContactPoint, PairKinds, PairSet, Sheet};
+pub use super::pairs::{MAX_PAIRS_PER_PRIMITIVE, MIN_MAX_PAIRS, SWEEP_LIMIT};
+use super::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarrier, PointTriangleRest};
 use crate::diff::{self, Stencil};
+use crate::energy::{Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, TermContext, TermKind};
 use nalgebra::{SVector, Vector3};
 use serde::{Deserialize, Serialize};
-use std::ops::Range;
-use std::sync::RwLock;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
-/// An update is swept by the broad phase over at most this many sheet sizes (bounding-box
-/// diagonals) of relative node motion; a longer one is cut first ([`ElasticTerm::step_limit`]).
-pub const SWEEP_LIMIT: f64 = 2.0;
-
-/// The swept broad phase's bound on candidate pairs per node and edge of the sheet (with at
-/// least [`MIN_MAX_PAIRS`]); past it the update is halved ([`ElasticTerm::step_limit`]).
-pub const MAX_PAIRS_PER_PRIMITIVE: usize = 64;
-
-/// The least bound on the swept broad phase's pairs.
-pub const MIN_MAX_PAIRS: usize = 100_000;
-
-/// Halvings of an update after which the swept broad phase is run without its bound.
-const MAX_SWEEP_HALVINGS: usize = 40;
-
-/// The candidate pairs and the region they are valid in.
+/// Self-contact's candidate pairs.
 #[derive(Default)]
-struct Pairs {
-    /// The path's start: the positions the candidates were found at (m).
-    q_ref: Vec<f64>,
-    /// The path's direction (m; empty: a path of length 0).
-    dq_ref: Vec<f64>,
-    /// Valid for states whose every node is within this distance of one point of the path (m).
-    margin: f64,
-    /// Point-triangle pairs `[p, t0, t1, t2]`, then edge-edge pairs `[a0, a1, b0, b1]`.
-    pt: Vec<[usize; 4]>,
-    ee: Vec<[usize; 4]>,
+pub struct SelfPairs {
+    /// Point-triangle pairs `[p, t0, t1, t2]` (stencils `0..pt.len()`).
+    pub pt: Vec<[usize; 4]>,
+    /// Edge-edge pairs `[a0, a1, b0, b1]` (the stencils after them).
+    pub ee: Vec<[usize; 4]>,
     /// The mollifier threshold of each edge-edge pair (m^4).
-    ee_eps: Vec<f64>,
+    pub ee_eps: Vec<f64>,
 }
 
 /// The closest points (m) of the segments `a` and `b` (Ericson, Real-Time Collision
@@ -155,21 +135,13 @@ pub struct SelfContact {
     stiffness: f64,
     /// The adaptive factor on `kappa_0`.
     adaptive: AdaptiveStiffness,
-    /// Rest positions (m), for the mollifier thresholds.
-    rest: Vec<f64>,
-    nodes: Vec<usize>,
-    edges: Vec<[usize; 2]>,
-    triangles: Vec<[usize; 3]>,
-    pairs: RwLock<Pairs>,
+    /// The sheet: rest positions (m, for the mollifier thresholds), nodes, edges, triangles.
+    sheet: Sheet,
+    pairs: PairSet<SelfPairs, ()>,
     /// The area-weighted normals (m^2) of the rest mesh at its nodes, for
     /// [`SelfContact::same_layer`].
     normals: Vec<Vector3<f64>>,
-    version: AtomicU64,
-    refreshes: AtomicUsize,
 }
-
-const ZERO_G: [f64; 12] = [0.0; 12];
-const ZERO_H: [f64; 144] = [0.0; 144];
 
 #[inline]
 fn gather(q: &[f64], s: &[usize; 4]) -> SVector<f64, 12> {
@@ -185,13 +157,6 @@ impl SelfContact {
     /// The term on a sheet with rest positions `rest` (m, 3 per node), its `edges` and
     /// `triangles`, with `d_hat` (m) and `stiffness` (J/m^4).
     pub fn new(rest: Vec<f64>, edges: Vec<[usize; 2]>, triangles: Vec<[usize; 3]>, d_hat: f64, stiffness: f64) -> Self {
-        let mut used = vec![false; rest.len() / 3];
-        for t in &triangles {
-            for &v in t {
-                used[v] = true;
-            }
-        }
-        let nodes = (0..used.len()).filter(|&i| used[i]).collect();
         let s = Self {
             name: "self_contact".into(),
             backend: Backend::Ad,
@@ -200,17 +165,12 @@ impl SelfContact {
             offset: 0.0,
             stiffness,
             adaptive: AdaptiveStiffness::default(),
-            nodes,
-            edges,
-            triangles,
-            pairs: RwLock::new(Pairs::default()),
+            sheet: Sheet::new(rest, edges, triangles),
+            pairs: PairSet::new(()),
             normals: Vec::new(),
-            version: AtomicU64::new(0),
-            refreshes: AtomicUsize::new(0),
-            rest,
         };
-        let q = s.rest.clone();
-        s.refresh(&q, None, s.d_hat, usize::MAX);
+        let q = s.sheet.rest.clone();
+        s.pairs.refresh(&s, &q, None, &(), s.d_hat, usize::MAX);
         s
     }
 
@@ -231,16 +191,16 @@ impl SelfContact {
     /// bit for bit). The candidates are searched again at the rest positions.
     pub fn with_offset(mut self, offset: f64) -> Self {
         self.offset = offset;
-        let r = &self.rest;
+        let r = &self.sheet.rest;
         let x = |i: usize| Vector3::new(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
         let mut normals = vec![Vector3::zeros(); r.len() / 3];
-        for t in &self.triangles {
+        for t in &self.sheet.triangles {
             let n = (x(t[1]) - x(t[0])).cross(&(x(t[2]) - x(t[0])));
             t.iter().for_each(|&v| normals[v] += n);
         }
         self.normals = normals;
-        let q = self.rest.clone();
-        self.refresh(&q, None, self.d_hat, usize::MAX);
+        let q = self.sheet.rest.clone();
+        self.pairs.refresh(&self, &q, None, &(), self.d_hat, usize::MAX);
         self
     }
 
@@ -258,7 +218,7 @@ impl SelfContact {
         if self.offset == 0.0 || self.normals.is_empty() {
             return false;
         }
-        let x = points(&gather(&self.rest, s));
+        let x = points(&gather(&self.sheet.rest, s));
         let reach = 2.0 * (self.d_hat + self.offset);
         let cos = std::f64::consts::FRAC_1_SQRT_2;
         if pt {
@@ -318,7 +278,7 @@ impl SelfContact {
     }
 
     /// The distance (m) of candidate pair `k` at `q`.
-    fn pair_distance(p: &Pairs, q: &[f64], k: usize) -> f64 {
+    fn pair_distance(p: &SelfPairs, q: &[f64], k: usize) -> f64 {
         let v = points(&gather(q, &Self::nodes_of(p, k)));
         let s = if k < p.pt.len() {
             point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]])
@@ -345,7 +305,7 @@ impl SelfContact {
     /// How often the candidate pairs were searched (broad-phase runs) and how often the
     /// stencil list changed since the term was built.
     pub fn refresh_counts(&self) -> (usize, u64) {
-        (self.refreshes.load(Ordering::Relaxed), self.version.load(Ordering::Relaxed))
+        self.pairs.refresh_counts()
     }
 
     /// The default stiffness for `d_hat` (m) and a target stiffness `k` (N/m): `k /
@@ -356,156 +316,26 @@ impl SelfContact {
         k / (4.0 * s * barrier_curvature(s, s_hat) + 2.0 * barrier_slope(s, s_hat))
     }
 
-    fn read(&self) -> std::sync::RwLockReadGuard<'_, Pairs> {
-        self.pairs.read().unwrap_or_else(|e| e.into_inner())
+    fn read(&self) -> super::pairs::Pairs<'_, SelfPairs, ()> {
+        self.pairs.read()
     }
 
-    /// The bound on the swept broad phase's pairs ([`ElasticTerm::step_limit`]):
-    /// [`MAX_PAIRS_PER_PRIMITIVE`] per node and edge, at least [`MIN_MAX_PAIRS`].
+    /// The bound on the swept broad phase's pairs ([`super::pairs::max_pairs`]).
+    #[cfg(test)]
     fn max_pairs(&self) -> usize {
-        (MAX_PAIRS_PER_PRIMITIVE * (self.nodes.len() + self.edges.len())).max(MIN_MAX_PAIRS)
+        super::pairs::max_pairs(self.sheet.nodes.len(), self.sheet.edges.len())
     }
 
-    /// The sheet's size at `q`: the diagonal of its nodes' bounding box (m).
+    /// The sheet's size at `q` ([`super::pairs::extent`]).
+    #[cfg(test)]
     fn extent(&self, q: &[f64]) -> f64 {
-        let mut b = Aabb::EMPTY;
-        for &n in &self.nodes {
-            b.grow(&q[3 * n..3 * n + 3]);
-        }
-        let d = (0..3).map(|c| (b.max[c] - b.min[c]).powi(2)).sum::<f64>().sqrt();
-        if d.is_finite() { d } else { 0.0 }
+        super::pairs::extent(&self.sheet.nodes, q)
     }
 
-    /// `dq` less its common translation (the midpoint of the nodes' motions per axis) and the
-    /// largest node motion left (m): pair distances along `q + s dq` are those along `q + s
-    /// (dq - c)` for any uniform `c`, so the swept boxes need only the relative motion (a
-    /// sheet falling metres in one update sweeps nothing over its neighbours).
+    /// `dq` less its common translation ([`super::pairs::centred`]).
+    #[cfg(test)]
     fn centred(&self, dq: &[f64]) -> (Vec<f64>, f64) {
-        let mut b = Aabb::EMPTY;
-        for &n in &self.nodes {
-            b.grow(&dq[3 * n..3 * n + 3]);
-        }
-        let c: [f64; 3] =
-            std::array::from_fn(|k| if self.nodes.is_empty() { 0.0 } else { 0.5 * (b.min[k] + b.max[k]) });
-        let out: Vec<f64> = dq.iter().enumerate().map(|(i, d)| d - c[i % 3]).collect();
-        let m = crate::solve::max_abs(
-            self.nodes.iter().map(|&n| Vector3::new(out[3 * n], out[3 * n + 1], out[3 * n + 2]).norm()),
-        );
-        (out, m)
-    }
-
-    /// Find the candidates along `q + s dq` (at `q` if `dq` is `None`) valid within `margin` of
-    /// that path; the list (and the version) changes only if the candidates did. With more
-    /// than `max_pairs` broad-phase pairs nothing changes and `false` is returned.
-    fn refresh(&self, q: &[f64], dq: Option<&[f64]>, margin: f64, max_pairs: usize) -> bool {
-        let centred = dq.map(|dq| self.centred(dq).0);
-        let found = candidates_bounded(
-            q,
-            centred.as_deref(),
-            &self.nodes,
-            &self.edges,
-            &self.triangles,
-            self.d_hat + self.offset + 2.0 * margin,
-            max_pairs,
-        );
-        let Ok(mut c) = found else { return false };
-        // Narrow phase: keep the pairs that can come within d_hat + offset. Along `q + s dq` a
-        // pair's distance falls by at most its largest relative node motion (the primitives
-        // move affinely), and within `margin` of the path by at most 2 margin more.
-        let reach = self.d_hat + self.offset + 2.0 * margin;
-        let relative = |s: &[usize; 4], split: usize| -> f64 {
-            let Some(dq) = dq else { return 0.0 };
-            let d = |n: usize| Vector3::new(dq[3 * n], dq[3 * n + 1], dq[3 * n + 2]);
-            let mut m = 0.0f64;
-            for &a in &s[..split] {
-                for &b in &s[split..] {
-                    m = m.max((d(a) - d(b)).norm());
-                }
-            }
-            m
-        };
-        c.point_triangle.retain(|s| {
-            let x = points(&gather(q, s));
-            point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]).sqrt() - relative(s, 1) < reach
-        });
-        c.edge_edge.retain(|s| {
-            let x = points(&gather(q, s));
-            segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]).sqrt() - relative(s, 2) < reach
-        });
-        // Pairs of one layer of the rest mesh are never candidates (with_offset).
-        c.point_triangle.retain(|s| !self.same_layer(true, s));
-        c.edge_edge.retain(|s| !self.same_layer(false, s));
-        self.refreshes.fetch_add(1, Ordering::Relaxed);
-        let mut p = self.pairs.write().unwrap_or_else(|e| e.into_inner());
-        if c.point_triangle != p.pt || c.edge_edge != p.ee {
-            let r = &self.rest;
-            let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
-            p.ee_eps =
-                c.edge_edge.iter().map(|s| mollifier_threshold([&v(s[0]), &v(s[1])], [&v(s[2]), &v(s[3])])).collect();
-            p.pt = c.point_triangle;
-            p.ee = c.edge_edge;
-            self.version.fetch_add(1, Ordering::Relaxed);
-        }
-        p.q_ref.clear();
-        p.q_ref.extend_from_slice(q);
-        p.dq_ref.clear();
-        p.dq_ref.extend_from_slice(dq.unwrap_or(&[]));
-        p.margin = margin;
-        true
-    }
-
-    /// The largest node distance (m) between `q` and the point `q_ref + s dq_ref` of the
-    /// path, `s` in [0, 1] the least-squares projection of `q - q_ref` onto `dq_ref`.
-    fn displacement(q: &[f64], q_ref: &[f64], dq_ref: &[f64]) -> f64 {
-        let s = if dq_ref.len() == q.len() {
-            let (num, den) =
-                q.iter().zip(q_ref).zip(dq_ref).fold((0.0, 0.0), |(n, d), ((a, b), c)| (n + (a - b) * c, d + c * c));
-            if den > 0.0 { (num / den).clamp(0.0, 1.0) } else { 0.0 }
-        } else {
-            0.0
-        };
-        let along = |k: usize| if dq_ref.len() == q.len() { s * dq_ref[k] } else { 0.0 };
-        let mut m = 0.0f64;
-        for (i, (a, b)) in q.chunks_exact(3).zip(q_ref.chunks_exact(3)).enumerate() {
-            let d = (0..3).map(|c| (a[c] - b[c] - along(3 * i + c)).powi(2)).sum::<f64>();
-            m = m.max(d);
-        }
-        m.sqrt()
-    }
-
-    fn covered(p: &Pairs, q: &[f64], extra: f64) -> bool {
-        p.q_ref.len() == q.len() && Self::displacement(q, &p.q_ref, &p.dq_ref) + extra <= p.margin
-    }
-
-    /// Value, gradient and Hessian of stencil `k` (0 if the pair is beyond `d_hat`).
-    #[inline]
-    fn derivs(&self, p: &Pairs, q: &[f64], k: usize, mode: HessianMode) -> Option<Derivs<12>> {
-        let s_reach = self.s_reach();
-        if k < p.pt.len() {
-            let x = gather(q, &p.pt[k]);
-            let v = points(&x);
-            if point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]]) >= s_reach {
-                return None;
-            }
-            Some(diff::evaluate(&PointTriangleBarrier, &x, &self.pt_rest(), self.backend, mode))
-        } else {
-            let j = k - p.pt.len();
-            let x = gather(q, &p.ee[j]);
-            let v = points(&x);
-            if segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]]) >= s_reach {
-                return None;
-            }
-            Some(diff::evaluate(&EdgeEdgeBarrier, &x, &self.ee_rest(p.ee_eps[j]), self.backend, mode))
-        }
-    }
-
-    fn value(&self, p: &Pairs, q: &[f64], k: usize) -> f64 {
-        if k < p.pt.len() {
-            PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &self.pt_rest())
-        } else {
-            let j = k - p.pt.len();
-            EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &self.ee_rest(p.ee_eps[j]))
-        }
+        super::pairs::centred(&self.sheet.nodes, dq)
     }
 
     /// The first reason the sheet at `q` cannot start with this term (issue 22 items 4 and
@@ -514,15 +344,23 @@ impl SelfContact {
     /// (distance less the offset) is at or below 0 (searched afresh at `q` within the
     /// offset). `where_` prefixes the message ("the rest mesh: ", or nothing).
     fn check_state(&self, q: &[f64], where_: &str) -> Result<(), EnergyError> {
-        if let Some((i, j)) = crate::contact::intersect::first_self_intersection(q, &self.triangles) {
-            let (a, b) = (self.triangles[i], self.triangles[j]);
+        if let Some((i, j)) = crate::contact::intersect::first_self_intersection(q, &self.sheet.triangles) {
+            let (a, b) = (self.sheet.triangles[i], self.sheet.triangles[j]);
             return Err(EnergyError::Inadmissible {
                 what: format!("{where_}triangles {i} (nodes {a:?}) and {j} (nodes {b:?}) intersect (they share no node)"),
                 advice: "self-contact keeps the sheet from crossing itself but never undoes a crossing: start from positions without crossings (untangle or move apart the triangles named)".into(),
             });
         }
-        let c = candidates_bounded(q, None, &self.nodes, &self.edges, &self.triangles, self.offset, usize::MAX)
-            .unwrap_or_default();
+        let c = candidates_bounded(
+            q,
+            None,
+            &self.sheet.nodes,
+            &self.sheet.edges,
+            &self.sheet.triangles,
+            self.offset,
+            usize::MAX,
+        )
+        .unwrap_or_default();
         let pairs = c.point_triangle.iter().map(|s| (true, s)).chain(c.edge_edge.iter().map(|s| (false, s)));
         for (pt, s) in pairs {
             if self.same_layer(pt, s) {
@@ -554,98 +392,155 @@ impl SelfContact {
         Ok(())
     }
 
-    fn nodes_of(p: &Pairs, k: usize) -> [usize; 4] {
+    fn nodes_of(p: &SelfPairs, k: usize) -> [usize; 4] {
         if k < p.pt.len() { p.pt[k] } else { p.ee[k - p.pt.len()] }
+    }
+
+    /// The squared distance (m^2) of pair `k` at `q`.
+    #[inline]
+    fn squared_distance(p: &SelfPairs, q: &[f64], k: usize) -> f64 {
+        let v = points(&gather(q, &Self::nodes_of(p, k)));
+        if k < p.pt.len() {
+            point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]])
+        } else {
+            segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]])
+        }
+    }
+}
+
+impl PairKinds<12> for SelfContact {
+    type List = SelfPairs;
+    type Frame = ();
+    type Solve = f64;
+    const SWEPT: bool = true;
+
+    fn sheet(&self) -> &Sheet {
+        &self.sheet
+    }
+    fn frame(&self) {}
+    fn reach_margin(&self) -> f64 {
+        self.d_hat
+    }
+    fn frame_move(&self, _: &(), _: &()) -> f64 {
+        0.0
+    }
+    fn count(list: &SelfPairs) -> usize {
+        list.pt.len() + list.ee.len()
+    }
+    fn same(a: &SelfPairs, b: &SelfPairs) -> bool {
+        a.pt == b.pt && a.ee == b.ee
+    }
+    fn nodes(&self, list: &SelfPairs, k: usize) -> [usize; 4] {
+        Self::nodes_of(list, k)
+    }
+    /// Broad phase on boxes within `d_hat + offset + 2 margin` (swept along the update less
+    /// its common translation), then a narrow phase that keeps a pair only if its distance,
+    /// less the largest relative motion of its nodes along the path, is below that; pairs of
+    /// one layer of the rest mesh are left out.
+    fn search(&self, q: &[f64], dq: Option<&[f64]>, _: &(), margin: f64, max_pairs: usize) -> Option<SelfPairs> {
+        let centred = dq.map(|dq| super::pairs::centred(&self.sheet.nodes, dq).0);
+        let found = candidates_bounded(
+            q,
+            centred.as_deref(),
+            &self.sheet.nodes,
+            &self.sheet.edges,
+            &self.sheet.triangles,
+            self.d_hat + self.offset + 2.0 * margin,
+            max_pairs,
+        );
+        let Ok(mut c) = found else { return None };
+        // Narrow phase: keep the pairs that can come within d_hat + offset. Along `q + s dq` a
+        // pair's distance falls by at most its largest relative node motion (the primitives
+        // move affinely), and within `margin` of the path by at most 2 margin more.
+        let reach = self.d_hat + self.offset + 2.0 * margin;
+        let relative = |s: &[usize; 4], split: usize| -> f64 {
+            let Some(dq) = dq else { return 0.0 };
+            let d = |n: usize| Vector3::new(dq[3 * n], dq[3 * n + 1], dq[3 * n + 2]);
+            let mut m = 0.0f64;
+            for &a in &s[..split] {
+                for &b in &s[split..] {
+                    m = m.max((d(a) - d(b)).norm());
+                }
+            }
+            m
+        };
+        c.point_triangle.retain(|s| {
+            let x = points(&gather(q, s));
+            point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]).sqrt() - relative(s, 1) < reach
+        });
+        c.edge_edge.retain(|s| {
+            let x = points(&gather(q, s));
+            segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]).sqrt() - relative(s, 2) < reach
+        });
+        // Pairs of one layer of the rest mesh are never candidates (with_offset).
+        c.point_triangle.retain(|s| !self.same_layer(true, s));
+        c.edge_edge.retain(|s| !self.same_layer(false, s));
+        Some(SelfPairs { pt: c.point_triangle, ee: c.edge_edge, ee_eps: Vec::new() })
+    }
+    /// The mollifier thresholds of the edge-edge pairs (rest edges).
+    fn complete(&self, list: &mut SelfPairs) {
+        let r = &self.sheet.rest;
+        let v = |n: usize| Vector3::new(r[3 * n], r[3 * n + 1], r[3 * n + 2]);
+        list.ee_eps = list.ee.iter().map(|s| mollifier_threshold([&v(s[0]), &v(s[1])], [&v(s[2]), &v(s[3])])).collect();
+    }
+    fn solve(&self) -> f64 {
+        self.s_reach()
+    }
+    fn value(&self, p: &SelfPairs, _: &f64, q: &[f64], k: usize) -> f64 {
+        if k < p.pt.len() {
+            PointTriangleBarrier.energy(&gather(q, &p.pt[k]), &self.pt_rest())
+        } else {
+            let j = k - p.pt.len();
+            EdgeEdgeBarrier.energy(&gather(q, &p.ee[j]), &self.ee_rest(p.ee_eps[j]))
+        }
+    }
+    fn gradient(&self, p: &SelfPairs, s_reach: &f64, q: &[f64], k: usize) -> Option<(f64, SVector<f64, 12>)> {
+        if Self::squared_distance(p, q, k) >= *s_reach {
+            return None;
+        }
+        let x = gather(q, &Self::nodes_of(p, k));
+        Some(if k < p.pt.len() {
+            diff::gradient(&PointTriangleBarrier, &x, &self.pt_rest(), self.backend)
+        } else {
+            diff::gradient(&EdgeEdgeBarrier, &x, &self.ee_rest(p.ee_eps[k - p.pt.len()]), self.backend)
+        })
+    }
+    fn derivs(&self, p: &SelfPairs, s_reach: &f64, q: &[f64], k: usize, mode: HessianMode) -> Option<Derivs<12>> {
+        if Self::squared_distance(p, q, k) >= *s_reach {
+            return None;
+        }
+        let x = gather(q, &Self::nodes_of(p, k));
+        Some(if k < p.pt.len() {
+            diff::evaluate(&PointTriangleBarrier, &x, &self.pt_rest(), self.backend, mode)
+        } else {
+            let rest = self.ee_rest(p.ee_eps[k - p.pt.len()]);
+            diff::evaluate(&EdgeEdgeBarrier, &x, &rest, self.backend, mode)
+        })
+    }
+    /// ACCD on the gap: it keeps RESCALE of the starting gap (additive_toi for offset 0).
+    fn toi(&self, p: &SelfPairs, k: usize, q: &[f64], dq: &[f64], cut: f64, _: &(), _: &(), t: f64) -> f64 {
+        let s = Self::nodes_of(p, k);
+        let kind = if k < p.pt.len() { PairKind::PointTriangle } else { PairKind::EdgeEdge };
+        let x = points(&gather(q, &s));
+        let dx = points(&gather(dq, &s)).map(|d| cut * d);
+        let gap0 = match kind {
+            PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
+            PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
+        }
+        .sqrt()
+            - self.offset;
+        additive_toi_to(kind, &x, &dx, t, self.offset, RESCALE * gap0)
+    }
+    fn contact_point(&self, _: &SelfPairs, _: usize, _: &[f64], _: &()) -> Option<ContactPoint> {
+        None
+    }
+    fn normal_force(&self, _gap: f64, _kappa: f64) -> f64 {
+        0.0
     }
 }
 
 impl ElasticTerm for SelfContact {
-    super::term_settings!(ad_only);
-    fn len(&self) -> usize {
-        let p = self.read();
-        p.pt.len() + p.ee.len()
-    }
-    fn nodes_per_stencil(&self) -> usize {
-        4
-    }
-    fn stencil_nodes(&self, k: usize) -> StencilNodes {
-        StencilNodes::new(&Self::nodes_of(&self.read(), k))
-    }
-    fn pattern_version(&self) -> u64 {
-        self.version.load(Ordering::Relaxed)
-    }
-    fn prepare(&self, q: &[f64]) {
-        if Self::covered(&self.read(), q, 0.0) {
-            return;
-        }
-        self.refresh(q, None, self.d_hat, usize::MAX);
-    }
-    fn stencil_energy(&self, q: &[f64], k: usize) -> f64 {
-        self.value(&self.read(), q, k)
-    }
-    fn energy(&self, q: &[f64]) -> f64 {
-        self.prepare(q);
-        let p = self.read();
-        (0..p.pt.len() + p.ee.len()).map(|k| self.value(&p, q, k)).sum()
-    }
-    fn add_gradient(&self, q: &[f64], grad: &mut [f64]) -> Result<f64, usize> {
-        self.prepare(q);
-        let p = self.read();
-        let s_reach = self.s_reach();
-        let mut total = 0.0;
-        for k in 0..p.pt.len() + p.ee.len() {
-            let nodes = Self::nodes_of(&p, k);
-            // A pair beyond the barrier's reach has energy and gradient 0: skip its AD.
-            let v = points(&gather(q, &nodes));
-            let s2 = if k < p.pt.len() {
-                point_triangle_squared(&v[0], [&v[1], &v[2], &v[3]])
-            } else {
-                segment_segment_squared([&v[0], &v[1]], [&v[2], &v[3]])
-            };
-            if s2 >= s_reach {
-                continue;
-            }
-            let (e, g) = if k < p.pt.len() {
-                diff::gradient(&PointTriangleBarrier, &gather(q, &nodes), &self.pt_rest(), self.backend)
-            } else {
-                let rest = self.ee_rest(p.ee_eps[k - p.pt.len()]);
-                diff::gradient(&EdgeEdgeBarrier, &gather(q, &nodes), &rest, self.backend)
-            };
-            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
-                return Err(k);
-            }
-            total += e;
-            for i in 0..12 {
-                grad[3 * nodes[i / 3] + i % 3] += g[i];
-            }
-        }
-        Ok(total)
-    }
-    fn visit_derivatives(
-        &self,
-        q: &[f64],
-        stencils: Range<usize>,
-        projection: Projection,
-        visit: &mut StencilVisitor<'_>,
-    ) -> Result<(), usize> {
-        let mode = projection.mode_for(self.hessian_mode);
-        let p = self.read();
-        for k in stencils {
-            match self.derivs(&p, q, k, mode) {
-                None => visit(k, 0.0, &ZERO_G, &ZERO_H),
-                Some(d) => {
-                    let finite = d.value.is_finite()
-                        && d.grad.iter().all(|v| v.is_finite())
-                        && d.hess.iter().all(|v| v.is_finite());
-                    if !finite {
-                        return Err(k);
-                    }
-                    visit(k, d.value, d.grad.as_slice(), d.hess.as_slice());
-                }
-            }
-        }
-        Ok(())
-    }
+    super::pairs::pair_term_methods!(12);
     fn begin_solve(&self, q: &[f64]) -> bool {
         self.adaptive.begin_solve(self.min_gap(q), self.d_hat)
     }
@@ -654,12 +549,12 @@ impl ElasticTerm for SelfContact {
     }
     /// No two triangles sharing no node intersect, every gap > 0 ([`SelfContact::check_state`]).
     fn check_start(&self, q: &[f64], _t: f64) -> Result<(), EnergyError> {
-        self.check_state(&q[..self.rest.len()], "")
+        self.check_state(&q[..self.sheet.rest.len()], "")
     }
     /// `contact_force` and `min_gap` (module docs).
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         let mut g = vec![0.0; q.len()];
-        let np = self.rest.len(); // node coordinates only: other DOF groups are not positions
+        let np = self.sheet.rest.len(); // node coordinates only: other DOF groups are not positions
         let force = match self.add_gradient(q, &mut g) {
             Ok(_) => g[..np].iter().map(|v| -v).collect(),
             Err(_) => vec![0.0; np],
@@ -694,61 +589,11 @@ impl ElasticTerm for SelfContact {
         }
         vec![Field::nodal_force("contact_force", force), Field::min_gap(gap)]
     }
-    fn limits_steps(&self) -> bool {
-        true
-    }
     /// The smallest conservative time of impact (ACCD) of the candidate pairs along `dq`;
-    /// the candidates are first refreshed (swept boxes) to cover the update. An update whose
-    /// relative motion exceeds [`SWEEP_LIMIT`] sheet sizes, or whose swept boxes give more
-    /// than [`SelfContact::max_pairs`] pairs, is first cut (halved until they do not): the
-    /// fraction returned is then at most the cut, and the broad phase's memory stays bounded
-    /// whatever the update. A non-finite update gives NaN (not a fraction: Newton fails).
+    /// the candidates are first refreshed (swept boxes) to cover the update
+    /// ([`PairSet::step_limit`]).
     fn step_limit(&self, q: &[f64], dq: &[f64]) -> f64 {
-        let m = max_motion(dq);
-        if !m.is_finite() {
-            return f64::NAN;
-        }
-        let mut cut = 1.0f64;
-        let mut path = Vec::new();
-        if !Self::covered(&self.read(), q, m) {
-            let (_, relative) = self.centred(dq);
-            let size = self.extent(q).max(self.d_hat);
-            if relative > SWEEP_LIMIT * size {
-                cut = SWEEP_LIMIT * size / relative;
-            }
-            for halvings in 0.. {
-                // Past MAX_SWEEP_HALVINGS the path is as short as the pairs at q alone allow.
-                let max_pairs = if halvings < MAX_SWEEP_HALVINGS { self.max_pairs() } else { usize::MAX };
-                let motion: &[f64] = if cut < 1.0 {
-                    path.clear();
-                    path.extend(dq.iter().map(|d| cut * d));
-                    &path
-                } else {
-                    dq
-                };
-                if self.refresh(q, Some(motion), self.d_hat, max_pairs) {
-                    break;
-                }
-                cut *= 0.5;
-            }
-        }
-        let p = self.read();
-        let mut t = 1.0f64;
-        let pairs =
-            p.pt.iter().map(|s| (PairKind::PointTriangle, s)).chain(p.ee.iter().map(|s| (PairKind::EdgeEdge, s)));
-        for (kind, s) in pairs {
-            let x = points(&gather(q, s));
-            let dx = points(&gather(dq, s)).map(|d| cut * d);
-            // ACCD on the gap: it keeps RESCALE of the starting gap (additive_toi for offset 0).
-            let gap0 = match kind {
-                PairKind::PointTriangle => point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]),
-                PairKind::EdgeEdge => segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]),
-            }
-            .sqrt()
-                - self.offset;
-            t = t.min(additive_toi_to(kind, &x, &dx, t, self.offset, RESCALE * gap0));
-        }
-        (cut * t).max(f64::MIN_POSITIVE)
+        self.pairs.step_limit(self, q, dq, &(), &())
     }
 }
 
@@ -831,7 +676,7 @@ impl TermKind for SelfContact {
         term.check_state(&q, "the rest mesh: ")?;
         let pairs = term.read();
         for k in 0..pairs.pt.len() + pairs.ee.len() {
-            if term.value(&pairs, &q, k) != 0.0 {
+            if term.value(&pairs, &term.solve(), &q, k) != 0.0 {
                 let nodes = SelfContact::nodes_of(&pairs, k);
                 let gap = SelfContact::pair_distance(&pairs, &q, k) - offset;
                 return Err(EnergyError::InvalidParameter {
