@@ -40,7 +40,7 @@ pub struct PairFrictionRest {
 fn point<T: Real, const N: usize>(x: &SVector<T, N>, w: &[f64; 4]) -> nalgebra::Vector3<T> {
     let mut p = node(x, 0) * T::from_f64(w[0]);
     for (k, &wk) in w.iter().enumerate().take(N / 3).skip(1) {
-        p = p + node(x, k) * T::from_f64(wk);
+        p += node(x, k) * T::from_f64(wk);
     }
     p
 }

@@ -351,7 +351,7 @@ impl<L: Default, F: Copy> PairSet<L, F> {
     }
 
     /// The number of stencils: pairs, then friction stencils.
-    pub fn len<K: PairKinds<D, List = L, Frame = F>, const D: usize>(&self) -> usize {
+    pub fn stencil_count<K: PairKinds<D, List = L, Frame = F>, const D: usize>(&self) -> usize {
         K::count(&self.read()) + self.read_friction().len()
     }
 
@@ -688,7 +688,7 @@ macro_rules! pair_term_methods {
     ($d:literal) => {
         $crate::energy::term_settings!(ad_only);
         fn len(&self) -> usize {
-            self.pairs.len::<Self, $d>()
+            self.pairs.stencil_count::<Self, $d>()
         }
         fn nodes_per_stencil(&self) -> usize {
             $d / 3
