@@ -275,3 +275,54 @@ fn friction_on_a_mesh_plane_is_the_half_spaces() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 22 item 5 on a tilted plane (the test above tilts gravity; here the geometry):
+/// the plate of `friction_on_a_mesh_plane_is_the_half_spaces` on an incline of angle theta
+/// (the plane through the origin with normal (-sin theta, 0, cos theta), the plate and the
+/// plane's two OBJ triangles turned about the y axis by theta, gravity vertical) follows the
+/// analytic half-space of that normal to 1e-9 of the distance slid, sliding (tan theta =
+/// 0.7) and sticking (0.3), over all 200 steps (positions and velocities): the pair friction's
+/// normals, weights and lagged normal forces are the half-space's per node over a triangle's
+/// interior whatever the plane's orientation.
+#[test]
+fn friction_on_an_inclined_mesh_plane_is_the_inclined_half_spaces() {
+    let (mu, eps_v, d_hat) = (0.5, 1e-4, 1e-4);
+    let dir = std::env::temp_dir().join(format!("lamina-inclined-plane-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let keys = format!("d_hat = {d_hat}\nfriction = {mu}\nfriction_velocity = {eps_v}");
+    for tan in [0.7, 0.3] {
+        let theta: f64 = f64::atan(tan);
+        let (s, c) = theta.sin_cos();
+        // (x, y, z) of the flat setting turned about y: the normal (0, 0, 1) goes to (-s, 0, c).
+        let turn = |p: V| V::new(c * p.x - s * p.z, p.y, s * p.x + c * p.z);
+        let file = dir.join(format!("plane-{tan}.obj"));
+        let corners = [[-0.2, -0.2], [0.4, -0.2], [0.4, 0.4], [-0.2, 0.4]].map(|[x, y]| turn(V::new(x, y, 0.0)));
+        let obj: String = corners.iter().map(|p| format!("v {} {} {}\n", p.x, p.y, p.z)).collect();
+        std::fs::write(&file, obj + "f 1 2 4\nf 2 3 4\n").unwrap();
+        let mut runs = Vec::new();
+        for shape in [
+            format!("shape = {{ kind = \"half_space\", point = [0.0, 0.0, 0.0], normal = [{}, 0.0, {c}] }}", -s),
+            format!("shape = {{ kind = \"mesh\", file = \"{}\" }}", file.display()),
+        ] {
+            let mut plate = sheet(3, 0.02, 0.5 * H + 0.7 * d_hat);
+            plate.positions.iter_mut().for_each(|p| *p = turn(*p));
+            let m = model(plate, 1e7, spec(&format!("{shape}\n{keys}")), [0.0, 0.0, -G]);
+            let mut stepper =
+                Stepper::new(&m, StepSettings { dt: 1e-3, newton: newton(), ..Default::default() }).unwrap();
+            let mut st = m.initial_state();
+            let mut states = Vec::new();
+            stepper.run(&m, &mut st, 200, |s, _| states.push((s.q.clone(), s.v.clone()))).unwrap();
+            runs.push(states);
+        }
+        let slid = (0..3).map(|k| (runs[0][199].0[k] - runs[0][0].0[k]).powi(2)).sum::<f64>().sqrt().max(1e-6);
+        let (mut dq, mut dv) = (0.0f64, 0.0f64);
+        for (a, b) in runs[0].iter().zip(&runs[1]) {
+            dq = dq.max(a.0.iter().zip(&b.0).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
+            dv = dv.max(a.1.iter().zip(&b.1).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
+        }
+        println!("inclined, tan {tan}: slid {slid} m, max |dq| {dq} m, max |dv| {dv} m/s");
+        assert!(slid > 1e-6, "tan {tan}: the plate did not move");
+        assert!(dq < 1e-9 * slid && dv < 1e-9 * slid / 1e-3, "tan {tan}: |dq| {dq} m, |dv| {dv} m/s (slid {slid} m)");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

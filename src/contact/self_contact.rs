@@ -20,7 +20,12 @@
 //! - `adaptive_stiffness` (default true), `adaptive_gap` (fraction of `d_hat`, default 0.01),
 //!   `max_stiffness_factor` (default 100): between solves kappa is doubled while the smallest
 //!   pair distance is squeezed below `adaptive_gap d_hat` and does not recover, up to
-//!   `max_stiffness_factor` times `stiffness` ([`crate::contact::adaptive`]).
+//!   `max_stiffness_factor` times `stiffness` ([`crate::contact::adaptive`]);
+//! - `friction` (mu, >= 0, default 0) and `friction_velocity` (eps_v in m/s, > 0, default
+//!   1e-3): lagged smoothed Coulomb friction per pair within `d_hat` at the step's start on
+//!   the relative motion of its two closest points, equal and opposite on the two sides
+//!   ([`SelfContact::with_friction`], [`super::pairs::PairSet::lag_friction`]); output
+//!   field `friction_force` (N).
 //!
 //! Starts (issue 22 item 4): the rest mesh is refused at build, and every start state by
 //! [`ElasticTerm::check_start`], if two triangles sharing no node intersect (exact
@@ -76,7 +81,7 @@ use super::pairs::{ContactPoint, PairKinds, PairSet, Sheet};
 pub use super::pairs::{MAX_PAIRS_PER_PRIMITIVE, MIN_MAX_PAIRS, SWEEP_LIMIT};
 use super::stencils::{EdgeEdgeBarrier, EdgeEdgeRest, PointTriangleBarrier, PointTriangleRest};
 use crate::diff::{self, Stencil};
-use crate::energy::{Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, TermContext, TermKind};
+use crate::energy::{Backend, Derivs, ElasticTerm, EnergyError, Field, HessianMode, StepHandle, TermContext, TermKind};
 use nalgebra::{SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -141,6 +146,12 @@ pub struct SelfContact {
     /// The area-weighted normals (m^2) of the rest mesh at its nodes, for
     /// [`SelfContact::same_layer`].
     normals: Vec<Vector3<f64>>,
+    /// Coulomb coefficient mu (1), >= 0 (0: frictionless).
+    friction: f64,
+    /// Smoothing velocity eps_v (m/s) of the friction, > 0.
+    friction_velocity: f64,
+    /// The solve's data (the step's start and velocity form), read by the friction.
+    step: StepHandle,
 }
 
 #[inline]
@@ -168,6 +179,9 @@ impl SelfContact {
             sheet: Sheet::new(rest, edges, triangles),
             pairs: PairSet::new(()),
             normals: Vec::new(),
+            friction: 0.0,
+            friction_velocity: 1e-3,
+            step: StepHandle::default(),
         };
         let q = s.sheet.rest.clone();
         s.pairs.refresh(&s, &q, None, &(), s.d_hat, usize::MAX);
@@ -264,6 +278,40 @@ impl SelfContact {
     #[inline]
     pub fn stiffness(&self) -> f64 {
         self.stiffness * self.adaptive.factor()
+    }
+
+    /// With lagged smoothed Coulomb friction of coefficient `mu` (1, >= 0; 0: none) and
+    /// smoothing velocity `eps_v` (m/s, > 0) between the two sides of every pair within
+    /// `d_hat` at the step's start (read from `step`; issue 22 item 5): the friction of
+    /// [`super::pair_friction`] on the relative motion of the pair's two closest points
+    /// (point-triangle: the node against its barycentric point; edge-edge: the two segment
+    /// points), normal from one closest point to the other, normal force `lambda = -kappa
+    /// d/dg b2(g^2, d_hat^2)` at the step's start (the edge-edge mollifier left out, as IPC
+    /// does), equal and opposite on the two sides.
+    pub fn with_friction(mut self, mu: f64, eps_v: f64, step: &StepHandle) -> Self {
+        self.friction = mu;
+        self.friction_velocity = eps_v;
+        self.step = step.clone();
+        self
+    }
+
+    /// The lagged friction's `(mu, eps_v)` (1, m/s), if any.
+    pub fn friction(&self) -> Option<(f64, f64)> {
+        (self.friction > 0.0).then_some((self.friction, self.friction_velocity))
+    }
+
+    /// Rebuild the friction stencils at the step's start ([`PairSet::lag_friction`]).
+    fn lag_friction(&self) {
+        let st = self.step.read();
+        self.pairs.lag_friction(
+            self,
+            &st,
+            &self.sheet.rest,
+            &(),
+            self.stiffness(),
+            self.friction,
+            self.friction_velocity,
+        );
     }
 
     /// Adapt the stiffness under `settings` ([`crate::contact::adaptive`]; the default is on).
@@ -531,18 +579,56 @@ impl PairKinds<12> for SelfContact {
             - self.offset;
         additive_toi_to(kind, &x, &dx, t, self.offset, RESCALE * gap0)
     }
-    fn contact_point(&self, _: &SelfPairs, _: usize, _: &[f64], _: &()) -> Option<ContactPoint> {
-        None
+    /// The closest points by forward AD of the squared distance `s` in the pair's 12
+    /// coordinates: `ds/dx_i = 2 w_i d n` with `n` the unit vector from the second side's
+    /// closest point (triangle, edge b) to the first's (node, edge a) and `w_i` the signed
+    /// weights (`+1` on the node and `-b_i` on the triangle's corners; `1 - s, s` on edge a
+    /// and `-(1 - t), -t` on edge b), so `n` is the first side's gradient sum over `2 d` and
+    /// `w_i = ds/dx_i . n / (2 d)`. The second side's weights are scaled to sum to minus the
+    /// first's: the pair's friction forces sum to zero.
+    fn contact_point(&self, p: &SelfPairs, k: usize, q: &[f64], _: &()) -> Option<ContactPoint> {
+        use crate::diff::forward::Dual1;
+        type D = Dual1<12>;
+        let s = Self::nodes_of(p, k);
+        let x: [Vector3<D>; 4] = std::array::from_fn(|a| {
+            let v = |c: usize| D::variable(q[3 * s[a] + c], 3 * a + c);
+            Vector3::new(v(0), v(1), v(2))
+        });
+        let (d2, first) = if k < p.pt.len() {
+            (point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]]), 1)
+        } else {
+            (segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]]), 2)
+        };
+        let d = d2.re.sqrt();
+        let g = |a: usize| Vector3::new(d2.g[3 * a], d2.g[3 * a + 1], d2.g[3 * a + 2]);
+        let n = (0..first).map(g).sum::<Vector3<f64>>() / (2.0 * d);
+        let mut w: [f64; 4] = std::array::from_fn(|a| g(a).dot(&n) / (2.0 * d));
+        let (sa, sb) = (w[..first].iter().sum::<f64>(), w[first..].iter().sum::<f64>());
+        if sb != 0.0 {
+            w[first..].iter_mut().for_each(|v| *v *= -sa / sb);
+        }
+        Some(ContactPoint { distance: d, gap: d - self.offset, weights: w, normal: n })
     }
-    fn normal_force(&self, _gap: f64, _kappa: f64) -> f64 {
-        0.0
+    /// `-kappa d/dg b2(g^2, d_hat^2) = -2 kappa g b2'(g^2)`.
+    fn normal_force(&self, gap: f64, kappa: f64) -> f64 {
+        -2.0 * kappa * gap * barrier_slope(gap * gap, self.d_hat * self.d_hat)
     }
 }
 
 impl ElasticTerm for SelfContact {
     super::pairs::pair_term_methods!(12);
+    /// The adaptive stiffness on the smallest gap at the solve's start; with friction, then
+    /// the friction stencils lagged at the step's start.
     fn begin_solve(&self, q: &[f64]) -> bool {
-        self.adaptive.begin_solve(self.min_gap(q), self.d_hat)
+        let changed = self.adaptive.begin_solve(self.min_gap(q), self.d_hat);
+        if self.friction > 0.0 {
+            self.lag_friction();
+        }
+        changed
+    }
+    /// With friction: it reads the step's start and velocity form.
+    fn depends_on_step(&self) -> bool {
+        self.friction > 0.0
     }
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.adaptive)
@@ -555,10 +641,12 @@ impl ElasticTerm for SelfContact {
     fn output_fields(&self, q: &[f64], triangles: &[[usize; 3]]) -> Vec<Field> {
         let mut g = vec![0.0; q.len()];
         let np = self.sheet.rest.len(); // node coordinates only: other DOF groups are not positions
-        let force = match self.add_gradient(q, &mut g) {
+        self.prepare(q);
+        let force = match self.pairs.add_barrier_gradient(self, q, &mut g) {
             Ok(_) => g[..np].iter().map(|v| -v).collect(),
             Err(_) => vec![0.0; np],
         };
+        let friction_force = (self.friction > 0.0).then(|| self.pairs.friction_force::<12>(q, np, self.backend));
         let mut node_tris: Vec<Vec<usize>> = vec![Vec::new(); np / 3];
         for (t, tri) in triangles.iter().enumerate() {
             for &v in tri {
@@ -587,7 +675,12 @@ impl ElasticTerm for SelfContact {
                 around(s[2]).iter().filter(|&&t| has(t, &s[2..4])).for_each(|&t| touch(t));
             }
         }
-        vec![Field::nodal_force("contact_force", force), Field::min_gap(gap)]
+        let mut fields = vec![Field::nodal_force("contact_force", force)];
+        if let Some(f) = friction_force {
+            fields.push(Field::nodal_force("friction_force", f));
+        }
+        fields.push(Field::min_gap(gap));
+        fields
     }
     /// The smallest conservative time of impact (ACCD) of the candidate pairs along `dq`;
     /// the candidates are first refreshed (swept boxes) to cover the update
@@ -622,11 +715,19 @@ pub struct SelfContactParams {
     /// The bound on kappa over `stiffness` (1), >= 1; default 100.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_stiffness_factor: Option<f64>,
+    /// Coulomb friction coefficient mu (1), >= 0; default 0 (frictionless)
+    /// ([`SelfContact::with_friction`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<f64>,
+    /// Smoothing velocity eps_v (m/s) of the friction, > 0; default 1e-3: sliding slower
+    /// than this is resisted by a force proportional to the speed (the "stick" regime).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_velocity: Option<f64>,
 }
 
 impl TermKind for SelfContact {
     const KIND: &'static str = "self_contact";
-    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
+    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor; friction (mu, default 0), friction_velocity (m/s, default 1e-3): lagged smoothed Coulomb friction between the pair's closest points";
     type Params = SelfContactParams;
 
     fn build(p: &SelfContactParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -666,9 +767,22 @@ impl TermKind for SelfContact {
             });
         }
         let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?;
+        let mu = p.friction.unwrap_or(0.0);
+        if !(mu.is_finite() && mu >= 0.0) {
+            return Err(EnergyError::InvalidParameter {
+                what: "friction (mu)".into(),
+                value: mu,
+                expected: "a finite value >= 0".into(),
+            });
+        }
+        let eps_v = p.friction_velocity.unwrap_or(1e-3);
+        if !(eps_v.is_finite() && eps_v > 0.0) {
+            return Err(bad("friction_velocity (m/s)", eps_v));
+        }
         let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness)
             .with_offset(offset)
-            .with_adaptive(adaptive);
+            .with_adaptive(adaptive)
+            .with_friction(mu, eps_v, ctx.step);
         // The rest state must be free of crossings and of overlapping surfaces (a gap <= 0,
         // an infinite energy), and free of contact: a pair with a gap below d_hat there would
         // start with a contact force.
@@ -925,6 +1039,71 @@ mod tests {
         let s = t.step_limit(&q, &dq);
         let sep = 3e-3 - 1e-2 * s;
         assert!(sep >= o + 0.1 * 2e-3 - 1e-15 && sep < o + 0.2 * 2e-3, "limit {s}, separation {sep}");
+    }
+
+    /// Issue 22 item 5, Newton's third law: the lagged friction of every self-contact pair
+    /// (two 1 cm squares 0.5 mm apart, the upper shifted by (3, 2) mm so that nodes lie over
+    /// triangle interiors and edges cross: point-triangle pairs with barycentric weights and
+    /// edge-edge pairs; the upper sliding at (1, 0.3) m/s, the lower at (0, -0.5) m/s) acts
+    /// with weights summing to 0 (+1 / -b_i, 1 - s, s / -(1 - t), -t), so its forces on the
+    /// pair's four nodes sum to zero: to 1e-12 of the pair's largest force (round-off of the
+    /// weights). Each pair's force on its first side has the Coulomb magnitude mu lambda
+    /// (sliding at 1e3 eps_v: f1 = 1), lambda = -kappa d/dg b2 at the start (to 1e-12).
+    #[test]
+    fn self_contact_friction_forces_of_each_pair_sum_to_zero() {
+        let mut mesh = two_squares(5e-4);
+        for p in &mut mesh.positions[4..] {
+            p.x += 3e-3;
+            p.y += 2e-3;
+        }
+        let step = crate::energy::StepHandle::default();
+        let (mu, eps_v, dt) = (0.5, 1e-3, 1e-3);
+        let t = term(&mesh, 1e-3).with_friction(mu, eps_v, &step);
+        let q = mesh.dofs();
+        let v: Vec<f64> =
+            (0..q.len()).map(|i| if i >= 12 { [1.0, 0.3, 0.0][i % 3] } else { [0.0, -0.5, 0.0][i % 3] }).collect();
+        step.update(|s| {
+            (s.time, s.dt, s.alpha) = (0.0, dt, 1.0 / dt);
+            s.start = q.clone();
+            s.velocity_origin = q.iter().zip(&v).map(|(x, v)| x - dt * v).collect();
+        });
+        t.begin_solve(&q);
+        let friction = t.pairs.read_friction();
+        let p = t.read();
+        assert!(!p.pt.is_empty() && !p.ee.is_empty() && friction.len() > 4, "{} friction pairs", friction.len());
+        for (nodes, r) in friction.iter() {
+            let x = gather(&q, nodes);
+            let (_, g) = diff::gradient(&super::super::pair_friction::PairFriction, &x, r, Backend::Ad);
+            let largest = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for c in 0..3 {
+                let sum: f64 = (0..4).map(|a| g[3 * a + c]).sum();
+                assert!(
+                    sum.abs() <= 1e-12 * largest,
+                    "pair {nodes:?}: component {c} sums to {sum} (largest {largest})"
+                );
+            }
+            // The first side's force (its weights sum to 1): mu lambda along the sliding.
+            let first = if p.pt.contains(nodes) { 1 } else { 2 };
+            let f = (0..3).map(|c| (0..first).map(|a| g[3 * a + c]).sum::<f64>()).map(|v| v * v).sum::<f64>().sqrt();
+            let want = r.friction.weight;
+            assert!(want > 0.0 && (f / want - 1.0).abs() < 1e-12, "pair {nodes:?}: |f| {f} N, mu lambda {want} N");
+            let lambda = t.normal_force(pair_gap(&q, nodes, first, t.offset()), t.stiffness());
+            assert!(
+                (want / (mu * lambda) - 1.0).abs() < 1e-12,
+                "pair {nodes:?}: mu lambda {want} N, lambda {lambda} N"
+            );
+        }
+    }
+
+    /// The gap (m) of the pair `nodes` at `q` (point-triangle if `first` is 1).
+    fn pair_gap(q: &[f64], nodes: &[usize; 4], first: usize, offset: f64) -> f64 {
+        let x = points(&gather(q, nodes));
+        let s = if first == 1 {
+            point_triangle_squared(&x[0], [&x[1], &x[2], &x[3]])
+        } else {
+            segment_segment_squared([&x[0], &x[1]], [&x[2], &x[3]])
+        };
+        s.sqrt() - offset
     }
 
     /// The default stiffness makes f''(d_hat/2) kappa = E h.
