@@ -234,6 +234,23 @@ fn obstacle_scenes_check_and_bad_starts_are_located() {
     );
 }
 
+/// The accepted states (positions, velocities) of `steps` implicit-Euler steps of 1 ms.
+fn states_of(m: &Model, steps: usize) -> Vec<(Vec<f64>, Vec<f64>)> {
+    let mut stepper = Stepper::new(m, StepSettings { dt: 1e-3, newton: newton(), ..Default::default() }).unwrap();
+    let mut st = m.initial_state();
+    let mut states = Vec::new();
+    stepper.run(m, &mut st, steps, |s, _| states.push((s.q.clone(), s.v.clone()))).unwrap();
+    states
+}
+
+/// The largest differences of positions (m) and velocities (m/s) between two runs.
+fn largest_differences(a: &[(Vec<f64>, Vec<f64>)], b: &[(Vec<f64>, Vec<f64>)]) -> (f64, f64) {
+    let largest = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    a.iter()
+        .zip(b)
+        .fold((0.0f64, 0.0f64), |(dq, dv), (a, b)| (dq.max(largest(&a.0, &b.0)), dv.max(largest(&a.1, &b.1))))
+}
+
 /// Issue 22 item 5: friction against a mesh obstacle (lagged per pair at its closest point,
 /// `src/contact/pair_friction.rs`) is the analytic half-space's (per node) when the mesh is
 /// a plane: the slope test above on a plane of two triangles read from an OBJ file (the
@@ -257,19 +274,10 @@ fn friction_on_a_mesh_plane_is_the_half_spaces() {
             format!("shape = {{ kind = \"mesh\", file = \"{}\" }}", file.display()),
         ] {
             let m = model(sheet(3, 0.02, 0.5 * H + 0.7 * d_hat), 1e7, spec(&format!("{shape}\n{keys}")), g);
-            let mut stepper =
-                Stepper::new(&m, StepSettings { dt: 1e-3, newton: newton(), ..Default::default() }).unwrap();
-            let mut st = m.initial_state();
-            let mut states = Vec::new();
-            stepper.run(&m, &mut st, 200, |s, _| states.push((s.q.clone(), s.v.clone()))).unwrap();
-            runs.push(states);
+            runs.push(states_of(&m, 200));
         }
         let slid = (runs[0][199].0[0] - runs[0][0].0[0]).abs().max(1e-6);
-        let (mut dq, mut dv) = (0.0f64, 0.0f64);
-        for (a, b) in runs[0].iter().zip(&runs[1]) {
-            dq = dq.max(a.0.iter().zip(&b.0).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
-            dv = dv.max(a.1.iter().zip(&b.1).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
-        }
+        let (dq, dv) = largest_differences(&runs[0], &runs[1]);
         println!("tan {tan}: slid {slid} m, max |dq| {dq} m, max |dv| {dv} m/s");
         assert!(dq < 1e-9 * slid && dv < 1e-9 * slid / 1e-3, "tan {tan}: |dq| {dq} m, |dv| {dv} m/s (slid {slid} m)");
     }
@@ -307,19 +315,10 @@ fn friction_on_an_inclined_mesh_plane_is_the_inclined_half_spaces() {
             let mut plate = sheet(3, 0.02, 0.5 * H + 0.7 * d_hat);
             plate.positions.iter_mut().for_each(|p| *p = turn(*p));
             let m = model(plate, 1e7, spec(&format!("{shape}\n{keys}")), [0.0, 0.0, -G]);
-            let mut stepper =
-                Stepper::new(&m, StepSettings { dt: 1e-3, newton: newton(), ..Default::default() }).unwrap();
-            let mut st = m.initial_state();
-            let mut states = Vec::new();
-            stepper.run(&m, &mut st, 200, |s, _| states.push((s.q.clone(), s.v.clone()))).unwrap();
-            runs.push(states);
+            runs.push(states_of(&m, 200));
         }
         let slid = (0..3).map(|k| (runs[0][199].0[k] - runs[0][0].0[k]).powi(2)).sum::<f64>().sqrt().max(1e-6);
-        let (mut dq, mut dv) = (0.0f64, 0.0f64);
-        for (a, b) in runs[0].iter().zip(&runs[1]) {
-            dq = dq.max(a.0.iter().zip(&b.0).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
-            dv = dv.max(a.1.iter().zip(&b.1).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max));
-        }
+        let (dq, dv) = largest_differences(&runs[0], &runs[1]);
         println!("inclined, tan {tan}: slid {slid} m, max |dq| {dq} m, max |dv| {dv} m/s");
         assert!(slid > 1e-6, "tan {tan}: the plate did not move");
         assert!(dq < 1e-9 * slid && dv < 1e-9 * slid / 1e-3, "tan {tan}: |dq| {dq} m, |dv| {dv} m/s (slid {slid} m)");

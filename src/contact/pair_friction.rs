@@ -45,33 +45,27 @@ fn point<T: Real, const N: usize>(x: &SVector<T, N>, w: &[f64; 4]) -> nalgebra::
     p
 }
 
-impl Stencil<9> for PairFriction {
-    type Rest = PairFrictionRest;
-    const DISSIPATIVE: bool = true;
+/// `Stencil<N>` for [`PairFriction`] (named `name`).
+macro_rules! pair_friction_stencil {
+    ($n:literal, $name:literal) => {
+        impl Stencil<$n> for PairFriction {
+            type Rest = PairFrictionRest;
+            const DISSIPATIVE: bool = true;
 
-    fn name(&self) -> &'static str {
-        "obstacle_friction"
-    }
+            fn name(&self) -> &'static str {
+                $name
+            }
 
-    #[inline(always)]
-    fn energy<T: Real>(&self, x: &SVector<T, 9>, r: &PairFrictionRest) -> T {
-        friction_potential(&point(x, &r.weights), &r.friction)
-    }
+            #[inline(always)]
+            fn energy<T: Real>(&self, x: &SVector<T, $n>, r: &PairFrictionRest) -> T {
+                friction_potential(&point(x, &r.weights), &r.friction)
+            }
+        }
+    };
 }
 
-impl Stencil<12> for PairFriction {
-    type Rest = PairFrictionRest;
-    const DISSIPATIVE: bool = true;
-
-    fn name(&self) -> &'static str {
-        "self_contact_friction"
-    }
-
-    #[inline(always)]
-    fn energy<T: Real>(&self, x: &SVector<T, 12>, r: &PairFrictionRest) -> T {
-        friction_potential(&point(x, &r.weights), &r.friction)
-    }
-}
+pair_friction_stencil!(9, "obstacle_friction");
+pair_friction_stencil!(12, "self_contact_friction");
 
 #[cfg(all(test, feature = "testing"))]
 mod tests {

@@ -428,32 +428,6 @@ impl<L: Default, F: Copy> PairSet<L, F> {
         self.read_friction().iter().map(|(n, r)| PairFriction.energy(&gather::<D>(q, n), r)).sum()
     }
 
-    /// Add the friction's gradient at `q` to `grad`; its potential (J), or the first
-    /// friction stencil (numbered from 0) that is not finite.
-    pub fn add_friction_gradient<const D: usize>(
-        &self,
-        q: &[f64],
-        grad: &mut [f64],
-        backend: Backend,
-    ) -> Result<f64, usize>
-    where
-        PairFriction: Stencil<D, Rest = PairFrictionRest>,
-        Const<D>: StencilDim<D>,
-    {
-        let mut total = 0.0;
-        for (j, (n, r)) in self.read_friction().iter().enumerate() {
-            let (e, g) = diff::gradient(&PairFriction, &gather::<D>(q, n), r, backend);
-            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
-                return Err(j);
-            }
-            total += e;
-            for i in 0..D {
-                grad[3 * n[i / 3] + i % 3] += g[i];
-            }
-        }
-        Ok(total)
-    }
-
     /// The barriers' and the friction's gradient at `q` added to `grad`, after
     /// [`PairSet::prepare`] at the frame `frame`: [`crate::energy::ElasticTerm::add_gradient`].
     pub fn add_gradient<K: PairKinds<D, List = L, Frame = F>, const D: usize>(
@@ -469,10 +443,19 @@ impl<L: Default, F: Copy> PairSet<L, F> {
         Const<D>: StencilDim<D>,
     {
         self.prepare(kinds, q, frame);
-        let barrier = self.add_barrier_gradient(kinds, q, grad)?;
+        let mut total = self.add_barrier_gradient(kinds, q, grad)?;
         let n = K::count(&self.read());
-        let friction = self.add_friction_gradient(q, grad, backend).map_err(|j| n + j)?;
-        Ok(barrier + friction)
+        for (j, (nodes, r)) in self.read_friction().iter().enumerate() {
+            let (e, g) = diff::gradient(&PairFriction, &gather::<D>(q, nodes), r, backend);
+            if !(e.is_finite() && g.iter().all(|v| v.is_finite())) {
+                return Err(n + j);
+            }
+            total += e;
+            for i in 0..D {
+                grad[3 * nodes[i / 3] + i % 3] += g[i];
+            }
+        }
+        Ok(total)
     }
 
     /// [`crate::energy::ElasticTerm::visit_derivatives`] of the stencils `stencils`: the
