@@ -1,15 +1,44 @@
-//! Adaptive barrier stiffness (IPC, Li et al. 2020, sec. 4.3 and supplement; IPC Toolkit's
-//! `update_barrier_stiffness`): a contact term's `kappa` is raised when its smallest gap is
-//! squeezed below a small fraction of `d_hat` and does not recover.
+//! The barrier stiffness between solves (IPC, Li et al. 2020, sec. 4.3 and supplement; IPC
+//! Toolkit's `initial_barrier_stiffness` and `update_barrier_stiffness`): a contact term's
+//! `kappa` is first balanced against the rest of the incremental potential where contact
+//! starts, then raised when its smallest gap is squeezed below a small fraction of `d_hat`
+//! and does not recover.
 //!
-//! IPC doubles `kappa` (up to `kappa_max`) after a Newton iteration whose minimum distance
-//! is below `eps_d` (1e-9 of the bounding-box diagonal) and smaller than the previous one.
-//! lamina's documented alternative, shared by the kinds `obstacle` and `self_contact`:
+//! `kappa = doubling kappa_0`, `kappa_0 = balance kappa_rule`, with `kappa_rule` the
+//! term's `stiffness` (given, or its default from the balance of the barrier's curvature
+//! with the sheet's stiffness, [`super::barrier::initial_stiffness`], recomputed when `dt`
+//! changes) and the two factors this module keeps (both 1 at the start; saved in
+//! `state.json`). Both rules act only between Newton solves
+//! ([`crate::energy::ElasticTerm::begin_solve`] and the solvers' balance, before each
+//! (sub-)step's solve and each static load step), never inside a solve or its line search,
+//! so every solve minimises one fixed objective.
 //!
-//! - **when**: only between Newton solves ([`crate::energy::ElasticTerm::begin_solve`],
-//!   called by the stepper before each (sub-)step's solve and by the static solver before
-//!   each load step), never inside a solve or its line search, so every solve minimises one
-//!   fixed objective;
+//! **Gradient balance** (IPC's initial stiffness; scene key `balance_stiffness`, default on
+//! unless `stiffness` is given, which is then honoured as it is): at the first solve start
+//! `q` at which the term has pairs within `d_hat` and the rest of the incremental potential
+//! `E` (inertia, the other terms, minus the loads; contact terms left out) pushes into them,
+//!
+//! `kappa_0 = clamp(-grad_B . grad_E / |grad_B|^2, min_stiffness_factor kappa_rule, kappa_rule)`,
+//!
+//! `grad_B` the term's barrier gradient per unit stiffness at `q`, both over the free DOFs:
+//! the stiffness whose barrier force balances, in the least-squares sense, what pushes the
+//! sheet into the contact there. A sheet started inside `d_hat` at rest then starts in
+//! equilibrium instead of being launched by a barrier force many times its weight (issue 22
+//! item 6: 430 x for a 2 cm plate, Y h = 1e4 N/m, at `d_hat / 2`). Once balanced, never again (IPC: once
+//! per simulation). The upper bound is the rule's stiffness (IPC: `kappa_max = 100
+//! kappa_min`): an impact, whose first pairs lie near `d_hat` where the barrier's slope is
+//! small, keeps the rule's value. The lower bound (default `min_stiffness_factor = 1e-8`) only
+//! guards a push that is nearly zero; IPC's `kappa_min` (`1e11` x the mean mass over the
+//! barrier's Hessian at `1e-8` of the bounding-box diagonal) is not used: in lamina's
+//! scaling (the incremental potential over `h^2`) it is `h`-dependent and at `h` = 1 ms
+//! exceeds the balance of a resting plate's weight tenfold, which launches it again. A
+//! solve start with pairs but nothing pushing into them (`-grad_B . grad_E <= 0`) is
+//! skipped: the next one is tried.
+//!
+//! **Adaptive doubling** (IPC doubles `kappa`, up to `kappa_max`, after a Newton iteration
+//! whose minimum distance is below `eps_d`, 1e-9 of the bounding-box diagonal, and smaller
+//! than the previous one); lamina's rule:
+//!
 //! - **rule**: with `d` the term's smallest gap (m) at the solve's start positions and
 //!   `d_prev` the one at the previous solve's start (`+inf` before the first), `kappa` is
 //!   doubled if `d < adaptive_gap d_hat` and `d <= (1 + GROWTH) d_prev` (squeezed and not
@@ -18,12 +47,8 @@
 //!   a (sub-)step retried from the same state (dt halving) sees a stalled gap, so a squeezed
 //!   contact that made a solve fail is stiffened too;
 //! - **bound**: `kappa <= max_stiffness_factor kappa_0`, `kappa_0` the term's starting
-//!   stiffness (IPC: `kappa_max = 100 kappa_min`, the default factor here);
-//! - **start**: `kappa_0` is the term's `stiffness` (given, or its default from the balance of
-//!   the barrier's curvature with the sheet's stiffness, [`super::barrier::initial_stiffness`]).
-//!   IPC's gradient balance `-grad_B . grad_E / |grad_B|^2` at the start needs a contact
-//!   force at the start state, which the kinds' admissibility checks (no pair within `d_hat`
-//!   at rest for `self_contact`) make rare; it is not used.
+//!   stiffness (the balanced one, or the rule's; IPC: `kappa_max = 100 kappa_min`, the
+//!   default factor here).
 //!
 //! Defaults: on, `adaptive_gap = 0.01`, `max_stiffness_factor = 100`. On by default because
 //! it only acts on contacts squeezed below 1 % of `d_hat` (no shipped scene reaches that:
@@ -32,7 +57,7 @@
 
 use crate::energy::EnergyError;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 
 /// The relative growth of the smallest gap between two solves below which a squeezed
 /// contact counts as not recovering (1 %).
@@ -44,6 +69,10 @@ pub const DEFAULT_GAP: f64 = 0.01;
 /// The default `max_stiffness_factor`.
 pub const DEFAULT_MAX_FACTOR: f64 = 100.0;
 
+/// The default `min_stiffness_factor`: the gradient balance's lower bound on
+/// `kappa / kappa_rule`.
+pub const DEFAULT_MIN_FACTOR: f64 = 1e-8;
+
 /// The settings of the rule (module docs).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdaptiveSettings {
@@ -53,11 +82,24 @@ pub struct AdaptiveSettings {
     pub gap_fraction: f64,
     /// The bound `max_stiffness_factor` on `kappa / kappa_0` (1, >= 1; default 100).
     pub max_factor: f64,
+    /// Balance the stiffness at the first solve with contact (scene key
+    /// `balance_stiffness`; off here, the kinds default it to on unless `stiffness` is
+    /// given; module docs).
+    pub balance: bool,
+    /// The gradient balance's lower bound `min_stiffness_factor` on `kappa / kappa_rule` (1,
+    /// in (0, 1]; default 1e-8).
+    pub min_factor: f64,
 }
 
 impl Default for AdaptiveSettings {
     fn default() -> Self {
-        Self { enabled: true, gap_fraction: DEFAULT_GAP, max_factor: DEFAULT_MAX_FACTOR }
+        Self {
+            enabled: true,
+            gap_fraction: DEFAULT_GAP,
+            max_factor: DEFAULT_MAX_FACTOR,
+            balance: false,
+            min_factor: DEFAULT_MIN_FACTOR,
+        }
     }
 }
 
@@ -73,6 +115,7 @@ impl AdaptiveSettings {
             enabled: enabled.unwrap_or(d.enabled),
             gap_fraction: gap_fraction.unwrap_or(d.gap_fraction),
             max_factor: max_factor.unwrap_or(d.max_factor),
+            ..d
         };
         if !(s.gap_fraction > 0.0 && s.gap_fraction < 1.0) {
             return Err(EnergyError::InvalidParameter {
@@ -90,21 +133,44 @@ impl AdaptiveSettings {
         }
         Ok(s)
     }
+
+    /// With the gradient balance's keys (module docs): `balance_stiffness` (`None`: on
+    /// unless `stiffness_given`) and `min_stiffness_factor` (`None`: 1e-8), checked.
+    pub fn with_balance(
+        self,
+        balance: Option<bool>,
+        min_factor: Option<f64>,
+        stiffness_given: bool,
+    ) -> Result<Self, EnergyError> {
+        let min_factor = min_factor.unwrap_or(DEFAULT_MIN_FACTOR);
+        if !(min_factor > 0.0 && min_factor <= 1.0) {
+            return Err(EnergyError::InvalidParameter {
+                what: "min_stiffness_factor (lowest kappa / kappa_rule of the gradient balance)".into(),
+                value: min_factor,
+                expected: "a value in (0, 1]".into(),
+            });
+        }
+        Ok(Self { balance: balance.unwrap_or(!stiffness_given), min_factor, ..self })
+    }
 }
 
 #[derive(Debug)]
 struct State {
     settings: AdaptiveSettings,
-    /// `kappa / kappa_0` (f64 bits).
+    /// The doubling factor `kappa / kappa_0` (f64 bits), `kappa_0 = balance kappa_rule`.
     factor: AtomicU64,
+    /// The gradient balance's `kappa_0 / kappa_rule` (f64 bits; 1 until balanced).
+    balance: AtomicU64,
     /// The smallest gap (m) at the previous solve's start (f64 bits; `+inf` before).
     previous: AtomicU64,
     doublings: AtomicU32,
+    /// The gradient balance is done (or off).
+    balanced: AtomicBool,
 }
 
-/// The adaptive factor `kappa / kappa_0` of one contact term, shared by the stencils that
-/// read it (cheap to clone: one reference count). Changed only by
-/// [`AdaptiveStiffness::begin_solve`].
+/// The factors of one contact term's stiffness, `kappa = doubling balance kappa_rule`
+/// (module docs), shared by the stencils that read it (cheap to clone: one reference count). Changed only by
+/// [`AdaptiveStiffness::balance`] and [`AdaptiveStiffness::begin_solve`].
 #[derive(Clone, Debug)]
 pub struct AdaptiveStiffness(Arc<State>);
 
@@ -126,8 +192,10 @@ impl AdaptiveStiffness {
         Self(Arc::new(State {
             settings,
             factor: AtomicU64::new(1f64.to_bits()),
+            balance: AtomicU64::new(1f64.to_bits()),
             previous: AtomicU64::new(f64::INFINITY.to_bits()),
             doublings: AtomicU32::new(0),
+            balanced: AtomicBool::new(!settings.balance),
         }))
     }
 
@@ -136,10 +204,23 @@ impl AdaptiveStiffness {
         self.0.settings
     }
 
-    /// `kappa / kappa_0` (1), in `[1, max_factor]`.
+    /// `kappa / kappa_rule` (1): the balance times the doubling factor, in
+    /// `[min_factor, max_factor]`.
     #[inline]
     pub fn factor(&self) -> f64 {
+        self.balance_factor() * self.doubling()
+    }
+
+    /// The doubling factor `kappa / kappa_0` (1), in `[1, max_factor]`.
+    #[inline]
+    pub fn doubling(&self) -> f64 {
         f64::from_bits(self.0.factor.load(Ordering::Relaxed))
+    }
+
+    /// The gradient balance's `kappa_0 / kappa_rule` (1), in `[min_factor, 1]`; 1 before.
+    #[inline]
+    pub fn balance_factor(&self) -> f64 {
+        f64::from_bits(self.0.balance.load(Ordering::Relaxed))
     }
 
     /// How often `kappa` was doubled.
@@ -150,26 +231,70 @@ impl AdaptiveStiffness {
     /// What the rule carries between solves.
     pub fn memory(&self) -> AdaptiveMemory {
         AdaptiveMemory {
-            factor: self.factor(),
+            factor: self.doubling(),
+            balance: self.balance_factor(),
             previous_gap: f64::from_bits(self.0.previous.load(Ordering::Relaxed)),
             doublings: self.doublings(),
+            balanced: self.0.balanced.load(Ordering::Relaxed),
         }
     }
 
+    /// True while the gradient balance is still to be done (module docs).
+    pub fn wants_balance(&self) -> bool {
+        !self.0.balanced.load(Ordering::Relaxed)
+    }
+
+    /// The gradient balance (module docs) with `barrier` the term's barrier gradient (N) at
+    /// the current stiffness and `rest` the gradient (N) of the rest of the incremental
+    /// potential at the solve's start, both full DOF vectors, over the DOFs where `free` is
+    /// true: the balance factor `b` becomes `clamp(b r, min_factor, b)`, `r = -barrier . rest
+    /// / |barrier|^2` (the barrier's gradient is linear in kappa), and the balance is done. Nothing if it is done already, if `barrier`
+    /// vanishes (no pair within `d_hat`) or if `r <= 0` (nothing pushes into the contact).
+    /// True if the factor changed.
+    pub fn balance(&self, barrier: &[f64], rest: &[f64], free: &[bool]) -> bool {
+        if !self.wants_balance() {
+            return false;
+        }
+        let (mut bb, mut br) = (0.0, 0.0);
+        for ((b, r), _) in barrier.iter().zip(rest).zip(free).filter(|(_, f)| **f) {
+            bb += b * b;
+            br += b * r;
+        }
+        let ratio = -br / bb;
+        if !(bb > 0.0 && ratio.is_finite() && ratio > 0.0) {
+            return false;
+        }
+        let s = &self.0;
+        s.balanced.store(true, Ordering::Relaxed);
+        let b = self.balance_factor();
+        let balanced = (b * ratio).clamp(s.settings.min_factor, b);
+        s.balance.store(balanced.to_bits(), Ordering::Relaxed);
+        balanced != b
+    }
+
     /// Go on from `m` (a [`AdaptiveStiffness::memory`] of the same term in an earlier run);
-    /// the message says what is wrong with it (a factor outside `[1, max_factor]`, a NaN gap).
+    /// the message says what is wrong with it (a factor outside `[1, max_factor]`, a balance
+    /// outside `[min_factor, 1]`, a NaN gap).
     pub fn restore(&self, m: &AdaptiveMemory) -> Result<(), String> {
-        let max = self.0.settings.max_factor;
+        let (min, max) = (self.0.settings.min_factor, self.0.settings.max_factor);
         if !(m.factor >= 1.0 && m.factor <= max) {
             return Err(format!("adaptive stiffness factor {} is outside [1, {max}] (max_stiffness_factor)", m.factor));
+        }
+        if !(m.balance >= min && m.balance <= 1.0) {
+            return Err(format!(
+                "balanced stiffness factor {} is outside [{min}, 1] (min_stiffness_factor)",
+                m.balance
+            ));
         }
         if m.previous_gap.is_nan() {
             return Err("the previous smallest gap is NaN".into());
         }
         let s = &self.0;
         s.factor.store(m.factor.to_bits(), Ordering::Relaxed);
+        s.balance.store(m.balance.to_bits(), Ordering::Relaxed);
         s.previous.store(m.previous_gap.to_bits(), Ordering::Relaxed);
         s.doublings.store(m.doublings, Ordering::Relaxed);
+        s.balanced.store(m.balanced || !s.settings.balance, Ordering::Relaxed);
         Ok(())
     }
 
@@ -182,7 +307,7 @@ impl AdaptiveStiffness {
         if !s.settings.enabled {
             return false;
         }
-        let factor = self.factor();
+        let factor = self.doubling();
         let squeezed = gap < s.settings.gap_fraction * d_hat && gap <= (1.0 + GROWTH) * previous;
         if !squeezed || factor >= s.settings.max_factor {
             return false;
@@ -193,17 +318,32 @@ impl AdaptiveStiffness {
     }
 }
 
+/// A contact term's [`crate::energy::ElasticTerm::balance_gradient`]: if `adaptive` still
+/// wants its balance, `add` adds the term's barrier gradient (N) into `grad` (false: not
+/// finite), and true is returned if it is not zero (some pair within `d_hat`).
+pub fn barrier_gradient_for_balance(
+    adaptive: &AdaptiveStiffness,
+    grad: &mut [f64],
+    add: impl FnOnce(&mut [f64]) -> bool,
+) -> bool {
+    adaptive.wants_balance() && add(grad) && grad.iter().any(|&g| g != 0.0)
+}
+
 /// What the rule carries from one solve to the next (module docs): the factor, the smallest
 /// gap at the previous solve's start and the doublings so far; saved in `state.json` so
 /// that a continued run goes on with the stiffness it had ([`crate::io::state_file`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdaptiveMemory {
-    /// `kappa / kappa_0` (1).
+    /// The doubling factor `kappa / kappa_0` (1).
     pub factor: f64,
+    /// The gradient balance's `kappa_0 / kappa_rule` (1; 1 before it or without it).
+    pub balance: f64,
     /// The smallest gap (m) at the previous solve's start (`+inf` before the first solve).
     pub previous_gap: f64,
     /// How often `kappa` was doubled.
     pub doublings: u32,
+    /// The gradient balance is done (or off).
+    pub balanced: bool,
 }
 
 #[cfg(test)]

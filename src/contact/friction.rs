@@ -1,8 +1,10 @@
 //! Lagged smoothed Coulomb friction against an obstacle (IPC, Li et al. 2020, sec. 5).
 //!
 //! Per node, with the normal force magnitude `lambda = -kappa b'(d)` (N) and the outward
-//! normal `n` both taken at the start of the step ([`crate::energy::StepData::start`]; the
-//! obstacle at the solve's time), the tangential relative velocity
+//! normal `n` both lagged: taken at the start of the step, then at the converged state of
+//! the step's previous solve when the stepper re-lags ([`crate::energy::StepData::lagged`],
+//! [`crate::time::StepSettings::friction_updates`]; the obstacle at the solve's time), the
+//! tangential relative velocity
 //! `v_T = P (v - v_obstacle)`, `P = I - n n^T`, and the smoothed friction magnitude
 //! `mu lambda f1(|v_T| / eps_v)`, `f1(y) = 2y - y^2` for `y < 1`, 1 beyond (C1, with
 //! `f1(0) = 0`): below the smoothing velocity `eps_v` (m/s) the force grows linearly from
@@ -88,7 +90,7 @@ impl Stencil<3> for ObstacleFriction {
     fn rest_in_step(&self, _: &FrictionRest, nodes: &[usize], step: &StepData) -> FrictionRest {
         let g = &self.geometry;
         let i = nodes[0];
-        let (d, normal) = g.gap_and_normal(step.start_of(i), g.shift(step.time));
+        let (d, normal) = g.gap_and_normal(step.lagged_of(i), g.shift(step.time));
         let lambda = if d > 0.0 { g.normal_force(d, g.kappa(step.dt)) } else { 0.0 };
         let mut origin = step.velocity_origin_of(i);
         if step.alpha > 0.0 {

@@ -974,7 +974,8 @@ impl MeshObstacleTerm {
         (d, w, n)
     }
 
-    /// Rebuild the friction stencils from the step's start ([`crate::energy::StepData`]):
+    /// Rebuild the friction stencils from the step's lagged state
+    /// ([`crate::energy::StepData::lagged`]: its start, or a converged solve's state):
     /// every candidate pair within `d_hat` there, with its weights, normal and normal force
     /// `-kappa b'(gap)` (the mollifier of edge-edge pairs left out) at the start state, the
     /// obstacle at the solve's time; the version changes if the stencils' nodes do.
@@ -982,7 +983,7 @@ impl MeshObstacleTerm {
         let st = self.step.read();
         let (pose, kappa) = (self.pose(st.time), self.settings.stiffness.kappa(self.settings.d_hat, st.dt));
         let kappa = kappa * self.settings.adaptive.factor();
-        let start = if st.start.len() == self.rest.len() { &st.start[..] } else { &self.rest[..] };
+        let start = if st.lagged().len() == self.rest.len() { st.lagged() } else { &self.rest[..] };
         let c = self.search(start, pose, self.reach());
 
         let mut list = Vec::new();
@@ -1155,6 +1156,19 @@ impl ElasticTerm for MeshObstacleTerm {
     }
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.settings.adaptive)
+    }
+    /// The friction stencils re-lagged at [`crate::energy::StepData::lagged`].
+    fn update_lag(&self) -> bool {
+        if self.settings.friction > 0.0 {
+            self.lag_friction();
+        }
+        self.settings.friction > 0.0
+    }
+    /// The barriers' gradient at `q` while the stiffness is to be balanced ([`super::adaptive`]).
+    fn balance_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {
+        super::adaptive::barrier_gradient_for_balance(&self.settings.adaptive, grad, |g| {
+            self.add_barrier_gradient_or_stencil(q, g).is_ok()
+        })
     }
     fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
         let (o, s) = (&self.obstacle, &self.settings);

@@ -34,6 +34,11 @@
 //! `stiffness` (kappa, N/m) from [`super::barrier::initial_stiffness`] with the mean node
 //! mass, the step's `dt` and the membrane stiffness `Y h` (N/m) of the material: kappa
 //! `b''(d_hat/2)` matches the larger of `m/dt^2` and `Y h` (recomputed when `dt` changes).
+//! At the first solve with nodes within `d_hat` that something pushes into the obstacle,
+//! kappa is lowered to IPC's gradient balance with the rest of the incremental potential
+//! (`balance_stiffness`, default on unless `stiffness` is given; bounded below by
+//! `min_stiffness_factor`, default 1e-8, times the rule's value; [`super::adaptive`]), so a
+//! sheet started inside `d_hat` is not launched.
 //! Between solves kappa is doubled while the smallest gap is squeezed below
 //! `adaptive_gap d_hat` (default 0.01) and does not recover, up to `max_stiffness_factor`
 //! (default 100) times its start ([`super::adaptive`]; `adaptive_stiffness = false` turns it
@@ -387,9 +392,18 @@ pub struct ObstacleParams {
     /// The adaptive threshold as a fraction of `d_hat` (1), in (0, 1); default 0.01.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive_gap: Option<f64>,
-    /// The bound on kappa over its start value (1), >= 1; default 100.
+    /// The bound on kappa over the rule's value (1), >= 1; default 100.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_stiffness_factor: Option<f64>,
+    /// Balance kappa against the rest of the incremental potential at the first solve with
+    /// contact (IPC's gradient balance, [`super::adaptive`]); default true unless
+    /// `stiffness` is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub balance_stiffness: Option<bool>,
+    /// The gradient balance's lower bound on kappa over the rule's value (1), in (0, 1];
+    /// default 1e-8.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_stiffness_factor: Option<f64>,
 }
 
 /// The `obstacle` kind.
@@ -408,7 +422,8 @@ impl TermKind for Obstacle {
     const SUMMARY: &'static str = "rigid obstacle (half_space | sphere | box | rectangle | mesh file, static or moving): kappa b(d) \
          per node (half_space), per node-face, face-node and edge-edge pair (the others), \
          IPC log barrier of the gap d (m), never passed through; d_hat (m), stiffness (N/m), offset (m, default h/2), \
-         friction (mu), friction_velocity (m/s), adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
+         friction (mu), friction_velocity (m/s), adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor, \
+         balance_stiffness, min_stiffness_factor";
     type Params = ObstacleParams;
 
     fn build(p: &ObstacleParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -481,11 +496,13 @@ impl TermKind for Obstacle {
             });
         }
         positive("friction_velocity (m/s)", p.friction_velocity)?;
-        let adaptive = AdaptiveStiffness::new(AdaptiveSettings::from_keys(
-            p.adaptive_stiffness,
-            p.adaptive_gap,
-            p.max_stiffness_factor,
-        )?);
+        let adaptive = AdaptiveStiffness::new(
+            AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?.with_balance(
+                p.balance_stiffness,
+                p.min_stiffness_factor,
+                p.stiffness.is_some(),
+            )?,
+        );
         let settings = || MeshObstacleSettings {
             motion: p.motion.clone(),
             offset,
@@ -677,6 +694,17 @@ impl ElasticTerm for ObstacleTerm {
     }
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.geometry.adaptive)
+    }
+    /// The friction reads its lagged state from the step data on every evaluation: nothing
+    /// to rebuild; true with friction.
+    fn update_lag(&self) -> bool {
+        self.friction.is_some()
+    }
+    /// The barrier's gradient at `q` while the stiffness is to be balanced ([`super::adaptive`]).
+    fn balance_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {
+        super::adaptive::barrier_gradient_for_balance(&self.geometry.adaptive, grad, |g| {
+            self.barrier.add_gradient(q, g).is_ok()
+        })
     }
     /// Every node's gap > 0 against the obstacle at time `t` (issue 22 item 4).
     fn check_start(&self, q: &[f64], t: f64) -> Result<(), EnergyError> {

@@ -34,6 +34,11 @@ pub struct StepData {
     /// Positions at the start of the step (m), 3 per node (static: where the solve
     /// started): for quantities lagged at `q_n`, such as normals.
     pub start: Vec<f64>,
+    /// Positions (m), 3 per node, at which lagged quantities are taken (friction's normal
+    /// force, normal and contact points, [`crate::contact::friction`]); empty: `start`. The
+    /// stepper sets them to a solve's converged state to re-lag the friction
+    /// ([`crate::time::StepSettings::friction_updates`]) and clears them before each solve.
+    pub lag: Vec<f64>,
     /// The load factor `lambda` in (0, 1] of a static solve's load step (its loads are
     /// `lambda f_ext`); 1 in a dynamic step. Terms that apply a load or a change of shape
     /// (pressure, actuation) scale it by `lambda`, so that static load steps ramp them too.
@@ -43,7 +48,15 @@ pub struct StepData {
 impl Default for StepData {
     /// Time 0, no velocity, load factor 1, no positions.
     fn default() -> Self {
-        Self { time: 0.0, dt: 0.0, alpha: 0.0, velocity_origin: Vec::new(), start: Vec::new(), load_factor: 1.0 }
+        Self {
+            time: 0.0,
+            dt: 0.0,
+            alpha: 0.0,
+            velocity_origin: Vec::new(),
+            start: Vec::new(),
+            lag: Vec::new(),
+            load_factor: 1.0,
+        }
     }
 }
 
@@ -63,6 +76,19 @@ impl StepData {
     #[inline(always)]
     pub fn start_of(&self, i: usize) -> [f64; 3] {
         node3(&self.start, i)
+    }
+
+    /// The positions (m) lagged quantities are taken at: [`StepData::lag`], or `start` if
+    /// it is empty.
+    #[inline(always)]
+    pub fn lagged(&self) -> &[f64] {
+        if self.lag.is_empty() { &self.start } else { &self.lag }
+    }
+
+    /// Node `i`'s position (m) in [`StepData::lagged`].
+    #[inline(always)]
+    pub fn lagged_of(&self, i: usize) -> [f64; 3] {
+        node3(self.lagged(), i)
     }
 }
 

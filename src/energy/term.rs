@@ -276,6 +276,23 @@ pub trait ElasticTerm: Send + Sync {
     fn begin_solve(&self, _q: &[f64]) -> bool {
         false
     }
+    /// Re-lag the term's lagged quantities (friction's normal forces, normals and contact
+    /// points) from [`StepData::lagged`], which the stepper has just set to a converged
+    /// solve's state ([`crate::time::StepSettings::friction_updates`]). Returns true if the
+    /// term has such quantities (the solve is then repeated from that state). Default:
+    /// none, false.
+    fn update_lag(&self) -> bool {
+        false
+    }
+    /// IPC's gradient balance of the barrier stiffness ([`crate::contact::adaptive`]): if
+    /// the term's stiffness is still to be balanced and it has pairs within `d_hat` at the
+    /// solve's start `q` (m), add its barrier's gradient there (N, the barrier alone: no
+    /// friction) into `grad` (zero on entry) and return true; the solver then balances it
+    /// against the rest of the incremental potential with the term's
+    /// [`ElasticTerm::adaptive_stiffness`]. Default: false.
+    fn balance_gradient(&self, _q: &[f64], _grad: &mut [f64]) -> bool {
+        false
+    }
     /// Check that the term admits a run starting at `q` (m, the full DOF vector) at time
     /// `t` (s): the start state of every run (the rest mesh, `initial.vtu`, `initial.state`)
     /// passes through it once before the first step or load step

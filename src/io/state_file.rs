@@ -16,7 +16,7 @@
 //!   recovery and error control);
 //! - `newmark_acceleration` (m/s^2, every DOF): Newmark's acceleration at the state;
 //! - `bdf2_previous` (`{"q", "v", "dt"}`): BDF2's state one sub-step back and its size (s);
-//! - `adaptive_stiffness` (`[{"term", "factor", "previous_gap", "doublings"}]`, one per
+//! - `adaptive_stiffness` (`[{"term", "factor", "previous_gap", "doublings", "balance", "balanced"}]`, one per
 //!   contact term in the model's order; `previous_gap` in m, `null` before the first solve):
 //!   the adaptive barrier stiffness ([`crate::contact::adaptive`]).
 //!
@@ -103,6 +103,16 @@ struct AdaptiveFile {
     /// `None`: `+inf` (no solve yet; JSON has no infinity).
     previous_gap: Option<f64>,
     doublings: u32,
+    /// The gradient balance's factor (absent in older files: 1).
+    #[serde(default = "one")]
+    balance: f64,
+    /// The gradient balance is done (absent in older files: false).
+    #[serde(default)]
+    balanced: bool,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl ContinuationFile {
@@ -126,6 +136,8 @@ impl ContinuationFile {
                     factor: m.factor,
                     previous_gap: m.previous_gap.is_finite().then_some(m.previous_gap),
                     doublings: m.doublings,
+                    balance: m.balance,
+                    balanced: m.balanced,
                 })
                 .collect(),
         }
@@ -154,6 +166,8 @@ impl ContinuationFile {
                         factor: a.factor,
                         previous_gap: a.previous_gap.unwrap_or(f64::INFINITY),
                         doublings: a.doublings,
+                        balance: a.balance,
+                        balanced: a.balanced,
                     };
                     (a.term, m)
                 })
@@ -264,8 +278,8 @@ mod tests {
                 previous_dt: 0.0025,
             },
             adaptive: vec![
-                ("obstacle".into(), AdaptiveMemory { factor: 4.0, previous_gap: 1.2345678901234567e-7, doublings: 2 }),
-                ("self_contact".into(), AdaptiveMemory { factor: 1.0, previous_gap: f64::INFINITY, doublings: 0 }),
+                ("obstacle".into(), AdaptiveMemory { factor: 4.0, previous_gap: 1.2345678901234567e-7, doublings: 2, balance: 0.25, balanced: true }),
+                ("self_contact".into(), AdaptiveMemory { factor: 1.0, previous_gap: f64::INFINITY, doublings: 0, balance: 1.0, balanced: false }),
             ],
         };
         let dir = tempfile::tempdir().unwrap();

@@ -34,6 +34,7 @@
 //! assert!(state.q[3 * 4 + 2] < 0.0 && (state.q[3 * 4 + 2] / q[3 * 4 + 2] - 1.0).abs() < 0.05);
 //! ```
 
+mod lag;
 mod objective;
 pub mod scheme;
 pub mod static_eq;
@@ -117,6 +118,12 @@ pub struct StepSettings {
     ///   (one modified-Newton update: the path changes within the tolerance, one Hessian
     ///   assembly and one factorization fewer per step).
     pub warm_start: bool,
+    /// Lagged friction updates per (sub-)step (default 3; 0: the friction is lagged at the
+    /// step's start only): after the step's solve, the friction's normal forces, normals and
+    /// contact points are re-lagged at the converged state and the step is solved again from
+    /// it, until that needs no Newton update (the lag is consistent) or this many times
+    /// (IPC's lagged updates, see [`lag`]).
+    pub friction_updates: u32,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
@@ -133,6 +140,7 @@ impl Default for StepSettings {
             predictor: Predictor::Previous,
             parallel: Parallelism::default(),
             warm_start: true,
+            friction_updates: 3,
             newton: NewtonSettings::default(),
         }
     }

@@ -164,6 +164,7 @@ impl StaticSolver {
             // A static solve: at `time`, nothing moves (every dissipation potential vanishes).
             model.step_data().update(|s| {
                 (s.time, s.dt, s.alpha) = (time, 0.0, 0.0);
+                s.lag.clear();
                 s.start.clone_from(&q_start);
                 s.velocity_origin.clone_from(&q_start);
             });
@@ -214,6 +215,17 @@ impl StaticSolver {
                 self.q[d] = self.x[i];
             }
             if model.begin_solve(&self.q) {
+                start = Start::Cold;
+            }
+            // IPC's gradient balance of the contact stiffness against `E - lambda f_ext`.
+            let f = if model.loads_vary() { &self.force[..] } else { model.external_force() };
+            let (q_now, free) = (&self.q, self.asm.free_dofs());
+            if super::lag::balance_stiffness(model, q_now, |g| {
+                super::lag::non_contact_gradient(model, q_now, g) && {
+                    free.iter().for_each(|&d| g[d] -= lambda * f[d]);
+                    true
+                }
+            }) {
                 start = Start::Cold;
             }
             // The moved nodes' jump to this load level, checked by continuous collision

@@ -73,6 +73,7 @@ fn set_state_data(model: &Model, q: &[f64], v: &[f64], t: f64, dt: f64) {
     }
     model.step_data().update(|s| {
         (s.time, s.dt, s.alpha, s.load_factor) = (t, dt, 1.0 / dt, 1.0);
+        s.lag.clear();
         s.start.clear();
         s.start.extend_from_slice(q);
         s.velocity_origin.clear();
@@ -721,6 +722,25 @@ impl Stepper {
         Ok(())
     }
 
+    /// IPC's gradient balance of the contact terms' stiffness at the solve start `q`
+    /// ([`super::lag::balance_stiffness`]): the rest of the incremental potential's gradient
+    /// is that of the other terms, the inertia `m/h^2 (q - target)` (`h`, with damping the
+    /// combined target of inertia and damping) and minus the loads at `force_time`.
+    fn balance_stiffness(&mut self, model: &Model, q: &[f64], damped: bool, h: f64, force_time: f64) -> bool {
+        let target = if damped { &self.combined_target } else { &self.target };
+        let f = force_at(model, &mut self.force, force_time);
+        let (free, masses) = (self.asm.free_dofs(), model.masses());
+        super::lag::balance_stiffness(model, q, |g| {
+            if !super::lag::non_contact_gradient(model, q, g) {
+                return false;
+            }
+            for &d in free {
+                g[d] += crate::model::dof_mass(masses, d) / (h * h) * (q[d] - target[d]) - f[d];
+            }
+            true
+        })
+    }
+
     /// The largest fraction (in (0, 1]) of the change `self.start_dq` from `q` that every
     /// step-limiting term admits (1 without such terms).
     ///
@@ -914,6 +934,7 @@ impl Stepper {
             }
             model.step_data().update(|s| {
                 (s.time, s.dt, s.alpha, s.load_factor) = (force_time, dt, alpha, 1.0);
+                s.lag.clear();
                 s.velocity_origin.clone_from(&self.velocity_zero);
                 if end_form {
                     // The end state's form: p - q over dt on every DOF (the mean velocity, which
@@ -941,6 +962,7 @@ impl Stepper {
         }
         // Terms may change their objective before the solve (adaptive contact stiffness).
         let changed = model.begin_solve(q);
+        let changed = self.balance_stiffness(model, q, c > 0.0, h_eff, force_time) | changed;
         // Step-dependent terms change between steps: nothing of the last solve carries over.
         let warm = self.settings.warm_start
             && !stepped
@@ -988,6 +1010,7 @@ impl Stepper {
         // iterate's, and the guess is that iterate.
         obj.elastic_current = start == Start::HessianCurrent;
         let result = self.newton.solve_from(&mut obj, &mut self.x, start);
+        let result = result.and_then(|r| lagged_updates(&mut self.newton, &mut obj, &mut self.x, r, self.settings.friction_updates));
         self.elastic = obj.elastic;
         if let Some(StepSwap { velocity_origin, .. }) = obj.end_state.take().and_then(|e| e.others_step) {
             self.velocity_zero = velocity_origin;
@@ -1023,6 +1046,34 @@ impl Stepper {
         }
         Ok(report)
     }
+}
+
+/// The lagged friction updates after a converged solve ([`super::lag`]): up to `updates`
+/// times, re-lag at the solution in `x` (with the fixed DOFs of `obj.q`) and solve again
+/// from it; stops when a solve needs no update. The reports are summed into `report`.
+fn lagged_updates(
+    newton: &mut Newton,
+    obj: &mut FemObjective<'_>,
+    x: &mut [f64],
+    mut report: NewtonReport,
+    updates: u32,
+) -> Result<NewtonReport, NewtonError> {
+    for _ in 0..updates {
+        for (&d, &xi) in obj.asm.free_dofs().iter().zip(x.iter()) {
+            obj.q[d] = xi;
+        }
+        if !super::lag::relag(obj.model, obj.q) {
+            break;
+        }
+        obj.elastic_current = false;
+        let again = newton.solve_from(obj, x, Start::Cold)?;
+        let done = again.iterations == 0;
+        report.absorb(&again);
+        if done {
+            break;
+        }
+    }
+    Ok(report)
 }
 
 #[cfg(test)]
