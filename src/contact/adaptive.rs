@@ -369,4 +369,35 @@ mod tests {
         assert!(AdaptiveSettings::from_keys(None, Some(1.5), None).is_err());
         assert!(AdaptiveSettings::from_keys(None, None, Some(0.5)).is_err());
     }
+
+    /// The gradient balance on two free DOFs (and a fixed one, ignored): barrier gradient
+    /// `b = (-2, -1)` at the current kappa, rest `r = (3, 0.5)`: `-b.r / |b|^2 = 6.5 / 5 =
+    /// 1.3 > 1`: kappa stays (the rule's value bounds it) but the balance is done; with
+    /// `r = (0.02, 0.01)`: 0.05 / 5 = 0.01, the balance factor; with `r` pulling away, or no
+    /// barrier gradient, nothing happens and it is tried again; never below `min_factor`;
+    /// off (a given stiffness) never. The doubling then multiplies the balanced kappa_0.
+    #[test]
+    fn gradient_balance_lowers_kappa_once() {
+        let on = AdaptiveSettings::default().with_balance(None, None, false).unwrap();
+        let free = [true, true, false];
+        let a = AdaptiveStiffness::new(on);
+        assert!(!a.balance(&[-2.0, -1.0, -9.0], &[3.0, 0.5, 1e9], &free) && !a.wants_balance());
+        assert_eq!(a.factor(), 1.0);
+        let a = AdaptiveStiffness::new(on);
+        assert!(!a.balance(&[0.0; 3], &[1.0; 3], &free) && a.wants_balance(), "no pair");
+        assert!(!a.balance(&[-2.0, -1.0, 0.0], &[-1.0, 0.0, 0.0], &free) && a.wants_balance(), "pulling away");
+        assert!(a.balance(&[-2.0, -1.0, 0.0], &[0.02, 0.01, 0.0], &free) && !a.wants_balance());
+        assert!((a.factor() - 0.01).abs() < 1e-15 && a.doubling() == 1.0);
+        assert!(!a.balance(&[-2.0, -1.0, 0.0], &[0.002, 0.001, 0.0], &free), "once");
+        assert!(a.begin_solve(1e-3, 1.0) && (a.factor() - 0.02).abs() < 1e-15 && a.memory().factor == 2.0);
+        let floor = AdaptiveStiffness::new(on.with_balance(None, Some(0.1), false).unwrap());
+        assert!(floor.balance(&[-2.0, -1.0, 0.0], &[0.02, 0.01, 0.0], &free) && floor.factor() == 0.1);
+        let given = AdaptiveStiffness::new(AdaptiveSettings::default().with_balance(None, None, true).unwrap());
+        assert!(!given.wants_balance() && !given.balance(&[-2.0, -1.0, 0.0], &[0.02, 0.01, 0.0], &free));
+        assert!(on.with_balance(None, Some(0.0), false).is_err() && on.with_balance(None, Some(2.0), false).is_err());
+        // Restored as saved, balance included.
+        let b = AdaptiveStiffness::new(on);
+        b.restore(&a.memory()).unwrap();
+        assert_eq!((b.factor(), b.wants_balance()), (a.factor(), false));
+    }
 }
