@@ -184,7 +184,8 @@ fn a_plate_started_inside_d_hat_on_a_slope_sticks() {
 /// ground afterwards (every later gap < d_hat).
 /// Old code (friction lagged at the step's start only): the landing step (14) had a normal
 /// impulse of 5.2e-5 N s and a friction impulse of 0 (no pair within d_hat at its start).
-/// Now the worst step is within 2e-8 of mu times its normal impulse.
+/// Now the worst step is within 7e-4 of mu times its normal impulse (the updates stop at a
+/// relative change of the lagged normal forces of 1e-3, `stepper.friction_tolerance`).
 #[test]
 fn a_plate_dropped_on_a_conveyor_gets_mu_times_the_normal_impulse() {
     let (mu, eps_v) = (0.5, 1e-3);

@@ -78,6 +78,30 @@ pub fn friction_potential<T: Real>(x: &Vector3<T>, r: &FrictionRest) -> T {
     }
 }
 
+/// The change of lagged friction weights (`mu lambda`, N) over pairs of (old, new) values:
+/// `max |new - old|` over the largest weight of either; 0 if every weight is 0.
+pub fn lag_change(weights: impl IntoIterator<Item = (f64, f64)>) -> f64 {
+    let (mut change, mut scale) = (0.0f64, 0.0f64);
+    for (old, new) in weights {
+        change = change.max((new - old).abs());
+        scale = scale.max(old.abs()).max(new.abs());
+    }
+    if scale > 0.0 { change / scale } else { 0.0 }
+}
+
+/// [`lag_change`] of two lists of contact stencils (node tuple, weight `mu lambda` in N):
+/// the weights summed per node tuple, a tuple missing from one list counting as 0.
+pub fn lag_change_of_lists(old: &[([usize; 3], f64)], new: &[([usize; 3], f64)]) -> f64 {
+    let mut sums: std::collections::HashMap<[usize; 3], (f64, f64)> = std::collections::HashMap::new();
+    for (n, w) in old {
+        sums.entry(*n).or_default().0 += w;
+    }
+    for (n, w) in new {
+        sums.entry(*n).or_default().1 += w;
+    }
+    lag_change(sums.into_values())
+}
+
 impl Stencil<3> for ObstacleFriction {
     type Rest = FrictionRest;
     const STEP_DEPENDENT: bool = true;

@@ -1157,12 +1157,18 @@ impl ElasticTerm for MeshObstacleTerm {
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.settings.adaptive)
     }
-    /// The friction stencils re-lagged at [`crate::energy::StepData::lagged`].
-    fn update_lag(&self) -> bool {
-        if self.settings.friction > 0.0 {
-            self.lag_friction();
+    /// The friction stencils re-lagged at [`crate::energy::StepData::lagged`], and the
+    /// change of their weights.
+    fn update_lag(&self, _previous: &[f64]) -> Option<f64> {
+        if self.settings.friction <= 0.0 {
+            return None;
         }
-        self.settings.friction > 0.0
+        let weights = |l: &[([usize; 3], PairFrictionRest)]| -> Vec<([usize; 3], f64)> {
+            l.iter().map(|(n, r)| (*n, r.friction.weight)).collect()
+        };
+        let old = weights(&self.read_friction());
+        self.lag_friction();
+        Some(super::friction::lag_change_of_lists(&old, &weights(&self.read_friction())))
     }
     /// The barriers' gradient at `q` while the stiffness is to be balanced ([`super::adaptive`]).
     fn balance_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {

@@ -696,9 +696,23 @@ impl ElasticTerm for ObstacleTerm {
         Some(&self.geometry.adaptive)
     }
     /// The friction reads its lagged state from the step data on every evaluation: nothing
-    /// to rebuild; true with friction.
-    fn update_lag(&self) -> bool {
-        self.friction.is_some()
+    /// to rebuild; the change of each node's `mu lambda` between `previous` and the new
+    /// lagged state, with friction.
+    fn update_lag(&self, previous: &[f64]) -> Option<f64> {
+        let f = self.friction.as_ref()?;
+        let st = self.step.read();
+        let (g, mu) = (&self.geometry, f.stencil().mu);
+        let (shift, kappa) = (g.shift(st.time), g.kappa(st.dt));
+        let force = |q: &[f64], i: usize| match q.get(3 * i..3 * i + 3) {
+            Some(x) => {
+                let (d, _) = g.gap_and_normal([x[0], x[1], x[2]], shift);
+                if d > 0.0 { mu * g.normal_force(d, kappa) } else { 0.0 }
+            }
+            None => 0.0,
+        };
+        let lagged = st.lagged();
+        let pairs = (0..self.n()).map(|i| (force(previous, i), force(lagged, i)));
+        Some(super::friction::lag_change(pairs))
     }
     /// The barrier's gradient at `q` while the stiffness is to be balanced ([`super::adaptive`]).
     fn balance_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {

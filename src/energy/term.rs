@@ -278,11 +278,13 @@ pub trait ElasticTerm: Send + Sync {
     }
     /// Re-lag the term's lagged quantities (friction's normal forces, normals and contact
     /// points) from [`StepData::lagged`], which the stepper has just set to a converged
-    /// solve's state ([`crate::time::StepSettings::friction_updates`]). Returns true if the
-    /// term has such quantities (the solve is then repeated from that state). Default:
-    /// none, false.
-    fn update_lag(&self) -> bool {
-        false
+    /// solve's state ([`crate::time::StepSettings::friction_updates`]); `previous` (m, full
+    /// DOF vector) is the state they were lagged at before. Returns the change of the
+    /// lagged normal forces, `max |mu lambda_new - mu lambda_old|` over the term's contacts
+    /// relative to the largest of them ([`crate::contact::friction::lag_change`]; 0 if all
+    /// vanish), or `None` if the term lags nothing. Default: `None`.
+    fn update_lag(&self, _previous: &[f64]) -> Option<f64> {
+        None
     }
     /// IPC's gradient balance of the barrier stiffness ([`crate::contact::adaptive`]): if
     /// the term's stiffness is still to be balanced and it has pairs within `d_hat` at the

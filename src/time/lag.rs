@@ -8,11 +8,12 @@
 //! points at the step's start. After the step's Newton solve has converged, the stepper
 //! sets the lagged state ([`crate::energy::StepData::lag`]) to the converged positions,
 //! every friction term re-lags ([`crate::energy::ElasticTerm::update_lag`]), and Newton
-//! solves again from the converged state; it stops when that solve needs no update (the
-//! re-lagged objective's residual is within Newton's tolerance at the converged state: the
-//! lag is consistent, the friction impulse is `mu` times the normal impulse the step
-//! delivered) or after [`crate::time::StepSettings::friction_updates`] re-solves (default
-//! 3). Without it, a contact whose normal force changes within the step (an impact, a start
+//! solves again from the converged state. It stops when the lagged normal forces changed by
+//! at most [`crate::time::StepSettings::friction_tolerance`] (default 1e-3, relative to the
+//! largest), when a re-solve needs no update (the re-lagged objective's residual is within
+//! Newton's tolerance at the converged state), or after
+//! [`crate::time::StepSettings::friction_updates`] re-solves (default 3): the lag is then
+//! consistent, the step's friction impulse `mu` times the normal impulse it delivered. Without it, a contact whose normal force changes within the step (an impact, a start
 //! inside `d_hat`) got a friction impulse of `mu` times the start's force: a plate on a
 //! conveyor reached the belt's speed in its first step.
 
@@ -53,7 +54,7 @@ pub(crate) fn balance_stiffness(model: &Model, q: &[f64], rest: impl FnOnce(&mut
     }
     if changed {
         model.terms().iter().for_each(|t| {
-            t.update_lag();
+            t.update_lag(q);
         });
     }
     changed
@@ -74,16 +75,19 @@ pub(crate) fn non_contact_gradient(model: &Model, q: &[f64], grad: &mut [f64]) -
     grad.iter().all(|g| g.is_finite())
 }
 
-/// Set the lagged state of `model`'s step data to `q` (m, full DOF vector) and re-lag every
-/// term ([`crate::energy::ElasticTerm::update_lag`]): true if some term has lagged
-/// quantities (the solve is then to be repeated).
-pub(crate) fn relag(model: &Model, q: &[f64]) -> bool {
+/// Set the lagged state of `model`'s step data to `q` (m, full DOF vector), keeping the
+/// one before in `previous`, and re-lag every term
+/// ([`crate::energy::ElasticTerm::update_lag`]): the largest relative change of a term's
+/// lagged normal forces, or `None` if no term lags anything.
+pub(crate) fn relag(model: &Model, q: &[f64], previous: &mut Vec<f64>) -> Option<f64> {
     if !model.depends_on_step() {
-        return false;
+        return None;
     }
     model.step_data().update(|s| {
+        previous.clear();
+        previous.extend_from_slice(s.lagged());
         s.lag.clear();
         s.lag.extend_from_slice(q);
     });
-    model.terms().iter().fold(false, |any, t| t.update_lag() | any)
+    model.terms().iter().filter_map(|t| t.update_lag(previous)).reduce(f64::max)
 }

@@ -121,9 +121,13 @@ pub struct StepSettings {
     /// Lagged friction updates per (sub-)step (default 3; 0: the friction is lagged at the
     /// step's start only): after the step's solve, the friction's normal forces, normals and
     /// contact points are re-lagged at the converged state and the step is solved again from
-    /// it, until that needs no Newton update (the lag is consistent) or this many times
-    /// (IPC's lagged updates, see [`lag`]).
+    /// it, until the lagged normal forces change by at most `friction_tolerance`, a
+    /// re-solve needs no Newton update, or this many times (IPC's lagged updates, see
+    /// [`lag`]).
     pub friction_updates: u32,
+    /// The lagged friction updates stop when the lagged normal forces change by at most
+    /// this, relative to the largest (1, >= 0; default 1e-3).
+    pub friction_tolerance: f64,
     /// Newton settings.
     pub newton: NewtonSettings,
 }
@@ -141,6 +145,7 @@ impl Default for StepSettings {
             parallel: Parallelism::default(),
             warm_start: true,
             friction_updates: 3,
+            friction_tolerance: 1e-3,
             newton: NewtonSettings::default(),
         }
     }
@@ -170,6 +175,13 @@ impl StepSettings {
             )));
         }
         self.scheme.validate().map_err(SolveError::Settings)?;
+        if !(self.friction_tolerance.is_finite() && self.friction_tolerance >= 0.0) {
+            return Err(SolveError::Settings(format!(
+                "friction_tolerance = {} is invalid: expected a finite value >= 0 (relative change of the lagged \
+                 normal forces; 0: re-lag until a re-solve needs no update)",
+                self.friction_tolerance
+            )));
+        }
         if !(self.damping.is_finite() && self.damping >= 0.0) {
             return Err(SolveError::Settings(format!(
                 "damping = {} 1/s is invalid: expected a finite value >= 0",

@@ -1010,7 +1010,8 @@ impl Stepper {
         // iterate's, and the guess is that iterate.
         obj.elastic_current = start == Start::HessianCurrent;
         let result = self.newton.solve_from(&mut obj, &mut self.x, start);
-        let result = result.and_then(|r| lagged_updates(&mut self.newton, &mut obj, &mut self.x, r, self.settings.friction_updates));
+        let (updates, tol) = (self.settings.friction_updates, self.settings.friction_tolerance);
+        let result = result.and_then(|r| lagged_updates(&mut self.newton, &mut obj, &mut self.x, r, updates, tol));
         self.elastic = obj.elastic;
         if let Some(StepSwap { velocity_origin, .. }) = obj.end_state.take().and_then(|e| e.others_step) {
             self.velocity_zero = velocity_origin;
@@ -1049,21 +1050,25 @@ impl Stepper {
 }
 
 /// The lagged friction updates after a converged solve ([`super::lag`]): up to `updates`
-/// times, re-lag at the solution in `x` (with the fixed DOFs of `obj.q`) and solve again
-/// from it; stops when a solve needs no update. The reports are summed into `report`.
+/// times, re-lag at the solution in `x` (with the fixed DOFs of `obj.q`) and, if the lagged
+/// normal forces changed by more than `tol` (relative), solve again from it; stops when a
+/// solve needs no update. The reports are summed into `report`.
 fn lagged_updates(
     newton: &mut Newton,
     obj: &mut FemObjective<'_>,
     x: &mut [f64],
     mut report: NewtonReport,
     updates: u32,
+    tol: f64,
 ) -> Result<NewtonReport, NewtonError> {
+    let mut previous = Vec::new();
     for _ in 0..updates {
         for (&d, &xi) in obj.asm.free_dofs().iter().zip(x.iter()) {
             obj.q[d] = xi;
         }
-        if !super::lag::relag(obj.model, obj.q) {
-            break;
+        match super::lag::relag(obj.model, obj.q, &mut previous) {
+            Some(change) if change > tol => {}
+            _ => break,
         }
         obj.elastic_current = false;
         let again = newton.solve_from(obj, x, Start::Cold)?;
