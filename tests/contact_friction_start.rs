@@ -97,7 +97,11 @@ fn a_plate_on_a_conveyor_accelerates_at_mu_g_from_the_first_step() {
         .unwrap();
     let want = mu * G;
     let a: Vec<f64> = v.windows(2).map(|w| (w[1] - w[0]) / dt).collect();
-    println!("first accelerations {:?} m/s^2 (mu g {want}), v(0.25 s) {} m/s, highest gap {highest} m", &a[..5], v[250]);
+    println!(
+        "first accelerations {:?} m/s^2 (mu g {want}), v(0.25 s) {} m/s, highest gap {highest} m",
+        &a[..5],
+        v[250]
+    );
     let mut checked = 0;
     for (k, a) in a.iter().enumerate() {
         if 1.0 - v[k + 1] > eps_v {
@@ -173,7 +177,6 @@ fn a_plate_started_inside_d_hat_on_a_slope_sticks() {
     assert!((v / creep - 1.0).abs() < 0.02, "creep {v} m/s, theory {creep}");
 }
 
-
 /// A stiff plate (Y = 1e9 Pa) dropped from a gap of 1 mm onto the conveyor of the first
 /// test (1 m/s, mu = 0.5), 120 steps. Theory (implicit Euler with Coulomb friction while
 /// sliding): in each step the friction impulse is mu times the normal impulse the step
@@ -210,7 +213,11 @@ fn a_plate_dropped_on_a_conveyor_gets_mu_times_the_normal_impulse() {
             if 1.0 - p.0 / total > eps_v {
                 let err = (friction - mu * normal).abs();
                 worst = worst.max(err / (mu * normal.abs()).max(1e-12));
-                assert!(err <= 0.01 * mu * normal.abs() + 1e-9, "step {}: friction {friction} N s, normal {normal} N s", s.step);
+                assert!(
+                    err <= 0.01 * mu * normal.abs() + 1e-9,
+                    "step {}: friction {friction} N s, normal {normal} N s",
+                    s.step
+                );
             }
             let gap = max_gap(s);
             if gap < D_HAT && landed.is_none() {

@@ -496,13 +496,11 @@ impl TermKind for Obstacle {
             });
         }
         positive("friction_velocity (m/s)", p.friction_velocity)?;
-        let adaptive = AdaptiveStiffness::new(
-            AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?.with_balance(
-                p.balance_stiffness,
-                p.min_stiffness_factor,
-                p.stiffness.is_some(),
-            )?,
-        );
+        let adaptive =
+            AdaptiveStiffness::new(
+                AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?
+                    .with_balance(p.balance_stiffness, p.min_stiffness_factor, p.stiffness.is_some())?,
+            );
         let settings = || MeshObstacleSettings {
             motion: p.motion.clone(),
             offset,

@@ -20,7 +20,11 @@
 //! - `adaptive_stiffness` (default true), `adaptive_gap` (fraction of `d_hat`, default 0.01),
 //!   `max_stiffness_factor` (default 100): between solves kappa is doubled while the smallest
 //!   pair distance is squeezed below `adaptive_gap d_hat` and does not recover, up to
-//!   `max_stiffness_factor` times `stiffness` ([`crate::contact::adaptive`]).
+//!   `max_stiffness_factor` times its start ([`crate::contact::adaptive`]);
+//! - `balance_stiffness` (default true unless `stiffness` is given), `min_stiffness_factor`
+//!   (default 1e-8): at the first solve with pairs within `d_hat` that the rest of the
+//!   incremental potential pushes together, kappa is lowered to IPC's gradient balance
+//!   ([`crate::contact::adaptive`]).
 //!
 //! Starts (issue 22 item 4): the rest mesh is refused at build, and every start state by
 //! [`ElasticTerm::check_start`], if two triangles sharing no node intersect (exact
@@ -652,6 +656,13 @@ impl ElasticTerm for SelfContact {
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.adaptive)
     }
+    /// The barriers' gradient at `q` while the stiffness is to be balanced
+    /// ([`crate::contact::adaptive`]).
+    fn balance_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {
+        crate::contact::adaptive::barrier_gradient_for_balance(&self.adaptive, grad, |g| {
+            self.add_gradient(q, g).is_ok()
+        })
+    }
     /// No two triangles sharing no node intersect, every gap > 0 ([`SelfContact::check_state`]).
     fn check_start(&self, q: &[f64], _t: f64) -> Result<(), EnergyError> {
         self.check_state(&q[..self.rest.len()], "")
@@ -774,14 +785,21 @@ pub struct SelfContactParams {
     /// The adaptive threshold as a fraction of `d_hat` (1), in (0, 1); default 0.01.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive_gap: Option<f64>,
-    /// The bound on kappa over `stiffness` (1), >= 1; default 100.
+    /// The bound on kappa over its start value (1), >= 1; default 100.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_stiffness_factor: Option<f64>,
+    /// IPC's gradient balance of kappa at the first solve with pairs within `d_hat`
+    /// ([`crate::contact::adaptive`]); default true unless `stiffness` is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub balance_stiffness: Option<bool>,
+    /// The balance's lower bound on kappa over the default's (1), in (0, 1]; default 1e-8.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_stiffness_factor: Option<f64>,
 }
 
 impl TermKind for SelfContact {
     const KIND: &'static str = "self_contact";
-    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor";
+    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor, balance_stiffness, min_stiffness_factor";
     type Params = SelfContactParams;
 
     fn build(p: &SelfContactParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -820,7 +838,8 @@ impl TermKind for SelfContact {
                 expected: "a finite value >= 0".into(),
             });
         }
-        let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?;
+        let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?
+            .with_balance(p.balance_stiffness, p.min_stiffness_factor, p.stiffness.is_some())?;
         let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness)
             .with_offset(offset)
             .with_adaptive(adaptive);

@@ -278,8 +278,26 @@ mod tests {
                 previous_dt: 0.0025,
             },
             adaptive: vec![
-                ("obstacle".into(), AdaptiveMemory { factor: 4.0, previous_gap: 1.2345678901234567e-7, doublings: 2, balance: 0.25, balanced: true }),
-                ("self_contact".into(), AdaptiveMemory { factor: 1.0, previous_gap: f64::INFINITY, doublings: 0, balance: 1.0, balanced: false }),
+                (
+                    "obstacle".into(),
+                    AdaptiveMemory {
+                        factor: 4.0,
+                        previous_gap: 1.2345678901234567e-7,
+                        doublings: 2,
+                        balance: 0.25,
+                        balanced: true,
+                    },
+                ),
+                (
+                    "self_contact".into(),
+                    AdaptiveMemory {
+                        factor: 1.0,
+                        previous_gap: f64::INFINITY,
+                        doublings: 0,
+                        balance: 1.0,
+                        balanced: false,
+                    },
+                ),
             ],
         };
         let dir = tempfile::tempdir().unwrap();
