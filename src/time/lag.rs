@@ -24,9 +24,11 @@ use crate::model::Model;
 /// ([`crate::energy::ElasticTerm::balance_gradient`]) against the gradient of the rest of
 /// the incremental potential, which `rest` writes (N, full DOF vector; called at most once,
 /// only if some term has pairs within `d_hat`; false: not available, nothing balanced), over
-/// the free DOFs. After a change the friction terms re-lag (their lagged normal forces use
-/// the new stiffness). True if some stiffness changed.
-pub(crate) fn balance_stiffness(model: &Model, q: &[f64], rest: impl FnOnce(&mut [f64]) -> bool) -> bool {
+/// the free DOFs; the contact terms enter the merit with `weight` (1; a scheme's contact rule,
+/// implicit midpoint and Newmark: their force on the unknown is `weight` times the
+/// barrier's gradient). After a change the friction terms re-lag (their lagged normal forces
+/// use the new stiffness). True if some stiffness changed.
+pub(crate) fn balance_stiffness(model: &Model, q: &[f64], weight: f64, rest: impl FnOnce(&mut [f64]) -> bool) -> bool {
     let terms = model.terms();
     if !terms.iter().any(|t| t.adaptive_stiffness().is_some_and(|a| a.wants_balance())) {
         return false;
@@ -49,6 +51,7 @@ pub(crate) fn balance_stiffness(model: &Model, q: &[f64], rest: impl FnOnce(&mut
             rest_grad = Some(g);
         }
         if let Some(g) = &rest_grad {
+            barrier.iter_mut().for_each(|b| *b *= weight);
             changed |= adaptive.balance(&barrier, g, model.free_mask());
         }
     }

@@ -220,7 +220,7 @@ impl StaticSolver {
             // IPC's gradient balance of the contact stiffness against `E - lambda f_ext`.
             let f = if model.loads_vary() { &self.force[..] } else { model.external_force() };
             let (q_now, free) = (&self.q, self.asm.free_dofs());
-            if super::lag::balance_stiffness(model, q_now, |g| {
+            if super::lag::balance_stiffness(model, q_now, 1.0, |g| {
                 super::lag::non_contact_gradient(model, q_now, g) && {
                     free.iter().for_each(|&d| g[d] -= lambda * f[d]);
                     true

@@ -725,12 +725,21 @@ impl Stepper {
     /// IPC's gradient balance of the contact terms' stiffness at the solve start `q`
     /// ([`super::lag::balance_stiffness`]): the rest of the incremental potential's gradient
     /// is that of the other terms, the inertia `m/h^2 (q - target)` (`h`, with damping the
-    /// combined target of inertia and damping) and minus the loads at `force_time`.
-    fn balance_stiffness(&mut self, model: &Model, q: &[f64], damped: bool, h: f64, force_time: f64) -> bool {
+    /// combined target of inertia and damping) and minus the loads at `force_time`; the
+    /// contact terms enter the merit with `weight` (the scheme's contact rule: `c w`).
+    fn balance_stiffness(
+        &mut self,
+        model: &Model,
+        q: &[f64],
+        damped: bool,
+        h: f64,
+        force_time: f64,
+        weight: f64,
+    ) -> bool {
         let target = if damped { &self.combined_target } else { &self.target };
         let f = force_at(model, &mut self.force, force_time);
         let (free, masses) = (self.asm.free_dofs(), model.masses());
-        super::lag::balance_stiffness(model, q, |g| {
+        super::lag::balance_stiffness(model, q, weight, |g| {
             if !super::lag::non_contact_gradient(model, q, g) {
                 return false;
             }
@@ -962,7 +971,8 @@ impl Stepper {
         }
         // Terms may change their objective before the solve (adaptive contact stiffness).
         let changed = model.begin_solve(q);
-        let changed = self.balance_stiffness(model, q, c > 0.0, h_eff, force_time) | changed;
+        let weight = rule.map_or(1.0, |(chain, w)| chain * w);
+        let changed = self.balance_stiffness(model, q, c > 0.0, h_eff, force_time, weight) | changed;
         // Step-dependent terms change between steps: nothing of the last solve carries over.
         let warm = self.settings.warm_start
             && !stepped
@@ -1062,11 +1072,19 @@ fn lagged_updates(
     tol: f64,
 ) -> Result<NewtonReport, NewtonError> {
     let mut previous = Vec::new();
+    let mut lag = Vec::new();
     for _ in 0..updates {
         for (&d, &xi) in obj.asm.free_dofs().iter().zip(x.iter()) {
             obj.q[d] = xi;
         }
-        match super::lag::relag(obj.model, obj.q, &mut previous) {
+        // The contact terms see the end state p = c y - (c - 1) q_n under the scheme's
+        // contact rule (implicit midpoint): their lag is taken there.
+        lag.clear();
+        match obj.end_state.as_ref().map(|e| e.chain).filter(|&c| c != 1.0) {
+            Some(c) => lag.extend(obj.q.iter().zip(obj.q_ref).map(|(y, q0)| c * y - (c - 1.0) * q0)),
+            None => lag.extend_from_slice(obj.q),
+        }
+        match super::lag::relag(obj.model, &lag, &mut previous) {
             Some(change) if change > tol => {}
             _ => break,
         }
