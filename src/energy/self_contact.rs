@@ -21,7 +21,7 @@
 //!   `max_stiffness_factor` (default 100): between solves kappa is doubled while the smallest
 //!   pair distance is squeezed below `adaptive_gap d_hat` and does not recover, up to
 //!   `max_stiffness_factor` times its start ([`crate::contact::adaptive`]);
-//! - `balance_stiffness` (default true unless `stiffness` is given), `min_stiffness_factor`
+//! - `balance_stiffness` (default false: opt-in for self-contact), `min_stiffness_factor`
 //!   (default 1e-8): at the first solve with pairs within `d_hat` that the rest of the
 //!   incremental potential pushes together, kappa is lowered to IPC's gradient balance
 //!   ([`crate::contact::adaptive`]).
@@ -789,7 +789,7 @@ pub struct SelfContactParams {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_stiffness_factor: Option<f64>,
     /// IPC's gradient balance of kappa at the first solve with pairs within `d_hat`
-    /// ([`crate::contact::adaptive`]); default true unless `stiffness` is given.
+    /// ([`crate::contact::adaptive`]); default false (opt-in for self-contact).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub balance_stiffness: Option<bool>,
     /// The balance's lower bound on kappa over the default's (1), in (0, 1]; default 1e-8.
@@ -839,7 +839,7 @@ impl TermKind for SelfContact {
             });
         }
         let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?
-            .with_balance(p.balance_stiffness, p.min_stiffness_factor, p.stiffness.is_some())?;
+            .with_balance(Some(p.balance_stiffness.unwrap_or(false)), p.min_stiffness_factor, p.stiffness.is_some())?;
         let term = SelfContact::new(rest, edges, ctx.mesh.triangles.clone(), d_hat, stiffness)
             .with_offset(offset)
             .with_adaptive(adaptive);
