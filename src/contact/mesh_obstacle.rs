@@ -838,7 +838,8 @@ impl MeshObstacleTerm {
         (d, w, n)
     }
 
-    /// Rebuild the friction stencils from the step's start ([`crate::energy::StepData`]),
+    /// Rebuild the friction stencils from the step's lagged state
+    /// ([`crate::energy::StepData::lagged`]: its start, or a converged solve's state):
     /// the obstacle at the solve's time ([`PairSet::lag_friction`]).
     fn lag_friction(&self) {
         let st = self.step.read();
@@ -960,6 +961,18 @@ impl ElasticTerm for MeshObstacleTerm {
     }
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.settings.adaptive)
+    }
+    /// The friction stencils re-lagged at [`crate::energy::StepData::lagged`], and the
+    /// change of their weights.
+    fn update_lag(&self, _previous: &[f64]) -> Option<f64> {
+        (self.settings.friction > 0.0).then(|| self.pairs.update_lag(|| self.lag_friction()))
+    }
+    /// The barriers' gradient at `q` while the stiffness is to be balanced ([`super::adaptive`]).
+    fn balance_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {
+        super::adaptive::barrier_gradient_for_balance(&self.settings.adaptive, grad, |g| {
+            self.prepare(q);
+            self.pairs.add_barrier_gradient(self, q, g).is_ok()
+        })
     }
     fn obstacle(&self) -> Option<super::surface::ObstacleView<'_>> {
         let (o, s) = (&self.obstacle, &self.settings);

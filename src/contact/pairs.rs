@@ -420,6 +420,19 @@ impl<L: Default, F: Copy> PairSet<L, F> {
         Ok(total)
     }
 
+    /// Re-lag the friction by `relag` (the term's own [`PairSet::lag_friction`] call) and
+    /// return the relative change of the lagged normal forces per stencil node set
+    /// ([`super::friction::lag_change_of_lists`]): what
+    /// [`crate::energy::ElasticTerm::update_lag`] reports.
+    pub fn update_lag(&self, relag: impl FnOnce()) -> f64 {
+        let weights = |l: &[FrictionStencil]| -> Vec<([usize; 4], f64)> {
+            l.iter().map(|(n, r)| (*n, r.friction.weight)).collect()
+        };
+        let old = weights(&self.read_friction());
+        relag();
+        super::friction::lag_change_of_lists(&old, &weights(&self.read_friction()))
+    }
+
     /// The friction potential (J) at `q`.
     pub fn friction_energy<const D: usize>(&self, q: &[f64]) -> f64
     where
@@ -593,7 +606,9 @@ impl<L: Default, F: Copy> PairSet<L, F> {
         eps_v: f64,
     ) {
         let st = step;
-        let start = if st.start.len() == rest.len() { &st.start[..] } else { rest };
+        // The lagged state: the step's start, or a converged solve's state when the stepper
+        // re-lags ([`crate::energy::StepData::lagged`]).
+        let start = if st.lagged().len() == rest.len() { st.lagged() } else { rest };
         let d_hat = kinds.reach_margin();
         let c = kinds.search(start, None, frame, 0.0, usize::MAX).unwrap_or_default();
         let mut list = Vec::new();

@@ -20,7 +20,11 @@
 //! - `adaptive_stiffness` (default true), `adaptive_gap` (fraction of `d_hat`, default 0.01),
 //!   `max_stiffness_factor` (default 100): between solves kappa is doubled while the smallest
 //!   pair distance is squeezed below `adaptive_gap d_hat` and does not recover, up to
-//!   `max_stiffness_factor` times `stiffness` ([`crate::contact::adaptive`]);
+//!   `max_stiffness_factor` times its start ([`crate::contact::adaptive`]);
+//! - `balance_stiffness` (default false: opt-in for self-contact), `min_stiffness_factor`
+//!   (default 1e-8): at the first solve with pairs within `d_hat` that the rest of the
+//!   incremental potential pushes together, kappa is lowered to IPC's gradient balance
+//!   ([`crate::contact::adaptive`]);
 //! - `friction` (mu, >= 0, default 0) and `friction_velocity` (eps_v in m/s, > 0, default
 //!   1e-3): lagged smoothed Coulomb friction per pair within `d_hat` at the step's start on
 //!   the relative motion of its two closest points, equal and opposite on the two sides
@@ -300,7 +304,7 @@ impl SelfContact {
         (self.friction > 0.0).then_some((self.friction, self.friction_velocity))
     }
 
-    /// Rebuild the friction stencils at the step's start ([`PairSet::lag_friction`]).
+    /// Rebuild the friction stencils at the step's lagged state ([`PairSet::lag_friction`]).
     fn lag_friction(&self) {
         let st = self.step.read();
         self.pairs.lag_friction(
@@ -633,6 +637,19 @@ impl ElasticTerm for SelfContact {
     fn adaptive_stiffness(&self) -> Option<&AdaptiveStiffness> {
         Some(&self.adaptive)
     }
+    /// The barriers' gradient at `q` while the stiffness is to be balanced
+    /// ([`crate::contact::adaptive`]).
+    fn balance_gradient(&self, q: &[f64], grad: &mut [f64]) -> bool {
+        crate::contact::adaptive::barrier_gradient_for_balance(&self.adaptive, grad, |g| {
+            self.prepare(q);
+            self.pairs.add_barrier_gradient(self, q, g).is_ok()
+        })
+    }
+    /// The friction stencils re-lagged at [`crate::energy::StepData::lagged`], and the
+    /// change of their normal forces.
+    fn update_lag(&self, _previous: &[f64]) -> Option<f64> {
+        (self.friction > 0.0).then(|| self.pairs.update_lag(|| self.lag_friction()))
+    }
     /// No two triangles sharing no node intersect, every gap > 0 ([`SelfContact::check_state`]).
     fn check_start(&self, q: &[f64], _t: f64) -> Result<(), EnergyError> {
         self.check_state(&q[..self.sheet.rest.len()], "")
@@ -712,7 +729,7 @@ pub struct SelfContactParams {
     /// The adaptive threshold as a fraction of `d_hat` (1), in (0, 1); default 0.01.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adaptive_gap: Option<f64>,
-    /// The bound on kappa over `stiffness` (1), >= 1; default 100.
+    /// The bound on kappa over its start value (1), >= 1; default 100.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_stiffness_factor: Option<f64>,
     /// Coulomb friction coefficient mu (1), >= 0; default 0 (frictionless)
@@ -723,11 +740,18 @@ pub struct SelfContactParams {
     /// than this is resisted by a force proportional to the speed (the "stick" regime).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub friction_velocity: Option<f64>,
+    /// IPC's gradient balance of kappa at the first solve with pairs within `d_hat`
+    /// ([`crate::contact::adaptive`]); default false (opt-in for self-contact).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub balance_stiffness: Option<bool>,
+    /// The balance's lower bound on kappa over the default's (1), in (0, 1]; default 1e-8.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_stiffness_factor: Option<f64>,
 }
 
 impl TermKind for SelfContact {
     const KIND: &'static str = "self_contact";
-    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor; friction (mu, default 0), friction_velocity (m/s, default 1e-3): lagged smoothed Coulomb friction between the pair's closest points";
+    const SUMMARY: &'static str = "self-contact IPC barriers (point-triangle, edge-edge) of the gap d - offset within d_hat (m, default 0.1 x mean edge); offset (m, default the thickness h: h/2 per side); stiffness (J/m^4, default from E h); adaptive_stiffness, adaptive_gap (of d_hat), max_stiffness_factor, balance_stiffness, min_stiffness_factor; friction (mu, default 0), friction_velocity (m/s, default 1e-3): lagged smoothed Coulomb friction between the pair's closest points";
     type Params = SelfContactParams;
 
     fn build(p: &SelfContactParams, ctx: &TermContext<'_>) -> Result<Box<dyn ElasticTerm>, EnergyError> {
@@ -766,7 +790,8 @@ impl TermKind for SelfContact {
                 expected: "a finite value >= 0".into(),
             });
         }
-        let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?;
+        let adaptive = AdaptiveSettings::from_keys(p.adaptive_stiffness, p.adaptive_gap, p.max_stiffness_factor)?
+            .with_balance(Some(p.balance_stiffness.unwrap_or(false)), p.min_stiffness_factor, p.stiffness.is_some())?;
         let mu = p.friction.unwrap_or(0.0);
         if !(mu.is_finite() && mu >= 0.0) {
             return Err(EnergyError::InvalidParameter {
