@@ -37,7 +37,7 @@ struct Seen {
 fn observer(
     model: Arc<Model>,
     seen: Arc<Mutex<Seen>>,
-    check: impl Fn(&[f64]) -> f64 + Send + 'static,
+    check: impl Fn(&[f64]) -> f64 + Send + Sync + 'static,
 ) -> lamina::time::SubstepObserver {
     Box::new(move |s: &Substep<'_>| {
         let mut seen = seen.lock().unwrap();
@@ -79,7 +79,7 @@ fn run_checked(
     settings: StepSettings,
     steps: usize,
     start: impl FnOnce(&mut lamina::model::State),
-    check: impl Fn(&[f64]) -> f64 + Send + 'static,
+    check: impl Fn(&[f64]) -> f64 + Send + Sync + 'static,
 ) -> (Seen, lamina::time::RunReport) {
     let model = Arc::new(model);
     let seen = Arc::new(Mutex::new(Seen { smallest: f64::INFINITY, ..Default::default() }));

@@ -77,7 +77,7 @@ pub struct StaticSolver {
 
 /// What [`StaticSolver::set_load_step_observer`] calls: with the load factor reached and the
 /// positions (m, every DOF) of the converged increment.
-pub type LoadStepObserver = Box<dyn FnMut(f64, &[f64]) + Send>;
+pub type LoadStepObserver = Box<dyn FnMut(f64, &[f64]) + Send + Sync>;
 
 impl StaticSolver {
     /// Set up for `model`; checks the settings.

@@ -239,7 +239,7 @@ pub struct Substep<'a> {
 }
 
 /// What [`Stepper::set_substep_observer`] calls.
-pub type SubstepObserver = Box<dyn FnMut(&Substep<'_>) + Send>;
+pub type SubstepObserver = Box<dyn FnMut(&Substep<'_>) + Send + Sync>;
 
 /// The dynamic stepper of one model: owns the sparsity pattern, the symbolic factorization
 /// (through [`Newton`]), the scheme's history and the work buffers, all set up once.
