@@ -184,23 +184,21 @@ def test_a_set_that_changes_nothing_goes_on_bit_for_bit(kind):
     # tolerance (measured 5.7e-15 m under BDF2), so warm starts are off here. Losing BDF2's
     # history (its next step implicit Euler, as from a state file without it) moves node 3
     # by 8.6e-5 m at t = 0.4 s (measured).
-    over = {"integrator.kind": kind, "stepper.end_time": 0.4, "stepper.warm_start": False}
-    straight = lamina.Scene.from_toml(PLATE, set=over).build()
-    straight.run()
-    split = lamina.Scene.from_toml(PLATE, set=over).build()
-    split.run(until=0.2)
-    split.set("loads.gravity", [0.0, 0.0, -9.81])
-    split.run()
+    def straight_and_split(warm):
+        over = {"integrator.kind": kind, "stepper.end_time": 0.4, "stepper.warm_start": warm}
+        straight = lamina.Scene.from_toml(PLATE, set=over).build()
+        straight.run()
+        split = lamina.Scene.from_toml(PLATE, set=over).build()
+        split.run(until=0.2)
+        split.set("loads.gravity", [0.0, 0.0, -9.81])
+        split.run()
+        return straight, split
+
+    straight, split = straight_and_split(False)
     assert split.step_index == 40
     assert np.array_equal(split.q, straight.q) and np.array_equal(split.v, straight.v)
     # With warm starts (the scene's setting), within the Newton tolerance.
-    over["stepper.warm_start"] = True
-    straight = lamina.Scene.from_toml(PLATE, set=over).build()
-    straight.run()
-    split = lamina.Scene.from_toml(PLATE, set=over).build()
-    split.run(until=0.2)
-    split.set("loads.gravity", [0.0, 0.0, -9.81])
-    split.run()
+    straight, split = straight_and_split(True)
     assert np.max(np.abs(split.q - straight.q)) < 1e-12
 
 

@@ -349,21 +349,7 @@ impl Assembler {
         grad: &mut [f64],
         projection: Projection,
     ) -> Result<f64, NonFiniteError> {
-        let values = self.hessian.val_mut();
-        let mut e = 0.0;
-        for (((term, hess_map), grad_map), _) in
-            terms.iter().zip(&self.scatter).zip(&self.grad_scatter).zip(select).filter(|(_, s)| **s)
-        {
-            let mut total = 0.0;
-            term.visit_derivatives(q, 0..term.len(), projection, &mut |k, energy, g, h| {
-                total += energy;
-                scatter::add_in_place(grad_map, k, g, grad);
-                scatter::add_in_place(hess_map, k, h, values);
-            })
-            .map_err(|k| non_finite(term.as_ref(), k))?;
-            e += total;
-        }
-        Ok(e)
+        self.assemble_serial_where(terms, q, grad, projection, |i| select[i])
     }
 
     /// Energy (J) of the terms `select`ed (by index) at `q`.
@@ -396,9 +382,24 @@ impl Assembler {
         grad: &mut [f64],
         projection: Projection,
     ) -> Result<f64, NonFiniteError> {
+        self.assemble_serial_where(terms, q, grad, projection, |_| true)
+    }
+
+    /// The serial assembly of the terms `keep` accepts (by index), every entry in place.
+    fn assemble_serial_where(
+        &mut self,
+        terms: &[Box<dyn ElasticTerm>],
+        q: &[f64],
+        grad: &mut [f64],
+        projection: Projection,
+        keep: impl Fn(usize) -> bool,
+    ) -> Result<f64, NonFiniteError> {
         let values = self.hessian.val_mut();
         let mut e = 0.0;
-        for ((term, hess_map), grad_map) in terms.iter().zip(&self.scatter).zip(&self.grad_scatter) {
+        for (i, ((term, hess_map), grad_map)) in terms.iter().zip(&self.scatter).zip(&self.grad_scatter).enumerate() {
+            if !keep(i) {
+                continue;
+            }
             // One range over all stencils, every entry in place.
             let mut total = 0.0;
             term.visit_derivatives(q, 0..term.len(), projection, &mut |k, energy, g, h| {
